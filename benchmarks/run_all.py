@@ -1,0 +1,43 @@
+"""Run every benchmark of the project in turn (what `make bench` runs).
+
+Each ``benchmarks/bench_*.py`` exposes ``main(argv=None) -> int`` and runs as a script; this runner starts
+each in its own process (so one's threads and caches never skew another's timings), prints its output and
+returns non-zero when any benchmark fails or misses its target.
+
+    python benchmarks/run_all.py [--quick] [--only NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="pass --quick to the benchmarks that take it")
+    parser.add_argument("--only", nargs="*", default=None, help="names like geometry, eval, render, model, safemap")
+    args = parser.parse_args(argv)
+    scripts = sorted(HERE.glob("bench_*.py"))
+    if args.only:
+        scripts = [s for s in scripts if s.stem.removeprefix("bench_") in set(args.only)]
+    failures = []
+    for script in scripts:
+        cmd = [sys.executable, str(script)] + (["--quick"] if args.quick else [])
+        print(f"\n=== {script.name} ===", flush=True)
+        t0 = time.perf_counter()
+        rc = subprocess.call(cmd)
+        print(f"--- {script.name}: exit {rc} in {time.perf_counter() - t0:.1f} s", flush=True)
+        if rc != 0:
+            failures.append(script.name)
+    print("\nbenchmarks failed or missed a target: " + ", ".join(failures) if failures else "\nall benchmarks passed")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
