@@ -1,0 +1,370 @@
+"""Validation and JSON I/O of vectorized map samples (predictions and ground truth).
+
+In memory, a data set is a sequence of per-sample dicts:
+
+- prediction sample: ``pts`` -- a sequence of K polylines, each array-like of shape (P_k, 2) in metres in the
+  ego frame (or one (K, P, 2) array), ``labels`` (K,) int class indices, ``scores`` (K,) float confidences;
+- ground-truth sample: ``pts`` and ``labels`` as above.
+
+Extra keys (e.g. ``token``) are allowed and ignored, except ``token``, which error messages quote.
+Validation packs a data set into an :class:`InstanceSet`: every polyline of every sample, flattened in sample
+order and, within a sample, in input order. Errors are ``ValueError`` naming the sample (and instance).
+
+On disk (the schema, see ``docs/eval.md``)::
+
+    {"format": "safemap-vectors/1",                       # optional
+     "class_names": ["divider", "ped_crossing", "boundary"],  # optional
+     "samples": [{"token": "...", "pts": [[[x, y], ...], ...], "labels": [0, ...], "scores": [0.9, ...]}]}
+
+A bare list of samples and MapTR's submission layout (``{"results": {token: {"vectors": [{"pts", "type" |
+"cls_name", "confidence_level"}]}}}``) are read too. Labels in a file may be class names.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_CLASS_NAMES",
+    "FORMAT",
+    "InstanceSet",
+    "align_samples",
+    "load_samples",
+    "pack_samples",
+    "samples_to_json",
+]
+
+DEFAULT_CLASS_NAMES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
+FORMAT = "safemap-vectors/1"
+
+
+@dataclass(frozen=True)
+class InstanceSet:
+    """Polylines of a whole data set, flattened over samples (sample-major, input order within a sample).
+
+    Attributes:
+        vertices: (V, 2) float64, the vertices of all polylines, concatenated.
+        counts: (N,) int64, number of vertices of each polyline (``counts.sum() == V``).
+        sample: (N,) int64, index of the sample each polyline belongs to (non-decreasing).
+        labels: (N,) int64 class index in ``[0, num_classes)``.
+        scores: (N,) float64 confidences, or ``None`` for ground truth.
+        num_samples: number of samples (including samples with no polyline).
+    """
+
+    vertices: np.ndarray
+    counts: np.ndarray
+    sample: np.ndarray
+    labels: np.ndarray
+    scores: np.ndarray | None
+    num_samples: int
+
+    def __len__(self) -> int:
+        return int(self.counts.shape[0])
+
+
+def _where(kind: str, index: int, sample: Any) -> str:
+    token = sample.get("token") if isinstance(sample, Mapping) else None
+    return f"{kind}[{index}]" + (f" (token {token!r})" if token is not None else "")
+
+
+def _as_polylines(pts: Any, where: str) -> list[np.ndarray]:
+    """``pts`` of one sample -> list of (P_k, 2) float64 arrays (shape-checked, not yet finite-checked)."""
+    if hasattr(pts, "__array__"):
+        arr = np.asarray(_to_numpy(pts))
+        if arr.ndim == 1 and arr.size == 0:
+            return []
+        if arr.ndim != 3 or arr.shape[-1] != 2:
+            raise ValueError(f"{where}: 'pts' has shape {arr.shape}, expected (K, P, 2) or a list of (P, 2)")
+        return list(np.asarray(arr, dtype=np.float64))
+    if isinstance(pts, str | bytes) or not isinstance(pts, Sequence):
+        raise ValueError(f"{where}: 'pts' must be a sequence of (P, 2) polylines, got {type(pts).__name__}")
+    if len(pts) == 0:
+        return []
+    try:  # fast path: every polyline has the same number of points
+        arr = np.asarray(pts, dtype=np.float64)
+    except (ValueError, TypeError):
+        arr = None
+    if arr is not None and arr.ndim == 3 and arr.shape[-1] == 2:
+        return list(arr)
+    return [_as_polyline(p, f"{where}: instance {k}") for k, p in enumerate(pts)]
+
+
+def _as_polyline(p: Any, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(_to_numpy(p), dtype=np.float64)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where}: points are not a numeric (P, 2) array (ragged or non-numeric): {exc}") from None
+    if arr.size == 0:
+        return arr.reshape(0, 2)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{where}: points have shape {arr.shape}, expected (P, 2)")
+    return arr
+
+
+def _to_numpy(x: Any) -> Any:
+    """Tensors (torch, jax, ...) -> numpy without importing their libraries; anything else unchanged."""
+    for attr in ("detach", "cpu"):
+        if hasattr(x, attr) and callable(getattr(x, attr)) and not isinstance(x, np.ndarray):
+            x = getattr(x, attr)()
+    return np.asarray(x) if hasattr(x, "__array__") else x
+
+
+def _as_vector(values: Any, name: str, k: int, where: str, integer: bool) -> np.ndarray:
+    try:
+        arr = np.asarray(_to_numpy(values))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where}: '{name}' is not a numeric vector: {exc}") from None
+    if arr.ndim == 0 or (arr.ndim != 1 and arr.size):
+        raise ValueError(f"{where}: '{name}' must be a 1-D sequence, got shape {arr.shape}")
+    arr = arr.reshape(-1)
+    if arr.shape[0] != k:
+        raise ValueError(f"{where}: '{name}' has {arr.shape[0]} entries but 'pts' has {k} polylines")
+    if arr.size and not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
+        raise ValueError(f"{where}: '{name}' must be numeric, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        bad = int(np.flatnonzero(~np.isfinite(arr))[0])
+        raise ValueError(f"{where}: '{name}'[{bad}] is not finite ({arr[bad]})")
+    if integer:
+        if not np.array_equal(arr, np.round(arr)):
+            bad = int(np.flatnonzero(arr != np.round(arr))[0])
+            raise ValueError(f"{where}: '{name}'[{bad}] = {arr[bad]} is not an integer class index")
+        return arr.astype(np.int64)
+    return arr
+
+
+def pack_samples(
+    samples: Sequence[Mapping[str, Any]],
+    num_classes: int,
+    kind: str = "predictions",
+) -> InstanceSet:
+    """Validate a data set and flatten it into an :class:`InstanceSet`.
+
+    Args:
+        samples: per-sample dicts (see the module docstring).
+        num_classes: labels must lie in ``[0, num_classes)``.
+        kind: ``"predictions"`` (needs ``scores``; polylines with fewer than 2 points are dropped, as MapTR
+            does) or ``"ground_truth"`` (no scores; every polyline needs at least 2 points).
+
+    Returns:
+        The flattened :class:`InstanceSet`.
+
+    Raises:
+        ValueError: naming the sample (and instance) for missing keys, ragged or non-(P, 2) points, NaN/inf,
+            unknown labels, length mismatches, or a ground-truth polyline with fewer than 2 points.
+    """
+    if kind not in ("predictions", "ground_truth"):
+        raise ValueError(f"kind must be 'predictions' or 'ground_truth', got {kind!r}")
+    is_pred = kind == "predictions"
+    if isinstance(samples, Mapping) or isinstance(samples, str | bytes) or not isinstance(samples, Sequence):
+        raise ValueError(f"{kind}: expected a sequence of per-sample dicts, got {type(samples).__name__}")
+    required = ("pts", "labels", "scores") if is_pred else ("pts", "labels")
+    polylines: list[np.ndarray] = []
+    sample_ids: list[np.ndarray] = []
+    instance_ids: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
+    scores: list[np.ndarray] = []
+    for i, sample in enumerate(samples):
+        where = _where(kind, i, sample)
+        if not isinstance(sample, Mapping):
+            raise ValueError(f"{where}: expected a dict with keys {list(required)}, got {type(sample).__name__}")
+        missing = [key for key in required if key not in sample]
+        if missing:
+            raise ValueError(f"{where}: missing key(s) {missing} (has {sorted(map(str, sample))})")
+        lines = _as_polylines(sample["pts"], where)
+        k = len(lines)
+        lab = _as_vector(sample["labels"], "labels", k, where, integer=True)
+        if k and (lab.min() < 0 or lab.max() >= num_classes):
+            bad = int(np.flatnonzero((lab < 0) | (lab >= num_classes))[0])
+            raise ValueError(
+                f"{where}: unknown label {lab[bad]} at instance {bad} (expected 0..{num_classes - 1})"
+            )
+        sc = _as_vector(sample["scores"], "scores", k, where, integer=False) if is_pred else None
+        num_pts = np.array([len(p) for p in lines], dtype=np.int64)
+        if is_pred:
+            keep = num_pts >= 2
+        else:
+            if k and num_pts.min() < 2:
+                bad = int(np.flatnonzero(num_pts < 2)[0])
+                raise ValueError(f"{where}: instance {bad} has {num_pts[bad]} point(s); a polyline needs >= 2")
+            keep = np.ones(k, dtype=bool)
+        for p, keep_p in zip(lines, keep):
+            if keep_p:
+                polylines.append(p)
+        instance_ids.append(np.flatnonzero(keep))
+        sample_ids.append(np.full(int(keep.sum()), i, dtype=np.int64))
+        labels.append(lab[keep])
+        if sc is not None:
+            scores.append(sc[keep])
+    counts = np.array([len(p) for p in polylines], dtype=np.int64)
+    vertices = np.concatenate(polylines) if polylines else np.zeros((0, 2))
+    if not np.isfinite(vertices).all():
+        v = int(np.flatnonzero(~np.isfinite(vertices).all(axis=1))[0])
+        line = int(np.searchsorted(np.cumsum(counts), v, side="right"))
+        s, k = int(np.concatenate(sample_ids)[line]), int(np.concatenate(instance_ids)[line])
+        raise ValueError(f"{_where(kind, s, samples[s])}: instance {k} has a non-finite point {vertices[v].tolist()}")
+    cat = (lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt))  # noqa: E731
+    return InstanceSet(
+        vertices=vertices,
+        counts=counts,
+        sample=cat(sample_ids, np.int64),
+        labels=cat(labels, np.int64),
+        scores=cat(scores, np.float64) if is_pred else None,
+        num_samples=len(samples),
+    )
+
+
+# ----------------------------------------------------------------------------------------------- JSON files
+
+
+def _labels_from_json(labels: Any, class_names: Sequence[str], where: str) -> list[int]:
+    if not isinstance(labels, list):
+        raise ValueError(f"{where}: 'labels' must be a list, got {type(labels).__name__}")
+    out = []
+    for k, lab in enumerate(labels):
+        if isinstance(lab, str):
+            if lab not in class_names:
+                raise ValueError(f"{where}: unknown label {lab!r} at instance {k} (classes {list(class_names)})")
+            out.append(list(class_names).index(lab))
+        elif isinstance(lab, bool) or not isinstance(lab, int | float):
+            raise ValueError(f"{where}: label {lab!r} at instance {k} is neither a class index nor a name")
+        else:
+            out.append(lab)
+    return out
+
+
+def _from_maptr_results(results: Mapping[str, Any], class_names: Sequence[str]) -> list[dict[str, Any]]:
+    samples = []
+    for token, entry in results.items():
+        vectors = entry.get("vectors", []) if isinstance(entry, Mapping) else entry
+        where = f"results[{token!r}]"
+        if not isinstance(vectors, list):
+            raise ValueError(f"{where}: 'vectors' must be a list")
+        pts, labels, scores = [], [], []
+        for k, vec in enumerate(vectors):
+            if not isinstance(vec, Mapping) or "pts" not in vec:
+                raise ValueError(f"{where}: vector {k} needs a 'pts' key")
+            pts.append(vec["pts"])
+            labels.append(vec["type"] if "type" in vec else vec.get("cls_name", vec.get("label")))
+            scores.append(vec.get("confidence_level", vec.get("score", 1.0)))
+        samples.append({"token": token, "pts": pts, "labels": labels, "scores": scores})
+    return samples
+
+
+def load_samples(
+    path: str | Path, class_names: Sequence[str] | None = None
+) -> tuple[list[dict[str, Any]], tuple[str, ...]]:
+    """Read a vectors JSON file (predictions or ground truth).
+
+    Args:
+        path: the file.
+        class_names: class names to map string labels; default the file's ``class_names`` or
+            :data:`DEFAULT_CLASS_NAMES`.
+
+    Returns:
+        ``(samples, class_names)``: per-sample dicts with ``pts`` (list of lists), ``labels`` (int list) and,
+        when present, ``scores`` and ``token``; and the class names in use. Not yet validated numerically:
+        pass the samples to :func:`pack_samples` (``evaluate`` does).
+
+    Raises:
+        ValueError: the file is not JSON or not one of the accepted layouts, or a label name is unknown.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    file_classes = data.get("class_names") if isinstance(data, Mapping) else None
+    names = tuple(class_names or file_classes or DEFAULT_CLASS_NAMES)
+    if isinstance(data, list):
+        samples = data
+    elif isinstance(data, Mapping) and isinstance(data.get("samples"), list):
+        samples = data["samples"]
+    elif isinstance(data, Mapping) and isinstance(data.get("results"), Mapping):
+        samples = _from_maptr_results(data["results"], names)
+    else:
+        raise ValueError(
+            f"{path}: expected a list of samples, {{'samples': [...]}} or MapTR's {{'results': {{token: ...}}}}"
+        )
+    out = []
+    for i, sample in enumerate(samples):
+        where = f"{path.name}: sample[{i}]" + (
+            f" (token {sample.get('token')!r})" if isinstance(sample, Mapping) and "token" in sample else ""
+        )
+        if not isinstance(sample, Mapping):
+            raise ValueError(f"{where}: expected an object, got {type(sample).__name__}")
+        sample = dict(sample)
+        if "labels" in sample:
+            sample["labels"] = _labels_from_json(sample["labels"], names, where)
+        out.append(sample)
+    return out, names
+
+
+def align_samples(
+    predictions: Sequence[Mapping[str, Any]], ground_truth: Sequence[Mapping[str, Any]]
+) -> list[Mapping[str, Any]]:
+    """Order ``predictions`` like ``ground_truth``: by ``token`` when every sample of both has one, else by
+    position.
+
+    Returns:
+        The predictions, one per ground-truth sample, in ground-truth order. A ground-truth token with no
+        prediction gets an empty prediction sample (all its GT then count as misses).
+
+    Raises:
+        ValueError: positional alignment with different lengths, duplicate tokens, or prediction tokens that
+            are not in the ground truth.
+    """
+    have_tokens = all(isinstance(s, Mapping) and "token" in s for s in (*predictions, *ground_truth))
+    if not have_tokens or not ground_truth:
+        if len(predictions) != len(ground_truth):
+            raise ValueError(
+                f"{len(predictions)} prediction samples but {len(ground_truth)} ground-truth samples "
+                "(give every sample a 'token' to align them by token)"
+            )
+        return list(predictions)
+    by_token: dict[Any, Mapping[str, Any]] = {}
+    for i, s in enumerate(predictions):
+        if s["token"] in by_token:
+            raise ValueError(f"predictions[{i}]: duplicate token {s['token']!r}")
+        by_token[s["token"]] = s
+    gt_tokens = [s["token"] for s in ground_truth]
+    if len(set(gt_tokens)) != len(gt_tokens):
+        dup = next(t for t in gt_tokens if gt_tokens.count(t) > 1)
+        raise ValueError(f"ground_truth: duplicate token {dup!r}")
+    unknown = set(by_token) - set(gt_tokens)
+    if unknown:
+        raise ValueError(f"prediction token(s) not in the ground truth: {sorted(map(str, unknown))[:5]}")
+    empty = {"pts": [], "labels": [], "scores": []}
+    return [by_token.get(t, {"token": t, **empty}) for t in gt_tokens]
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if hasattr(x, "__array__") and not isinstance(x, np.ndarray):
+        x = _to_numpy(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, Path):
+        return str(x)
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def samples_to_json(
+    samples: Sequence[Mapping[str, Any]], class_names: Sequence[str] = DEFAULT_CLASS_NAMES
+) -> dict[str, Any]:
+    """Per-sample dicts (numpy arrays allowed) -> the JSON document of the schema (``json.dump`` it)."""
+    return {"format": FORMAT, "class_names": list(class_names), "samples": _jsonable(list(samples))}
