@@ -1,0 +1,36 @@
+# safemap-gen: render a SynthRoad gallery (camera mosaics + BEV ground truth) and a corruption gallery.
+#   safemap-gen                                          # 4 val samples, PNGs in the Hydra run dir
+#   safemap-gen num_samples=8 split=train out_dir=outputs/gallery
+#   safemap-gen image_size=[128,224] rig=argoverse2 corruptions=[fog,snow] severities=[hard]
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - optional local: default
+
+task_name: gen
+# dataset seed, split and the samples shown (indices start_index .. start_index + num_samples - 1)
+seed: 0
+split: val
+num_samples: 4
+start_index: 0
+image_size: [192, 352]
+# a rig preset: nuscenes or argoverse2
+rig: nuscenes
+# SynthRoad appearance knobs
+occluders: true
+texture_strength: 1.0
+lighting_jitter: 1.0
+# where the PNGs go; null: the Hydra run dir
+out_dir: null
+dpi: 100
+gallery: true
+corruption_gallery: true
+# the sample of the corruption gallery (an index of the split), the corruption seed, and which rows/columns
+corruption_index: 0
+corruption_seed: 0
+# null: all 8 MapBench corruptions / all 3 severities
+corruptions: null
+severities: null
+# scale MapBench's pixel-sized parameters (blur radii) to the image width; null: as published
+reference_width: null

@@ -1,0 +1,1 @@
+"""Command-line entry points (thin Hydra mains): safemap-train, safemap-eval, safemap-report, demo."""

@@ -1,0 +1,105 @@
+"""On-disk sample cache: one ``.npz`` per sample, atomic writes, sha256 checksums, self-healing reads.
+
+Each entry holds the rendered images as uint8 (N, H, W, 3), the GT points concatenated with their offsets,
+the labels and a sha256 over all of them plus the entry's key. Writes go to a temporary file in the same
+folder followed by :func:`os.replace`, so a reader never sees a half-written entry. A read that fails (bad
+zip, truncated file, missing array, checksum mismatch) returns ``None`` after a warning and removes the
+entry, and the caller renders the sample again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import warnings
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SampleCache", "CachedSample"]
+
+CachedSample = tuple[np.ndarray, list[np.ndarray], np.ndarray]
+
+
+def _digest(key: str, images: np.ndarray, pts: np.ndarray, offsets: np.ndarray, labels: np.ndarray) -> str:
+    h = hashlib.sha256(key.encode())
+    for a in (images, pts, offsets, labels):
+        h.update(repr((a.dtype.str, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+class SampleCache:
+    """A folder of cached samples for one dataset configuration.
+
+    Args:
+        root: the cache folder (created if missing).
+        config: everything that determines the pixels apart from (split, index): seed, image size, rig
+            fingerprint, renderer version and options. Different configs never share entries.
+    """
+
+    def __init__(self, root: str | os.PathLike, config: dict) -> None:
+        self.root = Path(root)
+        self.config = dict(config)
+        try:
+            self._config_key = json.dumps(self.config, sort_keys=True)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"SampleCache: config must be JSON-serialisable, got {config!r}: {e}") from None
+        self.tag = hashlib.sha1(self._config_key.encode()).hexdigest()[:16]
+
+    def key(self, split: str, index: int) -> str:
+        """The entry's full key (config, split, index)."""
+        return f"{self._config_key}|{split}|{int(index)}"
+
+    def path(self, split: str, index: int) -> Path:
+        """File of one entry: ``root/<tag>/<split>-<index>.npz``."""
+        return self.root / self.tag / f"{split}-{int(index):07d}.npz"
+
+    def load(self, split: str, index: int) -> CachedSample | None:
+        """The cached ``(images, gt_pts, gt_labels)`` or ``None`` (missing or corrupt; corrupt entries are removed)."""
+        path = self.path(split, index)
+        if not path.exists():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                images, pts, offsets, labels = z["images"], z["pts"], z["offsets"], z["labels"]
+                stored = str(z["sha256"])
+            ok = stored == _digest(self.key(split, index), images, pts, offsets, labels)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            ok, stored = False, f"unreadable ({type(e).__name__}: {e})"
+        if not ok:
+            warnings.warn(f"SampleCache: corrupt entry {path} ({stored[:40]}); it will be rendered again", stacklevel=2)
+            try:
+                path.unlink()
+            except OSError:
+                pass
+            return None
+        gt = [pts[a:b].copy() for a, b in zip(offsets[:-1], offsets[1:])]
+        return images, gt, labels
+
+    def save(self, split: str, index: int, images: np.ndarray, gt_pts: list[np.ndarray], gt_labels: np.ndarray) -> Path:
+        """Write one entry atomically; returns its path."""
+        path = self.path(split, index)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        images = np.ascontiguousarray(images, dtype=np.uint8)
+        pts = np.concatenate(gt_pts, axis=0).astype(np.float32) if gt_pts else np.zeros((0, 2), np.float32)
+        offsets = np.concatenate([[0], np.cumsum([len(p) for p in gt_pts])]).astype(np.int64)
+        labels = np.asarray(gt_labels, dtype=np.int64)
+        digest = _digest(self.key(split, index), images, pts, offsets, labels)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, images=images, pts=pts, offsets=offsets, labels=labels, sha256=np.array(digest))
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+        return path

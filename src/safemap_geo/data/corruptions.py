@@ -1,0 +1,259 @@
+"""View masks and the 8 MapBench camera corruptions at 3 severities.
+
+Images are ``(N, 3, H, W)`` (one sample) or ``(B, N, 3, H, W)`` float tensors in [0, 1]; dropped views are
+black (0) and False in the returned ``view_mask``. Everything is deterministic given ``seed``: a sample's
+random choices come from ``SeedSequence(seed, spawn_key=(corruption, severity, split, index))``.
+
+MapBench's published parameters (easy / moderate / hard):
+
+================  ====================================================================
+brightness        HSV value + 0.2 / 0.4 / 0.5
+low_light         scale 0.5 / 0.4 / 0.3 (gamma 2 imadjust), Poisson-Gaussian noise (photons 250 / 120 / 50,
+                  read noise 0.012 / 0.018 / 0.026, RoboBEV's values for those severities)
+fog               plasma fog (thickness, smoothness) (2.0, 2.0) / (2.5, 1.5) / (3.0, 1.4)
+snow              imagecorruptions snow (0.1,0.3,3,0.5,10,4,0.8) / (0.2,0.3,2,0.5,12,4,0.7) /
+                  (0.55,0.3,4,0.9,12,8,0.7)
+motion_blur       (radius, sigma) (15, 5) / (15, 12) / (20, 15) px, angle uniform in [-45, 45] deg
+color_quant       5 / 4 / 3 bits
+camera_crash      2 / 4 / 5 cameras dropped; the same cameras for the whole split (chosen once per seed)
+frame_lost        each view dropped per frame with probability 2/6 / 4/6 / 5/6
+================  ====================================================================
+
+Pixel-sized parameters (motion blur, snow blur) are MapBench's for 1600-pixel-wide images. They apply to the
+given images as they are unless ``reference_width`` is set (e.g. 1600), which scales them by
+``W / reference_width`` so a small image gets the blur it would have at full resolution.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from safemap_geo.data import corruption_ops as ops
+
+__all__ = [
+    "CORRUPTIONS",
+    "SEVERITIES",
+    "PARAMETERS",
+    "drop_views",
+    "random_view_mask",
+    "camera_crash_views",
+    "frame_lost_mask",
+    "corrupt",
+    "check_corruption",
+]
+
+CORRUPTIONS: tuple[str, ...] = (
+    "camera_crash",
+    "frame_lost",
+    "color_quant",
+    "motion_blur",
+    "brightness",
+    "low_light",
+    "fog",
+    "snow",
+)
+SEVERITIES: tuple[str, ...] = ("easy", "moderate", "hard")
+
+PARAMETERS: dict[str, dict[str, object]] = {
+    "brightness": {"easy": 0.2, "moderate": 0.4, "hard": 0.5},
+    "low_light": {"easy": (0.5, 250.0, 0.012), "moderate": (0.4, 120.0, 0.018), "hard": (0.3, 50.0, 0.026)},
+    "fog": {"easy": (2.0, 2.0), "moderate": (2.5, 1.5), "hard": (3.0, 1.4)},
+    "snow": {
+        "easy": (0.1, 0.3, 3, 0.5, 10, 4, 0.8),
+        "moderate": (0.2, 0.3, 2, 0.5, 12, 4, 0.7),
+        "hard": (0.55, 0.3, 4, 0.9, 12, 8, 0.7),
+    },
+    "motion_blur": {"easy": (15, 5), "moderate": (15, 12), "hard": (20, 15)},
+    "color_quant": {"easy": 5, "moderate": 4, "hard": 3},
+    "camera_crash": {"easy": 2, "moderate": 4, "hard": 5},
+    "frame_lost": {"easy": 2 / 6, "moderate": 4 / 6, "hard": 5 / 6},
+}
+
+_SPLIT_KEYS = {"train": 1, "val": 2, "test": 3}
+
+
+def check_corruption(name: str, severity: str) -> tuple[str, str]:
+    """Validate a corruption name and severity; a :class:`ValueError` lists the valid ones."""
+    if name not in CORRUPTIONS:
+        raise ValueError(f"unknown corruption {name!r}; valid corruptions are {list(CORRUPTIONS)}")
+    if severity not in SEVERITIES:
+        raise ValueError(f"unknown severity {severity!r}; valid severities are {list(SEVERITIES)}")
+    return name, severity
+
+
+def _check_images(images: torch.Tensor) -> None:
+    if not isinstance(images, torch.Tensor):
+        raise ValueError(f"images must be a torch.Tensor, got {type(images).__name__}")
+    if images.ndim not in (4, 5) or images.shape[-3] != 3:
+        raise ValueError(f"images must have shape (N, 3, H, W) or (B, N, 3, H, W), got {tuple(images.shape)}")
+    if not images.is_floating_point():
+        raise ValueError(f"images must be a floating-point tensor in [0, 1], got {images.dtype}")
+    if not torch.isfinite(images).all():
+        raise ValueError("images contain NaN or inf")
+
+
+def _check_seed(seed: int, name: str = "seed") -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or int(seed) < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def drop_views(images: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+    """Black out the views marked False (missing); returns a new tensor.
+
+    Args:
+        images: (N, 3, H, W) or (B, N, 3, H, W).
+        view_mask: bool (N,) or (B, N) (a (N,) mask applies to every sample of a batch); True = available.
+    """
+    _check_images(images)
+    mask = torch.as_tensor(view_mask, device=images.device)
+    if mask.dtype != torch.bool:
+        raise ValueError(f"view_mask must be a bool tensor, got {mask.dtype}")
+    lead = tuple(images.shape[:-3])
+    if tuple(mask.shape) != lead and not (images.ndim == 5 and tuple(mask.shape) == lead[1:]):
+        raise ValueError(f"view_mask must have shape {lead} for images {tuple(images.shape)}, got {tuple(mask.shape)}")
+    return images * mask.to(images.dtype)[..., None, None, None]
+
+
+def random_view_mask(
+    num_views: int, k: int, generator: np.random.Generator | torch.Generator | int | None = None
+) -> torch.Tensor:
+    """A view mask (N,) bool with exactly ``k`` views missing (False), chosen uniformly.
+
+    Args:
+        num_views: N >= 1.
+        k: number of missing views, 0 <= k <= N.
+        generator: a numpy ``Generator``, a ``torch.Generator``, an int seed, or None (seed 0).
+    """
+    if int(num_views) < 1:
+        raise ValueError(f"num_views must be >= 1, got {num_views}")
+    if not 0 <= int(k) <= int(num_views):
+        raise ValueError(f"k must be in [0, {num_views}], got {k}")
+    n, k = int(num_views), int(k)
+    if isinstance(generator, torch.Generator):
+        drop = torch.randperm(n, generator=generator)[:k]
+    else:
+        if generator is None or isinstance(generator, int | np.integer):
+            generator = np.random.default_rng(_check_seed(0 if generator is None else generator))
+        if not isinstance(generator, np.random.Generator):
+            raise ValueError(f"generator must be a numpy Generator, torch.Generator or int, got {type(generator).__name__}")
+        drop = torch.as_tensor(generator.permutation(n)[:k], dtype=torch.long)
+    mask = torch.ones(n, dtype=torch.bool)
+    mask[drop] = False
+    return mask
+
+
+def camera_crash_views(num_cameras: int, severity: str, seed: int = 0) -> tuple[int, ...]:
+    """The cameras (sorted indices) that ``camera_crash`` drops for a whole split: fixed per (seed, severity).
+
+    ``min(count, num_cameras)`` distinct cameras with count 2 / 4 / 5 (easy / moderate / hard).
+    """
+    check_corruption("camera_crash", severity)
+    if int(num_cameras) < 1:
+        raise ValueError(f"num_cameras must be >= 1, got {num_cameras}")
+    k = min(int(PARAMETERS["camera_crash"][severity]), int(num_cameras))
+    ss = np.random.SeedSequence(_check_seed(seed), spawn_key=(CORRUPTIONS.index("camera_crash"), SEVERITIES.index(severity)))
+    rng = np.random.default_rng(ss)
+    return tuple(sorted(int(i) for i in rng.choice(int(num_cameras), size=k, replace=False)))
+
+
+def _sample_rng(seed: int, name: str, severity: str, split: str, index: int) -> np.random.Generator:
+    if split not in _SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; valid splits are {list(_SPLIT_KEYS)}")
+    key = (CORRUPTIONS.index(name), SEVERITIES.index(severity), _SPLIT_KEYS[split], _check_seed(index, "index"))
+    return np.random.default_rng(np.random.SeedSequence(_check_seed(seed), spawn_key=key))
+
+
+def frame_lost_mask(num_views: int, severity: str, seed: int = 0, index: int = 0, split: str = "test") -> torch.Tensor:
+    """The ``frame_lost`` view mask (N,) of one sample: each view dropped with probability 2/6, 4/6 or 5/6."""
+    check_corruption("frame_lost", severity)
+    rng = _sample_rng(seed, "frame_lost", severity, split, index)
+    return torch.as_tensor(rng.random(int(num_views)) >= float(PARAMETERS["frame_lost"][severity]))
+
+
+def _per_view_numpy(images: torch.Tensor, fn) -> torch.Tensor:
+    """Apply ``fn(view (H, W, 3) float32 numpy, i) -> same`` to every view of (N, 3, H, W)."""
+    x = images.detach().to("cpu", torch.float32).clamp(0.0, 1.0).permute(0, 2, 3, 1).numpy()
+    out = np.stack([fn(np.ascontiguousarray(x[i]), i) for i in range(x.shape[0])])
+    return torch.from_numpy(out).permute(0, 3, 1, 2).to(device=images.device, dtype=images.dtype).contiguous()
+
+
+def _corrupt_one(
+    images: torch.Tensor, name: str, severity: str, seed: int, index: int, split: str, reference_width: int | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    n, _, h, w = images.shape
+    mask = torch.ones(n, dtype=torch.bool)
+    p = PARAMETERS[name][severity]
+    rng = _sample_rng(seed, name, severity, split, index)
+    scale = 1.0 if reference_width is None else w / float(reference_width)
+    if name == "camera_crash":
+        mask[list(camera_crash_views(n, severity, seed))] = False
+        out = drop_views(images, mask.to(images.device))
+    elif name == "frame_lost":
+        mask = frame_lost_mask(n, severity, seed, index, split)
+        out = drop_views(images, mask.to(images.device))
+    elif name == "brightness":
+        out = ops.hsv_value_shift(images.clamp(0.0, 1.0), float(p))
+    elif name == "color_quant":
+        out = ops.posterize(images, int(p))
+    elif name == "low_light":
+        s, cp, cg = p
+        out = _per_view_numpy(images, lambda v, i: ops.low_light(v, s, cp, cg, rng))
+    elif name == "fog":
+        t, sm = p
+        out = _per_view_numpy(images, lambda v, i: ops.fog(v, t, sm, rng))
+    elif name == "snow":
+        out = _per_view_numpy(images, lambda v, i: ops.snow(v, p, rng, scale))
+    elif name == "motion_blur":
+        r, sg = p
+        out = _per_view_numpy(
+            images, lambda v, i: ops.motion_blur(v, max(1.0, r * scale), max(0.5, sg * scale), rng.uniform(-45.0, 45.0))
+        )
+    else:  # unreachable: names are validated first
+        raise ValueError(f"unknown corruption {name!r}; valid corruptions are {list(CORRUPTIONS)}")
+    return out, mask.to(images.device)
+
+
+def corrupt(
+    images: torch.Tensor,
+    name: str,
+    severity: str,
+    seed: int = 0,
+    index: int | Sequence[int] = 0,
+    split: str = "test",
+    *,
+    reference_width: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Apply one MapBench corruption to one sample (or a batch).
+
+    Args:
+        images: (N, 3, H, W) or (B, N, 3, H, W) float in [0, 1].
+        name: one of :data:`CORRUPTIONS`.
+        severity: one of :data:`SEVERITIES`.
+        seed: corruption seed (>= 0). ``camera_crash`` depends on it alone (the same cameras for the split).
+        index: the sample's index in its split; for a batch an int (sample b gets ``index + b``) or B ints.
+        split: ``train``, ``val`` or ``test``.
+        reference_width: see the module docstring (None: pixel parameters as published).
+
+    Returns:
+        ``(images, view_mask)``: corrupted images, same shape, dtype and device (a new tensor), and the bool
+        view mask (N,) or (B, N), False for dropped (black) views.
+    """
+    check_corruption(name, severity)
+    _check_images(images)
+    _check_seed(seed)
+    if reference_width is not None and int(reference_width) < 1:
+        raise ValueError(f"reference_width must be a positive int or None, got {reference_width!r}")
+    if images.ndim == 4:
+        if not isinstance(index, int | np.integer):
+            raise ValueError(f"index must be an int for one sample, got {index!r}")
+        return _corrupt_one(images, name, severity, seed, _check_seed(index, "index"), split, reference_width)
+    b = images.shape[0]
+    indices = [int(index) + i for i in range(b)] if isinstance(index, int | np.integer) else [int(i) for i in index]
+    if len(indices) != b:
+        raise ValueError(f"index must give {b} indices for a batch of {b}, got {len(indices)}")
+    outs, masks = zip(*(_corrupt_one(images[i], name, severity, seed, indices[i], split, reference_width) for i in range(b)))
+    return torch.stack(outs), torch.stack(masks)

@@ -1,0 +1,130 @@
+"""Vectorized HD-map ground truth of a scene, following MapTR's extraction rules from nuScenes maps.
+
+Classes: 0 ``divider``, 1 ``ped_crossing``, 2 ``boundary``. All coordinates are ego-frame metres (x forward,
+y left), clipped to the map window (default x in [-30, 30], y in [-15, 15]):
+
+- dividers: every lane divider and centre divider piece intersected with the window box; a divider that
+  leaves and re-enters the window becomes several polylines;
+- ped crossings: the union of the crossing rectangles intersected with the window, each polygon's exterior
+  ring, counter-clockwise, closed (first point == last point);
+- boundaries: the road-area contour (exterior and interior rings of the union of the road surfaces)
+  intersected with the window, merged and split into separate polylines; exteriors run clockwise, interiors
+  counter-clockwise (MapTR's orientation).
+
+Pieces shorter than ``min_length`` (1 m) are dropped, as are crossings smaller than ``min_area``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, box
+
+from safemap_geo.data.scene import Scene
+
+__all__ = ["CLASSES", "WINDOW", "extract_gt", "clip_polyline", "polygon_rings"]
+
+CLASSES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
+WINDOW: tuple[tuple[float, float], tuple[float, float]] = ((-30.0, 30.0), (-15.0, 15.0))
+
+
+def _window_box(window) -> Polygon:
+    (x0, x1), (y0, y1) = window
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"window must be ((x_min, x_max), (y_min, y_max)) with min < max, got {window!r}")
+    return box(x0, y0, x1, y1)
+
+
+def _line_parts(geom) -> list[LineString]:
+    if geom.is_empty:
+        return []
+    if isinstance(geom, LineString):
+        return [geom]
+    if isinstance(geom, MultiLineString):
+        merged = shapely.line_merge(geom)
+        return [merged] if isinstance(merged, LineString) else list(merged.geoms)
+    out = []
+    for g in getattr(geom, "geoms", []):
+        out += _line_parts(g)
+    return out
+
+
+def clip_polyline(pts: np.ndarray, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
+    """A polyline (P, 2) intersected with the window: the list of its pieces (Q, 2) at least ``min_length`` long."""
+    win = window if isinstance(window, Polygon) else _window_box(window)
+    line = LineString(np.asarray(pts, dtype=np.float64))
+    return [np.asarray(p.coords) for p in _line_parts(line.intersection(win)) if p.length >= min_length]
+
+
+def polygon_rings(area, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
+    """The contour of a (multi)polygon inside the window as separate polylines (MapTR's boundary rule)."""
+    win = _window_box(window)
+    polys = [area] if isinstance(area, Polygon) else list(getattr(area, "geoms", []))
+    out = []
+    for poly in polys:
+        if poly.is_empty:
+            continue
+        rings = [(poly.exterior, False)] + [(r, True) for r in poly.interiors]
+        for ring, interior in rings:
+            ring = LinearRing(ring)
+            coords = np.asarray(ring.coords)
+            if ring.is_ccw != interior:  # exterior clockwise, interiors counter-clockwise
+                coords = coords[::-1]
+            for part in _line_parts(LineString(coords).intersection(win)):
+                if part.length >= min_length:
+                    out.append(np.asarray(part.coords))
+    return out
+
+
+def _crossing_rings(crossings: list[np.ndarray], window, min_area: float) -> list[np.ndarray]:
+    if not crossings:
+        return []
+    win = _window_box(window)
+    union = shapely.union_all([Polygon(c) for c in crossings]).intersection(win)
+    polys = [union] if isinstance(union, Polygon) else [g for g in getattr(union, "geoms", []) if isinstance(g, Polygon)]
+    out = []
+    for poly in polys:
+        if poly.is_empty or poly.area < min_area:
+            continue
+        poly = shapely.simplify(poly, 1e-3)
+        coords = np.asarray(poly.exterior.coords)
+        if not LinearRing(coords).is_ccw:
+            coords = coords[::-1]
+        coords[-1] = coords[0]
+        out.append(coords)
+    return out
+
+
+def extract_gt(
+    scene: Scene, window=WINDOW, min_length: float = 1.0, min_area: float = 1.0
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Ground-truth map instances of a scene inside the window.
+
+    Args:
+        scene: a :class:`~safemap_geo.data.scene.Scene` (ego frame).
+        window: ``((x_min, x_max), (y_min, y_max))`` metres.
+        min_length: pieces shorter than this (m) are dropped.
+        min_area: crossings smaller than this (m^2) after clipping are dropped.
+
+    Returns:
+        ``pts``: list of K float32 arrays (P_k, 2) in metres (dividers, then crossings, then boundaries);
+        ``labels``: (K,) int64 class indices.
+    """
+    pts: list[np.ndarray] = []
+    labels: list[int] = []
+    win = _window_box(window)
+    (x0, x1), (y0, y1) = window
+    for d in scene.dividers:
+        lo, hi = d.pts.min(axis=0), d.pts.max(axis=0)
+        if hi[0] < x0 or lo[0] > x1 or hi[1] < y0 or lo[1] > y1:
+            continue
+        for piece in clip_polyline(d.pts, win, min_length):
+            pts.append(piece)
+            labels.append(0)
+    for ring in _crossing_rings(scene.crossings, window, min_area):
+        pts.append(ring)
+        labels.append(1)
+    for line in polygon_rings(scene.road_area, window, min_length):
+        pts.append(line)
+        labels.append(2)
+    return [p.astype(np.float32) for p in pts], np.asarray(labels, dtype=np.int64)

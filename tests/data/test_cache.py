@@ -1,0 +1,78 @@
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from safemap_geo.data import SynthRoad
+from safemap_geo.data.cache import SampleCache
+
+
+def _sample(rng):
+    images = rng.integers(0, 255, size=(2, 8, 12, 3), dtype=np.uint8)
+    pts = [rng.normal(size=(5, 2)).astype(np.float32), rng.normal(size=(3, 2)).astype(np.float32)]
+    return images, pts, np.array([0, 2], np.int64)
+
+
+def test_roundtrip_and_atomic_files(tmp_path):
+    cache = SampleCache(tmp_path, {"a": 1})
+    images, pts, labels = _sample(np.random.default_rng(0))
+    path = cache.save("train", 3, images, pts, labels)
+    assert path.exists() and not list(path.parent.glob("*.tmp"))
+    got = cache.load("train", 3)
+    assert np.array_equal(got[0], images) and np.array_equal(got[2], labels)
+    assert all(np.array_equal(a, b) for a, b in zip(got[1], pts))
+    assert cache.load("train", 4) is None
+    assert SampleCache(tmp_path, {"a": 2}).path("train", 3) != path  # other configs never share entries
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage"])
+def test_corrupt_entry_is_detected_and_removed(tmp_path, damage):
+    cache = SampleCache(tmp_path, {"a": 1})
+    path = cache.save("val", 0, *_sample(np.random.default_rng(1)))
+    raw = bytearray(path.read_bytes())
+    if damage == "truncate":
+        raw = raw[: len(raw) // 2]
+    elif damage == "flip":
+        i = raw.index(b"images.npy") + 200  # inside the image payload
+        raw[i] ^= 0xFF
+    else:
+        raw = b"not a zip file"
+    path.write_bytes(bytes(raw))
+    with pytest.warns(UserWarning, match="corrupt"):
+        assert cache.load("val", 0) is None
+    assert not path.exists()
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="JSON"):
+        SampleCache("/tmp", {"a": object()})
+
+
+def test_dataset_uses_cache_and_rerenders_corrupt_entries(tmp_path, monkeypatch):
+    ds = SynthRoad("train", 2, image_size=(32, 64), cache_dir=tmp_path)
+    first = ds[1]
+    path = ds.cache.path("train", 1)
+    assert path.exists()
+
+    fresh = SynthRoad("train", 2, image_size=(32, 64), cache_dir=tmp_path)
+    monkeypatch.setattr(type(fresh.renderer), "render", lambda *a, **k: (_ for _ in ()).throw(AssertionError("rendered")))
+    hit = fresh[1]  # served from disk: rendering would raise
+    assert torch.equal(hit["images"], first["images"])
+    monkeypatch.undo()
+
+    path.write_bytes(path.read_bytes()[:100])  # a truncated entry
+    again = SynthRoad("train", 2, image_size=(32, 64), cache_dir=tmp_path)
+    with pytest.warns(UserWarning, match="corrupt"):
+        healed = again[1]
+    assert torch.equal(healed["images"], first["images"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert torch.equal(again[1]["images"], first["images"])  # rewritten, valid again
+
+
+def test_cache_key_depends_on_options(tmp_path):
+    a = SynthRoad("train", 1, image_size=(32, 64), cache_dir=tmp_path)
+    b = SynthRoad("train", 1, image_size=(32, 64), cache_dir=tmp_path, occluders=False)
+    c = SynthRoad("train", 1, image_size=(32, 48), cache_dir=tmp_path)
+    assert len({a.cache.tag, b.cache.tag, c.cache.tag}) == 3
