@@ -1,0 +1,155 @@
+"""Benchmark of SafeMap's inference cost against the MapTRLite baseline, in one process, same weights.
+
+Default configuration (the project's, conf/model/safemap.yaml over maptr_lite.yaml): nuScenes rig at
+128 x 352 images, 100 x 50 BEV (0.6 m), batch 1, eval mode under ``torch.inference_mode``. Conditions:
+``full`` (every view present) and ``missing`` (one view missing, cycling over the cameras). The four
+(model, condition) cases are timed round-robin, so drifting machine load hits them alike; each reported time
+is a median (minima are reported too), and the baseline is timed twice per round as an A/A control whose
+ratio shows the noise floor of the machine. Prints the latency ratios SafeMap / baseline (targets: <= 1.01 full, <= 1.03 one missing), the
+G-PVR time alone and the parameter overhead; exits 1 when ``--check`` is given and a target is missed.
+
+    python benchmarks/bench_safemap.py [--quick] [--repeats 30] [--sampler image|ray|uniform|mean] [--gpvr num_blocks=1 ...]
+                                       [--image H W] [--resolution 0.6] [--batch 1] [--threads N] [--json PATH]
+                                       [--clock wall|cpu] [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import statistics
+import sys
+import time
+
+import torch
+
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.maptr import MapTRLite
+from safemap_geo.models.safemap import SafeMap
+
+TARGETS = {"full": 1.01, "missing": 1.03}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (8)")
+    parser.add_argument("--repeats", type=int, default=None, help="timed rounds (default 30, 8 with --quick)")
+    parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--sampler", default="image", choices=["image", "ray", "uniform", "mean"])
+    parser.add_argument("--gpvr", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="other G-PVR options, e.g. num_blocks=1 num_points=4 (values parsed as Python literals)")
+    parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
+    parser.add_argument("--resolution", type=float, default=0.6)
+    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--json", default=None, help="write the results here as JSON")
+    parser.add_argument("--check", action="store_true", help="exit 1 when a latency target is missed")
+    parser.add_argument("--clock", default="wall", choices=["wall", "cpu"],
+                        help="wall: time.perf_counter; cpu: process CPU time (with --threads 1 it is less "
+                             "sensitive to other processes on a shared machine)")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    repeats = args.repeats or (8 if args.quick else 30)
+    clock = time.perf_counter if args.clock == "wall" else time.process_time
+    device = torch.device(args.device)
+    torch.manual_seed(0)
+
+    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
+    grid = BevGrid(resolution=args.resolution)
+    gpvr_opts: dict = {"sampler": args.sampler}
+    for item in args.gpvr:
+        key, sep, value = item.partition("=")
+        if not sep:
+            parser.error(f"--gpvr takes KEY=VALUE items, got {item!r}")
+        try:
+            gpvr_opts[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            gpvr_opts[key] = value
+    safemap = SafeMap(rig, grid, gpvr=gpvr_opts).to(device).eval()
+    baseline = MapTRLite(rig, grid).to(device).eval()
+    baseline.load_state_dict({k: v for k, v in safemap.state_dict().items() if not k.startswith("gpvr.")})
+    n_base = sum(p.numel() for p in baseline.parameters())
+    n_safe = sum(p.numel() for p in safemap.parameters())
+
+    b, n = args.batch, len(rig)
+    images = torch.rand(b, n, 3, *args.image, device=device)
+    full = torch.ones(b, n, dtype=torch.bool, device=device)
+    missing_masks = []
+    for cam in range(n):
+        m = full.clone()
+        m[:, cam] = False
+        missing_masks.append(m)
+
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    times: dict[tuple[str, str], list[float]] = {(m, c): [] for m in ("baseline", "safemap") for c in ("full", "missing")}
+    # A/A control: the baseline timed a second time per round; its ratio to the first is the noise floor
+    times[("baseline_again", "full")] = []
+    gpvr_times: list[float] = []
+    models = {"baseline": baseline, "safemap": safemap, "baseline_again": baseline}
+    with torch.inference_mode():
+        pv = safemap.extract_pv(images)
+
+        def run(model_name: str, cond: str, r: int) -> None:
+            mask = full if cond == "full" else missing_masks[r % n]
+            models[model_name](images, mask)
+            sync()
+
+        for r in range(args.warmup):
+            for key in times:
+                run(*key, r)
+            safemap.gpvr(pv, missing_masks[r % n]) if safemap.gpvr is not None else None
+        for r in range(repeats):
+            order = list(times) if r % 2 == 0 else list(reversed(times))  # alternate who goes first
+            for key in order:
+                t0 = clock()
+                run(*key, r)
+                times[key].append(clock() - t0)
+            if safemap.gpvr is not None:
+                t0 = clock()
+                safemap.gpvr(pv, missing_masks[r % n])
+                sync()
+                gpvr_times.append(clock() - t0)
+
+    med = {f"{m}/{c}": statistics.median(v) for (m, c), v in times.items()}
+    best = {f"{m}/{c}": min(v) for (m, c), v in times.items()}
+    ratios = {c: med[f"safemap/{c}"] / med[f"baseline/{c}"] for c in ("full", "missing")}
+    control = med["baseline_again/full"] / med["baseline/full"]
+    result = {
+        "config": {"image": list(args.image), "bev": list(grid.shape), "batch": b, "gpvr": gpvr_opts,
+                   "repeats": repeats, "threads": torch.get_num_threads(), "device": str(device),
+                   "clock": args.clock},
+        "median_ms": {k: v * 1e3 for k, v in med.items()},
+        "min_ms": {k: v * 1e3 for k, v in best.items()},
+        "gpvr_ms": statistics.median(gpvr_times) * 1e3 if gpvr_times else 0.0,
+        "ratio": ratios,
+        "ratio_of_min": {c: best[f"safemap/{c}"] / best[f"baseline/{c}"] for c in ("full", "missing")},
+        "control_ratio": control,
+        "targets": TARGETS,
+        "params": {"baseline": n_base, "safemap": n_safe, "overhead": n_safe - n_base,
+                   "overhead_pct": 100.0 * (n_safe - n_base) / n_base},
+    }
+    h, w = args.image
+    print(f"SafeMap vs MapTRLite: {n} cameras {h}x{w}, BEV {grid.shape}, batch {b}, sampler {args.sampler}, "
+          f"threads {torch.get_num_threads()}, {repeats} rounds, device {device}, {args.clock} clock")
+    for c in ("full", "missing"):
+        print(f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap {med[f'safemap/{c}'] * 1e3:7.1f} ms  "
+              f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; of minima {result['ratio_of_min'][c]:.3f})")
+    print(f"  noise floor (baseline / baseline, A/A): {control:.3f}")
+    print(f"  G-PVR alone (one view): {result['gpvr_ms']:.2f} ms")
+    p = result["params"]
+    print(f"  parameters: baseline {p['baseline'] / 1e6:.3f} M, SafeMap {p['safemap'] / 1e6:.3f} M, "
+          f"overhead {p['overhead'] / 1e3:.1f} k ({p['overhead_pct']:.1f}%)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=2)
+    missed = [c for c in ("full", "missing") if ratios[c] > TARGETS[c]]
+    if missed:
+        print("  target missed: " + ", ".join(missed))
+    return 1 if (args.check and missed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,263 @@
+"""G-PVR: Gaussian-based perspective-view reconstruction of missing cameras (SafeMap).
+
+For every (sample, missing camera ``m``) the available views' PV features are laid out as a panorama
+(:mod:`~safemap_geo.models.panorama`: ``m``'s two ring neighbours at the centre, the others outwards). A
+learnable query map of the missing view, ``Q = h * w`` tokens of ``C`` channels plus an MLP encoding of
+``m``'s viewing rays (unit ego-frame directions of its feature cells, :func:`~safemap_geo.geometry.pixel_rays`)
+and a camera embedding, attends to the panorama with deformable attention
+(:class:`~safemap_geo.models.attention.DeformableAttention`) whose reference points come from a sampler
+(:mod:`~safemap_geo.models.samplers`: ``image``, ``ray``, ``uniform``); MAE-style pre-norm transformer blocks
+refine the ``Q`` tokens, and a projection gives the reconstructed feature map (C, h, w) that takes ``m``'s slot.
+The ``mean`` variant (the paper's Mean-PVR baseline) fills the slot with the mean of the available views and
+has no parameters.
+
+Only the available slots of ``pv`` are ever read: the panorama gathers available columns and the mean masks
+the missing ones, so a missing view's real features cannot leak into its reconstruction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from safemap_geo.geometry.rays import pixel_rays
+from safemap_geo.geometry.rig import CameraRig
+from safemap_geo.models.attention import DeformableAttention
+from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_index, panorama_layout
+from safemap_geo.models.samplers import SAMPLERS, build_sampler
+
+__all__ = ["GPVR", "MAEBlock", "Reconstruction", "check_view_mask"]
+
+
+class Reconstruction(NamedTuple):
+    """Result of :meth:`GPVR.forward`.
+
+    Attributes:
+        pv: (B, N, C, h, w) the input with every missing slot replaced by its reconstruction.
+        features: (J, C, h, w) the J reconstructions, one per missing (sample, camera) pair.
+        batch: (J,) long sample index of each reconstruction.
+        camera: (J,) long camera index (rig order) of each reconstruction.
+    """
+
+    pv: torch.Tensor
+    features: torch.Tensor
+    batch: torch.Tensor
+    camera: torch.Tensor
+
+
+def check_view_mask(view_mask: torch.Tensor | None, batch: int, num_views: int, device: torch.device) -> torch.Tensor:
+    """Validate a view mask (B, N) bool (True = available); None -> all available. Every sample needs a view."""
+    if view_mask is None:
+        return torch.ones(batch, num_views, dtype=torch.bool, device=device)
+    if not isinstance(view_mask, torch.Tensor) or view_mask.shape != (batch, num_views):
+        shape = tuple(view_mask.shape) if isinstance(view_mask, torch.Tensor) else type(view_mask).__name__
+        raise ValueError(f"view_mask must have shape ({batch}, {num_views}), got {shape}")
+    if view_mask.dtype != torch.bool:
+        raise ValueError(f"view_mask must be a bool tensor (True = available), got {view_mask.dtype}")
+    if not bool(view_mask.any(dim=1).all()):
+        raise ValueError("view_mask: every sample needs at least one available view")
+    return view_mask.to(device)
+
+
+class MAEBlock(nn.Module):
+    """Pre-norm transformer block (MAE / ViT): ``x + SelfAttn(LN(x))``, then ``x + MLP(LN(x))``.
+
+    Multi-head self-attention through :func:`torch.nn.functional.scaled_dot_product_attention` (no mask),
+    GELU MLP of ``mlp_ratio * dim`` hidden units.
+
+    Args:
+        dim: C, token channels (divisible by ``num_heads``).
+        num_heads: heads.
+        mlp_ratio: hidden width of the MLP, times C.
+        dropout: dropout on the attention weights and after each residual branch (training only).
+
+    ``forward(x (B, L, C)) -> (B, L, C)``.
+    """
+
+    def __init__(self, dim: int, num_heads: int = 4, mlp_ratio: float = 2.0, dropout: float = 0.0) -> None:
+        super().__init__()
+        if dim % num_heads != 0:
+            raise ValueError(f"MAEBlock: dim ({dim}) must be divisible by num_heads ({num_heads})")
+        self.num_heads, self.dropout = int(num_heads), float(dropout)
+        self.norm1 = nn.LayerNorm(dim)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.norm2 = nn.LayerNorm(dim)
+        hidden = max(1, int(dim * mlp_ratio))
+        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, c = x.shape
+        qkv = self.qkv(self.norm1(x)).reshape(b, n, 3, self.num_heads, c // self.num_heads).permute(2, 0, 3, 1, 4)
+        attn = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2], dropout_p=self.dropout if self.training else 0.0)
+        x = x + self.drop(self.proj(attn.transpose(1, 2).reshape(b, n, c)))
+        return x + self.drop(self.mlp(self.norm2(x)))
+
+
+class GPVR(nn.Module):
+    """Reconstruct the PV features of missing cameras from the available ones.
+
+    Args:
+        rig: the N cameras (``image_size`` = the images the feature maps cover).
+        channels: C, channels of the PV feature maps.
+        feature_size: ``(h, w)`` of the PV feature maps.
+        sampler: ``image`` (paper), ``ray`` (3D Gaussian), ``uniform`` or ``mean`` (no attention).
+        num_points: K reference points per query.
+        num_heads: heads of the deformable attention and of the transformer blocks (divides C).
+        num_blocks: MAE-style transformer blocks after the attention.
+        mlp_ratio: hidden width of the blocks' MLPs, times C.
+        sigma: ``image`` sampler's standard deviation in feature columns.
+        sigma_deg: ``ray`` sampler's azimuth standard deviation in degrees (None: half the missing hfov).
+        resample: redraw the reference points at every training forward (inference always uses the stored ones).
+        dropout: dropout of the transformer blocks.
+        seed: seed of the reference-point draws.
+    """
+
+    def __init__(
+        self,
+        rig: CameraRig,
+        channels: int,
+        feature_size: Sequence[int],
+        sampler: str = "image",
+        num_points: int = 8,
+        num_heads: int = 4,
+        num_blocks: int = 2,
+        mlp_ratio: float = 2.0,
+        sigma: float = 3.0,
+        sigma_deg: float | None = None,
+        resample: bool = False,
+        dropout: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if not isinstance(rig, CameraRig):
+            raise ValueError(f"GPVR: rig must be a CameraRig, got {type(rig).__name__}")
+        if sampler not in SAMPLERS:
+            raise ValueError(f"GPVR: unknown sampler {sampler!r}; choose one of {list(SAMPLERS)}")
+        try:
+            h, w = (int(s) for s in feature_size)
+        except (TypeError, ValueError):
+            raise ValueError(f"GPVR: feature_size must be (h, w), got {feature_size!r}") from None
+        if h <= 0 or w <= 0 or int(channels) <= 0:
+            raise ValueError(f"GPVR: channels and feature_size must be positive, got {channels}, ({h}, {w})")
+        if int(channels) % int(num_heads) != 0:
+            raise ValueError(f"GPVR: channels ({channels}) must be divisible by num_heads ({num_heads})")
+        if int(num_blocks) < 0:
+            raise ValueError(f"GPVR: num_blocks must be >= 0, got {num_blocks}")
+        if len(rig) < 2:
+            raise ValueError("GPVR: a rig of one camera has nothing to reconstruct from")
+        self.rig = rig
+        self.channels, self.feature_size = int(channels), (h, w)
+        self.sampler_name, self.resample = sampler, bool(resample)
+        self._layouts: dict[tuple, PanoramaLayout] = {}
+        self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
+        if self.sampler is None:  # mean: no parameters
+            self.query = None
+            return
+        c = self.channels
+        self.query = nn.Parameter(torch.randn(h * w, c) * 0.02)
+        self.register_buffer("rays", pixel_rays(rig, h, w).reshape(len(rig), h * w, 3).float(), persistent=False)
+        self.ray_encoding = nn.Sequential(nn.Linear(3, c), nn.GELU(), nn.Linear(c, c))
+        self.camera_embedding = nn.Embedding(len(rig), c)
+        nn.init.normal_(self.camera_embedding.weight, std=0.02)
+        self.norm_query = nn.LayerNorm(c)
+        # offset_scale 0: the initial sampling locations are exactly the sampler's reference points
+        self.attention = DeformableAttention(c, num_heads=num_heads, num_points=num_points, offset_scale=0.0)
+        self.blocks = nn.ModuleList(MAEBlock(c, num_heads, mlp_ratio, dropout) for _ in range(int(num_blocks)))
+        self.norm_out = nn.LayerNorm(c)
+        self.proj_out = nn.Linear(c, c)
+
+    # ------------------------------------------------------------------ layouts
+    def layout(self, missing: int, available: Sequence[int]) -> PanoramaLayout:
+        """The (cached) panorama layout for missing camera index ``missing`` and available indices."""
+        key = (int(missing), tuple(sorted(int(a) for a in available)))
+        lay = self._layouts.get(key)
+        if lay is None:
+            names = self.rig.names
+            lay = panorama_layout(self.rig, names[key[0]], [names[a] for a in key[1]], self.feature_size[1])
+            self._layouts[key] = lay
+        return lay
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None) -> Reconstruction:
+        """Fill the missing slots of ``pv``.
+
+        Args:
+            pv: (B, N, C, h, w) PV features; the slots marked missing are never read.
+            view_mask: (B, N) bool, True = available; None = all available (nothing to do).
+
+        Returns:
+            :class:`Reconstruction`; with no missing view ``pv`` is returned as is and ``features`` is empty.
+        """
+        if not isinstance(pv, torch.Tensor) or pv.ndim != 5:
+            raise ValueError(f"GPVR: pv must have shape (B, N, C, h, w), got {getattr(pv, 'shape', pv)}")
+        b, n, c, h, w = pv.shape
+        if n != len(self.rig) or c != self.channels or (h, w) != self.feature_size:
+            raise ValueError(
+                f"GPVR: pv must have shape (B, {len(self.rig)}, {self.channels}, {self.feature_size[0]}, "
+                f"{self.feature_size[1]}), got {tuple(pv.shape)}"
+            )
+        mask = check_view_mask(view_mask, b, n, pv.device)
+        mask_cpu = mask.cpu()
+        pairs = (~mask_cpu).nonzero(as_tuple=False).tolist()  # [(b, camera)], sample-major
+        if not pairs:
+            empty = pv.new_zeros(0, c, h, w)
+            idx = torch.zeros(0, dtype=torch.long, device=pv.device)
+            return Reconstruction(pv, empty, idx, idx)
+        bi = torch.tensor([p[0] for p in pairs], dtype=torch.long, device=pv.device)
+        ci = torch.tensor([p[1] for p in pairs], dtype=torch.long, device=pv.device)
+        if self.sampler is None:
+            feats = self._mean(pv, mask)[bi]
+        else:
+            if self.training and self.resample:
+                self.sampler.resample()
+            feats = self._attend(pv, mask_cpu, pairs, bi, ci)
+        out = pv.clone()
+        out[bi, ci] = feats.to(pv.dtype)
+        return Reconstruction(out, feats, bi, ci)
+
+    @staticmethod
+    def _mean(pv: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Mean (B, C, h, w) of the available views (missing slots masked out, never read)."""
+        m = mask.to(pv.dtype)[:, :, None, None, None]
+        total = torch.where(m > 0, pv, torch.zeros_like(pv)).sum(1)
+        return total / m.sum(1).clamp(min=1.0)
+
+    def _attend(self, pv: torch.Tensor, mask_cpu: torch.Tensor, pairs: list[list[int]], bi: torch.Tensor,
+                ci: torch.Tensor) -> torch.Tensor:
+        available = [row.nonzero().flatten().tolist() for row in mask_cpu]
+        layouts = [self.layout(cam, available[b]) for b, cam in pairs]
+        if len({lay.total_width for lay in layouts}) == 1:  # the usual case: one panorama width, one batch
+            return self._reconstruct(pv[bi], layouts, ci)
+        groups: dict[int, list[int]] = {}
+        for j, lay in enumerate(layouts):  # batch the jobs that share a panorama width
+            groups.setdefault(lay.total_width, []).append(j)
+        parts, order = [], []
+        for js in groups.values():
+            sel = torch.tensor(js, dtype=torch.long, device=pv.device)
+            parts.append(self._reconstruct(pv[bi[sel]], [layouts[j] for j in js], ci[sel]))
+            order.extend(js)
+        inverse = torch.argsort(torch.tensor(order, device=pv.device))
+        return torch.cat(parts)[inverse]
+
+    def _reconstruct(self, pv: torch.Tensor, layouts: Sequence[PanoramaLayout], cameras: torch.Tensor) -> torch.Tensor:
+        """Reconstructions (J, C, h, w) from pv (J, N, C, h, w) and J layouts of one panorama width."""
+        h, w = self.feature_size
+        pano = build_panorama(pv, panorama_index(layouts).to(pv.device))  # (J, C, h, T)
+        ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=pv.device, dtype=pv.dtype)
+        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(pv.dtype))
+        query = query + self.camera_embedding(cameras)[:, None, :]  # (J, Q, C)
+        x = query + self.attention(self.norm_query(query), ref * 2.0 - 1.0, pano)
+        for block in self.blocks:
+            x = block(x)
+        x = self.proj_out(self.norm_out(x))  # (J, Q, C)
+        return x.transpose(1, 2).reshape(x.shape[0], self.channels, h, w)
+
+    def extra_repr(self) -> str:
+        h, w = self.feature_size
+        return f"sampler={self.sampler_name}, channels={self.channels}, feature_size=({h}, {w}), resample={self.resample}"

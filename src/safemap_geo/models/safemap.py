@@ -1,0 +1,279 @@
+"""SafeMap: MapTRLite made robust to missing cameras with G-PVR and D-BEVC (ICML 2025).
+
+:class:`SafeMap` is a :class:`~safemap_geo.models.maptr.MapTRLite` (same parameters under the same names, so
+a baseline checkpoint loads into it and the backbone learning-rate groups keep their prefixes) plus a
+:class:`~safemap_geo.models.gpvr.GPVR` (``gpvr.*``) and a :class:`~safemap_geo.models.dbevc.DBEVC` loss.
+
+``forward(images, view_mask=None, teacher_images=None)`` keeps the MapTRLite output contract
+(docs/ARCHITECTURE.md):
+
+- no view missing (``view_mask`` None or all True): exactly the MapTRLite path (no G-PVR cost); in training
+  ``aux_losses`` then holds zero ``loss_rec`` / ``loss_cor``;
+- views missing, G-PVR on: the student's PV features of the available views, the missing slots filled by
+  G-PVR, are lifted as if every view were present (``pv_to_bev`` with an all-True mask) and decoded;
+  G-PVR off: the MapTRLite path with the mask (masked mean over the available views);
+- in training with views missing, the same network on the complete views is the teacher, run without
+  gradient: its PV features of the missing cameras are the ``L_rec`` targets and its BEV the ``L_cor``
+  target; ``aux_losses = {"loss_rec": rec_weight * L_rec, "loss_cor": dbevc.weight * L_cor}`` (already
+  weighted; L_rec averaged over the reconstructed views, L_cor over the samples with a missing view).
+
+Complete images: the view mask says which views are missing; ``images`` are expected complete (the model
+zeroes the missing views itself, as MapTRLite does), or the complete images come as ``teacher_images``.
+When the teacher's images of the missing views are all black, nothing can be distilled and ``aux_losses``
+are zero.
+
+Teacher and student PV features (``shared_pv``): each view goes through the CNN on its own, so the
+available views' features are the same for teacher and student and one backbone pass on the complete
+images gives both (``True``: the teacher copy detached, the student copy with its missing slots replaced).
+That holds only when the CNN has no batch statistics: BatchNorm layers in training mode mix the views of a
+batch, through which the student would see the missing views' images. ``"auto"`` (default) shares the pass
+unless a BatchNorm layer of the backbone or neck is in training mode, and otherwise runs the student on the
+masked images and the teacher, without gradient, on the complete ones (``False`` always does).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.dbevc import DBEVC
+from safemap_geo.models.gpvr import GPVR
+from safemap_geo.models.maptr import MapTRLite
+
+__all__ = ["SafeMap", "load_baseline_weights", "pv_feature_size"]
+
+_GPVR_KEYS = {
+    "enabled", "sampler", "num_points", "num_heads", "num_blocks", "mlp_ratio", "sigma", "sigma_deg",
+    "resample", "dropout", "seed", "rec_weight",
+}
+_DBEVC_KEYS = {"enabled", "distance", "weight", "tau"}
+
+
+def pv_feature_size(image_size: tuple[int, int], stride: int) -> tuple[int, int]:
+    """``(h, w)`` of MapTRLite's PV features: every stride-2 stage maps a side ``L`` to ``ceil(L / 2)``."""
+    steps = round(math.log2(int(stride)))
+    if 2**steps != int(stride):
+        raise ValueError(f"pv_stride must be a power of two, got {stride}")
+    h, w = image_size
+    for _ in range(steps):
+        h, w = -(-h // 2), -(-w // 2)
+    return h, w
+
+
+def _options(value: Mapping[str, Any] | None, known: set[str], name: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        try:
+            value = dict(value)  # DictConfig
+        except (TypeError, ValueError):
+            raise ValueError(f"SafeMap: {name} must be a mapping, got {type(value).__name__}") from None
+    opts = {str(k): v for k, v in value.items()}
+    unknown = set(opts) - known
+    if unknown:
+        raise ValueError(f"SafeMap: unknown {name} keys {sorted(unknown)}; known: {sorted(known)}")
+    return opts
+
+
+class SafeMap(MapTRLite):
+    """MapTRLite + G-PVR + D-BEVC (module docstring).
+
+    Args:
+        rig, grid: as :class:`MapTRLite`.
+        gpvr: G-PVR options: ``enabled`` (True), ``sampler`` (``image`` | ``ray`` | ``uniform`` | ``mean``),
+            ``num_points`` (8), ``num_heads`` (4), ``num_blocks`` (2), ``mlp_ratio`` (2), ``sigma`` (3, feature
+            columns), ``sigma_deg`` (None = half the missing hfov), ``resample`` (False), ``dropout`` (0),
+            ``seed`` (0), ``rec_weight`` (0.05, weight of L_rec).
+        dbevc: D-BEVC options: ``enabled`` (True), ``distance`` (``mse`` | ``l1`` | ``kl``), ``weight`` (5),
+            ``tau`` (1, KL temperature).
+        shared_pv: ``"auto"`` | True | False, one backbone pass for teacher and student (module docstring).
+        init_from: a baseline (MapTRLite) checkpoint to start from (:func:`load_baseline_weights`), or None.
+        **kwargs: every other :class:`MapTRLite` argument.
+    """
+
+    def __init__(
+        self,
+        rig: CameraRig,
+        grid: BevGrid,
+        gpvr: Mapping[str, Any] | None = None,
+        dbevc: Mapping[str, Any] | None = None,
+        shared_pv: bool | str = "auto",
+        init_from: str | os.PathLike | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(rig, grid, **kwargs)
+        g = _options(gpvr, _GPVR_KEYS, "gpvr")
+        d = _options(dbevc, _DBEVC_KEYS, "dbevc")
+        if shared_pv not in ("auto", True, False):
+            raise ValueError(f"SafeMap: shared_pv must be 'auto', true or false, got {shared_pv!r}")
+        self.shared_pv = shared_pv
+        self.gpvr_enabled = bool(g.pop("enabled", True))
+        self.rec_weight = float(g.pop("rec_weight", 0.05))
+        if not self.rec_weight >= 0:
+            raise ValueError(f"SafeMap: gpvr.rec_weight must be >= 0, got {self.rec_weight}")
+        self.pv_size = pv_feature_size(rig.image_size, self.pv_stride)
+        pv_channels = self.neck.out[0].out_channels
+        self.gpvr = GPVR(rig, pv_channels, self.pv_size, **g) if self.gpvr_enabled else None
+        self.dbevc_enabled = bool(d.pop("enabled", True))
+        self.dbevc = DBEVC(**d)
+        self._warned_black = False
+        if init_from is not None and str(init_from).strip() not in ("", "null", "None"):
+            load_baseline_weights(self, init_from)
+
+    # ------------------------------------------------------------------ helpers
+    def _share_pv(self) -> bool:
+        if self.shared_pv != "auto":
+            return bool(self.shared_pv)
+        bn = nn.modules.batchnorm._BatchNorm
+        return not any(isinstance(m, bn) and m.training for part in (self.backbone, self.neck) for m in part.modules())
+
+    def reconstruct(self, pv: torch.Tensor, view_mask: torch.Tensor):
+        """G-PVR on ``pv`` (B, N, C, h, w) with ``view_mask`` (B, N): a :class:`~safemap_geo.models.gpvr.Reconstruction`."""
+        if self.gpvr is None:
+            raise ValueError("SafeMap.reconstruct: G-PVR is disabled (gpvr.enabled=false)")
+        return self.gpvr(pv, view_mask)
+
+    def _student(self, pv: torch.Tensor, view_mask: torch.Tensor):
+        """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None)."""
+        if self.gpvr is None:
+            pv = pv * view_mask.to(pv.dtype)[:, :, None, None, None]
+            return self.pv_to_bev(pv, view_mask), None
+        rec = self.gpvr(pv, view_mask)
+        full = torch.ones_like(view_mask)
+        return self.pv_to_bev(rec.pv, full), rec
+
+    def _zero_aux(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
+        zero = like.new_zeros(())
+        return {"loss_rec": zero, "loss_cor": zero.clone()}
+
+    # ------------------------------------------------------------------ forward
+    def forward(
+        self,
+        images: torch.Tensor,
+        view_mask: torch.Tensor | None = None,
+        teacher_images: torch.Tensor | None = None,
+    ) -> dict:
+        """Map predictions; see the module docstring.
+
+        Args:
+            images: (B, N, 3, H, W) in [0, 1]; views marked missing are zeroed here.
+            view_mask: (B, N) bool, True = available; None = all available.
+            teacher_images: (B, N, 3, H, W) complete images for the training teacher (default ``images``).
+
+        Returns:
+            the MapTRLite output dict; ``aux_losses`` with ``loss_rec`` and ``loss_cor`` in training.
+        """
+        complete = view_mask is None or (
+            isinstance(view_mask, torch.Tensor) and view_mask.dtype == torch.bool and bool(view_mask.all())
+        )
+        if complete:  # the baseline path, which validates the inputs itself (no second check here)
+            out = super().forward(images, view_mask)
+            if self.training:
+                out["aux_losses"] = self._zero_aux(out["bev"])
+            return out
+        view_mask = self.validate(images, view_mask)
+        if not self.training:
+            if self.gpvr is None:
+                return super().forward(images, view_mask)
+            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask)
+            return self.decode(bev)
+        return self._train_forward(images, view_mask, teacher_images)
+
+    def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None) -> dict:
+        complete = images
+        if teacher_images is not None:
+            if not isinstance(teacher_images, torch.Tensor) or teacher_images.shape != images.shape:
+                shape = tuple(getattr(teacher_images, "shape", ()))
+                raise ValueError(f"teacher_images must have the shape of images {tuple(images.shape)}, got {shape}")
+            self.validate(teacher_images, None)
+            complete = teacher_images
+        missing = ~view_mask
+        distil = bool(complete[missing].any())
+        if not distil and not self._warned_black:
+            warnings.warn("SafeMap: the teacher's images of the missing views are black; pass complete images "
+                          "(the view mask says what to drop) or teacher_images to train G-PVR and D-BEVC",
+                          stacklevel=3)
+            self._warned_black = True
+        need_teacher = distil and ((self.gpvr is not None and self.rec_weight > 0 and self.gpvr.sampler is not None)
+                                   or self.dbevc_enabled)
+        if need_teacher and teacher_images is None and self._share_pv():
+            pv_all = self.extract_pv(complete)
+            teacher_pv = pv_all.detach()
+            student_pv = pv_all  # G-PVR and the masked lifting read its available slots only
+        else:
+            student_pv = self.extract_pv(images, view_mask)
+            teacher_pv = None
+            if need_teacher:
+                with torch.no_grad():
+                    teacher_pv = self.extract_pv(complete)
+        bev, rec = self._student(student_pv, view_mask)
+        out = self.decode(bev)
+        aux = self._zero_aux(bev)
+        if teacher_pv is not None:
+            if rec is not None and self.gpvr.sampler is not None and self.rec_weight > 0:
+                target = teacher_pv[rec.batch, rec.camera].detach()
+                aux["loss_rec"] = self.rec_weight * F.mse_loss(rec.features, target)
+            if self.dbevc_enabled:
+                sel = missing.any(dim=1).nonzero().flatten()
+                with torch.no_grad():
+                    teacher_bev = self.pv_to_bev(teacher_pv[sel], torch.ones_like(view_mask[sel]))
+                aux["loss_cor"] = self.dbevc(bev[sel], teacher_bev)
+        out["aux_losses"] = aux
+        return out
+
+    def extra_repr(self) -> str:
+        return (f"gpvr_enabled={self.gpvr_enabled}, rec_weight={self.rec_weight}, dbevc_enabled={self.dbevc_enabled}, "
+                f"shared_pv={self.shared_pv!r}")
+
+
+def load_baseline_weights(model: MapTRLite, ckpt_path: str | os.PathLike, prefix: str = "model.") -> dict[str, list[str]]:
+    """Initialise ``model`` (a SafeMap or MapTRLite) from a baseline checkpoint.
+
+    Accepts a Lightning checkpoint (``{"state_dict": ...}`` with the network under ``prefix``, ``model.`` for
+    ``MapLitModule``) or a plain state dict (with or without ``prefix``). Every MapTRLite parameter and buffer
+    must be present with its shape (strict for the base); parameters the checkpoint does not have are allowed
+    only under ``gpvr.`` (they stay freshly initialised); a SafeMap checkpoint's own ``gpvr.*`` entries are
+    loaded too.
+
+    Returns:
+        ``{"missing": [...], "loaded": [...]}`` key lists.
+
+    Raises:
+        ValueError: unreadable file, a base key missing, unexpected keys, or a shape mismatch.
+    """
+    path = os.fspath(ckpt_path)
+    if not os.path.isfile(path):
+        raise ValueError(f"init_from={path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)  # our own, trusted checkpoints
+    except Exception as e:  # noqa: BLE001 - any unpickling error means a bad file
+        raise ValueError(f"init_from={path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    state = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
+    if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ValueError(f"init_from={path}: neither a Lightning checkpoint nor a state dict of tensors")
+    if prefix and any(k.startswith(prefix) for k in state):
+        state = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+    own = model.state_dict()
+    unexpected = sorted(k for k in state if k not in own)
+    if unexpected:
+        raise ValueError(f"init_from={path}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}")
+    missing = sorted(k for k in own if k not in state)
+    base_missing = [k for k in missing if not k.startswith("gpvr.")]
+    if base_missing:
+        raise ValueError(f"init_from={path}: baseline keys missing from the checkpoint: {base_missing[:5]}"
+                         f"{' ...' if len(base_missing) > 5 else ''}")
+    bad = [k for k, v in state.items() if tuple(v.shape) != tuple(own[k].shape)]
+    if bad:
+        k = bad[0]
+        raise ValueError(f"init_from={path}: shape mismatch for {k}: checkpoint {tuple(state[k].shape)}, "
+                         f"model {tuple(own[k].shape)} (was the baseline built with other sizes?)")
+    model.load_state_dict(state, strict=False)
+    return {"missing": missing, "loaded": sorted(state)}
