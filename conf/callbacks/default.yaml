@@ -1,0 +1,18 @@
+model_checkpoint:
+  _target_: safemap_geo.lit.checkpoint.AtomicModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: best
+  monitor: val/mAP
+  mode: max
+  save_top_k: 1
+  save_last: true
+  auto_insert_metric_name: false
+  enable_version_counter: false
+  every_n_train_steps: null
+  save_on_train_epoch_end: null
+lr_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  logging_interval: step
+progress_bar:
+  _target_: lightning.pytorch.callbacks.TQDMProgressBar
+  refresh_rate: 10

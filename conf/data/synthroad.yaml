@@ -1,0 +1,10 @@
+_target_: safemap_geo.data.SynthRoadDataModule
+train_size: 2000
+val_size: 100
+test_size: 100
+batch_size: 8
+num_workers: 1
+seed: ${seed}
+image_size: [128, 352]
+rig: ${rig}
+cache_dir: ${paths.cache_dir}

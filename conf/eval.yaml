@@ -1,0 +1,38 @@
+# safemap-eval: evaluate a checkpoint under evaluation conditions and write report.json / report.md / PNGs.
+#   safemap-eval ckpt_path=runs/train/<run>/checkpoints/best.ckpt
+#   safemap-eval ckpt_path=runs/x eval.conditions=[full,missing,random,corruption] eval.baseline_report=...
+# The model, rig, grid and data are rebuilt from the run config saved in the checkpoint; `data` below is
+# merged onto the saved data config (e.g. data.val_size=50).
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - optional local: default
+
+task_name: eval
+# a .ckpt file or a run directory (its checkpoints/best.ckpt, else last.ckpt); required
+ckpt_path: ???
+# row label; null: the checkpoint's model_name (baseline when it has none)
+model_name: null
+seed: 42
+# val or test
+split: val
+data: {}
+
+eval:
+  # groups [full, missing, random, corruption] and/or single conditions (missing:CAM_FRONT, random:2,
+  # corruption:fog:2)
+  conditions: [full, missing]
+  # seed of the random:<k> combinations and of the corruptions (per sample index)
+  seed: 0
+  # a baseline report.json: CE reference for mCE (null: mCE of this model's own rows is not computed)
+  baseline_report: null
+  # keep rows of other models already in the run dir's report.json (rows of this model are replaced)
+  append: true
+  # BEV pictures of GT vs prediction for the first num_vis samples of the full condition
+  num_vis: 4
+  vis_score_threshold: 0.3
+  top_k: 50
+  batch_size: null
+  num_workers: 0
+  max_batches: null

@@ -1,0 +1,9 @@
+# CSV always; TensorBoard when the tensorboard package is installed (skipped otherwise)
+csv:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  save_dir: ${paths.output_dir}
+  name: csv
+tensorboard:
+  _target_: safemap_geo.lit.builders.tensorboard_logger
+  save_dir: ${paths.output_dir}
+  name: tensorboard

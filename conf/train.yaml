@@ -1,0 +1,84 @@
+# safemap-train: the main training config (layout after lightning-hydra-template).
+#   safemap-train                                  # defaults below
+#   safemap-train experiment=demo                  # a preset run
+#   safemap-train trainer=ddp_cpu                  # Lightning DDP (gloo) on 2 CPU processes
+#   safemap-train ckpt_path=last hydra.run.dir=runs/x   # resume the run in runs/x
+#   safemap-train -m hparams_search=lr_wd          # a sweep (basic sweeper)
+#   safemap-train -m ablation=a,b hydra/launcher=joblib   # ablations in parallel
+defaults:
+  - _self_
+  - data: synthroad
+  - model: maptr_lite
+  - trainer: cpu
+  - callbacks: default
+  - logger: default
+  - paths: default
+  - hydra: default
+  - experiment: null
+  - hparams_search: null
+  - ablation: null
+  - optional local: default
+
+task_name: train
+# label of this model in reports (safemap-eval rows); e.g. baseline, baseline+maskaug, safemap
+model_name: baseline
+tags: []
+seed: 42
+# null: fresh run; last: <run dir>/checkpoints/last.ckpt of this run dir (re-run the same command with a fixed
+# hydra.run.dir to resume; starts fresh when there is none yet); or a run directory; or a .ckpt file
+ckpt_path: null
+train: true
+# metric returned to hydra sweepers
+optimized_metric: val/mAP
+
+# evaluate the best checkpoint (else last) at the end of training into the run directory: report.json/md/csv
+# (what `safemap-report <sweep dir>` gathers); keys as in eval.yaml's `eval` node
+eval_after:
+  enabled: false
+  conditions: [full, missing]
+  num_vis: 2
+
+# the camera rig at the rendered image size and the BEV window, shared by data and model
+rig:
+  _target_: safemap_geo.lit.factories.camera_rig
+  preset: nuscenes
+  image_size: ${data.image_size}
+grid:
+  _target_: safemap_geo.lit.factories.bev_grid
+  x_range: [-30.0, 30.0]
+  y_range: [-15.0, 15.0]
+  resolution: 0.6
+
+# MapLitModule options (the model and the criterion are built from `model` and `criterion`)
+module:
+  num_pts: 20
+  top_k: 50
+  backbone_lr_mult: 0.1
+  backbone_prefixes: [backbone]
+  # random view masking in training: per sample, with probability prob, k random views are dropped
+  view_masking:
+    prob: 0.0
+    k: 1
+    seed: ${seed}
+
+criterion:
+  _target_: safemap_geo.models.MapCriterion
+  num_classes: 3
+  weight_cls: 2.0
+  weight_pts: 5.0
+  weight_dir: 0.005
+  weight_seg: 0.0
+  grid: ${grid}
+
+optimizer:
+  _target_: torch.optim.AdamW
+  _partial_: true
+  lr: 6.0e-4
+  weight_decay: 0.01
+
+scheduler:
+  _target_: safemap_geo.lit.schedules.warmup_cosine
+  _partial_: true
+  warmup_steps: 500
+  warmup_ratio: 0.333
+  min_lr_ratio: 0.001

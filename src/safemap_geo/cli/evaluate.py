@@ -1,0 +1,125 @@
+"""``safemap-eval``: benchmark a checkpoint under evaluation conditions; write report.json/md/csv and PNGs.
+
+Examples::
+
+    safemap-eval ckpt_path=runs/train/<run>                       # the run's best.ckpt (else last.ckpt)
+    safemap-eval ckpt_path=runs/x/checkpoints/last.ckpt eval.conditions=[full,missing,random,corruption]
+    safemap-eval ckpt_path=runs/demo/baseline hydra.run.dir=runs/demo   # add rows to runs/demo/report.json
+
+The model, rig, grid and data module are rebuilt from the run config that ``safemap-train`` saved in the
+checkpoint; ``data.*`` overrides are merged onto the saved data config. Rows of ``report.json`` are
+``{"model", "condition", "mAP", "AP"}``; rows of other models already in the run directory's report are kept
+(``eval.append``), so one report compares a baseline and SafeMap.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from safemap_geo.utils.logging import get_logger, route_lightning_logs
+from safemap_geo.utils.paths import config_dir
+
+__all__ = ["evaluate", "load_model", "main", "resolve_eval_checkpoint"]
+
+log = get_logger("safemap_geo.cli.evaluate")
+
+
+def resolve_eval_checkpoint(ckpt_path: Any) -> Path:
+    """A checkpoint file from ``ckpt_path``: a ``.ckpt`` file, or a run directory (best.ckpt, else last.ckpt)."""
+    if ckpt_path is None or str(ckpt_path).strip() in ("", "???", "null", "None"):
+        raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
+    path = Path(str(ckpt_path)).expanduser()
+    if path.is_dir():
+        for name in ("best.ckpt", "last.ckpt"):
+            for candidate in (path / "checkpoints" / name, path / name):
+                if candidate.is_file():
+                    return candidate
+        raise ValueError(f"ckpt_path={ckpt_path}: directory has no checkpoints/best.ckpt or checkpoints/last.ckpt")
+    if not path.is_file():
+        raise ValueError(f"ckpt_path={ckpt_path}: no such checkpoint file")
+    return path
+
+
+def load_model(ckpt_path: Any) -> tuple[Any, DictConfig, dict[str, Any]]:
+    """``(model in eval mode, saved run config, checkpoint)`` from a ``safemap-train`` checkpoint."""
+    from hydra.utils import instantiate
+
+    from safemap_geo.lit.checkpoint import load_checkpoint
+
+    path = resolve_eval_checkpoint(ckpt_path)
+    ckpt = load_checkpoint(path)
+    run_cfg = ckpt.get("run_config")
+    if not isinstance(run_cfg, dict) or "model" not in run_cfg:
+        raise ValueError(f"ckpt_path={path}: checkpoint has no saved run config (not written by safemap-train)")
+    saved = OmegaConf.create(run_cfg)
+    model_cfg = saved.model.copy()
+    if "init_from" in model_cfg:  # warm-start weights (SafeMap from a baseline) are superseded by the checkpoint
+        model_cfg.init_from = None
+    model = instantiate(model_cfg)
+    state = {k.removeprefix("model."): v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"ckpt_path={path}: weights do not fit the saved model config: {e}") from None
+    model.eval()
+    log.info("loaded %s (global step %s)", path, ckpt.get("global_step"))
+    return model, saved, ckpt
+
+
+def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
+    from hydra.utils import instantiate
+
+    split = cfg.get("split", "val")
+    if split not in ("val", "test"):
+        raise ValueError(f"split must be 'val' or 'test', got {split!r}")
+    data_cfg = OmegaConf.merge(saved.data, cfg.get("data") or {})
+    ev = cfg.eval
+    if ev.get("batch_size") is not None:
+        data_cfg.batch_size = ev.batch_size
+    if ev.get("num_workers") is not None:
+        data_cfg.num_workers = ev.num_workers
+    if int(data_cfg.batch_size) < 1:
+        raise ValueError(f"eval.batch_size / data.batch_size must be positive, got {data_cfg.batch_size}")
+    dm = instantiate(data_cfg)
+    dm.setup("validate" if split == "val" else "test")
+    return dm.val_dataloader() if split == "val" else dm.test_dataloader()
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """Benchmark ``cfg.ckpt_path``; writes the report into ``cfg.paths.output_dir`` and returns it."""
+    if OmegaConf.is_missing(cfg, "ckpt_path"):
+        raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
+    resolve_eval_checkpoint(cfg.ckpt_path)
+    from hydra.utils import instantiate
+
+    from safemap_geo.lit.benchmark import run_benchmark
+    from safemap_geo.lit.conditions import expand_conditions
+    from safemap_geo.lit.reporting import write_eval_outputs
+    from safemap_geo.utils.seeding import seed_all
+
+    seed_all(int(cfg.seed))
+    model, saved, ckpt = load_model(cfg.ckpt_path)
+    model_name = cfg.get("model_name") or saved.get("model_name") or "baseline"
+    grid = instantiate(saved.grid)
+    rig = instantiate(saved.rig)
+    conditions = expand_conditions(list(cfg.eval.conditions), rig.names)
+    loader = _eval_dataloader(saved, cfg)
+    top_k = int(cfg.eval.get("top_k", saved.get("module", {}).get("top_k", 50)))
+    result = run_benchmark(model, loader, conditions, rig.names, grid, seed=int(cfg.eval.seed), split=cfg.split,
+                           top_k=top_k, max_batches=cfg.eval.get("max_batches"))
+    extra = {"split": str(cfg.split), "step": int(ckpt.get("global_step", 0))}
+    return write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")
+def main(cfg: DictConfig) -> None:
+    route_lightning_logs()
+    evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""``safemap-train``: train a map model with Lightning from the Hydra config ``conf/train.yaml``.
+
+Examples::
+
+    safemap-train experiment=demo
+    safemap-train trainer=ddp_cpu                       # Lightning DDP (gloo), 2 CPU processes
+    safemap-train hydra.run.dir=runs/x ckpt_path=last   # resume runs/x (fresh when it has no checkpoint)
+    safemap-train trainer.fast_dev_run=true             # one batch of train and val, nothing written
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from safemap_geo.utils.logging import get_logger, route_lightning_logs
+from safemap_geo.utils.paths import config_dir
+
+__all__ = ["check_resume_compatible", "evaluate_after_training", "main", "train"]
+
+log = get_logger("safemap_geo.cli.train")
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Fit the model of ``cfg``; returns ``{"metrics": {...}, "best_model_path", "last_model_path", "global_step"}``."""
+    from safemap_geo.lit.builders import (
+        build_callbacks,
+        build_datamodule,
+        build_lit_module,
+        build_loggers,
+        build_trainer,
+        check_config,
+    )
+    from safemap_geo.lit.checkpoint import resolve_ckpt_path
+    from safemap_geo.utils.seeding import seed_all
+
+    check_config(cfg)
+    seed_all(int(cfg.seed))
+    output_dir = cfg.paths.output_dir
+    ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), output_dir)
+    if cfg.get("ckpt_path") == "last" and ckpt_path is None:
+        log.info("ckpt_path=last: no checkpoint in %s/checkpoints yet, starting a fresh run", output_dir)
+    elif ckpt_path is not None:
+        check_resume_compatible(cfg, ckpt_path)
+        log.info("resuming from %s", ckpt_path)
+
+    datamodule = build_datamodule(cfg)
+    module = build_lit_module(cfg)
+    callbacks = build_callbacks(cfg)
+    loggers = build_loggers(cfg)
+    trainer = build_trainer(cfg, callbacks, loggers)
+    for lg in loggers:
+        lg.log_hyperparams({"model_name": cfg.get("model_name"), "seed": int(cfg.seed), "task_name": cfg.task_name})
+
+    if cfg.get("train", True):
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1}
+    ckpt_cb = trainer.checkpoint_callback
+    result = {
+        "metrics": metrics,
+        "best_model_path": getattr(ckpt_cb, "best_model_path", "") or "",
+        "last_model_path": getattr(ckpt_cb, "last_model_path", "") or "",
+        "global_step": int(trainer.global_step),
+    }
+    ea = cfg.get("eval_after") or {}
+    if ea.get("enabled", False) and cfg.get("train", True) and trainer.is_global_zero and not trainer.fast_dev_run:
+        ckpt = result["best_model_path"] or result["last_model_path"]
+        if not ckpt:
+            raise ValueError("eval_after.enabled=true needs a checkpoint, but this run saved none")
+        result["report"] = evaluate_after_training(cfg, ckpt)
+    if trainer.is_global_zero:
+        log.info("run dir %s: global step %d, best checkpoint %s, %s", output_dir, result["global_step"],
+                 result["best_model_path"] or "-",
+                 ", ".join(f"{k}={v:.4f}" for k, v in sorted(metrics.items()) if k.startswith("val/")) or "no val metrics")
+    return result
+
+
+def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
+    """Refuse to resume a checkpoint whose network (``model``, ``rig``, ``grid``) was configured differently.
+
+    Raises:
+        ValueError: naming the differing sections and how to start over.
+    """
+    from safemap_geo.lit.builders import run_config
+    from safemap_geo.lit.checkpoint import load_checkpoint
+
+    saved = load_checkpoint(ckpt_path).get("run_config")
+    if not isinstance(saved, dict):
+        return
+    current = run_config(cfg)
+    differ = [k for k in ("model", "rig", "grid") if k in saved and saved.get(k) != current.get(k)]
+    if differ:
+        raise ValueError(
+            f"ckpt_path={cfg.get('ckpt_path')}: {ckpt_path} was trained with a different {'/'.join(differ)} config; "
+            "resume only the same run (delete that run directory or pick another hydra.run.dir to start over)"
+        )
+
+
+def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
+    """``safemap-eval`` on ``ckpt_path`` into this run's directory, with ``cfg.eval_after`` over eval.yaml's defaults."""
+    from safemap_geo.cli.evaluate import evaluate
+
+    defaults = OmegaConf.load(config_dir() / "eval.yaml")["eval"]
+    options = OmegaConf.merge(defaults, {k: v for k, v in cfg.eval_after.items() if k != "enabled"})
+    eval_cfg = OmegaConf.create({
+        "ckpt_path": ckpt_path, "model_name": cfg.get("model_name"), "seed": int(cfg.seed), "split": "val",
+        "data": {}, "eval": options, "paths": {"output_dir": str(cfg.paths.output_dir)},
+    })
+    log.info("eval_after: evaluating %s on %s", ckpt_path, list(options.conditions))
+    return evaluate(eval_cfg)
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    """Hydra entry point; returns ``cfg.optimized_metric`` for sweepers (None when not logged)."""
+    route_lightning_logs()
+    log.debug("config:\n%s", OmegaConf.to_yaml(cfg))
+    result = train(cfg)
+    metric = cfg.get("optimized_metric")
+    return result["metrics"].get(metric) if metric else None
+
+
+if __name__ == "__main__":
+    main()

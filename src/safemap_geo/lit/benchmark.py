@@ -1,0 +1,132 @@
+"""Run a model over a data loader under several evaluation conditions and score each with Chamfer AP.
+
+A pure function of the model, the loader and the conditions: every batch is loaded once and fed to the
+model under each condition (:func:`safemap_geo.lit.conditions.condition_inputs`), so all conditions see the
+same samples; ``random:`` combinations and corruptions are seeded by the sample index, so two models (a
+baseline and SafeMap) are benchmarked on identical inputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from torch import nn
+
+from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.lit import metrics
+from safemap_geo.lit.conditions import Condition, condition_inputs
+from safemap_geo.utils.logging import get_logger
+
+__all__ = ["BenchmarkResult", "run_benchmark"]
+
+log = get_logger(__name__)
+
+
+@dataclass
+class BenchmarkResult:
+    """Scores and the raw material for pictures.
+
+    Attributes:
+        rows: one dict per condition: ``condition`` (str), ``mAP`` (float), ``AP`` ({class: float}),
+            ``num_samples`` (int).
+        predictions: condition -> per-sample decoded predictions (``metrics.decode_outputs`` dicts).
+        ground_truths: per-sample GT dicts (``metrics.ground_truth``).
+        keys: per-sample indices.
+    """
+
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    predictions: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    ground_truths: list[dict[str, Any]] = field(default_factory=list)
+    keys: list[int] = field(default_factory=list)
+
+
+_EMPTY = {"pts": [], "labels": [], "scores": []}
+
+
+def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid,
+             top_k: int) -> list[dict[str, Any]]:
+    """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed)."""
+    seen = mask.any(dim=1)
+    out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(images.shape[0])]
+    idx = seen.nonzero().flatten().tolist()
+    if idx:
+        outputs = model(images[idx], view_mask=mask[idx])
+        for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
+            out[i] = pred
+    return out
+
+
+@torch.no_grad()
+def run_benchmark(
+    model: nn.Module,
+    dataloader: Iterable[Mapping[str, Any]],
+    conditions: Sequence[Condition],
+    camera_names: Sequence[str],
+    grid: BevGrid,
+    *,
+    seed: int = 0,
+    split: str = "val",
+    top_k: int = 50,
+    class_names: Sequence[str] = metrics.CLASS_NAMES,
+    max_batches: int | None = None,
+    device: torch.device | str | None = None,
+) -> BenchmarkResult:
+    """Score ``model`` on every condition.
+
+    Args:
+        model: ``forward(images (B,N,3,H,W), view_mask (B,N) bool) -> dict`` with ``pred_logits`` (B,Q,C) and
+            ``pred_points`` (B,Q,P,2) normalised; put in eval mode here.
+        dataloader: collated batches (``images`` (B,N,3,H,W), ``gt_pts``, ``gt_labels``, ``meta``), not shuffled.
+        conditions: parsed conditions (:func:`expand_conditions`).
+        camera_names: the N camera names, in the images' view order.
+        grid: the map window (normalised -> metres).
+        seed: base seed of random view combinations and corruptions.
+        split: data split name (for the corruptions).
+        top_k: predictions per sample.
+        class_names: class names in label order.
+        max_batches: stop after this many batches (None: the whole loader).
+        device: where the model runs (default: the model's parameters' device).
+    """
+    if not conditions:
+        raise ValueError("run_benchmark: no conditions")
+    if max_batches is not None and max_batches < 1:
+        raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
+    model.eval()
+    if device is None:
+        p = next(model.parameters(), None)
+        device = p.device if p is not None else torch.device("cpu")
+    result = BenchmarkResult(predictions={str(c): [] for c in conditions})
+    position = 0
+    for bi, batch in enumerate(dataloader):
+        if max_batches is not None and bi >= max_batches:
+            break
+        images = batch["images"].to(device)
+        base_mask = batch.get("view_mask")
+        if base_mask is not None:
+            base_mask = torch.as_tensor(base_mask, dtype=torch.bool, device=device)
+        b = images.shape[0]
+        raw_keys = metrics.sample_keys(batch)
+        keys = [k if isinstance(k, int) else position + i for i, k in enumerate(raw_keys)]
+        position += b
+        result.keys.extend(keys)
+        result.ground_truths.extend(metrics.ground_truth(batch))
+        for cond in conditions:
+            imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split)
+            if base_mask is not None:
+                mask = mask & base_mask
+                imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
+            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k))
+        if (bi + 1) % 10 == 0:
+            log.info("benchmark: %d samples x %d conditions", position, len(conditions))
+    if not result.ground_truths:
+        raise ValueError("run_benchmark: the data loader gave no samples")
+    for cond in conditions:
+        name = str(cond)
+        scores = metrics.score(result.predictions[name], result.ground_truths, class_names)
+        result.rows.append({"condition": name, "mAP": scores["mAP"], "AP": scores["AP"],
+                            "num_samples": len(result.ground_truths)})
+        log.info("%-32s mAP %.4f", name, scores["mAP"])
+    return result

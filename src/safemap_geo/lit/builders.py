@@ -1,0 +1,134 @@
+"""Build a run from a composed Hydra config: data module, LightningModule, callbacks, loggers, trainer.
+
+Kept apart from the CLI so tests and notebooks build exactly what ``safemap-train`` builds.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Mapping
+from typing import Any
+
+import lightning.pytorch as pl
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from safemap_geo.lit.module import MapLitModule
+
+__all__ = [
+    "build_callbacks",
+    "build_datamodule",
+    "build_lit_module",
+    "build_loggers",
+    "build_trainer",
+    "check_config",
+    "run_config",
+    "tensorboard_logger",
+]
+
+
+def tensorboard_logger(save_dir: str, name: str = "tensorboard", **kwargs: Any) -> pl.loggers.Logger | None:
+    """A ``TensorBoardLogger`` when ``tensorboard`` (or ``tensorboardX``) is installed, else None (skipped)."""
+    if importlib.util.find_spec("tensorboard") is None and importlib.util.find_spec("tensorboardX") is None:
+        return None
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    return TensorBoardLogger(save_dir=save_dir, name=name, **kwargs)
+
+
+def _positive_int(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < (0 if allow_zero else 1):
+        raise ValueError(f"{key} must be a {'non-negative' if allow_zero else 'positive'} integer, got {value!r}")
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Validate the numbers a run depends on before anything heavy is built (ValueError naming the key)."""
+    for key in ("data.batch_size", "data.train_size", "data.val_size"):
+        _positive_int(cfg, key)
+    _positive_int(cfg, "data.num_workers", allow_zero=True)
+    _positive_int(cfg, "data.test_size", allow_zero=True)
+    size = OmegaConf.select(cfg, "data.image_size")
+    if size is not None and (len(size) != 2 or any((not isinstance(s, int)) or s < 1 for s in size)):
+        raise ValueError(f"data.image_size must be [H, W] with positive integers, got {list(size)}")
+    seed = OmegaConf.select(cfg, "seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    lr = OmegaConf.select(cfg, "optimizer.lr")
+    if lr is not None and not float(lr) > 0:
+        raise ValueError(f"optimizer.lr must be positive, got {lr}")
+
+
+def run_config(cfg: DictConfig) -> dict[str, Any]:
+    """The resolved config as plain containers, without Hydra's own node (what checkpoints store)."""
+    container = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    assert isinstance(container, dict)
+    container.pop("hydra", None)
+    return container
+
+
+def build_datamodule(cfg: DictConfig | Mapping[str, Any]) -> pl.LightningDataModule:
+    """Instantiate ``cfg.data``."""
+    return instantiate(cfg["data"])
+
+
+def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
+    """Model, criterion, optimiser and scheduler partials from ``cfg`` wrapped in a :class:`MapLitModule`."""
+    grid = instantiate(cfg.grid)
+    model = instantiate(cfg.model)
+    criterion = instantiate(cfg.criterion)
+    optimizer = instantiate(cfg.optimizer)
+    scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None
+    module_cfg = OmegaConf.to_container(cfg.get("module", {}), resolve=True)
+    assert isinstance(module_cfg, dict)
+    known = {"num_pts", "top_k", "view_masking", "backbone_lr_mult", "backbone_prefixes", "class_names"}
+    unknown = set(module_cfg) - known
+    if unknown:
+        raise ValueError(f"module: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+    return MapLitModule(
+        model=model, criterion=criterion, optimizer=optimizer, scheduler=scheduler, grid=grid,
+        run_config=run_config(cfg) if save_config else None, **module_cfg,
+    )
+
+
+def _instantiate_group(group: Any, kind: str) -> list[Any]:
+    out = []
+    if group is None:
+        return out
+    if not isinstance(group, Mapping | DictConfig):
+        raise ValueError(f"{kind} must be a mapping of name -> config, got {type(group).__name__}")
+    for name, conf in group.items():
+        if conf is None:
+            continue
+        if not isinstance(conf, Mapping | DictConfig) or "_target_" not in conf:
+            raise ValueError(f"{kind}.{name} needs a _target_")
+        obj = instantiate(conf)
+        if obj is not None:
+            out.append(obj)
+    return out
+
+
+def build_callbacks(cfg: DictConfig) -> list[pl.Callback]:
+    """Instantiate every entry of ``cfg.callbacks`` (a null entry disables one)."""
+    return _instantiate_group(cfg.get("callbacks"), "callbacks")
+
+
+def build_loggers(cfg: DictConfig) -> list[pl.loggers.Logger]:
+    """Instantiate every entry of ``cfg.logger``; factories returning None (TensorBoard missing) are skipped."""
+    return _instantiate_group(cfg.get("logger"), "logger")
+
+
+def build_trainer(cfg: DictConfig, callbacks: list[pl.Callback] | None = None,
+                  loggers: list[pl.loggers.Logger] | None = None) -> pl.Trainer:
+    """Instantiate ``cfg.trainer`` with the callbacks and loggers (no loggers: logging off).
+
+    Progress-bar callbacks are dropped when ``trainer.enable_progress_bar`` is false.
+    """
+    from lightning.pytorch.callbacks import ProgressBar
+
+    callbacks = list(callbacks or [])
+    if not cfg.trainer.get("enable_progress_bar", True):
+        callbacks = [c for c in callbacks if not isinstance(c, ProgressBar)]
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers if loggers else False)

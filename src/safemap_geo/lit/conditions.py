@@ -1,0 +1,183 @@
+"""Evaluation conditions: which views a benchmark removes or corrupts, as strings and as model inputs.
+
+Condition strings (docs/ARCHITECTURE.md):
+
+- ``full``: every view available;
+- ``missing:<CAM>``: camera ``CAM`` (a rig name) missing;
+- ``random:<k>``: ``k`` views missing, a fixed seeded combination per sample (``1 <= k < N``);
+- ``corruption:<name>:<severity>``: MapBench corruption ``name`` (``data.corruptions.CORRUPTIONS``) at
+  ``severity`` (``data.corruptions.SEVERITIES``), applied per sample seeded by the sample index; its returned
+  view mask carries the views that ``camera_crash`` / ``frame_lost`` drop.
+
+Condition groups, for ``eval.conditions``: ``full``, ``missing`` (every camera), ``random`` (k = 1..N-1),
+``corruption`` (every corruption x severity). A list may mix groups and single conditions.
+
+Missing views are marked False in ``view_mask`` and also zeroed here (the model zeroes them too), so no
+benchmark can leak a missing view.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from safemap_geo.utils.seeding import make_generator
+
+__all__ = ["GROUPS", "Condition", "condition_inputs", "expand_conditions", "parse_condition"]
+
+GROUPS = ("full", "missing", "random", "corruption")
+_KINDS = GROUPS
+
+
+def _corruption_tables() -> tuple[tuple[str, ...], tuple[object, ...]]:
+    from safemap_geo.data import corruptions
+
+    return tuple(corruptions.CORRUPTIONS), tuple(corruptions.SEVERITIES)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A parsed evaluation condition; ``str(condition)`` gives back the canonical string."""
+
+    kind: str
+    camera: str | None = None
+    k: int | None = None
+    corruption: str | None = None
+    severity: object | None = None
+
+    def __str__(self) -> str:
+        if self.kind == "missing":
+            return f"missing:{self.camera}"
+        if self.kind == "random":
+            return f"random:{self.k}"
+        if self.kind == "corruption":
+            return f"corruption:{self.corruption}:{self.severity}"
+        return "full"
+
+
+def _match_severity(text: str, severities: Sequence[object]) -> object | None:
+    for s in severities:
+        if str(s) == text:
+            return s
+    return None
+
+
+def parse_condition(text: str, camera_names: Sequence[str],
+                    corruptions: Sequence[str] | None = None,
+                    severities: Sequence[object] | None = None) -> Condition:
+    """Parse one condition string against the rig's cameras (and the corruption tables).
+
+    Raises:
+        ValueError: unknown kind, unknown camera, ``k`` outside ``[1, N-1]``, unknown corruption or severity.
+    """
+    if not isinstance(text, str) or not text:
+        raise ValueError(f"eval.conditions: a condition must be a non-empty string, got {text!r}")
+    kind, _, rest = text.partition(":")
+    names = list(camera_names)
+    if kind == "full" and not rest:
+        return Condition("full")
+    if kind == "missing":
+        if rest not in names:
+            raise ValueError(f"eval.conditions: {text!r}: unknown camera {rest!r}; this rig has {names}")
+        return Condition("missing", camera=rest)
+    if kind == "random":
+        try:
+            k = int(rest)
+        except ValueError:
+            raise ValueError(f"eval.conditions: {text!r}: random:<k> needs an integer k") from None
+        if not 1 <= k < len(names):
+            raise ValueError(f"eval.conditions: {text!r}: k must lie in [1, {len(names) - 1}] for {len(names)} views")
+        return Condition("random", k=k)
+    if kind == "corruption":
+        name, _, sev = rest.partition(":")
+        if corruptions is None or severities is None:
+            corruptions, severities = _corruption_tables()
+        if name not in corruptions:
+            raise ValueError(f"eval.conditions: {text!r}: unknown corruption {name!r}; known: {list(corruptions)}")
+        severity = _match_severity(sev, severities)
+        if severity is None:
+            raise ValueError(f"eval.conditions: {text!r}: unknown severity {sev!r}; known: {[str(s) for s in severities]}")
+        return Condition("corruption", corruption=name, severity=severity)
+    raise ValueError(
+        f"eval.conditions: unknown condition {text!r}; use a group {list(GROUPS)} or full, missing:<CAM>, "
+        "random:<k>, corruption:<name>:<severity>"
+    )
+
+
+def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
+                      corruptions: Sequence[str] | None = None,
+                      severities: Sequence[object] | None = None) -> list[Condition]:
+    """Expand groups and single conditions into a list of conditions, duplicates dropped, order kept.
+
+    Args:
+        spec: e.g. ``["full", "missing"]`` or ``["full", "random:2", "corruption:fog:1"]``; a single string is
+            one entry.
+        camera_names: the rig's camera names (order of ``missing:`` rows).
+    """
+    if isinstance(spec, str):
+        spec = [spec]
+    if spec is None or len(spec) == 0:
+        raise ValueError("eval.conditions must list at least one condition or group")
+    out: list[Condition] = []
+    for entry in spec:
+        entry = str(entry)
+        if entry == "missing":
+            items = [Condition("missing", camera=c) for c in camera_names]
+        elif entry == "random":
+            items = [Condition("random", k=k) for k in range(1, len(camera_names))]
+        elif entry == "corruption":
+            if corruptions is None or severities is None:
+                corruptions, severities = _corruption_tables()
+            items = [Condition("corruption", corruption=c, severity=s) for c in corruptions for s in severities]
+        else:
+            items = [parse_condition(entry, camera_names, corruptions, severities)]
+        out.extend(c for c in items if c not in out)
+    return out
+
+
+def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: Sequence[str],
+                     sample_keys: Sequence[int], seed: int = 0, split: str = "val") -> tuple[torch.Tensor, torch.Tensor]:
+    """The model inputs of a batch under ``condition``.
+
+    Args:
+        condition: a parsed condition.
+        images: complete views (B, N, 3, H, W) float in [0, 1].
+        camera_names: N names, the order of the views.
+        sample_keys: B integer sample indices: they seed ``random:`` and corruption draws, so every model
+            sees the same inputs for the same sample.
+        seed: base seed of the ``random:`` combinations and the corruptions.
+        split: data split name (passed to the corruptions: camera crash is fixed per split).
+
+    Returns:
+        ``(images (B, N, 3, H, W), view_mask (B, N) bool)``; missing views are zero. A corruption may leave a
+        sample with no view at all (``frame_lost`` drops each view independently); callers handle that.
+    """
+    if images.ndim != 5 or images.shape[2] != 3:
+        raise ValueError(f"images must have shape (B, N, 3, H, W), got {tuple(images.shape)}")
+    b, n = images.shape[:2]
+    if n != len(camera_names):
+        raise ValueError(f"images have {n} views but the rig has {len(camera_names)} cameras")
+    if len(sample_keys) != b:
+        raise ValueError(f"need {b} sample keys for a batch of {b}, got {len(sample_keys)}")
+    mask = torch.ones(b, n, dtype=torch.bool, device=images.device)
+    if condition.kind == "full":
+        return images, mask
+    if condition.kind == "missing":
+        mask[:, list(camera_names).index(condition.camera)] = False
+    elif condition.kind == "random":
+        from safemap_geo.lit.view_masking import sample_view_mask
+
+        for i, key in enumerate(sample_keys):
+            g = make_generator(seed, "random", condition.k, int(key))
+            mask[i] = sample_view_mask(n, condition.k, g).to(mask.device)
+    elif condition.kind == "corruption":
+        from safemap_geo.data.corruptions import corrupt
+
+        images, vm = corrupt(images, condition.corruption, condition.severity, seed=int(seed),
+                             index=[int(k) for k in sample_keys], split=split)
+        mask = vm.to(device=images.device, dtype=torch.bool)
+    else:
+        raise ValueError(f"unknown condition kind {condition.kind!r}; known: {list(_KINDS)}")
+    return images * mask[:, :, None, None, None].to(images.dtype), mask

@@ -1,0 +1,46 @@
+"""Small ``_target_`` factories for Hydra configs: camera rigs and BEV grids from plain numbers."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.geometry.rig import CameraRig
+
+__all__ = ["bev_grid", "camera_rig", "nuscenes_rig"]
+
+_PRESETS = ("nuscenes", "argoverse2")
+
+
+def _image_size(image_size: Sequence[int] | None, key: str) -> tuple[int, int] | None:
+    if image_size is None:
+        return None
+    try:
+        h, w = (int(s) for s in image_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key} must be [H, W], got {image_size!r}") from None
+    if h <= 0 or w <= 0:
+        raise ValueError(f"{key} must be positive, got [{h}, {w}]")
+    return h, w
+
+
+def camera_rig(preset: str = "nuscenes", image_size: Sequence[int] | None = None,
+               cameras: Sequence[str] | None = None) -> CameraRig:
+    """A preset rig (``nuscenes`` or ``argoverse2``) at ``image_size`` (H, W), optionally a subset of cameras."""
+    if preset not in _PRESETS:
+        raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
+    rig = getattr(CameraRig, preset)(_image_size(image_size, "rig.image_size"))
+    if cameras is not None:
+        rig = rig.subset([str(c) for c in cameras])
+    return rig
+
+
+def nuscenes_rig(image_size: Sequence[int] | None = None) -> CameraRig:
+    """The nuScenes 6-camera rig at ``image_size`` (H, W) (1600 x 900 when None)."""
+    return camera_rig("nuscenes", image_size)
+
+
+def bev_grid(x_range: Sequence[float] = (-30.0, 30.0), y_range: Sequence[float] = (-15.0, 15.0),
+             resolution: float = 0.6) -> BevGrid:
+    """A :class:`BevGrid` from plain lists (Hydra passes ListConfigs; the grid must stay hashable)."""
+    return BevGrid(tuple(float(v) for v in x_range), tuple(float(v) for v in y_range), float(resolution))

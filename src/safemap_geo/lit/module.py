@@ -1,0 +1,206 @@
+"""``MapLitModule``: training and validation of a MapTR-style vector map model with Lightning.
+
+Training step: per-sample random view masking (:class:`ViewMasking`), the model on the complete images plus
+``view_mask``, MapTR's set losses (``MapCriterion``, which adds the model's ``aux_losses``). Validation: every
+view available; predictions decoded (sigmoid top-k, normalised -> metres) and kept; at the epoch end the
+Chamfer AP of the whole validation set is logged as ``val/mAP`` and ``val/AP_<class>``.
+
+DDP: each rank decodes its shard of the validation set; at the epoch end the per-sample predictions and GT
+are all-gathered (``torch.distributed.all_gather_object``), duplicates that the distributed sampler pads in
+are dropped by sample index, and every rank scores the identical full set, so ``val/mAP`` is the single-process
+value and equal on every rank (the checkpoint callback monitors it on each).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from torch import nn
+
+from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.lit import metrics
+from safemap_geo.lit.view_masking import ViewMasking
+
+__all__ = ["MapLitModule"]
+
+
+def _gather_objects(obj: Any) -> list[Any]:
+    """``[obj]`` of every rank (just ``[obj]`` outside of torch.distributed)."""
+    if not (torch.distributed.is_available() and torch.distributed.is_initialized()):
+        return [obj]
+    out: list[Any] = [None] * torch.distributed.get_world_size()
+    torch.distributed.all_gather_object(out, obj)
+    return out
+
+
+def _batch_mask(batch: Mapping[str, Any]) -> torch.Tensor:
+    """The batch's own view mask (B, N) bool (all True when the data set gives none)."""
+    images = batch["images"]
+    mask = batch.get("view_mask")
+    if mask is None:
+        return torch.ones(images.shape[:2], dtype=torch.bool, device=images.device)
+    return torch.as_tensor(mask, dtype=torch.bool, device=images.device)
+
+
+class MapLitModule(pl.LightningModule):
+    """Lightning wrapper of a map model (``MapTRLite`` / ``SafeMap``).
+
+    Args:
+        model: ``forward(images (B,N,3,H,W), view_mask (B,N) bool) -> dict`` (docs/ARCHITECTURE.md).
+        criterion: ``(outputs, targets) -> dict`` of weighted losses with their sum under ``loss``.
+        optimizer: partial ``(params) -> Optimizer`` (e.g. ``torch.optim.AdamW`` with lr and weight decay).
+        scheduler: partial ``(optimizer, total_steps) -> LRScheduler`` stepped every optimiser step, or None.
+        grid: the BEV window (targets normalisation, predictions back to metres).
+        num_pts: P points per vector in the targets.
+        top_k: predictions kept per sample at validation (MapTR: 50).
+        view_masking: ``{prob, k, seed}`` of training-time random view masking (None: off).
+        backbone_lr_mult: learning-rate multiplier of parameters under ``backbone_prefixes`` (MapTR: 0.1).
+        backbone_prefixes: parameter-name prefixes (within ``model``) of the image backbone.
+        class_names: names of the classes, in label order (for the logged per-class APs).
+        run_config: the resolved run configuration (plain containers), saved in every checkpoint under
+            ``"run_config"`` so ``safemap-eval`` can rebuild the model.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        criterion: nn.Module,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        scheduler: Callable[..., Any] | None,
+        grid: BevGrid,
+        num_pts: int = 20,
+        top_k: int = 50,
+        view_masking: Mapping[str, Any] | ViewMasking | None = None,
+        backbone_lr_mult: float = 0.1,
+        backbone_prefixes: Sequence[str] = ("backbone",),
+        class_names: Sequence[str] = metrics.CLASS_NAMES,
+        run_config: Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(grid, BevGrid):
+            raise ValueError(f"MapLitModule: grid must be a BevGrid, got {type(grid).__name__}")
+        if int(num_pts) < 2:
+            raise ValueError(f"module.num_pts must be >= 2, got {num_pts}")
+        if int(top_k) < 1:
+            raise ValueError(f"module.top_k must be >= 1, got {top_k}")
+        if not float(backbone_lr_mult) >= 0.0:
+            raise ValueError(f"module.backbone_lr_mult must be >= 0, got {backbone_lr_mult}")
+        model_pts = getattr(model, "num_pts", None)
+        if model_pts is not None and int(model_pts) != int(num_pts):
+            raise ValueError(f"module.num_pts={num_pts} but the model predicts {model_pts} points per vector")
+        self.model = model
+        self.criterion = criterion
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.grid = grid
+        self.num_pts = int(num_pts)
+        self.top_k = int(top_k)
+        if view_masking is None:
+            view_masking = ViewMasking()
+        elif not isinstance(view_masking, ViewMasking):
+            vm = dict(view_masking)
+            unknown = set(vm) - {"prob", "k", "seed"}
+            if unknown:
+                raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed")
+            view_masking = ViewMasking(**vm)
+        self.view_masking = view_masking
+        self.backbone_lr_mult = float(backbone_lr_mult)
+        self.backbone_prefixes = tuple(str(p) for p in backbone_prefixes)
+        self.class_names = tuple(class_names)
+        self.run_config = dict(run_config) if run_config is not None else None
+        self._val_records: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ steps
+    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict[str, Any]:
+        return self.model(images, view_mask=view_mask)
+
+    def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
+        from safemap_geo.models import build_targets
+
+        return build_targets(batch["gt_pts"], batch["gt_labels"], self.grid, self.num_pts, device=self.device,
+                             num_classes=len(self.class_names))
+
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
+        images = batch["images"]
+        b, n = images.shape[:2]
+        keys = metrics.sample_keys(batch, fallback_offset=(self.global_step, self.global_rank))
+        view_mask = self.view_masking(n, self.current_epoch, keys, device=images.device) & _batch_mask(batch)
+        outputs = self.model(images, view_mask=view_mask)
+        losses = self.criterion(outputs, self._targets(batch))
+        loss = losses["loss"]
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"training loss is {loss.item()} at step {self.global_step}: "
+                                     + ", ".join(f"{k}={v.item():.4g}" for k, v in losses.items()))
+        self.log("train/loss", loss, prog_bar=True, batch_size=b)
+        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items() if k != "loss" and "." not in k},
+                      batch_size=b)
+        if self.view_masking.enabled:
+            self.log("train/views_dropped", (~view_mask).sum(dim=1).float().mean(), batch_size=b)
+        return loss
+
+    def on_validation_epoch_start(self) -> None:
+        self._val_records = []
+
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        images = batch["images"]
+        b, n = images.shape[:2]
+        view_mask = _batch_mask(batch)
+        outputs = self.model(images, view_mask=view_mask)
+        losses = self.criterion(outputs, self._targets(batch))
+        self.log("val/loss", losses["loss"], sync_dist=True, batch_size=b)
+        preds = metrics.decode_outputs(outputs, self.grid, self.top_k)
+        gts = metrics.ground_truth(batch)
+        keys = metrics.sample_keys(batch, fallback_offset=("val", self.global_rank, batch_idx))
+        for key, p, g in zip(keys, preds, gts):
+            self._val_records.append({"key": key, "pred": p, "gt": g})
+
+    def on_validation_epoch_end(self) -> None:
+        records = [r for part in _gather_objects(self._val_records) for r in part]
+        self._val_records = []
+        if not records:
+            return
+        unique: dict[Any, dict[str, Any]] = {}
+        for r in records:
+            unique.setdefault(r["key"], r)
+        ordered = [unique[k] for k in sorted(unique, key=repr)]
+        result = metrics.score([r["pred"] for r in ordered], [r["gt"] for r in ordered], self.class_names)
+        self.log("val/mAP", float(result["mAP"]), prog_bar=True, sync_dist=True)
+        for name, ap in result["AP"].items():
+            self.log(f"val/AP_{name}", float(ap), sync_dist=True)
+
+    # ------------------------------------------------------------------ optimisation
+    def parameter_groups(self) -> list[dict[str, Any]]:
+        """Two parameter groups: the backbone (``lr_mult`` = ``backbone_lr_mult``) and the rest (1)."""
+        backbone, rest = [], []
+        for name, p in self.model.named_parameters():
+            if not p.requires_grad:
+                continue
+            (backbone if name.startswith(self.backbone_prefixes) else rest).append(p)
+        groups = []
+        if rest:
+            groups.append({"params": rest, "lr_mult": 1.0, "name": "head"})
+        if backbone:
+            groups.append({"params": backbone, "lr_mult": self.backbone_lr_mult, "name": "backbone"})
+        if not groups:
+            raise ValueError("MapLitModule: the model has no trainable parameters")
+        return groups
+
+    def configure_optimizers(self) -> Any:
+        groups = self.parameter_groups()
+        optimizer = self.optimizer_factory([{k: v for k, v in g.items() if k != "lr_mult"} for g in groups])
+        for group, spec in zip(optimizer.param_groups, groups):
+            group["lr"] = group["lr"] * spec["lr_mult"]
+            group["initial_lr"] = group["lr"]
+        if self.scheduler_factory is None:
+            return optimizer
+        total = int(self.trainer.estimated_stepping_batches) if self._trainer is not None else 1
+        scheduler = self.scheduler_factory(optimizer, total_steps=max(total, 1))
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step", "frequency": 1}}
+
+    # ------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self.run_config is not None:
+            checkpoint["run_config"] = self.run_config

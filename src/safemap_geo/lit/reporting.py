@@ -1,0 +1,154 @@
+"""Reports of ``safemap-eval`` and ``safemap-report``: rows -> report.json/md/csv, plots, BEV pictures.
+
+Tables, summaries (mRR, mCE) and plots are the evaluator's (:mod:`safemap_geo.eval.report`); this module
+decides which rows go into a run directory's report (merging with rows of other models already there), which
+baseline the corruption errors refer to, and draws GT-vs-prediction BEV pictures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from safemap_geo.eval import report as ev
+from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.utils.logging import get_logger
+
+__all__ = ["baseline_rows", "gather_directory", "merge_rows", "plot_samples", "write_eval_outputs"]
+
+log = get_logger(__name__)
+
+
+def merge_rows(existing: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """``existing`` rows minus those of the models in ``new``, then ``new`` (re-evaluating replaces a model)."""
+    models = {r["model"] for r in new}
+    return [dict(r) for r in existing if r["model"] not in models] + [dict(r) for r in new]
+
+
+def baseline_rows(path: str | Path, model: str = ev.BASELINE) -> list[dict[str, Any]]:
+    """The rows of the CE reference model in a baseline ``report.json``, labelled ``baseline``.
+
+    Takes the rows of ``model``; a report holding a single model is taken whatever its name.
+
+    Raises:
+        ValueError: unreadable report, or several models none of which is ``model``.
+    """
+    rows = ev.load_report(path)["results"]
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    if model in models:
+        chosen = [r for r in rows if r["model"] == model]
+    elif len(models) == 1:
+        chosen = rows
+    else:
+        raise ValueError(f"eval.baseline_report={path}: holds models {models}, none named {model!r}")
+    return [{**r, "model": ev.BASELINE} for r in chosen]
+
+
+def plot_samples(ground_truths: Sequence[Mapping[str, Any]], predictions: Sequence[Mapping[str, Any]],
+                 out_dir: Path, stem: str, grid: BevGrid, score_threshold: float = 0.3,
+                 titles: Sequence[str] | None = None) -> list[Path]:
+    """One PNG per sample: GT (left) and predictions above ``score_threshold`` (right), BEV, metres."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from safemap_geo.viz import plot_bev_vectors
+
+    window = (grid.x_range, grid.y_range)
+    paths = []
+    for i, (gt, pred) in enumerate(zip(ground_truths, predictions)):
+        fig = Figure(figsize=(6.0, 5.8), dpi=100, layout="constrained")
+        FigureCanvasAgg(fig)
+        ax_gt, ax_pred = fig.subplots(1, 2)
+        plot_bev_vectors(gt["pts"], gt["labels"], ax=ax_gt, window=window, title="ground truth", legend=False)
+        plot_bev_vectors(pred["pts"], pred["labels"], ax=ax_pred, window=window, scores=pred["scores"],
+                         score_threshold=score_threshold, title=f"prediction (score >= {score_threshold:g})")
+        if titles is not None:
+            fig.suptitle(titles[i], fontsize=9)
+        path = out_dir / f"{stem}_{i}.png"
+        fig.savefig(path)
+        paths.append(path)
+    return paths
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGrid,
+                       eval_cfg: Mapping[str, Any], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Write ``report.json`` / ``report.md`` / ``report.csv``, the plots and the BEV pictures into ``out_dir``.
+
+    Args:
+        result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult`.
+        model_name: the label of this model's rows.
+        out_dir: the run directory.
+        grid: the map window (picture limits).
+        eval_cfg: the ``eval`` config node (``append``, ``baseline_report``, ``num_vis``, ``vis_score_threshold``).
+        extra: keys added to every row (e.g. ``split``, ``step``).
+
+    Returns:
+        The report as written: ``{"results": rows, "summary": {...}, "files": {...}}``.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = [{"model": model_name, **r, **(extra or {})} for r in result.rows]
+    existing: list[dict[str, Any]] = []
+    if eval_cfg.get("append", True) and (out_dir / "report.json").is_file():
+        existing = ev.load_report(out_dir / "report.json")["results"]
+    all_rows = merge_rows(existing, rows)
+    summary_rows = all_rows
+    if eval_cfg.get("baseline_report"):
+        base = baseline_rows(eval_cfg["baseline_report"])
+        summary_rows = [r for r in all_rows if r["model"] != ev.BASELINE] + base
+    summary = ev.summarize(summary_rows)
+    files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
+    num_vis = int(eval_cfg.get("num_vis", 0) or 0)
+    if num_vis > 0:
+        first = "full" if "full" in result.predictions else next(iter(result.predictions))
+        n = min(num_vis, len(result.ground_truths))
+        titles = [f"{model_name}, {first}, sample {k}" for k in result.keys[:n]]
+        files["bev"] = plot_samples(result.ground_truths[:n], result.predictions[first][:n], out_dir,
+                                    f"bev_{_safe(model_name)}", grid, float(eval_cfg.get("vis_score_threshold", 0.3)),
+                                    titles)
+    print(ev.rows_to_markdown(rows))
+    if model_name in summary:
+        print(ev.summary_to_markdown({model_name: summary[model_name]}))
+    log.info("wrote %s", ", ".join(str(p) for p in files.values() if not isinstance(p, list)))
+    return {"results": all_rows, "summary": summary, "files": files}
+
+
+def _run_overrides(run_dir: Path) -> list[str]:
+    path = run_dir / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return []
+    data = yaml.safe_load(path.read_text()) or []
+    return [str(o) for o in data if not str(o).startswith("hydra.")]
+
+
+def gather_directory(directory: Path, out: Path, stem: str = "summary") -> Path:
+    """Gather every ``report.json`` under ``directory`` into ``<out>/<stem>.{json,md,csv}`` + plots.
+
+    When several runs report the same model name (a sweep), each run's rows are labelled
+    ``<model> [<the overrides that differ between runs>]`` (from the run's ``.hydra/overrides.yaml``, or the
+    run folder when there are none), so different configurations are not averaged together.
+
+    Returns:
+        The markdown path.
+    """
+    rows = ev.gather_reports(directory)
+    if not rows:
+        raise ValueError(f"no report.json under {directory}")
+    runs_per_model: dict[str, set[str]] = {}
+    for r in rows:
+        runs_per_model.setdefault(r["model"], set()).add(r["run"])
+    overrides = {run: _run_overrides(directory / run) for run in {r["run"] for r in rows}}
+    common = {m: set.intersection(*(set(overrides[run]) for run in runs)) for m, runs in runs_per_model.items()}
+    for r in rows:
+        if len(runs_per_model[r["model"]]) > 1:
+            differing = [o for o in overrides[r["run"]] if o not in common[r["model"]]]
+            r["model"] = f"{r['model']} [{' '.join(differing) if differing else r['run']}]"
+    files = ev.write_report(rows, out, stem=stem, plots=True)
+    return files["md"]

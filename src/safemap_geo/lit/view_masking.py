@@ -1,0 +1,85 @@
+"""Random view masking for training with incomplete observations (SafeMap's augmentation).
+
+Per sample, with probability ``prob``, ``k`` distinct views chosen uniformly at random are marked missing
+(False) in the ``view_mask`` (B, N) bool (True = available); the images stay complete, the model zeroes
+missing views itself (docs/ARCHITECTURE.md) and SafeMap uses the complete images for its no-grad teacher.
+
+The draw of a sample is a pure function of ``(seed, epoch, sample key)``: independent of the batch it lands
+in, of the data-loader workers and of the DDP rank, so a run and its resume mask the same views.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+from safemap_geo.utils.seeding import make_generator
+
+__all__ = ["ViewMasking", "sample_view_mask"]
+
+
+def sample_view_mask(num_views: int, k: int, generator: torch.Generator) -> torch.Tensor:
+    """A view mask (num_views,) bool with exactly ``k`` random views False.
+
+    Args:
+        num_views: N >= 1.
+        k: number of missing views, 0 <= k < N (at least one view stays).
+        generator: CPU generator that makes the draw.
+    """
+    if num_views < 1:
+        raise ValueError(f"num_views must be >= 1, got {num_views}")
+    if not 0 <= k < num_views:
+        raise ValueError(f"k (missing views) must lie in [0, {num_views - 1}] for {num_views} views, got {k}")
+    mask = torch.ones(num_views, dtype=torch.bool)
+    if k:
+        mask[torch.randperm(num_views, generator=generator)[:k]] = False
+    return mask
+
+
+@dataclass(frozen=True)
+class ViewMasking:
+    """Per-sample random view dropping.
+
+    Attributes:
+        prob: probability in [0, 1] that a sample loses views (0 disables masking).
+        k: views dropped from a masked sample (default 1).
+        seed: base seed of the draws.
+    """
+
+    prob: float = 0.0
+    k: int = 1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        prob = float(self.prob)
+        if not 0.0 <= prob <= 1.0:
+            raise ValueError(f"view_masking.prob must lie in [0, 1], got {self.prob}")
+        if isinstance(self.k, bool) or int(self.k) != self.k or int(self.k) < 1:
+            raise ValueError(f"view_masking.k must be a positive integer, got {self.k!r}")
+        object.__setattr__(self, "prob", prob)
+        object.__setattr__(self, "k", int(self.k))
+
+    @property
+    def enabled(self) -> bool:
+        return self.prob > 0.0
+
+    def sample(self, num_views: int, epoch: int, key: Hashable) -> torch.Tensor:
+        """The mask (num_views,) bool of one sample identified by ``key`` in epoch ``epoch``."""
+        if not self.enabled:
+            return torch.ones(num_views, dtype=torch.bool)
+        if self.k >= num_views:
+            raise ValueError(f"view_masking.k={self.k} leaves no view of {num_views}; use k < {num_views}")
+        g = make_generator(self.seed, "view_masking", int(epoch), key)
+        if self.prob < 1.0 and float(torch.rand((), generator=g)) >= self.prob:
+            return torch.ones(num_views, dtype=torch.bool)
+        return sample_view_mask(num_views, self.k, g)
+
+    def __call__(self, num_views: int, epoch: int, keys: Sequence[Hashable],
+                 device: torch.device | str | None = None) -> torch.Tensor:
+        """Masks (B, num_views) bool for the samples ``keys`` (B,) of a batch, on ``device``."""
+        masks = [self.sample(num_views, epoch, key) for key in keys]
+        if not masks:
+            return torch.ones(0, num_views, dtype=torch.bool, device=device)
+        return torch.stack(masks).to(device)

@@ -1,0 +1,68 @@
+import json
+
+import pytest
+import torch
+
+from safemap_geo.cli.evaluate import load_model, resolve_eval_checkpoint
+
+CAMS = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT"]
+
+
+def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
+    out = tmp_path / "eval"
+    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}", f"hydra.run.dir={out}",
+            "eval.conditions=[full,missing,random:2,corruption:fog:easy]", "eval.num_vis=2")
+    report = json.loads((out / "report.json").read_text())
+    rows = report["results"]
+    assert [r["condition"] for r in rows] == ["full", *(f"missing:{c}" for c in CAMS), "random:2",
+                                              "corruption:fog:easy"]
+    for r in rows:
+        assert r["model"] == "tiny"  # the checkpoint's model_name
+        assert 0.0 <= r["mAP"] <= 1.0
+        assert set(r["AP"]) == {"divider", "ped_crossing", "boundary"}
+        assert r["num_samples"] == 4 and r["step"] == 2
+    assert "tiny" in report["summary"]
+    md = (out / "report.md").read_text()
+    assert "missing:CAM_BACK" in md
+    for png in ("report_missing_views.png", "report_random_k.png", "report_corruptions.png", "bev_tiny_0.png",
+                "bev_tiny_1.png"):
+        assert (out / png).stat().st_size > 1000, png
+    assert not (out / "bev_tiny_2.png").exists()
+
+    # a second model into the same run dir: rows appended, mCE against the first report as the CE reference
+    baseline = tmp_path / "baseline_report.json"
+    baseline.write_text((out / "report.json").read_text())
+    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}/checkpoints/last.ckpt", f"hydra.run.dir={out}",
+            "model_name=other", "eval.conditions=[full,corruption:fog:easy]", f"eval.baseline_report={baseline}",
+            "eval.num_vis=0")
+    report = json.loads((out / "report.json").read_text())
+    models = [r["model"] for r in report["results"]]
+    assert models.count("tiny") == 9 and models.count("other") == 2
+    assert report["summary"]["other"]["corruption_mCE"] is not None
+
+
+def test_eval_without_checkpoint_is_a_clear_error(run_cli):
+    proc = run_cli("safemap_geo.cli.evaluate", "hydra.run.dir=/tmp/safemap-eval-should-not-exist", check=False)
+    assert proc.returncode != 0
+    assert "ckpt_path is required" in proc.stderr
+
+
+def test_checkpoint_errors(tmp_path):
+    with pytest.raises(ValueError, match="ckpt_path is required"):
+        resolve_eval_checkpoint(None)
+    with pytest.raises(ValueError, match="no checkpoints/best.ckpt"):
+        resolve_eval_checkpoint(tmp_path)
+    bad = tmp_path / "bad.ckpt"
+    bad.write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        load_model(bad)
+    torch.save({"state_dict": {}}, tmp_path / "foreign.ckpt")
+    with pytest.raises(ValueError, match="no saved run config"):
+        load_model(tmp_path / "foreign.ckpt")
+
+
+def test_load_model_rebuilds_the_trained_network(trained_run):
+    model, saved, ckpt = load_model(trained_run)
+    assert not model.training
+    assert saved.model_name == "tiny" and ckpt["global_step"] == 2
+    assert type(model).__name__ == "MapTRLite" and model.num_vec == 10

@@ -1,0 +1,92 @@
+import lightning.pytorch as pl
+import pytest
+import torch
+from torch.utils.data import DataLoader, TensorDataset
+
+from safemap_geo.lit.checkpoint import AtomicModelCheckpoint, load_checkpoint, resolve_ckpt_path
+
+
+class _Tiny(pl.LightningModule):
+    def __init__(self):
+        super().__init__()
+        self.layer = torch.nn.Linear(4, 1)
+
+    def training_step(self, batch, batch_idx):
+        x, y = batch
+        return torch.nn.functional.mse_loss(self.layer(x), y)
+
+    def configure_optimizers(self):
+        return torch.optim.AdamW(self.parameters(), lr=1e-2)
+
+
+def _loader():
+    g = torch.Generator().manual_seed(0)
+    return DataLoader(TensorDataset(torch.randn(32, 4, generator=g), torch.randn(32, 1, generator=g)), batch_size=4)
+
+
+def _fit(tmp_path, max_steps, ckpt_path=None):
+    cb = AtomicModelCheckpoint(dirpath=tmp_path / "checkpoints", save_last=True, every_n_train_steps=1,
+                               save_top_k=0, enable_version_counter=False)
+    trainer = pl.Trainer(max_steps=max_steps, accelerator="cpu", logger=False, enable_progress_bar=False,
+                         enable_model_summary=False, callbacks=[cb], num_sanity_val_steps=0)
+    trainer.fit(_Tiny(), train_dataloaders=_loader(), ckpt_path=ckpt_path)
+    return trainer
+
+
+def test_atomic_checkpoint_writes_last_without_temp_files(tmp_path):
+    _fit(tmp_path, 3)
+    files = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert files == ["last.ckpt"]
+    ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.ckpt")
+    assert ckpt["global_step"] == 3
+
+
+def test_resume_continues_global_step_and_optimizer_state(tmp_path):
+    _fit(tmp_path, 2)
+    last = resolve_ckpt_path("last", tmp_path)
+    assert last == str(tmp_path / "checkpoints" / "last.ckpt")
+    trainer = _fit(tmp_path, 5, ckpt_path=last)
+    assert trainer.global_step == 5
+    ckpt = load_checkpoint(last)
+    assert ckpt["global_step"] == 5
+    # AdamW counts its own steps: 5 only if the state of the first 2 steps was restored
+    steps = {float(s["step"]) for s in ckpt["optimizer_states"][0]["state"].values()}
+    assert steps == {5.0}
+
+
+def test_failed_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
+    trainer = _fit(tmp_path, 2)
+    last = tmp_path / "checkpoints" / "last.ckpt"
+    before = last.read_bytes()
+    cb = trainer.checkpoint_callback
+
+    def broken_save(filepath, weights_only=False, storage_options=None):
+        with open(filepath, "wb") as f:
+            f.write(b"half a checkpoint")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(trainer, "save_checkpoint", broken_save)
+    with pytest.raises(OSError, match="disk full"):
+        cb._save_checkpoint(trainer, str(last))
+    assert last.read_bytes() == before
+
+
+def test_resolve_ckpt_path(tmp_path):
+    assert resolve_ckpt_path(None, tmp_path) is None
+    assert resolve_ckpt_path("last", tmp_path) is None
+    with pytest.raises(ValueError, match="no checkpoint"):
+        resolve_ckpt_path("last", tmp_path, must_exist=True)
+    with pytest.raises(ValueError, match="no such checkpoint"):
+        resolve_ckpt_path(tmp_path / "nope.ckpt", tmp_path)
+    with pytest.raises(ValueError, match="last.ckpt"):
+        resolve_ckpt_path(tmp_path, tmp_path)
+
+
+def test_load_checkpoint_rejects_corrupt_files(tmp_path):
+    bad = tmp_path / "bad.ckpt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        load_checkpoint(bad)
+    torch.save({"weights": torch.zeros(1)}, tmp_path / "plain.ckpt")
+    with pytest.raises(ValueError, match="not a Lightning checkpoint"):
+        load_checkpoint(tmp_path / "plain.ckpt")

@@ -1,0 +1,53 @@
+import json
+
+import numpy as np
+import pytest
+
+from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.lit.benchmark import BenchmarkResult
+from safemap_geo.lit.reporting import baseline_rows, merge_rows, plot_samples, write_eval_outputs
+
+AP = {"divider": 0.5, "ped_crossing": 0.5, "boundary": 0.5}
+
+
+def _row(model, cond, m=0.5):
+    return {"model": model, "condition": cond, "mAP": m, "AP": AP}
+
+
+def test_merge_replaces_the_models_rows():
+    old = [_row("a", "full"), _row("b", "full"), _row("a", "missing:X")]
+    new = [_row("a", "full", 0.9)]
+    merged = merge_rows(old, new)
+    assert [(r["model"], r["mAP"]) for r in merged] == [("b", 0.5), ("a", 0.9)]
+
+
+def test_baseline_rows(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps({"results": [_row("maptr", "full")], "summary": {}}))
+    assert baseline_rows(p)[0]["model"] == "baseline"
+    p.write_text(json.dumps({"results": [_row("x", "full"), _row("y", "full")], "summary": {}}))
+    with pytest.raises(ValueError, match="none named 'baseline'"):
+        baseline_rows(p)
+
+
+def test_write_eval_outputs_appends_and_draws(tmp_path, capsys):
+    line = np.stack([np.linspace(-20, 20, 5), np.zeros(5)], 1)
+    pred = {"pts": np.stack([line]), "labels": np.array([0]), "scores": np.array([0.8])}
+    gt = {"pts": [line], "labels": np.array([0])}
+    result = BenchmarkResult(rows=[{"condition": "full", "mAP": 1.0, "AP": AP}], predictions={"full": [pred, pred]},
+                             ground_truths=[gt, gt], keys=[3, 4])
+    (tmp_path / "report.json").write_text(json.dumps({"results": [_row("other", "full")], "summary": {}}))
+    cfg = {"append": True, "num_vis": 1, "vis_score_threshold": 0.3, "baseline_report": None}
+    out = write_eval_outputs(result, "safemap", tmp_path, BevGrid(), cfg, extra={"split": "val"})
+    assert [r["model"] for r in out["results"]] == ["other", "safemap"]
+    saved = json.loads((tmp_path / "report.json").read_text())
+    assert saved["results"][1]["split"] == "val" and set(saved["summary"]) == {"other", "safemap"}
+    assert (tmp_path / "bev_safemap_0.png").is_file() and not (tmp_path / "bev_safemap_1.png").exists()
+    assert "safemap" in capsys.readouterr().out
+
+
+def test_plot_samples(tmp_path):
+    line = np.stack([np.linspace(-20, 20, 5), np.zeros(5)], 1)
+    paths = plot_samples([{"pts": [line], "labels": [1]}], [{"pts": [line], "labels": [1], "scores": [0.1]}],
+                         tmp_path, "x", BevGrid(), titles=["t"])
+    assert paths == [tmp_path / "x_0.png"] and paths[0].stat().st_size > 1000
