@@ -21,7 +21,7 @@ data: {}
 
 eval:
   # groups [full, missing, random, corruption] and/or single conditions (missing:CAM_FRONT, random:2,
-  # corruption:fog:2)
+  # corruption:fog:moderate)
   conditions: [full, missing]
   # seed of the random:<k> combinations and of the corruptions (per sample index)
   seed: 0

@@ -112,7 +112,7 @@ def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
     """Expand groups and single conditions into a list of conditions, duplicates dropped, order kept.
 
     Args:
-        spec: e.g. ``["full", "missing"]`` or ``["full", "random:2", "corruption:fog:1"]``; a single string is
+        spec: e.g. ``["full", "missing"]`` or ``["full", "random:2", "corruption:fog:easy"]``; a single string is
             one entry.
         camera_names: the rig's camera names (order of ``missing:`` rows).
     """
