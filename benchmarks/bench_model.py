@@ -1,0 +1,116 @@
+"""Benchmark of MapTRLite training: forward + matching/loss + backward + AdamW step, samples per second.
+
+Default configuration (the project's, conf/model/maptr_lite.yaml): nuScenes rig at 128 x 352 images, 6
+cameras, 100 x 50 BEV (0.6 m), 50 x 20 queries, batch 4, random images and a few random GT polylines per
+sample (one closed ring). Prints the parameter count, the median and best time per step with samples/s,
+the process CPU time per step, and a per-stage breakdown of the forward pass; exits non-zero when the median
+training rate is below ``--target`` samples/s. On a shared machine the best step is the fairer number (other
+processes inflate the median; oversubscribed OpenMP threads inflate it a lot).
+
+    python benchmarks/bench_model.py [--quick] [--batch 4] [--image H W] [--resolution 0.6] [--threads N]
+        [--model-args '{"bev_blocks": 0}']
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models import MapCriterion, MapTRLite, build_targets
+
+
+def _random_gt(rng: np.random.Generator, batch: int) -> tuple[list[list[np.ndarray]], list[torch.Tensor]]:
+    """Per sample: 4 random lines (dividers / boundaries) and one closed crossing ring, metres."""
+    gt_pts, gt_labels = [], []
+    for _ in range(batch):
+        polys, labels = [], []
+        for k in range(4):
+            y = rng.uniform(-12, 12)
+            xs = np.linspace(-28, 28, 6)
+            polys.append(np.stack([xs, y + rng.normal(0, 0.5, 6)], 1))
+            labels.append(0 if k < 2 else 2)
+        x0, y0 = rng.uniform(-20, 20), rng.uniform(-8, 8)
+        polys.append(np.array([[x0, y0], [x0 + 3, y0], [x0 + 3, y0 + 6], [x0, y0 + 6], [x0, y0]]))
+        labels.append(1)
+        gt_pts.append(polys)
+        gt_labels.append(torch.tensor(labels))
+    return gt_pts, gt_labels
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps")
+    parser.add_argument("--batch", type=int, default=4)
+    parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
+    parser.add_argument("--resolution", type=float, default=0.6)
+    parser.add_argument("--steps", type=int, default=None, help="timed steps (default 10, 3 with --quick)")
+    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
+    parser.add_argument("--target", type=float, default=10.0, help="samples/s below which the exit code is 1")
+    parser.add_argument("--model-args", default="{}", help="JSON dict of extra MapTRLite arguments")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    steps = args.steps or (3 if args.quick else 10)
+
+    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
+    grid = BevGrid(resolution=args.resolution)
+    model = MapTRLite(rig, grid, **json.loads(args.model_args)).train()
+    criterion = MapCriterion(grid=grid)
+    optim = torch.optim.AdamW(model.parameters(), lr=6e-4, weight_decay=0.01)
+    n_params = sum(p.numel() for p in model.parameters())
+    images = torch.rand(args.batch, len(rig), 3, *args.image)
+    gt_pts, gt_labels = _random_gt(np.random.default_rng(0), args.batch)
+
+    def step() -> float:
+        targets = build_targets(gt_pts, gt_labels, grid, model.num_pts)
+        losses = criterion(model(images), targets)
+        optim.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 35.0)
+        optim.step()
+        return float(losses["loss"].detach())
+
+    for _ in range(2):
+        step()
+    times, cpu = [], []
+    for _ in range(steps):
+        t0, c0 = time.perf_counter(), time.process_time()
+        step()
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    t_step, t_best = statistics.median(times), min(times)
+    rate = args.batch / t_step
+
+    # forward breakdown (no grad): where the time goes
+    with torch.no_grad():
+        stages = {}
+        t0 = time.perf_counter()
+        pv = model.extract_pv(images)
+        stages["extract_pv"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bev = model.pv_to_bev(pv)
+        stages["pv_to_bev"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        model.decode(bev)
+        stages["decode"] = time.perf_counter() - t0
+
+    h, w = args.image
+    print(f"MapTRLite: {n_params / 1e6:.2f} M parameters; {len(rig)} cameras {h}x{w}, BEV {grid.shape}, "
+          f"queries {model.num_vec}x{model.num_pts}, batch {args.batch}, threads {torch.get_num_threads()}")
+    print("forward (no grad) ms: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in stages.items()))
+    print(f"train step: {t_step * 1e3:.0f} ms median of {steps} -> {rate:.2f} samples/s (target {args.target}); "
+          f"best {t_best * 1e3:.0f} ms -> {args.batch / t_best:.2f} samples/s; "
+          f"CPU time {statistics.median(cpu) * 1e3:.0f} ms per step")
+    return 0 if rate >= args.target else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,153 @@
+"""Single-scale deformable attention (Deformable DETR) in pure PyTorch, on ``grid_sample``.
+
+Each query looks at ``num_points`` locations per head around a reference location of a value raster
+``(B, Cv, H, W)`` and returns the attention-weighted sum of the bilinearly sampled values. Offsets and weights
+are predicted from the query (plus its positional embedding). Used by the map decoder (value = BEV features)
+and reusable on any raster, e.g. a panorama of perspective-view features for G-PVR.
+
+Coordinates: reference locations are ``grid_sample`` coordinates ``(gx, gy)`` in [-1, 1] of the value raster,
+``align_corners=False`` (``gx`` follows columns, ``gy`` rows; pixel ``u`` of a width-``W`` raster is
+``(u + 0.5) / W * 2 - 1``). Offsets are predicted in value-raster pixels (one pixel = ``2 / W`` in ``gx``,
+``2 / H`` in ``gy``). Samples outside the raster read zeros.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["DeformableAttention", "deformable_sample"]
+
+
+def deformable_sample(value: torch.Tensor, locations: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Weighted sum of bilinear samples per head: the core of deformable attention.
+
+    Args:
+        value: (B, M, D, H, W) per-head value rasters (M heads of D channels).
+        locations: (B, Q, M, K, 2) ``grid_sample`` coordinates ``(gx, gy)`` (``align_corners=False``).
+        weights: (B, Q, M, K) attention weights (typically a softmax over K).
+
+    Returns:
+        (B, Q, M * D): for every query the heads' weighted sums, heads concatenated.
+    """
+    b, m, d, h, w = value.shape
+    _, q, _, k, _ = locations.shape
+    grid = locations.permute(0, 2, 1, 3, 4).reshape(b * m, q, k, 2)
+    sampled = F.grid_sample(
+        value.reshape(b * m, d, h, w), grid.to(value.dtype), mode="bilinear", padding_mode="zeros", align_corners=False
+    )  # (B*M, D, Q, K)
+    attn = weights.permute(0, 2, 1, 3).reshape(b * m, 1, q, k).to(value.dtype)
+    out = (sampled * attn).sum(-1)  # (B*M, D, Q)
+    return out.reshape(b, m * d, q).transpose(1, 2)
+
+
+class DeformableAttention(nn.Module):
+    """Deformable attention of queries into one value raster (Deformable DETR, one level).
+
+    ``forward(query, reference, value, query_pos=None) -> (B, Q, embed_dim)``; no residual, no norm (the caller
+    adds them). Initialisation follows Deformable DETR: zero offset weights with the bias spreading each head's
+    points along its own direction (1, 2, ... pixels out), uniform attention weights, Xavier projections.
+
+    Args:
+        embed_dim: query channels C (output channels too); divisible by ``num_heads``.
+        num_heads: M heads.
+        num_points: K sampling points per head.
+        value_dim: channels Cv of the value raster (default ``embed_dim``); projected to C.
+        offset_scale: multiplies the initial offset bias (pixels).
+        project_value: apply a learned (Cv -> C) projection to the value raster; False: the value raster is
+            used as it is (then Cv must equal C), e.g. when several layers share one projected raster.
+    """
+
+    def __init__(
+        self,
+        embed_dim: int,
+        num_heads: int = 4,
+        num_points: int = 4,
+        value_dim: int | None = None,
+        offset_scale: float = 1.0,
+        project_value: bool = True,
+    ) -> None:
+        super().__init__()
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"embed_dim ({embed_dim}) must be divisible by num_heads ({num_heads})")
+        if num_points < 1:
+            raise ValueError(f"num_points must be >= 1, got {num_points}")
+        self.embed_dim, self.num_heads, self.num_points = embed_dim, num_heads, num_points
+        self.value_dim = value_dim or embed_dim
+        if not project_value and self.value_dim != embed_dim:
+            raise ValueError(f"project_value=False needs value_dim == embed_dim, got {self.value_dim} and {embed_dim}")
+        self.offset_scale = float(offset_scale)
+        self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_points * 2)
+        self.attention_weights = nn.Linear(embed_dim, num_heads * num_points)
+        self.value_proj = nn.Linear(self.value_dim, embed_dim) if project_value else None
+        self.output_proj = nn.Linear(embed_dim, embed_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Deformable DETR's initialisation (see the class docstring)."""
+        m, k = self.num_heads, self.num_points
+        nn.init.zeros_(self.sampling_offsets.weight)
+        theta = torch.arange(m, dtype=torch.float32) * (2.0 * math.pi / m)
+        dirs = torch.stack([theta.cos(), theta.sin()], -1)
+        dirs = dirs / dirs.abs().max(-1, keepdim=True).values  # (M, 2), on the unit square
+        bias = dirs[:, None, :] * torch.arange(1, k + 1, dtype=torch.float32)[None, :, None] * self.offset_scale
+        with torch.no_grad():
+            self.sampling_offsets.bias.copy_(bias.reshape(-1))
+        nn.init.zeros_(self.attention_weights.weight)
+        nn.init.zeros_(self.attention_weights.bias)
+        for lin in (self.value_proj, self.output_proj):
+            if lin is None:
+                continue
+            nn.init.xavier_uniform_(lin.weight)
+            nn.init.zeros_(lin.bias)
+
+    def forward(
+        self,
+        query: torch.Tensor,
+        reference: torch.Tensor,
+        value: torch.Tensor,
+        query_pos: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Attend from queries into the value raster.
+
+        Args:
+            query: (B, Q, C) query features, or (1, Q, C) shared by every sample (offsets and weights are then
+                computed once).
+            reference: (B | 1, Q, 2) one reference location per query, or (B | 1, Q, K, 2) one per sampling
+                point (the offsets are added point-wise); ``grid_sample`` coordinates ``(gx, gy)`` in [-1, 1].
+            value: (B, Cv, H, W) the raster to sample.
+            query_pos: (B | 1, Q, C) positional embedding added to the query for offsets and weights, or None.
+
+        Returns:
+            (B, Q, C) attended features (after the output projection).
+        """
+        if value.ndim != 4 or value.shape[1] != self.value_dim:
+            raise ValueError(f"value must have shape (B, {self.value_dim}, H, W), got {tuple(value.shape)}")
+        b = value.shape[0]
+        if query.ndim != 3 or query.shape[0] not in (1, b) or query.shape[-1] != self.embed_dim:
+            raise ValueError(f"query must have shape ({b} or 1, Q, {self.embed_dim}), got {tuple(query.shape)}")
+        q = query.shape[1]
+        m, k = self.num_heads, self.num_points
+        if reference.ndim == 3 and reference.shape[0] in (1, b) and reference.shape[1:] == (q, 2):
+            ref = reference[:, :, None, None, :]
+        elif reference.ndim == 4 and reference.shape[0] in (1, b) and reference.shape[1:] == (q, k, 2):
+            ref = reference[:, :, None, :, :]
+        else:
+            raise ValueError(f"reference must have shape ({b}, {q}, 2) or ({b}, {q}, {k}, 2), got {tuple(reference.shape)}")
+        h, w = value.shape[-2:]
+        if self.value_proj is not None:
+            value = self.value_proj(value.flatten(2).transpose(1, 2)).transpose(1, 2)  # (B, C, H*W)
+        v = value.reshape(b, m, self.embed_dim // m, h, w)
+        qp = query if query_pos is None else query + query_pos
+        bq = qp.shape[0]
+        offsets = self.sampling_offsets(qp).reshape(bq, q, m, k, 2)
+        weights = self.attention_weights(qp).reshape(bq, q, m, k).softmax(-1).expand(b, q, m, k)
+        pixel = offsets.new_tensor([2.0 / w, 2.0 / h])
+        locations = (ref.to(offsets.dtype) + offsets * pixel).expand(b, q, m, k, 2)
+        return self.output_proj(deformable_sample(v, locations, weights))
+
+    def extra_repr(self) -> str:
+        return f"embed_dim={self.embed_dim}, value_dim={self.value_dim}, heads={self.num_heads}, points={self.num_points}"

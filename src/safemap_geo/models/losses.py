@@ -1,0 +1,130 @@
+"""MapTR's set-prediction losses: focal classification, ordered point L1, edge-direction cosine, on every layer.
+
+Normalisation follows MapTR (mmdet ``avg_factor``): every term is summed over its elements (queries x
+classes, matched points x coordinates, matched edges) and divided by the number of GT instances in the batch
+(at least 1). Point L1 is on coordinates normalised to the window; edge directions are compared in metres.
+Optional MapTRv2-style auxiliary BEV segmentation: BCE (``pos_weight`` 4) of ``bev_seg`` logits against
+``targets[b]["seg"]`` masks.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from safemap_geo.geometry import BevGrid
+from safemap_geo.models.matcher import HungarianMatcher
+
+__all__ = ["MapCriterion", "sigmoid_focal_loss"]
+
+
+def sigmoid_focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0) -> torch.Tensor:
+    """Element-wise sigmoid focal loss (RetinaNet), same shape as ``logits``; ``targets`` in {0, 1}."""
+    prob = logits.sigmoid()
+    ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    p_t = prob * targets + (1 - prob) * (1 - targets)
+    loss = ce * (1 - p_t).pow(gamma)
+    if alpha >= 0:
+        loss = loss * (alpha * targets + (1 - alpha) * (1 - targets))
+    return loss
+
+
+class MapCriterion(nn.Module):
+    """Matching + weighted losses for the model's output dict (docs/ARCHITECTURE.md).
+
+    ``forward(outputs, targets) -> dict`` of **already weighted** scalar tensors: ``loss_cls``, ``loss_pts``,
+    ``loss_dir`` for the last layer, ``d{i}.loss_cls`` ... for ``outputs["aux_outputs"][i]``, ``loss_seg``
+    when ``weight_seg > 0``, every entry of ``outputs["aux_losses"]`` (already weighted by the model), and
+    ``loss`` = the sum of all of them. ``targets`` are the dicts of :func:`build_targets`.
+
+    Args:
+        num_classes: C.
+        weight_cls, weight_pts, weight_dir, weight_seg: loss weights (MapTR: 2, 5, 0.005; seg off).
+        alpha, gamma: focal loss parameters (used by the matcher too).
+        matcher: default ``HungarianMatcher(cost_class=2, cost_pts=5, alpha, gamma)``.
+        grid: the map window, to compare edge directions in metres (default ``BevGrid()``).
+        seg_pos_weight: BCE positive weight of the segmentation loss.
+    """
+
+    def __init__(
+        self,
+        num_classes: int = 3,
+        weight_cls: float = 2.0,
+        weight_pts: float = 5.0,
+        weight_dir: float = 0.005,
+        weight_seg: float = 0.0,
+        alpha: float = 0.25,
+        gamma: float = 2.0,
+        matcher: HungarianMatcher | None = None,
+        grid: BevGrid | None = None,
+        seg_pos_weight: float = 4.0,
+    ) -> None:
+        super().__init__()
+        self.num_classes = num_classes
+        self.weight_cls, self.weight_pts, self.weight_dir, self.weight_seg = weight_cls, weight_pts, weight_dir, weight_seg
+        self.alpha, self.gamma = alpha, gamma
+        self.matcher = matcher or HungarianMatcher(cost_class=2.0, cost_pts=5.0, alpha=alpha, gamma=gamma)
+        self.grid = grid or BevGrid()
+        self.seg_pos_weight = seg_pos_weight
+
+    def layer_losses(
+        self, pred_logits: torch.Tensor, pred_points: torch.Tensor, targets: list[dict[str, torch.Tensor]], num_gt: float
+    ) -> dict[str, torch.Tensor]:
+        """Weighted ``loss_cls``, ``loss_pts``, ``loss_dir`` of one decoder layer.
+
+        Args:
+            pred_logits: (B, Q, C). pred_points: (B, Q, P, 2) normalised. targets: B dicts. num_gt: normaliser.
+        """
+        indices = self.matcher(pred_logits, pred_points, targets)
+        b_idx = torch.cat([torch.full_like(q, b) for b, (q, _, _) in enumerate(indices)])
+        q_idx = torch.cat([q for q, _, _ in indices])
+        tgt_labels = torch.cat([t["labels"][g] for t, (_, g, _) in zip(targets, indices)])
+        tgt_points = torch.cat([t["perms"][g, s] for t, (_, g, s) in zip(targets, indices)]).to(pred_points.dtype)
+
+        onehot = torch.zeros_like(pred_logits)
+        onehot[b_idx, q_idx, tgt_labels] = 1.0
+        loss_cls = sigmoid_focal_loss(pred_logits, onehot, self.alpha, self.gamma).sum() / num_gt
+
+        matched = pred_points[b_idx, q_idx]  # (M, P, 2)
+        loss_pts = (matched - tgt_points).abs().sum() / num_gt
+        pred_m, tgt_m = self.grid.normalized_to_metric(matched), self.grid.normalized_to_metric(tgt_points)
+        pred_dir, tgt_dir = pred_m[:, 1:] - pred_m[:, :-1], tgt_m[:, 1:] - tgt_m[:, :-1]
+        cos = F.cosine_similarity(pred_dir, tgt_dir, dim=-1, eps=1e-6)
+        loss_dir = (1.0 - cos).sum() / num_gt
+        return {
+            "loss_cls": self.weight_cls * loss_cls,
+            "loss_pts": self.weight_pts * loss_pts,
+            "loss_dir": self.weight_dir * loss_dir,
+        }
+
+    def forward(self, outputs: dict, targets: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+        """Args: outputs: the model's dict (``pred_logits``, ``pred_points``, ``aux_outputs``, ...); targets: B dicts."""
+        if len(targets) != outputs["pred_logits"].shape[0]:
+            raise ValueError(f"MapCriterion: {len(targets)} targets for a batch of {outputs['pred_logits'].shape[0]}")
+        num_gt = max(float(sum(t["labels"].numel() for t in targets)), 1.0)
+        losses = self.layer_losses(outputs["pred_logits"], outputs["pred_points"], targets, num_gt)
+        for i, aux in enumerate(outputs.get("aux_outputs", [])):
+            for key, value in self.layer_losses(aux["pred_logits"], aux["pred_points"], targets, num_gt).items():
+                losses[f"d{i}.{key}"] = value
+        if self.weight_seg > 0:
+            if outputs.get("bev_seg") is None:
+                raise ValueError("MapCriterion: weight_seg > 0 but the model gives no 'bev_seg' (build it with bev_seg=True)")
+            seg_logits = outputs["bev_seg"]
+            seg_target = torch.stack([t["seg"] for t in targets]).to(seg_logits)
+            if seg_target.shape != seg_logits.shape:
+                raise ValueError(f"MapCriterion: seg targets {tuple(seg_target.shape)} do not match bev_seg {tuple(seg_logits.shape)}")
+            pos_weight = seg_logits.new_tensor(self.seg_pos_weight)
+            losses["loss_seg"] = self.weight_seg * F.binary_cross_entropy_with_logits(
+                seg_logits, seg_target, pos_weight=pos_weight
+            )
+        for key, value in outputs.get("aux_losses", {}).items():
+            losses[key] = value
+        losses["loss"] = torch.stack(list(losses.values())).sum()
+        return losses
+
+    def extra_repr(self) -> str:
+        return (
+            f"num_classes={self.num_classes}, weights=(cls {self.weight_cls}, pts {self.weight_pts}, "
+            f"dir {self.weight_dir}, seg {self.weight_seg})"
+        )

@@ -1,0 +1,184 @@
+"""MapTRLite: a MapTR-style camera-only vectorized HD-map network sized for CPU training.
+
+images (B, N, 3, H, W) --ResNetLite + neck--> pv (B, N, C, h, w) --pillar lifting + BEV U-Net-->
+bev (B, Cb, Hb, Wb) --hierarchical-query decoder--> class logits (B, V, 3) and points (B, V, P, 2) normalised
+to the map window, for every decoder layer. The three stages are separate methods (``extract_pv``,
+``pv_to_bev``, ``decode``) so a subclass can work between them (SafeMap reconstructs missing views' pv).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.backbone import PVNeck, ResNetLite
+from safemap_geo.models.bev_encoder import BEVEncoder
+from safemap_geo.models.decoder import MapDecoder
+
+__all__ = ["MapTRLite", "validate_inputs"]
+
+_MEAN, _STD = 0.45, 0.25  # image normalisation constants (images in [0, 1])
+
+
+def validate_inputs(images: torch.Tensor, rig: CameraRig, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Check a batch against the rig; return the view mask (B, N) bool on the images' device.
+
+    Raises ValueError when ``images`` is not (B, N, 3, H, W) with ``N == len(rig)`` and ``(H, W) ==
+    rig.image_size``, is not floating point, contains NaN or inf, when ``view_mask`` is not a (B, N) bool
+    tensor, or when a sample has no available view.
+    """
+    n, (h, w) = len(rig), rig.image_size
+    if not isinstance(images, torch.Tensor):
+        raise ValueError(f"images must be a torch.Tensor, got {type(images).__name__}")
+    if images.ndim != 5 or images.shape[1] != n or images.shape[2] != 3 or tuple(images.shape[-2:]) != (h, w):
+        raise ValueError(
+            f"images must be (B, N, 3, H, W) = (B, {n}, 3, {h}, {w}) for the rig {rig!r}, got {tuple(images.shape)}"
+        )
+    if not images.is_floating_point():
+        raise ValueError(f"images must be floating point in [0, 1], got {images.dtype}")
+    if not bool(torch.isfinite(images).all()):
+        raise ValueError("images contain NaN or inf")
+    b = images.shape[0]
+    if view_mask is None:
+        return torch.ones(b, n, dtype=torch.bool, device=images.device)
+    if not isinstance(view_mask, torch.Tensor) or view_mask.dtype != torch.bool:
+        kind = view_mask.dtype if isinstance(view_mask, torch.Tensor) else type(view_mask).__name__
+        raise ValueError(f"view_mask must be a bool tensor of shape ({b}, {n}), got {kind}")
+    if tuple(view_mask.shape) != (b, n):
+        raise ValueError(f"view_mask must have shape (B, N) = ({b}, {n}), got {tuple(view_mask.shape)}")
+    view_mask = view_mask.to(images.device)
+    missing = (~view_mask.any(1)).nonzero().flatten().tolist()
+    if missing:
+        raise ValueError(f"all views missing in sample {missing[0]} (view_mask has no True entry)")
+    return view_mask
+
+
+class MapTRLite(nn.Module):
+    """MapTR-style vectorized map network (docs/ARCHITECTURE.md, ``models``).
+
+    Args:
+        rig: the cameras; images must be ``(B, len(rig), 3, *rig.image_size)``.
+        grid: the map window and BEV raster (Hb, Wb).
+        num_classes: C (0 divider, 1 ped_crossing, 2 boundary).
+        num_vec: V instance queries. num_pts: P points per instance.
+        pv_channels: C of the perspective-view features.
+        bev_channels: Cb of the BEV features.
+        heights: pillar heights in metres for lifting (SynthRoad markings lie on z = 0).
+        stack_heights: stack heights as BEV channels (True) or average them (False).
+        backbone_widths, backbone_blocks: ResNetLite stages (strides 4, 8, 16, ...).
+        pv_stride: output stride of the perspective-view features (a backbone stride); image sides should be
+            multiples of it so that the feature map covers the image exactly (what the lifting assumes).
+        neck_levels: backbone levels fused by the neck: the output level and the coarser ones that exist
+            (with the default 3 stages, 2 matters only for ``pv_stride=8``: strides 8 + 16 fused at 8).
+        bev_mid_channels, bev_blocks: BEV U-Net width at full resolution and blocks at half resolution.
+        d_model, num_layers, num_heads, num_points, ffn_dim, dropout: decoder.
+        inter_attention: ``"mean"`` (attention between instance tokens) | ``"points"`` (MapTRv2's, per point
+            index), see :class:`safemap_geo.models.decoder.DecoupledSelfAttention`.
+        bev_seg: add a BEV segmentation head (output ``bev_seg``, MapTRv2's auxiliary loss).
+        norm: ``"bn"`` | ``"gn"`` in the CNNs.
+
+    ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None) -> dict`` with ``pred_logits``
+    (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
+    layers' ``{pred_logits, pred_points}``, first layer first), ``bev`` (B, Cb, Hb, Wb), ``bev_seg``
+    (B, C, Hb, Wb) logits when ``bev_seg``, and ``aux_losses`` ({} here). Views marked False are zeroed before
+    the backbone and never read by the lifting.
+    """
+
+    def __init__(
+        self,
+        rig: CameraRig,
+        grid: BevGrid,
+        num_classes: int = 3,
+        num_vec: int = 50,
+        num_pts: int = 20,
+        pv_channels: int = 64,
+        bev_channels: int = 128,
+        heights: Sequence[float] = (-0.5, 0.0, 0.5, 1.0),
+        stack_heights: bool = True,
+        backbone_widths: Sequence[int] = (32, 64, 128),
+        backbone_blocks: Sequence[int] = (1, 1, 1),
+        pv_stride: int = 16,
+        neck_levels: int = 2,
+        bev_mid_channels: int = 64,
+        bev_blocks: int = 1,
+        d_model: int = 128,
+        num_layers: int = 3,
+        num_heads: int = 4,
+        num_points: int = 4,
+        ffn_dim: int = 256,
+        dropout: float = 0.0,
+        inter_attention: str = "mean",
+        bev_seg: bool = False,
+        norm: str = "bn",
+    ) -> None:
+        super().__init__()
+        if not isinstance(rig, CameraRig):
+            raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
+        if not isinstance(grid, BevGrid):
+            raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
+        self.rig, self.grid = rig, grid
+        self.num_classes, self.num_vec, self.num_pts = num_classes, num_vec, num_pts
+        self.backbone = ResNetLite(backbone_widths, backbone_blocks, norm=norm)
+        self.neck = PVNeck(self.backbone.widths, self.backbone.strides, pv_channels, pv_stride, neck_levels, norm)
+        self.pv_stride = pv_stride
+        self.bev_encoder = BEVEncoder(
+            rig, grid, pv_channels, bev_channels, heights, stack_heights, bev_mid_channels, bev_blocks, norm
+        )
+        self.decoder = MapDecoder(
+            grid, num_classes, num_vec, num_pts, d_model, num_layers, num_heads, num_points, ffn_dim, bev_channels, dropout,
+            inter_attention,
+        )
+        # a 1x1 head (MapTRv2 uses 3x3 + 1x1): the BEV U-Net already has the context, and a linear read-out
+        # asks the BEV features themselves to separate the classes; cheap at 100 x 50
+        self.seg_head = nn.Conv2d(bev_channels, num_classes, 1) if bev_seg else None
+        if self.seg_head is not None:
+            nn.init.constant_(self.seg_head.bias, -2.0)
+
+    def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
+        return validate_inputs(images, self.rig, view_mask)
+
+    def extract_pv(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Perspective-view features (B, N, pv_channels, H / pv_stride, W / pv_stride) of images (B, N, 3, H, W).
+
+        No input checks (see :meth:`validate`). With ``view_mask`` (B, N) bool the images of views marked False
+        are zeroed first.
+        """
+        b, n = images.shape[:2]
+        if view_mask is not None:
+            images = images * view_mask.to(images.dtype)[:, :, None, None, None]
+        x = (images.reshape(b * n, *images.shape[2:]) - _MEAN) / _STD
+        # channels-last activations: the oneDNN convolutions run ~20 % faster on CPU
+        pv = self.neck(self.backbone(x.contiguous(memory_format=torch.channels_last)))
+        return pv.contiguous().reshape(b, n, *pv.shape[1:])
+
+    def pv_to_bev(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read."""
+        return self.bev_encoder(pv, view_mask)
+
+    def decode(self, bev: torch.Tensor) -> dict:
+        """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
+        layers = self.decoder(bev)
+        out = {
+            "pred_logits": layers[-1]["pred_logits"],
+            "pred_points": layers[-1]["pred_points"],
+            "aux_outputs": layers[:-1],
+            "bev": bev,
+            "aux_losses": {},
+        }
+        if self.seg_head is not None:
+            out["bev_seg"] = self.seg_head(bev)
+        return out
+
+    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict:
+        view_mask = self.validate(images, view_mask)
+        pv = self.extract_pv(images, view_mask)
+        return self.decode(self.pv_to_bev(pv, view_mask))
+
+    @torch.no_grad()
+    def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(scores (B, V, C) sigmoid, points (B, V, P, 2) metres)`` of an output dict, for evaluation."""
+        return outputs["pred_logits"].sigmoid(), self.grid.normalized_to_metric(outputs["pred_points"])
