@@ -1,8 +1,8 @@
 """Benchmark of MapTRLite training: forward + matching/loss + backward + AdamW step, samples per second.
 
-Default configuration (the project's, conf/model/maptr_lite.yaml): nuScenes rig at 128 x 352 images, 6
-cameras, 100 x 50 BEV (0.6 m), 50 x 20 queries, batch 4, random images and a few random GT polylines per
-sample (one closed ring). Prints the parameter count, the median and best time per step with samples/s,
+Default configuration (the MapTRLite defaults): nuScenes rig at 128 x 352 images, 6 cameras, 100 x 50 BEV
+(0.6 m, ``--resolution 1.2`` for 50 x 25), 50 x 20 queries, batch 4, random images and a few random GT
+polylines per sample (one closed ring). Prints the parameter count, the median and best time per step with samples/s,
 the process CPU time per step, and a per-stage breakdown of the forward pass; exits non-zero when the median
 training rate is below ``--target`` samples/s. On a shared machine the best step is the fairer number (other
 processes inflate the median; oversubscribed OpenMP threads inflate it a lot).

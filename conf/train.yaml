@@ -53,7 +53,8 @@ grid:
 module:
   num_pts: 20
   top_k: 50
-  backbone_lr_mult: 0.1
+  # 1.0: the backbone trains from scratch here (MapTR uses 0.1 for an ImageNet-pretrained backbone)
+  backbone_lr_mult: 1.0
   backbone_prefixes: [backbone]
   # random view masking in training: per sample, with probability prob, k random views are dropped
   view_masking:

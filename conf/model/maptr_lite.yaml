@@ -10,7 +10,7 @@ bev_channels: 128
 heights: [-0.5, 0.0, 0.5, 1.0]
 stack_heights: true
 backbone_widths: [32, 64, 128]
-backbone_blocks: [1, 1, 1]
+backbone_blocks: [0, 1, 1]
 pv_stride: 16
 neck_levels: 2
 bev_mid_channels: 64

@@ -68,7 +68,8 @@ class MapTRLite(nn.Module):
         bev_channels: Cb of the BEV features.
         heights: pillar heights in metres for lifting (SynthRoad markings lie on z = 0).
         stack_heights: stack heights as BEV channels (True) or average them (False).
-        backbone_widths, backbone_blocks: ResNetLite stages (strides 4, 8, 16, ...).
+        backbone_widths, backbone_blocks: ResNetLite stages (strides 4, 8, 16, ...); no block at stride 4 by
+            default (on SynthRoad it learned as fast per step as (1, 1, 1) and trains ~14 % faster).
         pv_stride: output stride of the perspective-view features (a backbone stride); image sides should be
             multiples of it so that the feature map covers the image exactly (what the lifting assumes).
         neck_levels: backbone levels fused by the neck: the output level and the coarser ones that exist
@@ -99,7 +100,7 @@ class MapTRLite(nn.Module):
         heights: Sequence[float] = (-0.5, 0.0, 0.5, 1.0),
         stack_heights: bool = True,
         backbone_widths: Sequence[int] = (32, 64, 128),
-        backbone_blocks: Sequence[int] = (1, 1, 1),
+        backbone_blocks: Sequence[int] = (0, 1, 1),
         pv_stride: int = 16,
         neck_levels: int = 2,
         bev_mid_channels: int = 64,
