@@ -6,8 +6,14 @@ from safemap_geo.cli import demo
 
 def test_stages_train_then_evaluate_into_runs_demo():
     stages = demo.build_stages()
-    assert [s.name for s in stages] == ["train baseline", "evaluate baseline"]
-    train, ev = stages
+    assert [s.name for s in stages] == [
+        "train baseline", "evaluate baseline", "train baseline+maskaug", "evaluate baseline+maskaug",
+        "train safemap-image", "evaluate safemap-image", "G-PVR reference points",
+    ]
+    train, ev = stages[:2]
+    assert not any(o.startswith("model.init_from=") for o in train.overrides)
+    for fine_tune in (stages[2], stages[4]):
+        assert "model.init_from=runs/demo/baseline/checkpoints/last.ckpt" in fine_tune.overrides
     assert train.module == "safemap_geo.cli.train" and "experiment=demo" in train.overrides
     assert "hydra.run.dir=runs/demo/baseline" in train.overrides and "ckpt_path=last" in train.overrides
     assert ev.module == "safemap_geo.cli.evaluate"
@@ -27,7 +33,8 @@ def test_main_runs_stages_in_order_and_prints_the_table(tmp_path, monkeypatch, c
 
     monkeypatch.setattr(subprocess, "call", fake_call)
     assert demo.main(["--out", str(tmp_path), "--override", "data.train_size=8"]) == 0
-    assert [c[2] for c in calls] == ["safemap_geo.cli.train", "safemap_geo.cli.evaluate"]
+    assert [c[2] for c in calls] == ["safemap_geo.cli.train", "safemap_geo.cli.evaluate"] * 3 + [
+        "safemap_geo.cli.gpvr_figure"]
     assert calls[0][0] == sys.executable and "data.train_size=8" in calls[0]
     assert "| condition | baseline |" in capsys.readouterr().out
 

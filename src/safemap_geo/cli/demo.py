@@ -45,21 +45,36 @@ class Stage:
         return [sys.executable, "-m", self.module, *self.overrides, *(extra if self.takes_extra else ())]
 
 
-def build_stages(out: str = "runs/demo", models: Sequence[tuple[str, str]] = (("baseline", "demo"),),
+DEMO_MODELS: tuple[tuple[str, str], ...] = (
+    ("baseline", "demo"),                    # MapTR-style baseline, ~9 min
+    ("baseline+maskaug", "demo_maskaug"),    # fine-tuned with random view masking (the reviewers' control)
+    ("safemap-image", "demo_safemap"),       # fine-tuned with G-PVR (image-space Gaussian) + D-BEVC
+)
+
+
+def build_stages(out: str = "runs/demo", models: Sequence[tuple[str, str]] = DEMO_MODELS,
                  conditions: str = "[full,missing]") -> list[Stage]:
-    """Train and evaluate each ``(model_name, experiment)``; all rows go to ``<out>/report.json``."""
+    """Train and evaluate each ``(model_name, experiment)``; all rows go to ``<out>/report.json``.
+
+    The fine-tuning experiments start from ``runs/demo/baseline/checkpoints/last.ckpt`` (their
+    ``model.init_from``), so with another ``out`` they get ``model.init_from=<out>/baseline/...``.
+    """
     stages: list[Stage] = []
     for model_name, experiment in models:
         run_dir = f"{out}/{model_name}"
+        init = () if experiment == "demo" else (f"model.init_from={out}/baseline/checkpoints/last.ckpt",)
         stages.append(Stage(
             f"train {model_name}", "safemap_geo.cli.train",
-            (f"experiment={experiment}", f"model_name={model_name}", f"hydra.run.dir={run_dir}", "ckpt_path=last"),
+            (f"experiment={experiment}", f"model_name={model_name}", f"hydra.run.dir={run_dir}", "ckpt_path=last",
+             *init),
             takes_extra=True,
         ))
         stages.append(Stage(
             f"evaluate {model_name}", "safemap_geo.cli.evaluate",
             (f"ckpt_path={run_dir}", f"model_name={model_name}", f"hydra.run.dir={out}", f"eval.conditions={conditions}"),
         ))
+    stages.append(Stage("G-PVR reference points", "safemap_geo.cli.gpvr_figure",
+                        ("--missing", "CAM_FRONT", "--out", f"{out}/gpvr_reference_points.png")))
     return stages
 
 
