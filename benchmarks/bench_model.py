@@ -1,13 +1,14 @@
 """Benchmark of MapTRLite training: forward + matching/loss + backward + AdamW step, samples per second.
 
-Default configuration (the MapTRLite defaults): nuScenes rig at 128 x 352 images, 6 cameras, 100 x 50 BEV
-(0.6 m, ``--resolution 1.2`` for 50 x 25), 50 x 20 queries, batch 4, random images and a few random GT
+Default configuration (the project's training default, conf/train.yaml): nuScenes rig at 128 x 352 images,
+6 cameras, 50 x 25 BEV (1.2 m cells; ``--resolution 0.6`` for the 100 x 50 BEV of experiment=reference), 50 x 20
+queries, batch 4, random images and a few random GT
 polylines per sample (one closed ring). Prints the parameter count, the median and best time per step with samples/s,
 the process CPU time per step, and a per-stage breakdown of the forward pass; exits non-zero when the median
 training rate is below ``--target`` samples/s. On a shared machine the best step is the fairer number (other
 processes inflate the median; oversubscribed OpenMP threads inflate it a lot).
 
-    python benchmarks/bench_model.py [--quick] [--batch 4] [--image H W] [--resolution 0.6] [--threads N]
+    python benchmarks/bench_model.py [--quick] [--batch 4] [--image H W] [--resolution 1.2] [--threads N]
         [--model-args '{"bev_blocks": 0}']
 """
 
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer steps")
     parser.add_argument("--batch", type=int, default=4)
     parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
-    parser.add_argument("--resolution", type=float, default=0.6)
+    parser.add_argument("--resolution", type=float, default=1.2)
     parser.add_argument("--steps", type=int, default=None, help="timed steps (default 10, 3 with --quick)")
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     parser.add_argument("--target", type=float, default=10.0, help="samples/s below which the exit code is 1")
