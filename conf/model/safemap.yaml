@@ -24,7 +24,8 @@ gpvr:
   sigma_deg: null
   num_points: 8
   num_heads: 4
-  num_blocks: 2
+  # MAE-style refinement blocks; 1 keeps the one-missing-view latency within 3% (benchmarks/bench_safemap.py)
+  num_blocks: 1
   mlp_ratio: 2.0
   dropout: 0.0
   # redraw the reference points every training step (inference always uses the stored draws)

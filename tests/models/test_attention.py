@@ -90,3 +90,18 @@ def test_a_shared_query_broadcasts_over_the_batch():
     shared = attn(q, ref, value)
     expanded = attn(q.expand(3, -1, -1), ref.expand(3, -1, -1), value)
     assert shared.shape == (3, 5, 16) and torch.allclose(shared, expanded, atol=1e-6)
+
+
+def test_softmax_last_matches_torch_softmax_values_and_gradients():
+    from safemap_geo.models.attention import softmax_last
+
+    torch.manual_seed(0)
+    x = (torch.randn(3, 5, 4, 8, dtype=torch.float64) * 30).requires_grad_()  # large logits: needs the shift
+    ours = softmax_last(x)
+    ref = x.softmax(-1)
+    assert torch.allclose(ours, ref, atol=1e-12)
+    assert torch.isfinite(ours).all()
+    w = torch.randn_like(ours)
+    (g_ours,) = torch.autograd.grad((ours * w).sum(), x)
+    (g_ref,) = torch.autograd.grad((ref * w).sum(), x)
+    assert torch.allclose(g_ours, g_ref, atol=1e-12)

@@ -164,3 +164,28 @@ def test_mae_block_is_a_pre_norm_residual_self_attention_block():
     assert torch.equal(block(x), x)
     with pytest.raises(ValueError, match="divisible"):
         MAEBlock(10, num_heads=4)
+
+
+def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(rig):
+    """The per-layout cache (panorama index, reference points) never serves stale draws, and an entry made under
+    inference mode is never reused by a training forward (whose backward must save the index)."""
+    torch.manual_seed(0)
+    g = GPVR(rig, C, (H, W), sampler="image", num_points=4, num_heads=2, num_blocks=1, resample=True)
+    pv = torch.randn(2, len(rig), C, H, W)
+    mask = torch.ones(2, len(rig), dtype=torch.bool)
+    mask[0, 0] = mask[1, 3] = False
+    g.eval()
+    with torch.inference_mode():
+        before = g(pv, mask).features.clone()
+    key = [g.layout_key(0, [1, 2, 3, 4, 5]), g.layout_key(3, [0, 1, 2, 4, 5])]
+    g.sampler.resample()  # new draws in place
+    _, ref = g._static_inputs(key, [g.layout(*k) for k in key], pv)
+    fresh = torch.stack([g.sampler(g.layout(*k), H) for k in key]) * 2 - 1
+    assert torch.equal(ref, fresh)
+    with torch.inference_mode():
+        after = g(pv, mask).features
+    assert not torch.allclose(before, after)
+    g.train()
+    pv_grad = pv.clone().requires_grad_()
+    g(pv_grad, mask).features.square().sum().backward()  # would fail on an inference-mode index
+    assert pv_grad.grad is not None and torch.isfinite(pv_grad.grad).all()

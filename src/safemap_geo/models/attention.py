@@ -19,7 +19,23 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["DeformableAttention", "deformable_sample"]
+__all__ = ["DeformableAttention", "deformable_sample", "softmax_last"]
+
+
+def softmax_last(x: torch.Tensor) -> torch.Tensor:
+    """Softmax over the last dimension, written out (``exp(x - max) / sum``).
+
+    Equal to ``x.softmax(-1)`` (to float rounding) and differentiable; on CPU it is several times faster for
+    the short last dimensions of attention weights (K = 4..8 points), where ATen's softmax kernel is slow.
+
+    Args:
+        x: (..., K) logits.
+
+    Returns:
+        (..., K) probabilities summing to one along the last dimension.
+    """
+    e = (x - x.amax(-1, keepdim=True).detach()).exp()
+    return e / e.sum(-1, keepdim=True)
 
 
 def deformable_sample(value: torch.Tensor, locations: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
@@ -144,7 +160,7 @@ class DeformableAttention(nn.Module):
         qp = query if query_pos is None else query + query_pos
         bq = qp.shape[0]
         offsets = self.sampling_offsets(qp).reshape(bq, q, m, k, 2)
-        weights = self.attention_weights(qp).reshape(bq, q, m, k).softmax(-1).expand(b, q, m, k)
+        weights = softmax_last(self.attention_weights(qp).reshape(bq, q, m, k)).expand(b, q, m, k)
         pixel = offsets.new_tensor([2.0 / w, 2.0 / h])
         locations = (ref.to(offsets.dtype) + offsets * pixel).expand(b, q, m, k, 2)
         return self.output_proj(deformable_sample(v, locations, weights))

@@ -126,7 +126,7 @@ class GPVR(nn.Module):
         sampler: str = "image",
         num_points: int = 8,
         num_heads: int = 4,
-        num_blocks: int = 2,
+        num_blocks: int = 1,
         mlp_ratio: float = 2.0,
         sigma: float = 3.0,
         sigma_deg: float | None = None,
@@ -155,6 +155,9 @@ class GPVR(nn.Module):
         self.channels, self.feature_size = int(channels), (h, w)
         self.sampler_name, self.resample = sampler, bool(resample)
         self._layouts: dict[tuple, PanoramaLayout] = {}
+        # per panorama-layout combination: (panorama index, reference points), keyed with the sampler draws'
+        # versions (resample and load_state_dict update them in place, which bumps the versions)
+        self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
         self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
         if self.sampler is None:  # mean: no parameters
             self.query = None
@@ -173,9 +176,14 @@ class GPVR(nn.Module):
         self.proj_out = nn.Linear(c, c)
 
     # ------------------------------------------------------------------ layouts
+    @staticmethod
+    def layout_key(missing: int, available: Sequence[int]) -> tuple[int, tuple[int, ...]]:
+        """Hashable key of a panorama layout: ``(missing, sorted available indices)``."""
+        return int(missing), tuple(sorted(int(a) for a in available))
+
     def layout(self, missing: int, available: Sequence[int]) -> PanoramaLayout:
         """The (cached) panorama layout for missing camera index ``missing`` and available indices."""
-        key = (int(missing), tuple(sorted(int(a) for a in available)))
+        key = self.layout_key(missing, available)
         lay = self._layouts.get(key)
         if lay is None:
             names = self.rig.names
@@ -231,28 +239,48 @@ class GPVR(nn.Module):
     def _attend(self, pv: torch.Tensor, mask_cpu: torch.Tensor, pairs: list[list[int]], bi: torch.Tensor,
                 ci: torch.Tensor) -> torch.Tensor:
         available = [row.nonzero().flatten().tolist() for row in mask_cpu]
-        layouts = [self.layout(cam, available[b]) for b, cam in pairs]
+        keys = [self.layout_key(cam, available[b]) for b, cam in pairs]
+        layouts = [self.layout(*key) for key in keys]
         if len({lay.total_width for lay in layouts}) == 1:  # the usual case: one panorama width, one batch
-            return self._reconstruct(pv[bi], layouts, ci)
+            return self._reconstruct(pv[bi], keys, layouts, ci)
         groups: dict[int, list[int]] = {}
         for j, lay in enumerate(layouts):  # batch the jobs that share a panorama width
             groups.setdefault(lay.total_width, []).append(j)
         parts, order = [], []
         for js in groups.values():
             sel = torch.tensor(js, dtype=torch.long, device=pv.device)
-            parts.append(self._reconstruct(pv[bi[sel]], [layouts[j] for j in js], ci[sel]))
+            parts.append(self._reconstruct(pv[bi[sel]], [keys[j] for j in js], [layouts[j] for j in js], ci[sel]))
             order.extend(js)
         inverse = torch.argsort(torch.tensor(order, device=pv.device))
         return torch.cat(parts)[inverse]
 
-    def _reconstruct(self, pv: torch.Tensor, layouts: Sequence[PanoramaLayout], cameras: torch.Tensor) -> torch.Tensor:
-        """Reconstructions (J, C, h, w) from pv (J, N, C, h, w) and J layouts of one panorama width."""
+    def _static_inputs(self, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout], like: torch.Tensor):
+        """(panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
+
+        Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed once
+        per layout combination and draw version (a resample or a checkpoint load gives new versions).
+        """
+        draws = tuple((t.data_ptr(), t._version) for t in self.sampler.buffers())
+        key = (tuple(keys), like.device, like.dtype, torch.is_inference_mode_enabled(), draws)
+        hit = self._static.get(key)
+        if hit is None:
+            if len(self._static) > 256:  # bounded: many random combinations at evaluation
+                self._static.clear()
+            h = self.feature_size[0]
+            index = panorama_index(layouts).to(like.device)
+            ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=like.device, dtype=like.dtype)
+            hit = self._static[key] = (index, ref * 2.0 - 1.0)
+        return hit
+
+    def _reconstruct(self, pv: torch.Tensor, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout],
+                     cameras: torch.Tensor) -> torch.Tensor:
+        """Reconstructions (J, C, h, w) from pv (J, N, C, h, w) and J layouts (with their keys) of one width."""
         h, w = self.feature_size
-        pano = build_panorama(pv, panorama_index(layouts).to(pv.device))  # (J, C, h, T)
-        ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=pv.device, dtype=pv.dtype)
+        index, ref = self._static_inputs(keys, layouts, pv)
+        pano = build_panorama(pv, index)  # (J, C, h, T)
         query = self.query[None] + self.ray_encoding(self.rays[cameras].to(pv.dtype))
         query = query + self.camera_embedding(cameras)[:, None, :]  # (J, Q, C)
-        x = query + self.attention(self.norm_query(query), ref * 2.0 - 1.0, pano)
+        x = query + self.attention(self.norm_query(query), ref, pano)
         for block in self.blocks:
             x = block(x)
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)

@@ -89,7 +89,7 @@ class SafeMap(MapTRLite):
     Args:
         rig, grid: as :class:`MapTRLite`.
         gpvr: G-PVR options: ``enabled`` (True), ``sampler`` (``image`` | ``ray`` | ``uniform`` | ``mean``),
-            ``num_points`` (8), ``num_heads`` (4), ``num_blocks`` (2), ``mlp_ratio`` (2), ``sigma`` (3, feature
+            ``num_points`` (8), ``num_heads`` (4), ``num_blocks`` (1), ``mlp_ratio`` (2), ``sigma`` (3, feature
             columns), ``sigma_deg`` (None = half the missing hfov), ``resample`` (False), ``dropout`` (0),
             ``seed`` (0), ``rec_weight`` (0.05, weight of L_rec).
         dbevc: D-BEVC options: ``enabled`` (True), ``distance`` (``mse`` | ``l1`` | ``kl``), ``weight`` (5),
