@@ -4,8 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TORCH_PIN := torch==2.13.0
+JOBS ?= 2
 
-.PHONY: install demo test bench lint clean
+.PHONY: install demo study test bench lint clean
 
 install: $(STAMP)
 
@@ -20,6 +21,11 @@ $(STAMP): pyproject.toml
 
 demo: install
 	$(BIN)/python -m safemap_geo.cli.demo
+
+# issue 6's SafeMap study (reference baseline, maskaug / safemap-image / safemap-ray x seeds, ablations):
+# about 1.5 h on 2 cores with two one-thread jobs; results in runs/robust/report.md
+study: install
+	$(BIN)/python -m safemap_geo.cli.study --jobs $(JOBS)
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -1,7 +1,7 @@
 """Benchmark of SafeMap's inference cost against the MapTRLite baseline, in one process, same weights.
 
 Default configuration (the project's, conf/model/safemap.yaml over maptr_lite.yaml): nuScenes rig at
-128 x 352 images, 100 x 50 BEV (0.6 m), batch 1, eval mode under ``torch.inference_mode``. Conditions:
+128 x 352 images, 50 x 25 BEV (1.2 m, the training default), batch 1, eval mode under ``torch.inference_mode``. Conditions:
 ``full`` (every view present) and ``missing`` (one view missing, cycling over the cameras). The four
 (model, condition) cases are timed round-robin, so drifting machine load hits them alike; each reported time
 is a median (minima are reported too), and the baseline is timed twice per round as an A/A control whose
@@ -9,7 +9,7 @@ ratio shows the noise floor of the machine. Prints the latency ratios SafeMap / 
 G-PVR time alone and the parameter overhead; exits 1 when ``--check`` is given and a target is missed.
 
     python benchmarks/bench_safemap.py [--quick] [--repeats 30] [--sampler image|ray|uniform|mean] [--gpvr num_blocks=1 ...]
-                                       [--image H W] [--resolution 0.6] [--batch 1] [--threads N] [--json PATH]
+                                       [--image H W] [--resolution 1.2] [--batch 1] [--threads N] [--json PATH]
                                        [--clock wall|cpu] [--check]
 """
 
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gpvr", nargs="*", default=[], metavar="KEY=VALUE",
                         help="other G-PVR options, e.g. num_blocks=1 num_points=4 (values parsed as Python literals)")
     parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
-    parser.add_argument("--resolution", type=float, default=0.6)
+    parser.add_argument("--resolution", type=float, default=1.2, help="BEV cell size in metres (default 1.2, the training default)")
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     parser.add_argument("--device", default="cpu")

@@ -24,7 +24,7 @@ optimizer:
   lr: 3.0e-4
 trainer:
   max_steps: 1200
-  max_time: "00:00:20:00"
+  max_time: "00:00:40:00"  # a guard only: the arms are defined by max_steps
   val_check_interval: 600
 scheduler:
   warmup_steps: 50

@@ -162,3 +162,24 @@ def test_format_metrics():
     assert "AP@0.5" in text and "AP@1" in text
     assert text.splitlines()[2].split() == ["divider", "4", "9", "25.0", "75.0", "50.0"]
     assert text.splitlines()[-1].split() == ["mAP", "25.0", "75.0", "50.0"]
+
+
+def test_summarize_pools_seeds_with_their_spread():
+    rows = []
+    for seed, (full, miss) in enumerate(((0.6, 0.5), (0.8, 0.6))):
+        rows += [row("safemap", "full", full, seed=seed)]
+        rows += [row("safemap", f"missing:{c}", miss, seed=seed) for c in CAMS]
+    rows += [row("solo", "full", 0.5, seed=0), row("solo", f"missing:{CAMS[0]}", 0.4, seed=0)]
+    s = summarize(rows)
+    assert s["safemap"]["seeds"] == [0, 1]
+    assert s["safemap"]["full"] == pytest.approx(0.7) and s["safemap"]["std"]["full"] == pytest.approx(0.1)
+    assert s["safemap"]["missing_mean"] == pytest.approx(0.55)
+    assert s["safemap"]["std"]["missing_mean"] == pytest.approx(0.05)
+    # missing mRR is summarised per seed: (0.5/0.6, 0.6/0.8) -> std of the two ratios
+    assert s["safemap"]["std"]["missing_mRR"] == pytest.approx(abs(0.5 / 0.6 - 0.75) / 2)
+    assert s["safemap"]["std"]["random_mean"] is None
+    assert "seeds" not in s["solo"]
+    from safemap_geo.eval.report import summary_to_markdown
+
+    md = summary_to_markdown(s)
+    assert "| safemap | 70.0 ± 10.0 | 55.0 ± 5.0 |" in md and md.splitlines()[2].endswith("seeds |")

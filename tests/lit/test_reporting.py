@@ -51,3 +51,33 @@ def test_plot_samples(tmp_path):
     paths = plot_samples([{"pts": [line], "labels": [1]}], [{"pts": [line], "labels": [1], "scores": [0.1]}],
                          tmp_path, "x", BevGrid(), titles=["t"])
     assert paths == [tmp_path / "x_0.png"] and paths[0].stat().st_size > 1000
+
+
+def test_merge_keeps_other_seeds_of_a_model():
+    old = [{**_row("a", "full", 0.4), "seed": 0}, {**_row("a", "full", 0.5), "seed": 1}]
+    merged = merge_rows(old, [{**_row("a", "full", 0.6), "seed": 1}])
+    assert sorted((r["seed"], r["mAP"]) for r in merged) == [(0, 0.4), (1, 0.6)]
+
+
+def test_parallel_writers_into_one_report_keep_every_row(tmp_path):
+    """Evaluations writing into one folder at once (a joblib sweep): the lock keeps every model's rows."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=_write_one, args=(str(tmp_path), f"m{i}")) for i in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+        assert p.exitcode == 0
+    rows = json.loads((tmp_path / "report.json").read_text())["results"]
+    assert sorted(r["model"] for r in rows) == ["m0", "m1", "m2"]
+
+
+def _write_one(out_dir, model):
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    result = SimpleNamespace(rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[],
+                             keys=[])
+    write_eval_outputs(result, model, Path(out_dir), BevGrid((-30, 30), (-15, 15), 1.2), {"num_vis": 0})

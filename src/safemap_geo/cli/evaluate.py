@@ -112,6 +112,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     result = run_benchmark(model, loader, conditions, rig.names, grid, seed=int(cfg.eval.seed), split=cfg.split,
                            top_k=top_k, max_batches=cfg.eval.get("max_batches"))
     extra = {"split": str(cfg.split), "step": int(ckpt.get("global_step", 0))}
+    if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
+        extra["seed"] = int(saved.seed)
     return write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
 
 

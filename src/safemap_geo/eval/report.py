@@ -187,12 +187,15 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         "random_mean", "corruption": {name: {severity: mAP}}, "corruption_mRR", "corruption_mCE", "runs"}}
         with fractions; an entry is ``None`` when its conditions are absent. ``corruption_mCE`` is measured
         against the model named ``baseline`` (over the corruptions and severities both have), when present.
-        Keys of ``random`` are strings (JSON-safe).
+        Keys of ``random`` are strings (JSON-safe). When a model's rows carry two or more ``seed`` values (the
+        training seed), its numbers are means over them and ``"seeds"`` / ``"std"`` (the standard deviation
+        of each number over the seeds, each seed summarised alone) are added.
     """
     rows = validate_rows(rows)
     agg = _aggregate(rows)
     kinds = {m: _by_kind(agg, m) for m in _models(rows)}
     base = kinds.get(BASELINE)
+    base_rows = [r for r in rows if r["model"] == BASELINE]
     out = {}
     for model, k in kinds.items():
         full = k["full"]
@@ -218,8 +221,34 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
                         corruption_error([levels[v] for v in common], [base["corruption"][name][v] for v in common])
                     )
             s["corruption_mCE"] = float(np.mean(ces)) if ces else None
+        s.update(_seed_spread([r for r in rows if r["model"] == model], base_rows))
         out[model] = s
     return out
+
+
+_SPREAD_KEYS = ("full", "missing_mean", "missing_mRR", "random_mean", "corruption_mRR", "corruption_mCE")
+
+
+def _seed_spread(model_rows: Sequence[Mapping[str, Any]], base_rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """``{"seeds": [...], "std": {key: std over seeds}}`` when the rows carry two or more ``seed`` values.
+
+    Each seed's rows are summarised on their own (the CE reference rows shared) and the population standard
+    deviation of every summary number is taken over the seeds; the means stay those of the pooled rows.
+    """
+    seeds = sorted({r["seed"] for r in model_rows if r.get("seed") is not None}, key=str)
+    if len(seeds) < 2:
+        return {}
+    model = model_rows[0]["model"]
+    per_seed = []
+    for seed in seeds:
+        sub = [r for r in model_rows if r.get("seed") == seed]
+        extra = [] if model == BASELINE else list(base_rows)
+        per_seed.append(summarize(sub + extra)[model])
+    std = {}
+    for key in _SPREAD_KEYS:
+        vals = [p[key] for p in per_seed if p.get(key) is not None]
+        std[key] = float(np.std(vals)) if len(vals) == len(per_seed) else None
+    return {"seeds": seeds, "std": std}
 
 
 # ------------------------------------------------------------------------------------------------ tables
@@ -266,11 +295,18 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def summary_to_markdown(summary: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown table of :func:`summarize`'s output, one row per model (percentages)."""
+    """Markdown table of :func:`summarize`'s output, one row per model (percentages; ``mean ± std`` over the
+    seeds and a ``seeds`` column when a model was run with several seeds)."""
     header = ["model", "full", "missing mean", "missing mRR", "random mean", "corr. mRR", "corr. mCE"]
-    keys = ["full", "missing_mean", "missing_mRR", "random_mean", "corruption_mRR", "corruption_mCE"]
-    body = [[m, *(_pct(s.get(k)) for k in keys)] for m, s in summary.items()]
-    return "### Robustness summary (%)\n\n" + _md_table(header, body) + "\n"
+    seeded = any(s.get("seeds") for s in summary.values())
+
+    def cell(s: Mapping[str, Any], key: str) -> str:
+        std = (s.get("std") or {}).get(key)
+        return _pct(s.get(key)) + (f" ± {_pct(std)}" if std is not None and s.get(key) is not None else "")
+
+    body = [[m, *(cell(s, k) for k in _SPREAD_KEYS)] + ([str(len(s.get("seeds") or []) or 1)] if seeded else [])
+            for m, s in summary.items()]
+    return "### Robustness summary (%)\n\n" + _md_table(header + (["seeds"] if seeded else []), body) + "\n"
 
 
 def rows_to_csv(rows: Sequence[Mapping[str, Any]]) -> str:

@@ -7,6 +7,7 @@ baseline the corruption errors refer to, and draws GT-vs-prediction BEV pictures
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,30 @@ log = get_logger(__name__)
 
 
 def merge_rows(existing: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """``existing`` rows minus those of the models in ``new``, then ``new`` (re-evaluating replaces a model)."""
-    models = {r["model"] for r in new}
-    return [dict(r) for r in existing if r["model"] not in models] + [dict(r) for r in new]
+    """``existing`` rows minus those of the (model, seed) pairs in ``new``, then ``new``.
+
+    Re-evaluating a model replaces its rows; rows of the same model trained with another ``seed`` are kept, so
+    one report pools the seeds of a model (averaged, with their spread, by the summaries).
+    """
+    runs = {(r["model"], r.get("seed")) for r in new}
+    return [dict(r) for r in existing if (r["model"], r.get("seed")) not in runs] + [dict(r) for r in new]
+
+
+@contextlib.contextmanager
+def _report_lock(out_dir: Path):
+    """Exclusive lock on ``<out_dir>/.report.lock`` while a report is read, merged and rewritten, so evaluations
+    running in parallel into one folder (a joblib sweep) do not drop each other's rows. No-op without fcntl."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    with open(out_dir / ".report.lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def baseline_rows(path: str | Path, model: str = ev.BASELINE) -> list[dict[str, Any]]:
@@ -95,16 +117,17 @@ def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGri
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = [{"model": model_name, **r, **(extra or {})} for r in result.rows]
-    existing: list[dict[str, Any]] = []
-    if eval_cfg.get("append", True) and (out_dir / "report.json").is_file():
-        existing = ev.load_report(out_dir / "report.json")["results"]
-    all_rows = merge_rows(existing, rows)
-    summary_rows = all_rows
-    if eval_cfg.get("baseline_report"):
-        base = baseline_rows(eval_cfg["baseline_report"])
-        summary_rows = [r for r in all_rows if r["model"] != ev.BASELINE] + base
-    summary = ev.summarize(summary_rows)
-    files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
+    with _report_lock(out_dir):
+        existing: list[dict[str, Any]] = []
+        if eval_cfg.get("append", True) and (out_dir / "report.json").is_file():
+            existing = ev.load_report(out_dir / "report.json")["results"]
+        all_rows = merge_rows(existing, rows)
+        summary_rows = all_rows
+        if eval_cfg.get("baseline_report"):
+            base = baseline_rows(eval_cfg["baseline_report"])
+            summary_rows = [r for r in all_rows if r["model"] != ev.BASELINE] + base
+        summary = ev.summarize(summary_rows)
+        files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
     num_vis = int(eval_cfg.get("num_vis", 0) or 0)
     if num_vis > 0:
         first = "full" if "full" in result.predictions else next(iter(result.predictions))
