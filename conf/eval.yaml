@@ -17,7 +17,13 @@ model_name: null
 seed: 42
 # val or test
 split: val
-data: {}
+# merged onto the checkpoint's saved data config; null = keep the saved value
+data:
+  val_size: null
+  test_size: null
+  batch_size: null
+  num_workers: null
+  cache_dir: null
 
 eval:
   # groups [full, missing, random, corruption] and/or single conditions (missing:CAM_FRONT, random:2,

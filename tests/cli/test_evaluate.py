@@ -34,10 +34,11 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     baseline.write_text((out / "report.json").read_text())
     run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}/checkpoints/last.ckpt", f"hydra.run.dir={out}",
             "model_name=other", "eval.conditions=[full,corruption:fog:easy]", f"eval.baseline_report={baseline}",
-            "eval.num_vis=0")
+            "eval.num_vis=0", "data.val_size=2")  # a data override merged onto the saved data config
     report = json.loads((out / "report.json").read_text())
     models = [r["model"] for r in report["results"]]
     assert models.count("tiny") == 9 and models.count("other") == 2
+    assert {r["num_samples"] for r in report["results"] if r["model"] == "other"} == {2}
     assert report["summary"]["other"]["corruption_mCE"] is not None
 
 

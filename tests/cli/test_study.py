@@ -80,3 +80,18 @@ def test_list_prints_commands(capsys):
     out = capsys.readouterr().out
     assert "safemap_geo.cli.train experiment=robust_safemap model_name=safemap-image seed=3" in out
     assert study.main(["--seeds", "1", "1"]) == 2
+
+
+def test_markers_make_a_rerun_skip_finished_stages(tmp_path, monkeypatch):
+    started = []
+    monkeypatch.setattr(subprocess, "Popen", lambda cmd, env=None: started.append(cmd[-1]) or _FakeProc(0))
+    monkeypatch.setattr(study.time, "sleep", lambda s: None)
+    S, St = study.StudyStage, study.Stage
+    stages = [S(St("train x s0", "m", ("t",))), S(St("evaluate x s0", "m", ("e",)), after=("train x s0",))]
+    assert study.run_stages(stages, markers=tmp_path / ".done") == 0
+    assert started == ["t", "e"] and sorted(p.name for p in (tmp_path / ".done").iterdir()) == [
+        "evaluate_x_s0", "train_x_s0"]
+    (tmp_path / ".done" / "evaluate_x_s0").unlink()
+    started.clear()
+    assert study.run_stages(stages, markers=tmp_path / ".done") == 0
+    assert started == ["e"]

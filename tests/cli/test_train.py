@@ -154,3 +154,18 @@ def test_resume_refuses_a_differently_configured_network(trained_run, tmp_path, 
                    "ckpt_path=last", f"hydra.run.dir={run}", check=False)
     assert proc.returncode != 0
     assert "different model config" in proc.stderr
+
+
+def test_robust_arms_differ_only_in_the_safemap_modules():
+    """The issue-6 comparison is fair: maskaug and SafeMap share data, schedule, steps, masking and start."""
+    mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", "seed=1"]), resolve=False)
+    safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap", "seed=1"]), resolve=False)
+    for key in ("data", "trainer", "optimizer", "scheduler", "module", "criterion", "grid", "seed"):
+        assert mask[key] == safe[key], key
+    assert mask["model"]["init_from"] == safe["model"]["init_from"] == "runs/reference/baseline/checkpoints/last.ckpt"
+    assert mask["module"]["view_masking"]["prob"] > 0
+    assert not mask["model"]["gpvr"]["enabled"] and not mask["model"]["dbevc"]["enabled"]
+    assert safe["model"]["gpvr"]["enabled"] and safe["model"]["dbevc"]["enabled"]
+    other = {k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)}
+    assert other == {"gpvr", "dbevc"}
+    assert safe["hydra"]["run"]["dir"] == "runs/robust/${model_name}-s${seed}"

@@ -76,7 +76,8 @@ def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
     split = cfg.get("split", "val")
     if split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")
-    data_cfg = OmegaConf.merge(saved.data, cfg.get("data") or {})
+    given = OmegaConf.to_container(cfg.get("data") or OmegaConf.create({}), resolve=True)
+    data_cfg = OmegaConf.merge(saved.data, {k: v for k, v in given.items() if v is not None})
     ev = cfg.eval
     if ev.get("batch_size") is not None:
         data_cfg.batch_size = ev.batch_size

@@ -18,7 +18,8 @@ and the first seed of the main arms the 24 MapBench corruptions too (the baselin
     python -m safemap_geo.cli.study --list           # print the commands only
     python -m safemap_geo.cli.study --seeds 0 --override trainer.max_steps=300
 
-Training stages pass ``ckpt_path=last``: an interrupted study resumes and finished runs are not retrained.
+Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delete the folder to redo them), and
+training stages pass ``ckpt_path=last``: an interrupted training resumes.
 """
 
 from __future__ import annotations
@@ -99,8 +100,13 @@ def build_study(out: str = "runs/robust", seeds: Sequence[int] = (0, 1), referen
     return stages
 
 
-def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: int = 1) -> int:
+def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: int = 1,
+               markers: str | os.PathLike | None = None) -> int:
     """Run the stages, up to ``jobs`` at a time in dependency order; returns the first failing exit code.
+
+    With ``markers`` (a folder) every stage that succeeds leaves an empty file named after it there, and a
+    stage whose file exists is skipped: a rerun of an interrupted study picks up where it stopped (delete the
+    folder to redo everything).
 
     With ``jobs > 1`` each stage gets ``OMP_NUM_THREADS = max(1, cpu_count // jobs)`` so that the stages do not
     oversubscribe the cores (on 2 cores two one-thread jobs beat one two-thread job by about 40%). A failed
@@ -120,8 +126,10 @@ def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: in
         while ready and len(running) < jobs:
             s = ready.pop(0)
             pending.remove(s)
-            if s.skip_if and os.path.isfile(s.skip_if):
-                print(f"\n=== {s.name}: skipped ({s.skip_if} exists)", flush=True)
+            marker = _marker(markers, s.name)
+            skip = s.skip_if if s.skip_if and os.path.isfile(s.skip_if) else marker if marker and os.path.isfile(marker) else None
+            if skip:
+                print(f"\n=== {s.name}: skipped ({skip} exists)", flush=True)
                 done.add(s.name)
                 ready = [r for r in pending if all(a in done for a in r.after)]
                 continue
@@ -142,9 +150,19 @@ def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: in
                   flush=True)
             if rc == 0:
                 done.add(name)
+                marker = _marker(markers, name)
+                if marker:
+                    os.makedirs(os.path.dirname(marker), exist_ok=True)
+                    open(marker, "w").close()
             elif not failed:
                 failed = rc
     return failed
+
+
+def _marker(markers: str | os.PathLike | None, name: str) -> str | None:
+    if markers is None:
+        return None
+    return os.path.join(os.fspath(markers), "".join(c if c.isalnum() or c in "-_+." else "_" for c in name))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -167,7 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"# {s.name}{' (after ' + ', '.join(s.after) + ')' if s.after else ''}\n"
                   f"{shlex.join(s.stage.command(args.override))}")
         return 0
-    rc = run_stages(stages, args.override, args.jobs)
+    rc = run_stages(stages, args.override, args.jobs, markers=os.path.join(args.out, ".done"))
     report = os.path.join(args.out, "report.md")
     if rc == 0 and os.path.isfile(report):
         with open(report) as f:
