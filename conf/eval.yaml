@@ -42,3 +42,6 @@ eval:
   batch_size: null
   num_workers: 0
   max_batches: null
+  # SafeMap checkpoints only: switch G-PVR off at inference (missing views are left out of the lift, as the
+  # baseline does) to measure what the reconstruction itself contributes; label the rows with model_name
+  disable_gpvr: false

@@ -67,3 +67,20 @@ def test_load_model_rebuilds_the_trained_network(trained_run):
     assert not model.training
     assert saved.model_name == "tiny" and ckpt["global_step"] == 2
     assert type(model).__name__ == "MapTRLite" and model.num_vec == 10
+
+
+def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction_off(trained_run, tmp_path, run_cli,
+                                                                                      tiny_train_overrides):
+    proc = run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}", f"hydra.run.dir={tmp_path / 'a'}",
+                   "eval.disable_gpvr=true", check=False)
+    assert proc.returncode != 0 and "not a SafeMap checkpoint with G-PVR" in proc.stderr + proc.stdout
+    run = tmp_path / "safemap"
+    run_cli("safemap_geo.cli.train", *tiny_train_overrides, "model=safemap", "module.view_masking.prob=1.0",
+            "trainer.max_steps=2", "trainer.val_check_interval=2", "model_name=tiny-safemap", f"hydra.run.dir={run}")
+    out = tmp_path / "eval"
+    for flag, name in (("false", "with-gpvr"), ("true", "no-gpvr")):
+        proc = run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run}", f"hydra.run.dir={out}", f"model_name={name}",
+                       "eval.conditions=[missing:CAM_FRONT]", "eval.num_vis=0", f"eval.disable_gpvr={flag}")
+        assert ("G-PVR switched off" in proc.stdout + proc.stderr) == (flag == "true")
+    rows = json.loads((out / "report.json").read_text())["results"]
+    assert sorted(r["model"] for r in rows) == ["no-gpvr", "with-gpvr"]

@@ -105,6 +105,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     seed_all(int(cfg.seed))
     model, saved, ckpt = load_model(cfg.ckpt_path)
     model_name = cfg.get("model_name") or saved.get("model_name") or "baseline"
+    if cfg.eval.get("disable_gpvr"):
+        if getattr(model, "gpvr", None) is None:
+            raise ValueError(f"eval.disable_gpvr=true: ckpt_path={cfg.ckpt_path} is not a SafeMap checkpoint with G-PVR")
+        model.gpvr = None  # SafeMap then lifts the available views only (the masked-mean path)
+        log.info("G-PVR switched off at inference (eval.disable_gpvr)")
     grid = instantiate(saved.grid)
     rig = instantiate(saved.rig)
     conditions = expand_conditions(list(cfg.eval.conditions), rig.names)
