@@ -19,6 +19,7 @@ from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
 from safemap_geo.utils.logging import get_logger
+from safemap_geo.utils.memory import release_free_memory
 
 __all__ = ["BenchmarkResult", "run_benchmark"]
 
@@ -119,6 +120,7 @@ def run_benchmark(
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
             result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k))
+        release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))
     if not result.ground_truths:
