@@ -183,3 +183,13 @@ def test_summarize_pools_seeds_with_their_spread():
 
     md = summary_to_markdown(s)
     assert "| safemap | 70.0 ± 10.0 | 55.0 ± 5.0 |" in md and md.splitlines()[2].endswith("seeds |")
+
+
+def test_seed_ratios_use_each_seeds_own_full_view_map():
+    """Corruptions evaluated on one seed only: its mRR uses that seed's full mAP, not the pooled one."""
+    rows = [row("m", "full", 0.8, seed=0), row("m", "full", 0.6, seed=1)]
+    rows += [row("m", f"corruption:fog:{sev}", 0.4, seed=0) for sev in ("easy", "moderate", "hard")]
+    s = summarize(rows)["m"]
+    assert s["full"] == pytest.approx(0.7)
+    assert s["corruption_mRR"] == pytest.approx(0.5)  # 0.4 / 0.8, seed 0's own
+    assert s["std"]["corruption_mRR"] is None and s["std"]["full"] == pytest.approx(0.1)

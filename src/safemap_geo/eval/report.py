@@ -188,8 +188,8 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         with fractions; an entry is ``None`` when its conditions are absent. ``corruption_mCE`` is measured
         against the model named ``baseline`` (over the corruptions and severities both have), when present.
         Keys of ``random`` are strings (JSON-safe). When a model's rows carry two or more ``seed`` values (the
-        training seed), its numbers are means over them and ``"seeds"`` / ``"std"`` (the standard deviation
-        of each number over the seeds, each seed summarised alone) are added.
+        training seed), each seed is summarised alone, its numbers are means over the seeds that have them, and
+        ``"seeds"`` / ``"std"`` (the standard deviation of each number over the seeds) are added.
     """
     rows = validate_rows(rows)
     agg = _aggregate(rows)
@@ -232,8 +232,9 @@ _SPREAD_KEYS = ("full", "missing_mean", "missing_mRR", "random_mean", "corruptio
 def _seed_spread(model_rows: Sequence[Mapping[str, Any]], base_rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """``{"seeds": [...], "std": {key: std over seeds}}`` when the rows carry two or more ``seed`` values.
 
-    Each seed's rows are summarised on their own (the CE reference rows shared) and the population standard
-    deviation of every summary number is taken over the seeds; the means stay those of the pooled rows.
+    Each seed's rows are summarised on their own (the CE reference rows shared); every summary number becomes
+    the mean over the seeds that have it (so a corruption mRR measured on one seed uses that seed's full-view
+    mAP) and ``std`` its population standard deviation over the seeds (None unless every seed has it).
     """
     seeds = sorted({r["seed"] for r in model_rows if r.get("seed") is not None}, key=str)
     if len(seeds) < 2:
@@ -244,11 +245,13 @@ def _seed_spread(model_rows: Sequence[Mapping[str, Any]], base_rows: Sequence[Ma
         sub = [r for r in model_rows if r.get("seed") == seed]
         extra = [] if model == BASELINE else list(base_rows)
         per_seed.append(summarize(sub + extra)[model])
-    std = {}
+    std, means = {}, {}
     for key in _SPREAD_KEYS:
         vals = [p[key] for p in per_seed if p.get(key) is not None]
         std[key] = float(np.std(vals)) if len(vals) == len(per_seed) else None
-    return {"seeds": seeds, "std": std}
+        if vals:  # ratios (mRR, mCE) of a seed use that seed's own full-view mAP
+            means[key] = float(np.mean(vals))
+    return {"seeds": seeds, "std": std, **means}
 
 
 # ------------------------------------------------------------------------------------------------ tables
