@@ -81,3 +81,11 @@ def _write_one(out_dir, model):
     result = SimpleNamespace(rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[],
                              keys=[])
     write_eval_outputs(result, model, Path(out_dir), BevGrid((-30, 30), (-15, 15), 1.2), {"num_vis": 0})
+
+
+def test_merge_replaces_seedless_rows_of_a_model():
+    old = [_row("a", "full", 0.4), {**_row("b", "full", 0.5), "seed": 3}]
+    merged = merge_rows(old, [{**_row("a", "full", 0.6), "seed": 42}])
+    assert sorted((r["model"], r.get("seed"), r["mAP"]) for r in merged) == [("a", 42, 0.6), ("b", 3, 0.5)]
+    merged = merge_rows(merged + [{**_row("a", "full", 0.7), "seed": 1}], [_row("a", "full", 0.9)])
+    assert sorted((r["model"], r.get("seed"), r["mAP"]) for r in merged) == [("a", None, 0.9), ("b", 3, 0.5)]

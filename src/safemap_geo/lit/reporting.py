@@ -27,10 +27,18 @@ def merge_rows(existing: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str,
     """``existing`` rows minus those of the (model, seed) pairs in ``new``, then ``new``.
 
     Re-evaluating a model replaces its rows; rows of the same model trained with another ``seed`` are kept, so
-    one report pools the seeds of a model (averaged, with their spread, by the summaries).
+    one report pools the seeds of a model (averaged, with their spread, by the summaries). A row without a
+    seed (older reports) is replaced by any new row of its model, and a new row without a seed replaces them all.
     """
-    runs = {(r["model"], r.get("seed")) for r in new}
-    return [dict(r) for r in existing if (r["model"], r.get("seed")) not in runs] + [dict(r) for r in new]
+    new_seeds: dict[str, set] = {}
+    for r in new:
+        new_seeds.setdefault(r["model"], set()).add(r.get("seed"))
+
+    def replaced(r: Mapping[str, Any]) -> bool:
+        seeds = new_seeds.get(r["model"])
+        return seeds is not None and (r.get("seed") is None or None in seeds or r.get("seed") in seeds)
+
+    return [dict(r) for r in existing if not replaced(r)] + [dict(r) for r in new]
 
 
 @contextlib.contextmanager
