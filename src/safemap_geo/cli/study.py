@@ -9,11 +9,11 @@ SafeMap modules:
 - ``safemap-ray``: G-PVR with the 3D ray-space sampler + D-BEVC;
 - ``gpvr-only`` / ``dbevc-only``: the module ablations (first seed only).
 
-Every last checkpoint (the same number of steps in every arm; no selection on validation) is evaluated into one ``<out>/report.json`` (rows carry the training seed, so the summary
-is a mean ± std over seeds): ``full``, each ``missing:<CAM>``, ``random:1..5``, and for the reference baseline
+Every last checkpoint (the same number of steps in every arm; no selection on validation) is evaluated into
+one ``<out>/report.json`` (rows carry the training seed, so the summary is a mean ± std over seeds): ``full``, each ``missing:<CAM>``, ``random:1..5``, and for the reference baseline
 and the first seed of the main arms the 24 MapBench corruptions too (the baseline is the mCE reference)::
 
-    python -m safemap_geo.cli.study                  # everything in turn (about 2.5 h on 2 cores)
+    python -m safemap_geo.cli.study                  # everything in turn (about 2.5 h on 2 cores, one job)
     python -m safemap_geo.cli.study --jobs 2         # two stages at a time, one thread each (faster on 2 cores)
     python -m safemap_geo.cli.study --list           # print the commands only
     python -m safemap_geo.cli.study --seeds 0 --override trainer.max_steps=300
@@ -82,17 +82,16 @@ def build_study(out: str = "runs/robust", seeds: Sequence[int] = (0, 1), referen
                              after=("train baseline",)))
     init = f"model.init_from={reference}/checkpoints/last.ckpt"
     # seed-major over the main arms (every seed's comparison is complete early), then the one-seed ablations
-    runs = [(name, exp, extra, i, seed) for i, seed in enumerate(seeds) for name, exp, extra, every in STUDY_ARMS if every]
-    runs += [(name, exp, extra, 0, seeds[0]) for name, exp, extra, every in STUDY_ARMS if not every]
-    for name, experiment, extra, i, seed in runs:
+    runs = [(arm, seed) for seed in seeds for arm in STUDY_ARMS if arm[3]]
+    runs += [(arm, seeds[0]) for arm in STUDY_ARMS if not arm[3]]
+    for (name, experiment, extra, main_arm), seed in runs:
         run = f"{out}/{name}-s{seed}"
         train = f"train {name} s{seed}"
         stages.append(StudyStage(Stage(train, "safemap_geo.cli.train",
                                        (f"experiment={experiment}", f"model_name={name}", f"seed={seed}", init,
                                         *extra, f"hydra.run.dir={run}", "ckpt_path=last"), takes_extra=True),
                                  after=("train baseline",)))
-        main_arm = any(a[0] == name and a[3] for a in STUDY_ARMS)
-        conditions = everything if (i == 0 and main_arm) else "eval.conditions=[full,missing,random]"
+        conditions = everything if (main_arm and seed == seeds[0]) else "eval.conditions=[full,missing,random]"
         stages.append(StudyStage(Stage(f"evaluate {name} s{seed}", "safemap_geo.cli.evaluate",
                                        (f"ckpt_path={run}/checkpoints/last.ckpt", f"model_name={name}", conditions,
                                         *common_eval)),
@@ -126,8 +125,7 @@ def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: in
         while ready and len(running) < jobs:
             s = ready.pop(0)
             pending.remove(s)
-            marker = _marker(markers, s.name)
-            skip = s.skip_if if s.skip_if and os.path.isfile(s.skip_if) else marker if marker and os.path.isfile(marker) else None
+            skip = next((f for f in (s.skip_if, _marker(markers, s.name)) if f and os.path.isfile(f)), None)
             if skip:
                 print(f"\n=== {s.name}: skipped ({skip} exists)", flush=True)
                 done.add(s.name)
