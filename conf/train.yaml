@@ -57,6 +57,8 @@ module:
   # 1.0: the backbone trains from scratch here (MapTR uses 0.1 for an ImageNet-pretrained backbone)
   backbone_lr_mult: 1.0
   backbone_prefixes: [backbone]
+  # more learning-rate groups {parameter-name prefix: multiplier}, e.g. module.lr_mults={gpvr:10.0} (longest prefix wins)
+  lr_mults: null
   # random view masking in training: per sample, with probability prob, k random views are dropped
   view_masking:
     prob: 0.0

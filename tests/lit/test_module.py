@@ -135,3 +135,25 @@ def test_validation_gathers_ranks_and_drops_padded_duplicates(monkeypatch):
     assert logged["val/mAP"] == pytest.approx(expected)
     assert expected != pytest.approx(score([good, good, good, bad], [gt] * 4)["mAP"])
     assert module._val_records == []
+
+
+def test_lr_mults_add_prefix_groups():
+    module = _module(backbone_lr_mult=0.5, lr_mults={"decoder": 10.0})
+    module.trainer = None
+    opt = module.configure_optimizers()["optimizer"]
+    lrs = {g["name"]: g["lr"] for g in opt.param_groups}
+    assert set(lrs) == {"head", "backbone", "decoder"}
+    assert lrs["decoder"] == pytest.approx(10.0 * lrs["head"])
+    assert lrs["backbone"] == pytest.approx(0.5 * lrs["head"])
+    decoder = next(g for g in opt.param_groups if g["name"] == "decoder")["params"]
+    assert sum(p.numel() for p in decoder) == sum(p.numel() for p in module.model.decoder.parameters())
+    total = sum(p.numel() for g in opt.param_groups for p in g["params"])
+    assert total == sum(p.numel() for p in module.model.parameters() if p.requires_grad)
+
+
+@pytest.mark.parametrize("mults,match", [({"decoder": -1.0}, "lr_mults"), ({"nothing_here": 2.0}, "no trainable")])
+def test_lr_mults_errors(mults, match):
+    with pytest.raises(ValueError, match=match):
+        module = _module(lr_mults=mults)
+        module.trainer = None
+        module.configure_optimizers()

@@ -83,7 +83,7 @@ def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None
     module_cfg = OmegaConf.to_container(cfg.get("module", {}), resolve=True)
     assert isinstance(module_cfg, dict)
-    known = {"num_pts", "top_k", "view_masking", "backbone_lr_mult", "backbone_prefixes", "class_names"}
+    known = {"num_pts", "top_k", "view_masking", "backbone_lr_mult", "backbone_prefixes", "lr_mults", "class_names"}
     unknown = set(module_cfg) - known
     if unknown:
         raise ValueError(f"module: unknown keys {sorted(unknown)}; known: {sorted(known)}")

@@ -59,6 +59,9 @@ class MapLitModule(pl.LightningModule):
         view_masking: ``{prob, k, seed}`` of training-time random view masking (None: off).
         backbone_lr_mult: learning-rate multiplier of parameters under ``backbone_prefixes`` (MapTR: 0.1).
         backbone_prefixes: parameter-name prefixes (within ``model``) of the image backbone.
+        lr_mults: more learning-rate groups, ``{prefix: multiplier}`` over parameter names within ``model``
+            (e.g. ``{"gpvr": 10.0}`` for freshly initialised G-PVR when fine-tuning a baseline); a name takes the
+            longest matching prefix, backbone prefixes included.
         class_names: names of the classes, in label order (for the logged per-class APs).
         run_config: the resolved run configuration (plain containers), saved in every checkpoint under
             ``"run_config"`` so ``safemap-eval`` can rebuild the model.
@@ -76,6 +79,7 @@ class MapLitModule(pl.LightningModule):
         view_masking: Mapping[str, Any] | ViewMasking | None = None,
         backbone_lr_mult: float = 0.1,
         backbone_prefixes: Sequence[str] = ("backbone",),
+        lr_mults: Mapping[str, float] | None = None,
         class_names: Sequence[str] = metrics.CLASS_NAMES,
         run_config: Mapping[str, Any] | None = None,
     ) -> None:
@@ -88,6 +92,10 @@ class MapLitModule(pl.LightningModule):
             raise ValueError(f"module.top_k must be >= 1, got {top_k}")
         if not float(backbone_lr_mult) >= 0.0:
             raise ValueError(f"module.backbone_lr_mult must be >= 0, got {backbone_lr_mult}")
+        lr_mults = {str(k): v for k, v in dict(lr_mults or {}).items()}
+        for prefix, mult in lr_mults.items():
+            if not prefix or not isinstance(mult, int | float) or isinstance(mult, bool) or not float(mult) >= 0.0:
+                raise ValueError(f"module.lr_mults: need non-empty prefix -> multiplier >= 0, got {prefix!r}: {mult!r}")
         model_pts = getattr(model, "num_pts", None)
         if model_pts is not None and int(model_pts) != int(num_pts):
             raise ValueError(f"module.num_pts={num_pts} but the model predicts {model_pts} points per vector")
@@ -109,6 +117,7 @@ class MapLitModule(pl.LightningModule):
         self.view_masking = view_masking
         self.backbone_lr_mult = float(backbone_lr_mult)
         self.backbone_prefixes = tuple(str(p) for p in backbone_prefixes)
+        self.lr_mults = {k: float(v) for k, v in lr_mults.items()}
         self.class_names = tuple(class_names)
         self.run_config = dict(run_config) if run_config is not None else None
         self._val_records: list[dict[str, Any]] = []
@@ -173,19 +182,24 @@ class MapLitModule(pl.LightningModule):
 
     # ------------------------------------------------------------------ optimisation
     def parameter_groups(self) -> list[dict[str, Any]]:
-        """Two parameter groups: the backbone (``lr_mult`` = ``backbone_lr_mult``) and the rest (1)."""
-        backbone, rest = [], []
+        """Learning-rate groups: ``head`` (multiplier 1), ``backbone`` (``backbone_lr_mult``) and one per
+        ``lr_mults`` prefix (named by the prefix); each parameter goes to its longest matching prefix."""
+        mults = {p: ("backbone", self.backbone_lr_mult) for p in self.backbone_prefixes}
+        mults.update({p: (p, m) for p, m in self.lr_mults.items()})
+        order = sorted(mults, key=len, reverse=True)
+        members: dict[str, tuple[float, list[nn.Parameter]]] = {"head": (1.0, [])}
         for name, p in self.model.named_parameters():
             if not p.requires_grad:
                 continue
-            (backbone if name.startswith(self.backbone_prefixes) else rest).append(p)
-        groups = []
-        if rest:
-            groups.append({"params": rest, "lr_mult": 1.0, "name": "head"})
-        if backbone:
-            groups.append({"params": backbone, "lr_mult": self.backbone_lr_mult, "name": "backbone"})
+            prefix = next((q for q in order if name.startswith(q)), None)
+            group, mult = mults[prefix] if prefix is not None else ("head", 1.0)
+            members.setdefault(group, (mult, []))[1].append(p)
+        groups = [{"params": ps, "lr_mult": m, "name": g} for g, (m, ps) in members.items() if ps]
         if not groups:
             raise ValueError("MapLitModule: the model has no trainable parameters")
+        unused = [p for p in self.lr_mults if p not in {g["name"] for g in groups}]
+        if unused:
+            raise ValueError(f"module.lr_mults: no trainable parameter of the model starts with {unused}")
         return groups
 
     def configure_optimizers(self) -> Any:
