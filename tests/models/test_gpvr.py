@@ -179,7 +179,7 @@ def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(
         before = g(pv, mask).features.clone()
     key = [g.layout_key(0, [1, 2, 3, 4, 5]), g.layout_key(3, [0, 1, 2, 4, 5])]
     g.sampler.resample()  # new draws in place
-    _, ref = g._static_inputs(key, [g.layout(*k) for k in key], pv)
+    _, _, ref = g._static_inputs(key, [g.layout(*k) for k in key], pv)
     fresh = torch.stack([g.sampler(g.layout(*k), H) for k in key]) * 2 - 1
     assert torch.equal(ref, fresh)
     with torch.inference_mode():
@@ -189,3 +189,35 @@ def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(
     pv_grad = pv.clone().requires_grad_()
     g(pv_grad, mask).features.square().sum().backward()  # would fail on an inference-mode index
     assert pv_grad.grad is not None and torch.isfinite(pv_grad.grad).all()
+
+
+def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_updates(rig):
+    """Without autograd the query-only plan is cached: the result equals the recomputed (autograd) one, and an
+    in-place parameter update (an optimiser step) or a checkpoint load is seen by the next inference."""
+    torch.manual_seed(0)
+    g = GPVR(rig, C, (H, W), sampler="image", num_points=4, num_heads=2, num_blocks=1).eval()
+    pv = torch.randn(2, len(rig), C, H, W)
+    mask = torch.ones(2, len(rig), dtype=torch.bool)
+    mask[0, 0] = mask[1, 3] = False
+    with torch.inference_mode():
+        cached = g(pv, mask).features.clone()
+        again = g(pv, mask).features
+    assert len(g._plans) == 1
+    assert torch.equal(cached, again)
+    torch.testing.assert_close(g(pv, mask).features.detach(), cached, rtol=0, atol=1e-6)  # autograd: no cache
+    opt = torch.optim.SGD(g.parameters(), lr=1.0)
+    g(pv, mask).features.square().mean().backward()
+    opt.step()  # moves the query map, the ray encoding and the offset / weight predictors in place
+    with torch.inference_mode():
+        stepped = g(pv, mask).features
+    torch.testing.assert_close(stepped, g(pv, mask).features.detach(), rtol=0, atol=1e-6)
+    assert not torch.allclose(stepped, cached, atol=1e-4)
+    state = {k: v.clone() for k, v in g.state_dict().items()}
+    with torch.no_grad():
+        g.attention.sampling_offsets.bias.add_(0.5)  # only a plan parameter moves
+        shifted = g(pv, mask).features
+    torch.testing.assert_close(shifted, g(pv, mask).features.detach(), rtol=0, atol=1e-6)
+    assert not torch.allclose(shifted, stepped, atol=1e-4)
+    g.load_state_dict(state)
+    with torch.no_grad():
+        torch.testing.assert_close(g(pv, mask).features, stepped, rtol=0, atol=1e-6)

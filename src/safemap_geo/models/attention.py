@@ -145,24 +145,70 @@ class DeformableAttention(nn.Module):
         b = value.shape[0]
         if query.ndim != 3 or query.shape[0] not in (1, b) or query.shape[-1] != self.embed_dim:
             raise ValueError(f"query must have shape ({b} or 1, Q, {self.embed_dim}), got {tuple(query.shape)}")
+        if reference.ndim not in (3, 4) or reference.shape[0] not in (1, b):
+            raise ValueError(f"reference must have shape ({b} or 1, Q, 2) or ({b} or 1, Q, K, 2), got {tuple(reference.shape)}")
+        locations, weights = self.sampling_plan(query, reference, value.shape[-2:], query_pos)
+        return self.attend(value, locations, weights)
+
+    def sampling_plan(
+        self,
+        query: torch.Tensor,
+        reference: torch.Tensor,
+        value_size: tuple[int, int] | torch.Size,
+        query_pos: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Where each query samples and with which weights; depends on the queries only, not on the values.
+
+        A caller whose queries do not depend on the input (G-PVR's learnt query map) can compute the plan once
+        and reuse it with :meth:`attend` for every value raster of the same size.
+
+        Args:
+            query: (Bq, Q, C) query features.
+            reference: (Bq | 1, Q, 2) or (Bq | 1, Q, K, 2) reference locations (``grid_sample`` coordinates).
+            value_size: ``(H, W)`` of the value raster (offsets are in its pixels).
+            query_pos: (Bq | 1, Q, C) positional embedding added to the query, or None.
+
+        Returns:
+            locations (Bq', Q, M, K, 2) ``grid_sample`` coordinates and weights (Bq', Q, M, K) (softmax over
+            K), with Bq' the broadcast of the query's and the reference's batch sizes.
+        """
         q = query.shape[1]
         m, k = self.num_heads, self.num_points
-        if reference.ndim == 3 and reference.shape[0] in (1, b) and reference.shape[1:] == (q, 2):
+        if reference.ndim == 3 and reference.shape[1:] == (q, 2):
             ref = reference[:, :, None, None, :]
-        elif reference.ndim == 4 and reference.shape[0] in (1, b) and reference.shape[1:] == (q, k, 2):
+        elif reference.ndim == 4 and reference.shape[1:] == (q, k, 2):
             ref = reference[:, :, None, :, :]
         else:
-            raise ValueError(f"reference must have shape ({b}, {q}, 2) or ({b}, {q}, {k}, 2), got {tuple(reference.shape)}")
-        h, w = value.shape[-2:]
-        if self.value_proj is not None:
-            value = self.value_proj(value.flatten(2).transpose(1, 2)).transpose(1, 2)  # (B, C, H*W)
-        v = value.reshape(b, m, self.embed_dim // m, h, w)
+            raise ValueError(f"reference must have shape (B, {q}, 2) or (B, {q}, {k}, 2), got {tuple(reference.shape)}")
+        h, w = (int(s) for s in value_size)
         qp = query if query_pos is None else query + query_pos
         bq = qp.shape[0]
         offsets = self.sampling_offsets(qp).reshape(bq, q, m, k, 2)
-        weights = softmax_last(self.attention_weights(qp).reshape(bq, q, m, k)).expand(b, q, m, k)
+        weights = softmax_last(self.attention_weights(qp).reshape(bq, q, m, k))
         pixel = offsets.new_tensor([2.0 / w, 2.0 / h])
-        locations = (ref.to(offsets.dtype) + offsets * pixel).expand(b, q, m, k, 2)
+        locations = ref.to(offsets.dtype) + offsets * pixel
+        batch = max(locations.shape[0], weights.shape[0])
+        return locations.expand(batch, -1, -1, -1, -1), weights.expand(batch, -1, -1, -1)
+
+    def attend(self, value: torch.Tensor, locations: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """Project the value raster, sample it with a plan (:meth:`sampling_plan`) and project the result.
+
+        Args:
+            value: (B, Cv, H, W) the raster to sample.
+            locations: (B | 1, Q, M, K, 2) ``grid_sample`` coordinates (``align_corners=False``).
+            weights: (B | 1, Q, M, K) attention weights.
+
+        Returns:
+            (B, Q, C) attended features (after the output projection).
+        """
+        b, _, h, w = value.shape
+        m = self.num_heads
+        if self.value_proj is not None:
+            value = self.value_proj(value.flatten(2).transpose(1, 2)).transpose(1, 2)  # (B, C, H*W)
+        v = value.reshape(b, m, self.embed_dim // m, h, w)
+        q, k = locations.shape[1], locations.shape[3]
+        locations = locations.expand(b, q, m, k, 2)
+        weights = weights.expand(b, q, m, k)
         return self.output_proj(deformable_sample(v, locations, weights))
 
     def extra_repr(self) -> str:

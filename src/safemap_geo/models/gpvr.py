@@ -158,6 +158,8 @@ class GPVR(nn.Module):
         # per panorama-layout combination: (panorama index, reference points), keyed with the sampler draws'
         # versions (resample and load_state_dict update them in place, which bumps the versions)
         self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
+        # without autograd: per layout combination, the query-only part (queries, sampling locations, weights)
+        self._plans: dict[tuple, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
         if self.sampler is None:  # mean: no parameters
             self.query = None
@@ -255,7 +257,7 @@ class GPVR(nn.Module):
         return torch.cat(parts)[inverse]
 
     def _static_inputs(self, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout], like: torch.Tensor):
-        """(panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
+        """(cache key, panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
 
         Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed once
         per layout combination and draw version (a resample or a checkpoint load gives new versions).
@@ -270,17 +272,45 @@ class GPVR(nn.Module):
             index = panorama_index(layouts).to(like.device)
             ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=like.device, dtype=like.dtype)
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
-        return hit
+        return (key, *hit)
+
+    def _query_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, pano_size: tuple[int, int]):
+        """(queries (J, Q, C), sampling locations (J, Q, M, K, 2), weights (J, Q, M, K)) of J missing cameras.
+
+        None of them depends on the input features: they are functions of the learnt query map, the cameras'
+        rays and the reference points only. Without autograd (inference) they are cached per ``static_key`` (the
+        layout combination and the reference points' draws, :meth:`_static_inputs`) and the versions of every
+        parameter they come from (an optimiser step or a checkpoint load changes the versions); with autograd
+        they are recomputed so that gradients reach the query parameters.
+        """
+        key = None
+        if not torch.is_grad_enabled():
+            sources = (self.query, self.rays, *self.ray_encoding.parameters(), *self.camera_embedding.parameters(),
+                       *self.norm_query.parameters(), *self.attention.sampling_offsets.parameters(),
+                       *self.attention.attention_weights.parameters())
+            versions = tuple((t.data_ptr(), t._version) for t in sources)
+            key = (static_key, pano_size, versions)
+            hit = self._plans.get(key)
+            if hit is not None:
+                return hit
+        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(ref.dtype))
+        query = query + self.camera_embedding(cameras)[:, None, :]  # (J, Q, C)
+        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, pano_size)
+        plan = (query, locations, weights)
+        if key is not None:
+            if len(self._plans) > 256:  # bounded: many random combinations at evaluation
+                self._plans.clear()
+            self._plans[key] = plan
+        return plan
 
     def _reconstruct(self, pv: torch.Tensor, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout],
                      cameras: torch.Tensor) -> torch.Tensor:
         """Reconstructions (J, C, h, w) from pv (J, N, C, h, w) and J layouts (with their keys) of one width."""
         h, w = self.feature_size
-        index, ref = self._static_inputs(keys, layouts, pv)
+        static_key, index, ref = self._static_inputs(keys, layouts, pv)
         pano = build_panorama(pv, index)  # (J, C, h, T)
-        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(pv.dtype))
-        query = query + self.camera_embedding(cameras)[:, None, :]  # (J, Q, C)
-        x = query + self.attention(self.norm_query(query), ref, pano)
+        query, locations, weights = self._query_plan(static_key, cameras, ref, tuple(pano.shape[-2:]))
+        x = query + self.attention.attend(pano, locations, weights)
         for block in self.blocks:
             x = block(x)
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
