@@ -9,6 +9,7 @@ import torch
 from safemap_geo.eval.chamfer_ap import decode_predictions, evaluate
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models import MapCriterion, MapTRLite, build_targets
+from safemap_geo.models.maptr import validate_inputs
 
 SIZE = (32, 88)
 GRID = BevGrid(resolution=2.0)
@@ -107,9 +108,11 @@ def test_non_finite_images_and_bad_view_masks_are_rejected(rig):
     bad[1, 2, 0, 5, 5] = float("nan")
     with pytest.raises(ValueError, match="images contain NaN or inf"):
         model(bad)
-    bad[1, 2, 0, 5, 5] = float("inf")
+    bad[1, 2, 0, 5, 5] = float("-inf")
     with pytest.raises(ValueError, match="images contain NaN or inf"):
         model(bad)
+    # finite values whose sum overflows float32 are accepted (the quick sum check falls back to the exact one)
+    assert validate_inputs(torch.full((1, 6, 3, *SIZE), 3e38), rig).all()
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[1] = False
     with pytest.raises(ValueError, match="all views missing in sample 1"):

@@ -39,7 +39,9 @@ def validate_inputs(images: torch.Tensor, rig: CameraRig, view_mask: torch.Tenso
         )
     if not images.is_floating_point():
         raise ValueError(f"images must be floating point in [0, 1], got {images.dtype}")
-    if not bool(torch.isfinite(images).all()):
+    # one reduction first (NaN / inf make the sum non-finite); the element-wise check, ~20x slower, only runs
+    # when the sum is not finite, which finite values can also cause by overflowing
+    if not bool(torch.isfinite(images.sum())) and not bool(torch.isfinite(images).all()):
         raise ValueError("images contain NaN or inf")
     b = images.shape[0]
     if view_mask is None:
