@@ -10,7 +10,11 @@ G-PVR time alone and the parameter overhead; exits 1 when ``--check`` is given a
 
     python benchmarks/bench_safemap.py [--quick] [--repeats 30] [--sampler image|ray|uniform|mean] [--gpvr num_blocks=1 ...]
                                        [--image H W] [--resolution 1.2] [--batch 1] [--threads N] [--json PATH]
-                                       [--clock wall|cpu] [--check]
+                                       [--clock wall|cpu] [--check] [--ckpt runs/.../last.ckpt]
+
+``--ckpt`` times a trained SafeMap checkpoint (its rig, grid and G-PVR options) against a MapTRLite built with
+the same settings and weights: G-PVR's cost depends a little on the learnt sampling offsets (the inference
+panorama is cropped to the columns the sampling points read).
 """
 
 from __future__ import annotations
@@ -31,6 +35,26 @@ from safemap_geo.models.safemap import SafeMap
 TARGETS = {"full": 1.01, "missing": 1.03}
 
 
+def _from_checkpoint(path: str) -> tuple[SafeMap, MapTRLite, dict]:
+    """(SafeMap of the checkpoint, MapTRLite with the same settings and weights, G-PVR options)."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from safemap_geo.cli.evaluate import load_model
+
+    safemap, saved, _ = load_model(path)
+    if not isinstance(safemap, SafeMap) or safemap.gpvr is None:
+        raise SystemExit(f"--ckpt {path}: not a SafeMap checkpoint with G-PVR on")
+    base_cfg = OmegaConf.to_container(saved.model, resolve=True)
+    for key in ("gpvr", "dbevc", "shared_pv", "init_from"):
+        base_cfg.pop(key, None)
+    base_cfg["_target_"] = "safemap_geo.models.maptr.MapTRLite"
+    baseline = instantiate(OmegaConf.create(base_cfg))
+    baseline.load_state_dict({k: v for k, v in safemap.state_dict().items() if not k.startswith("gpvr.")})
+    opts = OmegaConf.to_container(saved.model.gpvr, resolve=True)
+    return safemap, baseline, opts
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats (8)")
@@ -44,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--ckpt", default=None, help="a SafeMap checkpoint of safemap-train (overrides --sampler, "
+                        "--gpvr, --image and --resolution)")
     parser.add_argument("--json", default=None, help="write the results here as JSON")
     parser.add_argument("--check", action="store_true", help="exit 1 when a latency target is missed")
     parser.add_argument("--clock", default="wall", choices=["wall", "cpu"],
@@ -57,20 +83,26 @@ def main(argv: list[str] | None = None) -> int:
     device = torch.device(args.device)
     torch.manual_seed(0)
 
-    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
-    grid = BevGrid(resolution=args.resolution)
-    gpvr_opts: dict = {"sampler": args.sampler}
-    for item in args.gpvr:
-        key, sep, value = item.partition("=")
-        if not sep:
-            parser.error(f"--gpvr takes KEY=VALUE items, got {item!r}")
-        try:
-            gpvr_opts[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            gpvr_opts[key] = value
-    safemap = SafeMap(rig, grid, gpvr=gpvr_opts).to(device).eval()
-    baseline = MapTRLite(rig, grid).to(device).eval()
-    baseline.load_state_dict({k: v for k, v in safemap.state_dict().items() if not k.startswith("gpvr.")})
+    if args.ckpt:
+        safemap, baseline, gpvr_opts = _from_checkpoint(args.ckpt)
+        safemap, baseline = safemap.to(device).eval(), baseline.to(device).eval()
+        rig, grid = safemap.rig, safemap.grid
+        args.image = tuple(rig.image_size)
+    else:
+        rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
+        grid = BevGrid(resolution=args.resolution)
+        gpvr_opts = {"sampler": args.sampler}
+        for item in args.gpvr:
+            key, sep, value = item.partition("=")
+            if not sep:
+                parser.error(f"--gpvr takes KEY=VALUE items, got {item!r}")
+            try:
+                gpvr_opts[key] = ast.literal_eval(value)
+            except (ValueError, SyntaxError):
+                gpvr_opts[key] = value
+        safemap = SafeMap(rig, grid, gpvr=gpvr_opts).to(device).eval()
+        baseline = MapTRLite(rig, grid).to(device).eval()
+        baseline.load_state_dict({k: v for k, v in safemap.state_dict().items() if not k.startswith("gpvr.")})
     n_base = sum(p.numel() for p in baseline.parameters())
     n_safe = sum(p.numel() for p in safemap.parameters())
 

@@ -204,20 +204,42 @@ def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_update
         again = g(pv, mask).features
     assert len(g._plans) == 1
     assert torch.equal(cached, again)
-    torch.testing.assert_close(g(pv, mask).features.detach(), cached, rtol=0, atol=1e-6)  # autograd: no cache
+    torch.testing.assert_close(g(pv, mask).features.detach(), cached, rtol=0, atol=1e-5)  # autograd: no cache
     opt = torch.optim.SGD(g.parameters(), lr=1.0)
     g(pv, mask).features.square().mean().backward()
     opt.step()  # moves the query map, the ray encoding and the offset / weight predictors in place
     with torch.inference_mode():
         stepped = g(pv, mask).features
-    torch.testing.assert_close(stepped, g(pv, mask).features.detach(), rtol=0, atol=1e-6)
+    torch.testing.assert_close(stepped, g(pv, mask).features.detach(), rtol=0, atol=1e-5)
     assert not torch.allclose(stepped, cached, atol=1e-4)
     state = {k: v.clone() for k, v in g.state_dict().items()}
     with torch.no_grad():
         g.attention.sampling_offsets.bias.add_(0.5)  # only a plan parameter moves
         shifted = g(pv, mask).features
-    torch.testing.assert_close(shifted, g(pv, mask).features.detach(), rtol=0, atol=1e-6)
+    torch.testing.assert_close(shifted, g(pv, mask).features.detach(), rtol=0, atol=1e-5)
     assert not torch.allclose(shifted, stepped, atol=1e-4)
     g.load_state_dict(state)
     with torch.no_grad():
-        torch.testing.assert_close(g(pv, mask).features, stepped, rtol=0, atol=1e-6)
+        torch.testing.assert_close(g(pv, mask).features, stepped, rtol=0, atol=1e-5)
+
+
+def test_crop_columns_reads_the_same_taps():
+    """Sampling the cropped raster at the re-expressed locations equals sampling the whole raster, including
+    samples at the borders and outside of it (zero padding)."""
+    from safemap_geo.models.gpvr import _crop_columns
+
+    torch.manual_seed(0)
+    raster = torch.randn(2, 3, 5, 40)
+    loc = torch.empty(2, 7, 9, 2).uniform_(-0.3, 0.2)
+    loc[0, 0, 0] = torch.tensor([-1.02, 0.0])  # half a column outside on the left
+    loc[1, 0, 0] = torch.tensor([0.99, 0.5])  # the last column's right half
+    whole = torch.nn.functional.grid_sample(raster, loc, align_corners=False)
+    crop_loc, cols = _crop_columns(loc, raster.shape[-1])
+    assert cols.start == 0 and cols.stop == raster.shape[-1]
+    crop = torch.nn.functional.grid_sample(raster[..., cols], crop_loc, align_corners=False)
+    torch.testing.assert_close(crop, whole, rtol=0, atol=1e-5)
+    inner = torch.empty(2, 7, 9, 2).uniform_(-0.2, 0.1)
+    crop_loc, cols = _crop_columns(inner, raster.shape[-1])
+    assert 0 < cols.start and cols.stop < raster.shape[-1]  # a real crop
+    torch.testing.assert_close(torch.nn.functional.grid_sample(raster[..., cols], crop_loc, align_corners=False),
+                               torch.nn.functional.grid_sample(raster, inner, align_corners=False), rtol=0, atol=1e-5)

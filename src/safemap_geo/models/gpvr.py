@@ -11,6 +11,11 @@ refine the ``Q`` tokens, and a projection gives the reconstructed feature map (C
 The ``mean`` variant (the paper's Mean-PVR baseline) fills the slot with the mean of the available views and
 has no parameters.
 
+Inference (no autograd): the query map does not depend on the input, so its sampling plan (locations and
+weights of the deformable attention) is computed once per panorama layout and parameter version and cached,
+and only the panorama columns that the plan reads are gathered and projected; the result is the training-mode
+computation's, to float rounding (tested).
+
 Only the available slots of ``pv`` are ever read: the panorama gathers available columns and the mean masks
 the missing ones, so a missing view's real features cannot leak into its reconstruction.
 """
@@ -31,6 +36,26 @@ from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama
 from safemap_geo.models.samplers import SAMPLERS, build_sampler
 
 __all__ = ["GPVR", "MAEBlock", "Reconstruction", "check_view_mask"]
+
+
+def _crop_columns(locations: torch.Tensor, width: int) -> tuple[torch.Tensor, slice]:
+    """The column range of a width-``width`` raster that bilinear samples at ``locations`` read.
+
+    Args:
+        locations: (..., 2) ``grid_sample`` coordinates ``(gx, gy)`` (``align_corners=False``, zero padding).
+        width: W, columns of the raster.
+
+    Returns:
+        ``(locations in the crop, slice of the columns)``: sampling the crop at the new locations reads the
+        same taps with the same weights (to float rounding) as sampling the raster at the old ones.
+    """
+    u = (locations[..., 0] + 1.0) * (width / 2.0) - 0.5  # column coordinate of every sample
+    lo = int(u.min().floor().clamp(0, width - 1))
+    hi = int((u.max().floor() + 1).clamp(0, width - 1))
+    hi = max(hi, lo)
+    crop = hi - lo + 1
+    gx = (u - lo + 0.5) * (2.0 / crop) - 1.0
+    return torch.stack([gx, locations[..., 1]], -1), slice(lo, hi + 1)
 
 
 class Reconstruction(NamedTuple):
@@ -274,14 +299,19 @@ class GPVR(nn.Module):
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
         return (key, *hit)
 
-    def _query_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, pano_size: tuple[int, int]):
-        """(queries (J, Q, C), sampling locations (J, Q, M, K, 2), weights (J, Q, M, K)) of J missing cameras.
+    def _query_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor):
+        """The query-only part of a reconstruction of J missing cameras from panoramas of index (J, T).
 
-        None of them depends on the input features: they are functions of the learnt query map, the cameras'
-        rays and the reference points only. Without autograd (inference) they are cached per ``static_key`` (the
-        layout combination and the reference points' draws, :meth:`_static_inputs`) and the versions of every
-        parameter they come from (an optimiser step or a checkpoint load changes the versions); with autograd
-        they are recomputed so that gradients reach the query parameters.
+        Returns ``(queries (J, Q, C), locations (J, Q, M, K, 2), weights (J, Q, M, K), index (J, T'))``: the
+        deformable attention's sampling plan and the panorama columns to gather.
+
+        None of it depends on the input features: it is a function of the learnt query map, the cameras' rays
+        and the reference points only. With autograd it is recomputed every call (gradients reach the query
+        parameters) and the whole panorama is gathered (T' = T). Without autograd (inference) it is cached per
+        ``static_key`` (layout combination and reference-point draws, :meth:`_static_inputs`) and the versions of
+        every parameter it comes from (an optimiser step or a checkpoint load changes them), and the panorama is
+        cropped to the columns that some sampling point reads (bilinear taps included), with the locations
+        re-expressed in the crop: the same result, without projecting values that no point reads.
         """
         key = None
         if not torch.is_grad_enabled():
@@ -289,18 +319,21 @@ class GPVR(nn.Module):
                        *self.norm_query.parameters(), *self.attention.sampling_offsets.parameters(),
                        *self.attention.attention_weights.parameters())
             versions = tuple((t.data_ptr(), t._version) for t in sources)
-            key = (static_key, pano_size, versions)
+            key = (static_key, versions)
             hit = self._plans.get(key)
             if hit is not None:
                 return hit
         query = self.query[None] + self.ray_encoding(self.rays[cameras].to(ref.dtype))
         query = query + self.camera_embedding(cameras)[:, None, :]  # (J, Q, C)
-        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, pano_size)
-        plan = (query, locations, weights)
-        if key is not None:
-            if len(self._plans) > 256:  # bounded: many random combinations at evaluation
-                self._plans.clear()
-            self._plans[key] = plan
+        width = index.shape[1]
+        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (self.feature_size[0], width))
+        if key is None:
+            return query, locations, weights, index
+        locations, columns = _crop_columns(locations, width)
+        plan = (query, locations, weights, index[:, columns].contiguous())
+        if len(self._plans) > 256:  # bounded: many random combinations at evaluation
+            self._plans.clear()
+        self._plans[key] = plan
         return plan
 
     def _reconstruct(self, pv: torch.Tensor, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout],
@@ -308,8 +341,8 @@ class GPVR(nn.Module):
         """Reconstructions (J, C, h, w) from pv (J, N, C, h, w) and J layouts (with their keys) of one width."""
         h, w = self.feature_size
         static_key, index, ref = self._static_inputs(keys, layouts, pv)
+        query, locations, weights, index = self._query_plan(static_key, cameras, ref, index)
         pano = build_panorama(pv, index)  # (J, C, h, T)
-        query, locations, weights = self._query_plan(static_key, cameras, ref, tuple(pano.shape[-2:]))
         x = query + self.attention.attend(pano, locations, weights)
         for block in self.blocks:
             x = block(x)
