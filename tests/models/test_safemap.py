@@ -257,6 +257,7 @@ EXPECTED = {
     "ray_sigma": ({"model.gpvr.sigma_deg": [10, 20, None]}, 3),
     "modules": ({"model.gpvr.enabled": [True, False], "model.dbevc.enabled": [True, False]}, 4),
     "dbevc_distance": ({"model.dbevc.distance": ["mse", "l1", "kl"]}, 3),
+    "rec_weight": ({"model.gpvr.rec_weight": [0.05, 1.0, 5.0]}, 3),
 }
 
 
