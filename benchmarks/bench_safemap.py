@@ -158,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
         "gpvr_ms": statistics.median(gpvr_times) * 1e3 if gpvr_times else 0.0,
         "ratio": ratios,
         "ratio_of_min": {c: best[f"safemap/{c}"] / best[f"baseline/{c}"] for c in ("full", "missing")},
+        # the two models timed in the same round on the same view mask: the median of the per-round ratios
+        "ratio_paired": {c: statistics.median(s / b for s, b in zip(times[("safemap", c)], times[("baseline", c)]))
+                         for c in ("full", "missing")},
         "control_ratio": control,
         "targets": TARGETS,
         "params": {"baseline": n_base, "safemap": n_safe, "overhead": n_safe - n_base,
@@ -168,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
           f"threads {torch.get_num_threads()}, {repeats} rounds, device {device}, {args.clock} clock")
     for c in ("full", "missing"):
         print(f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap {med[f'safemap/{c}'] * 1e3:7.1f} ms  "
-              f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; of minima {result['ratio_of_min'][c]:.3f})")
+              f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; paired {result['ratio_paired'][c]:.3f}, "
+              f"of minima {result['ratio_of_min'][c]:.3f})")
     print(f"  noise floor (baseline / baseline, A/A): {control:.3f}")
     print(f"  G-PVR alone (one view): {result['gpvr_ms']:.2f} ms")
     p = result["params"]
