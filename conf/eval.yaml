@@ -45,3 +45,6 @@ eval:
   # SafeMap checkpoints only: switch G-PVR off at inference (missing views are left out of the lift, as the
   # baseline does) to measure what the reconstruction itself contributes; label the rows with model_name
   disable_gpvr: false
+  # SafeMap checkpoints only: also score G-PVR's reconstruction of each camera against its complete-view
+  # features (R^2; the mean of the other views as reference) into reconstruction_<model_name>[-s<seed>].json
+  reconstruction: false

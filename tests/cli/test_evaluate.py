@@ -78,9 +78,15 @@ def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction
     run_cli("safemap_geo.cli.train", *tiny_train_overrides, "model=safemap", "module.view_masking.prob=1.0",
             "trainer.max_steps=2", "trainer.val_check_interval=2", "model_name=tiny-safemap", f"hydra.run.dir={run}")
     out = tmp_path / "eval"
+    common = ("eval.conditions=[missing:CAM_FRONT]", "eval.num_vis=0", f"hydra.run.dir={out}", f"ckpt_path={run}")
     for flag, name in (("false", "with-gpvr"), ("true", "no-gpvr")):
-        proc = run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run}", f"hydra.run.dir={out}", f"model_name={name}",
-                       "eval.conditions=[missing:CAM_FRONT]", "eval.num_vis=0", f"eval.disable_gpvr={flag}")
+        proc = run_cli("safemap_geo.cli.evaluate", *common, f"model_name={name}", f"eval.disable_gpvr={flag}",
+                       f"eval.reconstruction={flag == 'false'}")  # G-PVR's R^2 where it is on
         assert ("G-PVR switched off" in proc.stdout + proc.stderr) == (flag == "true")
     rows = json.loads((out / "report.json").read_text())["results"]
     assert sorted(r["model"] for r in rows) == ["no-gpvr", "with-gpvr"]
+    quality = json.loads((out / "reconstruction_with-gpvr-s42.json").read_text())
+    assert quality["model"] == "with-gpvr" and set(quality["cameras"]) == {*CAMS, "all"}
+    assert all(q["r2_gpvr"] <= 1.0 for q in quality["cameras"].values())
+    proc = run_cli("safemap_geo.cli.evaluate", *common, "eval.disable_gpvr=true", "eval.reconstruction=true", check=False)
+    assert proc.returncode != 0 and "eval.reconstruction: needs a SafeMap checkpoint" in proc.stderr + proc.stdout

@@ -120,7 +120,25 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     extra = {"split": str(cfg.split), "step": int(ckpt.get("global_step", 0))}
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)
+    if cfg.eval.get("reconstruction"):
+        _write_reconstruction(model, _eval_dataloader(saved, cfg), rig.names, cfg, model_name, extra)
     return write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
+
+
+def _write_reconstruction(model: Any, loader: Any, names: list[str], cfg: DictConfig, model_name: str,
+                          extra: dict[str, Any]) -> None:
+    """``eval.reconstruction=true``: G-PVR's per-camera R^2 into ``reconstruction_<model_name>[-s<seed>].json``."""
+    from safemap_geo.lit.reconstruction import reconstruction_quality
+    from safemap_geo.utils.io import atomic_write_json
+
+    quality = reconstruction_quality(model, loader, names, max_batches=cfg.eval.get("max_batches"))
+    lines = [f"G-PVR reconstruction of {model_name} (R^2 vs the complete-view features; 0 = constant per channel):"]
+    lines += [f"  {cam:18s} G-PVR {q['r2_gpvr']:7.3f}   mean of the other views {q['r2_mean_of_views']:7.3f}"
+              for cam, q in quality.items()]
+    log.info("\n".join(lines))
+    tag = model_name.replace("/", "_") + (f"-s{extra['seed']}" if "seed" in extra else "")
+    atomic_write_json(Path(cfg.paths.output_dir) / f"reconstruction_{tag}.json",
+                      {"model": model_name, **extra, "cameras": quality})
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")

@@ -1,0 +1,78 @@
+"""How well G-PVR rebuilds a missing camera's perspective-view features (``safemap-eval eval.reconstruction=true``).
+
+For every camera ``m`` and every sample, ``m`` alone is marked missing; G-PVR's reconstruction of ``m`` and, as a
+reference, the mean of the five other views' feature maps (the paper's Mean-PVR) are compared with ``m``'s
+features from the complete images (what ``L_rec`` trains towards). The score is the coefficient of
+determination over the evaluated set,
+
+    R^2 = 1 - sum (rec - target)^2 / sum (target - mean_c(target))^2,
+
+with ``mean_c`` the per-channel mean of the target over every sample and feature cell of that camera: 1 is a
+perfect reconstruction, 0 is what a constant per-channel prediction scores (no use of the input), below 0 is
+worse than that.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import torch
+
+__all__ = ["reconstruction_quality"]
+
+
+def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], names: Sequence[str],
+                           max_batches: int | None = None) -> dict[str, dict[str, float]]:
+    """Per camera ``{"r2_gpvr", "r2_mean_of_views", "mse_gpvr", "cells"}``, plus ``"all"`` pooling the cameras.
+
+    Args:
+        model: a SafeMap with G-PVR (``extract_pv`` and ``reconstruct``), in eval mode.
+        loader: batches with ``images`` (B, N, 3, H, W); their own view masks are ignored (complete images).
+        names: the N camera names (rig order).
+        max_batches: stop after this many batches (None: all).
+
+    Raises:
+        ValueError: the model has no G-PVR, or the loader yields no batch.
+    """
+    if getattr(model, "gpvr", None) is None or getattr(model.gpvr, "sampler", None) is None:
+        raise ValueError("eval.reconstruction: needs a SafeMap checkpoint whose G-PVR attends (not gpvr.sampler=mean "
+                         "or gpvr.enabled=false)")
+    n = len(names)
+    stats: dict[int, dict[str, torch.Tensor | float]] = {}
+    batches = 0
+    with torch.inference_mode():
+        for batch in loader:
+            if max_batches is not None and batches >= int(max_batches):
+                break
+            images = batch["images"]
+            model.validate(images, None)
+            pv = model.extract_pv(images).double()  # (B, N, C, h, w), complete views
+            b = pv.shape[0]
+            for cam in range(n):
+                mask = torch.ones(b, n, dtype=torch.bool, device=pv.device)
+                mask[:, cam] = False
+                rec = model.reconstruct(pv.to(images.dtype), mask).features.double()  # (B, C, h, w)
+                target = pv[:, cam]
+                mean_views = (pv.sum(1) - target) / (n - 1)
+                s = stats.setdefault(cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0})
+                s["sum"] = s["sum"] + target.sum(dim=(0, 2, 3))
+                s["sumsq"] = s["sumsq"] + target.square().sum(dim=(0, 2, 3))
+                s["count"] += target.numel() / target.shape[1]
+                s["sse"] += float((rec - target).square().sum())
+                s["sse_mean"] += float((mean_views - target).square().sum())
+            batches += 1
+    if not stats:
+        raise ValueError("eval.reconstruction: the data loader yielded no batch")
+    out: dict[str, dict[str, float]] = {}
+    total = {"sse": 0.0, "sse_mean": 0.0, "sst": 0.0, "cells": 0.0}
+    for cam, s in stats.items():
+        sst = float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
+        cells = s["count"] * s["sum"].numel()
+        out[names[cam]] = {"r2_gpvr": 1.0 - s["sse"] / sst, "r2_mean_of_views": 1.0 - s["sse_mean"] / sst,
+                           "mse_gpvr": s["sse"] / cells, "cells": cells}
+        for key, value in (("sse", s["sse"]), ("sse_mean", s["sse_mean"]), ("sst", sst), ("cells", cells)):
+            total[key] += value
+    out["all"] = {"r2_gpvr": 1.0 - total["sse"] / total["sst"], "r2_mean_of_views": 1.0 - total["sse_mean"] / total["sst"],
+                  "mse_gpvr": total["sse"] / total["cells"], "cells": total["cells"]}
+    return out
