@@ -331,7 +331,7 @@ class GPVR(nn.Module):
             return query, locations, weights, index
         locations, columns = _crop_columns(locations, width)
         plan = (query, locations, weights, index[:, columns].contiguous())
-        if len(self._plans) > 256:  # bounded: many random combinations at evaluation
+        if len(self._plans) > 32:  # bounded (an entry of J reconstructions holds ~115 kB x J): random masks rarely repeat
             self._plans.clear()
         self._plans[key] = plan
         return plan
