@@ -121,7 +121,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)
     if cfg.eval.get("reconstruction"):
-        _write_reconstruction(model, _eval_dataloader(saved, cfg), rig.names, cfg, model_name, extra)
+        _write_reconstruction(model, loader, rig.names, cfg, model_name, extra)  # the same scenes, one loader
     return write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
 
 

@@ -183,8 +183,9 @@ class GPVR(nn.Module):
         # per panorama-layout combination: (panorama index, reference points), keyed with the sampler draws'
         # versions (resample and load_state_dict update them in place, which bumps the versions)
         self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
-        # without autograd: per layout combination, the query-only part (queries, sampling locations, weights)
-        self._plans: dict[tuple, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        # without autograd: per layout combination, the query-only part (queries, sampling locations, weights,
+        # cropped panorama index), see _query_plan
+        self._plans: dict[tuple, tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
         if self.sampler is None:  # mean: no parameters
             self.query = None
