@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from safemap_geo.models.attention import DeformableAttention, deformable_sample
+from safemap_geo.models.attention import DeformableAttention, deformable_sample, sampling_operator
 
 
 def test_deformable_sample_reads_the_pixel_at_its_grid_sample_coordinate():
@@ -105,3 +105,49 @@ def test_softmax_last_matches_torch_softmax_values_and_gradients():
     (g_ours,) = torch.autograd.grad((ours * w).sum(), x)
     (g_ref,) = torch.autograd.grad((ref * w).sum(), x)
     assert torch.allclose(g_ours, g_ref, atol=1e-12)
+
+
+def test_sampling_operator_equals_deformable_sample_on_the_pixels_it_reads():
+    """The sparse operator of a plan reproduces grid_sample's bilinear taps (align_corners=False), including
+    points on the borders and outside the raster (zero padding), and lists only the pixels some tap reads."""
+    torch.manual_seed(0)
+    b, q, m, k, d, h, w = 2, 5, 3, 4, 6, 7, 9
+    value = torch.randn(b, m, d, h, w)
+    loc = torch.empty(b, q, m, k, 2).uniform_(-1.2, 1.2)  # some points outside
+    loc[0, 0, 0, 0] = torch.tensor([-1.0, -1.0])  # the raster's corner: a quarter of pixel (0, 0)
+    loc[1, 1, 2, 3] = torch.tensor([(3 + 0.5) / w * 2 - 1, (4 + 0.5) / h * 2 - 1])  # a pixel centre: one tap
+    loc[1, 2] = 5.0  # a query whose every point is outside: reads nothing
+    weights = torch.rand(b, q, m, k).softmax(-1)
+    pixels, op = sampling_operator(loc, weights, (h, w))
+    assert op.layout == torch.sparse_csr and op.shape == (b * q * m, m * pixels.numel())
+    assert torch.equal(pixels, pixels.unique()) and int(pixels.max()) < b * h * w
+    # values of the listed pixels only, head-major (M, P, D)
+    flat = value.permute(1, 0, 3, 4, 2).reshape(m, b * h * w, d)[:, pixels]
+    out = (op @ flat.reshape(-1, d)).reshape(b, q, m * d)
+    expected = deformable_sample(value, loc, weights)
+    torch.testing.assert_close(out, expected, rtol=0, atol=1e-5)
+    assert torch.equal(out[1, 2], torch.zeros(m * d))
+    # a pixel no point reads is not listed: changing it cannot change the result
+    unread = sorted(set(range(b * h * w)) - set(pixels.tolist()))
+    assert unread
+    bumped = value.clone().permute(0, 3, 4, 1, 2).reshape(b * h * w, m, d)
+    bumped[unread] += 100.0
+    bumped = bumped.reshape(b, h, w, m, d).permute(0, 3, 4, 1, 2)
+    torch.testing.assert_close(deformable_sample(bumped, loc, weights), expected, rtol=0, atol=1e-4)
+
+
+def test_attend_pixels_equals_attend_and_checks_its_values():
+    torch.manual_seed(0)
+    attn = DeformableAttention(16, num_heads=4, num_points=3, value_dim=8).eval()
+    with torch.no_grad():
+        attn.sampling_offsets.weight.normal_(0, 1.0)  # learnt-looking offsets
+        attn.attention_weights.weight.normal_(0, 1.0)
+    query, ref = torch.randn(2, 6, 16), torch.rand(2, 6, 2) * 2 - 1
+    value = torch.randn(2, 8, 5, 11)
+    with torch.no_grad():
+        loc, wts = attn.sampling_plan(query, ref, value.shape[-2:])
+        pixels, op = sampling_operator(loc, wts, value.shape[-2:])
+        at_pixels = value.permute(0, 2, 3, 1).reshape(-1, 8)[pixels]  # (P, Cv)
+        torch.testing.assert_close(attn.attend_pixels(at_pixels, op, 2), attn(query, ref, value), rtol=0, atol=1e-5)
+        with pytest.raises(ValueError, match="attend_pixels: values must have shape"):
+            attn.attend_pixels(at_pixels[:-1], op, 2)

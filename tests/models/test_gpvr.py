@@ -191,11 +191,13 @@ def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(
     assert pv_grad.grad is not None and torch.isfinite(pv_grad.grad).all()
 
 
-def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_updates(rig):
-    """Without autograd the query-only plan is cached: the result equals the recomputed (autograd) one, and an
-    in-place parameter update (an optimiser step) or a checkpoint load is seen by the next inference."""
+@pytest.mark.parametrize("sampler", ["image", "ray", "uniform"])
+def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_updates(rig, sampler):
+    """Without autograd the query-only plan is cached (pixels read + sparse sampling operator): the result equals
+    the recomputed (autograd, grid_sample) one, and an in-place parameter update (an optimiser step) or a
+    checkpoint load is seen by the next inference."""
     torch.manual_seed(0)
-    g = GPVR(rig, C, (H, W), sampler="image", num_points=4, num_heads=2, num_blocks=1).eval()
+    g = GPVR(rig, C, (H, W), sampler=sampler, num_points=4, num_heads=2, num_blocks=1).eval()
     pv = torch.randn(2, len(rig), C, H, W)
     mask = torch.ones(2, len(rig), dtype=torch.bool)
     mask[0, 0] = mask[1, 3] = False
@@ -221,25 +223,3 @@ def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_update
     g.load_state_dict(state)
     with torch.no_grad():
         torch.testing.assert_close(g(pv, mask).features, stepped, rtol=0, atol=1e-5)
-
-
-def test_crop_columns_reads_the_same_taps():
-    """Sampling the cropped raster at the re-expressed locations equals sampling the whole raster, including
-    samples at the borders and outside of it (zero padding)."""
-    from safemap_geo.models.gpvr import _crop_columns
-
-    torch.manual_seed(0)
-    raster = torch.randn(2, 3, 5, 40)
-    loc = torch.empty(2, 7, 9, 2).uniform_(-0.3, 0.2)
-    loc[0, 0, 0] = torch.tensor([-1.02, 0.0])  # half a column outside on the left
-    loc[1, 0, 0] = torch.tensor([0.99, 0.5])  # the last column's right half
-    whole = torch.nn.functional.grid_sample(raster, loc, align_corners=False)
-    crop_loc, cols = _crop_columns(loc, raster.shape[-1])
-    assert cols.start == 0 and cols.stop == raster.shape[-1]
-    crop = torch.nn.functional.grid_sample(raster[..., cols], crop_loc, align_corners=False)
-    torch.testing.assert_close(crop, whole, rtol=0, atol=1e-5)
-    inner = torch.empty(2, 7, 9, 2).uniform_(-0.2, 0.1)
-    crop_loc, cols = _crop_columns(inner, raster.shape[-1])
-    assert 0 < cols.start and cols.stop < raster.shape[-1]  # a real crop
-    torch.testing.assert_close(torch.nn.functional.grid_sample(raster[..., cols], crop_loc, align_corners=False),
-                               torch.nn.functional.grid_sample(raster, inner, align_corners=False), rtol=0, atol=1e-5)

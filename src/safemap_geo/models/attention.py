@@ -14,12 +14,13 @@ Coordinates: reference locations are ``grid_sample`` coordinates ``(gx, gy)`` in
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["DeformableAttention", "deformable_sample", "softmax_last"]
+__all__ = ["DeformableAttention", "deformable_sample", "sampling_operator", "softmax_last"]
 
 
 def softmax_last(x: torch.Tensor) -> torch.Tensor:
@@ -60,6 +61,54 @@ def deformable_sample(value: torch.Tensor, locations: torch.Tensor, weights: tor
     attn = weights.permute(0, 2, 3, 1).reshape(b * m, 1, k, q).to(value.dtype)
     out = (sampled * attn).sum(2)  # (B*M, D, Q)
     return out.reshape(b, m * d, q).transpose(1, 2)
+
+
+def sampling_operator(
+    locations: torch.Tensor, weights: torch.Tensor, size: tuple[int, int] | torch.Size
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`deformable_sample` of a fixed plan as one sparse linear map over the raster pixels it reads.
+
+    Deformable sampling is linear in the values: every point reads its four bilinear taps (``grid_sample``,
+    ``align_corners=False``, taps outside the raster read zero and are dropped) and the heads' weighted sums
+    add them up. For a plan that is reused many times (queries that do not depend on the input), building
+    that map once and applying it as a sparse product is cheaper than sampling again, and only the pixels
+    some tap reads need values (e.g. a value projection). Not differentiable (built from detached copies).
+
+    Args:
+        locations: (B, Q, M, K, 2) ``grid_sample`` coordinates ``(gx, gy)`` in a raster of ``size``.
+        weights: (B, Q, M, K) attention weights.
+        size: ``(H, W)`` of the raster.
+
+    Returns:
+        ``(pixels, operator)``: pixels (P,) long, the sorted flat indices ``b * H * W + y * W + x`` of the
+        P raster pixels read by some tap; operator (B * Q * M, M * P) sparse CSR, rows ``(b, q, m)``
+        (row-major), columns ``(m, p)``. For per-head values ``v`` (M, P, D) of those pixels (head m's
+        D channels of pixel ``pixels[p]``), ``(operator @ v.reshape(M * P, D)).reshape(B, Q, M * D)`` equals
+        :func:`deformable_sample` of the full raster (to float rounding).
+    """
+    b, q, m, k, _ = locations.shape
+    h, w = (int(s) for s in size)
+    loc, wts = locations.detach(), weights.detach().to(locations.dtype)
+    x = ((loc[..., 0] + 1.0) * w - 1.0) / 2.0  # pixel coordinates (align_corners=False)
+    y = ((loc[..., 1] + 1.0) * h - 1.0) / 2.0
+    x0, y0 = x.floor(), y.floor()
+    fx, fy = x - x0, y - y0
+    xs = torch.stack([x0, x0 + 1, x0, x0 + 1], -1)  # (B, Q, M, K, 4): the four taps
+    ys = torch.stack([y0, y0, y0 + 1, y0 + 1], -1)
+    tap = torch.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], -1) * wts[..., None]
+    inside = (xs >= 0) & (xs <= w - 1) & (ys >= 0) & (ys <= h - 1) & (tap != 0)
+    bb = torch.arange(b, device=loc.device).reshape(b, 1, 1, 1, 1).expand_as(xs)
+    row = torch.arange(b * q * m, device=loc.device).reshape(b, q, m, 1, 1).expand_as(xs)
+    head = torch.arange(m, device=loc.device).reshape(1, 1, m, 1, 1).expand_as(xs)
+    flat = bb * (h * w) + ys.long().clamp(0, h - 1) * w + xs.long().clamp(0, w - 1)
+    flat, row, head, tap = flat[inside], row[inside], head[inside], tap[inside]
+    pixels, column = torch.unique(flat, sorted=True, return_inverse=True)
+    p = pixels.numel()
+    index = torch.stack([row, head * p + column])
+    with warnings.catch_warnings():  # "sparse CSR support is in beta": matrix @ dense is all we use
+        warnings.simplefilter("ignore", UserWarning)
+        coo = torch.sparse_coo_tensor(index, tap, (b * q * m, m * p), check_invariants=True).coalesce()  # sums repeats
+        return pixels, coo.to_sparse_csr()
 
 
 class DeformableAttention(nn.Module):
@@ -212,6 +261,27 @@ class DeformableAttention(nn.Module):
         locations = locations.expand(b, q, m, k, 2)
         weights = weights.expand(b, q, m, k)
         return self.output_proj(deformable_sample(v, locations, weights))
+
+    def attend_pixels(self, values: torch.Tensor, operator: torch.Tensor, batch: int) -> torch.Tensor:
+        """:meth:`attend` of a fixed plan, from the raster pixels it reads only (:func:`sampling_operator`).
+
+        Args:
+            values: (P, Cv) the raster's values at the operator's pixels (in its ``pixels`` order).
+            operator: (B * Q * M, M * P) sparse operator of :func:`sampling_operator`.
+            batch: B.
+
+        Returns:
+            (B, Q, C), equal to :meth:`attend` of the whole raster with that plan (to float rounding).
+        """
+        m, d = self.num_heads, self.embed_dim // self.num_heads
+        p = values.shape[0]
+        if values.ndim != 2 or values.shape[1] != self.value_dim or operator.shape[1] != m * p:
+            raise ValueError(f"attend_pixels: values must have shape ({operator.shape[1] // m}, {self.value_dim}), "
+                             f"got {tuple(values.shape)}")
+        v = values if self.value_proj is None else self.value_proj(values)  # (P, C)
+        v = v.reshape(p, m, d).transpose(0, 1).reshape(m * p, d)
+        out = (operator @ v.to(operator.dtype)).to(v.dtype)  # (B * Q * M, D), rows (b, q, m)
+        return self.output_proj(out.reshape(batch, -1, m * d))
 
     def extra_repr(self) -> str:
         return f"embed_dim={self.embed_dim}, value_dim={self.value_dim}, heads={self.num_heads}, points={self.num_points}"

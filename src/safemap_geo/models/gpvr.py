@@ -31,31 +31,11 @@ from torch import nn
 
 from safemap_geo.geometry.rays import pixel_rays
 from safemap_geo.geometry.rig import CameraRig
-from safemap_geo.models.attention import DeformableAttention
+from safemap_geo.models.attention import DeformableAttention, sampling_operator
 from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_index, panorama_layout
 from safemap_geo.models.samplers import SAMPLERS, build_sampler
 
 __all__ = ["GPVR", "MAEBlock", "Reconstruction", "check_view_mask"]
-
-
-def _crop_columns(locations: torch.Tensor, width: int) -> tuple[torch.Tensor, slice]:
-    """The column range of a width-``width`` raster that bilinear samples at ``locations`` read.
-
-    Args:
-        locations: (..., 2) ``grid_sample`` coordinates ``(gx, gy)`` (``align_corners=False``, zero padding).
-        width: W, columns of the raster.
-
-    Returns:
-        ``(locations in the crop, slice of the columns)``: sampling the crop at the new locations reads the
-        same taps with the same weights (to float rounding) as sampling the raster at the old ones.
-    """
-    u = (locations[..., 0] + 1.0) * (width / 2.0) - 0.5  # column coordinate of every sample
-    lo = int(u.min().floor().clamp(0, width - 1))
-    hi = int((u.max().floor() + 1).clamp(0, width - 1))
-    hi = max(hi, lo)
-    crop = hi - lo + 1
-    gx = (u - lo + 0.5) * (2.0 / crop) - 1.0
-    return torch.stack([gx, locations[..., 1]], -1), slice(lo, hi + 1)
 
 
 class Reconstruction(NamedTuple):
@@ -183,9 +163,9 @@ class GPVR(nn.Module):
         # per panorama-layout combination: (panorama index, reference points), keyed with the sampler draws'
         # versions (resample and load_state_dict update them in place, which bumps the versions)
         self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
-        # without autograd: per layout combination, the query-only part (queries, sampling locations, weights,
-        # cropped panorama index), see _query_plan
-        self._plans: dict[tuple, tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        # without autograd: per layout combination, the query-only part (queries, the pixels read and the
+        # sampling operator), see _inference_plan
+        self._plans: dict[tuple, tuple[torch.Tensor, ...]] = {}
         self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
         if self.sampler is None:  # mean: no parameters
             self.query = None
@@ -270,14 +250,14 @@ class GPVR(nn.Module):
         keys = [self.layout_key(cam, available[b]) for b, cam in pairs]
         layouts = [self.layout(*key) for key in keys]
         if len({lay.total_width for lay in layouts}) == 1:  # the usual case: one panorama width, one batch
-            return self._reconstruct(pv[bi], keys, layouts, ci)
+            return self._reconstruct(pv, bi, keys, layouts, ci)
         groups: dict[int, list[int]] = {}
         for j, lay in enumerate(layouts):  # batch the jobs that share a panorama width
             groups.setdefault(lay.total_width, []).append(j)
         parts, order = [], []
         for js in groups.values():
             sel = torch.tensor(js, dtype=torch.long, device=pv.device)
-            parts.append(self._reconstruct(pv[bi[sel]], [keys[j] for j in js], [layouts[j] for j in js], ci[sel]))
+            parts.append(self._reconstruct(pv, bi[sel], [keys[j] for j in js], [layouts[j] for j in js], ci[sel]))
             order.extend(js)
         inverse = torch.argsort(torch.tensor(order, device=pv.device))
         return torch.cat(parts)[inverse]
@@ -300,51 +280,59 @@ class GPVR(nn.Module):
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
         return (key, *hit)
 
-    def _query_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor):
-        """The query-only part of a reconstruction of J missing cameras from panoramas of index (J, T).
+    def _queries(self, cameras: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding."""
+        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(dtype))
+        return query + self.camera_embedding(cameras)[:, None, :]
 
-        Returns ``(queries (J, Q, C), locations (J, Q, M, K, 2), weights (J, Q, M, K), index (J, T'))``: the
-        deformable attention's sampling plan and the panorama columns to gather.
+    def _inference_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor):
+        """Without autograd: the query-only part of J reconstructions from panoramas of index (J, T), cached.
+
+        Returns ``(queries (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the P perspective-view
+        pixels the deformable attention reads (job j's camera ``camera[p]``, flat pixel ``y * w + x``) and its
+        sampling operator over them (:func:`~safemap_geo.models.attention.sampling_operator`).
 
         None of it depends on the input features: it is a function of the learnt query map, the cameras' rays
-        and the reference points only. With autograd it is recomputed every call (gradients reach the query
-        parameters) and the whole panorama is gathered (T' = T). Without autograd (inference) it is cached per
-        ``static_key`` (layout combination and reference-point draws, :meth:`_static_inputs`) and the versions of
-        every parameter it comes from (an optimiser step or a checkpoint load changes them), and the panorama is
-        cropped to the columns that some sampling point reads (bilinear taps included), with the locations
-        re-expressed in the crop: the same result, without projecting values that no point reads.
+        and the reference points only, so it is cached per ``static_key`` (layout combination and
+        reference-point draws, :meth:`_static_inputs`) and the versions of every parameter it comes from (an
+        optimiser step or a checkpoint load changes them). A reconstruction then gathers and projects only the
+        pixels some sampling point reads (no panorama is built) and applies the operator: the same result as the
+        autograd path (to float rounding) at a fraction of the cost.
         """
-        key = None
-        if not torch.is_grad_enabled():
-            sources = (self.query, self.rays, *self.ray_encoding.parameters(), *self.camera_embedding.parameters(),
-                       *self.norm_query.parameters(), *self.attention.sampling_offsets.parameters(),
-                       *self.attention.attention_weights.parameters())
-            versions = tuple((t.data_ptr(), t._version) for t in sources)
-            key = (static_key, versions)
-            hit = self._plans.get(key)
-            if hit is not None:
-                return hit
-        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(ref.dtype))
-        query = query + self.camera_embedding(cameras)[:, None, :]  # (J, Q, C)
+        sources = (self.query, self.rays, *self.ray_encoding.parameters(), *self.camera_embedding.parameters(),
+                   *self.norm_query.parameters(), *self.attention.sampling_offsets.parameters(),
+                   *self.attention.attention_weights.parameters())
+        key = (static_key, tuple((t.data_ptr(), t._version) for t in sources))
+        hit = self._plans.get(key)
+        if hit is not None:
+            return hit
+        h, w = self.feature_size
         width = index.shape[1]
-        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (self.feature_size[0], width))
-        if key is None:
-            return query, locations, weights, index
-        locations, columns = _crop_columns(locations, width)
-        plan = (query, locations, weights, index[:, columns].contiguous())
-        if len(self._plans) > 32:  # bounded (an entry of J reconstructions holds ~115 kB x J): random masks rarely repeat
+        query = self._queries(cameras, ref.dtype)
+        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
+        pixels, operator = sampling_operator(locations, weights, (h, width))  # pixels of the (J, h, T) panoramas
+        job, rest = pixels // (h * width), pixels % (h * width)
+        source = index[job, rest % width]  # camera * w + column of each panorama pixel
+        plan = (query, job, source // w, (rest // width) * w + source % w, operator)
+        if len(self._plans) > 32:  # bounded (an entry of J reconstructions holds ~0.3 MB x J): random masks rarely repeat
             self._plans.clear()
         self._plans[key] = plan
         return plan
 
-    def _reconstruct(self, pv: torch.Tensor, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout],
-                     cameras: torch.Tensor) -> torch.Tensor:
-        """Reconstructions (J, C, h, w) from pv (J, N, C, h, w) and J layouts (with their keys) of one width."""
+    def _reconstruct(self, pv: torch.Tensor, bi: torch.Tensor, keys: Sequence[tuple],
+                     layouts: Sequence[PanoramaLayout], cameras: torch.Tensor) -> torch.Tensor:
+        """Reconstructions (J, C, h, w) of J missing cameras, job j from sample ``bi[j]`` of pv (B, N, C, h, w),
+        with J layouts (and their keys) of one panorama width."""
         h, w = self.feature_size
         static_key, index, ref = self._static_inputs(keys, layouts, pv)
-        query, locations, weights, index = self._query_plan(static_key, cameras, ref, index)
-        pano = build_panorama(pv, index)  # (J, C, h, T)
-        x = query + self.attention.attend(pano, locations, weights)
+        if torch.is_grad_enabled():  # recomputed every call: gradients reach the query map and its predictors
+            query = self._queries(cameras, ref.dtype)
+            locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, index.shape[1]))
+            x = query + self.attention.attend(build_panorama(pv[bi], index), locations, weights)
+        else:
+            query, job, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index)
+            values = pv.reshape(-1, self.channels, h * w)[bi[job] * pv.shape[1] + camera, :, pixel]  # (P, C)
+            x = query + self.attention.attend_pixels(values, operator, len(cameras))
         for block in self.blocks:
             x = block(x)
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
