@@ -169,3 +169,19 @@ def test_robust_arms_differ_only_in_the_safemap_modules():
     other = {k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)}
     assert other == {"gpvr", "dbevc"}
     assert safe["hydra"]["run"]["dir"] == "runs/robust/${model_name}-s${seed}"
+
+
+def test_long_robust_arms_differ_only_in_the_safemap_modules():
+    """robust_*_long: 3x the steps of robust_*, and still a fair pair (the G-PVR learning-rate group acts on
+    G-PVR's parameters only, which the control does not have)."""
+    mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug_long", "seed=1"]), resolve=False)
+    safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap_long", "seed=1"]), resolve=False)
+    short = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", "seed=1"]), resolve=False)
+    assert mask["trainer"]["max_steps"] == 3 * short["trainer"]["max_steps"] == 3600
+    for key in ("data", "trainer", "optimizer", "scheduler", "criterion", "grid", "seed"):
+        assert mask[key] == safe[key], key
+    assert {k for k in mask["module"] if mask["module"][k] != safe["module"][k]} == {"lr_mults"}
+    assert safe["module"]["lr_mults"] == {"gpvr": 10.0}
+    other = {k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)}
+    assert other == {"gpvr", "dbevc"}
+    assert safe["model"]["gpvr"]["enabled"] and safe["model"]["gpvr"]["rec_weight"] == 5.0
