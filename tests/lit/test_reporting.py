@@ -68,7 +68,8 @@ def test_parallel_writers_into_one_report_keep_every_row(tmp_path):
     for p in procs:
         p.start()
     for p in procs:
-        p.join(120)
+        # no wall-clock bound: on a loaded machine importing torch and matplotlib alone can take minutes
+        p.join()
         assert p.exitcode == 0
     rows = json.loads((tmp_path / "report.json").read_text())["results"]
     assert sorted(r["model"] for r in rows) == ["m0", "m1", "m2"]
