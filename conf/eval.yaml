@@ -17,13 +17,17 @@ model_name: null
 seed: 42
 # val or test
 split: val
-# merged onto the checkpoint's saved data config; null = keep the saved value
+# merged onto the checkpoint's saved data config; null = keep the saved value. Paths saved in a checkpoint
+# are never followed (SECURITY.md): cache_dir null renders the samples; give a folder to cache them there
 data:
   val_size: null
   test_size: null
   batch_size: null
   num_workers: null
   cache_dir: null
+# model classes besides the project's (MapTRLite, SafeMap) that a checkpoint may name as its model._target_,
+# e.g. [my_lab.models.MyMapNet]; only list code you trust: building it runs it (SECURITY.md)
+trusted_models: []
 
 eval:
   # groups [full, missing, random, corruption] and/or single conditions (missing:CAM_FRONT, random:2,

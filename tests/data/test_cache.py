@@ -76,3 +76,26 @@ def test_cache_key_depends_on_options(tmp_path):
     b = SynthRoad("train", 1, image_size=(32, 64), cache_dir=tmp_path, occluders=False)
     c = SynthRoad("train", 1, image_size=(32, 48), cache_dir=tmp_path)
     assert len({a.cache.tag, b.cache.tag, c.cache.tag}) == 3
+
+
+class _Payload:
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_entry_with_pickled_objects_is_never_unpickled(tmp_path):
+    """A cache entry is data: an object array (a pickle) is refused as corrupt, and its code never runs."""
+    cache = SampleCache(tmp_path / "cache", {"a": 1})
+    path = cache.path("train", 0)
+    path.parent.mkdir(parents=True)
+    marker = tmp_path / "marker"
+    images, pts, labels = _sample(np.random.default_rng(2))
+    evil = np.empty(1, dtype=object)
+    evil[0] = _Payload(marker)
+    np.savez(path, images=images, pts=pts[0], offsets=np.array([0, 5]), labels=labels, sha256=evil)
+    with pytest.warns(UserWarning, match="corrupt"):
+        assert cache.load("train", 0) is None
+    assert not marker.exists() and not path.exists()

@@ -3,7 +3,12 @@ import pytest
 import torch
 from torch.utils.data import DataLoader, TensorDataset
 
-from safemap_geo.lit.checkpoint import AtomicModelCheckpoint, load_checkpoint, resolve_ckpt_path
+from safemap_geo.lit.checkpoint import (
+    AtomicModelCheckpoint,
+    find_checkpoint,
+    load_checkpoint,
+    resolve_ckpt_path,
+)
 
 
 class _Tiny(pl.LightningModule):
@@ -90,3 +95,31 @@ def test_load_checkpoint_rejects_corrupt_files(tmp_path):
     torch.save({"weights": torch.zeros(1)}, tmp_path / "plain.ckpt")
     with pytest.raises(ValueError, match="not a Lightning checkpoint"):
         load_checkpoint(tmp_path / "plain.ckpt")
+
+
+def test_find_checkpoint_follows_the_preference_order(tmp_path):
+    ckpts = tmp_path / "run" / "checkpoints"
+    ckpts.mkdir(parents=True)
+    (ckpts / "last.ckpt").write_bytes(b"l")
+    run = tmp_path / "run"
+    assert find_checkpoint(run, prefer=("best", "last")) == ckpts / "last.ckpt"  # no best yet: last
+    (ckpts / "best.ckpt").write_bytes(b"b")
+    assert find_checkpoint(run, prefer=("best", "last")) == ckpts / "best.ckpt"
+    assert find_checkpoint(run, prefer=("last",)) == ckpts / "last.ckpt"
+    assert find_checkpoint(run) == ckpts / "last.ckpt"  # the default resumes
+    assert find_checkpoint(ckpts, prefer=("best",)) == ckpts / "best.ckpt"  # the checkpoints/ folder itself
+    assert find_checkpoint(ckpts / "best.ckpt", prefer=("last",)) == ckpts / "best.ckpt"  # a file is a file
+    assert resolve_ckpt_path(run, tmp_path, prefer=("best", "last")) == str(ckpts / "best.ckpt")
+    (ckpts / "last.ckpt").unlink()
+    with pytest.raises(ValueError, match=r"ckpt_path=.*run: directory has no checkpoints/last.ckpt$"):
+        find_checkpoint(run, prefer=("last",))
+    with pytest.raises(ValueError, match="prefer must be"):
+        find_checkpoint(run, prefer=("newest",))
+    with pytest.raises(ValueError, match="prefer must be"):
+        find_checkpoint(run, prefer=())
+
+
+def test_load_checkpoint_refuses_pickled_objects(tmp_path):
+    torch.save({"state_dict": {}, "hook": print}, tmp_path / "evil.ckpt")  # a reference to a callable
+    with pytest.raises(ValueError, match=r"evil.ckpt: refused: .*pickled Python objects"):
+        load_checkpoint(tmp_path / "evil.ckpt")

@@ -3,7 +3,14 @@ import json
 import pytest
 import torch
 
-from safemap_geo.utils.io import atomic_open, atomic_save_torch, atomic_write_json, atomic_write_text
+from safemap_geo.utils.io import (
+    UnsafeFileError,
+    atomic_open,
+    atomic_save_torch,
+    atomic_write_json,
+    atomic_write_text,
+    load_torch_file,
+)
 
 
 def test_atomic_write_text_and_json(tmp_path):
@@ -39,3 +46,37 @@ def test_bad_mode_raises(tmp_path):
     with pytest.raises(ValueError, match="mode"):
         with atomic_open(tmp_path / "x", "a"):
             pass
+
+
+class _Payload:
+    """Unpickling this calls ``open(marker, "w")``: it creates the marker file if anything runs it."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_load_torch_file_reads_tensors_and_plain_containers(tmp_path):
+    obj = {"state_dict": {"w": torch.ones(2)}, "run_config": {"model": {"_target_": "x"}, "tags": ["a"]}, "step": 3}
+    torch.save(obj, tmp_path / "ok.ckpt")
+    back = load_torch_file(tmp_path / "ok.ckpt")
+    assert torch.equal(back["state_dict"]["w"], torch.ones(2)) and back["run_config"] == obj["run_config"]
+
+
+def test_load_torch_file_refuses_a_pickle_payload_without_running_it(tmp_path):
+    marker = tmp_path / "marker"
+    torch.save({"state_dict": {}, "x": _Payload(marker)}, tmp_path / "evil.ckpt")
+    with pytest.raises(UnsafeFileError, match=r"init_from=.*evil.ckpt: refused: .*pickled Python objects"):
+        load_torch_file(tmp_path / "evil.ckpt", label="init_from")
+    assert not marker.exists()
+
+
+def test_load_torch_file_errors_name_the_file(tmp_path):
+    with pytest.raises(ValueError, match="no such checkpoint file"):
+        load_torch_file(tmp_path / "nope.ckpt")
+    (tmp_path / "junk.ckpt").write_bytes(b"\x00not a torch file")
+    with pytest.raises(ValueError, match=r"junk.ckpt: not a readable checkpoint") as info:
+        load_torch_file(tmp_path / "junk.ckpt")
+    assert not isinstance(info.value, UnsafeFileError)

@@ -7,7 +7,10 @@ Examples::
     safemap-eval ckpt_path=runs/demo/baseline hydra.run.dir=runs/demo   # add rows to runs/demo/report.json
 
 The model, rig, grid and data module are rebuilt from the run config that ``safemap-train`` saved in the
-checkpoint; ``data.*`` overrides are merged onto the saved data config. Rows of ``report.json`` are
+checkpoint, after every saved ``_target_`` has been checked against the project's registry
+(:mod:`safemap_geo.lit.trusted`, SECURITY.md); ``data.*`` overrides are merged onto the saved data config.
+Paths saved in the checkpoint (``data.cache_dir``, ``model.init_from``) are not followed: give
+``data.cache_dir=...`` to use a sample cache. Rows of ``report.json`` are
 ``{"model", "condition", "mAP", "AP"}``; rows of other models already in the run directory's report are kept
 (``eval.append``), so one report compares a baseline and SafeMap.
 """
@@ -30,37 +33,48 @@ log = get_logger("safemap_geo.cli.evaluate")
 
 def resolve_eval_checkpoint(ckpt_path: Any) -> Path:
     """A checkpoint file from ``ckpt_path``: a ``.ckpt`` file, or a run directory (best.ckpt, else last.ckpt)."""
+    from safemap_geo.lit.checkpoint import find_checkpoint
+
     if ckpt_path is None or str(ckpt_path).strip() in ("", "???", "null", "None"):
         raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
-    path = Path(str(ckpt_path)).expanduser()
-    if path.is_dir():
-        for name in ("best.ckpt", "last.ckpt"):
-            for candidate in (path / "checkpoints" / name, path / name):
-                if candidate.is_file():
-                    return candidate
-        raise ValueError(f"ckpt_path={ckpt_path}: directory has no checkpoints/best.ckpt or checkpoints/last.ckpt")
-    if not path.is_file():
-        raise ValueError(f"ckpt_path={ckpt_path}: no such checkpoint file")
-    return path
+    return find_checkpoint(str(ckpt_path), prefer=("best", "last"))
 
 
-def load_model(ckpt_path: Any) -> tuple[Any, DictConfig, dict[str, Any]]:
-    """``(model in eval mode, saved run config, checkpoint)`` from a ``safemap-train`` checkpoint."""
+def load_model(ckpt_path: Any, trusted_models: Any = ()) -> tuple[Any, DictConfig, dict[str, Any]]:
+    """``(model in eval mode, saved run config, checkpoint)`` from a ``safemap-train`` checkpoint.
+
+    The checkpoint is data (SECURITY.md): it is read with ``weights_only=True``, and its saved ``model``,
+    ``rig``, ``grid`` and ``data`` sections are checked against :data:`safemap_geo.lit.trusted.TRUSTED_TARGETS`
+    (plus ``trusted_models``, model targets the user's own config trusts) before anything is built; path
+    arguments in them (``model.init_from``, ``data.cache_dir``) are dropped from the returned config.
+
+    Raises:
+        UntrustedConfigError: (a ValueError) a saved target outside the registry; nothing was called.
+        ValueError: unreadable / unsafe file, no saved run config, weights that do not fit.
+    """
+    import torch
     from hydra.utils import instantiate
 
     from safemap_geo.lit.checkpoint import load_checkpoint
+    from safemap_geo.lit.trusted import vet_run_config
 
     path = resolve_eval_checkpoint(ckpt_path)
     ckpt = load_checkpoint(path)
     run_cfg = ckpt.get("run_config")
     if not isinstance(run_cfg, dict) or "model" not in run_cfg:
         raise ValueError(f"ckpt_path={path}: checkpoint has no saved run config (not written by safemap-train)")
-    saved = OmegaConf.create(run_cfg)
-    model_cfg = saved.model.copy()
-    if "init_from" in model_cfg:  # warm-start weights (SafeMap from a baseline) are superseded by the checkpoint
-        model_cfg.init_from = None
-    model = instantiate(model_cfg)
-    state = {k.removeprefix("model."): v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
+    vetted, dropped = vet_run_config(run_cfg, str(path), trusted_models=list(trusted_models or ()))
+    if dropped:
+        log.info("%s: saved paths not followed (give them in this run's config to use them): %s", path,
+                 ", ".join(dropped))
+    saved = OmegaConf.create(vetted)
+    model = instantiate(saved.model)
+    if not isinstance(model, torch.nn.Module):
+        raise ValueError(f"ckpt_path={path}: model._target_={saved.model._target_} did not build a torch module")
+    state = ckpt.get("state_dict")
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ValueError(f"ckpt_path={path}: state_dict is not a mapping of tensors")
+    state = {k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")}
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:
@@ -103,7 +117,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     from safemap_geo.utils.seeding import seed_all
 
     seed_all(int(cfg.seed))
-    model, saved, ckpt = load_model(cfg.ckpt_path)
+    model, saved, ckpt = load_model(cfg.ckpt_path, trusted_models=cfg.get("trusted_models") or ())
     model_name = cfg.get("model_name") or saved.get("model_name") or "baseline"
     if cfg.eval.get("disable_gpvr"):
         if getattr(model, "gpvr", None) is None:

@@ -55,7 +55,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         lg.log_hyperparams({"model_name": cfg.get("model_name"), "seed": int(cfg.seed), "task_name": cfg.task_name})
 
     if cfg.get("train", True):
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path, weights_only=True)  # SECURITY.md
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1}
     ckpt_cb = trainer.checkpoint_callback
     result = {
@@ -78,15 +78,19 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
 
 def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
-    """Refuse to resume a checkpoint whose network (``model``, ``rig``, ``grid``) was configured differently.
+    """Refuse to resume a checkpoint whose network (``model``, ``rig``, ``grid``) was configured differently,
+    or whose saved checkpoint-callback paths leave its checkpoint folder (``lit.trusted.vet_resume_state``).
 
     Raises:
-        ValueError: naming the differing sections and how to start over.
+        ValueError: naming the differing sections and how to start over (or the path that leaves the folder).
     """
     from safemap_geo.lit.builders import run_config
     from safemap_geo.lit.checkpoint import load_checkpoint
+    from safemap_geo.lit.trusted import vet_resume_state
 
-    saved = load_checkpoint(ckpt_path).get("run_config")
+    ckpt = load_checkpoint(ckpt_path)
+    vet_resume_state(ckpt, str(ckpt_path))
+    saved = ckpt.get("run_config")
     if not isinstance(saved, dict):
         return
     current = run_config(cfg)
@@ -104,9 +108,13 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
 
     defaults = OmegaConf.load(config_dir() / "eval.yaml")["eval"]
     options = OmegaConf.merge(defaults, {k: v for k, v in cfg.eval_after.items() if k != "enabled"})
+    # this run's own config names the sample cache and the model class (paths and targets saved in a checkpoint
+    # are not followed by safemap-eval, SECURITY.md)
     eval_cfg = OmegaConf.create({
         "ckpt_path": ckpt_path, "model_name": cfg.get("model_name"), "seed": int(cfg.seed), "split": "val",
-        "data": {}, "eval": options, "paths": {"output_dir": str(cfg.paths.output_dir)},
+        "data": {"cache_dir": OmegaConf.select(cfg, "data.cache_dir")}, "eval": options,
+        "trusted_models": [str(OmegaConf.select(cfg, "model._target_"))],
+        "paths": {"output_dir": str(cfg.paths.output_dir)},
     })
     log.info("eval_after: evaluating %s on %s", ckpt_path, list(options.conditions))
     return evaluate(eval_cfg)

@@ -9,7 +9,8 @@ Public API (docs/ARCHITECTURE.md, ``models``):
 - building blocks: :class:`DeformableAttention` (pure PyTorch, reusable on any raster), :class:`ResNetLite`,
   :class:`PVNeck`, :class:`BEVEncoder`, :class:`SparseLifter`, :class:`MapDecoder`.
 
-This package imports ``safemap_geo.geometry`` only (never ``data``, ``lit`` or ``cli``).
+This package imports ``safemap_geo.geometry`` and ``safemap_geo.utils.io`` (the safe torch-file reader) only
+(never ``data``, ``lit`` or ``cli``).
 """
 
 from safemap_geo.models.attention import DeformableAttention, deformable_sample

@@ -47,6 +47,7 @@ from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.dbevc import DBEVC
 from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.maptr import MapTRLite
+from safemap_geo.utils.io import load_torch_file
 
 __all__ = ["SafeMap", "load_baseline_weights", "pv_feature_size"]
 
@@ -247,15 +248,11 @@ def load_baseline_weights(model: MapTRLite, ckpt_path: str | os.PathLike, prefix
         ``{"missing": [...], "loaded": [...]}`` key lists.
 
     Raises:
-        ValueError: unreadable file, a base key missing, unexpected keys, or a shape mismatch.
+        ValueError: unreadable or unsafe file (pickled objects), a base key missing, unexpected keys, or a
+            shape mismatch.
     """
     path = os.fspath(ckpt_path)
-    if not os.path.isfile(path):
-        raise ValueError(f"init_from={path}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)  # our own, trusted checkpoints
-    except Exception as e:  # noqa: BLE001 - any unpickling error means a bad file
-        raise ValueError(f"init_from={path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    ckpt = load_torch_file(path, label="init_from")  # weights_only=True: tensors and plain containers only
     state = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
     if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"init_from={path}: neither a Lightning checkpoint nor a state dict of tensors")

@@ -1,8 +1,12 @@
-"""Atomic file writes: a reader never sees a half-written file.
+"""Atomic file writes (a reader never sees a half-written file) and the one safe way to read a torch file.
 
 Every writer goes to a temporary file in the destination's directory (same file system), flushes and
 ``fsync``s it, then ``os.replace``s it over the destination, which POSIX guarantees to be atomic. On any
 error the temporary file is removed and the destination is left as it was.
+
+:func:`load_torch_file` is how the project reads every ``.ckpt`` / ``.pt`` file: ``torch.load`` with
+``weights_only=True``, so a file from someone else can hold tensors and plain containers but can never run
+code while it is read (SECURITY.md).
 """
 
 from __future__ import annotations
@@ -15,7 +19,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_open", "atomic_save_torch", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+__all__ = [
+    "UnsafeFileError",
+    "atomic_open",
+    "atomic_save_torch",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "load_torch_file",
+]
 
 
 @contextlib.contextmanager
@@ -87,3 +99,50 @@ def atomic_save_torch(obj: Any, path: str | os.PathLike) -> Path:
     with atomic_open(path, "wb") as f:
         torch.save(obj, f)
     return Path(path)
+
+
+class UnsafeFileError(ValueError):
+    """A file someone else may have written asks for something the project never does for data (run code)."""
+
+
+def _weights_only_reason(message: str) -> str:
+    """The line of torch's weights-only error that names what the file asked for (not torch's advice)."""
+    lines = [ln.strip() for ln in message.splitlines() if ln.strip()]
+    useful = [ln for ln in lines[1:] if not ln.startswith("Check the documentation")]
+    return " ".join(useful) if useful else message.strip()
+
+
+def load_torch_file(path: str | os.PathLike, label: str = "ckpt_path") -> Any:
+    """``torch.load(path, map_location="cpu", weights_only=True)`` with errors that name the file.
+
+    Only tensors and plain Python containers / numbers / strings load; a pickled object of any other kind
+    (a class instance, a function reference such as ``os.system``) is refused before anything is called.
+    The project's own checkpoints (Lightning's, with the run config as plain containers) need nothing more.
+
+    Args:
+        path: the file.
+        label: the config key the path came from, used in the messages (``ckpt_path``, ``init_from``).
+
+    Raises:
+        UnsafeFileError: the file holds pickled objects that are not plain data.
+        ValueError: the file is missing or not a readable torch file.
+    """
+    import pickle
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{label}={path}: no such checkpoint file")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        if "Weights only load failed" in str(e) and "GLOBAL" in str(e):  # a reference to a callable / class
+            raise UnsafeFileError(
+                f"{label}={path}: refused: the file holds pickled Python objects that are not plain data "
+                f"({_weights_only_reason(str(e))}); checkpoints are read with torch.load(weights_only=True), "
+                "see SECURITY.md") from None
+        reason = str(e).split("WeightsUnpickler error:")[-1].strip().splitlines()[0] if str(e).strip() else "empty"
+        raise ValueError(f"{label}={path}: not a readable checkpoint (UnpicklingError: {reason})") from None
+    except Exception as e:  # noqa: BLE001 - a truncated zip, garbage bytes: a corrupt file
+        raise ValueError(f"{label}={path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
