@@ -225,6 +225,20 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     (tmp_path / "junk.ckpt").write_text("not a checkpoint")
     with pytest.raises(ValueError, match="not a readable checkpoint"):
         load_baseline_weights(model, tmp_path / "junk.ckpt")
+    # a pickled callable is refused before it runs (torch.load with weights_only=True)
+    marker = tmp_path / "ran"
+    torch.save({"state_dict": {}, "hook": _OpenOnLoad(marker)}, tmp_path / "evil.ckpt")
+    with pytest.raises(ValueError, match=r"init_from=.*evil.ckpt: refused: .*pickled Python objects"):
+        SafeMap(rig, grid, gpvr=GPVR_TINY, init_from=str(tmp_path / "evil.ckpt"), **TINY)
+    assert not marker.exists()
+
+
+class _OpenOnLoad:
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
 
 
 # ---------------------------------------------------------------------------------------------- configs

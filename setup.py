@@ -1,0 +1,16 @@
+"""Package layout for setuptools (the metadata is in pyproject.toml).
+
+The Hydra configs live in the repository's top-level ``conf/`` and nowhere else. ``package_dir`` maps
+the package ``safemap_geo.conf`` onto that folder, so a wheel (or sdist) carries every ``*.yaml`` under
+``safemap_geo/conf/`` with no copy step to forget; ``safemap_geo.utils.paths.config_dir`` finds them there
+in an installed package, and ``conf/`` itself in a source checkout.
+"""
+
+from setuptools import find_packages, setup
+
+setup(
+    packages=[*find_packages("src"), "safemap_geo.conf"],
+    package_dir={"": "src", "safemap_geo.conf": "conf"},
+    package_data={"safemap_geo": ["py.typed"], "safemap_geo.conf": ["*.yaml", "**/*.yaml"]},
+    include_package_data=False,
+)
