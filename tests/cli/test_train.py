@@ -81,7 +81,7 @@ def test_fast_dev_run_through_the_cli(tmp_path, run_cli, tiny_train_overrides):
 def test_trained_run_writes_best_and_last(trained_run):
     ckpts = trained_run / "checkpoints"
     assert sorted(p.name for p in ckpts.iterdir()) == ["best.ckpt", "last.ckpt"]
-    ckpt = torch.load(ckpts / "last.ckpt", map_location="cpu", weights_only=False)
+    ckpt = torch.load(ckpts / "last.ckpt", map_location="cpu", weights_only=True)
     assert ckpt["global_step"] == 2
     assert ckpt["run_config"]["model_name"] == "tiny"
     assert ckpt["run_config"]["model"]["_target_"] == "safemap_geo.models.MapTRLite"
@@ -96,12 +96,12 @@ def test_resume_after_crash_continues_from_checkpoint(tmp_path, run_cli, tiny_tr
     proc = run_cli("safemap_geo.cli.train", *run, "trainer.max_steps=100", *crash, extra_pythonpath=here, check=False)
     assert proc.returncode == 17, proc.stderr[-3000:]
     last = tmp_path / "checkpoints" / "last.ckpt"
-    assert torch.load(last, map_location="cpu", weights_only=False)["global_step"] == 2
+    assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == 2
     assert not list((tmp_path / "checkpoints").glob("*.tmp"))
 
     proc = run_cli("safemap_geo.cli.train", *run, "trainer.max_steps=4", "ckpt_path=last")
     assert "resuming from" in proc.stdout + proc.stderr
-    ckpt = torch.load(last, map_location="cpu", weights_only=False)
+    ckpt = torch.load(last, map_location="cpu", weights_only=True)
     assert ckpt["global_step"] == 4
     # AdamW's own step counter: 4 only if the optimiser state of the first 2 steps was restored
     assert {float(s["step"]) for s in ckpt["optimizer_states"][0]["state"].values()} == {4.0}
@@ -120,7 +120,7 @@ def test_ddp_cpu_smoke_run(tmp_path, run_cli, tiny_train_overrides):
                    "trainer.val_check_interval=2", f"hydra.run.dir={tmp_path}", timeout=400)
     log = proc.stdout + proc.stderr
     assert "MEMBER: 2/2" in log
-    ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     assert ckpt["global_step"] == 2
     assert "val/mAP" in (tmp_path / "csv" / "version_0" / "metrics.csv").read_text()
 

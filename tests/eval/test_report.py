@@ -193,3 +193,16 @@ def test_seed_ratios_use_each_seeds_own_full_view_map():
     assert s["full"] == pytest.approx(0.7)
     assert s["corruption_mRR"] == pytest.approx(0.5)  # 0.4 / 0.8, seed 0's own
     assert s["std"]["corruption_mRR"] is None and s["std"]["full"] == pytest.approx(0.1)
+
+
+def test_a_report_from_someone_else_is_data(tmp_path):
+    """A ``_target_`` or a path inside a report is kept as a string: nothing is built, opened or followed."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    row = {"model": "m", "condition": "full", "mAP": 0.5, "AP": {"divider": 0.5},
+           "extra": {"_target_": "io.open", "_args_": [str(victim), "w"]}, "ckpt": str(tmp_path / "elsewhere")}
+    (tmp_path / "report.json").write_text(json.dumps({"results": [row], "summary": {"_target_": "os.remove"}}))
+    report = load_report(tmp_path)
+    assert report["results"][0]["extra"] == row["extra"] and report["summary"] == {"_target_": "os.remove"}
+    assert victim.read_text() == "precious" and sorted(p.name for p in tmp_path.iterdir()) == ["report.json",
+                                                                                              "victim.txt"]
