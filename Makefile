@@ -10,7 +10,7 @@ JOBS ?= 2
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	# The pinned CPU build that lies on this disk goes in first, so no CUDA wheel is ever resolved.
