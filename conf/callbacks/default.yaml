@@ -8,7 +8,9 @@ model_checkpoint:
   save_last: true
   auto_insert_metric_name: false
   enable_version_counter: false
-  every_n_train_steps: null
+  # last.ckpt is also written every n optimiser steps between validations (and after every validation, at
+  # the end of training and on SIGTERM / Ctrl-C); best.ckpt is chosen at validations only
+  every_n_train_steps: 250
   save_on_train_epoch_end: null
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor

@@ -69,6 +69,7 @@ def test_failed_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         cb._save_checkpoint(trainer, str(last))
     assert last.read_bytes() == before
+    assert not list(last.parent.glob("*.tmp"))
 
 
 def test_resolve_ckpt_path(tmp_path):

@@ -1,19 +1,26 @@
-"""Batching of SynthRoad samples and the Lightning data module."""
+"""Batching of SynthRoad samples, a resumable training loader and the Lightning data module.
+
+The training loader is resumable: its order is a pure function of ``(seed, epoch)`` and its ``state_dict``
+(which Lightning stores in every checkpoint under ``loops.fit_loop.state_dict.combined_loader``) holds the
+epoch and the number of batches already yielded, so a run resumed from a mid-epoch checkpoint sees exactly
+the batches the uninterrupted run would have seen next.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from lightning.pytorch import LightningDataModule
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, DistributedSampler
 
 from safemap_geo.data.dataset import DEFAULT_IMAGE_SIZE, SynthRoad, resolve_rig
 from safemap_geo.geometry import CameraRig
 
-__all__ = ["collate_samples", "SynthRoadDataModule", "worker_init"]
+__all__ = ["ResumableDataLoader", "ResumableSampler", "collate_samples", "SynthRoadDataModule", "worker_init"]
 
 
 def collate_samples(items: Sequence[Mapping]) -> dict:
@@ -61,6 +68,92 @@ def worker_init(_worker_id: int) -> None:
 
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
+
+
+def _dist_world() -> tuple[int, int]:
+    """``(num_replicas, rank)`` of the initialised torch.distributed group, else ``(1, 0)``."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_world_size(), torch.distributed.get_rank()
+    return 1, 0
+
+
+class ResumableSampler(DistributedSampler):
+    """Epoch-seeded sampler (shuffled or in order) that can start part-way into an epoch.
+
+    The order of epoch ``e`` is torch's ``DistributedSampler`` order (a permutation drawn from
+    ``seed + e``, this rank's share of it); one process is the one-replica case. Because it is a
+    ``DistributedSampler``, Lightning keeps it under DDP instead of wrapping it.
+
+    Args:
+        dataset: the (sized) data set.
+        shuffle: permute every epoch (else in index order).
+        seed: seed of the permutations.
+    """
+
+    def __init__(self, dataset: Any, shuffle: bool = True, seed: int = 0) -> None:
+        replicas, rank = _dist_world()
+        super().__init__(dataset, num_replicas=replicas, rank=rank, shuffle=shuffle, seed=int(seed), drop_last=False)
+        self.start = 0
+        self.iter_epoch = 0
+
+    def skip(self, epoch: int, samples: int) -> None:
+        """Make the next iteration the rest of epoch ``epoch`` after its first ``samples`` indices."""
+        if not 0 <= int(samples) <= self.num_samples:
+            raise ValueError(f"ResumableSampler: cannot skip {samples} of an epoch of {self.num_samples} samples")
+        self.set_epoch(int(epoch))
+        self.start = int(samples)
+
+    def __iter__(self) -> Iterator[int]:
+        start, self.start = self.start, 0
+        self.iter_epoch = self.epoch  # the epoch this iteration draws (set_epoch may come after iter(loader))
+        return iter(list(super().__iter__())[start:])
+
+
+class ResumableDataLoader(DataLoader):
+    """``DataLoader`` over a :class:`ResumableSampler` with Lightning's ``state_dict`` / ``load_state_dict``.
+
+    The state counts the batches handed out in the current epoch (the loader yields batches in order for any
+    ``num_workers``, and Lightning does not prefetch from a sized loader), so a checkpoint written after
+    batch ``i`` resumes with batch ``i + 1``. A state whose epoch was used up starts the next epoch.
+    """
+
+    def __init__(self, dataset: Any, *, sampler: ResumableSampler, batch_size: int, **kwargs: Any) -> None:
+        if not isinstance(sampler, ResumableSampler):
+            raise ValueError(f"ResumableDataLoader needs a ResumableSampler, got {type(sampler).__name__}")
+        super().__init__(dataset, sampler=sampler, batch_size=batch_size, shuffle=False, drop_last=False, **kwargs)
+        self._yielded = 0
+
+    def __iter__(self) -> Iterator[Any]:
+        sampler = self.sampler
+        assert isinstance(sampler, ResumableSampler) and self.batch_size is not None
+        self._yielded = sampler.start // self.batch_size
+        return self._count(super().__iter__())
+
+    def _count(self, batches: Iterator[Any]) -> Iterator[Any]:
+        for batch in batches:
+            self._yielded += 1
+            yield batch
+
+    def state_dict(self) -> dict[str, Any]:
+        sampler = self.sampler
+        assert isinstance(sampler, ResumableSampler)
+        return {"epoch": sampler.iter_epoch, "batches": self._yielded, "batch_size": self.batch_size,
+                "num_samples": sampler.num_samples, "seed": sampler.seed, "shuffle": sampler.shuffle}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        sampler = self.sampler
+        assert isinstance(sampler, ResumableSampler) and self.batch_size is not None
+        saved = {k: state.get(k) for k in ("batch_size", "num_samples", "seed", "shuffle")}
+        current = {"batch_size": self.batch_size, "num_samples": sampler.num_samples, "seed": sampler.seed,
+                   "shuffle": sampler.shuffle}
+        if saved != current:
+            differ = {k: (saved[k], current[k]) for k in saved if saved[k] != current[k]}
+            raise ValueError(f"resume: the training data loader differs from the checkpoint's ({differ}: "
+                             "(checkpoint, now)); resume only the same run")
+        epoch, done = int(state["epoch"]), int(state["batches"]) * self.batch_size
+        if done >= sampler.num_samples:
+            epoch, done = epoch + 1, 0
+        sampler.skip(epoch, done)
 
 
 class SynthRoadDataModule(LightningDataModule):
@@ -128,22 +221,24 @@ class SynthRoadDataModule(LightningDataModule):
         for split in splits.get(stage, ("train", "val", "test")):
             self.dataset(split)
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        generator = torch.Generator().manual_seed(self.seed) if shuffle else None
-        return DataLoader(
-            self.dataset(split),
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            num_workers=self.num_workers,
-            collate_fn=collate_samples,
-            worker_init_fn=worker_init if self.num_workers > 0 else None,
-            generator=generator,
-            pin_memory=self.pin_memory,
-            persistent_workers=self.persistent_workers,
-        )
+    def _loader_kwargs(self) -> dict[str, Any]:
+        # a generator of its own: the loader's worker base seed never draws from (or moves) torch's global RNG
+        return {
+            "batch_size": self.batch_size, "num_workers": self.num_workers, "collate_fn": collate_samples,
+            "worker_init_fn": worker_init if self.num_workers > 0 else None,
+            "generator": torch.Generator().manual_seed(self.seed), "pin_memory": self.pin_memory,
+            "persistent_workers": self.persistent_workers,
+        }
 
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", self.shuffle)
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        return DataLoader(self.dataset(split), shuffle=shuffle, **self._loader_kwargs())
+
+    def train_dataloader(self) -> ResumableDataLoader:
+        """The training loader: resumable mid-epoch (see :class:`ResumableDataLoader`)."""
+        data = self.dataset("train")
+        kwargs = self._loader_kwargs()
+        sampler = ResumableSampler(data, shuffle=self.shuffle, seed=self.seed)
+        return ResumableDataLoader(data, sampler=sampler, **kwargs)
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", False)

@@ -1,9 +1,17 @@
-"""Checkpoints: atomic writes, ``ckpt_path=last`` resolution and loading with clear errors.
+"""Checkpoints: atomic writes, true ``last.ckpt``, ``ckpt_path=last`` resolution and loading with clear errors.
 
-:class:`AtomicModelCheckpoint` is Lightning's ``ModelCheckpoint`` whose every write (``last.ckpt``, the best
-checkpoint, periodic ones) goes to a temporary file in the same directory that is then ``os.replace``d over
-the destination, so an interrupted run never leaves a truncated ``last.ckpt`` behind: a resume always finds
-either the previous complete checkpoint or the new one.
+:class:`AtomicModelCheckpoint` is Lightning's ``ModelCheckpoint`` with two changes:
+
+- **Atomic writes.** Every write (``last.ckpt``, the best checkpoint) goes to a temporary file in the same
+  directory that is then ``os.replace``d over the destination, so an interrupted run never leaves a truncated
+  checkpoint behind: a resume always finds either the previous complete checkpoint or the new one.
+- **``last.ckpt`` is the most recent save point.** Lightning 2.6 writes ``last.ckpt`` only at a step where a
+  top-k checkpoint is written (when the monitored metric improves), which makes it a copy of the best one.
+  Here ``last.ckpt`` is written after every validation, every ``every_n_train_steps`` optimiser steps, at
+  the end of training and when training is stopped by SIGTERM or Ctrl-C; the top-k (``best.ckpt``) is
+  decided at every validation from the fresh ``val`` metrics only.
+
+Weights that are not finite are never written: the write raises and the previous files stay as they were.
 """
 
 from __future__ import annotations
@@ -17,38 +25,113 @@ from weakref import proxy
 import lightning.pytorch as pl
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-__all__ = ["AtomicModelCheckpoint", "load_checkpoint", "resolve_ckpt_path"]
+__all__ = ["AtomicModelCheckpoint", "load_checkpoint", "nonfinite_parameters", "resolve_ckpt_path"]
 
 
 def _is_local(path: str) -> bool:
     return "://" not in str(path) or str(path).startswith("file://")
 
 
-class AtomicModelCheckpoint(ModelCheckpoint):
-    """``ModelCheckpoint`` that writes checkpoints atomically (temporary file + ``os.replace``).
+def nonfinite_parameters(module: torch.nn.Module) -> list[str]:
+    """Names of the parameters and floating-point buffers of ``module`` holding NaN or inf."""
+    named = list(module.named_parameters()) + [(n, b) for n, b in module.named_buffers() if b.is_floating_point()]
+    return [name for name, t in named if not bool(torch.isfinite(t.detach()).all())]
 
-    Takes the arguments of :class:`lightning.pytorch.callbacks.ModelCheckpoint`. Remote (fsspec URL) paths
-    fall back to Lightning's ordinary write.
+
+class AtomicModelCheckpoint(ModelCheckpoint):
+    """``ModelCheckpoint`` with atomic writes and a ``last.ckpt`` that is always the most recent save point.
+
+    Takes the arguments of :class:`lightning.pytorch.callbacks.ModelCheckpoint`, except that
+    ``every_n_train_steps`` sets how often ``last.ckpt`` is written between validations (None or 0: only
+    at validations, the end of training and interruptions); the top-k checkpoints (monitored metric) are
+    considered at every validation. Remote (fsspec URL) paths fall back to Lightning's ordinary write.
     """
 
+    def __init__(self, *args: Any, every_n_train_steps: int | None = None, **kwargs: Any) -> None:
+        n = 0 if every_n_train_steps is None else every_n_train_steps
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"callbacks.model_checkpoint.every_n_train_steps must be a non-negative integer or "
+                             f"null, got {every_n_train_steps!r}")
+        super().__init__(*args, **kwargs)
+        self.last_every_n_train_steps = n
+        self._last_step_of_last = -1
+
+    # ------------------------------------------------------------------ when
+    def _may_save(self, trainer: pl.Trainer) -> bool:
+        from lightning.pytorch.trainer.states import TrainerFn
+
+        return not (bool(trainer.fast_dev_run) or trainer.state.fn != TrainerFn.FITTING or trainer.sanity_checking)
+
+    def _write_last(self, trainer: pl.Trainer) -> None:
+        if not self.save_last or (self._last_step_of_last == trainer.global_step and self.last_model_path):
+            return
+        self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+        self._last_step_of_last = trainer.global_step
+
+    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any,
+                           batch_idx: int) -> None:
+        n = self.last_every_n_train_steps
+        if n >= 1 and trainer.global_step % n == 0 and trainer.global_step > 0 and self._may_save(trainer):
+            self._write_last(trainer)
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if not self._may_save(trainer):
+            return
+        candidates = self._monitor_candidates(trainer)
+        self._save_topk_checkpoint(trainer, candidates)
+        # rewrite last even when written at this step before the validation: now it holds the best score
+        self._last_step_of_last = -1
+        self._write_last(trainer)
+
+    def on_train_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        # runs without validation batches: Lightning's epoch-end top-k, then last at the same point
+        if self._may_save(trainer) and self._should_save_on_train_epoch_end(trainer):
+            candidates = self._monitor_candidates(trainer)
+            if self._every_n_epochs >= 1 and (trainer.current_epoch + 1) % self._every_n_epochs == 0:
+                self._save_topk_checkpoint(trainer, candidates)
+            self._write_last(trainer)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if self._may_save(trainer):
+            self._write_last(trainer)
+
+    def on_exception(self, trainer: pl.Trainer, pl_module: pl.LightningModule, exception: BaseException) -> None:
+        """SIGTERM (Lightning raises it after the current batch) or Ctrl-C: write ``last.ckpt`` now.
+
+        Any other exception writes nothing: the previous save point stays the newest checkpoint.
+        """
+        if not isinstance(exception, SIGTERMException | KeyboardInterrupt) or not self._may_save(trainer):
+            return
+        if nonfinite_parameters(pl_module):
+            return
+        self._write_last(trainer)
+
+    # ------------------------------------------------------------------ how
     def _save_checkpoint(self, trainer: pl.Trainer, filepath: str) -> None:
+        bad = nonfinite_parameters(trainer.lightning_module)
+        if bad:
+            raise FloatingPointError(
+                f"refusing to write {os.path.basename(str(filepath))} at step {trainer.global_step}: non-finite "
+                f"weights in {', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}")
         if not _is_local(filepath):
             super()._save_checkpoint(trainer, filepath)
             return
         filepath = str(filepath).removeprefix("file://")
         tmp = os.path.join(os.path.dirname(filepath) or ".", f".{os.path.basename(filepath)}.tmp")
         # Strategy.save_checkpoint writes on global rank 0 only and ends with a barrier.
-        trainer.save_checkpoint(tmp, self.save_weights_only)
-        if trainer.is_global_zero:
-            try:
+        try:
+            trainer.save_checkpoint(tmp, self.save_weights_only)
+            if trainer.is_global_zero:
                 with open(tmp, "rb+") as f:
                     os.fsync(f.fileno())
                 os.replace(tmp, filepath)
-            except BaseException:
+        except BaseException:
+            if trainer.is_global_zero:
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(tmp)
-                raise
+            raise
         trainer.strategy.barrier("AtomicModelCheckpoint._save_checkpoint")
         self._last_global_step_saved = trainer.global_step
         self._last_checkpoint_saved = filepath

@@ -23,8 +23,18 @@ from torch import nn
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.view_masking import ViewMasking
+from safemap_geo.utils.logging import get_logger
+from safemap_geo.utils.seeding import get_rng_states, set_rng_states
 
 __all__ = ["MapLitModule"]
+
+log = get_logger("safemap_geo.lit.module")
+
+
+def _as_list(obj: Any) -> list[Any]:
+    if obj is None:
+        return []
+    return list(obj) if isinstance(obj, list | tuple) else [obj]
 
 
 def _gather_objects(obj: Any) -> list[Any]:
@@ -121,6 +131,7 @@ class MapLitModule(pl.LightningModule):
         self.class_names = tuple(class_names)
         self.run_config = dict(run_config) if run_config is not None else None
         self._val_records: list[dict[str, Any]] = []
+        self._rng_to_restore: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ steps
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict[str, Any]:
@@ -214,7 +225,40 @@ class MapLitModule(pl.LightningModule):
         scheduler = self.scheduler_factory(optimizer, total_steps=max(total, 1))
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step", "frequency": 1}}
 
+    def on_train_start(self) -> None:
+        """Give a resumed run's schedule the length of this run (a resume with more steps stretches it)."""
+        if self._trainer is None or self.scheduler_factory is None:
+            return
+        total = max(int(self.trainer.estimated_stepping_batches), 1)
+        for scheduler in _as_list(self.lr_schedulers()):
+            for fn in getattr(scheduler, "lr_lambdas", ()):
+                if hasattr(fn, "total_steps") and int(fn.total_steps) != total:
+                    log.warning("scheduler: the checkpoint's schedule spans %d steps, this run %d; continuing with "
+                                "%d (the curve changes from step %d on)", fn.total_steps, total, total,
+                                self.global_step)
+                    fn.total_steps = total
+
+    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        # a resumed run continues the global random streams from the save point (dropout, SDPA dropout, ...)
+        if self._rng_to_restore is not None:
+            set_rng_states(self._rng_to_restore)
+            self._rng_to_restore = None
+
     # ------------------------------------------------------------------ checkpoints
+    def _generators(self) -> dict[str, torch.Generator]:
+        """Every ``torch.Generator`` held by a submodule (e.g. G-PVR's sampler), by ``module.attribute``."""
+        return {f"{name}.{attr}" if name else attr: value for name, mod in self.named_modules()
+                for attr, value in vars(mod).items() if isinstance(value, torch.Generator)}
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if self.run_config is not None:
             checkpoint["run_config"] = self.run_config
+        checkpoint["rng_states"] = get_rng_states()
+        checkpoint["generator_states"] = {k: g.get_state() for k, g in self._generators().items()}
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self._rng_to_restore = checkpoint.get("rng_states")
+        generators = self._generators()
+        for key, state in (checkpoint.get("generator_states") or {}).items():
+            if key in generators:
+                generators[key].set_state(state)

@@ -15,7 +15,7 @@ import random
 import numpy as np
 import torch
 
-__all__ = ["derive_seed", "make_generator", "seed_all"]
+__all__ = ["derive_seed", "get_rng_states", "make_generator", "seed_all", "set_rng_states"]
 
 _MAX_SEED = 2**63 - 1
 
@@ -67,3 +67,27 @@ def make_generator(seed: int, *keys: object, device: torch.device | str | None =
     g = torch.Generator(device=device if device is not None else "cpu")
     g.manual_seed(value)
     return g
+
+
+def get_rng_states() -> dict[str, object]:
+    """The global random states of Python, NumPy and torch (CPU), for a checkpoint.
+
+    Only tensors and plain Python values, so the checkpoint loads with ``torch.load(weights_only=True)``.
+    """
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    numpy_state = {"kind": str(kind), "keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)), "pos": int(pos),
+                   "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+    return {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
+
+
+def set_rng_states(states: dict[str, object]) -> None:
+    """Restore states saved by :func:`get_rng_states` (missing entries are left as they are)."""
+    if "python" in states:
+        random.setstate(states["python"])  # type: ignore[arg-type]
+    if "numpy" in states:
+        st = states["numpy"]
+        assert isinstance(st, dict)
+        keys = np.asarray(st["keys"].numpy() if isinstance(st["keys"], torch.Tensor) else st["keys"], dtype=np.uint32)
+        np.random.set_state((st["kind"], keys, st["pos"], st["has_gauss"], st["cached_gaussian"]))
+    if "torch" in states:
+        torch.set_rng_state(torch.as_tensor(states["torch"], dtype=torch.uint8))
