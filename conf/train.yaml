@@ -59,6 +59,9 @@ module:
   backbone_prefixes: [backbone]
   # more learning-rate groups {parameter-name prefix: multiplier}, e.g. module.lr_mults={gpvr:10.0} (longest prefix wins)
   lr_mults: null
+  # a NaN/inf training loss: error (stop, naming the step and the loss terms) | skip (no optimiser step for
+  # that batch; counted in train/nonfinite_skipped)
+  nonfinite_loss: error
   # random view masking in training: per sample, with probability prob, k random views are dropped
   view_masking:
     prob: 0.0

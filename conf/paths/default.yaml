@@ -4,3 +4,5 @@ log_dir: runs
 cache_dir: .cache/synthroad
 # the run directory Hydra made (hydra.run.dir)
 output_dir: ${hydra:runtime.output_dir}
+# free space the run directory needs before training starts (checkpoints, logs, reports), in MiB
+min_free_mb: 100

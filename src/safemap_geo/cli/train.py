@@ -6,10 +6,16 @@ Examples::
     safemap-train trainer=ddp_cpu                       # Lightning DDP (gloo), 2 CPU processes
     safemap-train hydra.run.dir=runs/x ckpt_path=last   # resume runs/x (fresh when it has no checkpoint)
     safemap-train trainer.fast_dev_run=true             # one batch of train and val, nothing written
+
+Before training: every config value is checked (``error: ...`` and exit status 2 on a bad one), the run
+directory must be writable with ``paths.min_free_mb`` free, and it is locked (a second training started in
+the same directory refuses). SIGTERM (SLURM, Kubernetes) ends the current batch, writes ``last.ckpt`` and
+exits with status 143; re-running the same command with ``ckpt_path=last`` resumes exactly (docs/reliability.md).
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import hydra
@@ -18,27 +24,51 @@ from omegaconf import DictConfig, OmegaConf
 from safemap_geo.utils.logging import get_logger, route_lightning_logs
 from safemap_geo.utils.paths import config_dir
 
-__all__ = ["check_resume_compatible", "evaluate_after_training", "main", "train"]
+__all__ = ["EXIT_SIGTERM", "check_resume_compatible", "evaluate_after_training", "main", "train"]
 
 log = get_logger("safemap_geo.cli.train")
+
+# the shell's status of a process ended by SIGTERM (128 + 15): schedulers read it as "interrupted"
+EXIT_SIGTERM = 143
+
+
+def _is_launcher_process() -> bool:
+    """False in the extra processes Lightning's DDP launcher starts (they re-run this command)."""
+    return os.environ.get("LOCAL_RANK", "0") == "0" and os.environ.get("NODE_RANK", "0") == "0"
 
 
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit the model of ``cfg``; returns ``{"metrics": {...}, "best_model_path", "last_model_path", "global_step"}``."""
+    from safemap_geo.lit.builders import check_config
+    from safemap_geo.utils.io import DirectoryLock, check_writable_dir
+
+    check_config(cfg)
+    output_dir = cfg.paths.output_dir
+    lock = None
+    if _is_launcher_process():
+        check_writable_dir(output_dir, int(float(cfg.paths.get("min_free_mb", 0)) * 2**20), what="run directory")
+        lock = DirectoryLock(output_dir, name=".train.lock", what="run directory").acquire()
+    try:
+        return _train(cfg, output_dir)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
+    from lightning.pytorch.utilities.exceptions import SIGTERMException
+
     from safemap_geo.lit.builders import (
         build_callbacks,
         build_datamodule,
         build_lit_module,
         build_loggers,
         build_trainer,
-        check_config,
     )
     from safemap_geo.lit.checkpoint import resolve_ckpt_path
     from safemap_geo.utils.seeding import seed_all
 
-    check_config(cfg)
     seed_all(int(cfg.seed))
-    output_dir = cfg.paths.output_dir
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), output_dir)
     if cfg.get("ckpt_path") == "last" and ckpt_path is None:
         log.info("ckpt_path=last: no checkpoint in %s/checkpoints yet, starting a fresh run", output_dir)
@@ -55,7 +85,13 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         lg.log_hyperparams({"model_name": cfg.get("model_name"), "seed": int(cfg.seed), "task_name": cfg.task_name})
 
     if cfg.get("train", True):
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        try:
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        except SIGTERMException:
+            last = getattr(trainer.checkpoint_callback, "last_model_path", "") or "no checkpoint"
+            log.warning("SIGTERM: stopped at global step %d, wrote %s; run the same command with ckpt_path=last "
+                        "to resume", trainer.global_step, last)
+            raise SystemExit(EXIT_SIGTERM) from None
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1}
     ckpt_cb = trainer.checkpoint_callback
     result = {
@@ -115,9 +151,12 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
 def main(cfg: DictConfig) -> float | None:
     """Hydra entry point; returns ``cfg.optimized_metric`` for sweepers (None when not logged)."""
+    from safemap_geo.cli.errors import user_errors
+
     route_lightning_logs()
     log.debug("config:\n%s", OmegaConf.to_yaml(cfg))
-    result = train(cfg)
+    with user_errors():
+        result = train(cfg)
     metric = cfg.get("optimized_metric")
     return result["metrics"].get(metric) if metric else None
 

@@ -59,6 +59,55 @@ def check_config(cfg: DictConfig) -> None:
     lr = OmegaConf.select(cfg, "optimizer.lr")
     if lr is not None and not float(lr) > 0:
         raise ValueError(f"optimizer.lr must be positive, got {lr}")
+    _check_training_values(cfg)
+
+
+def _number(cfg: DictConfig, key: str, low: float | None = None, high: float | None = None) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float) or value != value:
+        raise ValueError(f"{key} must be a number, got {value!r}")
+    if (low is not None and value < low) or (high is not None and value > high):
+        bounds = f"[{low if low is not None else '-inf'}, {high if high is not None else 'inf'}]"
+        raise ValueError(f"{key} must lie in {bounds}, got {value!r}")
+
+
+def _check_training_values(cfg: DictConfig) -> None:
+    """Values of features that may be switched off are checked too: a later switch-on must not fail late."""
+    from safemap_geo.lit.view_masking import ViewMasking
+
+    vm = OmegaConf.select(cfg, "module.view_masking")
+    if vm is not None:
+        vm = OmegaConf.to_container(vm, resolve=True)
+        unknown = set(vm) - {"prob", "k", "seed"}
+        if unknown:
+            raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed")
+        masking = ViewMasking(**vm)
+        rig_cfg = OmegaConf.select(cfg, "rig")
+        if rig_cfg is not None and "_target_" in rig_cfg:
+            num_views = len(instantiate(rig_cfg).names)
+            if masking.k >= num_views:
+                raise ValueError(f"module.view_masking.k={masking.k} leaves no view of the rig's {num_views} "
+                                 f"cameras; use k < {num_views} (checked also while view_masking.prob=0)")
+    mode = OmegaConf.select(cfg, "module.nonfinite_loss")
+    if mode is not None and mode not in ("error", "skip"):
+        raise ValueError(f"module.nonfinite_loss must be 'error' or 'skip', got {mode!r}")
+    steps = OmegaConf.select(cfg, "trainer.max_steps")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps == 0 or steps < -1):
+        raise ValueError(f"trainer.max_steps must be a positive integer (or -1: no limit), got {steps!r}")
+    vci = OmegaConf.select(cfg, "trainer.val_check_interval")
+    if isinstance(vci, int) and not isinstance(vci, bool):
+        _positive_int(cfg, "trainer.val_check_interval")
+    else:
+        _number(cfg, "trainer.val_check_interval", 0.0, 1.0)
+    _number(cfg, "trainer.gradient_clip_val", 0.0)
+    _positive_int(cfg, "callbacks.model_checkpoint.every_n_train_steps", allow_zero=True)
+    _positive_int(cfg, "scheduler.warmup_steps", allow_zero=True)
+    for key in ("scheduler.warmup_ratio", "scheduler.min_lr_ratio"):
+        _number(cfg, key, 0.0, 1.0)
+    _number(cfg, "optimizer.weight_decay", 0.0)
+    _number(cfg, "paths.min_free_mb", 0.0)
 
 
 def run_config(cfg: DictConfig) -> dict[str, Any]:
@@ -83,7 +132,8 @@ def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None
     module_cfg = OmegaConf.to_container(cfg.get("module", {}), resolve=True)
     assert isinstance(module_cfg, dict)
-    known = {"num_pts", "top_k", "view_masking", "backbone_lr_mult", "backbone_prefixes", "lr_mults", "class_names"}
+    known = {"num_pts", "top_k", "view_masking", "backbone_lr_mult", "backbone_prefixes", "lr_mults", "class_names",
+             "nonfinite_loss"}
     unknown = set(module_cfg) - known
     if unknown:
         raise ValueError(f"module: unknown keys {sorted(unknown)}; known: {sorted(known)}")

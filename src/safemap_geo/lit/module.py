@@ -75,6 +75,9 @@ class MapLitModule(pl.LightningModule):
         class_names: names of the classes, in label order (for the logged per-class APs).
         run_config: the resolved run configuration (plain containers), saved in every checkpoint under
             ``"run_config"`` so ``safemap-eval`` can rebuild the model.
+        nonfinite_loss: ``error`` (default): a NaN/inf training loss stops training with a
+            ``FloatingPointError`` naming the step and the loss terms; ``skip``: the batch is skipped (no
+            optimiser step) and counted in ``train/nonfinite_skipped`` (kept across resumes).
     """
 
     def __init__(
@@ -92,6 +95,7 @@ class MapLitModule(pl.LightningModule):
         lr_mults: Mapping[str, float] | None = None,
         class_names: Sequence[str] = metrics.CLASS_NAMES,
         run_config: Mapping[str, Any] | None = None,
+        nonfinite_loss: str = "error",
     ) -> None:
         super().__init__()
         if not isinstance(grid, BevGrid):
@@ -106,6 +110,8 @@ class MapLitModule(pl.LightningModule):
         for prefix, mult in lr_mults.items():
             if not prefix or not isinstance(mult, int | float) or isinstance(mult, bool) or not float(mult) >= 0.0:
                 raise ValueError(f"module.lr_mults: need non-empty prefix -> multiplier >= 0, got {prefix!r}: {mult!r}")
+        if nonfinite_loss not in ("error", "skip"):
+            raise ValueError(f"module.nonfinite_loss must be 'error' or 'skip', got {nonfinite_loss!r}")
         model_pts = getattr(model, "num_pts", None)
         if model_pts is not None and int(model_pts) != int(num_pts):
             raise ValueError(f"module.num_pts={num_pts} but the model predicts {model_pts} points per vector")
@@ -132,6 +138,8 @@ class MapLitModule(pl.LightningModule):
         self.run_config = dict(run_config) if run_config is not None else None
         self._val_records: list[dict[str, Any]] = []
         self._rng_to_restore: dict[str, Any] | None = None
+        self.nonfinite_loss = nonfinite_loss
+        self.nonfinite_skipped = 0
 
     # ------------------------------------------------------------------ steps
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict[str, Any]:
@@ -143,7 +151,7 @@ class MapLitModule(pl.LightningModule):
         return build_targets(batch["gt_pts"], batch["gt_labels"], self.grid, self.num_pts, device=self.device,
                              num_classes=len(self.class_names))
 
-    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor | None:
         images = batch["images"]
         b, n = images.shape[:2]
         keys = metrics.sample_keys(batch, fallback_offset=(self.global_step, self.global_rank))
@@ -151,9 +159,23 @@ class MapLitModule(pl.LightningModule):
         outputs = self.model(images, view_mask=view_mask)
         losses = self.criterion(outputs, self._targets(batch))
         loss = losses["loss"]
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"training loss is {loss.item()} at step {self.global_step}: "
-                                     + ", ".join(f"{k}={v.item():.4g}" for k, v in losses.items()))
+        finite = bool(torch.isfinite(loss))
+        if self._trainer is not None:  # every rank skips, or none (DDP)
+            finite = bool(self.trainer.strategy.reduce_boolean_decision(finite, all=True))
+        if not finite:
+            terms = {k: float(v.detach()) for k, v in losses.items() if "." not in k}
+            bad = [k for k, v in terms.items() if not torch.isfinite(torch.tensor(v))]
+            message = (f"non-finite training loss at global step {self.global_step} (batch {batch_idx}): "
+                       f"{', '.join(bad) or 'on another rank'} not finite; terms: "
+                       + ", ".join(f"{k}={v:.4g}" for k, v in terms.items()))
+            if self.nonfinite_loss == "error":
+                raise FloatingPointError(message + "; module.nonfinite_loss=skip skips such batches")
+            self.nonfinite_skipped += 1
+            log.warning("%s; skipped (%d so far)", message, self.nonfinite_skipped)
+            self.log("train/nonfinite_skipped", float(self.nonfinite_skipped), batch_size=b)
+            return None
+        if self.nonfinite_loss == "skip":
+            self.log("train/nonfinite_skipped", float(self.nonfinite_skipped), batch_size=b)
         self.log("train/loss", loss, prog_bar=True, batch_size=b)
         self.log_dict({f"train/{k}": v.detach() for k, v in losses.items() if k != "loss" and "." not in k},
                       batch_size=b)
@@ -254,10 +276,12 @@ class MapLitModule(pl.LightningModule):
         if self.run_config is not None:
             checkpoint["run_config"] = self.run_config
         checkpoint["rng_states"] = get_rng_states()
+        checkpoint["nonfinite_skipped"] = self.nonfinite_skipped
         checkpoint["generator_states"] = {k: g.get_state() for k, g in self._generators().items()}
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self._rng_to_restore = checkpoint.get("rng_states")
+        self.nonfinite_skipped = int(checkpoint.get("nonfinite_skipped", 0))
         generators = self._generators()
         for key, state in (checkpoint.get("generator_states") or {}).items():
             if key in generators:

@@ -10,12 +10,21 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_open", "atomic_save_torch", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+__all__ = [
+    "DirectoryLock",
+    "atomic_open",
+    "atomic_save_torch",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "check_writable_dir",
+]
 
 
 @contextlib.contextmanager
@@ -87,3 +96,70 @@ def atomic_save_torch(obj: Any, path: str | os.PathLike) -> Path:
     with atomic_open(path, "wb") as f:
         torch.save(obj, f)
     return Path(path)
+
+
+def check_writable_dir(directory: str | os.PathLike, min_free_bytes: int = 0, what: str = "output directory") -> Path:
+    """Create ``directory`` if needed and check that files can be written there (before long work starts).
+
+    Writes and removes a probe file through :func:`atomic_write_bytes` and checks the free space.
+
+    Raises:
+        ValueError: naming the directory and the reason (not creatable, not writable, less than
+            ``min_free_bytes`` free).
+    """
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        probe = atomic_write_bytes(directory / f".write_probe.{os.getpid()}", b"ok")
+        probe.unlink()
+    except OSError as e:
+        raise ValueError(f"{what} {directory} is not writable ({e.strerror or e})") from None
+    free = shutil.disk_usage(directory).free
+    if free < int(min_free_bytes):
+        raise ValueError(f"{what} {directory}: only {free / 2**20:.1f} MiB free, need at least "
+                         f"{int(min_free_bytes) / 2**20:.1f} MiB")
+    return directory
+
+
+class DirectoryLock:
+    """An exclusive, non-blocking lock on a directory (``fcntl.flock`` on ``<directory>/<name>``).
+
+    The lock belongs to the open file: the operating system releases it when the process ends, also on
+    SIGKILL, so a stale lock file never blocks a later run. The file records the holder's PID for messages.
+
+    Raises (on :meth:`acquire`):
+        ValueError: another process holds the lock (its PID in the message).
+    """
+
+    def __init__(self, directory: str | os.PathLike, name: str = ".lock", what: str = "run directory") -> None:
+        self.path = Path(directory) / name
+        self.what = what
+        self._fd: int | None = None
+
+    def acquire(self) -> DirectoryLock:
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise ValueError(f"{self.what} {self.path.parent} is in use by another process (pid {holder}); "
+                             "wait for it to finish or choose another directory") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> DirectoryLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
