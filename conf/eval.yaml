@@ -15,8 +15,9 @@ ckpt_path: ???
 # row label; null: the checkpoint's model_name (baseline when it has none)
 model_name: null
 seed: 42
-# val or test
-split: val
+# test (default: the split nothing is selected on; report these numbers) or val (what best.ckpt and
+# hyper-parameters were selected on)
+split: test
 # merged onto the checkpoint's saved data config; null = keep the saved value
 data:
   val_size: null

@@ -31,10 +31,14 @@ train: true
 # metric returned to hydra sweepers
 optimized_metric: val/mAP
 
-# evaluate the best checkpoint (else last) at the end of training into the run directory: report.json/md/csv
-# (what `safemap-report <sweep dir>` gathers); keys as in eval.yaml's `eval` node
+# evaluate a checkpoint at the end of training into the run directory: report.json/md/csv (what
+# `safemap-report <sweep dir>` gathers); other keys as in eval.yaml's `eval` node
 eval_after:
   enabled: false
+  # best (selected on val/mAP) or last (the end of training)
+  checkpoint: best
+  # test: nothing is selected on it (report these); val: what the selection used
+  split: test
   conditions: [full, missing]
   num_vis: 2
 

@@ -29,3 +29,39 @@ class KillAfterStep(pl.Callback):
             import signal
 
             os.kill(os.getpid(), signal.SIGKILL)
+
+
+class SigtermAtStep(pl.Callback):
+    """Sends SIGTERM to its own process at a step, like a scheduler preempting the job."""
+
+    def __init__(self, step: int) -> None:
+        self.step = int(step)
+        self.sent = False
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if trainer.global_step >= self.step and not self.sent:
+            import signal
+
+            self.sent = True
+            os.kill(os.getpid(), signal.SIGTERM)
+
+
+class NanLossAtStep(pl.Callback):
+    """Makes the point loss of optimiser step ``step + 1`` NaN (like a diverging batch), through a forward hook."""
+
+    def __init__(self, step: int) -> None:
+        self.step = int(step)
+        self.handle = None
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        if trainer.global_step == self.step:
+            def poison(module, args, losses):
+                nan = losses["loss_pts"] * float("nan")
+                return {**losses, "loss_pts": nan, "loss": losses["loss"] + nan}
+
+            self.handle = pl_module.criterion.register_forward_hook(poison)
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if self.handle is not None:
+            self.handle.remove()
+            self.handle = None

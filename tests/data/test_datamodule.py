@@ -55,3 +55,37 @@ def test_datamodule_bad_arguments():
         SynthRoadDataModule(batch_size=0)
     with pytest.raises(ValueError, match="split"):
         SynthRoadDataModule(image_size=(32, 64)).dataset("holdout")
+
+
+def test_training_loader_resumes_mid_epoch_and_refuses_another_loader():
+    from safemap_geo.data import ResumableDataLoader, ResumableSampler
+
+    data = list(range(10))
+
+    def loader(seed=3, batch_size=3):
+        return ResumableDataLoader(data, sampler=ResumableSampler(data, shuffle=True, seed=seed),
+                                   batch_size=batch_size, collate_fn=list)
+
+    full = loader()
+    full.sampler.set_epoch(1)
+    epoch1 = list(full)
+    assert sorted(i for b in epoch1 for i in b) == data and len(epoch1) == 4
+    first = loader()
+    first.sampler.set_epoch(1)
+    it = iter(first)
+    seen = [next(it), next(it)]
+    state = first.state_dict()
+    assert (state["epoch"], state["batches"]) == (1, 2)
+    resumed = loader()
+    resumed.load_state_dict(state)
+    assert seen + list(resumed) == epoch1  # the rest of epoch 1, nothing repeated or lost
+    assert resumed.state_dict()["batches"] == 4
+    done = loader()
+    done.load_state_dict(resumed.state_dict())  # a used-up epoch resumes at the start of the next one
+    nxt = loader()
+    nxt.sampler.set_epoch(2)
+    assert list(done) == list(nxt)
+    with pytest.raises(ValueError, match="batch_size"):
+        loader(batch_size=2).load_state_dict(state)
+    with pytest.raises(ValueError, match="seed"):
+        loader(seed=4).load_state_dict(state)

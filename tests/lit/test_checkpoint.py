@@ -91,3 +91,15 @@ def test_load_checkpoint_rejects_corrupt_files(tmp_path):
     torch.save({"weights": torch.zeros(1)}, tmp_path / "plain.ckpt")
     with pytest.raises(ValueError, match="not a Lightning checkpoint"):
         load_checkpoint(tmp_path / "plain.ckpt")
+
+
+def test_non_finite_weights_are_never_written(tmp_path):
+    trainer = _fit(tmp_path, 2)
+    last = tmp_path / "checkpoints" / "last.ckpt"
+    before = last.read_bytes()
+    with torch.no_grad():
+        trainer.lightning_module.layer.weight[0, 0] = float("nan")
+    with pytest.raises(FloatingPointError, match="non-finite weights in layer.weight"):
+        trainer.checkpoint_callback._save_checkpoint(trainer, str(last))
+    assert last.read_bytes() == before
+    assert not list(last.parent.glob("*.tmp"))

@@ -89,3 +89,18 @@ def test_merge_replaces_seedless_rows_of_a_model():
     assert sorted((r["model"], r.get("seed"), r["mAP"]) for r in merged) == [("a", 42, 0.6), ("b", 3, 0.5)]
     merged = merge_rows(merged + [{**_row("a", "full", 0.7), "seed": 1}], [_row("a", "full", 0.9)])
     assert sorted((r["model"], r.get("seed"), r["mAP"]) for r in merged) == [("a", None, 0.9), ("b", 3, 0.5)]
+
+
+def test_report_names_split_and_checkpoint_and_refuses_mixing_splits(tmp_path):
+    from types import SimpleNamespace
+
+    grid = BevGrid((-30, 30), (-15, 15), 1.2)
+    result = SimpleNamespace(rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[],
+                             keys=[])
+    write_eval_outputs(result, "a", tmp_path, grid, {"num_vis": 0}, extra={"split": "test", "checkpoint": "last",
+                                                                          "step": 9})
+    md = (tmp_path / "report.md").read_text()
+    assert "Scored on: a: split `test`, checkpoint `last` (step 9)." in md
+    with pytest.raises(ValueError, match="one report compares one split"):
+        write_eval_outputs(result, "b", tmp_path, grid, {"num_vis": 0}, extra={"split": "val", "checkpoint": "best"})
+    assert [r["model"] for r in json.loads((tmp_path / "report.json").read_text())["results"]] == ["a"]

@@ -1,7 +1,7 @@
-"""``make demo``: train the ``demo`` experiment on SynthRoad, evaluate it, print the table.
+"""``make demo``: train the ``demo`` experiments on SynthRoad, evaluate their last checkpoints on the test split.
 
 Each stage is a console command run in a subprocess (the same code path as typing it), so the demo is a
-list of :class:`Stage` and is extended by appending stages (SafeMap, issue 6)::
+list of :class:`Stage` and is extended by appending stages (e.g. SafeMap)::
 
     python -m safemap_geo.cli.demo                 # runs/demo/{report.json, report.md, *.png}
     python -m safemap_geo.cli.demo --list          # print the commands only
@@ -71,7 +71,8 @@ def build_stages(out: str = "runs/demo", models: Sequence[tuple[str, str]] = DEM
         ))
         stages.append(Stage(
             f"evaluate {model_name}", "safemap_geo.cli.evaluate",
-            (f"ckpt_path={run_dir}", f"model_name={model_name}", f"hydra.run.dir={out}", f"eval.conditions={conditions}"),
+            (f"ckpt_path={run_dir}/checkpoints/last.ckpt", f"model_name={model_name}", f"hydra.run.dir={out}", "split=test",
+             f"eval.conditions={conditions}"),
         ))
     stages.append(Stage("G-PVR reference points", "safemap_geo.cli.gpvr_figure",
                         ("--missing", "CAM_FRONT", "--out", f"{out}/gpvr_reference_points.png")))

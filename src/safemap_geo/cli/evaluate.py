@@ -2,13 +2,16 @@
 
 Examples::
 
-    safemap-eval ckpt_path=runs/train/<run>                       # the run's best.ckpt (else last.ckpt)
+    safemap-eval ckpt_path=runs/train/<run>                       # the run's best.ckpt (else last.ckpt), test split
+    safemap-eval ckpt_path=runs/train/<run> split=val             # the validation split (what selection used)
     safemap-eval ckpt_path=runs/x/checkpoints/last.ckpt eval.conditions=[full,missing,random,corruption]
     safemap-eval ckpt_path=runs/demo/baseline hydra.run.dir=runs/demo   # add rows to runs/demo/report.json
 
 The model, rig, grid and data module are rebuilt from the run config that ``safemap-train`` saved in the
 checkpoint; ``data.*`` overrides are merged onto the saved data config. Rows of ``report.json`` are
-``{"model", "condition", "mAP", "AP"}``; rows of other models already in the run directory's report are kept
+``{"model", "condition", "mAP", "AP", "split", "checkpoint", "step"}`` (``checkpoint``: the file's stem, ``last``
+or ``best``); the default split is ``test``, on which nothing is selected (``best.ckpt`` and hyper-parameters
+are chosen on ``val``); one report holds one split; rows of other models already in the run directory's report are kept
 (``eval.append``), so one report compares a baseline and SafeMap.
 """
 
@@ -94,7 +97,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Benchmark ``cfg.ckpt_path``; writes the report into ``cfg.paths.output_dir`` and returns it."""
     if OmegaConf.is_missing(cfg, "ckpt_path"):
         raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
-    resolve_eval_checkpoint(cfg.ckpt_path)
+    ckpt_file = resolve_eval_checkpoint(cfg.ckpt_path)
     from hydra.utils import instantiate
 
     from safemap_geo.lit.benchmark import run_benchmark
@@ -117,7 +120,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     top_k = int(cfg.eval.get("top_k", saved.get("module", {}).get("top_k", 50)))
     result = run_benchmark(model, loader, conditions, rig.names, grid, seed=int(cfg.eval.seed), split=cfg.split,
                            top_k=top_k, max_batches=cfg.eval.get("max_batches"))
-    extra = {"split": str(cfg.split), "step": int(ckpt.get("global_step", 0))}
+    # every row names what it was scored on: the split and the checkpoint (last = end of training, best =
+    # selected on val/mAP, so only a test-split row of a best checkpoint is free of that selection)
+    extra = {"split": str(cfg.split), "checkpoint": ckpt_file.stem, "step": int(ckpt.get("global_step", 0))}
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)
     if cfg.eval.get("reconstruction"):
@@ -143,8 +148,11 @@ def _write_reconstruction(model: Any, loader: Any, names: list[str], cfg: DictCo
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")
 def main(cfg: DictConfig) -> None:
+    from safemap_geo.cli.errors import user_errors
+
     route_lightning_logs()
-    evaluate(cfg)
+    with user_errors():
+        evaluate(cfg)
 
 
 if __name__ == "__main__":

@@ -84,8 +84,11 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="gen")
 def main(cfg: DictConfig) -> None:
+    from safemap_geo.cli.errors import user_errors
+
     log.debug("config:\n%s", OmegaConf.to_yaml(cfg))
-    generate(cfg)
+    with user_errors():
+        generate(cfg)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""``make study``: issue 6's measured comparison of SafeMap against its controls, seeds included.
+"""``make study``: the measured comparison of SafeMap against its controls, seeds included.
 
 The reference baseline (``experiment=reference``) is fine-tuned in every arm for the same steps with the
 same random view masking (``experiment=robust_maskaug`` / ``robust_safemap``); the arms differ only in the
@@ -9,8 +9,8 @@ SafeMap modules:
 - ``safemap-ray``: G-PVR with the 3D ray-space sampler + D-BEVC;
 - ``gpvr-only`` / ``dbevc-only``: the module ablations (first seed only).
 
-Every last checkpoint (the same number of steps in every arm; no selection on validation) is evaluated into
-one ``<out>/report.json`` (rows carry the training seed, so the summary is a mean ± std over seeds): ``full``, each ``missing:<CAM>``, ``random:1..5``, and for the reference baseline
+Every arm's ``last.ckpt`` (the end of training: the same number of steps in every arm, no selection on
+validation) is evaluated on the ``test`` split into one ``<out>/report.json`` (rows carry the training seed, so the summary is a mean ± std over seeds): ``full``, each ``missing:<CAM>``, ``random:1..5``, and for the reference baseline
 and the first seed of the main arms the 24 MapBench corruptions too (the baseline is the mCE reference)::
 
     python -m safemap_geo.cli.study                  # everything in turn (about 2.5 h on 2 cores, one job)
@@ -62,13 +62,14 @@ class StudyStage:
 
 
 def build_study(out: str = "runs/robust", seeds: Sequence[int] = (0, 1), reference: str = REFERENCE_RUN,
-                val_size: int = 200) -> list[StudyStage]:
+                test_size: int = 200) -> list[StudyStage]:
     """The stages: train + evaluate the reference baseline, then train + evaluate every arm and seed."""
     if not seeds:
         raise ValueError("study: need at least one seed")
     if len(set(seeds)) != len(seeds) or any(int(s) < 0 for s in seeds):
         raise ValueError(f"study: seeds must be distinct non-negative integers, got {list(seeds)}")
-    common_eval = (f"hydra.run.dir={out}", f"data.val_size={val_size}", "eval.num_vis=0")
+    # reported on the test split: best.ckpt and every choice of the study are made on val
+    common_eval = (f"hydra.run.dir={out}", "split=test", f"data.test_size={test_size}", "eval.num_vis=0")
     everything = "eval.conditions=[full,missing,random,corruption]"
     # an existing reference checkpoint is taken as it is (resuming it would change what the arms start from)
     stages = [
@@ -168,13 +169,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/robust", help="output folder (default runs/robust)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds (default 0 1)")
     parser.add_argument("--reference", default=REFERENCE_RUN, help=f"the baseline run folder (default {REFERENCE_RUN})")
-    parser.add_argument("--val-size", type=int, default=200, help="validation scenes per condition (default 200)")
+    parser.add_argument("--test-size", type=int, default=200, help="test scenes per condition (default 200)")
     parser.add_argument("--jobs", type=int, default=1, help="stages run at once (default 1)")
     parser.add_argument("--override", action="append", default=[], help="extra Hydra override for the fine-tunes")
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
     args = parser.parse_args(argv)
     try:
-        stages = build_study(args.out, args.seeds, args.reference, args.val_size)
+        stages = build_study(args.out, args.seeds, args.reference, args.test_size)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

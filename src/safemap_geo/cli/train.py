@@ -102,7 +102,10 @@ def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
     }
     ea = cfg.get("eval_after") or {}
     if ea.get("enabled", False) and cfg.get("train", True) and trainer.is_global_zero and not trainer.fast_dev_run:
-        ckpt = result["best_model_path"] or result["last_model_path"]
+        which = ea.get("checkpoint", "best")
+        if which not in ("best", "last"):
+            raise ValueError(f"eval_after.checkpoint must be 'best' or 'last', got {which!r}")
+        ckpt = result[f"{which}_model_path"] or result["last_model_path"]
         if not ckpt:
             raise ValueError("eval_after.enabled=true needs a checkpoint, but this run saved none")
         result["report"] = evaluate_after_training(cfg, ckpt)
@@ -139,12 +142,14 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
     from safemap_geo.cli.evaluate import evaluate
 
     defaults = OmegaConf.load(config_dir() / "eval.yaml")["eval"]
-    options = OmegaConf.merge(defaults, {k: v for k, v in cfg.eval_after.items() if k != "enabled"})
+    options = OmegaConf.merge(defaults, {k: v for k, v in cfg.eval_after.items()
+                                         if k not in ("enabled", "split", "checkpoint")})
     eval_cfg = OmegaConf.create({
-        "ckpt_path": ckpt_path, "model_name": cfg.get("model_name"), "seed": int(cfg.seed), "split": "val",
+        "ckpt_path": ckpt_path, "model_name": cfg.get("model_name"), "seed": int(cfg.seed),
+        "split": cfg.eval_after.get("split", "test"),
         "data": {}, "eval": options, "paths": {"output_dir": str(cfg.paths.output_dir)},
     })
-    log.info("eval_after: evaluating %s on %s", ckpt_path, list(options.conditions))
+    log.info("eval_after: evaluating %s on the %s split under %s", ckpt_path, eval_cfg.split, list(options.conditions))
     return evaluate(eval_cfg)
 
 

@@ -294,7 +294,29 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
                 v = agg[(m, c)]
                 body.append([m, c, _pct(v["mAP"]), *(_pct(v["AP"].get(k)) for k in classes)])
     per_class = _md_table(["model", "condition", "mAP", *classes], body, left=2)
-    return f"### mAP (%)\n\n{pivot}\n\n### AP per class (%)\n\n{per_class}\n"
+    source = provenance(rows)
+    source = f"{source}\n\n" if source else ""
+    return f"### mAP (%)\n\n{source}{pivot}\n\n### AP per class (%)\n\n{per_class}\n"
+
+
+def provenance(rows: Sequence[Mapping[str, Any]]) -> str:
+    """One line naming, per model, the split its rows were scored on and the checkpoint (``last``/``best``, step).
+
+    Empty when the rows carry none of ``split`` / ``checkpoint`` / ``step`` (reports written before they did).
+    """
+    per_model: dict[str, list[str]] = {}
+    for r in rows:
+        if not any(k in r for k in ("split", "checkpoint", "step")):
+            continue
+        parts = [f"split `{r.get('split', '?')}`", f"checkpoint `{r.get('checkpoint', '?')}`"]
+        if "step" in r:
+            parts[-1] += f" (step {r['step']})"
+        text = ", ".join(parts)
+        if text not in per_model.setdefault(str(r["model"]), []):
+            per_model[str(r["model"])].append(text)
+    if not per_model:
+        return ""
+    return "Scored on: " + "; ".join(f"{m}: {' / '.join(v)}" for m, v in per_model.items()) + "."
 
 
 def summary_to_markdown(summary: Mapping[str, Mapping[str, Any]]) -> str:

@@ -129,6 +129,11 @@ def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGri
         existing: list[dict[str, Any]] = []
         if eval_cfg.get("append", True) and (out_dir / "report.json").is_file():
             existing = ev.load_report(out_dir / "report.json")["results"]
+        splits = {r.get("split") for r in existing + rows if r.get("split") is not None}
+        if len(splits) > 1:
+            raise ValueError(f"{out_dir / 'report.json'} holds rows of split {sorted(str(s) for s in splits - {rows[0].get('split')})}"
+                             f", these are split {rows[0].get('split')!r}: one report compares one split; write to "
+                             "another directory (hydra.run.dir) or set eval.append=false")
         all_rows = merge_rows(existing, rows)
         summary_rows = all_rows
         if eval_cfg.get("baseline_report"):
