@@ -72,7 +72,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/demo/gpvr_reference_points.png")
     parser.add_argument("--image-size", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
     args = parser.parse_args(argv)
-    fig = reference_point_figure(args.missing, tuple(args.image_size))
+    from safemap_geo.cli.errors import user_errors
+
+    with user_errors():
+        fig = reference_point_figure(args.missing, tuple(args.image_size))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
