@@ -17,7 +17,8 @@ def test_stages_train_then_evaluate_into_runs_demo():
     assert train.module == "safemap_geo.cli.train" and "experiment=demo" in train.overrides
     assert "hydra.run.dir=runs/demo/baseline" in train.overrides and "ckpt_path=last" in train.overrides
     assert ev.module == "safemap_geo.cli.evaluate"
-    assert "ckpt_path=runs/demo/baseline" in ev.overrides and "hydra.run.dir=runs/demo" in ev.overrides
+    assert "ckpt_path=runs/demo/baseline/checkpoints/last.ckpt" in ev.overrides and "split=test" in ev.overrides
+    assert "hydra.run.dir=runs/demo" in ev.overrides
     assert train.command(["trainer.max_steps=3"])[-1] == "trainer.max_steps=3"
     assert "trainer.max_steps=3" not in ev.command(["trainer.max_steps=3"])
 

@@ -21,6 +21,7 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
         assert 0.0 <= r["mAP"] <= 1.0
         assert set(r["AP"]) == {"divider", "ped_crossing", "boundary"}
         assert r["num_samples"] == 4 and r["step"] == 2
+        assert (r["split"], r["checkpoint"]) == ("test", "best")  # defaults: the test split, the run's best.ckpt
     assert "tiny" in report["summary"]
     md = (out / "report.md").read_text()
     assert "missing:CAM_BACK" in md
@@ -34,11 +35,14 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     baseline.write_text((out / "report.json").read_text())
     run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}/checkpoints/last.ckpt", f"hydra.run.dir={out}",
             "model_name=other", "eval.conditions=[full,corruption:fog:easy]", f"eval.baseline_report={baseline}",
-            "eval.num_vis=0", "data.val_size=2")  # a data override merged onto the saved data config
+            "eval.num_vis=0", "data.test_size=2")  # a data override merged onto the saved data config
     report = json.loads((out / "report.json").read_text())
     models = [r["model"] for r in report["results"]]
     assert models.count("tiny") == 9 and models.count("other") == 2
     assert {r["num_samples"] for r in report["results"] if r["model"] == "other"} == {2}
+    assert {r["checkpoint"] for r in report["results"] if r["model"] == "other"} == {"last"}
+    assert "Scored on: tiny: split `test`, checkpoint `best` (step 2); other: split `test`, checkpoint `last`" in (
+        out / "report.md").read_text()
     assert report["summary"]["other"]["corruption_mCE"] is not None
 
 

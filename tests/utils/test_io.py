@@ -1,4 +1,5 @@
 import json
+import os
 
 import pytest
 import torch
@@ -39,3 +40,25 @@ def test_bad_mode_raises(tmp_path):
     with pytest.raises(ValueError, match="mode"):
         with atomic_open(tmp_path / "x", "a"):
             pass
+
+
+def test_directory_lock_is_exclusive_and_released(tmp_path):
+    from safemap_geo.utils.io import DirectoryLock
+
+    with DirectoryLock(tmp_path) as held:
+        with pytest.raises(ValueError, match=rf"{tmp_path} is in use by another process \(pid {os.getpid()}\)"):
+            DirectoryLock(tmp_path).acquire()
+        assert held.path.read_text().strip() == str(os.getpid())
+    DirectoryLock(tmp_path).acquire().release()  # free again once released
+
+
+def test_check_writable_dir(tmp_path):
+    from safemap_geo.utils.io import check_writable_dir
+
+    assert check_writable_dir(tmp_path / "new" / "dir") == tmp_path / "new" / "dir"
+    assert list((tmp_path / "new" / "dir").iterdir()) == []  # the probe is gone
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="output directory .*file/sub is not writable"):
+        check_writable_dir(tmp_path / "file" / "sub")
+    with pytest.raises(ValueError, match="MiB free, need at least"):
+        check_writable_dir(tmp_path, min_free_bytes=2**62)
