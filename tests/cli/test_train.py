@@ -64,6 +64,12 @@ def test_eval_config_composes():
 @pytest.mark.parametrize("override,match", [
     ("data.batch_size=-2", "data.batch_size"), ("data.image_size=[0,64]", "data.image_size"),
     ("seed=-1", "seed"), ("optimizer.lr=0", "optimizer.lr"), ("data.num_workers=-1", "data.num_workers"),
+    # values of features that are off are checked too
+    ("module.view_masking.k=6", "module.view_masking.k=6 leaves no view"), ("module.view_masking.prob=2", "prob"),
+    ("eval_after.conditions=[full,missing:CAM_NOPE]", "eval_after.conditions"),
+    ("eval_after.split=train", "eval_after.split"), ("scheduler.min_lr_ratio=2", "scheduler.min_lr_ratio"),
+    ("callbacks.model_checkpoint.every_n_train_steps=-5", "every_n_train_steps"),
+    ("module.nonfinite_loss=ignore", "module.nonfinite_loss"), ("trainer.max_steps=-3", "trainer.max_steps"),
 ])
 def test_bad_values_raise_naming_the_key(override, match):
     with pytest.raises(ValueError, match=match):
@@ -106,6 +112,9 @@ def test_resume_after_crash_continues_from_checkpoint(tmp_path, run_cli, tiny_tr
     # AdamW's own step counter: 4 only if the optimiser state of the first 2 steps was restored
     assert {float(s["step"]) for s in ckpt["optimizer_states"][0]["state"].values()} == {4.0}
     assert ckpt["lr_schedulers"][0]["last_epoch"] == 4
+    # the crashed run planned 100 steps; the resumed run's schedule spans its own 4
+    assert ckpt["lr_schedulers"][0]["lr_lambdas"][0]["total_steps"] == 4
+    assert "the checkpoint's schedule spans 100 steps, this run 4" in proc.stdout + proc.stderr
     resumed = (tmp_path / "csv" / "version_1" / "metrics.csv").read_text().splitlines()
     steps = {int(line.split(",")[header_index(resumed[0], "step")]) for line in resumed[1:]}
     assert min(steps) >= 2

@@ -77,6 +77,8 @@ def _check_training_values(cfg: DictConfig) -> None:
     """Values of features that may be switched off are checked too: a later switch-on must not fail late."""
     from safemap_geo.lit.view_masking import ViewMasking
 
+    rig_cfg = OmegaConf.select(cfg, "rig")
+    names = list(instantiate(rig_cfg).names) if rig_cfg is not None and "_target_" in rig_cfg else None
     vm = OmegaConf.select(cfg, "module.view_masking")
     if vm is not None:
         vm = OmegaConf.to_container(vm, resolve=True)
@@ -84,9 +86,8 @@ def _check_training_values(cfg: DictConfig) -> None:
         if unknown:
             raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed")
         masking = ViewMasking(**vm)
-        rig_cfg = OmegaConf.select(cfg, "rig")
-        if rig_cfg is not None and "_target_" in rig_cfg:
-            num_views = len(instantiate(rig_cfg).names)
+        if names is not None:
+            num_views = len(names)
             if masking.k >= num_views:
                 raise ValueError(f"module.view_masking.k={masking.k} leaves no view of the rig's {num_views} "
                                  f"cameras; use k < {num_views} (checked also while view_masking.prob=0)")
@@ -108,6 +109,19 @@ def _check_training_values(cfg: DictConfig) -> None:
         _number(cfg, key, 0.0, 1.0)
     _number(cfg, "optimizer.weight_decay", 0.0)
     _number(cfg, "paths.min_free_mb", 0.0)
+    ea = OmegaConf.select(cfg, "eval_after")
+    if ea is not None:  # checked now, not after hours of training
+        if ea.get("checkpoint", "best") not in ("best", "last"):
+            raise ValueError(f"eval_after.checkpoint must be 'best' or 'last', got {ea.get('checkpoint')!r}")
+        if ea.get("split", "test") not in ("val", "test"):
+            raise ValueError(f"eval_after.split must be 'val' or 'test', got {ea.get('split')!r}")
+        if names is not None and ea.get("conditions") is not None:
+            from safemap_geo.lit.conditions import expand_conditions
+
+            try:
+                expand_conditions(list(ea.conditions), names)
+            except ValueError as e:
+                raise ValueError(f"eval_after.conditions: {e}") from None
 
 
 def run_config(cfg: DictConfig) -> dict[str, Any]:
