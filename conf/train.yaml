@@ -31,10 +31,14 @@ train: true
 # metric returned to hydra sweepers
 optimized_metric: val/mAP
 
-# evaluate the best checkpoint (else last) at the end of training into the run directory: report.json/md/csv
-# (what `safemap-report <sweep dir>` gathers); keys as in eval.yaml's `eval` node
+# evaluate a checkpoint at the end of training into the run directory: report.json/md/csv (what
+# `safemap-report <sweep dir>` gathers); other keys as in eval.yaml's `eval` node
 eval_after:
   enabled: false
+  # best (selected on val/mAP) or last (the end of training)
+  checkpoint: best
+  # test: nothing is selected on it (report these); val: what the selection used
+  split: test
   conditions: [full, missing]
   num_vis: 2
 
@@ -59,6 +63,9 @@ module:
   backbone_prefixes: [backbone]
   # more learning-rate groups {parameter-name prefix: multiplier}, e.g. module.lr_mults={gpvr:10.0} (longest prefix wins)
   lr_mults: null
+  # a NaN/inf training loss: error (stop, naming the step and the loss terms) | skip (no optimiser step for
+  # that batch; counted in train/nonfinite_skipped)
+  nonfinite_loss: error
   # random view masking in training: per sample, with probability prob, k random views are dropped
   view_masking:
     prob: 0.0

@@ -74,6 +74,7 @@ def test_failed_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         cb._save_checkpoint(trainer, str(last))
     assert last.read_bytes() == before
+    assert not list(last.parent.glob("*.tmp"))
 
 
 def test_resolve_ckpt_path(tmp_path):
@@ -123,3 +124,13 @@ def test_load_checkpoint_refuses_pickled_objects(tmp_path):
     torch.save({"state_dict": {}, "hook": print}, tmp_path / "evil.ckpt")  # a reference to a callable
     with pytest.raises(ValueError, match=r"evil.ckpt: refused: .*pickled Python objects"):
         load_checkpoint(tmp_path / "evil.ckpt")
+def test_non_finite_weights_are_never_written(tmp_path):
+    trainer = _fit(tmp_path, 2)
+    last = tmp_path / "checkpoints" / "last.ckpt"
+    before = last.read_bytes()
+    with torch.no_grad():
+        trainer.lightning_module.layer.weight[0, 0] = float("nan")
+    with pytest.raises(FloatingPointError, match="non-finite weights in layer.weight"):
+        trainer.checkpoint_callback._save_checkpoint(trainer, str(last))
+    assert last.read_bytes() == before
+    assert not list(last.parent.glob("*.tmp"))

@@ -1,4 +1,5 @@
 import json
+import os
 
 import pytest
 import torch
@@ -80,3 +81,23 @@ def test_load_torch_file_errors_name_the_file(tmp_path):
     with pytest.raises(ValueError, match=r"junk.ckpt: not a readable checkpoint") as info:
         load_torch_file(tmp_path / "junk.ckpt")
     assert not isinstance(info.value, UnsafeFileError)
+def test_directory_lock_is_exclusive_and_released(tmp_path):
+    from safemap_geo.utils.io import DirectoryLock
+
+    with DirectoryLock(tmp_path) as held:
+        with pytest.raises(ValueError, match=rf"{tmp_path} is in use by another process \(pid {os.getpid()}\)"):
+            DirectoryLock(tmp_path).acquire()
+        assert held.path.read_text().strip() == str(os.getpid())
+    DirectoryLock(tmp_path).acquire().release()  # free again once released
+
+
+def test_check_writable_dir(tmp_path):
+    from safemap_geo.utils.io import check_writable_dir
+
+    assert check_writable_dir(tmp_path / "new" / "dir") == tmp_path / "new" / "dir"
+    assert list((tmp_path / "new" / "dir").iterdir()) == []  # the probe is gone
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="output directory .*file/sub is not writable"):
+        check_writable_dir(tmp_path / "file" / "sub")
+    with pytest.raises(ValueError, match="MiB free, need at least"):
+        check_writable_dir(tmp_path, min_free_bytes=2**62)
