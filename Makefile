@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TORCH_PIN := torch==2.13.0
+IMAGECORRUPTIONS_PIN := imagecorruptions==1.1.2
 JOBS ?= 2
 
 .PHONY: install demo study test bench lint clean
@@ -16,6 +17,8 @@ $(STAMP): pyproject.toml
 	# The pinned CPU build that lies on this disk goes in first, so no CUDA wheel is ever resolved.
 	$(BIN)/pip install --quiet $(TORCH_PIN)
 	$(BIN)/pip install --quiet -e '.[dev]'
+	# the corruption parity tests' reference, without its opencv-python requirement (the project's OpenCV gives cv2)
+	$(BIN)/pip install --quiet --no-deps $(IMAGECORRUPTIONS_PIN)
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	touch $(STAMP)
 

@@ -31,6 +31,14 @@ eval:
   conditions: [full, missing]
   # seed of the random:<k> combinations and of the corruptions (per sample index)
   seed: 0
+  # MapBench corruptions: protocol mapbench_code (default: what MapBench's generator code does) or
+  # mapbench_table (its printed table); resolution scaled (parameters scaled from the native camera size to the
+  # rendered size) or native (corrupt at native_size, then resize; slow); native_size null: the rig preset's
+  # native camera size (nuScenes 900 x 1600). docs/eval.md
+  corruption:
+    protocol: mapbench_code
+    resolution: scaled
+    native_size: null
   # a baseline report.json: CE reference for mCE (null: mCE of this model's own rows is not computed)
   baseline_report: null
   # keep rows of other models already in the run dir's report.json (rows of this model are replaced)

@@ -32,5 +32,7 @@ corruption_seed: 0
 # null: all 8 MapBench corruptions / all 3 severities
 corruptions: null
 severities: null
-# scale MapBench's pixel-sized parameters (blur radii) to the image width; null: as published
-reference_width: null
+# MapBench's code or its printed table where they disagree (mapbench_code | mapbench_table), and how the
+# corruptions reach the rendered size from the rig's native one (scaled | native); docs/eval.md
+corruption_protocol: mapbench_code
+corruption_resolution: scaled

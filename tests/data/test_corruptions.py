@@ -27,11 +27,12 @@ def test_tables_hold_mapbench_parameters():
                            "fog", "snow")
     assert SEVERITIES == ("easy", "moderate", "hard")
     assert [PARAMETERS["brightness"][s] for s in SEVERITIES] == [0.2, 0.4, 0.5]
-    assert [PARAMETERS["low_light"][s][0] for s in SEVERITIES] == [0.5, 0.4, 0.3]
+    assert [PARAMETERS["low_light"][s] for s in SEVERITIES] == [(0.4, 120.0, 0.018), (0.3, 50.0, 0.026),
+                                                                (0.2, 30.0, 0.038)]
     assert [PARAMETERS["fog"][s] for s in SEVERITIES] == [(2.0, 2.0), (2.5, 1.5), (3.0, 1.4)]
     assert PARAMETERS["snow"]["hard"] == (0.55, 0.3, 4, 0.9, 12, 8, 0.7)
     assert [PARAMETERS["motion_blur"][s] for s in SEVERITIES] == [(15, 5), (15, 12), (20, 15)]
-    assert [PARAMETERS["color_quant"][s] for s in SEVERITIES] == [5, 4, 3]
+    assert [PARAMETERS["color_quant"][s] for s in SEVERITIES] == [4, 3, 2]
     assert [PARAMETERS["camera_crash"][s] for s in SEVERITIES] == [2, 4, 5]
     assert [PARAMETERS["frame_lost"][s] for s in SEVERITIES] == [2 / 6, 4 / 6, 5 / 6]
 
@@ -66,12 +67,15 @@ def test_input_is_not_modified(images):
 def test_camera_crash_fixed_for_the_split(images):
     for sev, k in zip(SEVERITIES, (2, 4, 5)):
         views = camera_crash_views(6, sev, seed=11)
-        assert len(views) == k == len(set(views))
+        assert 1 <= len(views) <= k and len(views) == len(set(views))  # draws with replacement
+        assert len(camera_crash_views(6, sev, seed=11, protocol="mapbench_table")) == k
         for index in range(5):
             _, mask = corrupt(images, "camera_crash", sev, seed=11, index=index, split="val")
             assert sorted(np.flatnonzero(~mask.numpy()).tolist()) == list(views)
     assert any(camera_crash_views(6, "easy", seed=s) != camera_crash_views(6, "easy", seed=11) for s in range(5))
-    assert camera_crash_views(3, "hard", seed=0) == (0, 1, 2)
+    assert camera_crash_views(3, "hard", seed=0, protocol="mapbench_table") == (0, 1, 2)
+    with pytest.raises(ValueError, match="valid protocols"):
+        camera_crash_views(6, "easy", protocol="maptr")
 
 
 def test_frame_lost_rate():
@@ -91,9 +95,10 @@ def test_brightness_matches_kornia_hsv(images):
 
 
 def test_color_quant_levels(images):
-    for sev, bits in zip(SEVERITIES, (5, 4, 3)):
-        out, _ = corrupt(images, "color_quant", sev)
-        assert len(torch.unique(torch.round(out * 255))) <= 2**bits
+    for protocol, levels in (("mapbench_code", (4, 3, 2)), ("mapbench_table", (5, 4, 3))):
+        for sev, bits in zip(SEVERITIES, levels):
+            out, _ = corrupt(images, "color_quant", sev, protocol=protocol)
+            assert len(torch.unique(torch.round(out * 255))) <= 2**bits
 
 
 def test_low_light_darkens(images):
@@ -101,13 +106,36 @@ def test_low_light_darkens(images):
     assert means[0] > means[1] > means[2] and means[0] < float(images.mean())
 
 
-def test_motion_blur_blurs_and_reference_width_scales(images):
+def test_motion_blur_blurs_and_native_size_scales(images):
     sharp = images[:, :, :, 1:] - images[:, :, :, :-1]
     blurred, _ = corrupt(images, "motion_blur", "hard")
     d_blur = (blurred[:, :, :, 1:] - blurred[:, :, :, :-1]).abs().mean()
     assert d_blur < sharp.abs().mean()
-    mild, _ = corrupt(images, "motion_blur", "hard", reference_width=1600)
+    mild, _ = corrupt(images, "motion_blur", "hard", native_size=(900, 1600))
     assert (mild - images).abs().mean() < (blurred - images).abs().mean()
+
+
+def test_native_resolution_equals_scaled_for_pointwise_and_identity_round_trip(images):
+    for name in ("brightness", "color_quant"):
+        a, _ = corrupt(images, name, "hard", native_size=(96, 144), resolution="native")
+        b, _ = corrupt(images, name, "hard", native_size=(96, 144))
+        torch.testing.assert_close(a, b)
+    # a blur of radius 0 is the identity: the native round trip returns the input at a non-integer ratio
+    from safemap_geo.data.corruptions import _at_native
+
+    x = images[0].permute(1, 2, 0).numpy().copy()
+    np.testing.assert_allclose(_at_native(lambda v: v, (70, 101))(x), x, atol=1e-6)
+
+
+def test_bad_protocol_resolution_and_native_size(images):
+    with pytest.raises(ValueError, match="valid protocols"):
+        corrupt(images, "fog", "easy", protocol="code")
+    with pytest.raises(ValueError, match="valid resolutions"):
+        corrupt(images, "fog", "easy", resolution="model")
+    with pytest.raises(ValueError, match="at least the image size"):
+        corrupt(images, "fog", "easy", native_size=(16, 16))
+    with pytest.raises(ValueError, match=r"native_size must be \(H, W\)"):
+        corrupt(images, "fog", "easy", native_size=(900,))
 
 
 def test_batched_input_equals_per_sample(images):

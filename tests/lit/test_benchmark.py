@@ -61,7 +61,7 @@ def test_scores_each_condition_on_the_same_samples():
 def test_a_sample_without_any_view_predicts_nothing(monkeypatch):
     import safemap_geo.lit.benchmark as bm
 
-    def no_views(cond, images, names, keys, seed=0, split="val"):
+    def no_views(cond, images, names, keys, seed=0, split="val", corruption=None):
         mask = torch.ones(images.shape[:2], dtype=torch.bool)
         mask[0] = False
         return images * mask[:, :, None, None, None], mask

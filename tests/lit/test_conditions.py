@@ -60,3 +60,34 @@ def test_inputs_shape_errors():
         condition_inputs(Condition("full"), torch.rand(6, 3, 4, 5), CAMS, [0])
     with pytest.raises(ValueError, match="sample keys"):
         condition_inputs(Condition("full"), torch.rand(2, 6, 3, 4, 5), CAMS, [0])
+
+
+def test_inputs_pass_the_corruption_options():
+    g = torch.Generator().manual_seed(0)
+    images = torch.rand(1, 6, 3, 24, 40, generator=g)
+    cams = [f"C{i}" for i in range(6)]
+    cond = parse_condition("corruption:motion_blur:hard", cams)
+    at_size, _ = condition_inputs(cond, images, cams, [0])
+    native, _ = condition_inputs(cond, images, cams, [0], corruption={"native_size": (900, 1600)})
+    # the native trail is 20 px of a 1600-px-wide image: much milder on a 40-px-wide one
+    assert (native - images).abs().mean() < 0.5 * (at_size - images).abs().mean()
+    crash = parse_condition("corruption:camera_crash:hard", cams)
+    _, code = condition_inputs(crash, images, cams, [0], seed=3)
+    _, table = condition_inputs(crash, images, cams, [0], seed=3, corruption={"protocol": "mapbench_table"})
+    assert int((~table).sum()) == 5 and int((~code).sum()) <= 5
+    with pytest.raises(ValueError, match="valid protocols"):
+        condition_inputs(crash, images, cams, [0], corruption={"protocol": "mapbench"})
+
+
+def test_eval_corruption_options_default_to_the_rig_native_size():
+    from omegaconf import OmegaConf
+
+    from safemap_geo.cli.evaluate import corruption_options
+
+    saved = OmegaConf.create({"rig": {"preset": "nuscenes", "image_size": [128, 352]}})
+    ev = OmegaConf.create({"corruption": {"protocol": "mapbench_table", "resolution": "native", "native_size": None}})
+    assert corruption_options(ev, saved) == {"protocol": "mapbench_table", "resolution": "native",
+                                             "native_size": (900, 1600)}
+    assert corruption_options(OmegaConf.create({}), saved)["protocol"] == "mapbench_code"
+    with pytest.raises(ValueError, match="valid protocols"):
+        corruption_options(OmegaConf.create({"corruption": {"protocol": "x"}}), saved)

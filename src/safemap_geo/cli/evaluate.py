@@ -90,6 +90,20 @@ def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
     return dm.val_dataloader() if split == "val" else dm.test_dataloader()
 
 
+def corruption_options(ev: DictConfig, saved: DictConfig) -> dict[str, Any]:
+    """``corrupt`` options from ``eval.corruption`` (protocol, resolution, native_size; null native_size: the
+    saved rig preset's native camera size, e.g. 900 x 1600 for nuScenes)."""
+    from safemap_geo.data.corruptions import DEFAULT_PROTOCOL, check_protocol
+    from safemap_geo.lit.factories import native_image_size
+
+    opts = ev.get("corruption") or {}
+    native = opts.get("native_size")
+    if native is None:
+        native = native_image_size(str(saved.get("rig", {}).get("preset", "nuscenes")))
+    return {"protocol": check_protocol(str(opts.get("protocol", DEFAULT_PROTOCOL))),
+            "resolution": str(opts.get("resolution", "scaled")), "native_size": tuple(int(v) for v in native)}
+
+
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Benchmark ``cfg.ckpt_path``; writes the report into ``cfg.paths.output_dir`` and returns it."""
     if OmegaConf.is_missing(cfg, "ckpt_path"):
@@ -116,7 +130,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     loader = _eval_dataloader(saved, cfg)
     top_k = int(cfg.eval.get("top_k", saved.get("module", {}).get("top_k", 50)))
     result = run_benchmark(model, loader, conditions, rig.names, grid, seed=int(cfg.eval.seed), split=cfg.split,
-                           top_k=top_k, max_batches=cfg.eval.get("max_batches"))
+                           top_k=top_k, max_batches=cfg.eval.get("max_batches"),
+                           corruption=corruption_options(cfg.eval, saved))
     extra = {"split": str(cfg.split), "step": int(ckpt.get("global_step", 0))}
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)

@@ -69,10 +69,14 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
             for s in sevs:
                 check_corruption(str(n), str(s))
         clean = ds[ci]["images"]
-        ref = None if cfg.get("reference_width") is None else int(cfg.reference_width)
+        from safemap_geo.lit.factories import native_image_size
+
+        native = native_image_size(str(cfg.rig))
         results = {
             (str(n), str(s)): corrupt(clean, str(n), str(s), seed=int(cfg.corruption_seed), index=ci,
-                                      split=str(cfg.split), reference_width=ref)
+                                      split=str(cfg.split),
+                                      protocol=str(cfg.corruption_protocol), native_size=native,
+                                      resolution=str(cfg.corruption_resolution))
             for n in names for s in sevs
         }
         fig = corruption_gallery(results, ds.rig, clean=clean, path=out / "corruptions.png", dpi=dpi)

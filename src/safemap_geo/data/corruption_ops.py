@@ -4,6 +4,11 @@ Images here are numpy float32 ``(H, W, 3)`` (or ``(N, H, W, 3)`` where stated) R
 choice comes from a ``numpy.random.Generator`` passed in, so results are deterministic given its seed. The
 formulas follow the public definitions used by MapBench / RoboBEV (which build on the ``imagecorruptions``
 package); the implementations are this project's own.
+
+Two resolutions (see ``docs/eval.md``): the ``*_native`` forms and :func:`fog` / :func:`motion_blur` with
+``scale=(1, 1)`` work on the camera's native image as the reference does; the ``scale`` / ``block`` arguments
+give the same measured strength on an image already resized by ``scale = (h / H, w / W)`` from the native
+``(H, W)``, as if the corruption had been applied at ``(H, W)`` and the result area-resized to ``(h, w)``.
 """
 
 from __future__ import annotations
@@ -12,17 +17,23 @@ import math
 
 import cv2
 import numpy as np
+import scipy.ndimage
+import scipy.special
 import torch
 
 __all__ = [
     "hsv_value_shift",
     "low_light",
+    "low_light_averaged",
     "plasma_fractal",
     "fog",
+    "motion_blur_offsets",
     "motion_blur_kernel",
     "motion_blur",
     "snow",
     "posterize",
+    "resize_nearest",
+    "resize_area",
 ]
 
 
@@ -42,25 +53,72 @@ def hsv_value_shift(images: torch.Tensor, delta: float) -> torch.Tensor:
     return torch.where(v > 0, images * scale, v_new.expand_as(images)).clamp(0.0, 1.0)
 
 
-def _torch_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    gen = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
-    return torch.randn(shape, generator=gen, dtype=torch.float32).numpy()
+def resize_nearest(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour resize of (H, W[, C]) to ``size = (h, w)`` (upsampling to the native grid)."""
+    h, w = size
+    return x if x.shape[:2] == (h, w) else cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST)
+
+
+def resize_area(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Pixel-area resize of (H, W[, C]) to ``size = (h, w)`` (the anti-aliased downsampling of a camera image)."""
+    h, w = size
+    if x.shape[:2] == (h, w):
+        return x
+    down = h <= x.shape[0] and w <= x.shape[1]
+    return cv2.resize(x, (w, h), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
+
+
+def _imadjust_gamma2(x: np.ndarray, scale: float) -> np.ndarray:
+    lo, hi = float(x.min()), float(x.max())
+    return ((x - lo) / max(hi - lo, 1e-6)) ** 2 * scale
+
+
+def _floor8(x: np.ndarray) -> np.ndarray:
+    return np.floor(x * 255.0) / 255.0
 
 
 def low_light(x: np.ndarray, scale: float, c_poisson: float, c_gauss: float, rng: np.random.Generator) -> np.ndarray:
-    """Low light: ``((x - min) / (max - min)) ** 2 * scale`` (imadjust with gamma 2), then sensor noise.
+    """Low light as the reference does it: imadjust with gamma 2 to ``[0, scale]``, then sensor noise.
 
-    The noise is the Poisson-Gaussian model (photon count ``c_poisson``, read noise ``c_gauss``), drawn in its
-    Gaussian form ``x + sqrt(x / c_poisson + c_gauss**2) * z`` (one normal draw; exact Poisson sampling is
-    about 5x slower and looks the same at these counts).
+    ``y = ((x - min) / (max - min)) ** 2 * scale``; photon noise ``Poisson(y c_poisson) / c_poisson`` and read
+    noise ``N(0, c_gauss^2)``, each followed by a clip to [0, 1] and an 8-bit truncation (the reference writes
+    ``uint8`` between the two steps).
 
     Args:
         x: (H, W, 3) float32 in [0, 1].
     """
-    lo, hi = float(x.min()), float(x.max())
-    y = ((x - lo) / max(hi - lo, 1e-6)) ** 2 * scale
-    z = _torch_normal(rng, y.shape)
-    return np.clip(y + np.sqrt(y / c_poisson + c_gauss**2) * z, 0.0, 1.0).astype(np.float32)
+    y = _imadjust_gamma2(x.astype(np.float64), scale)
+    p = _floor8(np.clip(rng.poisson(y * c_poisson) / c_poisson, 0.0, 1.0))
+    q = np.clip(p + c_gauss * rng.standard_normal(y.shape), 0.0, 1.0)
+    return _floor8(q).astype(np.float32)
+
+
+def low_light_averaged(x: np.ndarray, scale: float, c_poisson: float, c_gauss: float, rng: np.random.Generator,
+                       block: float = 1.0) -> np.ndarray:
+    """:func:`low_light` as seen after averaging ``block`` native pixels into one (area downsampling).
+
+    Each output pixel is the mean of ``block`` independent native pixels of the same clean value, so it has the
+    mean of one noisy pixel and ``1 / block`` of its variance: the noise is drawn as a Gaussian with those two
+    moments (the noisy pixel modelled as ``N(y, y / c_poisson + c_gauss^2)`` censored to [0, 1], less the
+    reference's two 8-bit truncations, half a level each).
+
+    Args:
+        x: (h, w, 3) float32 in [0, 1].
+        block: native pixels per output pixel, ``(H / h) * (W / w)`` (>= 1).
+    """
+    if block < 1.0:
+        raise ValueError(f"low_light_averaged: block must be >= 1, got {block}")
+    y = _imadjust_gamma2(x.astype(np.float64), scale) - 0.5 / 255.0
+    sigma = np.sqrt(np.maximum(y, 0.0) / c_poisson + c_gauss**2)
+    a, b = -y / sigma, (1.0 - y) / sigma
+    pa, pb = scipy.special.ndtr(a), scipy.special.ndtr(b)
+    da, db = np.exp(-0.5 * a * a) / math.sqrt(2 * math.pi), np.exp(-0.5 * b * b) / math.sqrt(2 * math.pi)
+    inside = pb - pa
+    mean = (1.0 - pb) + y * inside + sigma * (da - db)
+    second = (1.0 - pb) + (y * y + sigma**2) * inside + 2 * y * sigma * (da - db) + sigma**2 * (a * da - b * db)
+    var = np.maximum(second - mean**2, 0.0) + 2.0 / (12.0 * 255.0**2)
+    out = mean - 0.5 / 255.0 + np.sqrt(var / block) * rng.standard_normal(y.shape)
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
 def plasma_fractal(size: int, decay: float, rng: np.random.Generator) -> np.ndarray:
@@ -93,77 +151,116 @@ def plasma_fractal(size: int, decay: float, rng: np.random.Generator) -> np.ndar
     return (m / max(m.max(), 1e-12)).astype(np.float32)
 
 
-def fog(x: np.ndarray, thickness: float, smoothness: float, rng: np.random.Generator) -> np.ndarray:
+def _next_pow2(n: float) -> int:
+    return 1 << max(1, math.ceil(math.log2(max(n, 2))))
+
+
+def fog(x: np.ndarray, thickness: float, smoothness: float, rng: np.random.Generator,
+        native_size: tuple[int, int] | None = None) -> np.ndarray:
     """Fog: add ``thickness`` times a plasma fractal, then renormalise by ``max / (max + thickness)``.
 
+    The fractal is the reference's: a map of the next power of two of the native image's longer side, its
+    top-left ``native_size`` corner. For a smaller image the map is drawn at the smallest power of two that
+    keeps at least one map cell per pixel and the same corner is area-resized onto the image (the octaves finer
+    than a pixel, which downsampling would average away, are not drawn).
+
     Args:
-        x: (H, W, 3) float32 in [0, 1].
+        x: (h, w, 3) float32 in [0, 1].
+        native_size: the native ``(H, W)`` that ``x`` was resized from (None: ``x`` is native).
     """
     h, w = x.shape[:2]
-    size = 1 << max(1, math.ceil(math.log2(max(h, w))))
-    layer = plasma_fractal(size, smoothness, rng)[:h, :w, None]
+    nh, nw = (h, w) if native_size is None else (int(native_size[0]), int(native_size[1]))
+    full = _next_pow2(max(nh, nw))
+    if (nh, nw) == (h, w):
+        layer = plasma_fractal(full, smoothness, rng)[:h, :w]
+    else:
+        size = min(full, _next_pow2(full * max(h / nh, w / nw)))
+        ch, cw = max(1, round(nh * size / full)), max(1, round(nw * size / full))
+        layer = resize_area(plasma_fractal(size, smoothness, rng)[:ch, :cw], (h, w))
     peak = float(x.max())
-    return np.clip((x + thickness * layer) * peak / (peak + thickness), 0.0, 1.0).astype(np.float32)
+    return np.clip((x + thickness * layer[..., None]) * peak / (peak + thickness), 0.0, 1.0).astype(np.float32)
 
 
-def motion_blur_kernel(radius: float, sigma: float, angle_deg: float) -> np.ndarray:
-    """A one-sided directional blur kernel (k, k) float32 summing to 1.
+def motion_blur_offsets(radius: float, sigma: float, angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's motion trail: pixel offsets (k, 2) as (dy, dx) and weights (k,) summing to 1.
 
-    ``2 radius + 1`` taps along the direction ``angle_deg`` (image axes, degrees), weighted by a half Gaussian
-    of ``sigma`` pixels that starts at the kernel centre (a motion trail).
+    ``k = 2 radius + 1`` taps along ``angle_deg`` (image axes), weighted by a half Gaussian of ``sigma`` pixels
+    starting at the pixel itself; output pixel ``p`` takes ``sum_i w_i * x[p + offset_i]``.
     """
     width = int(2 * round(radius) + 1)
-    if width < 1 or sigma <= 0:
-        raise ValueError(f"motion_blur_kernel: need radius >= 0 and sigma > 0, got radius={radius}, sigma={sigma}")
+    if radius < 0 or sigma <= 0:
+        raise ValueError(f"motion_blur: need radius >= 0 and sigma > 0, got radius={radius}, sigma={sigma}")
     taps = np.exp(-(np.arange(width, dtype=np.float64) ** 2) / (2 * sigma**2))
     taps /= taps.sum()
     a = math.radians(angle_deg)
-    size = 2 * width + 1
-    kernel = np.zeros((size, size), dtype=np.float64)
-    c = width
-    for i, t in enumerate(taps):
-        dy = -math.ceil(i * math.sin(a) - 0.5)
-        dx = -math.ceil(i * math.cos(a) - 0.5)
-        kernel[c + dy, c + dx] += t
+    i = np.arange(width, dtype=np.float64)
+    # the reference shifts the image by (dy, dx) = -ceil(i (sin, cos) - 0.5), i.e. it reads x[p - shift]
+    dy = np.ceil(i * math.sin(a) - 0.5)
+    dx = np.ceil(i * math.cos(a) - 0.5)
+    return np.stack([dy, dx], axis=1), taps
+
+
+def motion_blur_kernel(radius: float, sigma: float, angle_deg: float,
+                       scale: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+    """The correlation kernel (k, k) float32 (sum 1) of :func:`motion_blur_offsets`.
+
+    With ``scale = (sy, sx)`` < 1 (an image resized by that factor from the native one) every tap lands at
+    ``offset * scale`` and is split bilinearly over its 4 neighbouring pixels: the trail the native blur leaves
+    after area downsampling.
+    """
+    offsets, taps = motion_blur_offsets(radius, sigma, angle_deg)
+    pos = offsets * np.asarray(scale, dtype=np.float64)[None]
+    half = int(math.ceil(np.abs(pos).max())) + 1
+    kernel = np.zeros((2 * half + 1, 2 * half + 1), dtype=np.float64)
+    base = np.floor(pos).astype(int)
+    frac = pos - base
+    for (y0, x0), (fy, fx), t in zip(base, frac, taps):
+        for oy, wy in ((0, 1.0 - fy), (1, fy)):
+            for ox, wx in ((0, 1.0 - fx), (1, fx)):
+                if wy * wx > 0:
+                    kernel[half + y0 + oy, half + x0 + ox] += t * wy * wx
     return kernel.astype(np.float32)
 
 
-def motion_blur(x: np.ndarray, radius: float, sigma: float, angle_deg: float) -> np.ndarray:
+def motion_blur(x: np.ndarray, radius: float, sigma: float, angle_deg: float,
+                scale: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
     """Directional motion blur (see :func:`motion_blur_kernel`), replicated borders. ``x`` (H, W[, C]) float32."""
-    k = motion_blur_kernel(radius, sigma, angle_deg)
+    k = motion_blur_kernel(radius, sigma, angle_deg, scale)
     return cv2.filter2D(x, -1, k, borderType=cv2.BORDER_REPLICATE)
 
 
-def _clipped_zoom(layer: np.ndarray, zoom: float) -> np.ndarray:
-    """Zoom the centre of a (H, W) layer by ``zoom`` >= 1 back to (H, W) (bilinear)."""
-    h, w = layer.shape
-    ch, cw = max(1, int(math.ceil(h / zoom))), max(1, int(math.ceil(w / zoom)))
-    top, left = (h - ch) // 2, (w - cw) // 2
-    return cv2.resize(layer[top : top + ch, left : left + cw], (w, h), interpolation=cv2.INTER_LINEAR)
+def snow(x: np.ndarray, params: tuple[float, float, float, float, float, float, float],
+         rng: np.random.Generator, native_size: tuple[int, int] | None = None) -> np.ndarray:
+    """Snow (imagecorruptions' model).
 
+    A normal noise layer (``mean``, ``std``) of the centre ``1 / zoom`` crop is zoomed back (bilinear,
+    ``scipy.ndimage.zoom``), thresholded, clipped, motion-blurred at an angle uniform in [-135, -45] deg and
+    rounded to 8 bits (then cropped to the image); the image is whitened (``blend x + (1 - blend) max(x, 1.5 grey + 0.5)``) and the layer
+    and its 180-degree rotation are added.
 
-def snow(
-    x: np.ndarray,
-    params: tuple[float, float, float, float, float, float, float],
-    rng: np.random.Generator,
-    pixel_scale: float = 1.0,
-) -> np.ndarray:
-    """Snow (imagecorruptions' model): a thresholded, zoomed, motion-blurred noise layer over a whitened image.
+    With ``native_size`` (H, W) larger than the image, the flakes are made as at the native resolution (noise,
+    zoom and threshold there), the thresholded layer is area-resized to the image and blurred with the native
+    trail scaled to the image (:func:`motion_blur_kernel`); only the final clip is taken at the image's size.
 
     Args:
-        x: (H, W, 3) float32 in [0, 1].
+        x: (h, w, 3) float32 in [0, 1].
         params: ``(mean, std, zoom, threshold, blur radius, blur sigma, blend)``.
-        pixel_scale: multiplies the blur radius and sigma (pixel sizes).
+        native_size: the native ``(H, W)`` that ``x`` was resized from (None: ``x`` is native).
     """
     mean, std, zoom, thresh, radius, sigma, blend = params
     h, w = x.shape[:2]
-    layer = mean + std * _torch_normal(rng, (h, w))
-    layer = _clipped_zoom(layer.astype(np.float32), zoom)
+    nh, nw = (h, w) if native_size is None else (int(native_size[0]), int(native_size[1]))
+    ch, cw = int(math.ceil(nh / zoom)), int(math.ceil(nw / zoom))
+    crop = mean + std * rng.standard_normal((ch, cw))
+    layer = scipy.ndimage.zoom(crop, (zoom, zoom), order=1)
     layer[layer < thresh] = 0.0
-    layer = np.clip(layer, 0.0, 1.0)
-    layer = np.round(layer * 255.0) / 255.0  # the reference quantises the layer to 8 bits before blurring
+    layer = np.clip(layer, 0.0, 1.0).astype(np.float32)
     angle = rng.uniform(-135.0, -45.0)
-    layer = motion_blur(layer.astype(np.float32), max(1.0, radius * pixel_scale), max(0.5, sigma * pixel_scale), angle)
+    if (nh, nw) == (h, w):
+        layer = (np.round(motion_blur(layer, radius, sigma, angle) * 255.0) / 255.0)[:h, :w]
+    else:  # the native 8-bit rounding averages out in the downsampling
+        layer = resize_area(np.ascontiguousarray(layer[:nh, :nw]), (h, w))
+        layer = motion_blur(layer, radius, sigma, angle, scale=(h / nh, w / nw))
     grey = cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)[..., None]
     base = blend * x + (1.0 - blend) * np.maximum(x, grey * 1.5 + 0.5)
     flakes = layer + layer[::-1, ::-1]

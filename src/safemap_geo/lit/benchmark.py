@@ -74,6 +74,7 @@ def run_benchmark(
     class_names: Sequence[str] = metrics.CLASS_NAMES,
     max_batches: int | None = None,
     device: torch.device | str | None = None,
+    corruption: Mapping[str, Any] | None = None,
 ) -> BenchmarkResult:
     """Score ``model`` on every condition.
 
@@ -90,6 +91,7 @@ def run_benchmark(
         class_names: class names in label order.
         max_batches: stop after this many batches (None: the whole loader).
         device: where the model runs (default: the model's parameters' device).
+        corruption: options of the corruptions (protocol, native_size, resolution), see ``condition_inputs``.
     """
     if not conditions:
         raise ValueError("run_benchmark: no conditions")
@@ -115,7 +117,8 @@ def run_benchmark(
         result.keys.extend(keys)
         result.ground_truths.extend(metrics.ground_truth(batch))
         for cond in conditions:
-            imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split)
+            imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split,
+                                          corruption=corruption)
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)

@@ -18,8 +18,9 @@ benchmark can leak a missing view.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -138,7 +139,8 @@ def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
 
 
 def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: Sequence[str],
-                     sample_keys: Sequence[int], seed: int = 0, split: str = "val") -> tuple[torch.Tensor, torch.Tensor]:
+                     sample_keys: Sequence[int], seed: int = 0, split: str = "val",
+                     corruption: Mapping[str, Any] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """The model inputs of a batch under ``condition``.
 
     Args:
@@ -149,6 +151,8 @@ def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: S
             sees the same inputs for the same sample.
         seed: base seed of the ``random:`` combinations and the corruptions.
         split: data split name (passed to the corruptions: camera crash is fixed per split).
+        corruption: keyword options of :func:`safemap_geo.data.corruptions.corrupt` (``protocol``,
+            ``native_size``: the cameras' native (H, W), ``resolution``); None: its defaults, images as native.
 
     Returns:
         ``(images (B, N, 3, H, W), view_mask (B, N) bool)``; missing views are zero. A corruption may leave a
@@ -176,7 +180,7 @@ def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: S
         from safemap_geo.data.corruptions import corrupt
 
         images, vm = corrupt(images, condition.corruption, condition.severity, seed=int(seed),
-                             index=[int(k) for k in sample_keys], split=split)
+                             index=[int(k) for k in sample_keys], split=split, **dict(corruption or {}))
         mask = vm.to(device=images.device, dtype=torch.bool)
     else:
         raise ValueError(f"unknown condition kind {condition.kind!r}; known: {list(_KINDS)}")

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.geometry.rig import CameraRig
 
-__all__ = ["bev_grid", "camera_rig", "nuscenes_rig"]
+__all__ = ["bev_grid", "camera_rig", "native_image_size", "nuscenes_rig"]
 
 _PRESETS = ("nuscenes", "argoverse2")
 
@@ -33,6 +33,13 @@ def camera_rig(preset: str = "nuscenes", image_size: Sequence[int] | None = None
     if cameras is not None:
         rig = rig.subset([str(c) for c in cameras])
     return rig
+
+
+def native_image_size(preset: str = "nuscenes") -> tuple[int, int]:
+    """The ``(H, W)`` of a preset rig's native camera images (nuScenes 900 x 1600): where corruptions apply."""
+    if preset not in _PRESETS:
+        raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
+    return getattr(CameraRig, preset)().image_size
 
 
 def nuscenes_rig(image_size: Sequence[int] | None = None) -> CameraRig:
