@@ -5,7 +5,7 @@ For each photometric corruption and severity: SSIM to clean, mean shift and rela
 applied at the native size and area-resized, (b) ``corrupt(..., resolution="native")``, (c) the default
 ``corrupt(..., resolution="scaled")``; one draw each (seed 1) on the road-like test view of the parity tests.
 
-    PYTHONPATH=src python benchmarks/corruption_parity.py 900x1600 128x352
+    PYTHONPATH=src python benchmarks/corruption_parity.py 900x1600 128x352 [snow,fog]
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ def main(argv: list[str]) -> None:
     print(f"native {native[0]}x{native[1]} -> {size[0]}x{size[1]}")
     print("| corruption | severity | reference SSIM / shift / HF | native | scaled |")
     print("|---|---|---|---|---|")
-    for name in ("brightness", "low_light", "fog", "snow", "motion_blur"):
+    names = argv[2].split(",") if len(argv) > 2 else ["brightness", "low_light", "fog", "snow", "motion_blur"]
+    for name in names:
         levels = R.LOW_LIGHT_LEVELS if name == "low_light" else R.LEVELS[name]
         for sev, level in zip(SEVERITIES, levels):
             cells = [strength(x, R.at_native(name, x, native, level))]

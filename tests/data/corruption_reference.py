@@ -47,13 +47,14 @@ def low_light(x_uint8: np.ndarray, level: int, rng: np.random.Generator | None =
 
 
 def at_native(name: str, small: np.ndarray, native: tuple[int, int], level: int) -> np.ndarray:
-    """The reference at the native size: ``small`` (h, w, 3) float up (nearest), corrupted, area down, plus the
-    round trip's residual (as ``corrupt(..., resolution="native")``)."""
+    """The reference at the native size: ``small`` (h, w, 3) float brought to ``native`` (the view whose
+    area-resize is ``small``, as ``corrupt(..., resolution="native")`` makes it), corrupted, area-resized."""
+    from safemap_geo.data.corruption_ops import native_view
+
     h, w = small.shape[:2]
-    up = cv2.resize(small, (native[1], native[0]), interpolation=cv2.INTER_NEAREST)
-    residual = small - cv2.resize(up, (w, h), interpolation=cv2.INTER_AREA)
+    up = native_view(small, native)
     out = reference(name, np.round(up * 255).astype(np.uint8), level).astype(np.float32)
-    return np.clip(cv2.resize(out, (w, h), interpolation=cv2.INTER_AREA) + residual, 0, 1)
+    return cv2.resize(out, (w, h), interpolation=cv2.INTER_AREA)
 
 
 def scene(h: int, w: int, seed: int = 0) -> np.ndarray:

@@ -63,3 +63,35 @@ def test_low_light_noise_statistics():
     y = ops.low_light(x, 0.5, 250.0, 0.012, np.random.default_rng(0))
     assert abs(float(y[1:].mean()) - 0.5) < 0.01
     assert 0.02 < float(y[1:].std()) < 0.08  # sqrt(0.5 / 250 + 0.012^2) = 0.045
+
+
+def test_area_samples():
+    assert ops.area_samples((128, 192), (32, 48)) == 16.0
+    assert 31.9 < 900 * 1600 / (128 * 352) < ops.area_samples((900, 1600), (128, 352)) < 40  # fractional overlaps
+
+
+def test_low_light_averaged_moments():
+    x = np.full((64, 64, 3), 0.8, np.float32)
+    x[0, 0] = 0.0
+    x[0, 1] = 1.0
+    one = ops.low_light(x, 0.5, 50.0, 0.02, np.random.default_rng(0))[2:]
+    avg = ops.low_light_averaged(x, 0.5, 50.0, 0.02, np.random.default_rng(0), block=16.0)[2:]
+    assert abs(float(avg.mean()) - float(one.mean())) < 0.003
+    assert abs(float(avg.std()) * 4 / float(one.std()) - 1) < 0.1
+    with pytest.raises(ValueError, match="block"):
+        ops.low_light_averaged(x, 0.5, 50.0, 0.02, np.random.default_rng(0), block=0.5)
+
+
+def test_scaled_motion_blur_kernel_keeps_its_sum_and_shrinks():
+    full = ops.motion_blur_kernel(20, 15, 30.0)
+    small = ops.motion_blur_kernel(20, 15, 30.0, scale=(0.25, 0.25))
+    assert np.isclose(small.sum(), 1.0) and small.shape[0] < full.shape[0]
+    # the trail points along the angle (down-right in image rows/columns for 30 deg), as the reference reads it
+    ys, xs = np.nonzero(full)
+    c = full.shape[0] // 2
+    assert (xs - c).mean() > 0 and (ys - c).mean() > 0
+
+
+def test_native_view_resizes_back():
+    x = np.random.default_rng(0).random((16, 24, 3)).astype(np.float32)
+    np.testing.assert_allclose(ops.resize_area(ops.native_view(x, (64, 96)), (16, 24)), x, atol=1e-6)

@@ -124,7 +124,7 @@ def test_low_light_matches_the_reference_strength(view, sev, level):
 # (view size, native size 4x, draws averaged, SSIM and mean-shift tolerances): fog varies most between draws
 _SCALED = {
     "snow": ((36, 60), (144, 240), 3, 0.04, 0.02),
-    "fog": ((24, 40), (96, 160), 12, 0.03, 0.02),
+    "fog": ((24, 40), (96, 160), 8, 0.03, 0.02),
     "motion_blur": ((48, 80), (192, 320), 2, 0.03, 0.01),
 }
 

@@ -120,11 +120,13 @@ def test_native_resolution_equals_scaled_for_pointwise_and_identity_round_trip(i
         a, _ = corrupt(images, name, "hard", native_size=(96, 144), resolution="native")
         b, _ = corrupt(images, name, "hard", native_size=(96, 144))
         torch.testing.assert_close(a, b)
-    # a blur of radius 0 is the identity: the native round trip returns the input at a non-integer ratio
-    from safemap_geo.data.corruptions import _at_native
+    # the native view resizes back to the input, at integer and non-integer ratios
+    from safemap_geo.data.corruption_ops import native_view, resize_area
 
     x = images[0].permute(1, 2, 0).numpy().copy()
-    np.testing.assert_allclose(_at_native(lambda v: v, (70, 101))(x), x, atol=1e-6)
+    np.testing.assert_allclose(resize_area(native_view(x, (96, 144)), (32, 48)), x, atol=1e-6)
+    err = np.abs(resize_area(native_view(x, (70, 101)), (32, 48)) - x).mean()
+    assert err < 0.25 * np.abs(resize_area(native_view(x, (70, 101), iterations=0), (32, 48)) - x).mean()
 
 
 def test_bad_protocol_resolution_and_native_size(images):

@@ -25,6 +25,7 @@ __all__ = [
     "hsv_value_shift",
     "low_light",
     "low_light_averaged",
+    "area_samples",
     "plasma_fractal",
     "fog",
     "motion_blur_offsets",
@@ -34,6 +35,7 @@ __all__ = [
     "posterize",
     "resize_nearest",
     "resize_area",
+    "native_view",
 ]
 
 
@@ -56,7 +58,21 @@ def hsv_value_shift(images: torch.Tensor, delta: float) -> torch.Tensor:
 def resize_nearest(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """Nearest-neighbour resize of (H, W[, C]) to ``size = (h, w)`` (upsampling to the native grid)."""
     h, w = size
-    return x if x.shape[:2] == (h, w) else cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST)
+    return x if x.shape[:2] == (h, w) else cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST_EXACT)
+
+
+def native_view(x: np.ndarray, size: tuple[int, int], iterations: int = 2) -> np.ndarray:
+    """A view at the larger ``size = (H, W)`` whose area-resize back to ``x.shape[:2]`` is ``x``.
+
+    Nearest-neighbour upsampling (pixel-centre aligned), then ``iterations`` back-projection steps (the
+    upsampled residual ``x - area(u)`` added to ``u``): exact for integer ratios, and for 128 x 352 from
+    900 x 1600 a mean error of 5e-5 after two steps (larger only beside edges where the exact native values
+    would leave [0, 1]). It stands in for the camera's native image when only the resized one exists.
+    """
+    u = resize_nearest(x, size)
+    for _ in range(iterations):
+        u = np.clip(u + resize_nearest(x - resize_area(u, x.shape[:2]), size), 0.0, 1.0)
+    return u.astype(x.dtype, copy=False)
 
 
 def resize_area(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -66,6 +82,26 @@ def resize_area(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         return x
     down = h <= x.shape[0] and w <= x.shape[1]
     return cv2.resize(x, (w, h), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
+
+
+def area_samples(native: tuple[int, int], size: tuple[int, int]) -> float:
+    """The effective number of native pixels one pixel of an area resize from ``native`` to ``size`` averages.
+
+    Per axis the mean over output pixels of ``(sum w)^2 / sum w^2`` over its overlap weights ``w`` (``H / h`` for
+    integer ratios, a little more otherwise); the product of the two axes: independent per-pixel noise keeps
+    ``1 / area_samples`` of its variance.
+    """
+    def axis(n_in: int, n_out: int) -> float:
+        r = n_in / n_out
+        total = 0.0
+        for j in range(n_out):
+            a, b = j * r, (j + 1) * r
+            cells = np.arange(math.floor(a), math.ceil(b))
+            w = np.minimum(cells + 1, b) - np.maximum(cells, a)
+            total += w.sum() ** 2 / (w**2).sum()
+        return total / n_out
+
+    return axis(int(native[0]), int(size[0])) * axis(int(native[1]), int(size[1]))
 
 
 def _imadjust_gamma2(x: np.ndarray, scale: float) -> np.ndarray:
@@ -104,11 +140,11 @@ def low_light_averaged(x: np.ndarray, scale: float, c_poisson: float, c_gauss: f
 
     Args:
         x: (h, w, 3) float32 in [0, 1].
-        block: native pixels per output pixel, ``(H / h) * (W / w)`` (>= 1).
+        block: the number of native pixels an output pixel averages (>= 1), e.g. :func:`area_samples`.
     """
     if block < 1.0:
         raise ValueError(f"low_light_averaged: block must be >= 1, got {block}")
-    y = _imadjust_gamma2(x.astype(np.float64), scale) - 0.5 / 255.0
+    y = _imadjust_gamma2(x.astype(np.float64), scale)
     sigma = np.sqrt(np.maximum(y, 0.0) / c_poisson + c_gauss**2)
     a, b = -y / sigma, (1.0 - y) / sigma
     pa, pb = scipy.special.ndtr(a), scipy.special.ndtr(b)

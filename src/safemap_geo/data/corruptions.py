@@ -27,8 +27,8 @@ frame_lost        each view dropped per frame with probability 2/6 / 4/6 / 5/6  
 Resolution: MapBench corrupts the camera's native image (1600 x 900 for nuScenes) and the model's pipeline then
 resizes it. ``native_size`` is that native ``(H, W)``; ``resolution`` says how a smaller image is corrupted:
 
-- ``native``: resized to ``native_size`` (nearest neighbour), corrupted with the reference's parameters,
-  area-resized back (plus the round trip's own residual, so an identity corruption changes nothing).
+- ``native``: brought to ``native_size`` (a view whose area-resize is the given one: nearest neighbour plus
+  back-projection), corrupted with the reference's parameters, area-resized back.
   Faithful, slow (about a second per view and corruption on one CPU core);
 - ``scaled`` (default): corrupted at its own size with every pixel-sized parameter and the noise scaled so the
   result matches ``native`` (blur trails scaled, noise averaged over the native pixels of one pixel, fog's and
@@ -233,15 +233,9 @@ def _per_view_numpy(images: torch.Tensor, fn) -> torch.Tensor:
 
 
 def _at_native(fn, native_size: tuple[int, int]):
-    """``fn`` applied on the view resized to ``native_size`` (nearest) and area-resized back.
-
-    The round trip alone is lossless only for integer size ratios; its residual ``x - area(nearest(x))`` is
-    added back so that an identity ``fn`` returns ``x`` at any ratio.
-    """
+    """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and area-resized back."""
     def run(v: np.ndarray) -> np.ndarray:
-        up = ops.resize_nearest(v, native_size)
-        residual = v - ops.resize_area(up, v.shape[:2])
-        return np.clip(ops.resize_area(fn(up), v.shape[:2]) + residual, 0.0, 1.0).astype(np.float32)
+        return ops.resize_area(fn(ops.native_view(v, native_size)), v.shape[:2])
     return run
 
 
@@ -253,7 +247,7 @@ def _photometric(name: str, p: object, rng: np.random.Generator, size: tuple[int
     if name == "low_light":
         s, cp, cg = p
         if scaled:
-            return lambda v: ops.low_light_averaged(v, s, cp, cg, rng, block=max(1.0, nh * nw / float(h * w)))
+            return lambda v: ops.low_light_averaged(v, s, cp, cg, rng, block=ops.area_samples(native, size))
         fn = lambda v: ops.low_light(v, s, cp, cg, rng)  # noqa: E731
     elif name == "fog":
         t, sm = p
