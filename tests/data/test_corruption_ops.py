@@ -95,3 +95,11 @@ def test_scaled_motion_blur_kernel_keeps_its_sum_and_shrinks():
 def test_native_view_resizes_back():
     x = np.random.default_rng(0).random((16, 24, 3)).astype(np.float32)
     np.testing.assert_allclose(ops.resize_area(ops.native_view(x, (64, 96)), (16, 24)), x, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape,zoom", [((225, 400), 4), ((300, 534), 3), ((23, 17), 2), ((11, 9), 2.5)])
+def test_linear_zoom_equals_scipy(shape, zoom):
+    import scipy.ndimage
+
+    a = np.random.default_rng(0).standard_normal(shape)
+    np.testing.assert_allclose(ops.linear_zoom(a, zoom), scipy.ndimage.zoom(a, (zoom, zoom), order=1), atol=1e-12)

@@ -17,7 +17,6 @@ import math
 
 import cv2
 import numpy as np
-import scipy.ndimage
 import scipy.special
 import torch
 
@@ -31,6 +30,7 @@ __all__ = [
     "motion_blur_offsets",
     "motion_blur_kernel",
     "motion_blur",
+    "linear_zoom",
     "snow",
     "posterize",
     "resize_nearest",
@@ -265,14 +265,32 @@ def motion_blur(x: np.ndarray, radius: float, sigma: float, angle_deg: float,
     return cv2.filter2D(x, -1, k, borderType=cv2.BORDER_REPLICATE)
 
 
+def linear_zoom(a: np.ndarray, zoom: float) -> np.ndarray:
+    """Bilinear zoom of a 2-D array, equal to ``scipy.ndimage.zoom(a, zoom, order=1)`` (corner-aligned grid).
+
+    The output is ``round(n * zoom)`` long per axis and samples the input at ``i (n - 1) / (n_out - 1)``; done
+    as two separable gathers (about twice as fast as scipy's spline path on the snow layer, measured side by
+    side on 225 x 400 -> 900 x 1600).
+    """
+    def axis(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = int(round(n * zoom))
+        pos = np.arange(m) * ((n - 1) / (m - 1)) if m > 1 else np.zeros(1)
+        i0 = np.clip(np.floor(pos).astype(int), 0, max(n - 2, 0))
+        return i0, np.minimum(i0 + 1, n - 1), pos - i0
+
+    (r0, r1, fr), (c0, c1, fc) = axis(a.shape[0]), axis(a.shape[1])
+    rows = a[r0] * (1.0 - fr)[:, None] + a[r1] * fr[:, None]
+    return rows[:, c0] * (1.0 - fc)[None] + rows[:, c1] * fc[None]
+
+
 def snow(x: np.ndarray, params: tuple[float, float, float, float, float, float, float],
          rng: np.random.Generator, native_size: tuple[int, int] | None = None) -> np.ndarray:
     """Snow (imagecorruptions' model).
 
-    A normal noise layer (``mean``, ``std``) of the centre ``1 / zoom`` crop is zoomed back (bilinear,
-    ``scipy.ndimage.zoom``), thresholded, clipped, motion-blurred at an angle uniform in [-135, -45] deg and
-    rounded to 8 bits (then cropped to the image); the image is whitened (``blend x + (1 - blend) max(x, 1.5 grey + 0.5)``) and the layer
-    and its 180-degree rotation are added.
+    A normal noise layer (``mean``, ``std``) of the centre ``1 / zoom`` crop is zoomed back (bilinear, as
+    ``scipy.ndimage.zoom``: :func:`linear_zoom`), thresholded, clipped, motion-blurred at an angle uniform in
+    [-135, -45] deg and rounded to 8 bits (then cropped to the image); the image is whitened
+    (``blend x + (1 - blend) max(x, 1.5 grey + 0.5)``) and the layer and its 180-degree rotation are added.
 
     With ``native_size`` (H, W) larger than the image, the flakes are made as at the native resolution (noise,
     zoom and threshold there), the thresholded layer is area-resized to the image and blurred with the native
@@ -288,7 +306,7 @@ def snow(x: np.ndarray, params: tuple[float, float, float, float, float, float, 
     nh, nw = (h, w) if native_size is None else (int(native_size[0]), int(native_size[1]))
     ch, cw = int(math.ceil(nh / zoom)), int(math.ceil(nw / zoom))
     crop = mean + std * rng.standard_normal((ch, cw))
-    layer = scipy.ndimage.zoom(crop, (zoom, zoom), order=1)
+    layer = linear_zoom(crop, zoom)
     layer[layer < thresh] = 0.0
     layer = np.clip(layer, 0.0, 1.0).astype(np.float32)
     angle = rng.uniform(-135.0, -45.0)
