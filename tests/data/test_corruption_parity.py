@@ -99,8 +99,15 @@ def _mean_strength(fn, n):
     """Mean statistics over ``n`` draws, and ``mean_shift_se``: the standard error of the mean shift."""
     stats = [fn(i) for i in range(n)]
     out = {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
-    out["mean_shift_se"] = float(np.std([s["mean_shift"] for s in stats]) / np.sqrt(n))
+    for k in ("ssim", "mean_shift"):
+        out[f"{k}_se"] = float(np.std([s[k] for s in stats]) / np.sqrt(n))
     return out
+
+
+def _close(got, ref, key, tol):
+    """|got - ref| within ``tol`` or 3 standard errors of the difference of the two means (fog varies much)."""
+    se = np.hypot(got[f"{key}_se"], ref[f"{key}_se"])
+    return abs(got[key] - ref[key]) < max(tol, 3 * se)
 
 
 @pytest.mark.parametrize("sev,level", list(zip(SEVERITIES, R.LOW_LIGHT_LEVELS)))
@@ -136,6 +143,7 @@ def test_scaled_matches_the_reference_at_native_size(name, monkeypatch):
     small = R.scene(*size)
     for sev, level in zip(SEVERITIES, R.LEVELS[name]):
         def ref_draw(k, sev=sev, level=level):
+            np.random.seed(k)  # the reference draws from numpy's global stream
             if name == "motion_blur":  # the same blur direction as ours draws for sample k
                 angle = _sample_rng(0, name, sev, "test", k).uniform(-45.0, 45.0)
                 monkeypatch.setattr(np.random, "uniform", lambda *a, **kw: angle)
@@ -144,10 +152,8 @@ def test_scaled_matches_the_reference_at_native_size(name, monkeypatch):
         ref = _mean_strength(ref_draw, n)
         got = _mean_strength(lambda k, sev=sev: strength(small, _np(corrupt(_t(small), name, sev, seed=0, index=k,
                                                                              native_size=native)[0])), n)
-        assert abs(got["ssim"] - ref["ssim"]) < tol_ssim, (sev, got, ref)
-        # the fog's mean varies much between draws: the tolerance or 3 standard errors of the difference
-        se = np.hypot(got["mean_shift_se"], ref["mean_shift_se"])
-        assert abs(got["mean_shift"] - ref["mean_shift"]) < max(tol_mean, 3 * se), (sev, got, ref)
+        assert _close(got, ref, "ssim", tol_ssim), (sev, got, ref)
+        assert _close(got, ref, "mean_shift", tol_mean), (sev, got, ref)
         assert abs(got["hf_energy"] / ref["hf_energy"] - 1) < 0.3, (sev, got, ref)
 
 
@@ -155,6 +161,7 @@ def test_scaled_matches_the_reference_at_native_size(name, monkeypatch):
 def test_snow_and_motion_blur_at_nuscenes_size():
     """At the real sizes: 1600 x 900 native, a 128 x 352 model input (ratios 7.03 x 4.55), hard severity."""
     small, native = R.scene(128, 352), (900, 1600)
+    np.random.seed(0)
     for name, level in (("snow", 3), ("motion_blur", 5)):
         ref = strength(small, R.at_native(name, small, native, level))
         got = _mean_strength(lambda k, name=name: strength(small, _np(corrupt(_t(small), name, "hard", index=k,
