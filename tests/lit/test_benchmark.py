@@ -19,7 +19,7 @@ class _Oracle(torch.nn.Module):
         self.w = torch.nn.Parameter(torch.zeros(1))
         self.seen = []
 
-    def forward(self, images, view_mask=None):
+    def forward(self, images, view_mask=None, **calibration):
         self.seen.append((images.clone(), view_mask.clone()))
         b = images.shape[0]
         logits = torch.full((b, 2, 3), -10.0)

@@ -28,7 +28,7 @@ class _Recorder(torch.nn.Module):
         self.inner = model
         self.masks = []
 
-    def forward(self, images, view_mask=None):
+    def forward(self, images, view_mask=None, **calibration):
         self.masks.append(view_mask.clone())
         return self.inner(images, view_mask=view_mask)
 

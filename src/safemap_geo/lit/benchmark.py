@@ -48,13 +48,14 @@ _EMPTY = {"pts": [], "labels": [], "scores": []}
 
 
 def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid,
-             top_k: int) -> list[dict[str, Any]]:
+             top_k: int, batch: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed)."""
     seen = mask.any(dim=1)
     out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(images.shape[0])]
     idx = seen.nonzero().flatten().tolist()
     if idx:
-        outputs = model(images[idx], view_mask=mask[idx])
+        calibration = metrics.calibration_inputs(batch, images.device, idx) if batch is not None else {}
+        outputs = model(images[idx], view_mask=mask[idx], **calibration)
         for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
             out[i] = pred
     return out
@@ -119,7 +120,7 @@ def run_benchmark(
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
-            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k))
+            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch))
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))

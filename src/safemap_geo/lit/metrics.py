@@ -18,7 +18,7 @@ import torch
 
 from safemap_geo.geometry.bev_grid import BevGrid
 
-__all__ = ["CLASS_NAMES", "decode_outputs", "ground_truth", "sample_keys", "score"]
+__all__ = ["CLASS_NAMES", "calibration_inputs", "decode_outputs", "ground_truth", "sample_keys", "score"]
 
 CLASS_NAMES = ("divider", "ped_crossing", "boundary")
 
@@ -34,6 +34,20 @@ def sample_keys(batch: Mapping[str, Any], fallback_offset: Any = None) -> list[A
         else:
             keys.append((fallback_offset, i))
     return keys
+
+
+def calibration_inputs(batch: Mapping[str, Any], device: torch.device | str | None = None,
+                       index: Sequence[int] | None = None) -> dict[str, torch.Tensor]:
+    """The batch's per-sample calibration as model keyword arguments: ``{intrinsics (B, N, 3, 3), ego_T_cam
+    (B, N, 4, 4)}`` (rows ``index`` only when given, on ``device``), or ``{}`` when the batch carries none."""
+    if batch.get("intrinsics") is None or batch.get("ego_T_cam") is None:
+        return {}
+    out = {}
+    for key in ("intrinsics", "ego_T_cam"):
+        t = torch.as_tensor(batch[key])
+        t = t[list(index)] if index is not None else t
+        out[key] = t.to(device) if device is not None else t
+    return out
 
 
 def decode_outputs(outputs: Mapping[str, torch.Tensor], grid: BevGrid, top_k: int = 50) -> list[dict[str, np.ndarray]]:

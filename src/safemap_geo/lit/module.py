@@ -123,8 +123,8 @@ class MapLitModule(pl.LightningModule):
         self._val_records: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------ steps
-    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict[str, Any]:
-        return self.model(images, view_mask=view_mask)
+    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None, **calibration: Any) -> dict[str, Any]:
+        return self.model(images, view_mask=view_mask, **calibration)
 
     def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
         from safemap_geo.models import build_targets
@@ -137,7 +137,7 @@ class MapLitModule(pl.LightningModule):
         b, n = images.shape[:2]
         keys = metrics.sample_keys(batch, fallback_offset=(self.global_step, self.global_rank))
         view_mask = self.view_masking(n, self.current_epoch, keys, device=images.device) & _batch_mask(batch)
-        outputs = self.model(images, view_mask=view_mask)
+        outputs = self.model(images, view_mask=view_mask, **metrics.calibration_inputs(batch, self.device))
         losses = self.criterion(outputs, self._targets(batch))
         loss = losses["loss"]
         if not torch.isfinite(loss):
@@ -157,7 +157,7 @@ class MapLitModule(pl.LightningModule):
         images = batch["images"]
         b, n = images.shape[:2]
         view_mask = _batch_mask(batch)
-        outputs = self.model(images, view_mask=view_mask)
+        outputs = self.model(images, view_mask=view_mask, **metrics.calibration_inputs(batch, self.device))
         losses = self.criterion(outputs, self._targets(batch))
         self.log("val/loss", losses["loss"], sync_dist=True, batch_size=b)
         preds = metrics.decode_outputs(outputs, self.grid, self.top_k)

@@ -22,6 +22,7 @@ from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig, bev_sampling_grid
 from safemap_geo.models.backbone import BasicBlock, ConvNormAct, make_norm
+from safemap_geo.models.calibration import BatchCalibration, LRUCache, rig_fingerprint
 
 __all__ = ["BEVEncoder", "SparseLifter", "bilinear_lift_matrix"]
 
@@ -83,10 +84,15 @@ class SparseLifter(nn.Module):
               ``sum_z W_z`` of the ``"stack"`` lift, at a fraction of the cost (lifting is linear).
         min_depth: metres (see :func:`bev_sampling_grid`).
 
-    ``forward(features, view_mask=None) -> (bev, coverage (B, Hb, Wb))``, coverage = number of available
-    (camera, height) samples per cell. A view marked False in ``view_mask`` (B, N) is zeroed before lifting,
-    so it contributes nothing and receives no gradient. The sparse tap matrices are built on first use for
-    each feature size (h, w), device and dtype, and kept (they are not part of the state dict).
+    ``forward(features, view_mask=None, calibration=None) -> (bev, coverage (B, Hb, Wb))``, coverage = number
+    of available (camera, height) samples per cell. A view marked False in ``view_mask`` (B, N) is zeroed
+    before lifting, so it contributes nothing and receives no gradient. The sparse tap matrices are built on
+    first use for each feature size (h, w), device and dtype, and kept (they are not part of the state dict).
+
+    Per-sample calibration: with a :class:`~safemap_geo.models.calibration.BatchCalibration`, each sample is
+    lifted with its own rig. The construction rig keeps its buffers; every other calibration's visible pairs
+    and tap matrices are built on first use and kept in bounded LRUs keyed by the calibration's fingerprint
+    (``calibration_cache`` entries), and a batch mixing calibrations is lifted group by group.
     """
 
     cam: torch.Tensor
@@ -101,25 +107,40 @@ class SparseLifter(nn.Module):
         heights: Sequence[float] = (0.0,),
         mode: str = "mean",
         min_depth: float = 0.1,
+        calibration_cache: int = 16,
     ) -> None:
         super().__init__()
         if mode not in ("mean", "stack", "sum"):
             raise ValueError(f"mode must be 'mean', 'stack' or 'sum', got {mode!r}")
-        with torch.no_grad():
-            g, valid = bev_sampling_grid(rig, grid, heights, min_depth, dtype=torch.float32)
-        n, z, hb, wb = valid.shape
-        g, valid = g.reshape(n, z * hb * wb, 2), valid.reshape(n, z * hb * wb)
-        cam, target = valid.nonzero(as_tuple=True)  # pairs, target = z * Hb*Wb + row * Wb + col
+        self.grid, self.heights, self.min_depth = grid, tuple(heights), float(min_depth)
+        cam, target, coords, visible = self._pairs(rig)
+        n = len(rig)
+        z, (hb, wb) = visible.shape[1] // (grid.shape[0] * grid.shape[1]), grid.shape
         self.num_cameras, self.num_heights, self.shape, self.mode = n, z, (hb, wb), mode
         self.register_buffer("cam", cam, persistent=False)
         self.register_buffer("target", target, persistent=False)
-        self.register_buffer("coords", g[cam, target], persistent=False)  # (M, 2) grid_sample coords in the camera
-        self.register_buffer("visible", valid.float(), persistent=False)  # (N, Z * Hb * Wb)
+        self.register_buffer("coords", coords, persistent=False)  # (M, 2) grid_sample coords in the camera
+        self.register_buffer("visible", visible, persistent=False)  # (N, Z * Hb * Wb)
+        self.rig_key = rig_fingerprint(rig)
         self._matrices: dict[tuple, list[tuple[torch.Tensor, torch.Tensor]]] = {}
+        self.calibration_cache = int(calibration_cache)
+        self._calibrated_pairs = LRUCache(self.calibration_cache)
+        self._calibrated_matrices = LRUCache(self.calibration_cache)
+
+    def _pairs(self, rig: CameraRig) -> tuple[torch.Tensor, ...]:
+        """``(cam (M,), target (M,), coords (M, 2), visible (N, Z * Hb * Wb))`` of a rig's visible pairs."""
+        with torch.no_grad():
+            g, valid = bev_sampling_grid(rig, self.grid, self.heights, self.min_depth, dtype=torch.float32)
+        n, z, hb, wb = valid.shape
+        g, valid = g.reshape(n, z * hb * wb, 2), valid.reshape(n, z * hb * wb)
+        cam, target = valid.nonzero(as_tuple=True)  # pairs, target = z * Hb*Wb + row * Wb + col
+        return cam, target, g[cam, target], valid.float()
 
     def __getstate__(self) -> dict:
         state = dict(super().__getstate__())
         state["_matrices"] = {}  # rebuilt on demand (sparse tensors do not deep-copy or pickle everywhere)
+        state["_calibrated_pairs"] = LRUCache(self.calibration_cache)
+        state["_calibrated_matrices"] = LRUCache(self.calibration_cache)
         return state
 
     @property
@@ -127,26 +148,43 @@ class SparseLifter(nn.Module):
         """M, the number of visible (camera, pillar point) pairs."""
         return int(self.cam.numel())
 
+    def _build_matrices(self, pairs: tuple[torch.Tensor, ...], h: int, w: int, device: torch.device,
+                        dtype: torch.dtype) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        cam, target, coords = pairs[:3]
+        hw = self.shape[0] * self.shape[1]
+        mats = []
+        for z in range(self.num_heights):
+            sel = (target // hw) == z
+            coo = bilinear_lift_matrix(cam[sel], target[sel] % hw, coords[sel], hw, self.num_cameras, h, w)
+            coo = coo.to(device=device, dtype=dtype)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "sparse CSR support is in beta"
+                mats.append((coo.to_sparse_csr(), coo.t().coalesce().to_sparse_csr()))
+        return mats
+
     def tap_matrices(self, h: int, w: int, device: torch.device, dtype: torch.dtype) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """Per height, the CSR tap matrix (Hb * Wb, N * h * w) and its transpose, for features of size (h, w)."""
         key = (h, w, str(device), dtype)
         if key not in self._matrices:
-            hw = self.shape[0] * self.shape[1]
-            mats = []
-            for z in range(self.num_heights):
-                sel = (self.target // hw) == z
-                coo = bilinear_lift_matrix(self.cam[sel], self.target[sel] % hw, self.coords[sel], hw, self.num_cameras, h, w)
-                coo = coo.to(device=device, dtype=dtype)
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")  # "sparse CSR support is in beta"
-                    mats.append((coo.to_sparse_csr(), coo.t().coalesce().to_sparse_csr()))
-            self._matrices[key] = mats
+            self._matrices[key] = self._build_matrices((self.cam, self.target, self.coords), h, w, device, dtype)
         return self._matrices[key]
 
-    def forward(self, features: torch.Tensor, view_mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def calibrated(self, key: str, rig: CameraRig, h: int, w: int, device: torch.device, dtype: torch.dtype):
+        """``(tap matrices, visible (N, Z * Hb * Wb))`` of the calibration ``rig`` (fingerprint ``key``), cached."""
+        if key == self.rig_key:
+            return self.tap_matrices(h, w, device, dtype), self.visible
+        if len(rig) != self.num_cameras:
+            raise ValueError(f"calibration has {len(rig)} cameras, the lifter {self.num_cameras}")
+        pairs = self._calibrated_pairs.get(key, lambda: self._pairs(rig))
+        mats = self._calibrated_matrices.get(
+            (key, h, w, str(device), dtype), lambda: self._build_matrices(pairs, h, w, device, dtype))
+        return mats, pairs[3].to(device=device)
+
+    def forward(self, features: torch.Tensor, view_mask: torch.Tensor | None = None,
+                calibration: BatchCalibration | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Args: features (B, N, C, h, w) or (B, N, Z, C, h, w), each map covering its whole image;
-        view_mask (B, N) bool or None."""
-        z, (hb, wb) = self.num_heights, self.shape
+        view_mask (B, N) bool or None; calibration: each sample's rig (None: the construction rig)."""
+        z = self.num_heights
         per_height = features.ndim == 6
         if features.ndim not in (5, 6) or features.shape[1] != self.num_cameras or (per_height and features.shape[2] != z):
             raise ValueError(
@@ -155,13 +193,38 @@ class SparseLifter(nn.Module):
             )
         b, n = features.shape[:2]
         c, h, w = features.shape[-3:]
-        mats = self.tap_matrices(h, w, features.device, features.dtype)
         if view_mask is None:
             mask = features.new_ones(b, n)
         else:
             mask = view_mask.to(device=features.device, dtype=features.dtype)
             features = features * mask.reshape(b, n, *([1] * (features.ndim - 2)))
-        count = (mask @ self.visible.to(features.dtype)).reshape(b, z, hb * wb)  # available samples per height
+        if calibration is None:
+            return self._lift(features, mask, self.tap_matrices(h, w, features.device, features.dtype), self.visible)
+        if len(calibration.keys) != b:
+            raise ValueError(f"calibration describes {len(calibration.keys)} samples, features have {b}")
+        groups = calibration.groups()
+        if len(groups) == 1:
+            key = groups[0][0]
+            return self._lift(features, mask, *self.calibrated(key, calibration.rigs[key], h, w, features.device,
+                                                               features.dtype))
+        bevs, covs, order = [], [], []
+        for key, idx in groups:
+            sel = torch.tensor(idx, dtype=torch.long, device=features.device)
+            mats, visible = self.calibrated(key, calibration.rigs[key], h, w, features.device, features.dtype)
+            bev, cov = self._lift(features[sel], mask[sel], mats, visible)
+            bevs.append(bev)
+            covs.append(cov)
+            order.extend(idx)
+        inverse = torch.argsort(torch.tensor(order, device=features.device))
+        return torch.cat(bevs)[inverse], torch.cat(covs)[inverse]
+
+    def _lift(self, features: torch.Tensor, mask: torch.Tensor, mats: list, visible: torch.Tensor):
+        """The lift of masked features with one calibration's tap matrices and visibility."""
+        z, (hb, wb) = self.num_heights, self.shape
+        b, n = features.shape[:2]
+        c, h, w = features.shape[-3:]
+        per_height = features.ndim == 6
+        count = (mask @ visible.to(features.dtype)).reshape(b, z, hb * wb)  # available samples per height
         count_t = count.permute(1, 2, 0)[..., None]  # (Z, Hb*Wb, B, 1), the layout of the products
 
         def columns(f: torch.Tensor) -> torch.Tensor:  # (B, N, C, h, w) -> (N*h*w, B*C)
@@ -209,7 +272,7 @@ class BEVEncoder(nn.Module):
         num_blocks: basic blocks at half resolution.
         norm: ``"bn"`` | ``"gn"``.
 
-    ``forward(pv (B, N, C, h, w), view_mask (B, N) | None) -> bev (B, Cb, Hb, Wb)``.
+    ``forward(pv (B, N, C, h, w), view_mask (B, N) | None, calibration | None) -> bev (B, Cb, Hb, Wb)``.
     """
 
     coords: torch.Tensor
@@ -241,7 +304,8 @@ class BEVEncoder(nn.Module):
         self.skip = ConvNormAct(mid_channels, out_channels, 1, 1, norm, act=False)
         self.out_channels = out_channels
 
-    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
+             calibration: BatchCalibration | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The reduced lifted raster before norm and convolutions: ``(bev (B, mid, Hb, Wb), coverage (B, Hb, Wb))``."""
         b, n, c, h, w = pv.shape
         x = self.project(pv.reshape(b * n, c, h, w))
@@ -249,10 +313,11 @@ class BEVEncoder(nn.Module):
             x = x.reshape(b, n, self.num_heights, self.mid_channels, h, w)
         else:
             x = x.reshape(b, n, self.mid_channels, h, w)
-        return self.lifter(x, view_mask)
+        return self.lifter(x, view_mask, calibration)
 
-    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
-        bev, coverage = self.lift(pv, view_mask)
+    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
+                calibration: BatchCalibration | None = None) -> torch.Tensor:
+        bev, coverage = self.lift(pv, view_mask, calibration)
         b = bev.shape[0]
         extra = torch.cat([coverage[:, None] * self.inv_heights, self.coords.expand(b, -1, -1, -1).to(bev)], 1)
         full = F.relu(self.reduce_norm(bev + self.reduce_extra(extra)))

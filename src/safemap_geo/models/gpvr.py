@@ -16,6 +16,11 @@ weights of the deformable attention) is computed once per panorama layout and pa
 and only the panorama columns that the plan reads are gathered and projected; the result is the training-mode
 computation's, to float rounding (tested).
 
+Per-sample calibration: with a :class:`~safemap_geo.models.calibration.BatchCalibration` each
+reconstruction uses its sample's rig for the panorama's ring order, the viewing rays of its queries and the
+``ray`` sampler's directions; these are cached per calibration fingerprint in bounded LRUs, and a batch in
+the construction rig's calibration takes the construction-time path unchanged.
+
 Only the available slots of ``pv`` are ever read: the panorama gathers available columns and the mean masks
 the missing ones, so a missing view's real features cannot leak into its reconstruction.
 """
@@ -32,6 +37,7 @@ from torch import nn
 from safemap_geo.geometry.rays import pixel_rays
 from safemap_geo.geometry.rig import CameraRig
 from safemap_geo.models.attention import DeformableAttention, sampling_operator
+from safemap_geo.models.calibration import BatchCalibration, LRUCache, rig_fingerprint
 from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_index, panorama_layout
 from safemap_geo.models.samplers import SAMPLERS, build_sampler
 
@@ -157,6 +163,9 @@ class GPVR(nn.Module):
         if len(rig) < 2:
             raise ValueError("GPVR: a rig of one camera has nothing to reconstruct from")
         self.rig = rig
+        self.rig_key = rig_fingerprint(rig)
+        self._rings = LRUCache(64)  # calibration fingerprint -> ring order of the cameras
+        self._calibrated_rays = LRUCache(16)  # calibration fingerprint -> rays (N, h * w, 3)
         self.channels, self.feature_size = int(channels), (h, w)
         self.sampler_name, self.resample = sampler, bool(resample)
         self._layouts: dict[tuple, PanoramaLayout] = {}
@@ -189,23 +198,46 @@ class GPVR(nn.Module):
         """Hashable key of a panorama layout: ``(missing, sorted available indices)``."""
         return int(missing), tuple(sorted(int(a) for a in available))
 
-    def layout(self, missing: int, available: Sequence[int]) -> PanoramaLayout:
-        """The (cached) panorama layout for missing camera index ``missing`` and available indices."""
+    def layout(self, missing: int, available: Sequence[int], rig: CameraRig | None = None) -> PanoramaLayout:
+        """The (cached) panorama layout for missing camera index ``missing`` and available indices, in the ring
+        order of ``rig`` (default: the construction rig)."""
+        rig = self.rig if rig is None else rig
         key = self.layout_key(missing, available)
-        lay = self._layouts.get(key)
+        ring = rig.ring_order() if rig is not self.rig else None
+        lay = self._layouts.get((key, ring))
         if lay is None:
             names = self.rig.names
-            lay = panorama_layout(self.rig, names[key[0]], [names[a] for a in key[1]], self.feature_size[1])
-            self._layouts[key] = lay
+            lay = panorama_layout(rig, names[key[0]], [names[a] for a in key[1]], self.feature_size[1])
+            if len(self._layouts) > 1024:  # bounded: ring orders x mask combinations
+                self._layouts.clear()
+            self._layouts[(key, ring)] = lay
         return lay
 
+    def _job_rigs(self, calibration: BatchCalibration | None, bi: list[int]) -> list[tuple[str | None, CameraRig | None]]:
+        """Per job ``(fingerprint, rig)``; ``(None, None)`` for the construction rig's calibration."""
+        if calibration is None:
+            return [(None, None)] * len(bi)
+        out = []
+        for b in bi:
+            k = calibration.keys[b]
+            out.append((None, None) if k == self.rig_key else (k, calibration.rigs[k]))
+        return out
+
+    def _rays(self, key: str, rig: CameraRig, device: torch.device) -> torch.Tensor:
+        """Viewing rays (N, h * w, 3) of the cameras of a calibration (cached per fingerprint)."""
+        h, w = self.feature_size
+        rays = self._calibrated_rays.get(key, lambda: pixel_rays(rig, h, w).reshape(len(rig), h * w, 3).float())
+        return rays.to(device)
+
     # ------------------------------------------------------------------ forward
-    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None) -> Reconstruction:
+    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None,
+                calibration: BatchCalibration | None = None) -> Reconstruction:
         """Fill the missing slots of ``pv``.
 
         Args:
             pv: (B, N, C, h, w) PV features; the slots marked missing are never read.
             view_mask: (B, N) bool, True = available; None = all available (nothing to do).
+            calibration: each sample's rig (None: the construction rig's calibration for every sample).
 
         Returns:
             :class:`Reconstruction`; with no missing view ``pv`` is returned as is and ``features`` is empty.
@@ -232,7 +264,7 @@ class GPVR(nn.Module):
         else:
             if self.training and self.resample:
                 self.sampler.resample()
-            feats = self._attend(pv, mask_cpu, pairs, bi, ci)
+            feats = self._attend(pv, mask_cpu, pairs, bi, ci, self._job_rigs(calibration, [p[0] for p in pairs]))
         out = pv.clone()
         out[bi, ci] = feats.to(pv.dtype)
         return Reconstruction(out, feats, bi, ci)
@@ -245,29 +277,34 @@ class GPVR(nn.Module):
         return total / m.sum(1).clamp(min=1.0)
 
     def _attend(self, pv: torch.Tensor, mask_cpu: torch.Tensor, pairs: list[list[int]], bi: torch.Tensor,
-                ci: torch.Tensor) -> torch.Tensor:
+                ci: torch.Tensor, rigs: list[tuple[str | None, CameraRig | None]]) -> torch.Tensor:
         available = [row.nonzero().flatten().tolist() for row in mask_cpu]
         keys = [self.layout_key(cam, available[b]) for b, cam in pairs]
-        layouts = [self.layout(*key) for key in keys]
+        layouts = [self.layout(*key, rig=rig) for key, (_, rig) in zip(keys, rigs)]
+        # a job's static key: its layout and, for another calibration than the rig's, that calibration
+        keys = [key if fp is None else (*key, fp) for key, (fp, _) in zip(keys, rigs)]
         if len({lay.total_width for lay in layouts}) == 1:  # the usual case: one panorama width, one batch
-            return self._reconstruct(pv, bi, keys, layouts, ci)
+            return self._reconstruct(pv, bi, keys, layouts, ci, rigs)
         groups: dict[int, list[int]] = {}
         for j, lay in enumerate(layouts):  # batch the jobs that share a panorama width
             groups.setdefault(lay.total_width, []).append(j)
         parts, order = [], []
         for js in groups.values():
             sel = torch.tensor(js, dtype=torch.long, device=pv.device)
-            parts.append(self._reconstruct(pv, bi[sel], [keys[j] for j in js], [layouts[j] for j in js], ci[sel]))
+            parts.append(self._reconstruct(pv, bi[sel], [keys[j] for j in js], [layouts[j] for j in js], ci[sel],
+                                           [rigs[j] for j in js]))
             order.extend(js)
         inverse = torch.argsort(torch.tensor(order, device=pv.device))
         return torch.cat(parts)[inverse]
 
-    def _static_inputs(self, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout], like: torch.Tensor):
+    def _static_inputs(self, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout], like: torch.Tensor,
+                       rigs: Sequence[tuple[str | None, CameraRig | None]] | None = None):
         """(cache key, panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
 
         Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed once
         per layout combination and draw version (a resample or a checkpoint load gives new versions).
         """
+        rigs = [(None, None)] * len(layouts) if rigs is None else rigs
         draws = tuple((t.data_ptr(), t._version) for t in self.sampler.buffers())
         key = (tuple(keys), like.device, like.dtype, torch.is_inference_mode_enabled(), draws)
         hit = self._static.get(key)
@@ -276,16 +313,27 @@ class GPVR(nn.Module):
                 self._static.clear()
             h = self.feature_size[0]
             index = panorama_index(layouts).to(like.device)
-            ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=like.device, dtype=like.dtype)
+            ref = torch.stack([self.sampler(lay, h, rig=rig) for lay, (_, rig) in zip(layouts, rigs)])
+            ref = ref.to(device=like.device, dtype=like.dtype)
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
         return (key, *hit)
 
-    def _queries(self, cameras: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    def _job_rays(self, cameras: torch.Tensor, rigs: Sequence[tuple[str | None, CameraRig | None]]) -> torch.Tensor:
+        """(J, Q, 3) viewing rays of the J missing cameras, each in its sample's calibration."""
+        if all(fp is None for fp, _ in rigs):
+            return self.rays[cameras]
+        cams = cameras.tolist()
+        return torch.stack([self.rays[c] if fp is None else self._rays(fp, rig, self.rays.device)[c]
+                            for c, (fp, rig) in zip(cams, rigs)])
+
+    def _queries(self, cameras: torch.Tensor, dtype: torch.dtype, rays: torch.Tensor | None = None) -> torch.Tensor:
         """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding."""
-        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(dtype))
+        rays = self.rays[cameras] if rays is None else rays
+        query = self.query[None] + self.ray_encoding(rays.to(dtype))
         return query + self.camera_embedding(cameras)[:, None, :]
 
-    def _inference_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor):
+    def _inference_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor,
+                        rays: torch.Tensor):
         """Without autograd: the query-only part of J reconstructions from panoramas of index (J, T), cached.
 
         Returns ``(queries (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the P perspective-view
@@ -308,7 +356,7 @@ class GPVR(nn.Module):
             return hit
         h, w = self.feature_size
         width = index.shape[1]
-        query = self._queries(cameras, ref.dtype)
+        query = self._queries(cameras, ref.dtype, rays)
         locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
         pixels, operator = sampling_operator(locations, weights, (h, width))  # pixels of the (J, h, T) panoramas
         job, rest = pixels // (h * width), pixels % (h * width)
@@ -320,17 +368,19 @@ class GPVR(nn.Module):
         return plan
 
     def _reconstruct(self, pv: torch.Tensor, bi: torch.Tensor, keys: Sequence[tuple],
-                     layouts: Sequence[PanoramaLayout], cameras: torch.Tensor) -> torch.Tensor:
+                     layouts: Sequence[PanoramaLayout], cameras: torch.Tensor,
+                     rigs: Sequence[tuple[str | None, CameraRig | None]]) -> torch.Tensor:
         """Reconstructions (J, C, h, w) of J missing cameras, job j from sample ``bi[j]`` of pv (B, N, C, h, w),
-        with J layouts (and their keys) of one panorama width."""
+        with J layouts (and their keys) of one panorama width and J calibrations."""
         h, w = self.feature_size
-        static_key, index, ref = self._static_inputs(keys, layouts, pv)
+        static_key, index, ref = self._static_inputs(keys, layouts, pv, rigs)
+        rays = self._job_rays(cameras, rigs)
         if torch.is_grad_enabled():  # recomputed every call: gradients reach the query map and its predictors
-            query = self._queries(cameras, ref.dtype)
+            query = self._queries(cameras, ref.dtype, rays)
             locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, index.shape[1]))
             x = query + self.attention.attend(build_panorama(pv[bi], index), locations, weights)
         else:
-            query, job, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index)
+            query, job, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index, rays)
             values = pv.reshape(-1, self.channels, h * w)[bi[job] * pv.shape[1] + camera, :, pixel]  # (P, C)
             x = query + self.attention.attend_pixels(values, operator, len(cameras))
         for block in self.blocks:

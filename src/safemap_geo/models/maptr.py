@@ -16,6 +16,7 @@ from torch import nn
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
+from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
 from safemap_geo.models.decoder import MapDecoder
 
 __all__ = ["MapTRLite", "validate_inputs"]
@@ -83,11 +84,14 @@ class MapTRLite(nn.Module):
         bev_seg: add a BEV segmentation head (output ``bev_seg``, MapTRv2's auxiliary loss).
         norm: ``"bn"`` | ``"gn"`` in the CNNs.
 
-    ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None) -> dict`` with ``pred_logits``
+    ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None, intrinsics (B, N, 3, 3) | None,
+    ego_T_cam (B, N, 4, 4) | None) -> dict`` with ``pred_logits``
     (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
     layers' ``{pred_logits, pred_points}``, first layer first), ``bev`` (B, Cb, Hb, Wb), ``bev_seg``
     (B, C, Hb, Wb) logits when ``bev_seg``, and ``aux_losses`` ({} here). Views marked False are zeroed before
-    the backbone and never read by the lifting.
+    the backbone and never read by the lifting. With ``intrinsics`` and ``ego_T_cam`` (for images of
+    ``rig.image_size``) every sample is lifted with its own calibration (see
+    :mod:`~safemap_geo.models.calibration`); without, with the rig's.
     """
 
     def __init__(
@@ -136,6 +140,7 @@ class MapTRLite(nn.Module):
         )
         # a 1x1 head (MapTRv2 uses 3x3 + 1x1): the BEV U-Net already has the context, and a linear read-out
         # asks the BEV features themselves to separate the classes; cheap at 100 x 50
+        self._calibrations = LRUCache(64)  # fingerprint -> CameraRig of the batches' calibrations
         self.seg_head = nn.Conv2d(bev_channels, num_classes, 1) if bev_seg else None
         if self.seg_head is not None:
             nn.init.constant_(self.seg_head.bias, -2.0)
@@ -143,6 +148,11 @@ class MapTRLite(nn.Module):
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
         return validate_inputs(images, self.rig, view_mask)
+
+    def calibration(self, intrinsics: torch.Tensor | None, ego_T_cam: torch.Tensor | None,
+                    batch: int) -> BatchCalibration | None:
+        """The batch's per-sample calibration (checked against the rig), or None when none is given."""
+        return batch_calibration(self.rig, intrinsics, ego_T_cam, batch, self._calibrations)
 
     def extract_pv(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Perspective-view features (B, N, pv_channels, H / pv_stride, W / pv_stride) of images (B, N, 3, H, W).
@@ -158,9 +168,10 @@ class MapTRLite(nn.Module):
         pv = self.neck(self.backbone(x.contiguous(memory_format=torch.channels_last)))
         return pv.contiguous().reshape(b, n, *pv.shape[1:])
 
-    def pv_to_bev(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+    def pv_to_bev(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
+                  calibration: BatchCalibration | None = None) -> torch.Tensor:
         """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read."""
-        return self.bev_encoder(pv, view_mask)
+        return self.bev_encoder(pv, view_mask, calibration)
 
     def decode(self, bev: torch.Tensor) -> dict:
         """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
@@ -176,10 +187,12 @@ class MapTRLite(nn.Module):
             out["bev_seg"] = self.seg_head(bev)
         return out
 
-    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict:
+    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None,
+                intrinsics: torch.Tensor | None = None, ego_T_cam: torch.Tensor | None = None) -> dict:
         view_mask = self.validate(images, view_mask)
+        calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
         pv = self.extract_pv(images, view_mask)
-        return self.decode(self.pv_to_bev(pv, view_mask))
+        return self.decode(self.pv_to_bev(pv, view_mask, calibration))
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:

@@ -135,20 +135,21 @@ class SafeMap(MapTRLite):
         bn = nn.modules.batchnorm._BatchNorm
         return not any(isinstance(m, bn) and m.training for part in (self.backbone, self.neck) for m in part.modules())
 
-    def reconstruct(self, pv: torch.Tensor, view_mask: torch.Tensor):
-        """G-PVR on ``pv`` (B, N, C, h, w) with ``view_mask`` (B, N): a :class:`~safemap_geo.models.gpvr.Reconstruction`."""
+    def reconstruct(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None):
+        """G-PVR on ``pv`` (B, N, C, h, w) with ``view_mask`` (B, N) (and the batch's
+        :meth:`calibration`): a :class:`~safemap_geo.models.gpvr.Reconstruction`."""
         if self.gpvr is None:
             raise ValueError("SafeMap.reconstruct: G-PVR is disabled (gpvr.enabled=false)")
-        return self.gpvr(pv, view_mask)
+        return self.gpvr(pv, view_mask, calibration)
 
-    def _student(self, pv: torch.Tensor, view_mask: torch.Tensor):
+    def _student(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None):
         """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None)."""
         if self.gpvr is None:
             pv = pv * view_mask.to(pv.dtype)[:, :, None, None, None]
-            return self.pv_to_bev(pv, view_mask), None
-        rec = self.gpvr(pv, view_mask)
+            return self.pv_to_bev(pv, view_mask, calibration), None
+        rec = self.gpvr(pv, view_mask, calibration)
         full = torch.ones_like(view_mask)
-        return self.pv_to_bev(rec.pv, full), rec
+        return self.pv_to_bev(rec.pv, full, calibration), rec
 
     def _zero_aux(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         zero = like.new_zeros(())
@@ -160,6 +161,8 @@ class SafeMap(MapTRLite):
         images: torch.Tensor,
         view_mask: torch.Tensor | None = None,
         teacher_images: torch.Tensor | None = None,
+        intrinsics: torch.Tensor | None = None,
+        ego_T_cam: torch.Tensor | None = None,
     ) -> dict:
         """Map predictions; see the module docstring.
 
@@ -167,6 +170,7 @@ class SafeMap(MapTRLite):
             images: (B, N, 3, H, W) in [0, 1]; views marked missing are zeroed here.
             view_mask: (B, N) bool, True = available; None = all available.
             teacher_images: (B, N, 3, H, W) complete images for the training teacher (default ``images``).
+            intrinsics, ego_T_cam: (B, N, 3, 3) and (B, N, 4, 4) per-sample calibration (None: the rig's).
 
         Returns:
             the MapTRLite output dict; ``aux_losses`` with ``loss_rec`` and ``loss_cor`` in training.
@@ -175,19 +179,22 @@ class SafeMap(MapTRLite):
             isinstance(view_mask, torch.Tensor) and view_mask.dtype == torch.bool and bool(view_mask.all())
         )
         if complete:  # the baseline path, which validates the inputs itself (no second check here)
-            out = super().forward(images, view_mask)
+            out = super().forward(images, view_mask, intrinsics, ego_T_cam)
             if self.training:
                 out["aux_losses"] = self._zero_aux(out["bev"])
             return out
         view_mask = self.validate(images, view_mask)
         if not self.training:
             if self.gpvr is None:
-                return super().forward(images, view_mask)
-            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask)
+                return super().forward(images, view_mask, intrinsics, ego_T_cam)
+            calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
+            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask, calibration)
             return self.decode(bev)
-        return self._train_forward(images, view_mask, teacher_images)
+        return self._train_forward(images, view_mask, teacher_images,
+                                   self.calibration(intrinsics, ego_T_cam, images.shape[0]))
 
-    def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None) -> dict:
+    def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None,
+                       calibration=None) -> dict:
         complete = images
         if teacher_images is not None:
             if not isinstance(teacher_images, torch.Tensor) or teacher_images.shape != images.shape:
@@ -214,7 +221,7 @@ class SafeMap(MapTRLite):
             if need_teacher:
                 with torch.no_grad():
                     teacher_pv = self.extract_pv(complete)
-        bev, rec = self._student(student_pv, view_mask)
+        bev, rec = self._student(student_pv, view_mask, calibration)
         out = self.decode(bev)
         aux = self._zero_aux(bev)
         if teacher_pv is not None:
@@ -224,7 +231,8 @@ class SafeMap(MapTRLite):
             if self.dbevc_enabled:
                 sel = missing.any(dim=1).nonzero().flatten()
                 with torch.no_grad():
-                    teacher_bev = self.pv_to_bev(teacher_pv[sel], torch.ones_like(view_mask[sel]))
+                    teacher_bev = self.pv_to_bev(teacher_pv[sel], torch.ones_like(view_mask[sel]),
+                                                 None if calibration is None else calibration.subset(sel))
                 aux["loss_cor"] = self.dbevc(bev[sel], teacher_bev)
         out["aux_losses"] = aux
         return out

@@ -30,6 +30,7 @@ from torch import nn
 
 from safemap_geo.geometry.rays import angles_to_directions, directions_to_pixels, ray_angles
 from safemap_geo.geometry.rig import CameraRig
+from safemap_geo.models.calibration import LRUCache, rig_fingerprint
 from safemap_geo.models.panorama import PanoramaLayout
 
 __all__ = ["ReferenceSampler", "ImageSampler", "UniformSampler", "RaySampler", "build_sampler", "SAMPLERS"]
@@ -72,7 +73,9 @@ class ReferenceSampler(nn.Module):
         for name, value in self._draw().items():
             getattr(self, name).copy_(value)
 
-    def forward(self, layout: PanoramaLayout, height: int) -> torch.Tensor:  # pragma: no cover - abstract
+    def forward(self, layout: PanoramaLayout, height: int,
+                rig: CameraRig | None = None) -> torch.Tensor:  # pragma: no cover - abstract
+        """Reference points (Q, K, 2); ``rig``: the sample's calibration (None: the construction rig)."""
         raise NotImplementedError
 
 
@@ -98,8 +101,8 @@ class ImageSampler(ReferenceSampler):
         shape = (self.num_queries, self.num_points)
         return {"z": torch.randn(shape, generator=self._generator), "u": torch.rand(shape, generator=self._generator)}
 
-    def forward(self, layout: PanoramaLayout, height: int) -> torch.Tensor:
-        """Reference points (Q, K, 2) normalised to the panorama of ``layout``."""
+    def forward(self, layout: PanoramaLayout, height: int, rig: CameraRig | None = None) -> torch.Tensor:
+        """Reference points (Q, K, 2) normalised to the panorama of ``layout`` (in pixels: no calibration)."""
         t = layout.total_width
         x = ((layout.centre + self.sigma * self.z) / t).clamp(0.0, 1.0)
         return torch.stack([x, self.u], dim=-1)
@@ -115,8 +118,8 @@ class UniformSampler(ReferenceSampler):
     def _draw(self) -> dict[str, torch.Tensor]:
         return {"uv": torch.rand((self.num_queries, self.num_points, 2), generator=self._generator)}
 
-    def forward(self, layout: PanoramaLayout, height: int) -> torch.Tensor:
-        """Reference points (Q, K, 2), the same for every layout."""
+    def forward(self, layout: PanoramaLayout, height: int, rig: CameraRig | None = None) -> torch.Tensor:
+        """Reference points (Q, K, 2), the same for every layout and calibration."""
         return self.uv
 
 
@@ -176,18 +179,24 @@ class RaySampler(ReferenceSampler):
         if not isinstance(rig, CameraRig):
             raise ValueError(f"RaySampler: rig must be a CameraRig, got {type(rig).__name__}")
         self.rig = rig.to(dtype=torch.float64)
-        if sigma_deg is None:
-            sigma = self.rig.fields_of_view()[:, 0] / 2
-        else:
-            if not (math.isfinite(float(sigma_deg)) and float(sigma_deg) > 0):
-                raise ValueError(f"RaySampler: sigma_deg must be positive and finite, got {sigma_deg}")
-            sigma = torch.full((len(rig),), float(sigma_deg), dtype=torch.float64)
+        if sigma_deg is not None and not (math.isfinite(float(sigma_deg)) and float(sigma_deg) > 0):
+            raise ValueError(f"RaySampler: sigma_deg must be positive and finite, got {sigma_deg}")
         self.sigma_deg = None if sigma_deg is None else float(sigma_deg)
-        self.register_buffer("axis_azimuth", self.rig.azimuths().float(), persistent=False)
-        self.register_buffer("azimuth_sigma", sigma.float(), persistent=False)
-        self.register_buffer("elevation_range", vertical_fov_range(self.rig).float(), persistent=False)
+        axis, sigma, elevation = self._angles(self.rig)
+        self.register_buffer("axis_azimuth", axis, persistent=False)
+        self.register_buffer("azimuth_sigma", sigma, persistent=False)
+        self.register_buffer("elevation_range", elevation, persistent=False)
         self._register_draws()
-        self._cache: dict[tuple, torch.Tensor] = {}
+        self._cache = LRUCache(512)  # (calibration, layout) -> reference points
+
+    def _angles(self, rig: CameraRig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(axis azimuth (N,), azimuth sigma (N,), elevation range (N, 2))`` in degrees of a rig (float32)."""
+        rig = rig.to(dtype=torch.float64)
+        if self.sigma_deg is None:
+            sigma = rig.fields_of_view()[:, 0] / 2
+        else:
+            sigma = torch.full((len(rig),), self.sigma_deg, dtype=torch.float64)
+        return rig.azimuths().float(), sigma.float(), vertical_fov_range(rig).float()
 
     def _draw(self) -> dict[str, torch.Tensor]:
         shape = (len(self.rig), self.num_queries, self.num_points)
@@ -201,31 +210,39 @@ class RaySampler(ReferenceSampler):
         super()._load_from_state_dict(*args, **kwargs)
         self._cache.clear()
 
-    def directions(self, missing: int) -> torch.Tensor:
-        """The sampled unit directions (Q, K, 3) in the ego frame for missing camera index ``missing``."""
-        az = self.axis_azimuth[missing] + self.azimuth_sigma[missing] * self.z[missing]
-        lo, hi = self.elevation_range[missing]
+    def directions(self, missing: int, rig: CameraRig | None = None) -> torch.Tensor:
+        """The sampled unit directions (Q, K, 3) in the ego frame for missing camera index ``missing``, around
+        its axis in ``rig``'s calibration (default: the construction rig's)."""
+        if rig is None:
+            axis, sigma, elevation = self.axis_azimuth, self.azimuth_sigma, self.elevation_range
+        else:
+            axis, sigma, elevation = (t.to(self.z.device) for t in self._angles(rig))
+        az = axis[missing] + sigma[missing] * self.z[missing]
+        lo, hi = elevation[missing]
         el = lo + (hi - lo) * self.u[missing]
         return angles_to_directions(az.double(), el.double())
 
-    def forward(self, layout: PanoramaLayout, height: int) -> torch.Tensor:
-        """Reference points (Q, K, 2) for ``layout`` (computed once per layout, then cached)."""
-        key = (layout.missing, layout.ring, layout.width, self.z.device, self.z.dtype)
-        cached = self._cache.get(key)
-        if cached is not None:
-            return cached
+    def forward(self, layout: PanoramaLayout, height: int, rig: CameraRig | None = None) -> torch.Tensor:
+        """Reference points (Q, K, 2) for ``layout`` in ``rig``'s calibration (default: the construction rig),
+        computed once per (calibration, layout), then cached (bounded LRU)."""
+        fp = None if rig is None else rig_fingerprint(rig)
+        key = (fp, layout.missing, layout.ring, layout.width, self.z.device, self.z.dtype)
+        return self._cache.get(key, lambda: self._points(layout, rig))
+
+    def _points(self, layout: PanoramaLayout, rig: CameraRig | None) -> torch.Tensor:
+        geometry = self.rig if rig is None else rig.to(dtype=torch.float64)
+        if len(geometry) != len(self.rig):
+            raise ValueError(f"RaySampler: calibration has {len(geometry)} cameras, the sampler {len(self.rig)}")
         if not 0 <= layout.missing < len(self.rig) or any(not 0 <= c < len(self.rig) for c in layout.ring):
             raise ValueError(f"RaySampler: layout cameras {layout.ring} do not belong to a rig of {len(self.rig)} cameras")
         q, k = self.num_queries, self.num_points
-        dirs = self.directions(layout.missing).reshape(q * k, 3).cpu()
-        hit = directions_to_pixels(dirs, self.rig, cameras=list(layout.ring))
-        h_img, w_img = self.rig.image_size
+        dirs = self.directions(layout.missing, rig).reshape(q * k, 3).cpu()
+        hit = directions_to_pixels(dirs, geometry, cameras=list(layout.ring))
+        h_img, w_img = geometry.image_size
         x_frac = (hit.uv[:, 0] + 0.5) / w_img
         y = ((hit.uv[:, 1] + 0.5) / h_img).clamp(0.0, 1.0)
         x = layout.to_panorama_x(hit.camera, x_frac)
-        out = torch.stack([x, y], dim=-1).reshape(q, k, 2).to(device=self.z.device, dtype=self.z.dtype)
-        self._cache[key] = out
-        return out
+        return torch.stack([x, y], dim=-1).reshape(q, k, 2).to(device=self.z.device, dtype=self.z.dtype)
 
 
 def build_sampler(

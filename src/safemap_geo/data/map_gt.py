@@ -1,0 +1,179 @@
+"""Map-frame HD-map geometry + an ego pose -> the three-class ego-frame GT instances (real data sets).
+
+Shared by the nuScenes and Argoverse 2 loaders. The rules are StreamMapNet's ego-frame rules (the same
+classes as MapTR, extracted in the ego frame of the key frame, x forward, y left, window x in [-30, 30],
+y in [-15, 15] by default):
+
+- ``divider`` (0): every divider line (nuScenes lane + road dividers; AV2 painted lane-segment boundaries)
+  intersected with the window, one instance per piece;
+- ``ped_crossing`` (1): the crossing polygons clipped to the window; crossings whose bounding boxes meet and
+  whose long axes are near-parallel (``1 - |cos| < 0.01``, about 8 degrees) are merged (one crossing is
+  often stored as several polygons); each result's exterior, counter-clockwise, closed;
+- ``boundary`` (2): the outlines (exterior and holes) of the union of the drivable polygons (nuScenes
+  road segments + lanes; AV2 drivable areas) clipped to the window, cut by the window shrunk by ``shrink``
+  (0.2 m) so the window edge itself is never a boundary; exteriors clockwise, holes counter-clockwise.
+
+Pieces shorter than ``min_length`` and crossings smaller than ``min_area`` are dropped (SynthRoad's rules,
+:mod:`~safemap_geo.data.gt`). Resampling and permutation sets are then the same as SynthRoad's
+(:mod:`~safemap_geo.data.vectors`, applied by the targets). ``docs/real_data.md`` explains how this
+ego-frame GT differs from MapTR's lidar-frame GT.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely import affinity
+from shapely.geometry import LinearRing, LineString, Polygon, box
+from shapely.strtree import STRtree
+
+from safemap_geo.data.gt import WINDOW, _line_parts, _window_box, polygon_rings
+
+__all__ = ["MapGeometry", "map_instances", "pose_2d", "merge_parallel_crossings"]
+
+
+@dataclass
+class MapGeometry:
+    """The map of one location in its own (global / city) frame, metres.
+
+    Attributes:
+        dividers: divider lines.
+        crossings: pedestrian-crossing polygons.
+        drivable: polygons whose union is the drivable area.
+    """
+
+    dividers: Sequence[LineString]
+    crossings: Sequence[Polygon]
+    drivable: Sequence[Polygon]
+    _trees: dict = field(default_factory=dict, repr=False)
+
+    def near(self, layer: str, footprint: Polygon) -> list:
+        """The geometries of ``layer`` whose bounding boxes meet ``footprint`` (an STR-tree query)."""
+        items = list(getattr(self, layer))
+        if not items:
+            return []
+        if layer not in self._trees:
+            self._trees[layer] = STRtree(items)
+        return [items[i] for i in sorted(self._trees[layer].query(footprint))]
+
+
+def pose_2d(city_T_ego: np.ndarray) -> tuple[float, float, float]:
+    """``(x, y, yaw)`` of a (4, 4) or (3, 3) ego pose in the map frame; yaw of the ego x axis, radians."""
+    T = np.asarray(city_T_ego, dtype=np.float64)
+    if T.shape not in ((4, 4), (3, 3)) or not np.isfinite(T).all():
+        raise ValueError(f"city_T_ego must be a finite (4, 4) or (3, 3) transform, got shape {T.shape}")
+    t = T[:2, -1]
+    return float(t[0]), float(t[1]), float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def _to_ego(geom, x: float, y: float, yaw: float):
+    """A map-frame geometry in the ego frame of the pose (x, y, yaw)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    # ego = R^T (p - t): [a, b, d, e, xoff, yoff] of shapely's 2D affine transform
+    return affinity.affine_transform(geom, [c, s, -s, c, -(c * x + s * y), s * x - c * y])
+
+
+def _long_axis(poly: Polygon) -> np.ndarray:
+    """Unit direction of the longest side of a polygon's minimum rotated rectangle."""
+    rect = np.asarray(poly.minimum_rotated_rectangle.exterior.coords)[:3]
+    sides = rect[1:] - rect[:-1]
+    lengths = np.linalg.norm(sides, axis=1)
+    k = int(lengths.argmax())
+    return sides[k] / max(lengths[k], 1e-12)
+
+
+def _polygons(geom) -> list[Polygon]:
+    if geom.is_empty:
+        return []
+    if isinstance(geom, Polygon):
+        return [geom]
+    return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
+
+
+def merge_parallel_crossings(polys: Sequence[Polygon], max_one_minus_cos: float = 0.01) -> list[Polygon]:
+    """Merge crossings whose bounding boxes meet and whose long axes are near-parallel (greedy, in order).
+
+    Each polygon in turn (not yet merged) absorbs every later one that meets its bounding box and is
+    parallel to it within ``1 - |cos| < max_one_minus_cos``; the unions are split into their polygons.
+    """
+    polys = [p for p in polys if not p.is_empty]
+    remaining = list(range(len(polys)))
+    out: list[Polygon] = []
+    for i in range(len(polys)):
+        if i not in remaining:
+            continue
+        remaining.remove(i)
+        merged, axis = polys[i], _long_axis(polys[i])
+        for j in list(remaining):
+            if not box(*polys[i].bounds).intersects(box(*polys[j].bounds)):
+                continue
+            if 1.0 - abs(float(axis @ _long_axis(polys[j]))) < max_one_minus_cos:
+                merged = merged.union(polys[j])
+                remaining.remove(j)
+        out.extend(_polygons(merged))
+    return out
+
+
+def _closed_ccw(poly: Polygon) -> np.ndarray:
+    coords = np.asarray(shapely.simplify(poly, 1e-3).exterior.coords)
+    if not LinearRing(coords).is_ccw:
+        coords = coords[::-1]
+    coords = coords.copy()
+    coords[-1] = coords[0]
+    return coords
+
+
+def map_instances(
+    geometry: MapGeometry,
+    city_T_ego: np.ndarray,
+    window=WINDOW,
+    shrink: float = 0.2,
+    min_length: float = 1.0,
+    min_area: float = 1.0,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The ego-frame GT instances of a map at an ego pose (module docstring).
+
+    Args:
+        geometry: the map in its own frame.
+        city_T_ego: (4, 4) or (3, 3) pose of the ego in the map frame (only x, y and yaw are used).
+        window: ``((x_min, x_max), (y_min, y_max))`` metres in the ego frame.
+        shrink: metres the window is shrunk by to cut boundaries.
+        min_length: pieces shorter than this (m) are dropped.
+        min_area: crossings smaller than this (m^2) are dropped.
+
+    Returns:
+        ``pts``: list of K float32 arrays (P_k, 2), ego-frame metres (dividers, crossings, boundaries);
+        ``labels``: (K,) int64.
+    """
+    x, y, yaw = pose_2d(city_T_ego)
+    win = _window_box(window)
+    (x0, x1), (y0, y1) = window
+    if not 0 <= shrink < min(x1 - x0, y1 - y0) / 2:
+        raise ValueError(f"shrink must be >= 0 and less than half the window, got {shrink}")
+    c, s = np.cos(yaw), np.sin(yaw)
+    footprint = affinity.affine_transform(win, [c, -s, s, c, x, y])  # the window in the map frame
+    pts: list[np.ndarray] = []
+    labels: list[int] = []
+    for line in geometry.near("dividers", footprint):
+        for piece in _line_parts(_to_ego(line, x, y, yaw).intersection(win)):
+            if piece.length >= min_length:
+                pts.append(np.asarray(piece.coords))
+                labels.append(0)
+    crossings = [q for p in geometry.near("crossings", footprint)
+                 for q in _polygons(shapely.make_valid(_to_ego(p, x, y, yaw)).intersection(win))]
+    for poly in merge_parallel_crossings(crossings):
+        if poly.area >= min_area:
+            pts.append(_closed_ccw(poly))
+            labels.append(1)
+    drivable = [shapely.make_valid(_to_ego(p, x, y, yaw)) for p in geometry.near("drivable", footprint)]
+    if drivable:
+        area = shapely.union_all(drivable).intersection(win)
+        inner = ((x0 + shrink, x1 - shrink), (y0 + shrink, y1 - shrink))
+        for poly in _polygons(area):
+            for line in polygon_rings(poly, inner, min_length):
+                pts.append(line)
+                labels.append(2)
+    return [np.asarray(p, dtype=np.float32) for p in pts], np.asarray(labels, dtype=np.int64)
