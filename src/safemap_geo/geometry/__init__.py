@@ -23,7 +23,7 @@ from safemap_geo.geometry.rays import (
     pixel_rays,
     ray_angles,
 )
-from safemap_geo.geometry.rig import CameraRig
+from safemap_geo.geometry.rig import CameraRig, scale_intrinsics
 
 __all__ = [
     "BevGrid",
@@ -48,4 +48,5 @@ __all__ = [
     "project_camera_points",
     "project_points",
     "ray_angles",
+    "scale_intrinsics",
 ]

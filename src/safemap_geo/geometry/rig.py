@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix
 
-__all__ = ["CameraRig"]
+__all__ = ["CameraRig", "scale_intrinsics"]
 
 # nuScenes calibrated_sensor records of one vehicle (scene-0061, v1.0-mini): rotation quaternion (w, x, y, z)
 # and translation (m) camera -> ego, camera matrix for 1600 x 900 images.
@@ -102,6 +102,21 @@ def _rigid(rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
     out[:3, :3] = rotation
     out[:3, 3] = translation
     return out
+
+
+def scale_intrinsics(K: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
+    """Camera matrices (..., 3, 3) for images scaled by ``(sx, sy)``, OpenCV pixel centres kept.
+
+    A pixel centre ``u`` of the original image lands at ``(u + 0.5) * s - 0.5``, so the focal lengths and the
+    skew scale by ``s`` and the principal point becomes ``(c + 0.5) * s - 0.5``. Returns a new tensor.
+    """
+    K = K.clone()
+    K[..., 0, 0] = K[..., 0, 0] * sx
+    K[..., 0, 1] = K[..., 0, 1] * sx
+    K[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
+    K[..., 1, 1] = K[..., 1, 1] * sy
+    K[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
+    return K
 
 
 def _pinhole(fx: float, fy: float, cx: float, cy: float) -> torch.Tensor:
@@ -251,13 +266,7 @@ class CameraRig:
         if int(height) <= 0 or int(width) <= 0:
             raise ValueError(f"CameraRig.resized: size must be positive, got ({height}, {width})")
         h0, w0 = self.image_size
-        sx, sy = width / w0, height / h0
-        K = self.intrinsics.clone()
-        K[:, 0, 0] = K[:, 0, 0] * sx
-        K[:, 0, 1] = K[:, 0, 1] * sx
-        K[:, 0, 2] = (K[:, 0, 2] + 0.5) * sx - 0.5
-        K[:, 1, 1] = K[:, 1, 1] * sy
-        K[:, 1, 2] = (K[:, 1, 2] + 0.5) * sy - 0.5
+        K = scale_intrinsics(self.intrinsics, width / w0, height / h0)
         return CameraRig(self.names, K, self.ego_T_cam.clone(), (int(height), int(width)))
 
     def subset(self, names: Sequence[str]) -> CameraRig:
