@@ -1,0 +1,41 @@
+"""Real-data formats through the normal CLIs: safemap-export, then safemap-train and safemap-eval on the root."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+
+@pytest.mark.slow
+def test_export_train_and_evaluate_on_a_nuscenes_root(tmp_path, run_cli, tiny_train_overrides):
+    root = tmp_path / "nuscenes"
+    run_cli("safemap_geo.cli.export", f"out={root}", "train_size=4", "val_size=2", "image_size=[64,128]",
+            f"hydra.run.dir={tmp_path / 'export'}")
+    assert (root / "maps" / "expansion" / "synthroad.json").is_file()
+    data = ("data=nuscenes", f"data.root={root}", "data.version=v1.0-mini", "data.train_split=mini_train",
+            "data.val_split=mini_val", "data.test_split=mini_val", f"data.cache_dir={tmp_path / 'cache'}")
+    run_dir = tmp_path / "run"
+    run_cli("safemap_geo.cli.train", *tiny_train_overrides, *data, "trainer.max_steps=2",
+            "trainer.val_check_interval=2", "model_name=tiny", f"hydra.run.dir={run_dir}")
+    assert list((tmp_path / "cache" / "index").glob("nuscenes-mini_train-*.json"))
+    out = tmp_path / "eval"
+    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}",
+            "eval.conditions=[full,missing:CAM_FRONT,random:2,corruption:fog:easy]", "eval.num_vis=1")
+    rows = json.loads((out / "report.json").read_text())["results"]
+    assert [r["condition"] for r in rows] == ["full", "missing:CAM_FRONT", "random:2", "corruption:fog:easy"]
+    assert all(r["num_samples"] == 2 and 0.0 <= r["mAP"] <= 1.0 for r in rows)
+
+
+def test_export_user_errors_are_one_line(tmp_path, capsys):
+    from omegaconf import OmegaConf
+
+    from safemap_geo.cli import export as cli
+
+    cfg = OmegaConf.load(cli.config_dir() / "export.yaml")
+    cfg.out, cfg.format = str(tmp_path), "waymo"
+    with pytest.raises(ValueError, match=r"format must be one of \['nuscenes'\]"):
+        cli.export(cfg)
+    cfg.format, cfg.train_size, cfg.val_size = "nuscenes", 0, 0
+    with pytest.raises(ValueError, match="nothing to export"):
+        cli.export(cfg)
