@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         times: dict[str, list[float]] = {k: [] for k in arms}
         for _ in range(rounds):
             for name, kw in arms.items():
-                times[name].append(_cpu_ms(lambda kw=kw: fn(kw)))
+                times[name].append(_cpu_ms(lambda kw=kw, fn=fn: fn(kw)))
         results[mode] = {k: min(v) for k, v in times.items()}
     print(f"per-sample calibration: MapTRLite (maptr_lite), nuScenes rig 128x352, BEV {grid.shape}, batch {b}, "
           f"1 thread, {rounds} interleaved rounds (min process-CPU ms per batch)")
