@@ -1,6 +1,7 @@
 # safemap-export: write SynthRoad splits in a real data set's on-disk format.
 #   safemap-export out=/data/synthroad-nuscenes                     # v1.0-mini: 8 train + 2 val key frames
 #   safemap-export out=DIR version=v1.0-trainval train_size=700 val_size=150 image_size=[450,800]
+#   safemap-export format=av2 rig=argoverse2 out=DIR image_size=[775,1024]
 defaults:
   - _self_
   - paths: default
@@ -8,18 +9,20 @@ defaults:
   - optional local: default
 
 task_name: export
-# nuscenes (a v1.0 root: tables, map expansion v1.3, JPEGs)
+# nuscenes (a v1.0 root: tables, map expansion v1.3, JPEGs) or av2 (sensor logs: feathers, map JSON, JPEGs;
+# needs rig=argoverse2 and the [av2] extra)
 format: nuscenes
 # the root to write; required
 out: ???
-# v1.0-mini (scenes named after mini_train / mini_val) or v1.0-trainval (train / val)
+# nuscenes only: v1.0-mini (scenes named after mini_train / mini_val) or v1.0-trainval (train / val)
 version: v1.0-mini
 train_size: 8
 val_size: 2
 # SynthRoad dataset seed (the scenes) and the seed of their poses in the map
 seed: 0
 pose_seed: 0
-# rendered (and written) image size (H, W); nuScenes' own is [900, 1600]
+# rendered (and written) image size (H, W); nuScenes' own is [900, 1600], Argoverse 2's [1550, 2048]
+# (its front centre camera is written portrait, transposed)
 image_size: [900, 1600]
 rig: nuscenes
 jpeg_quality: 95

@@ -39,3 +39,21 @@ def test_export_user_errors_are_one_line(tmp_path, capsys):
     cfg.format, cfg.train_size, cfg.val_size = "nuscenes", 0, 0
     with pytest.raises(ValueError, match="nothing to export"):
         cli.export(cfg)
+
+
+@pytest.mark.slow
+def test_export_train_and_evaluate_on_argoverse2_logs(tmp_path, run_cli, tiny_train_overrides):
+    pytest.importorskip("pyarrow")
+    root = tmp_path / "av2"
+    run_cli("safemap_geo.cli.export", "format=av2", "rig=argoverse2", f"out={root}", "train_size=4", "val_size=2",
+            "image_size=[48,64]", f"hydra.run.dir={tmp_path / 'export'}")
+    assert len(list((root / "val").iterdir())) == 2
+    run_dir = tmp_path / "run"
+    run_cli("safemap_geo.cli.train", *tiny_train_overrides, "data=av2", f"data.root={root}", "data.image_size=[48,64]",
+            "trainer.max_steps=2", "trainer.val_check_interval=2", "model_name=tiny", f"hydra.run.dir={run_dir}")
+    out = tmp_path / "eval"
+    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}",
+            "eval.conditions=[full,missing:ring_front_center]", "eval.num_vis=0")
+    rows = json.loads((out / "report.json").read_text())["results"]
+    assert [r["condition"] for r in rows] == ["full", "missing:ring_front_center"]
+    assert all(r["num_samples"] == 2 for r in rows)

@@ -12,8 +12,8 @@ import torch
 from shapely.geometry import LineString
 
 from safemap_geo.data import SynthRoad
-from safemap_geo.data.export import export_nuscenes
-from safemap_geo.data.map_gt import MapGeometry, map_instances
+from safemap_geo.data.export import export_nuscenes, scene_map_geometry
+from safemap_geo.data.map_gt import map_instances
 from safemap_geo.data.nuscenes import CAMERAS, NuScenes, NuScenesDataModule, official_splits, pose_matrix
 
 SIZE = (90, 160)  # the exported JPEGs (H, W)
@@ -54,13 +54,6 @@ def test_export_layout(exported):
     assert len(sd) == 5 * 6 and all((root / r["filename"]).is_file() for r in sd)
 
 
-def _scene_geometry(scene) -> MapGeometry:
-    from shapely.geometry import Polygon
-
-    polys = [scene.road_area] if scene.road_area.geom_type == "Polygon" else list(scene.road_area.geoms)
-    return MapGeometry([LineString(d.pts) for d in scene.dividers], [Polygon(c) for c in scene.crossings], polys)
-
-
 def _chamfer(a: np.ndarray, b: np.ndarray) -> float:
     la, lb = LineString(a), LineString(b)
     pa = np.array([la.interpolate(t, normalized=True).coords[0] for t in np.linspace(0, 1, 50)])
@@ -89,7 +82,7 @@ def test_round_trip_calibration_images_and_gt(exported, tmp_path):
         # GT: the shared rules on SynthRoad's own geometry (exactly, up to float32 and the map-frame round trip) ...
         scene = scene if scene is not None else synth.scene(i)
         # (the map stores lane and road dividers in two layers, so the order of dividers may differ)
-        want_pts, want_labels = map_instances(_scene_geometry(scene), np.eye(4))
+        want_pts, want_labels = map_instances(scene_map_geometry(scene), np.eye(4))
         assert sorted(item["gt_labels"].tolist()) == sorted(want_labels.tolist())
         for p, lab in zip(item["gt_pts"], item["gt_labels"].tolist()):
             same = [w for w, q in zip(want_pts, want_labels) if q == lab and w.shape == p.shape]

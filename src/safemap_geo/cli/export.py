@@ -4,10 +4,11 @@ Examples::
 
     safemap-export out=/data/synthroad-nuscenes                 # a nuScenes v1.0-mini root
     safemap-export out=DIR train_size=16 val_size=4 image_size=[450,800]
+    safemap-export format=av2 rig=argoverse2 out=DIR image_size=[775,1024]   # Argoverse 2 sensor logs
 
 The result reads back with ``safemap-train data=nuscenes data.root=DIR data.version=v1.0-mini
-data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val`` (and with other toolkits that
-read the format).
+data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val`` (an AV2 export with
+``safemap-train data=av2 data.root=DIR``), and with other toolkits that read the formats.
 """
 
 from __future__ import annotations
@@ -23,13 +24,12 @@ from safemap_geo.utils.paths import config_dir
 __all__ = ["export", "main"]
 
 log = get_logger("safemap_geo.cli.export")
-FORMATS = ("nuscenes",)
+FORMATS = ("nuscenes", "av2")
 
 
 def export(cfg: DictConfig) -> dict[str, Any]:
     """Export the SynthRoad splits of ``cfg``; returns the exporter's summary."""
     from safemap_geo.data import SynthRoad
-    from safemap_geo.data.export import export_nuscenes
 
     if cfg.get("out") in (None, "", "???"):
         raise ValueError("out is required: safemap-export out=<root to write>")
@@ -45,6 +45,16 @@ def export(cfg: DictConfig) -> dict[str, Any]:
             datasets[split] = SynthRoad(split, n, seed=int(cfg.seed), rig=str(cfg.rig), image_size=size)
     if not datasets:
         raise ValueError("nothing to export: train_size and val_size are both 0")
+    if cfg.format == "av2":
+        from safemap_geo.data.export_av2 import export_av2
+
+        summary = export_av2(str(cfg.out), datasets, seed=int(cfg.pose_seed), jpeg_quality=int(cfg.jpeg_quality),
+                             overwrite=bool(cfg.overwrite))
+        log.info("wrote Argoverse 2 logs at %s: %s", summary["root"],
+                 ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items()))
+        return summary
+    from safemap_geo.data.export import export_nuscenes
+
     summary = export_nuscenes(str(cfg.out), datasets, version=str(cfg.version), seed=int(cfg.pose_seed),
                               jpeg_quality=int(cfg.jpeg_quality), overwrite=bool(cfg.overwrite))
     log.info("wrote a nuScenes %s root at %s: %s", summary["version"], summary["root"],

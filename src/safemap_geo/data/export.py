@@ -23,15 +23,15 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
-from kornia.geometry.conversions import rotation_matrix_to_quaternion
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import LineString, MultiPolygon, Polygon
 
 from safemap_geo.data.dataset import SynthRoad
+from safemap_geo.data.map_gt import MapGeometry
 from safemap_geo.data.nuscenes import official_splits
+from safemap_geo.data.real import matrix_quaternion
 from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
 
-__all__ = ["export_nuscenes", "LOCATION", "CAMERA_DELAY_US", "CAMERA_DRIFT_M"]
+__all__ = ["export_nuscenes", "scene_map_geometry", "LOCATION", "CAMERA_DELAY_US", "CAMERA_DRIFT_M"]
 
 LOCATION = "synthroad"
 CAMERA_DELAY_US = 8_000  # camera c is exposed c * 8 ms after the key frame
@@ -42,6 +42,13 @@ _SCENE_SPACING_M = 400.0
 _SPLIT_LISTS = {"v1.0-mini": {"train": "mini_train", "val": "mini_val"},
                 "v1.0-trainval": {"train": "train", "val": "val"}}
 _EMPTY_TABLES = ("category", "attribute", "visibility", "instance", "sample_annotation")
+
+
+def scene_map_geometry(scene) -> MapGeometry:
+    """A SynthRoad scene's map layers in its own ego frame (what both exporters write, moved to the map frame)."""
+    area = scene.road_area
+    polys = [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
+    return MapGeometry([LineString(d.pts) for d in scene.dividers], [Polygon(c) for c in scene.crossings], polys)
 
 
 class _Tokens:
@@ -63,15 +70,8 @@ def _rigid_2d(x: float, y: float, yaw: float) -> np.ndarray:
     return T
 
 
-def _quaternion(R: np.ndarray) -> list[float]:
-    """(w, x, y, z) of a rotation matrix."""
-    q = rotation_matrix_to_quaternion(torch.as_tensor(R[:3, :3], dtype=torch.float64)[None])[0]
-    q = q if float(q[0]) >= 0 else -q
-    return [float(v) for v in q]
-
-
 def _pose_record(token: str, T: np.ndarray, timestamp: int) -> dict:
-    return {"token": token, "timestamp": int(timestamp), "rotation": _quaternion(T), "translation": T[:3, 3].tolist()}
+    return {"token": token, "timestamp": int(timestamp), "rotation": matrix_quaternion(T), "translation": T[:3, 3].tolist()}
 
 
 class _MapWriter:
@@ -181,7 +181,7 @@ def export_nuscenes(out: str | Path, datasets: Mapping[str, SynthRoad], version:
                 calibs[name] = (token(), drift)
                 tables["calibrated_sensor"].append({
                     "token": calibs[name][0], "sensor_token": sensors[name], "translation": C[:3, 3].tolist(),
-                    "rotation": _quaternion(C), "camera_intrinsic": rig.intrinsics[c].double().numpy().tolist()})
+                    "rotation": matrix_quaternion(C), "camera_intrinsic": rig.intrinsics[c].double().numpy().tolist()})
         elif ds.rig.fingerprint() != rig.fingerprint():
             raise ValueError("export: every split must use the same rig and image size")
         names = official_splits()[_SPLIT_LISTS[version][split]]

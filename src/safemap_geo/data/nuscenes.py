@@ -28,13 +28,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from kornia.geometry.conversions import quaternion_to_rotation_matrix
 from shapely.geometry import LineString, Polygon
 
 from safemap_geo.data.gt import WINDOW
 from safemap_geo.data.map_gt import MapGeometry, map_instances
-from safemap_geo.data.real import RealDataModule, RealDataset, check_jpeg, load_or_build_index, progress
+from safemap_geo.data.real import (
+    RealDataModule,
+    RealDataset,
+    check_jpeg,
+    load_or_build_index,
+    pose_matrix,
+    progress,
+)
 
 __all__ = ["CAMERAS", "MAP_VERSION", "NuScenes", "NuScenesDataModule", "build_nuscenes_index", "load_map_expansion",
            "official_splits", "pose_matrix"]
@@ -52,17 +57,6 @@ def official_splits() -> dict[str, tuple[str, ...]]:
     """The official scene lists: ``train`` (700), ``val`` (150), ``test`` (150), ``mini_train`` (8), ``mini_val`` (2)."""
     text = resources.files("safemap_geo.data").joinpath("resources/nuscenes_splits.json").read_text()
     return {k: tuple(v) for k, v in json.loads(text).items() if isinstance(v, list)}
-
-
-def pose_matrix(rotation: Sequence[float], translation: Sequence[float]) -> np.ndarray:
-    """The (4, 4) transform of a nuScenes record: ``rotation`` quaternion (w, x, y, z), ``translation`` (m)."""
-    q = torch.tensor([float(v) for v in rotation], dtype=torch.float64)
-    if q.shape != (4,) or not torch.isfinite(q).all() or float(q.norm()) < 1e-9:
-        raise ValueError(f"rotation must be a non-zero quaternion (w, x, y, z), got {list(rotation)}")
-    T = np.eye(4)
-    T[:3, :3] = quaternion_to_rotation_matrix(q / q.norm()).numpy()
-    T[:3, 3] = np.asarray(translation, dtype=np.float64)
-    return T
 
 
 def _read_json(path: Path) -> Any:

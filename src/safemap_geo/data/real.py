@@ -26,6 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
+from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset
 
@@ -33,11 +34,30 @@ from safemap_geo.data.datamodule import collate_samples, worker_init
 from safemap_geo.geometry import scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
-__all__ = ["RealDataModule", "RealDataset", "check_jpeg", "decode_image", "fit_image", "load_or_build_index"]
+__all__ = ["RealDataModule", "RealDataset", "check_jpeg", "decode_image", "fit_image", "load_or_build_index",
+           "matrix_quaternion", "pose_matrix"]
 
 log = logging.getLogger(__name__)
 INDEX_SCHEMA = 1
 _REDUCED = ((8, cv2.IMREAD_REDUCED_COLOR_8), (4, cv2.IMREAD_REDUCED_COLOR_4), (2, cv2.IMREAD_REDUCED_COLOR_2))
+
+
+def pose_matrix(rotation: Sequence[float], translation: Sequence[float]) -> np.ndarray:
+    """The (4, 4) transform of a quaternion ``rotation`` (w, x, y, z) and a ``translation`` (m)."""
+    q = torch.tensor([float(v) for v in rotation], dtype=torch.float64)
+    if q.shape != (4,) or not torch.isfinite(q).all() or float(q.norm()) < 1e-9:
+        raise ValueError(f"rotation must be a non-zero quaternion (w, x, y, z), got {list(rotation)}")
+    T = np.eye(4)
+    T[:3, :3] = quaternion_to_rotation_matrix(q / q.norm()).numpy()
+    T[:3, 3] = np.asarray(translation, dtype=np.float64)
+    return T
+
+
+def matrix_quaternion(T: np.ndarray) -> list[float]:
+    """The quaternion (w, x, y, z), w >= 0, of the rotation of a (3, 3) or (4, 4) transform."""
+    q = rotation_matrix_to_quaternion(torch.as_tensor(np.asarray(T)[:3, :3], dtype=torch.float64)[None])[0]
+    q = q if float(q[0]) >= 0 else -q
+    return [float(v) for v in q]
 
 
 def check_jpeg(path: Path) -> str | None:
