@@ -40,7 +40,7 @@ def test_scores_against_the_complete_view_features(model, monkeypatch):
     expected = 1 - (mean_views - target).square().sum() / sst
     assert q[names[0]]["r2_mean_of_views"] == pytest.approx(float(expected), abs=1e-9)
 
-    def oracle(pv, mask):  # returns the missing view's own features: a perfect reconstruction
+    def oracle(pv, mask, calibration=None):  # returns the missing view's own features: a perfect reconstruction
         b, cam = (~mask).nonzero(as_tuple=True)
         return Reconstruction(pv, pv[b, cam], b, cam)
 

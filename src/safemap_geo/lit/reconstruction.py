@@ -19,6 +19,8 @@ from typing import Any
 
 import torch
 
+from safemap_geo.lit import metrics
+
 __all__ = ["reconstruction_quality"]
 
 
@@ -47,13 +49,15 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
                 break
             images = batch["images"]
             model.validate(images, None)
+            given = metrics.calibration_inputs(batch, images.device)
+            calibration = model.calibration(given.get("intrinsics"), given.get("ego_T_cam"), images.shape[0])
             pv_model = model.extract_pv(images)  # (B, N, C, h, w), complete views
             pv = pv_model.double()  # statistics in float64
             b = pv.shape[0]
             for cam in range(n):
                 mask = torch.ones(b, n, dtype=torch.bool, device=pv.device)
                 mask[:, cam] = False
-                rec = model.reconstruct(pv_model, mask).features.double()  # (B, C, h, w)
+                rec = model.reconstruct(pv_model, mask, calibration).features.double()  # (B, C, h, w)
                 target = pv[:, cam]
                 mean_views = (pv.sum(1) - target) / (n - 1)
                 s = stats.setdefault(cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0})
