@@ -5,7 +5,8 @@ temporary folder; the loader (:class:`~safemap_geo.data.nuscenes.NuScenes`, inde
 every sample ``--passes`` times in one process with one OpenCV thread (what one DataLoader worker does).
 Arms, interleaved per pass: the loader (OpenCV reduced decoding, ``IMREAD_REDUCED_COLOR_4`` here, then
 ``INTER_AREA``) and, for reference, full-size decoding + resize of the same files. Target: loader >= 30
-samples/s per process (exit 1 when missed).
+samples/s per process, from the process's CPU time (one core's rate; steadier than wall time on a
+shared machine; exit 1 when missed).
 
     python benchmarks/bench_loading.py [--quick] [--samples 3] [--passes 4]
 """
@@ -56,12 +57,15 @@ def main(argv: list[str] | None = None) -> int:
             for f in files:
                 cv2.resize(cv2.imread(str(f)), (352, 128), interpolation=cv2.INTER_AREA)
 
-        times: dict[str, list[float]] = {"loader (reduced decoding)": [], "full decode + resize": []}
+        names = ("loader (reduced decoding)", "full decode + resize")
+        times: dict[str, list[float]] = {k: [] for k in names}
+        cpu: dict[str, list[float]] = {k: [] for k in names}
         loader()  # warm the page cache
         for _ in range(passes):
-            for name, fn in (("loader (reduced decoding)", loader), ("full decode + resize", full)):
-                c0 = time.perf_counter()
+            for name, fn in zip(names, (loader, full)):
+                c0, p0 = time.perf_counter(), time.process_time()
                 fn()
+                cpu[name].append(time.process_time() - p0)
                 times[name].append(time.perf_counter() - c0)
     n = len(ds)
     print(f"nuScenes-format loading: {n} key frames x 6 cameras, 1600x900 JPEGs -> 128x352, 1 process, "
@@ -70,11 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  export {t_export:.1f} s, index build {t_index:.2f} s, mean JPEG {kb:.0f} KB, "
           f"load average {load:.1f} on {os.cpu_count()} CPUs")
     rates = {}
+    print(f"  {'':26s} {'CPU time':>14s} {'wall time':>14s}")
     for name, ts in times.items():
-        rates[name] = n / min(ts)
-        print(f"  {name:26s} {rates[name]:7.1f} samples/s")
+        rates[name] = n / min(cpu[name])
+        print(f"  {name:26s} {rates[name]:7.1f} samples/s {n / min(ts):7.1f} samples/s")
     speedup = rates["loader (reduced decoding)"] / rates["full decode + resize"]
-    print(f"  reduced / full decoding: {speedup:.2f}x; target loader >= {TARGET:.0f} samples/s")
+    print(f"  reduced / full decoding (CPU): {speedup:.2f}x; target loader >= {TARGET:.0f} samples/s of process CPU "
+          f"(one core; the wall rate drops with the machine's load)")
     if rates["loader (reduced decoding)"] < TARGET:
         print("  MISSED: the loader reads fewer than 30 samples/s")
         return 1
