@@ -8,7 +8,7 @@ Arms, interleaved per pass: the loader (OpenCV reduced decoding, ``IMREAD_REDUCE
 samples/s per process, from the process's CPU time (one core's rate; steadier than wall time on a
 shared machine; exit 1 when missed).
 
-    python benchmarks/bench_loading.py [--quick] [--samples 3] [--passes 4]
+    python benchmarks/bench_loading.py [--quick] [--samples 3] [--passes 4] [--sensor-noise 1.0]
 """
 
 from __future__ import annotations
@@ -34,13 +34,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer passes")
     parser.add_argument("--samples", type=int, default=3, help="exported key frames (1600 x 900, 6 cameras)")
     parser.add_argument("--passes", type=int, default=4)
+    parser.add_argument("--sensor-noise", type=float, default=1.0,
+                        help="SynthRoad's sensor noise (1 = default); noise makes larger JPEGs, whose entropy "
+                             "decoding dominates")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     passes = 2 if args.quick else args.passes
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "nuscenes"
         t0 = time.perf_counter()
-        export_nuscenes(root, {"val": SynthRoad("val", args.samples, seed=0, image_size=(900, 1600))},
+        export_nuscenes(root, {"val": SynthRoad("val", args.samples, seed=0, image_size=(900, 1600),
+                                                      sensor_noise=args.sensor_noise)},
                         version="v1.0-trainval")
         t_export = time.perf_counter() - t0
         t0 = time.perf_counter()
