@@ -8,7 +8,7 @@ the image file (relative to the root), its size, the camera matrix for that size
 key frame's ego frame, plus the GT instances.
 
 Images are decoded with OpenCV at a reduced size where the target allows (``IMREAD_REDUCED_COLOR_2/4/8``),
-resized to ``image_size`` with the camera matrix scaled (:func:`~safemap_geo.geometry.scale_intrinsics`);
+resized to ``image_size`` (bilinear for the mild rest of the scaling) with the camera matrix scaled (:func:`~safemap_geo.geometry.scale_intrinsics`);
 an image whose aspect differs from the target's (Argoverse 2's portrait front camera) is scaled to fit and
 zero-padded at the bottom and right, so its camera matrix keeps one scale (MapTR pads the same way).
 """
@@ -89,7 +89,7 @@ def decode_image(path: Path, width: int, height: int, size: tuple[int, int], pad
     """Decode a JPEG of ``width x height`` to RGB uint8 ``size`` (H, W); returns ``(image, sx, sy)``.
 
     OpenCV decodes at the largest reduction (8, 4, 2) that keeps both sides at least the target's, then
-    ``INTER_AREA`` resizes. With ``pad`` the aspect is kept (:func:`fit_image`, zero padding bottom/right),
+    resizes (bilinear when the remaining factor is at least 1/2 on both axes, else ``INTER_AREA``). With ``pad`` the aspect is kept (:func:`fit_image`, zero padding bottom/right),
     else the image is stretched to ``size``. ``(sx, sy)`` are the scales of the image content.
 
     Raises:
@@ -114,7 +114,10 @@ def decode_image(path: Path, width: int, height: int, size: tuple[int, int], pad
         raise ValueError(f"image {path}: decoded size {img.shape[1] * factor}x{img.shape[0] * factor} (W x H), "
                          f"the index says {width}x{height}")
     if img.shape[:2] != (h, w):
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        # after a reduced decode the rest of the scaling is mild: bilinear is ~4x cheaper than INTER_AREA and
+        # does not alias above a factor 1/2; a stronger reduction averages (INTER_AREA)
+        mild = w >= img.shape[1] / 2 and h >= img.shape[0] / 2
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR if mild else cv2.INTER_AREA)
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     if (h, w) != (th, tw):
         out = np.zeros((th, tw, 3), dtype=np.uint8)
@@ -205,25 +208,25 @@ class RealDataset(Dataset):
         n = len(self.cameras)
         h, w = self.image_size
         images = np.zeros((n, h, w, 3), dtype=np.uint8)
-        Ks = np.zeros((n, 3, 3), dtype=np.float64)
+        scales = np.ones((2, n), dtype=np.float64)
         mask = np.ones(n, dtype=bool)
         for i, cam in enumerate(rec["cameras"]):
-            K = torch.tensor(cam["K"], dtype=torch.float64)
             try:
-                images[i], sx, sy = decode_image(self.root / cam["file"], cam["width"], cam["height"],
-                                                 self.image_size, self.pad)
+                images[i], scales[0, i], scales[1, i] = decode_image(self.root / cam["file"], cam["width"],
+                                                                     cam["height"], self.image_size, self.pad)
             except ValueError:
                 if not self.skip_missing:
                     raise
                 self.load_failures += 1
                 mask[i] = False
-                sx, sy = (fit_image(cam["width"], cam["height"], self.image_size)[0],) * 2 if self.pad else (
-                    w / cam["width"], h / cam["height"])
-            Ks[i] = scale_intrinsics(K, sx, sy).numpy()
+                fit = fit_image(cam["width"], cam["height"], self.image_size)[0]
+                scales[:, i] = (fit, fit) if self.pad else (w / cam["width"], h / cam["height"])
+        sx, sy = torch.from_numpy(scales)
+        Ks = scale_intrinsics(torch.tensor([c["K"] for c in rec["cameras"]], dtype=torch.float64), sx, sy)
         tensor = torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
         item = {
             "images": tensor,
-            "intrinsics": torch.from_numpy(Ks).float(),
+            "intrinsics": Ks.float(),
             "ego_T_cam": torch.tensor([c["ego_T_cam"] for c in rec["cameras"]], dtype=torch.float32),
             "camera_names": self.cameras,
             "gt_pts": [np.asarray(p, dtype=np.float32).reshape(-1, 2) for p in rec["gt_pts"]],

@@ -104,8 +104,9 @@ def _rigid(rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def scale_intrinsics(K: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
-    """Camera matrices (..., 3, 3) for images scaled by ``(sx, sy)``, OpenCV pixel centres kept.
+def scale_intrinsics(K: torch.Tensor, sx: float | torch.Tensor, sy: float | torch.Tensor) -> torch.Tensor:
+    """Camera matrices (..., 3, 3) for images scaled by ``(sx, sy)`` (numbers or tensors of K's batch shape),
+    OpenCV pixel centres kept.
 
     A pixel centre ``u`` of the original image lands at ``(u + 0.5) * s - 0.5``, so the focal lengths and the
     skew scale by ``s`` and the principal point becomes ``(c + 0.5) * s - 0.5``. Returns a new tensor.
