@@ -34,7 +34,7 @@ def test_export_user_errors_are_one_line(tmp_path, capsys):
 
     cfg = OmegaConf.load(cli.config_dir() / "export.yaml")
     cfg.out, cfg.format = str(tmp_path), "waymo"
-    with pytest.raises(ValueError, match=r"format must be one of \['nuscenes'\]"):
+    with pytest.raises(ValueError, match=r"format must be one of \['nuscenes', 'av2'\]"):
         cli.export(cfg)
     cfg.format, cfg.train_size, cfg.val_size = "nuscenes", 0, 0
     with pytest.raises(ValueError, match="nothing to export"):
