@@ -57,3 +57,21 @@ def test_export_train_and_evaluate_on_argoverse2_logs(tmp_path, run_cli, tiny_tr
     rows = json.loads((out / "report.json").read_text())["results"]
     assert [r["condition"] for r in rows] == ["full", "missing:ring_front_center"]
     assert all(r["num_samples"] == 2 for r in rows)
+
+
+@pytest.mark.parametrize("data, preset, cameras", [("nuscenes", "nuscenes", 6), ("av2", "argoverse2", 7)])
+def test_real_data_configs_compose(data, preset, cameras):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.utils import instantiate
+
+    from safemap_geo.utils.paths import config_dir
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[f"data={data}", "data.root=/nonexistent"])
+    GlobalHydra.instance().clear()
+    assert cfg.rig.preset == preset and list(cfg.rig.image_size) == list(cfg.data.image_size)
+    assert len(cfg.data.cameras) == cameras and cfg.data.skip_missing is False
+    rig = instantiate(cfg.rig)
+    assert list(rig.names) == list(cfg.data.cameras)  # the model's cameras are the loader's, in its order
