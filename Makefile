@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml setup.py
 	$(BIN)/pip install --quiet --upgrade pip
 	# The pinned CPU build that lies on this disk goes in first, so no CUDA wheel is ever resolved.
 	$(BIN)/pip install --quiet $(TORCH_PIN)
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,av2]'
 	# the corruption parity tests' reference, without its opencv-python requirement (the project's OpenCV gives cv2)
 	$(BIN)/pip install --quiet --no-deps $(IMAGECORRUPTIONS_PIN)
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null

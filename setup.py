@@ -11,6 +11,6 @@ from setuptools import find_packages, setup
 setup(
     packages=[*find_packages("src"), "safemap_geo.conf"],
     package_dir={"": "src", "safemap_geo.conf": "conf"},
-    package_data={"safemap_geo": ["py.typed"], "safemap_geo.conf": ["*.yaml", "**/*.yaml"]},
+    package_data={"safemap_geo": ["py.typed", "data/resources/*.json"], "safemap_geo.conf": ["*.yaml", "**/*.yaml"]},
     include_package_data=False,
 )

@@ -142,8 +142,8 @@ class MapLitModule(pl.LightningModule):
         self.nonfinite_skipped = 0
 
     # ------------------------------------------------------------------ steps
-    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict[str, Any]:
-        return self.model(images, view_mask=view_mask)
+    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None, **calibration: Any) -> dict[str, Any]:
+        return self.model(images, view_mask=view_mask, **calibration)
 
     def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
         from safemap_geo.models import build_targets
@@ -156,7 +156,7 @@ class MapLitModule(pl.LightningModule):
         b, n = images.shape[:2]
         keys = metrics.sample_keys(batch, fallback_offset=(self.global_step, self.global_rank))
         view_mask = self.view_masking(n, self.current_epoch, keys, device=images.device) & _batch_mask(batch)
-        outputs = self.model(images, view_mask=view_mask)
+        outputs = self.model(images, view_mask=view_mask, **metrics.calibration_inputs(batch, self.device))
         losses = self.criterion(outputs, self._targets(batch))
         loss = losses["loss"]
         finite = bool(torch.isfinite(loss))
@@ -190,7 +190,7 @@ class MapLitModule(pl.LightningModule):
         images = batch["images"]
         b, n = images.shape[:2]
         view_mask = _batch_mask(batch)
-        outputs = self.model(images, view_mask=view_mask)
+        outputs = self.model(images, view_mask=view_mask, **metrics.calibration_inputs(batch, self.device))
         losses = self.criterion(outputs, self._targets(batch))
         self.log("val/loss", losses["loss"], sync_dist=True, batch_size=b)
         preds = metrics.decode_outputs(outputs, self.grid, self.top_k)
