@@ -21,6 +21,8 @@ split: test
 # merged onto the checkpoint's saved data config; null = keep the saved value. Paths saved in a checkpoint
 # are never followed (SECURITY.md): cache_dir null renders the samples; give a folder to cache them there
 data:
+  # a real data set's root (data=nuscenes / data=av2 checkpoints): required, as saved paths are not followed
+  root: null
   val_size: null
   test_size: null
   batch_size: null

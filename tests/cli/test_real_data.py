@@ -20,7 +20,7 @@ def test_export_train_and_evaluate_on_a_nuscenes_root(tmp_path, run_cli, tiny_tr
             "trainer.val_check_interval=2", "model_name=tiny", f"hydra.run.dir={run_dir}")
     assert list((tmp_path / "cache" / "index").glob("nuscenes-mini_train-*.json"))
     out = tmp_path / "eval"
-    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}",
+    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}", f"data.root={root}",
             "eval.conditions=[full,missing:CAM_FRONT,random:2,corruption:fog:easy]", "eval.num_vis=1")
     rows = json.loads((out / "report.json").read_text())["results"]
     assert [r["condition"] for r in rows] == ["full", "missing:CAM_FRONT", "random:2", "corruption:fog:easy"]
@@ -52,7 +52,7 @@ def test_export_train_and_evaluate_on_argoverse2_logs(tmp_path, run_cli, tiny_tr
     run_cli("safemap_geo.cli.train", *tiny_train_overrides, "data=av2", f"data.root={root}", "data.image_size=[48,64]",
             "trainer.max_steps=2", "trainer.val_check_interval=2", "model_name=tiny", f"hydra.run.dir={run_dir}")
     out = tmp_path / "eval"
-    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}",
+    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}", f"data.root={root}",
             "eval.conditions=[full,missing:ring_front_center]", "eval.num_vis=0")
     rows = json.loads((out / "report.json").read_text())["results"]
     assert [r["condition"] for r in rows] == ["full", "missing:ring_front_center"]

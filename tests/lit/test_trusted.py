@@ -30,7 +30,8 @@ def test_registry_names_the_project_classes():
         kinds.setdefault(entry.kind, []).append(obj)
     assert all(issubclass(c, MapTRLite) for c in kinds["model"])
     assert {c.__name__ for c in kinds["model"]} == {"MapTRLite", "SafeMap"}
-    assert {c.__name__ for c in kinds["data"]} == {"SynthRoadDataModule"}
+    assert {c.__name__ for c in kinds["data"]} == {"SynthRoadDataModule", "NuScenesDataModule",
+                                                   "Argoverse2DataModule"}
 
 
 def test_saved_config_of_the_project_passes_and_drops_its_paths():
@@ -40,6 +41,9 @@ def test_saved_config_of_the_project_passes_and_drops_its_paths():
     safemap = {**MODEL, "_target_": "safemap_geo.models.safemap.SafeMap", "init_from": "/their/baseline.ckpt"}
     section, gone = vet_section(safemap, "model", "x.ckpt")
     assert "init_from" not in section and gone == ["init_from"]
+    nuscenes = {"_target_": "safemap_geo.data.nuscenes.NuScenesDataModule", "root": "/their/data", "cache_dir": "/c"}
+    section, gone = vet_section(nuscenes, "data", "x.ckpt")  # a dataset root is a path: the user names it
+    assert set(section) == {"_target_"} and gone == ["root", "cache_dir"]
 
 
 @pytest.mark.parametrize(("section", "node", "named"), [

@@ -90,11 +90,17 @@ def load_model(ckpt_path: Any, trusted_models: Any = ()) -> tuple[Any, DictConfi
 def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
     from hydra.utils import instantiate
 
+    from safemap_geo.lit.trusted import TRUSTED_TARGETS, TrustedTarget
+
     split = cfg.get("split", "val")
     if split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")
     given = OmegaConf.to_container(cfg.get("data") or OmegaConf.create({}), resolve=True)
     data_cfg = OmegaConf.merge(saved.data, {k: v for k, v in given.items() if v is not None})
+    if "root" in TRUSTED_TARGETS.get(str(data_cfg.get("_target_")), TrustedTarget("data")).path_args \
+            and data_cfg.get("root") is None:
+        raise ValueError(f"data.root is required: the checkpoint was trained on {data_cfg._target_}; give "
+                         "data.root=<dataset root> (paths saved in a checkpoint are not followed, SECURITY.md)")
     ev = cfg.eval
     if ev.get("batch_size") is not None:
         data_cfg.batch_size = ev.batch_size

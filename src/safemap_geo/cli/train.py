@@ -153,7 +153,8 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
     eval_cfg = OmegaConf.create({
         "ckpt_path": ckpt_path, "model_name": cfg.get("model_name"), "seed": int(cfg.seed),
         "split": cfg.eval_after.get("split", "test"),
-        "data": {"cache_dir": OmegaConf.select(cfg, "data.cache_dir")}, "eval": options,
+        "data": {"cache_dir": OmegaConf.select(cfg, "data.cache_dir"),
+                 "root": OmegaConf.select(cfg, "data.root", default=None)}, "eval": options,
         "trusted_models": [str(OmegaConf.select(cfg, "model._target_"))],
         "paths": {"output_dir": str(cfg.paths.output_dir)},
     })

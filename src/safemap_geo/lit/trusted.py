@@ -59,6 +59,7 @@ class TrustedTarget:
 _MAPTR = TrustedTarget("model")
 _SAFEMAP = TrustedTarget("model", path_args=("init_from",))
 _SYNTHROAD = TrustedTarget("data", path_args=("cache_dir",))
+_REAL_DATA = TrustedTarget("data", path_args=("root", "cache_dir"))
 
 #: ``_target_`` -> entry: the project's model classes, the rig and grid factories and the data modules,
 #: each under the names the shipped configs use and the defining module's name.
@@ -70,6 +71,8 @@ TRUSTED_TARGETS: Mapping[str, TrustedTarget] = MappingProxyType({
     "safemap_geo.lit.factories.bev_grid": TrustedTarget("grid"),
     "safemap_geo.data.SynthRoadDataModule": _SYNTHROAD,
     "safemap_geo.data.datamodule.SynthRoadDataModule": _SYNTHROAD,
+    "safemap_geo.data.nuscenes.NuScenesDataModule": _REAL_DATA,
+    "safemap_geo.data.argoverse2.Argoverse2DataModule": _REAL_DATA,
 })
 
 #: kinds that may be nested inside a target of each kind (a model's and a data module's rig and grid).
