@@ -15,7 +15,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	# The pinned CPU build that lies on this disk goes in first, so no CUDA wheel is ever resolved.
 	$(BIN)/pip install --quiet $(TORCH_PIN)
-	$(BIN)/pip install --quiet -e '.[dev]'
+	# the optional extras the tests exercise (ONNX export, cluster launchers and sweepers, TensorBoard)
+	$(BIN)/pip install --quiet -e '.[dev,export,cluster,tracking]'
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	touch $(STAMP)
 

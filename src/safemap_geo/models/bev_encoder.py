@@ -241,18 +241,24 @@ class BEVEncoder(nn.Module):
         self.skip = ConvNormAct(mid_channels, out_channels, 1, 1, norm, act=False)
         self.out_channels = out_channels
 
-    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """The reduced lifted raster before norm and convolutions: ``(bev (B, mid, Hb, Wb), coverage (B, Hb, Wb))``."""
+    def project_pv(self, pv: torch.Tensor) -> torch.Tensor:
+        """The 1x1 projection in perspective view, the lifter's input: (B, N, Z, mid, h, w) with
+        ``stack_heights`` (one projection per height), else (B, N, mid, h, w)."""
         b, n, c, h, w = pv.shape
         x = self.project(pv.reshape(b * n, c, h, w))
         if self.stack_heights:
-            x = x.reshape(b, n, self.num_heights, self.mid_channels, h, w)
-        else:
-            x = x.reshape(b, n, self.mid_channels, h, w)
-        return self.lifter(x, view_mask)
+            return x.reshape(b, n, self.num_heights, self.mid_channels, h, w)
+        return x.reshape(b, n, self.mid_channels, h, w)
+
+    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The reduced lifted raster before norm and convolutions: ``(bev (B, mid, Hb, Wb), coverage (B, Hb, Wb))``."""
+        return self.lifter(self.project_pv(pv), view_mask)
 
     def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
-        bev, coverage = self.lift(pv, view_mask)
+        return self.encode(*self.lift(pv, view_mask))
+
+    def encode(self, bev: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
+        """BEV features (B, Cb, Hb, Wb) from the lifted raster (B, mid, Hb, Wb) and its coverage (B, Hb, Wb)."""
         b = bev.shape[0]
         extra = torch.cat([coverage[:, None] * self.inv_heights, self.coords.expand(b, -1, -1, -1).to(bev)], 1)
         full = F.relu(self.reduce_norm(bev + self.reduce_extra(extra)))

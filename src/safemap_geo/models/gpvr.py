@@ -338,6 +338,28 @@ class GPVR(nn.Module):
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
         return x.transpose(1, 2).reshape(x.shape[0], self.channels, h, w)
 
+    @torch.no_grad()
+    def layout_plan(self, missing: int, available: Sequence[int], like: torch.Tensor):
+        """The inference-time plan of one reconstruction (what :meth:`forward` uses without autograd).
+
+        Args:
+            missing: rig index of the camera to reconstruct.
+            available: rig indices of the available cameras.
+            like: a tensor of the device and dtype of the PV features.
+
+        Returns:
+            ``(query (Q, C), camera (P,), pixel (P,), operator)``: the query map before the attention, the
+            P perspective-view pixels the deformable attention reads (rig camera, flat pixel ``y * w + x``) and
+            its sparse sampling operator (Q * M, M * P) (:func:`~safemap_geo.models.attention.sampling_operator`).
+        """
+        if self.sampler is None:
+            raise ValueError("GPVR.layout_plan: the mean variant has no attention plan")
+        key = self.layout_key(missing, available)
+        static_key, index, ref = self._static_inputs([key], [self.layout(*key)], like)
+        cameras = torch.full((1,), key[0], dtype=torch.long, device=like.device)
+        query, _, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index)
+        return query[0], camera, pixel, operator
+
     def extra_repr(self) -> str:
         h, w = self.feature_size
         return f"sampler={self.sampler_name}, channels={self.channels}, feature_size=({h}, {w}), resample={self.resample}"

@@ -1,0 +1,111 @@
+"""Tests of safemap_geo.deploy.graph: the static-shape inference graph equals the eager models."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from safemap_geo.deploy.graph import DenseGPVR, DenseLifter, MapExportGraph, csr_to_padded
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.maptr import MapTRLite
+from safemap_geo.models.safemap import SafeMap
+
+TINY = dict(
+    num_vec=4, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16, num_heads=2,
+    num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5),
+)
+MASKS = {0: [], 1: [0], 2: [1, 4], 3: [0, 2, 3]}
+
+
+@pytest.fixture(scope="module")
+def rig() -> CameraRig:
+    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
+
+
+@pytest.fixture(scope="module")
+def grid() -> BevGrid:
+    return BevGrid(resolution=3.0)
+
+
+def _perturbed(model):
+    """Random non-trivial weights everywhere (zero-initialised offsets and weights would hide layout bugs)."""
+    torch.manual_seed(1)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.2)
+    return model.eval()
+
+
+def _mask(b, missing):
+    m = torch.ones(b, 6, dtype=torch.bool)
+    m[0, missing] = False
+    if missing:
+        m[-1, missing[-1]] = False  # another sample with one of them only
+    return m
+
+
+def test_csr_to_padded_equals_the_product():
+    dense = torch.tensor([[0.0, 2.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0], [3.0, 0.0, 0.0, 0.0]])
+    index, weight = csr_to_padded(dense.to_sparse_csr())
+    x = torch.tensor([1.0, 10.0, 100.0, 1000.0])
+    assert index.shape == (3, 2)
+    assert torch.equal((weight * x[index]).sum(-1), dense @ x)
+    with pytest.raises(ValueError, match="more than width"):
+        csr_to_padded(dense.to_sparse_csr(), width=1)
+
+
+@pytest.mark.parametrize("stack", [True, False])
+def test_dense_lifter_equals_the_sparse_lifter(rig, grid, stack):
+    model = _perturbed(MapTRLite(rig, grid, stack_heights=stack, **TINY))
+    enc = model.bev_encoder
+    pv = torch.randn(3, 6, 16, 2, 6)
+    dense = DenseLifter(enc.lifter, (2, 6))
+    for missing in MASKS.values():
+        mask = _mask(3, missing)
+        bev, cov = enc.lift(pv, mask)
+        bev_d, cov_d = dense(enc.project_pv(pv), mask.float())
+        assert torch.allclose(bev, bev_d, atol=1e-5) and torch.equal(cov, cov_d)
+
+
+@pytest.mark.parametrize("sampler", ["image", "ray", "uniform", "mean"])
+def test_dense_gpvr_equals_eager_gpvr(rig, grid, sampler):
+    model = _perturbed(SafeMap(rig, grid, gpvr={"sampler": sampler, "num_points": 4, "num_heads": 2}, **TINY))
+    dense = DenseGPVR(model.gpvr, max_missing=3)
+    pv = torch.randn(3, 6, 16, 2, 6)
+    with torch.no_grad():
+        for missing in MASKS.values():
+            mask = _mask(3, missing)
+            eager = model.gpvr(pv, mask).pv
+            out = dense(pv, mask)
+            assert torch.allclose(eager, out, atol=1e-5), (sampler, missing, (eager - out).abs().max())
+            if missing:  # the reconstruction is not the input: the comparison is not vacuous
+                assert not torch.allclose(out[0, missing[0]], pv[0, missing[0]])
+
+
+@pytest.mark.parametrize("kind", ["baseline", "safemap"])
+def test_graph_equals_the_eager_model(rig, grid, kind):
+    cls = MapTRLite if kind == "baseline" else SafeMap
+    extra = {} if kind == "baseline" else {"gpvr": {"num_points": 4, "num_heads": 2}}
+    model = _perturbed(cls(rig, grid, **extra, **TINY))
+    graph = MapExportGraph(model)
+    assert graph.kind == kind
+    images = torch.rand(3, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0))
+    outs = []
+    with torch.no_grad():
+        for missing in MASKS.values():
+            mask = _mask(3, missing)
+            eager = model(images, mask)
+            logits, points = graph(images, mask)
+            assert torch.allclose(eager["pred_logits"], logits, atol=1e-5)
+            assert torch.allclose(eager["pred_points"], points, atol=1e-5)
+            outs.append(logits)
+    assert not torch.allclose(outs[0][0], outs[2][0])  # the mask changes the outputs
+
+
+def test_graph_options_are_checked(rig, grid):
+    model = SafeMap(rig, grid, gpvr={"num_points": 4, "num_heads": 2}, **TINY)
+    with pytest.raises(ValueError, match="max_missing"):
+        MapExportGraph(model, max_missing=6)
+    with pytest.raises(ValueError, match="MapTRLite or SafeMap"):
+        MapExportGraph(torch.nn.Linear(2, 2))
+    assert MapExportGraph(model, max_missing=1).gpvr.index.shape[0] == 1 + 6  # one layout per missing camera
