@@ -134,23 +134,27 @@ class DenseGPVR(nn.Module):
         like = gpvr.query
         h, w = gpvr.feature_size
         m = gpvr.attention.num_heads
-        plans, table = [], torch.zeros(n, 2**n, dtype=torch.long)  # row 0 of the bank: no taps (unused slots)
+        # (missing camera, available set) layouts with 1 .. max_missing views missing, grouped by panorama width
+        groups: dict[int, list[tuple[int, list[int], int]]] = {}
         for code in range(1, 2**n - 1):
             available = [i for i in range(n) if code >> i & 1]
-            missing = [i for i in range(n) if not code >> i & 1]
-            if len(missing) > self.max_missing:
-                continue
-            for cam in missing:
-                table[cam, code] = len(plans) + 1
-                plans.append(gpvr.layout_plan(cam, available, like))
-        queries = torch.stack([gpvr.layout_plan(cam, [i for i in range(n) if i != cam], like)[0] for cam in range(n)])
-        rows = []
-        for _, camera, pixel, operator in plans:
+            if n - len(available) <= self.max_missing:
+                for cam in (i for i in range(n) if not code >> i & 1):
+                    groups.setdefault(len(available), []).append((cam, available, code))
+        table = torch.zeros(n, 2**n, dtype=torch.long)  # row 0 of the bank: no taps (the unused job slots)
+        rows: list[tuple[torch.Tensor, torch.Tensor]] = []
+        for jobs in groups.values():
+            _, job, camera, pixel, operator = gpvr.layout_plans([j[0] for j in jobs], [j[1] for j in jobs], like)
             p = camera.numel()
-            index, weight = csr_to_padded(operator)  # rows (q, m), columns m * P + p
+            index, weight = csr_to_padded(operator.cpu())  # rows (job, q, m), columns m * P + p
             head, col = index // p, index % p
-            flat = head * (n * h * w) + camera[col] * (h * w) + pixel[col]  # into the per-head value table
-            rows.append((flat, weight))
+            flat = head * (n * h * w) + camera.cpu()[col] * (h * w) + pixel.cpu()[col]  # per-head value table
+            flat, weight = flat.reshape(len(jobs), -1, flat.shape[-1]), weight.reshape(len(jobs), -1, weight.shape[-1])
+            for k, (cam, _, code) in enumerate(jobs):
+                table[cam, code] = len(rows) + 1
+                rows.append((flat[k], weight[k]))
+        everyone = [[i for i in range(n) if i != cam] for cam in range(n)]
+        queries = gpvr.layout_plans(list(range(n)), everyone, like)[0]  # (N, Q, C): depends on the camera only
         width = max(r[0].shape[1] for r in rows)
         q = h * w
         index = torch.zeros(len(rows) + 1, q * m, width, dtype=torch.long)

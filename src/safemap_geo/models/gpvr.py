@@ -339,26 +339,29 @@ class GPVR(nn.Module):
         return x.transpose(1, 2).reshape(x.shape[0], self.channels, h, w)
 
     @torch.no_grad()
-    def layout_plan(self, missing: int, available: Sequence[int], like: torch.Tensor):
-        """The inference-time plan of one reconstruction (what :meth:`forward` uses without autograd).
+    def layout_plans(self, missing: Sequence[int], available: Sequence[Sequence[int]], like: torch.Tensor):
+        """The inference-time plans of J reconstructions (what :meth:`forward` uses without autograd).
 
         Args:
-            missing: rig index of the camera to reconstruct.
-            available: rig indices of the available cameras.
+            missing: J rig indices of the cameras to reconstruct.
+            available: J lists of the rig indices of the available cameras, all of one length (one panorama
+                width).
             like: a tensor of the device and dtype of the PV features.
 
         Returns:
-            ``(query (Q, C), camera (P,), pixel (P,), operator)``: the query map before the attention, the
-            P perspective-view pixels the deformable attention reads (rig camera, flat pixel ``y * w + x``) and
-            its sparse sampling operator (Q * M, M * P) (:func:`~safemap_geo.models.attention.sampling_operator`).
+            ``(query (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the query maps before the
+            attention, the P perspective-view pixels the deformable attention reads (job, rig camera, flat pixel
+            ``y * w + x``) and its sparse sampling operator (J * Q * M, M * P)
+            (:func:`~safemap_geo.models.attention.sampling_operator`).
         """
         if self.sampler is None:
-            raise ValueError("GPVR.layout_plan: the mean variant has no attention plan")
-        key = self.layout_key(missing, available)
-        static_key, index, ref = self._static_inputs([key], [self.layout(*key)], like)
-        cameras = torch.full((1,), key[0], dtype=torch.long, device=like.device)
-        query, _, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index)
-        return query[0], camera, pixel, operator
+            raise ValueError("GPVR.layout_plans: the mean variant has no attention plan")
+        if len(missing) != len(available) or not missing or len({len(a) for a in available}) != 1:
+            raise ValueError("GPVR.layout_plans: need J >= 1 missing cameras and J available lists of one length")
+        keys = [self.layout_key(m, a) for m, a in zip(missing, available)]
+        static_key, index, ref = self._static_inputs(keys, [self.layout(*k) for k in keys], like)
+        cameras = torch.tensor([k[0] for k in keys], dtype=torch.long, device=like.device)
+        return self._inference_plan(static_key, cameras, ref, index)
 
     def extra_repr(self) -> str:
         h, w = self.feature_size
