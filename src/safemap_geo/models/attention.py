@@ -280,7 +280,8 @@ class DeformableAttention(nn.Module):
                              f"got {tuple(values.shape)}")
         v = values if self.value_proj is None else self.value_proj(values)  # (P, C)
         v = v.reshape(p, m, d).transpose(0, 1).reshape(m * p, d)
-        out = (operator @ v.to(operator.dtype)).to(v.dtype)  # (B * Q * M, D), rows (b, q, m)
+        with torch.autocast(v.device.type, enabled=False):  # a sparse product in the operator's dtype
+            out = (operator @ v.to(operator.dtype)).to(v.dtype)  # (B * Q * M, D), rows (b, q, m)
         return self.output_proj(out.reshape(batch, -1, m * d))
 
     def extra_repr(self) -> str:

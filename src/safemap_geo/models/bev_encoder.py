@@ -155,6 +155,11 @@ class SparseLifter(nn.Module):
             )
         b, n = features.shape[:2]
         c, h, w = features.shape[-3:]
+        # sparse products in float32 for reduced-precision features (bf16-mixed autocast): CPU has no
+        # bfloat16 sparse kernel, and the weighted means are better accumulated in float32 anyway
+        out_dtype = features.dtype
+        if out_dtype in (torch.bfloat16, torch.float16):
+            features = features.float()
         mats = self.tap_matrices(h, w, features.device, features.dtype)
         if view_mask is None:
             mask = features.new_ones(b, n)
@@ -171,7 +176,8 @@ class SparseLifter(nn.Module):
         parts = []
         for zi, (s, st) in enumerate(mats):
             x = shared if shared is not None else columns(features[:, :, zi])
-            part = _SparseMatmul.apply(x, s, st).reshape(hb * wb, b, c)
+            with torch.autocast(x.device.type, enabled=False):  # autocast would cast the sparse product
+                part = _SparseMatmul.apply(x, s, st).reshape(hb * wb, b, c)
             parts.append(part if self.mode == "mean" else part / count_t[zi].clamp(min=1.0))
         if self.mode == "stack":
             bev = torch.stack(parts).permute(2, 0, 3, 1).reshape(b, z * c, hb, wb)
@@ -180,7 +186,7 @@ class SparseLifter(nn.Module):
             if self.mode == "mean":
                 total = total / count_t.sum(0).clamp(min=1.0)
             bev = total.permute(1, 2, 0).reshape(b, c, hb, wb)
-        return bev.contiguous(), count.sum(1).reshape(b, hb, wb)
+        return bev.to(out_dtype).contiguous(), count.sum(1).reshape(b, hb, wb).to(out_dtype)
 
     def extra_repr(self) -> str:
         return f"cameras={self.num_cameras}, bev={self.shape}, heights={self.num_heights}, pairs={self.num_pairs}, mode={self.mode!r}"

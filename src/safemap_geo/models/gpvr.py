@@ -276,13 +276,16 @@ class GPVR(nn.Module):
                 self._static.clear()
             h = self.feature_size[0]
             index = panorama_index(layouts).to(like.device)
-            ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=like.device, dtype=like.dtype)
+            # reduced precision (bf16-mixed autocast): the plan in float32, CPU has no bfloat16 sparse kernel
+            dtype = torch.float32 if like.dtype in (torch.bfloat16, torch.float16) else like.dtype
+            ref = torch.stack([self.sampler(lay, h) for lay in layouts]).to(device=like.device, dtype=dtype)
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
         return (key, *hit)
 
     def _queries(self, cameras: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
-        """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding."""
-        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(dtype))
+        """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding (in the
+        parameters' dtype; ``dtype`` is that of the reference points, which autocast may keep apart)."""
+        query = self.query[None] + self.ray_encoding(self.rays[cameras].to(self.query.dtype))
         return query + self.camera_embedding(cameras)[:, None, :]
 
     def _inference_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor):
@@ -308,9 +311,10 @@ class GPVR(nn.Module):
             return hit
         h, w = self.feature_size
         width = index.shape[1]
-        query = self._queries(cameras, ref.dtype)
-        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
-        pixels, operator = sampling_operator(locations, weights, (h, width))  # pixels of the (J, h, T) panoramas
+        with torch.autocast(ref.device.type, enabled=False):  # a constant: built in the reference points' dtype
+            query = self._queries(cameras, ref.dtype)
+            locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
+            pixels, operator = sampling_operator(locations.to(ref.dtype), weights.to(ref.dtype), (h, width))  # (J, h, T) pixels
         job, rest = pixels // (h * width), pixels % (h * width)
         source = index[job, rest % width]  # camera * w + column of each panorama pixel
         plan = (query, job, source // w, (rest // width) * w + source % w, operator)
