@@ -6,8 +6,6 @@ bfloat16, and one created without their device shows up on the ``meta`` device (
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pytest
 import torch
@@ -110,7 +108,7 @@ def test_meta_device_forward(rig, grid, kind):
     graph (backbone, lifting, G-PVR, decoder) and the eager stages that take no decision on values.
     """
     model = _model(kind, rig, grid).eval()
-    graph = copy.deepcopy(MapExportGraph(model)).to("meta")
+    graph = MapExportGraph(model).to("meta")  # the model moves with it
     images, mask = _batch(device="meta")
     logits, points = graph(images, mask)
     assert logits.device.type == "meta" and tuple(points.shape) == (2, 4, 5, 2)
