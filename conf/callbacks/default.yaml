@@ -16,3 +16,7 @@ lr_monitor:
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar
   refresh_rate: 10
+# BEV prediction-vs-GT pictures of the first validation samples in TensorBoard (logger=default / tensorboard)
+bev_pictures:
+  _target_: safemap_geo.lit.tracking.BevPictureLogger
+  num_samples: 2

@@ -24,10 +24,11 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     assert "tiny" in report["summary"]
     md = (out / "report.md").read_text()
     assert "missing:CAM_BACK" in md
-    for png in ("report_missing_views.png", "report_random_k.png", "report_corruptions.png", "bev_tiny_0.png",
-                "bev_tiny_1.png"):
+    for png in ("report_missing_views.png", "report_random_k.png", "report_corruptions.png", "bev_tiny_full_0.png",
+                "bev_tiny_full_1.png", "bev_tiny_missing_CAM_BACK_0.png", "bev_tiny_corruption_fog_easy_1.png"):
         assert (out / png).stat().st_size > 1000, png
-    assert not (out / "bev_tiny_2.png").exists()
+        assert png.startswith("report_") or f"![{png}]({png})" in md  # BEV pictures per condition, embedded
+    assert not (out / "bev_tiny_full_2.png").exists()
 
     # a second model into the same run dir: rows appended, mCE against the first report as the CE reference
     baseline = tmp_path / "baseline_report.json"

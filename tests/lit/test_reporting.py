@@ -42,7 +42,9 @@ def test_write_eval_outputs_appends_and_draws(tmp_path, capsys):
     assert [r["model"] for r in out["results"]] == ["other", "safemap"]
     saved = json.loads((tmp_path / "report.json").read_text())
     assert saved["results"][1]["split"] == "val" and set(saved["summary"]) == {"other", "safemap"}
-    assert (tmp_path / "bev_safemap_0.png").is_file() and not (tmp_path / "bev_safemap_1.png").exists()
+    assert (tmp_path / "bev_safemap_full_0.png").is_file() and not (tmp_path / "bev_safemap_full_1.png").exists()
+    md = (tmp_path / "report.md").read_text()
+    assert "## BEV pictures" in md and "![bev_safemap_full_0.png](bev_safemap_full_0.png)" in md
     assert "safemap" in capsys.readouterr().out
 
 

@@ -175,6 +175,7 @@ class MapLitModule(pl.LightningModule):
         for r in records:
             unique.setdefault(r["key"], r)
         ordered = [unique[k] for k in sorted(unique, key=repr)]
+        self.val_samples = ordered[:8]  # the first samples' {key, pred, gt}, for the BEV picture callback
         result = metrics.score([r["pred"] for r in ordered], [r["gt"] for r in ordered], self.class_names)
         self.log("val/mAP", float(result["mAP"]), prog_bar=True, sync_dist=True)
         for name, ap in result["AP"].items():

@@ -81,26 +81,34 @@ def plot_samples(ground_truths: Sequence[Mapping[str, Any]], predictions: Sequen
                  out_dir: Path, stem: str, grid: BevGrid, score_threshold: float = 0.3,
                  titles: Sequence[str] | None = None) -> list[Path]:
     """One PNG per sample: GT (left) and predictions above ``score_threshold`` (right), BEV, metres."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from safemap_geo.viz import plot_bev_vectors
+    from safemap_geo.viz.bev import bev_comparison_figure
 
     window = (grid.x_range, grid.y_range)
     paths = []
     for i, (gt, pred) in enumerate(zip(ground_truths, predictions)):
-        fig = Figure(figsize=(6.0, 5.8), dpi=100, layout="constrained")
-        FigureCanvasAgg(fig)
-        ax_gt, ax_pred = fig.subplots(1, 2)
-        plot_bev_vectors(gt["pts"], gt["labels"], ax=ax_gt, window=window, title="ground truth", legend=False)
-        plot_bev_vectors(pred["pts"], pred["labels"], ax=ax_pred, window=window, scores=pred["scores"],
-                         score_threshold=score_threshold, title=f"prediction (score >= {score_threshold:g})")
-        if titles is not None:
-            fig.suptitle(titles[i], fontsize=9)
+        fig = bev_comparison_figure(gt, pred, window, score_threshold, titles[i] if titles is not None else "")
         path = out_dir / f"{stem}_{i}.png"
         fig.savefig(path)
         paths.append(path)
     return paths
+
+
+def _embed_pictures(out_dir: Path) -> None:
+    """Append a "BEV pictures" section to ``out_dir/report.md``: every ``bev_<model>_<condition>_<k>.png`` there."""
+    from safemap_geo.utils.io import atomic_write_text
+
+    md = out_dir / "report.md"
+    pictures = sorted(out_dir.glob("bev_*.png"))
+    if not md.is_file() or not pictures:
+        return
+    text = md.read_text().split("\n## BEV pictures")[0].rstrip("\n")
+    groups: dict[str, list[str]] = {}
+    for p in pictures:
+        groups.setdefault(p.stem.rsplit("_", 1)[0].removeprefix("bev_"), []).append(p.name)
+    lines = ["", "## BEV pictures", "", "Ground truth (left) and predictions (right), per model and condition.", ""]
+    for group, names in groups.items():
+        lines += [f"### {group}", "", " ".join(f"![{n}]({n})" for n in names), ""]
+    atomic_write_text(md, text + "\n" + "\n".join(lines))
 
 
 def _safe(name: str) -> str:
@@ -137,13 +145,15 @@ def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGri
         summary = ev.summarize(summary_rows)
         files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
     num_vis = int(eval_cfg.get("num_vis", 0) or 0)
-    if num_vis > 0:
-        first = "full" if "full" in result.predictions else next(iter(result.predictions))
+    if num_vis > 0:  # prediction-vs-GT pictures of the first samples under every condition, embedded in report.md
         n = min(num_vis, len(result.ground_truths))
-        titles = [f"{model_name}, {first}, sample {k}" for k in result.keys[:n]]
-        files["bev"] = plot_samples(result.ground_truths[:n], result.predictions[first][:n], out_dir,
-                                    f"bev_{_safe(model_name)}", grid, float(eval_cfg.get("vis_score_threshold", 0.3)),
-                                    titles)
+        files["bev"] = []
+        for cond, preds in result.predictions.items():
+            titles = [f"{model_name}, {cond}, sample {k}" for k in result.keys[:n]]
+            files["bev"] += plot_samples(result.ground_truths[:n], preds[:n], out_dir,
+                                         f"bev_{_safe(model_name)}_{_safe(cond)}", grid,
+                                         float(eval_cfg.get("vis_score_threshold", 0.3)), titles)
+        _embed_pictures(out_dir)
     print(ev.rows_to_markdown(rows))
     if model_name in summary:
         print(ev.summary_to_markdown({model_name: summary[model_name]}))

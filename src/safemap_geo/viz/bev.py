@@ -105,3 +105,28 @@ def plot_bev_vectors(
         handles = [Line2D([0], [0], color=colours[i], lw=2, label=class_names[i]) for i in range(len(class_names))]
         ax.legend(handles=handles, loc="lower right", fontsize=6, framealpha=0.7)
     return ax
+
+
+def bev_comparison_figure(gt, pred, window=_WINDOW, score_threshold: float = 0.3, title: str = "", dpi: int = 100):
+    """A matplotlib Figure (no pyplot state): ground truth (left) and predictions above ``score_threshold``.
+
+    Args:
+        gt: ``{"pts", "labels"}`` of the GT instances (metres).
+        pred: ``{"pts", "labels", "scores"}`` of the predictions (metres).
+        window: the plot limits ``((x_min, x_max), (y_min, y_max))``.
+        score_threshold: predictions drawn from this confidence up.
+        title: figure title.
+        dpi: resolution.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.0, 5.8), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_gt, ax_pred = fig.subplots(1, 2)
+    plot_bev_vectors(gt["pts"], gt["labels"], ax=ax_gt, window=window, title="ground truth", legend=False)
+    plot_bev_vectors(pred["pts"], pred["labels"], ax=ax_pred, window=window, scores=pred["scores"],
+                     score_threshold=score_threshold, title=f"prediction (score >= {score_threshold:g})")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return fig

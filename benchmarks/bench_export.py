@@ -1,0 +1,127 @@
+"""Benchmark of the ONNX export: onnxruntime against eager PyTorch, baseline and SafeMap, one view missing.
+
+Default configuration (the project's, conf/model/maptr_lite.yaml and safemap.yaml): nuScenes rig at
+128 x 352 images, 50 x 25 BEV (1.2 m), batch 1, one thread (``torch.set_num_threads(1)``, onnxruntime
+``intra_op_num_threads=1``), the same weights for both models (SafeMap's base is the baseline's). Both
+models are exported in this process (:mod:`safemap_geo.deploy`); SafeMap twice, as the default graph that
+serves any mask (``max_missing = N - 1``) and as a graph for at most one missing view (``max_missing=1``).
+Every case is timed once per round, round-robin, with the missing camera cycling over the rig, so drifting
+load hits all alike; reported times are medians over rounds. Prints the ratios
+
+- eager / onnxruntime for the baseline (target >= 1.5),
+- SafeMap / baseline in onnxruntime with one view missing (target <= 1.03), for both SafeMap graphs,
+
+and exits 1 when ``--check`` is given and a target is missed.
+
+    python benchmarks/bench_export.py [--quick] [--repeats 30] [--image H W] [--resolution 1.2]
+                                      [--exporter torchscript|dynamo] [--json PATH] [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.maptr import MapTRLite
+from safemap_geo.models.safemap import SafeMap
+
+TARGETS = {"ort_speedup_baseline": 1.5, "safemap_over_baseline_ort": 1.03}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer rounds (10)")
+    parser.add_argument("--repeats", type=int, default=30, help="timed rounds")
+    parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
+    parser.add_argument("--resolution", type=float, default=1.2, help="BEV cell size in metres")
+    parser.add_argument("--exporter", default="torchscript", choices=("torchscript", "dynamo"))
+    parser.add_argument("--json", default=None, help="write the results here")
+    parser.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
+    args = parser.parse_args(argv)
+    try:
+        from safemap_geo.deploy import MapExportGraph
+        from safemap_geo.deploy.onnx import OnnxMapRunner, export_onnx
+    except ImportError as e:  # pragma: no cover - the [export] extra
+        print(f"bench_export: {e}; pip install 'safemap-geo[export]'", file=sys.stderr)
+        return 1
+    repeats = 10 if args.quick else args.repeats
+    torch.set_num_threads(1)
+    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
+    grid = BevGrid(resolution=args.resolution)
+    torch.manual_seed(0)
+    baseline = MapTRLite(rig, grid).eval()
+    safemap = SafeMap(rig, grid).eval()
+    safemap.load_state_dict(baseline.state_dict(), strict=False)
+    n = len(rig)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        runners = {
+            "baseline": OnnxMapRunner(export_onnx(MapExportGraph(baseline), Path(tmp) / "b.onnx", exporter=args.exporter), threads=1),
+            "safemap": OnnxMapRunner(export_onnx(MapExportGraph(safemap), Path(tmp) / "s.onnx", exporter=args.exporter), threads=1),
+            "safemap_m1": OnnxMapRunner(export_onnx(MapExportGraph(safemap, max_missing=1), Path(tmp) / "s1.onnx",
+                                                    exporter=args.exporter), threads=1),
+        }
+        export_s = time.perf_counter() - t0
+    images = torch.rand(1, n, 3, *args.image, generator=torch.Generator().manual_seed(0))
+
+    def mask_for(r: int) -> torch.Tensor:
+        m = torch.ones(1, n, dtype=torch.bool)
+        m[0, r % n] = False
+        return m
+
+    cases = {
+        "eager_baseline": lambda m: baseline(images, m),
+        "eager_safemap": lambda m: safemap(images, m),
+        "ort_baseline": lambda m: runners["baseline"](images, m),
+        "ort_safemap": lambda m: runners["safemap"](images, m),
+        "ort_safemap_m1": lambda m: runners["safemap_m1"](images, m),
+    }
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    with torch.inference_mode():
+        for r in range(-args.warmup, repeats):
+            m = mask_for(r)
+            for name, fn in cases.items():
+                t = time.perf_counter()
+                fn(m)
+                if r >= 0:
+                    times[name].append(time.perf_counter() - t)
+    med = {k: statistics.median(v) * 1e3 for k, v in times.items()}
+    ratios = {
+        "ort_speedup_baseline": med["eager_baseline"] / med["ort_baseline"],
+        "ort_speedup_safemap": med["eager_safemap"] / med["ort_safemap"],
+        "safemap_over_baseline_ort": med["ort_safemap"] / med["ort_baseline"],
+        "safemap_m1_over_baseline_ort": med["ort_safemap_m1"] / med["ort_baseline"],
+        "safemap_over_baseline_eager": med["eager_safemap"] / med["eager_baseline"],
+    }
+    print(f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, {grid.shape[1]}x{grid.shape[0]} BEV, "
+          f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export {export_s:.0f} s)")
+    for k, v in med.items():
+        print(f"  {k:18s} median {v:8.2f} ms")
+    checks = {
+        "ort_speedup_baseline": ratios["ort_speedup_baseline"] >= TARGETS["ort_speedup_baseline"],
+        "safemap_over_baseline_ort": ratios["safemap_over_baseline_ort"] <= TARGETS["safemap_over_baseline_ort"],
+        "safemap_m1_over_baseline_ort": ratios["safemap_m1_over_baseline_ort"] <= TARGETS["safemap_over_baseline_ort"],
+    }
+    for k, v in ratios.items():
+        target = {"ort_speedup_baseline": ">= 1.5", "safemap_over_baseline_ort": "<= 1.03",
+                  "safemap_m1_over_baseline_ort": "<= 1.03"}.get(k)
+        verdict = "" if target is None else f"  (target {target}: {'met' if checks[k] else 'MISSED'})"
+        print(f"  {k:30s} {v:6.3f}{verdict}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"median_ms": med, "ratios": ratios, "checks": checks,
+                                               "repeats": repeats, "image": list(args.image),
+                                               "resolution": args.resolution, "exporter": args.exporter}, indent=2))
+    return 1 if args.check and not all(checks.values()) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
