@@ -9,8 +9,6 @@ without images (CSV) are skipped.
 
 from __future__ import annotations
 
-from typing import Any
-
 import lightning.pytorch as pl
 
 __all__ = ["BevPictureLogger"]
