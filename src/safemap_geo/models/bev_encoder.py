@@ -191,8 +191,19 @@ class SparseLifter(nn.Module):
                 f"features must be (B, {self.num_cameras}, C, h, w) or (B, {self.num_cameras}, {z}, C, h, w) "
                 f"for a lifter of {self.num_cameras} cameras and {z} heights, got {tuple(features.shape)}"
             )
+        # sparse products in float32 for reduced-precision features (bf16-mixed autocast): CPU has no
+        # bfloat16 sparse kernel, and the weighted means are better accumulated in float32 anyway
+        out_dtype = features.dtype
+        if out_dtype in (torch.bfloat16, torch.float16):
+            features = features.float()
+        bev, coverage = self._lift_calibrated(features, view_mask, calibration)
+        return bev.to(out_dtype), coverage.to(out_dtype)
+
+    def _lift_calibrated(self, features: torch.Tensor, view_mask: torch.Tensor | None,
+                         calibration: BatchCalibration | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The lift of every sample with its calibration's tap matrices (grouped by calibration)."""
         b, n = features.shape[:2]
-        c, h, w = features.shape[-3:]
+        h, w = features.shape[-2:]
         if view_mask is None:
             mask = features.new_ones(b, n)
         else:
@@ -234,7 +245,8 @@ class SparseLifter(nn.Module):
         parts = []
         for zi, (s, st) in enumerate(mats):
             x = shared if shared is not None else columns(features[:, :, zi])
-            part = _SparseMatmul.apply(x, s, st).reshape(hb * wb, b, c)
+            with torch.autocast(x.device.type, enabled=False):  # autocast would cast the sparse product
+                part = _SparseMatmul.apply(x, s, st).reshape(hb * wb, b, c)
             parts.append(part if self.mode == "mean" else part / count_t[zi].clamp(min=1.0))
         if self.mode == "stack":
             bev = torch.stack(parts).permute(2, 0, 3, 1).reshape(b, z * c, hb, wb)
@@ -304,20 +316,26 @@ class BEVEncoder(nn.Module):
         self.skip = ConvNormAct(mid_channels, out_channels, 1, 1, norm, act=False)
         self.out_channels = out_channels
 
-    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
-             calibration: BatchCalibration | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """The reduced lifted raster before norm and convolutions: ``(bev (B, mid, Hb, Wb), coverage (B, Hb, Wb))``."""
+    def project_pv(self, pv: torch.Tensor) -> torch.Tensor:
+        """The 1x1 projection in perspective view, the lifter's input: (B, N, Z, mid, h, w) with
+        ``stack_heights`` (one projection per height), else (B, N, mid, h, w)."""
         b, n, c, h, w = pv.shape
         x = self.project(pv.reshape(b * n, c, h, w))
         if self.stack_heights:
-            x = x.reshape(b, n, self.num_heights, self.mid_channels, h, w)
-        else:
-            x = x.reshape(b, n, self.mid_channels, h, w)
-        return self.lifter(x, view_mask, calibration)
+            return x.reshape(b, n, self.num_heights, self.mid_channels, h, w)
+        return x.reshape(b, n, self.mid_channels, h, w)
+
+    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
+             calibration: BatchCalibration | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The reduced lifted raster before norm and convolutions: ``(bev (B, mid, Hb, Wb), coverage (B, Hb, Wb))``."""
+        return self.lifter(self.project_pv(pv), view_mask, calibration)
 
     def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
                 calibration: BatchCalibration | None = None) -> torch.Tensor:
-        bev, coverage = self.lift(pv, view_mask, calibration)
+        return self.encode(*self.lift(pv, view_mask, calibration))
+
+    def encode(self, bev: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
+        """BEV features (B, Cb, Hb, Wb) from the lifted raster (B, mid, Hb, Wb) and its coverage (B, Hb, Wb)."""
         b = bev.shape[0]
         extra = torch.cat([coverage[:, None] * self.inv_heights, self.coords.expand(b, -1, -1, -1).to(bev)], 1)
         full = F.relu(self.reduce_norm(bev + self.reduce_extra(extra)))

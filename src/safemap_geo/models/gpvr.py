@@ -313,8 +313,10 @@ class GPVR(nn.Module):
                 self._static.clear()
             h = self.feature_size[0]
             index = panorama_index(layouts).to(like.device)
+            # reduced precision (bf16-mixed autocast): the plan in float32, CPU has no bfloat16 sparse kernel
+            dtype = torch.float32 if like.dtype in (torch.bfloat16, torch.float16) else like.dtype
             ref = torch.stack([self.sampler(lay, h, rig=rig) for lay, (_, rig) in zip(layouts, rigs)])
-            ref = ref.to(device=like.device, dtype=like.dtype)
+            ref = ref.to(device=like.device, dtype=dtype)
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
         return (key, *hit)
 
@@ -327,9 +329,10 @@ class GPVR(nn.Module):
                             for c, (fp, rig) in zip(cams, rigs)])
 
     def _queries(self, cameras: torch.Tensor, dtype: torch.dtype, rays: torch.Tensor | None = None) -> torch.Tensor:
-        """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding."""
+        """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding (in the
+        parameters' dtype; ``dtype`` is that of the reference points, which autocast may keep apart)."""
         rays = self.rays[cameras] if rays is None else rays
-        query = self.query[None] + self.ray_encoding(rays.to(dtype))
+        query = self.query[None] + self.ray_encoding(rays.to(self.query.dtype))
         return query + self.camera_embedding(cameras)[:, None, :]
 
     def _inference_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor,
@@ -356,9 +359,10 @@ class GPVR(nn.Module):
             return hit
         h, w = self.feature_size
         width = index.shape[1]
-        query = self._queries(cameras, ref.dtype, rays)
-        locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
-        pixels, operator = sampling_operator(locations, weights, (h, width))  # pixels of the (J, h, T) panoramas
+        with torch.autocast(ref.device.type, enabled=False):  # a constant: built in the reference points' dtype
+            query = self._queries(cameras, ref.dtype, rays)
+            locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
+            pixels, operator = sampling_operator(locations.to(ref.dtype), weights.to(ref.dtype), (h, width))  # (J, h, T) pixels
         job, rest = pixels // (h * width), pixels % (h * width)
         source = index[job, rest % width]  # camera * w + column of each panorama pixel
         plan = (query, job, source // w, (rest // width) * w + source % w, operator)
@@ -387,6 +391,31 @@ class GPVR(nn.Module):
             x = block(x)
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
         return x.transpose(1, 2).reshape(x.shape[0], self.channels, h, w)
+
+    @torch.no_grad()
+    def layout_plans(self, missing: Sequence[int], available: Sequence[Sequence[int]], like: torch.Tensor):
+        """The inference-time plans of J reconstructions (what :meth:`forward` uses without autograd).
+
+        Args:
+            missing: J rig indices of the cameras to reconstruct.
+            available: J lists of the rig indices of the available cameras, all of one length (one panorama
+                width).
+            like: a tensor of the device and dtype of the PV features.
+
+        Returns:
+            ``(query (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the query maps before the
+            attention, the P perspective-view pixels the deformable attention reads (job, rig camera, flat pixel
+            ``y * w + x``) and its sparse sampling operator (J * Q * M, M * P)
+            (:func:`~safemap_geo.models.attention.sampling_operator`).
+        """
+        if self.sampler is None:
+            raise ValueError("GPVR.layout_plans: the mean variant has no attention plan")
+        if len(missing) != len(available) or not missing or len({len(a) for a in available}) != 1:
+            raise ValueError("GPVR.layout_plans: need J >= 1 missing cameras and J available lists of one length")
+        keys = [self.layout_key(m, a) for m, a in zip(missing, available)]
+        static_key, index, ref = self._static_inputs(keys, [self.layout(*k) for k in keys], like)
+        cameras = torch.tensor([k[0] for k in keys], dtype=torch.long, device=like.device)
+        return self._inference_plan(static_key, cameras, ref, index, self.rays[cameras])
 
     def extra_repr(self) -> str:
         h, w = self.feature_size
