@@ -8,3 +8,5 @@ seed: ${seed}
 image_size: [128, 352]
 rig: ${rig}
 cache_dir: ${paths.cache_dir}
+# previous key frames per item ({frames: 1, dt: 0.5, speed: [4.0, 14.0]}, data/sequence.py); null: single frames
+sequence: null

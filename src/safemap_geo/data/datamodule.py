@@ -11,6 +11,7 @@ from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader
 
 from safemap_geo.data.dataset import DEFAULT_IMAGE_SIZE, SynthRoad, resolve_rig
+from safemap_geo.data.sequence import SynthRoadSequence, collate_sequence
 from safemap_geo.geometry import CameraRig
 
 __all__ = ["collate_samples", "SynthRoadDataModule", "worker_init"]
@@ -26,7 +27,8 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
         ``images`` (B, N, 3, H, W), ``intrinsics`` (B, N, 3, 3), ``ego_T_cam`` (B, N, 4, 4), ``view_mask``
         (B, N) bool (the items' own ``view_mask`` when present, else all True), ``camera_names`` (N names),
         ``gt_pts`` list (B) of lists of (P_k, 2) float32 arrays, ``gt_labels`` list (B) of (K,) int64
-        tensors, ``meta`` list (B) of dicts.
+        tensors, ``meta`` list (B) of dicts; with sequence items also ``prev_images``, ``prev_T_ego`` and
+        ``prev_view_mask`` (:func:`~safemap_geo.data.sequence.collate_sequence`).
     """
     if len(items) == 0:
         raise ValueError("collate_samples: got an empty list of items")
@@ -52,6 +54,7 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
         "gt_pts": [[np.asarray(p, dtype=np.float32) for p in it["gt_pts"]] for it in items],
         "gt_labels": [torch.as_tensor(np.asarray(it["gt_labels"]), dtype=torch.int64) for it in items],
         "meta": [dict(it.get("meta", {})) for it in items],
+        **collate_sequence(items),  # previous key frames, when the items carry them
     }
 
 
@@ -77,6 +80,8 @@ class SynthRoadDataModule(LightningDataModule):
         dataset_kwargs: extra keyword arguments of :class:`SynthRoad` (occluders, texture_strength, ...).
         shuffle: shuffle the training split.
         pin_memory, persistent_workers: DataLoader options.
+        sequence: ``{frames, dt, speed}`` of :class:`~safemap_geo.data.sequence.SynthRoadSequence` (items with
+            previous key frames); None: single frames.
     """
 
     def __init__(
@@ -94,6 +99,7 @@ class SynthRoadDataModule(LightningDataModule):
         shuffle: bool = True,
         pin_memory: bool = False,
         persistent_workers: bool = False,
+        sequence: Mapping | None = None,
     ) -> None:
         super().__init__()
         if int(batch_size) < 1:
@@ -111,6 +117,10 @@ class SynthRoadDataModule(LightningDataModule):
         self.shuffle = bool(shuffle)
         self.pin_memory = bool(pin_memory)
         self.persistent_workers = bool(persistent_workers) and self.num_workers > 0
+        self.sequence = None if sequence is None else {str(k): v for k, v in dict(sequence).items()}
+        unknown = set(self.sequence or {}) - {"frames", "dt", "speed"}
+        if unknown:
+            raise ValueError(f"data.sequence: unknown keys {sorted(unknown)}; known: frames, dt, speed")
         self.datasets: dict[str, SynthRoad] = {}
 
     def dataset(self, split: str) -> SynthRoad:
@@ -118,8 +128,10 @@ class SynthRoadDataModule(LightningDataModule):
         if split not in self.datasets:
             if split not in self.sizes:
                 raise ValueError(f"unknown split {split!r}; valid splits are {list(self.sizes)}")
-            self.datasets[split] = SynthRoad(
-                split, self.sizes[split], seed=self.seed, rig=self.rig, cache_dir=self.cache_dir, **self.dataset_kwargs
+            cls, extra = (SynthRoad, {}) if self.sequence is None else (SynthRoadSequence, self.sequence)
+            self.datasets[split] = cls(
+                split, self.sizes[split], seed=self.seed, rig=self.rig, cache_dir=self.cache_dir, **self.dataset_kwargs,
+                **extra,
             )
         return self.datasets[split]
 
