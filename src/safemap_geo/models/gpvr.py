@@ -333,10 +333,18 @@ class GPVR(nn.Module):
             query, job, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index)
             values = pv.reshape(-1, self.channels, h * w)[bi[job] * pv.shape[1] + camera, :, pixel]  # (P, C)
             x = query + self.attention.attend_pixels(values, operator, len(cameras))
-        for block in self.blocks:
-            x = block(x)
+        x = self.refine(x, pv, bi, cameras, index, ref)
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
         return x.transpose(1, 2).reshape(x.shape[0], self.channels, h, w)
+
+    def refine(self, x: torch.Tensor, pv: torch.Tensor, bi: torch.Tensor, cameras: torch.Tensor,
+               index: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+        """The transformer blocks on the attended queries x (J, Q, C) of jobs (sample ``bi``, camera ``cameras``)
+        with panorama index (J, T) and reference points (J, Q, K, 2); a hook for the variants of
+        :mod:`~safemap_geo.models.gpvr_variants`."""
+        for block in self.blocks:
+            x = block(x)
+        return x
 
     def extra_repr(self) -> str:
         h, w = self.feature_size

@@ -9,6 +9,7 @@ to the map window, for every decoder layer. The three stages are separate method
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -17,8 +18,19 @@ from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.decoder import MapDecoder
+from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs
 
-__all__ = ["MapTRLite", "validate_inputs"]
+__all__ = ["MASKING_STYLES", "MapTRLite", "PreviousFrame", "validate_inputs"]
+
+MASKING_STYLES = ("informed", "naive")
+
+
+class PreviousFrame(NamedTuple):
+    """Frame t-1 as a model sees it: pv (B, N, C, h, w), view_mask (B, N) bool, prev_T_ego (B, 4, 4)."""
+
+    pv: torch.Tensor
+    view_mask: torch.Tensor
+    prev_T_ego: torch.Tensor
 
 _MEAN, _STD = 0.45, 0.25  # image normalisation constants (images in [0, 1])
 
@@ -82,12 +94,18 @@ class MapTRLite(nn.Module):
             index), see :class:`safemap_geo.models.decoder.DecoupledSelfAttention`.
         bev_seg: add a BEV segmentation head (output ``bev_seg``, MapTRv2's auxiliary loss).
         norm: ``"bn"`` | ``"gn"`` in the CNNs.
+        masking_style: how missing views are lifted: ``"informed"`` (only the available views are lifted and
+            the BEV encoder sees their coverage) or ``"naive"`` (the blacked-out image goes through the CNN and
+            is lifted like a real view: the BEV encoder is not told which view is missing).
+        temporal_fusion: fuse the previous key frame's BEV, warped by the ego motion
+            (:class:`~safemap_geo.models.temporal.BEVTemporalFusion`), when ``forward`` gets ``prev``.
 
-    ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None) -> dict`` with ``pred_logits``
+    ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None, prev=None) -> dict`` with ``pred_logits``
     (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
     layers' ``{pred_logits, pred_points}``, first layer first), ``bev`` (B, Cb, Hb, Wb), ``bev_seg``
     (B, C, Hb, Wb) logits when ``bev_seg``, and ``aux_losses`` ({} here). Views marked False are zeroed before
-    the backbone and never read by the lifting.
+    the backbone and never read by the lifting (``informed``) or lifted as black images (``naive``). ``prev``
+    (:class:`~safemap_geo.models.temporal.TemporalInputs`) is read only with ``temporal_fusion``.
     """
 
     def __init__(
@@ -116,13 +134,18 @@ class MapTRLite(nn.Module):
         inter_attention: str = "mean",
         bev_seg: bool = False,
         norm: str = "bn",
+        masking_style: str = "informed",
+        temporal_fusion: bool = False,
     ) -> None:
         super().__init__()
         if not isinstance(rig, CameraRig):
             raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
         if not isinstance(grid, BevGrid):
             raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
+        if masking_style not in MASKING_STYLES:
+            raise ValueError(f"masking_style must be one of {list(MASKING_STYLES)}, got {masking_style!r}")
         self.rig, self.grid = rig, grid
+        self.masking_style = masking_style
         self.num_classes, self.num_vec, self.num_pts = num_classes, num_vec, num_pts
         self.backbone = ResNetLite(backbone_widths, backbone_blocks, norm=norm)
         self.neck = PVNeck(self.backbone.widths, self.backbone.strides, pv_channels, pv_stride, neck_levels, norm)
@@ -139,6 +162,7 @@ class MapTRLite(nn.Module):
         self.seg_head = nn.Conv2d(bev_channels, num_classes, 1) if bev_seg else None
         if self.seg_head is not None:
             nn.init.constant_(self.seg_head.bias, -2.0)
+        self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
 
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
@@ -162,6 +186,33 @@ class MapTRLite(nn.Module):
         """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read."""
         return self.bev_encoder(pv, view_mask)
 
+    def frame_bev(self, pv: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+        """Single-frame BEV (B, Cb, Hb, Wb) of pv (B, N, C, h, w) under ``masking_style``."""
+        return self.pv_to_bev(pv, view_mask if self.masking_style == "informed" else None)
+
+    @property
+    def uses_previous(self) -> bool:
+        """Whether the model reads the previous frame (``prev`` of ``forward``)."""
+        return self.temporal is not None
+
+    def previous_frame(self, prev: TemporalInputs | None, images: torch.Tensor) -> PreviousFrame | None:
+        """Frame t-1's PV features (no gradient) when the model uses it and ``prev`` is given, else None."""
+        if prev is None or not self.uses_previous:
+            return None
+        prev = check_temporal_inputs(prev, images)
+        mask = prev.view_mask[:, 0]
+        with torch.no_grad():
+            pv = self.extract_pv(prev.images[:, 0], mask)
+        return PreviousFrame(pv, mask, prev.prev_T_ego[:, 0])
+
+    def fuse_previous(self, bev: torch.Tensor, previous: PreviousFrame | None) -> torch.Tensor:
+        """BEV temporal fusion of ``bev`` with frame t-1 (identity without fusion or without a previous frame)."""
+        if self.temporal is None or previous is None:
+            return bev
+        with torch.no_grad():
+            prev_bev = self.frame_bev(previous.pv, previous.view_mask)
+        return self.temporal(bev, prev_bev, previous.prev_T_ego)
+
     def decode(self, bev: torch.Tensor) -> dict:
         """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
         layers = self.decoder(bev)
@@ -176,10 +227,12 @@ class MapTRLite(nn.Module):
             out["bev_seg"] = self.seg_head(bev)
         return out
 
-    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict:
+    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None,
+                prev: TemporalInputs | None = None) -> dict:
         view_mask = self.validate(images, view_mask)
         pv = self.extract_pv(images, view_mask)
-        return self.decode(self.pv_to_bev(pv, view_mask))
+        bev = self.fuse_previous(self.frame_bev(pv, view_mask), self.previous_frame(prev, images))
+        return self.decode(bev)
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:

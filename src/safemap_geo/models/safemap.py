@@ -45,14 +45,14 @@ from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.dbevc import DBEVC
-from safemap_geo.models.gpvr import GPVR
-from safemap_geo.models.maptr import MapTRLite
+from safemap_geo.models.gpvr_variants import TemporalGPVR, build_gpvr
+from safemap_geo.models.maptr import MapTRLite, PreviousFrame
 
 __all__ = ["SafeMap", "load_baseline_weights", "pv_feature_size"]
 
 _GPVR_KEYS = {
     "enabled", "sampler", "num_points", "num_heads", "num_blocks", "mlp_ratio", "sigma", "sigma_deg",
-    "resample", "dropout", "seed", "rec_weight",
+    "resample", "dropout", "seed", "rec_weight", "temporal", "refine_sampling", "depth_range",
 }
 _DBEVC_KEYS = {"enabled", "distance", "weight", "tau"}
 
@@ -121,7 +121,7 @@ class SafeMap(MapTRLite):
             raise ValueError(f"SafeMap: gpvr.rec_weight must be >= 0, got {self.rec_weight}")
         self.pv_size = pv_feature_size(rig.image_size, self.pv_stride)
         pv_channels = self.neck.out[0].out_channels
-        self.gpvr = GPVR(rig, pv_channels, self.pv_size, **g) if self.gpvr_enabled else None
+        self.gpvr = build_gpvr(rig, pv_channels, self.pv_size, **g) if self.gpvr_enabled else None
         self.dbevc_enabled = bool(d.pop("enabled", True))
         self.dbevc = DBEVC(**d)
         self._warned_black = False
@@ -141,12 +141,26 @@ class SafeMap(MapTRLite):
             raise ValueError("SafeMap.reconstruct: G-PVR is disabled (gpvr.enabled=false)")
         return self.gpvr(pv, view_mask)
 
-    def _student(self, pv: torch.Tensor, view_mask: torch.Tensor):
-        """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None)."""
+    @property
+    def uses_previous(self) -> bool:
+        return self.temporal is not None or isinstance(self.gpvr, TemporalGPVR)
+
+    def frame_bev(self, pv: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+        if view_mask is None or bool(view_mask.all()):  # every view present: the baseline path, no G-PVR cost
+            return super().frame_bev(pv, view_mask)
+        return self._student(pv, view_mask)[0]
+
+    def _student(self, pv: torch.Tensor, view_mask: torch.Tensor, previous: PreviousFrame | None = None):
+        """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None); ``previous`` feeds temporal G-PVR."""
         if self.gpvr is None:
+            if self.masking_style == "naive":  # pv holds the black images' features (see _train_forward)
+                return self.pv_to_bev(pv, None), None
             pv = pv * view_mask.to(pv.dtype)[:, :, None, None, None]
             return self.pv_to_bev(pv, view_mask), None
-        rec = self.gpvr(pv, view_mask)
+        if isinstance(self.gpvr, TemporalGPVR) and previous is not None:
+            rec = self.gpvr(pv, view_mask, prev=tuple(previous))
+        else:
+            rec = self.gpvr(pv, view_mask)
         full = torch.ones_like(view_mask)
         return self.pv_to_bev(rec.pv, full), rec
 
@@ -160,6 +174,7 @@ class SafeMap(MapTRLite):
         images: torch.Tensor,
         view_mask: torch.Tensor | None = None,
         teacher_images: torch.Tensor | None = None,
+        prev=None,
     ) -> dict:
         """Map predictions; see the module docstring.
 
@@ -167,6 +182,8 @@ class SafeMap(MapTRLite):
             images: (B, N, 3, H, W) in [0, 1]; views marked missing are zeroed here.
             view_mask: (B, N) bool, True = available; None = all available.
             teacher_images: (B, N, 3, H, W) complete images for the training teacher (default ``images``).
+            prev: the previous key frames (:class:`~safemap_geo.models.temporal.TemporalInputs`), read by BEV
+                temporal fusion and temporal G-PVR only; D-BEVC compares the single-frame BEVs.
 
         Returns:
             the MapTRLite output dict; ``aux_losses`` with ``loss_rec`` and ``loss_cor`` in training.
@@ -175,19 +192,21 @@ class SafeMap(MapTRLite):
             isinstance(view_mask, torch.Tensor) and view_mask.dtype == torch.bool and bool(view_mask.all())
         )
         if complete:  # the baseline path, which validates the inputs itself (no second check here)
-            out = super().forward(images, view_mask)
+            out = super().forward(images, view_mask, prev=prev)
             if self.training:
                 out["aux_losses"] = self._zero_aux(out["bev"])
             return out
         view_mask = self.validate(images, view_mask)
         if not self.training:
             if self.gpvr is None:
-                return super().forward(images, view_mask)
-            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask)
-            return self.decode(bev)
-        return self._train_forward(images, view_mask, teacher_images)
+                return super().forward(images, view_mask, prev=prev)
+            previous = self.previous_frame(prev, images)
+            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask, previous)
+            return self.decode(self.fuse_previous(bev, previous))
+        return self._train_forward(images, view_mask, teacher_images, prev)
 
-    def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None) -> dict:
+    def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None,
+                       prev=None) -> dict:
         complete = images
         if teacher_images is not None:
             if not isinstance(teacher_images, torch.Tensor) or teacher_images.shape != images.shape:
@@ -204,7 +223,8 @@ class SafeMap(MapTRLite):
             self._warned_black = True
         need_teacher = distil and ((self.gpvr is not None and self.rec_weight > 0 and self.gpvr.sampler is not None)
                                    or self.dbevc_enabled)
-        if need_teacher and teacher_images is None and self._share_pv():
+        naive_lift = self.gpvr is None and self.masking_style == "naive"  # needs the black images' features
+        if need_teacher and teacher_images is None and self._share_pv() and not naive_lift:
             pv_all = self.extract_pv(complete)
             teacher_pv = pv_all.detach()
             student_pv = pv_all  # G-PVR and the masked lifting read its available slots only
@@ -214,8 +234,9 @@ class SafeMap(MapTRLite):
             if need_teacher:
                 with torch.no_grad():
                     teacher_pv = self.extract_pv(complete)
-        bev, rec = self._student(student_pv, view_mask)
-        out = self.decode(bev)
+        previous = self.previous_frame(prev, images)
+        bev, rec = self._student(student_pv, view_mask, previous)
+        out = self.decode(self.fuse_previous(bev, previous))
         aux = self._zero_aux(bev)
         if teacher_pv is not None:
             if rec is not None and self.gpvr.sampler is not None and self.rec_weight > 0:
