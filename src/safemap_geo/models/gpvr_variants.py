@@ -44,7 +44,7 @@ __all__ = ["RefinedGPVR", "TemporalGPVR", "build_gpvr", "previous_frame_referenc
 def ray_points(rig: CameraRig, rays: torch.Tensor, depths: Sequence[float]) -> torch.Tensor:
     """Ego-frame points (N, Q, K, 3) at ``depths`` (K,) metres along each camera's rays (N, Q, 3) from its centre;
     points below the ground (z < 0) are moved back along the ray onto it."""
-    c = rig.centres().to(rays)[:, None, None, :]  # (N, 1, 1, 3)
+    c = rig.centres.to(rays)[:, None, None, :]  # (N, 1, 1, 3)
     r = torch.as_tensor(list(depths), dtype=rays.dtype, device=rays.device)[None, None, :]
     dz = rays[..., 2:3]
     r_ground = torch.where(dz < -1e-6, -c[..., 0, 2:3] / dz.clamp(max=-1e-6), torch.full_like(dz, math.inf))
