@@ -64,6 +64,8 @@ module:
     prob: 0.0
     k: 1
     seed: ${seed}
+    # sequences: the dropped views stay dropped in the item's previous frames (a camera that fails stays failed)
+    persistent: true
 
 criterion:
   _target_: safemap_geo.models.MapCriterion

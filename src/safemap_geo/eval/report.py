@@ -64,20 +64,22 @@ class Condition(NamedTuple):
 
 
 def parse_condition(condition: str) -> Condition:
-    """``"full"`` | ``"missing:<CAM>"`` | ``"random:<k>"`` | ``"corruption:<name>:<severity>"`` -> Condition."""
+    """``"full"`` | ``"missing:<CAM>"`` | ``"persistent:<CAM>"`` | ``"random:<k>"`` | ``"persistent-random:<k>"`` |
+    ``"corruption:<name>:<severity>"`` -> Condition."""
     if not isinstance(condition, str):
         raise ValueError(f"condition must be a string, got {condition!r}")
     parts = condition.split(":")
     if parts == ["full"]:
         return Condition("full")
-    if len(parts) == 2 and parts[0] == "missing" and parts[1]:
-        return Condition("missing", parts[1])
-    if len(parts) == 2 and parts[0] == "random" and parts[1].isdigit():
-        return Condition("random", int(parts[1]))
+    if len(parts) == 2 and parts[0] in ("missing", "persistent") and parts[1]:
+        return Condition(parts[0], parts[1])
+    if len(parts) == 2 and parts[0] in ("random", "persistent-random") and parts[1].isdigit():
+        return Condition(parts[0], int(parts[1]))
     if len(parts) == 3 and parts[0] == "corruption" and parts[1] and parts[2] in SEVERITIES:
         return Condition("corruption", parts[1], parts[2])
     raise ValueError(
-        f"unknown condition {condition!r}: expected 'full', 'missing:<CAM>', 'random:<k>' or "
+        f"unknown condition {condition!r}: expected 'full', 'missing:<CAM>', 'persistent:<CAM>', "
+        "'random:<k>', 'persistent-random:<k>' or "
         f"'corruption:<name>:<{'|'.join(SEVERITIES)}>'"
     )
 
@@ -148,12 +150,12 @@ def _condition_order(conditions: Iterable[str]) -> list[str]:
     parsed = {c: parse_condition(c) for c in conds}
     first_seen = {c: i for i, c in enumerate(conds)}
     names = list(dict.fromkeys(p.arg for p in parsed.values() if p.kind == "corruption"))
-    kind_rank = {"full": 0, "missing": 1, "random": 2, "corruption": 3}
+    kind_rank = {"full": 0, "missing": 1, "persistent": 1.5, "random": 2, "persistent-random": 2.5, "corruption": 3}
 
     def key(c: str) -> tuple:
         p = parsed[c]
-        if p.kind == "random":
-            return (2, p.arg, 0)
+        if p.kind in ("random", "persistent-random"):
+            return (kind_rank[p.kind], p.arg, 0)
         if p.kind == "corruption":
             return (3, names.index(p.arg), SEVERITIES.index(p.severity))
         return (kind_rank[p.kind], first_seen[c], 0)
@@ -163,7 +165,7 @@ def _condition_order(conditions: Iterable[str]) -> list[str]:
 
 def _by_kind(agg: Mapping[tuple[str, str], Mapping[str, Any]], model: str) -> dict[str, Any]:
     """One model's mean mAPs split by condition kind."""
-    out: dict[str, Any] = {"full": None, "missing": {}, "random": {}, "corruption": {}}
+    out: dict[str, Any] = {"full": None, "missing": {}, "persistent": {}, "random": {}, "corruption": {}}
     for (m, cond), v in agg.items():
         if m != model:
             continue
@@ -174,6 +176,10 @@ def _by_kind(agg: Mapping[tuple[str, str], Mapping[str, Any]], model: str) -> di
             out["missing"][p.arg] = v["mAP"]
         elif p.kind == "random":
             out["random"][p.arg] = v["mAP"]
+        elif p.kind == "persistent":
+            out["persistent"][p.arg] = v["mAP"]
+        elif p.kind == "persistent-random":
+            pass  # per-row only (the report tables); no summary number
         else:
             out["corruption"].setdefault(p.arg, {})[p.severity] = v["mAP"]
     return out
@@ -205,6 +211,8 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         if k["missing"]:
             mv = missing_view_summary(k["missing"], full if full else None)
             s["missing_mean"], s["missing_mRR"] = mv["mean"], mv["mRR"]
+        s["persistent"] = k["persistent"] or None
+        s["persistent_mean"] = float(np.mean(list(k["persistent"].values()))) if k["persistent"] else None
         s["random"] = {str(n): v for n, v in sorted(k["random"].items())} or None
         s["random_mean"] = float(np.mean(list(k["random"].values()))) if k["random"] else None
         s["corruption"] = k["corruption"] or None
@@ -226,7 +234,8 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-_SPREAD_KEYS = ("full", "missing_mean", "missing_mRR", "random_mean", "corruption_mRR", "corruption_mCE")
+_SPREAD_KEYS = ("full", "missing_mean", "missing_mRR", "persistent_mean", "random_mean", "corruption_mRR",
+                "corruption_mCE")
 
 
 def _seed_spread(model_rows: Sequence[Mapping[str, Any]], base_rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -300,7 +309,7 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 def summary_to_markdown(summary: Mapping[str, Mapping[str, Any]]) -> str:
     """Markdown table of :func:`summarize`'s output, one row per model (percentages; ``mean ± std`` over the
     seeds and a ``seeds`` column when a model was run with several seeds)."""
-    header = ["model", "full", "missing mean", "missing mRR", "random mean", "corr. mRR", "corr. mCE"]
+    header = ["model", "full", "missing mean", "missing mRR", "persistent mean", "random mean", "corr. mRR", "corr. mCE"]
     seeded = any(s.get("seeds") for s in summary.values())
 
     def cell(s: Mapping[str, Any], key: str) -> str:

@@ -18,6 +18,8 @@ from torch import nn
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
+from safemap_geo.lit.view_masking import previous_inputs
+from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.memory import release_free_memory
 
@@ -48,13 +50,14 @@ _EMPTY = {"pts": [], "labels": [], "scores": []}
 
 
 def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid,
-             top_k: int) -> list[dict[str, Any]]:
+             top_k: int, prev: TemporalInputs | None = None) -> list[dict[str, Any]]:
     """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed)."""
     seen = mask.any(dim=1)
     out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(images.shape[0])]
     idx = seen.nonzero().flatten().tolist()
     if idx:
-        outputs = model(images[idx], view_mask=mask[idx])
+        kwargs = {} if prev is None else {"prev": TemporalInputs(*(t[idx] for t in prev))}
+        outputs = model(images[idx], view_mask=mask[idx], **kwargs)
         for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
             out[i] = pred
     return out
@@ -119,7 +122,8 @@ def run_benchmark(
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
-            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k))
+            prev = previous_inputs(batch, mask, persistent=cond.persistent)
+            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, prev))
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))

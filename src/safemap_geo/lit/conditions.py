@@ -3,14 +3,19 @@
 Condition strings (docs/ARCHITECTURE.md):
 
 - ``full``: every view available;
-- ``missing:<CAM>``: camera ``CAM`` (a rig name) missing;
+- ``missing:<CAM>``: camera ``CAM`` (a rig name) missing in the current frame (a sequence's previous frames
+  keep it);
+- ``persistent:<CAM>``: camera ``CAM`` missing in every frame of the item (a camera that failed and stays
+  failed); on single-frame data the same as ``missing:<CAM>``;
 - ``random:<k>``: ``k`` views missing, a fixed seeded combination per sample (``1 <= k < N``);
+- ``persistent-random:<k>``: the combination of ``random:<k>``, missing in every frame of the item;
 - ``corruption:<name>:<severity>``: MapBench corruption ``name`` (``data.corruptions.CORRUPTIONS``) at
   ``severity`` (``data.corruptions.SEVERITIES``), applied per sample seeded by the sample index; its returned
   view mask carries the views that ``camera_crash`` / ``frame_lost`` drop.
 
-Condition groups, for ``eval.conditions``: ``full``, ``missing`` (every camera), ``random`` (k = 1..N-1),
-``corruption`` (every corruption x severity). A list may mix groups and single conditions.
+Condition groups, for ``eval.conditions``: ``full``, ``missing`` (every camera), ``persistent`` (every
+camera), ``random`` (k = 1..N-1), ``corruption`` (every corruption x severity). Corruptions act on the current
+frame only. A list may mix groups and single conditions.
 
 Missing views are marked False in ``view_mask`` and also zeroed here (the model zeroes them too), so no
 benchmark can leak a missing view.
@@ -27,8 +32,8 @@ from safemap_geo.utils.seeding import make_generator
 
 __all__ = ["GROUPS", "Condition", "condition_inputs", "expand_conditions", "parse_condition"]
 
-GROUPS = ("full", "missing", "random", "corruption")
-_KINDS = GROUPS
+GROUPS = ("full", "missing", "persistent", "random", "corruption")
+_KINDS = (*GROUPS, "persistent-random")
 
 
 def _corruption_tables() -> tuple[tuple[str, ...], tuple[object, ...]]:
@@ -47,11 +52,16 @@ class Condition:
     corruption: str | None = None
     severity: object | None = None
 
+    @property
+    def persistent(self) -> bool:
+        """Whether the missing views stay missing in a sequence's previous frames."""
+        return self.kind in ("persistent", "persistent-random")
+
     def __str__(self) -> str:
-        if self.kind == "missing":
-            return f"missing:{self.camera}"
-        if self.kind == "random":
-            return f"random:{self.k}"
+        if self.kind in ("missing", "persistent"):
+            return f"{self.kind}:{self.camera}"
+        if self.kind in ("random", "persistent-random"):
+            return f"{self.kind}:{self.k}"
         if self.kind == "corruption":
             return f"corruption:{self.corruption}:{self.severity}"
         return "full"
@@ -78,18 +88,18 @@ def parse_condition(text: str, camera_names: Sequence[str],
     names = list(camera_names)
     if kind == "full" and not rest:
         return Condition("full")
-    if kind == "missing":
+    if kind in ("missing", "persistent"):
         if rest not in names:
             raise ValueError(f"eval.conditions: {text!r}: unknown camera {rest!r}; this rig has {names}")
-        return Condition("missing", camera=rest)
-    if kind == "random":
+        return Condition(kind, camera=rest)
+    if kind in ("random", "persistent-random"):
         try:
             k = int(rest)
         except ValueError:
-            raise ValueError(f"eval.conditions: {text!r}: random:<k> needs an integer k") from None
+            raise ValueError(f"eval.conditions: {text!r}: {kind}:<k> needs an integer k") from None
         if not 1 <= k < len(names):
             raise ValueError(f"eval.conditions: {text!r}: k must lie in [1, {len(names) - 1}] for {len(names)} views")
-        return Condition("random", k=k)
+        return Condition(kind, k=k)
     if kind == "corruption":
         name, _, sev = rest.partition(":")
         if corruptions is None or severities is None:
@@ -102,7 +112,7 @@ def parse_condition(text: str, camera_names: Sequence[str],
         return Condition("corruption", corruption=name, severity=severity)
     raise ValueError(
         f"eval.conditions: unknown condition {text!r}; use a group {list(GROUPS)} or full, missing:<CAM>, "
-        "random:<k>, corruption:<name>:<severity>"
+        "persistent:<CAM>, random:<k>, persistent-random:<k>, corruption:<name>:<severity>"
     )
 
 
@@ -123,8 +133,8 @@ def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
     out: list[Condition] = []
     for entry in spec:
         entry = str(entry)
-        if entry == "missing":
-            items = [Condition("missing", camera=c) for c in camera_names]
+        if entry in ("missing", "persistent"):
+            items = [Condition(entry, camera=c) for c in camera_names]
         elif entry == "random":
             items = [Condition("random", k=k) for k in range(1, len(camera_names))]
         elif entry == "corruption":
@@ -164,12 +174,12 @@ def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: S
     mask = torch.ones(b, n, dtype=torch.bool, device=images.device)
     if condition.kind == "full":
         return images, mask
-    if condition.kind == "missing":
+    if condition.kind in ("missing", "persistent"):
         mask[:, list(camera_names).index(condition.camera)] = False
-    elif condition.kind == "random":
+    elif condition.kind in ("random", "persistent-random"):
         from safemap_geo.lit.view_masking import sample_view_mask
 
-        for i, key in enumerate(sample_keys):
+        for i, key in enumerate(sample_keys):  # persistent-random:k draws random:k's combination
             g = make_generator(seed, "random", condition.k, int(key))
             mask[i] = sample_view_mask(n, condition.k, g).to(mask.device)
     elif condition.kind == "corruption":
@@ -181,3 +191,4 @@ def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: S
     else:
         raise ValueError(f"unknown condition kind {condition.kind!r}; known: {list(_KINDS)}")
     return images * mask[:, :, None, None, None].to(images.dtype), mask
+

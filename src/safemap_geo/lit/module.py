@@ -22,7 +22,7 @@ from torch import nn
 
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
-from safemap_geo.lit.view_masking import ViewMasking
+from safemap_geo.lit.view_masking import ViewMasking, previous_inputs
 
 __all__ = ["MapLitModule"]
 
@@ -110,9 +110,9 @@ class MapLitModule(pl.LightningModule):
             view_masking = ViewMasking()
         elif not isinstance(view_masking, ViewMasking):
             vm = dict(view_masking)
-            unknown = set(vm) - {"prob", "k", "seed"}
+            unknown = set(vm) - {"prob", "k", "seed", "persistent"}
             if unknown:
-                raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed")
+                raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed, persistent")
             view_masking = ViewMasking(**vm)
         self.view_masking = view_masking
         self.backbone_lr_mult = float(backbone_lr_mult)
@@ -126,6 +126,13 @@ class MapLitModule(pl.LightningModule):
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict[str, Any]:
         return self.model(images, view_mask=view_mask)
 
+    def _run(self, batch: Mapping[str, Any], images: torch.Tensor, view_mask: torch.Tensor, persistent: bool) -> dict:
+        """The model's outputs; a sequence batch's previous frames go in as ``prev`` (their masks persistent or not)."""
+        prev = previous_inputs(batch, view_mask, persistent)
+        if prev is None:
+            return self.model(images, view_mask=view_mask)
+        return self.model(images, view_mask=view_mask, prev=prev)
+
     def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
         from safemap_geo.models import build_targets
 
@@ -137,7 +144,7 @@ class MapLitModule(pl.LightningModule):
         b, n = images.shape[:2]
         keys = metrics.sample_keys(batch, fallback_offset=(self.global_step, self.global_rank))
         view_mask = self.view_masking(n, self.current_epoch, keys, device=images.device) & _batch_mask(batch)
-        outputs = self.model(images, view_mask=view_mask)
+        outputs = self._run(batch, images, view_mask, self.view_masking.persistent)
         losses = self.criterion(outputs, self._targets(batch))
         loss = losses["loss"]
         if not torch.isfinite(loss):
@@ -157,7 +164,7 @@ class MapLitModule(pl.LightningModule):
         images = batch["images"]
         b, n = images.shape[:2]
         view_mask = _batch_mask(batch)
-        outputs = self.model(images, view_mask=view_mask)
+        outputs = self._run(batch, images, view_mask, True)
         losses = self.criterion(outputs, self._targets(batch))
         self.log("val/loss", losses["loss"], sync_dist=True, batch_size=b)
         preds = metrics.decode_outputs(outputs, self.grid, self.top_k)

@@ -6,18 +6,23 @@ missing views itself (docs/ARCHITECTURE.md) and SafeMap uses the complete images
 
 The draw of a sample is a pure function of ``(seed, epoch, sample key)``: independent of the batch it lands
 in, of the data-loader workers and of the DDP rank, so a run and its resume mask the same views.
+
+With sequences (batches with ``prev_images``), ``persistent`` (default) keeps a sample's missing views
+missing in its previous frames too (:func:`previous_inputs`): a camera that fails stays failed.
 """
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
+from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.seeding import make_generator
 
-__all__ = ["ViewMasking", "sample_view_mask"]
+__all__ = ["ViewMasking", "previous_inputs", "sample_view_mask"]
 
 
 def sample_view_mask(num_views: int, k: int, generator: torch.Generator) -> torch.Tensor:
@@ -46,11 +51,13 @@ class ViewMasking:
         prob: probability in [0, 1] that a sample loses views (0 disables masking).
         k: views dropped from a masked sample (default 1).
         seed: base seed of the draws.
+        persistent: the views dropped from a sample stay dropped in its previous frames (sequences).
     """
 
     prob: float = 0.0
     k: int = 1
     seed: int = 0
+    persistent: bool = True
 
     def __post_init__(self) -> None:
         prob = float(self.prob)
@@ -83,3 +90,32 @@ class ViewMasking:
         if not masks:
             return torch.ones(0, num_views, dtype=torch.bool, device=device)
         return torch.stack(masks).to(device)
+
+
+def previous_inputs(batch: Mapping[str, Any], view_mask: torch.Tensor, persistent: bool) -> TemporalInputs | None:
+    """The previous frames of a sequence batch as model inputs, or None for a batch of single frames.
+
+    Args:
+        batch: a collated batch; sequences carry ``prev_images`` (B, T, N, 3, H, W), ``prev_T_ego`` (B, T, 4, 4)
+            and optionally ``prev_view_mask`` (B, T, N).
+        view_mask: (B, N) bool, the current frame's mask.
+        persistent: the current frame's missing views are missing in every previous frame too.
+
+    Returns:
+        :class:`~safemap_geo.models.temporal.TemporalInputs` on ``view_mask``'s device, missing views zeroed.
+    """
+    if "prev_images" not in batch:
+        return None
+    device = view_mask.device
+    images = torch.as_tensor(batch["prev_images"]).to(device)
+    b, t, n = images.shape[:3]
+    if tuple(view_mask.shape) != (b, n):
+        raise ValueError(f"previous_inputs: view_mask must be ({b}, {n}), got {tuple(view_mask.shape)}")
+    mask = batch.get("prev_view_mask")
+    mask = (torch.ones(b, t, n, dtype=torch.bool, device=device) if mask is None
+            else torch.as_tensor(mask, dtype=torch.bool).to(device))
+    if persistent:
+        mask = mask & view_mask[:, None, :]
+    images = images * mask[..., None, None, None].to(images.dtype)
+    pose = torch.as_tensor(batch["prev_T_ego"]).to(device=device, dtype=images.dtype)
+    return TemporalInputs(images, mask, pose)
