@@ -48,3 +48,9 @@ eval:
   # SafeMap checkpoints only: also score G-PVR's reconstruction of each camera against its complete-view
   # features (R^2; the mean of the other views as reference) into reconstruction_<model_name>[-s<seed>].json
   reconstruction: false
+  # training batches for the R^2 zero point (the mean feature per camera, position and channel); null: all
+  reconstruction_reference_batches: 25
+  # AP split by GT instance for every missing:/persistent: condition: inside the missing camera's wedge and
+  # seen by another camera (now or in the previous frame), inside and seen by none, outside
+  # (lit/wedge.py) into wedge_<model_name>[-s<seed>].json
+  wedge_split: false

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from safemap_geo.geometry import BevGrid, CameraRig
-from safemap_geo.lit.reconstruction import reconstruction_quality
+from safemap_geo.lit.reconstruction import feature_mean, reconstruction_quality
 from safemap_geo.models.gpvr import Reconstruction
 from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap
@@ -55,3 +55,24 @@ def test_needs_gpvr_and_data(model):
         reconstruction_quality(base, _loader(), model.rig.names)
     with pytest.raises(ValueError, match="no batch"):
         reconstruction_quality(model, [], model.rig.names)
+
+
+def test_zero_point_is_the_training_mean_per_position(model):
+    names = model.rig.names
+    train, val = _loader(2), _loader(1)
+    ref = feature_mean(model, train)
+    with torch.inference_mode():
+        pv_train = torch.cat([model.extract_pv(b["images"]) for b in train]).double()
+        pv_val = model.extract_pv(val[0]["images"]).double()
+    assert ref.shape == pv_train.shape[1:]
+    torch.testing.assert_close(ref, pv_train.mean(0))
+    q = reconstruction_quality(model, val, names, reference=ref)
+    target = pv_val[:, 0]
+    mean_views = (pv_val.sum(1) - target) / 5
+    sst = (target - ref[0]).square().sum()
+    assert q[names[0]]["r2_mean_of_views"] == pytest.approx(float(1 - (mean_views - target).square().sum() / sst), abs=1e-9)
+    assert q[names[0]]["zero_point"].startswith("training mean")
+    with pytest.raises(ValueError, match="reference must be"):
+        reconstruction_quality(model, val, names, reference=ref[:, :2])
+    with pytest.raises(ValueError, match="no batch"):
+        feature_mean(model, [])

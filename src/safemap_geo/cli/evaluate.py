@@ -90,6 +90,18 @@ def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
     return dm.val_dataloader() if split == "val" else dm.test_dataloader()
 
 
+def _train_loader(saved: DictConfig, cfg: DictConfig) -> Any:
+    """An unshuffled loader over the training split of the saved data config (reference statistics)."""
+    from hydra.utils import instantiate
+    from torch.utils.data import DataLoader
+
+    from safemap_geo.data import collate_samples
+
+    data_cfg = OmegaConf.merge(saved.data, {"num_workers": 0, "cache_dir": cfg.data.get("cache_dir")})
+    dm = instantiate(data_cfg)
+    return DataLoader(dm.dataset("train"), batch_size=int(data_cfg.batch_size), shuffle=False, collate_fn=collate_samples)
+
+
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Benchmark ``cfg.ckpt_path``; writes the report into ``cfg.paths.output_dir`` and returns it."""
     if OmegaConf.is_missing(cfg, "ckpt_path"):
@@ -121,23 +133,46 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)
     if cfg.eval.get("reconstruction"):
-        _write_reconstruction(model, loader, rig.names, cfg, model_name, extra)  # the same scenes, one loader
+        _write_reconstruction(model, loader, rig.names, cfg, model_name, extra, saved)  # the same scenes, one loader
+    if cfg.eval.get("wedge_split"):
+        _write_wedge_split(result, rig, cfg, model_name, extra)
     return write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
 
 
-def _write_reconstruction(model: Any, loader: Any, names: list[str], cfg: DictConfig, model_name: str,
-                          extra: dict[str, Any]) -> None:
-    """``eval.reconstruction=true``: G-PVR's per-camera R^2 into ``reconstruction_<model_name>[-s<seed>].json``."""
-    from safemap_geo.lit.reconstruction import reconstruction_quality
+def _tag(model_name: str, extra: dict[str, Any]) -> str:
+    return model_name.replace("/", "_") + (f"-s{extra['seed']}" if "seed" in extra else "")
+
+
+def _write_wedge_split(result: Any, rig: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]) -> None:
+    """``eval.wedge_split=true``: AP by wedge group (:mod:`safemap_geo.lit.wedge`) into ``wedge_<model>[-s<seed>].json``."""
+    from safemap_geo.lit.wedge import wedge_scores
     from safemap_geo.utils.io import atomic_write_json
 
-    quality = reconstruction_quality(model, loader, names, max_batches=cfg.eval.get("max_batches"))
-    lines = [f"G-PVR reconstruction of {model_name} (R^2 vs the complete-view features; 0 = constant per channel):"]
+    rows = wedge_scores(result, rig)
+    if not rows:
+        raise ValueError("eval.wedge_split=true needs a missing:<CAM> or persistent:<CAM> condition in eval.conditions")
+    lines = [f"AP by wedge group of {model_name} (mAP %, GT instances):"]
+    lines += [f"  {r['condition']:28s} {r['group']:15s} {100 * r['mAP']:6.1f}  ({r['num_gt']})" for r in rows]
+    log.info("\n".join(lines))
+    atomic_write_json(Path(cfg.paths.output_dir) / f"wedge_{_tag(model_name, extra)}.json",
+                      {"model": model_name, **extra, "rows": rows})
+
+
+def _write_reconstruction(model: Any, loader: Any, names: list[str], cfg: DictConfig, model_name: str,
+                          extra: dict[str, Any], saved: DictConfig) -> None:
+    """``eval.reconstruction=true``: G-PVR's per-camera R^2 into ``reconstruction_<model_name>[-s<seed>].json``;
+    the zero point is the per-(camera, position, channel) mean of the training split's features."""
+    from safemap_geo.lit.reconstruction import feature_mean, reconstruction_quality
+    from safemap_geo.utils.io import atomic_write_json
+
+    reference = feature_mean(model, _train_loader(saved, cfg), max_batches=cfg.eval.get("reconstruction_reference_batches"))
+    quality = reconstruction_quality(model, loader, names, max_batches=cfg.eval.get("max_batches"), reference=reference)
+    lines = [f"G-PVR reconstruction of {model_name} (R^2 vs the complete-view features; 0 = the training mean "
+             "per camera, position and channel):"]
     lines += [f"  {cam:18s} G-PVR {q['r2_gpvr']:7.3f}   mean of the other views {q['r2_mean_of_views']:7.3f}"
               for cam, q in quality.items()]
     log.info("\n".join(lines))
-    tag = model_name.replace("/", "_") + (f"-s{extra['seed']}" if "seed" in extra else "")
-    atomic_write_json(Path(cfg.paths.output_dir) / f"reconstruction_{tag}.json",
+    atomic_write_json(Path(cfg.paths.output_dir) / f"reconstruction_{_tag(model_name, extra)}.json",
                       {"model": model_name, **extra, "cameras": quality})
 
 

@@ -38,12 +38,14 @@ class BenchmarkResult:
         predictions: condition -> per-sample decoded predictions (``metrics.decode_outputs`` dicts).
         ground_truths: per-sample GT dicts (``metrics.ground_truth``).
         keys: per-sample indices.
+        prev_T_ego: per-sample (4, 4) current ego -> previous key frame (sequences; empty for single frames).
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
     predictions: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     ground_truths: list[dict[str, Any]] = field(default_factory=list)
     keys: list[int] = field(default_factory=list)
+    prev_T_ego: list[Any] = field(default_factory=list)
 
 
 _EMPTY = {"pts": [], "labels": [], "scores": []}
@@ -116,6 +118,8 @@ def run_benchmark(
         keys = [k if isinstance(k, int) else position + i for i, k in enumerate(raw_keys)]
         position += b
         result.keys.extend(keys)
+        if "prev_T_ego" in batch:
+            result.prev_T_ego.extend(torch.as_tensor(batch["prev_T_ego"])[:, 0].double().cpu().numpy())
         result.ground_truths.extend(metrics.ground_truth(batch))
         for cond in conditions:
             imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split)

@@ -7,9 +7,11 @@ determination over the evaluated set,
 
     R^2 = 1 - sum (rec - target)^2 / sum (target - mean_c(target))^2,
 
-with ``mean_c`` the per-channel mean of the target over every sample and feature cell of that camera: 1 is a
-perfect reconstruction, 0 is what a constant per-channel prediction scores (no use of the input), below 0 is
-worse than that.
+with ``mean_c`` a reference that does not look at the input: by default (``reference``) the per-(camera,
+position, channel) mean of the training split's complete-view features (:func:`feature_mean`), which already
+knows what a camera typically sees where (sky at the top, road at the bottom), so 0 is what an input-blind
+prediction scores; without a reference, the per-channel mean of the target over the evaluated set (a lower bar:
+it ignores the position). 1 is a perfect reconstruction, below 0 is worse than the reference.
 """
 
 from __future__ import annotations
@@ -19,18 +21,41 @@ from typing import Any
 
 import torch
 
-__all__ = ["reconstruction_quality"]
+__all__ = ["feature_mean", "reconstruction_quality"]
+
+
+def feature_mean(model: Any, loader: Iterable[Mapping[str, Any]], max_batches: int | None = None) -> torch.Tensor:
+    """The mean (N, C, h, w) float64 of the model's complete-view PV features over a loader (the training split).
+
+    Raises:
+        ValueError: the loader yields no batch.
+    """
+    total, count = None, 0
+    with torch.inference_mode():
+        for i, batch in enumerate(loader):
+            if max_batches is not None and i >= int(max_batches):
+                break
+            pv = model.extract_pv(batch["images"]).double()
+            total = pv.sum(0) if total is None else total + pv.sum(0)
+            count += pv.shape[0]
+    if total is None:
+        raise ValueError("feature_mean: the data loader yielded no batch")
+    return total / count
 
 
 def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], names: Sequence[str],
-                           max_batches: int | None = None) -> dict[str, dict[str, float]]:
-    """Per camera ``{"r2_gpvr", "r2_mean_of_views", "mse_gpvr", "cells"}``, plus ``"all"`` pooling the cameras.
+                           max_batches: int | None = None, reference: torch.Tensor | None = None
+                           ) -> dict[str, dict[str, float]]:
+    """Per camera ``{"r2_gpvr", "r2_mean_of_views", "mse_gpvr", "cells", "zero_point"}``, plus ``"all"`` pooling
+    the cameras.
 
     Args:
         model: a SafeMap with G-PVR (``extract_pv`` and ``reconstruct``), in eval mode.
         loader: batches with ``images`` (B, N, 3, H, W); their own view masks are ignored (complete images).
         names: the N camera names (rig order).
         max_batches: stop after this many batches (None: all).
+        reference: (N, C, h, w) the R^2 zero point (:func:`feature_mean` of the training split); None: the
+            per-channel mean of the evaluated targets.
 
     Raises:
         ValueError: the model has no G-PVR, or the loader yields no batch.
@@ -49,6 +74,9 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
             model.validate(images, None)
             pv_model = model.extract_pv(images)  # (B, N, C, h, w), complete views
             pv = pv_model.double()  # statistics in float64
+            if reference is not None and tuple(reference.shape) != tuple(pv.shape[1:]):
+                raise ValueError(f"reconstruction_quality: reference must be (N, C, h, w) = {tuple(pv.shape[1:])}, "
+                                 f"got {tuple(reference.shape)}")
             b = pv.shape[0]
             for cam in range(n):
                 mask = torch.ones(b, n, dtype=torch.bool, device=pv.device)
@@ -56,7 +84,10 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
                 rec = model.reconstruct(pv_model, mask).features.double()  # (B, C, h, w)
                 target = pv[:, cam]
                 mean_views = (pv.sum(1) - target) / (n - 1)
-                s = stats.setdefault(cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0})
+                s = stats.setdefault(cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0,
+                                           "sst_ref": 0.0})
+                if reference is not None:
+                    s["sst_ref"] += float((target - reference[cam].to(target)).square().sum())
                 s["sum"] = s["sum"] + target.sum(dim=(0, 2, 3))
                 s["sumsq"] = s["sumsq"] + target.square().sum(dim=(0, 2, 3))
                 s["count"] += target.numel() / target.shape[1]
@@ -67,13 +98,14 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
         raise ValueError("eval.reconstruction: the data loader yielded no batch")
     out: dict[str, dict[str, float]] = {}
     total = {"sse": 0.0, "sse_mean": 0.0, "sst": 0.0, "cells": 0.0}
+    zero = "per-channel mean" if reference is None else "training mean per camera, position and channel"
     for cam, s in stats.items():
-        sst = float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
+        sst = s["sst_ref"] if reference is not None else float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
         cells = s["count"] * s["sum"].numel()
         out[names[cam]] = {"r2_gpvr": 1.0 - s["sse"] / sst, "r2_mean_of_views": 1.0 - s["sse_mean"] / sst,
-                           "mse_gpvr": s["sse"] / cells, "cells": cells}
+                           "mse_gpvr": s["sse"] / cells, "cells": cells, "zero_point": zero}
         for key, value in (("sse", s["sse"]), ("sse_mean", s["sse_mean"]), ("sst", sst), ("cells", cells)):
             total[key] += value
     out["all"] = {"r2_gpvr": 1.0 - total["sse"] / total["sst"], "r2_mean_of_views": 1.0 - total["sse_mean"] / total["sst"],
-                  "mse_gpvr": total["sse"] / total["cells"], "cells": total["cells"]}
+                  "mse_gpvr": total["sse"] / total["cells"], "cells": total["cells"], "zero_point": zero}
     return out

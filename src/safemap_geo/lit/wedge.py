@@ -1,0 +1,140 @@
+"""Where the gain comes from: Chamfer AP split by where a map element lies relative to a missing camera.
+
+For a condition with one missing camera ``m`` (``missing:<CAM>`` / ``persistent:<CAM>``), every GT instance and
+every prediction goes to one group by its points (ground plane, z = 0; occluders ignored):
+
+- ``outside``: most of its points lie outside ``m``'s ground wedge (the ground ``m`` would see, its field of view
+  within the map window);
+- ``inside-covered``: most points inside the wedge, and most of those seen by another camera now or, for
+  sequences, by a camera available in the previous frame (``prev_T_ego``; under ``persistent:`` ``m`` is not
+  available then, under ``missing:`` it is);
+- ``inside-unseen``: inside the wedge and seen by no available camera now or then.
+
+Each group is scored as its own data set (its GT against the predictions assigned to the same group), like a
+distance-range AP in detection: so a prediction in the wrong region is a false positive of its own group.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from safemap_geo.geometry.projection import project_points
+from safemap_geo.geometry.rig import CameraRig
+from safemap_geo.lit import metrics
+
+__all__ = ["GROUPS", "point_visibility", "split_by_wedge", "wedge_groups", "wedge_scores"]
+
+GROUPS = ("inside-covered", "inside-unseen", "outside")
+
+
+def point_visibility(xy: np.ndarray, rig: CameraRig, prev_T_ego: np.ndarray | None = None) -> np.ndarray:
+    """Which cameras see ground points ``xy`` (P, 2) (ego metres): (P, N) bool now, or (2, P, N) with a previous
+    frame (``prev_T_ego`` (4, 4): current ego -> previous ego), the previous frame's visibility second."""
+    pts = torch.as_tensor(np.asarray(xy, dtype=np.float64)).reshape(-1, 2)
+    ground = torch.cat([pts, torch.zeros(len(pts), 1, dtype=pts.dtype)], 1)
+    r = rig.to(dtype=torch.float64)
+    now = project_points(ground, r).valid.T.numpy()
+    if prev_T_ego is None:
+        return now
+    T = torch.as_tensor(np.asarray(prev_T_ego, dtype=np.float64))
+    prev = ground @ T[:3, :3].T + T[:3, 3]
+    return np.stack([now, project_points(prev, r).valid.T.numpy()])
+
+
+def _resample(pts: np.ndarray, num: int = 20) -> np.ndarray:
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 2:
+        return pts
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return pts[:1]
+    t = np.linspace(0.0, s[-1], num)
+    return np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], 1)
+
+
+def wedge_groups(instances: Sequence[np.ndarray], rig: CameraRig, missing: int, prev_T_ego: np.ndarray | None = None,
+                 prev_available: Sequence[bool] | None = None) -> list[str]:
+    """The group (:data:`GROUPS`) of each instance (P_k, 2) for missing camera index ``missing``.
+
+    Args:
+        instances: polylines in metres (resampled to 20 points by arc length here).
+        rig: the N cameras.
+        missing: index of the missing camera.
+        prev_T_ego: (4, 4) current ego -> previous ego, for sequences; None: the current frame only.
+        prev_available: (N,) cameras available in the previous frame (default: all but ``missing``).
+    """
+    n = len(rig)
+    if not 0 <= int(missing) < n:
+        raise ValueError(f"wedge_groups: missing camera index {missing} outside a rig of {n} cameras")
+    others = np.ones(n, dtype=bool)
+    others[missing] = False
+    prev_avail = others if prev_available is None else np.asarray(prev_available, dtype=bool)
+    if len(instances) == 0:
+        return []
+    resampled = [_resample(inst) for inst in instances]
+    sizes = [len(p) for p in resampled]
+    vis = point_visibility(np.concatenate(resampled), rig, prev_T_ego)  # one projection for every instance
+    now = vis if prev_T_ego is None else vis[0]
+    seen = now[:, others].any(1)
+    if prev_T_ego is not None:
+        seen = seen | vis[1][:, prev_avail].any(1)
+    out = []
+    for k0, k1 in zip(np.cumsum([0, *sizes[:-1]]), np.cumsum(sizes)):
+        inside = now[k0:k1, missing]
+        if inside.mean() <= 0.5:
+            out.append("outside")
+        else:
+            out.append("inside-covered" if seen[k0:k1][inside].mean() > 0.5 else "inside-unseen")
+    return out
+
+
+def split_by_wedge(predictions: Sequence[Mapping[str, Any]], ground_truths: Sequence[Mapping[str, Any]],
+                   rig: CameraRig, missing: int, prev_T_ego: Sequence[np.ndarray | None] | None = None,
+                   persistent: bool = False) -> dict[str, tuple[list[dict], list[dict]]]:
+    """Per group, ``(predictions, ground truths)`` of every sample restricted to the group's instances.
+
+    ``prev_T_ego``: per sample, (4, 4) or None; ``persistent``: the missing camera is missing in the previous
+    frame too (else it is available then).
+    """
+    n = len(rig)
+    prev_avail = np.ones(n, dtype=bool)
+    if persistent:
+        prev_avail[missing] = False
+    out: dict[str, tuple[list[dict], list[dict]]] = {g: ([], []) for g in GROUPS}
+    for i, (pred, gt) in enumerate(zip(predictions, ground_truths)):
+        pose = None if prev_T_ego is None else prev_T_ego[i]
+        g_gt = wedge_groups(gt["pts"], rig, missing, pose, prev_avail)
+        g_pr = wedge_groups(list(pred["pts"]), rig, missing, pose, prev_avail)
+        for group in GROUPS:
+            gi = [k for k, g in enumerate(g_gt) if g == group]
+            pi = [k for k, g in enumerate(g_pr) if g == group]
+            out[group][1].append({"pts": [gt["pts"][k] for k in gi], "labels": np.asarray(gt["labels"])[gi]})
+            out[group][0].append({"pts": np.asarray(pred["pts"])[pi], "labels": np.asarray(pred["labels"])[pi],
+                                  "scores": np.asarray(pred["scores"])[pi]})
+    return out
+
+
+def wedge_scores(result: Any, rig: CameraRig, class_names: Sequence[str] = metrics.CLASS_NAMES) -> list[dict[str, Any]]:
+    """Rows ``{condition, group, mAP, AP, num_gt}`` for every one-missing-camera condition of a benchmark result.
+
+    Args:
+        result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult` (``prev_T_ego`` per sample for sequences).
+        rig: the cameras.
+    """
+    rows = []
+    poses = getattr(result, "prev_T_ego", None) or None
+    for cond, preds in result.predictions.items():
+        kind, _, cam = cond.partition(":")
+        if kind not in ("missing", "persistent"):
+            continue
+        split = split_by_wedge(preds, result.ground_truths, rig, rig.index(cam), poses, persistent=kind == "persistent")
+        for group, (p, g) in split.items():
+            num = int(sum(len(x["pts"]) for x in g))
+            s = metrics.score(p, g, class_names) if num else {"mAP": float("nan"), "AP": {}}
+            rows.append({"condition": cond, "group": group, "mAP": s["mAP"], "AP": s["AP"], "num_gt": num})
+    return rows
