@@ -23,3 +23,7 @@ ffn_dim: 256
 dropout: 0.0
 bev_seg: false
 norm: bn
+# informed: lift the available views only, coverage known to the BEV encoder | naive: lift the black image
+masking_style: informed
+# fuse the previous key frame's BEV warped by the ego motion (needs data.sequence)
+temporal_fusion: false

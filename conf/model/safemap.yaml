@@ -32,6 +32,11 @@ gpvr:
   resample: false
   seed: 0
   rec_weight: 0.05
+  # blocks after the first re-sample the panorama with offsets from the updated queries (models/gpvr_variants.py)
+  refine_sampling: false
+  # temporal ray-space G-PVR: also read frame t-1 through the ego motion (sampler=ray, needs data.sequence)
+  temporal: false
+  depth_range: [4.0, 40.0]
 dbevc:
   enabled: true
   # mse (paper's best) | l1 | kl (channel-softmax per BEV cell)

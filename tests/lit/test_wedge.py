@@ -61,6 +61,6 @@ def test_split_and_scores(rig):
     assert [r["condition"] for r in rows] == ["missing:CAM_FRONT"] * 3
     assert by["inside-unseen"]["mAP"] > 0.3  # the close prediction matches (divider AP; other classes empty)
     assert by["outside"]["AP"]["divider"] == 0.0  # the prediction 5 m off misses
-    assert by["inside-covered"]["num_gt"] == 0 and np.isnan(by["inside-covered"]["mAP"])
+    assert by["inside-covered"]["num_gt"] == 0 and by["inside-covered"]["mAP"] is None
     result.prev_T_ego = [torch.eye(4).numpy()]
     assert len(wedge_scores(result, rig)) == 3

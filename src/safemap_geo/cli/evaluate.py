@@ -152,7 +152,9 @@ def _write_wedge_split(result: Any, rig: Any, cfg: DictConfig, model_name: str, 
     if not rows:
         raise ValueError("eval.wedge_split=true needs a missing:<CAM> or persistent:<CAM> condition in eval.conditions")
     lines = [f"AP by wedge group of {model_name} (mAP %, GT instances):"]
-    lines += [f"  {r['condition']:28s} {r['group']:15s} {100 * r['mAP']:6.1f}  ({r['num_gt']})" for r in rows]
+    for r in rows:
+        value = "     -" if r["mAP"] is None else f"{100 * r['mAP']:6.1f}"
+        lines.append(f"  {r['condition']:28s} {r['group']:15s} {value}  ({r['num_gt']})")
     log.info("\n".join(lines))
     atomic_write_json(Path(cfg.paths.output_dir) / f"wedge_{_tag(model_name, extra)}.json",
                       {"model": model_name, **extra, "rows": rows})

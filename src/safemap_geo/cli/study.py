@@ -20,6 +20,15 @@ and the first seed of the main arms the 24 MapBench corruptions too (the baselin
 
 Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delete the folder to redo them), and
 training stages pass ``ckpt_path=last``: an interrupted training resumes.
+
+``--study NAME`` runs a study defined in ``conf/study/NAME.yaml`` (or a YAML path) instead: its arms,
+conditions, seeds, steps and evaluation split are read from the file (:func:`build_config_study`; the decisive
+study of docs/temporal.md is ``--study decisive``); ``--smoke`` runs such a study at toy size, a few steps per
+stage, to check the whole chain; ``--arms`` keeps some arms only::
+
+    python -m safemap_geo.cli.study --study decisive --list
+    python -m safemap_geo.cli.study --study decisive --jobs 2
+    python -m safemap_geo.cli.study --study decisive --smoke --out /tmp/smoke --seeds 0 --arms temporal-ray-gpvr
 """
 
 from __future__ import annotations
@@ -35,7 +44,7 @@ from dataclasses import dataclass, field
 
 from safemap_geo.cli.demo import Stage
 
-__all__ = ["STUDY_ARMS", "StudyStage", "build_study", "main", "run_stages"]
+__all__ = ["STUDY_ARMS", "StudyStage", "build_config_study", "build_study", "load_study", "main", "run_stages"]
 
 # (model_name, experiment, extra overrides, every seed?)
 STUDY_ARMS: tuple[tuple[str, str, tuple[str, ...], bool], ...] = (
@@ -96,6 +105,111 @@ def build_study(out: str = "runs/robust", seeds: Sequence[int] = (0, 1), referen
                                        (f"ckpt_path={run}/checkpoints/last.ckpt", f"model_name={name}", conditions,
                                         *common_eval)),
                                  after=(train,)))
+    return stages
+
+
+_STUDY_KEYS = {"out", "reference", "split", "eval_size", "seeds", "screen_steps", "sequence", "conditions", "arms",
+               "smoke"}
+_ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
+
+
+def load_study(name: str) -> dict:
+    """The study spec of ``conf/study/<name>.yaml`` (or of a YAML file path), as plain containers, checked.
+
+    Raises:
+        ValueError: no such study, unknown keys, an arm without name / experiment, duplicate arm names.
+    """
+    from omegaconf import OmegaConf
+
+    from safemap_geo.utils.paths import config_dir
+
+    path = name if name.endswith((".yaml", ".yml")) else os.path.join(config_dir(), "study", f"{name}.yaml")
+    if not os.path.isfile(path):
+        known = sorted(f[:-5] for f in os.listdir(os.path.join(config_dir(), "study")) if f.endswith(".yaml"))
+        raise ValueError(f"study {name!r}: no file {path} (known studies: {known})")
+    spec = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    if not isinstance(spec, dict):
+        raise ValueError(f"study {path}: not a mapping")
+    unknown = set(spec) - _STUDY_KEYS
+    if unknown:
+        raise ValueError(f"study {path}: unknown keys {sorted(unknown)}; known: {sorted(_STUDY_KEYS)}")
+    arms = spec.get("arms") or []
+    if not arms:
+        raise ValueError(f"study {path}: needs at least one arm")
+    names = []
+    for arm in arms:
+        if not isinstance(arm, dict) or not arm.get("name") or not arm.get("experiment"):
+            raise ValueError(f"study {path}: every arm needs a name and an experiment, got {arm!r}")
+        bad = set(arm) - _ARM_KEYS
+        if bad:
+            raise ValueError(f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: {sorted(_ARM_KEYS)}")
+        names.append(arm["name"])
+    if len(set(names)) != len(names):
+        raise ValueError(f"study {path}: duplicate arm names in {names}")
+    return spec
+
+
+def _conditions(items) -> str:
+    return "eval.conditions=[" + ",".join(f'"{c}"' if ":" in str(c) else str(c) for c in items) + "]"
+
+
+def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] | None = None, smoke: bool = False,
+                       arms: Sequence[str] | None = None) -> list[StudyStage]:
+    """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then every arm and seed.
+
+    Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first seed
+    at ``screen_steps``. Sequence arms (``sequence: true``) train and evaluate with the spec's ``sequence``
+    override and its sequence conditions. The first seed of a deciding arm and the reference also get the
+    ``first_seed`` conditions (corruptions; dropped with ``smoke``). Every evaluation scores the run's last
+    checkpoint on ``split`` with the AP split by wedge group (``eval.wedge_split``), into ``<out>/report.json``.
+    """
+    out = out or spec.get("out", "runs/study")
+    seeds = list(seeds if seeds is not None else spec.get("seeds", [0]))
+    if not seeds or len(set(seeds)) != len(seeds) or any(int(x) < 0 for x in seeds):
+        raise ValueError(f"study: seeds must be distinct non-negative integers, got {seeds}")
+    chosen = [a for a in spec["arms"] if arms is None or a["name"] in arms]
+    missing = sorted(set(arms or ()) - {a["name"] for a in spec["arms"]})
+    if missing:
+        raise ValueError(f"study: unknown arms {missing}; this study has {[a['name'] for a in spec['arms']]}")
+    ref = spec.get("reference", {})
+    ref_run, ref_exp = ref.get("run", REFERENCE_RUN), ref.get("experiment", "reference")
+    if smoke:  # a toy reference of its own, never the real one
+        ref_run = f"{out}/reference"
+    split, size = str(spec.get("split", "test")), int(spec.get("eval_size", 200))
+    conds = spec.get("conditions", {})
+    first = [] if smoke else list(conds.get("first_seed", []))
+    tiny_train = tuple(spec.get("smoke", {}).get("train", [])) if smoke else ()
+    tiny_eval = tuple(spec.get("smoke", {}).get("eval", [])) if smoke else ()
+    common_eval = (f"split={split}", f"data.{split}_size={size}", "eval.num_vis=0", "eval.wedge_split=true",
+                   f"hydra.run.dir={out}")
+    last = f"{ref_run}/checkpoints/last.ckpt"
+    stages = [
+        StudyStage(Stage("train baseline", "safemap_geo.cli.train",
+                         (f"experiment={ref_exp}", f"hydra.run.dir={ref_run}", "ckpt_path=last", *tiny_train),
+                         takes_extra=False), skip_if=last),
+        StudyStage(Stage("evaluate baseline", "safemap_geo.cli.evaluate",
+                         (f"ckpt_path={last}", "model_name=baseline", _conditions([*conds.get("single", ["full"]), *first]),
+                          *common_eval, *tiny_eval)), after=("train baseline",)),
+    ]
+    runs = [(a, x) for x in seeds for a in chosen if a.get("decides")]
+    runs += [(a, seeds[0]) for a in chosen if not a.get("decides")]
+    for arm, seed in runs:
+        name, run = arm["name"], f"{out}/{arm['name']}-s{seed}"
+        seq = bool(arm.get("sequence"))
+        steps = () if arm.get("decides") else (f"trainer.max_steps={int(spec.get('screen_steps', 1200))}",)
+        data = (spec["sequence"],) if seq else ()
+        train = f"train {name} s{seed}"
+        stages.append(StudyStage(Stage(train, "safemap_geo.cli.train",
+                                       (f"experiment={arm['experiment']}", f"model_name={name}", f"seed={seed}",
+                                        f"model.init_from={last}", *data, *arm.get("overrides", []), *steps,
+                                        f"hydra.run.dir={run}", "ckpt_path=last", *tiny_train), takes_extra=True),
+                                 after=("train baseline",)))
+        cond = list(conds.get("sequence" if seq else "single", ["full", "missing"]))
+        if arm.get("decides") and seed == seeds[0]:
+            cond += first
+        stages.append(StudyStage(Stage(f"evaluate {name} s{seed}", "safemap_geo.cli.evaluate",
+                                       (f"ckpt_path={run}/checkpoints/last.ckpt", f"model_name={name}", _conditions(cond),
+                                        *common_eval, *tiny_eval)), after=(train,)))
     return stages
 
 
@@ -172,9 +286,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="stages run at once (default 1)")
     parser.add_argument("--override", action="append", default=[], help="extra Hydra override for the fine-tunes")
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
+    parser.add_argument("--study", default=None, help="a study of conf/study/ (e.g. decisive) or a YAML file")
+    parser.add_argument("--smoke", action="store_true", help="--study at toy size, a few steps per stage")
+    parser.add_argument("--arms", nargs="+", default=None, help="--study: run these arms only")
     args = parser.parse_args(argv)
     try:
-        stages = build_study(args.out, args.seeds, args.reference, args.val_size)
+        if args.study is not None:
+            spec = load_study(args.study)
+            out = args.out if args.out != parser.get_default("out") else spec.get("out")
+            seeds = args.seeds if args.seeds != parser.get_default("seeds") else None
+            stages = build_config_study(spec, out, seeds, smoke=args.smoke, arms=args.arms)
+            args.out = out or "runs/study"
+        elif args.smoke or args.arms:
+            raise ValueError("--smoke and --arms need --study")
+        else:
+            stages = build_study(args.out, args.seeds, args.reference, args.val_size)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

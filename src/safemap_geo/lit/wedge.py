@@ -3,9 +3,10 @@
 For a condition with one missing camera ``m`` (``missing:<CAM>`` / ``persistent:<CAM>``), every GT instance and
 every prediction goes to one group by its points (ground plane, z = 0; occluders ignored):
 
-- ``outside``: most of its points lie outside ``m``'s ground wedge (the ground ``m`` would see, its field of view
-  within the map window);
-- ``inside-covered``: most points inside the wedge, and most of those seen by another camera now or, for
+- ``outside``: less than ``min_inside`` (default 0.3) of its points (20, by arc length) lie in ``m``'s ground
+  wedge (the ground ``m`` would see); a long divider that runs through several wedges counts as inside each of
+  them once a third of it lies there;
+- ``inside-covered``: inside the wedge, and most of its in-wedge points seen by another camera now or, for
   sequences, by a camera available in the previous frame (``prev_T_ego``; under ``persistent:`` ``m`` is not
   available then, under ``missing:`` it is);
 - ``inside-unseen``: inside the wedge and seen by no available camera now or then.
@@ -58,7 +59,7 @@ def _resample(pts: np.ndarray, num: int = 20) -> np.ndarray:
 
 
 def wedge_groups(instances: Sequence[np.ndarray], rig: CameraRig, missing: int, prev_T_ego: np.ndarray | None = None,
-                 prev_available: Sequence[bool] | None = None) -> list[str]:
+                 prev_available: Sequence[bool] | None = None, min_inside: float = 0.3) -> list[str]:
     """The group (:data:`GROUPS`) of each instance (P_k, 2) for missing camera index ``missing``.
 
     Args:
@@ -67,6 +68,7 @@ def wedge_groups(instances: Sequence[np.ndarray], rig: CameraRig, missing: int, 
         missing: index of the missing camera.
         prev_T_ego: (4, 4) current ego -> previous ego, for sequences; None: the current frame only.
         prev_available: (N,) cameras available in the previous frame (default: all but ``missing``).
+        min_inside: share of an instance's points in the wedge from which it counts as inside.
     """
     n = len(rig)
     if not 0 <= int(missing) < n:
@@ -86,7 +88,7 @@ def wedge_groups(instances: Sequence[np.ndarray], rig: CameraRig, missing: int, 
     out = []
     for k0, k1 in zip(np.cumsum([0, *sizes[:-1]]), np.cumsum(sizes)):
         inside = now[k0:k1, missing]
-        if inside.mean() <= 0.5:
+        if inside.mean() < min_inside:
             out.append("outside")
         else:
             out.append("inside-covered" if seen[k0:k1][inside].mean() > 0.5 else "inside-unseen")
@@ -120,7 +122,8 @@ def split_by_wedge(predictions: Sequence[Mapping[str, Any]], ground_truths: Sequ
 
 
 def wedge_scores(result: Any, rig: CameraRig, class_names: Sequence[str] = metrics.CLASS_NAMES) -> list[dict[str, Any]]:
-    """Rows ``{condition, group, mAP, AP, num_gt}`` for every one-missing-camera condition of a benchmark result.
+    """Rows ``{condition, group, mAP, AP, num_gt}`` for every one-missing-camera condition of a benchmark result
+    (``mAP`` None for a group without GT instances).
 
     Args:
         result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult` (``prev_T_ego`` per sample for sequences).
@@ -135,6 +138,6 @@ def wedge_scores(result: Any, rig: CameraRig, class_names: Sequence[str] = metri
         split = split_by_wedge(preds, result.ground_truths, rig, rig.index(cam), poses, persistent=kind == "persistent")
         for group, (p, g) in split.items():
             num = int(sum(len(x["pts"]) for x in g))
-            s = metrics.score(p, g, class_names) if num else {"mAP": float("nan"), "AP": {}}
+            s = metrics.score(p, g, class_names) if num else {"mAP": None, "AP": {}}  # no GT in the group
             rows.append({"condition": cond, "group": group, "mAP": s["mAP"], "AP": s["AP"], "num_gt": num})
     return rows

@@ -261,8 +261,8 @@ def load_baseline_weights(model: MapTRLite, ckpt_path: str | os.PathLike, prefix
     Accepts a Lightning checkpoint (``{"state_dict": ...}`` with the network under ``prefix``, ``model.`` for
     ``MapLitModule``) or a plain state dict (with or without ``prefix``). Every MapTRLite parameter and buffer
     must be present with its shape (strict for the base); parameters the checkpoint does not have are allowed
-    only under ``gpvr.`` (they stay freshly initialised); a SafeMap checkpoint's own ``gpvr.*`` entries are
-    loaded too.
+    only under ``gpvr.`` and ``temporal.`` (BEV temporal fusion; they stay freshly initialised); a SafeMap
+    checkpoint's own ``gpvr.*`` entries are loaded too.
 
     Returns:
         ``{"missing": [...], "loaded": [...]}`` key lists.
@@ -287,7 +287,7 @@ def load_baseline_weights(model: MapTRLite, ckpt_path: str | os.PathLike, prefix
     if unexpected:
         raise ValueError(f"init_from={path}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}")
     missing = sorted(k for k in own if k not in state)
-    base_missing = [k for k in missing if not k.startswith("gpvr.")]
+    base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal."))]
     if base_missing:
         raise ValueError(f"init_from={path}: baseline keys missing from the checkpoint: {base_missing[:5]}"
                          f"{' ...' if len(base_missing) > 5 else ''}")

@@ -1,0 +1,68 @@
+# The decisive SafeMap study (docs/temporal.md): where SafeMap's gain over view masking comes from.
+#   safemap-study --study decisive --list            # the commands
+#   safemap-study --study decisive --jobs 2          # run it (two one-thread jobs; resumable: markers in <out>/.done)
+#   safemap-study --study decisive --smoke --out /tmp/smoke   # the whole chain at toy size (a few steps each)
+# Every arm fine-tunes the same reference baseline checkpoint with random view masking for the same steps; the
+# numbers are scored on the `split` below with each run's last checkpoint (no selection on validation).
+out: runs/decisive
+reference:
+  run: runs/reference/baseline
+  experiment: reference
+split: test
+eval_size: 200
+seeds: [0, 1, 2]
+# every arm's protocol (experiment=robust_*_long: 3600 steps); screened arms: fewer steps, the first seed only
+screen_steps: 1200
+# the override that turns a run into a sequence run (previous key frame 0.5 s back, data/sequence.py)
+sequence: "data.sequence={frames:1,dt:0.5,speed:[4.0,14.0]}"
+conditions:
+  single: [full, missing, random]
+  sequence: [full, missing, persistent, random, "persistent-random:1"]
+  # added for the first seed of every deciding arm and for the reference baseline (the mCE reference)
+  first_seed: [corruption]
+# name: run label; experiment: the fine-tuning preset; overrides: what differs; decides: every seed and the full
+# steps (else screened); sequence: trained and evaluated on sequences
+arms:
+  - {name: naive-maskaug, experiment: robust_maskaug_long, overrides: [model.masking_style=naive], decides: true}
+  - {name: informed-maskaug, experiment: robust_maskaug_long, overrides: [], decides: true}
+  - {name: naive-maskaug-noseg, experiment: robust_maskaug_long,
+     overrides: [model.masking_style=naive, criterion.weight_seg=0.0], decides: false}
+  - {name: informed-maskaug-noseg, experiment: robust_maskaug_long, overrides: [criterion.weight_seg=0.0], decides: false}
+  - {name: safemap-image, experiment: robust_safemap_long, overrides: [], decides: true}
+  - {name: safemap-ray, experiment: robust_safemap_long, overrides: [model.gpvr.sampler=ray], decides: true}
+  - {name: safemap-ray-4blocks, experiment: robust_safemap_long,
+     overrides: [model.gpvr.sampler=ray, model.gpvr.num_blocks=4, model.gpvr.refine_sampling=true], decides: false}
+  - {name: informed-maskaug+bevfusion, experiment: robust_maskaug_long, overrides: [model.temporal_fusion=true],
+     decides: true, sequence: true}
+  - {name: safemap-ray+bevfusion, experiment: robust_safemap_long,
+     overrides: [model.gpvr.sampler=ray, model.temporal_fusion=true], decides: true, sequence: true}
+  - {name: temporal-ray-gpvr, experiment: robust_safemap_long,
+     overrides: [model.gpvr.sampler=ray, model.gpvr.temporal=true], decides: true, sequence: true}
+# --smoke: appended to every stage (toy sizes, a few steps; the corruption group is dropped)
+smoke:
+  train:
+    - "data.image_size=[32,64]"
+    - "data.train_size=8"
+    - "data.val_size=4"
+    - "data.test_size=4"
+    - "data.batch_size=2"
+    - "data.num_workers=0"
+    - "data.cache_dir=null"
+    - "grid.resolution=3.0"
+    - "model.num_vec=10"
+    - "model.pv_channels=16"
+    - "model.bev_channels=16"
+    - "model.backbone_widths=[8,16,32]"
+    - "model.bev_mid_channels=16"
+    - "model.d_model=32"
+    - "model.num_layers=2"
+    - "model.num_heads=2"
+    - "model.ffn_dim=64"
+    - "model.heights=[0.0]"
+    - "scheduler.warmup_steps=1"
+    - "trainer.max_steps=2"
+    - "trainer.val_check_interval=2"
+    - "trainer.log_every_n_steps=1"
+    - "trainer.enable_progress_bar=false"
+    - "trainer.enable_model_summary=false"
+  eval: ["data.test_size=4", "data.batch_size=2"]
