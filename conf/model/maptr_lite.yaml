@@ -27,3 +27,5 @@ norm: bn
 masking_style: informed
 # fuse the previous key frame's BEV warped by the ego motion (needs data.sequence)
 temporal_fusion: false
+# the previous key frame the temporal modules read (1: t-1; 4: t-4, needs data.sequence.frames >= 4)
+temporal_frame: 1

@@ -38,6 +38,10 @@ arms:
      overrides: [model.gpvr.sampler=ray, model.temporal_fusion=true], decides: true, sequence: true}
   - {name: temporal-ray-gpvr, experiment: robust_safemap_long,
      overrides: [model.gpvr.sampler=ray, model.gpvr.temporal=true], decides: true, sequence: true}
+  # reads the key frame 2 s back (t-4), where the ground behind the ego was in front of it (docs/temporal.md)
+  - {name: temporal-ray-gpvr-2s, experiment: robust_safemap_long,
+     overrides: ["data.sequence={frames:4,dt:0.5,speed:[4.0,14.0]}", model.temporal_frame=4, model.gpvr.sampler=ray,
+                 model.gpvr.temporal=true], decides: false, sequence: true}
 # --smoke: appended to every stage (toy sizes, a few steps; the corruption group is dropped)
 smoke:
   train:

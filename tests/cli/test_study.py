@@ -95,3 +95,82 @@ def test_markers_make_a_rerun_skip_finished_stages(tmp_path, monkeypatch):
     started.clear()
     assert study.run_stages(stages, markers=tmp_path / ".done") == 0
     assert started == ["e"]
+
+
+# ------------------------------------------------------------------ config-defined studies (conf/study/*.yaml)
+def test_decisive_study_reads_its_arms_from_config():
+    spec = study.load_study("decisive")
+    stages = study.build_config_study(spec)
+    by_name = {s.name: s for s in stages}
+    seeds = spec["seeds"]
+    deciding = [a["name"] for a in spec["arms"] if a.get("decides")]
+    screened = [a["name"] for a in spec["arms"] if not a.get("decides")]
+    for arm in deciding:
+        assert all(f"train {arm} s{x}" in by_name and f"evaluate {arm} s{x}" in by_name for x in seeds)
+    for arm in screened:
+        assert f"train {arm} s{seeds[0]}" in by_name and f"train {arm} s{seeds[1]}" not in by_name
+        assert f"trainer.max_steps={spec['screen_steps']}" in by_name[f"train {arm} s{seeds[0]}"].stage.overrides
+    naive = by_name["train naive-maskaug s0"].stage.overrides
+    assert "model.masking_style=naive" in naive and "experiment=robust_maskaug_long" in naive
+    assert f"model.init_from={spec['reference']['run']}/checkpoints/last.ckpt" in naive
+    temporal = by_name["train temporal-ray-gpvr s1"].stage.overrides
+    assert spec["sequence"] in temporal and "model.gpvr.temporal=true" in temporal
+    ev = by_name["evaluate temporal-ray-gpvr s0"].stage.overrides
+    assert "split=test" in ev and "eval.wedge_split=true" in ev
+    assert 'eval.conditions=[full,missing,persistent,random,"persistent-random:1",corruption]' in ev
+    assert "ckpt_path=runs/decisive/temporal-ray-gpvr-s0/checkpoints/last.ckpt" in ev
+    assert "corruption" not in " ".join(by_name["evaluate temporal-ray-gpvr s1"].stage.overrides)
+    assert "persistent" not in " ".join(by_name["evaluate safemap-image s0"].stage.overrides)  # single frames
+
+
+def test_config_study_split_is_one_override_and_smoke_is_tiny(tmp_path):
+    spec = {**study.load_study("decisive"), "split": "val"}
+    stages = study.build_config_study(spec, out=str(tmp_path), seeds=[0], smoke=True, arms=["temporal-ray-gpvr"])
+    assert [s.name for s in stages] == ["train baseline", "evaluate baseline", "train temporal-ray-gpvr s0",
+                                        "evaluate temporal-ray-gpvr s0"]
+    train = stages[2].stage.overrides
+    assert "trainer.max_steps=2" in train and f"model.init_from={tmp_path}/reference/checkpoints/last.ckpt" in train
+    assert "split=val" in stages[3].stage.overrides and "data.val_size=200" in stages[3].stage.overrides
+    assert "corruption" not in " ".join(stages[1].stage.overrides)
+    with pytest.raises(ValueError, match="unknown arms"):
+        study.build_config_study(spec, arms=["nope"])
+
+
+def test_load_study_rejects_bad_files(tmp_path):
+    with pytest.raises(ValueError, match="known studies"):
+        study.load_study("no-such-study")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("arms: [{name: a}]\n")
+    with pytest.raises(ValueError, match="name and an experiment"):
+        study.load_study(str(bad))
+    bad.write_text("arms: [{name: a, experiment: e}, {name: a, experiment: f}]\n")
+    with pytest.raises(ValueError, match="duplicate arm"):
+        study.load_study(str(bad))
+    bad.write_text("arm: []\n")
+    with pytest.raises(ValueError, match="unknown keys"):
+        study.load_study(str(bad))
+
+
+def test_study_list_of_a_config_study(capsys):
+    assert study.main(["--study", "decisive", "--list", "--seeds", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "model_name=temporal-ray-gpvr seed=5" in out and "hydra.run.dir=runs/decisive/temporal-ray-gpvr-s5" in out
+    assert study.main(["--smoke"]) == 2
+
+
+@pytest.mark.slow
+def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
+    """The decisive study's chain at toy size: reference, a temporal sequence arm, test-split evaluations."""
+    out = tmp_path / "smoke"
+    run_cli("safemap_geo.cli.study", "--study", "decisive", "--smoke", "--out", str(out), "--seeds", "0",
+            "--arms", "temporal-ray-gpvr", timeout=1200)
+    import json
+
+    report = json.loads((out / "report.json").read_text())
+    rows = {(r["model"], r["condition"]) for r in report["results"]}
+    assert ("temporal-ray-gpvr", "persistent:CAM_FRONT") in rows and ("baseline", "missing:CAM_BACK") in rows
+    assert {r["split"] for r in report["results"]} == {"test"}
+    wedge = json.loads((out / "wedge_temporal-ray-gpvr-s0.json").read_text())
+    assert {r["group"] for r in wedge["rows"]} == {"inside-covered", "inside-unseen", "outside"}
+    assert sorted(p.name for p in (out / ".done").iterdir()) == [
+        "evaluate_baseline", "evaluate_temporal-ray-gpvr_s0", "train_baseline", "train_temporal-ray-gpvr_s0"]

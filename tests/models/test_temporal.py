@@ -256,3 +256,18 @@ def test_safemap_temporal_gpvr_and_fusion_train(rig, grid):
     model.eval()
     with torch.no_grad():
         assert model(x, mask, prev=prev)["pred_logits"].shape == (2, 4, 3)
+
+
+def test_temporal_frame_selects_the_previous_key_frame(rig, grid):
+    torch.manual_seed(0)
+    model = MapTRLite(rig, grid, temporal_fusion=True, temporal_frame=2, **TINY).eval()
+    x = torch.rand(2, 6, 3, 32, 96)
+    prev = _prev(t=2)
+    state = model.previous_frame(prev, x)
+    with torch.no_grad():
+        expect = model.extract_pv(prev.images[:, 1], prev.view_mask[:, 1])
+    torch.testing.assert_close(state.pv, expect)
+    with pytest.raises(ValueError, match="temporal_frame=2 but the input has 1"):
+        model.previous_frame(_prev(t=1), x)
+    with pytest.raises(ValueError, match="temporal_frame"):
+        MapTRLite(rig, grid, temporal_frame=0, **TINY)

@@ -99,6 +99,8 @@ class MapTRLite(nn.Module):
             is lifted like a real view: the BEV encoder is not told which view is missing).
         temporal_fusion: fuse the previous key frame's BEV, warped by the ego motion
             (:class:`~safemap_geo.models.temporal.BEVTemporalFusion`), when ``forward`` gets ``prev``.
+        temporal_frame: which previous key frame the temporal modules read (1 = t-1, 4 = t-4 with
+            ``data.sequence.frames >= 4``).
 
     ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None, prev=None) -> dict`` with ``pred_logits``
     (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
@@ -136,6 +138,7 @@ class MapTRLite(nn.Module):
         norm: str = "bn",
         masking_style: str = "informed",
         temporal_fusion: bool = False,
+        temporal_frame: int = 1,
     ) -> None:
         super().__init__()
         if not isinstance(rig, CameraRig):
@@ -144,8 +147,11 @@ class MapTRLite(nn.Module):
             raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
         if masking_style not in MASKING_STYLES:
             raise ValueError(f"masking_style must be one of {list(MASKING_STYLES)}, got {masking_style!r}")
+        if isinstance(temporal_frame, bool) or int(temporal_frame) != temporal_frame or int(temporal_frame) < 1:
+            raise ValueError(f"temporal_frame must be an integer >= 1, got {temporal_frame!r}")
         self.rig, self.grid = rig, grid
         self.masking_style = masking_style
+        self.temporal_frame = int(temporal_frame)
         self.num_classes, self.num_vec, self.num_pts = num_classes, num_vec, num_pts
         self.backbone = ResNetLite(backbone_widths, backbone_blocks, norm=norm)
         self.neck = PVNeck(self.backbone.widths, self.backbone.strides, pv_channels, pv_stride, neck_levels, norm)
@@ -200,10 +206,14 @@ class MapTRLite(nn.Module):
         if prev is None or not self.uses_previous:
             return None
         prev = check_temporal_inputs(prev, images)
-        mask = prev.view_mask[:, 0]
+        t = self.temporal_frame - 1
+        if t >= prev.images.shape[1]:
+            raise ValueError(f"temporal_frame={self.temporal_frame} but the input has {prev.images.shape[1]} previous "
+                             "frames (data.sequence.frames)")
+        mask = prev.view_mask[:, t]
         with torch.no_grad():
-            pv = self.extract_pv(prev.images[:, 0], mask)
-        return PreviousFrame(pv, mask, prev.prev_T_ego[:, 0])
+            pv = self.extract_pv(prev.images[:, t], mask)
+        return PreviousFrame(pv, mask, prev.prev_T_ego[:, t])
 
     def fuse_previous(self, bev: torch.Tensor, previous: PreviousFrame | None) -> torch.Tensor:
         """BEV temporal fusion of ``bev`` with frame t-1 (identity without fusion or without a previous frame)."""
