@@ -18,6 +18,8 @@ from torch import nn
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
+from safemap_geo.lit.view_masking import previous_inputs
+from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.memory import release_free_memory
 
@@ -36,26 +38,30 @@ class BenchmarkResult:
         predictions: condition -> per-sample decoded predictions (``metrics.decode_outputs`` dicts).
         ground_truths: per-sample GT dicts (``metrics.ground_truth``).
         keys: per-sample indices.
+        prev_T_ego: per-sample (4, 4) current ego -> previous key frame (sequences; empty for single frames).
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
     predictions: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     ground_truths: list[dict[str, Any]] = field(default_factory=list)
     keys: list[int] = field(default_factory=list)
+    prev_T_ego: list[Any] = field(default_factory=list)
 
 
 _EMPTY = {"pts": [], "labels": [], "scores": []}
 
 
 def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid,
-             top_k: int, batch: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+             top_k: int, batch: Mapping[str, Any] | None = None,
+             prev: TemporalInputs | None = None) -> list[dict[str, Any]]:
     """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed)."""
     seen = mask.any(dim=1)
     out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(images.shape[0])]
     idx = seen.nonzero().flatten().tolist()
     if idx:
         calibration = metrics.calibration_inputs(batch, images.device, idx) if batch is not None else {}
-        outputs = model(images[idx], view_mask=mask[idx], **calibration)
+        kwargs = {} if prev is None else {"prev": TemporalInputs(*(t[idx] for t in prev))}
+        outputs = model(images[idx], view_mask=mask[idx], **calibration, **kwargs)
         for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
             out[i] = pred
     return out
@@ -116,6 +122,8 @@ def run_benchmark(
         keys = [k if isinstance(k, int) else position + i for i, k in enumerate(raw_keys)]
         position += b
         result.keys.extend(keys)
+        if "prev_T_ego" in batch:
+            result.prev_T_ego.extend(torch.as_tensor(batch["prev_T_ego"])[:, 0].double().cpu().numpy())
         result.ground_truths.extend(metrics.ground_truth(batch))
         for cond in conditions:
             imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split,
@@ -123,7 +131,8 @@ def run_benchmark(
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
-            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch))
+            prev = previous_inputs(batch, mask, persistent=cond.persistent)
+            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch, prev))
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))
