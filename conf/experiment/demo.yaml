@@ -1,5 +1,6 @@
 # @package _global_
-# `make demo`, stage 1: the MapTR-style baseline, about 9 minutes of training on 2 CPU cores.
+# `make demo`, stage 1: the MapTR-style baseline, a fixed 1000 steps (no time limit: the same result on every
+# machine; StepTimeEstimate says after 20 steps how long the run will take).
 #   safemap-train experiment=demo
 # Settings measured on 2 cores (see README): 50 x 25 BEV (1.2 m cells), batch 4, the MapTRv2 auxiliary BEV
 # segmentation loss on (it roughly doubles how fast the map head converges from scratch), rendering on the fly.
@@ -30,13 +31,20 @@ criterion:
 
 trainer:
   max_steps: 1000
-  # wall-clock guard: stop at 9 minutes even if the machine is slower than measured
-  max_time: "00:00:09:00"
   val_check_interval: 500
   log_every_n_steps: 20
 
 scheduler:
   warmup_steps: 100
+
+callbacks:
+  step_estimate:
+    _target_: safemap_geo.lit.budget.StepTimeEstimate
+    warmup_steps: 20
+    # set by `make demo`: the demo's remaining minutes, and what follows this stage in steps of this stage
+    budget_s: null
+    later_steps: 0
+    label: this run
 
 hydra:
   run:

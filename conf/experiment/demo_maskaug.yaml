@@ -20,7 +20,6 @@ module:
     k: 1
 trainer:
   max_steps: 300
-  max_time: "00:00:04:00"
   val_check_interval: 300
 scheduler:
   warmup_steps: 30

@@ -50,3 +50,28 @@ def test_list_prints_commands(capsys):
     assert demo.main(["--list"]) == 0
     out = capsys.readouterr().out
     assert "safemap_geo.cli.train experiment=demo" in out and "safemap_geo.cli.evaluate" in out
+
+
+def test_stages_carry_the_time_estimate_of_the_rest_of_the_demo():
+    stages = [s for s in demo.build_stages() if s.module == "safemap_geo.cli.train"]
+    later = [float(next(o for o in s.overrides if o.startswith("callbacks.step_estimate.later_steps=")).split("=")[1])
+             for s in stages]
+    assert later[0] > later[1] > later[2] > 0  # less of the demo is left after each stage
+
+
+def test_training_summary_marks_a_run_that_stopped_early(tmp_path, monkeypatch):
+    for name in ("baseline", "baseline+maskaug"):
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+        (tmp_path / name / ".hydra" / "config.yaml").write_text("trainer:\n  max_steps: 1000\n")
+    steps = {"baseline": (1000, 1000), "baseline+maskaug": (305, 1000), "safemap-image": (None, None)}
+    monkeypatch.setattr(demo, "trained_steps", lambda run_dir: steps[run_dir.name])
+    text = demo.training_summary(tmp_path)
+    assert "baseline: 1000 of 1000 steps\n" in text
+    assert "baseline+maskaug: 305 of 1000 steps, CUT SHORT" in text
+    assert "safemap-image: no checkpoint" in text
+
+
+def test_trained_steps_reads_the_planned_steps(tmp_path):
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / ".hydra" / "config.yaml").write_text("trainer:\n  max_steps: 300\n")
+    assert demo.trained_steps(tmp_path) == (None, 300)
