@@ -10,8 +10,11 @@ code prints goes to stderr. Only public APIs that every compared revision has ar
 
 from __future__ import annotations
 
+import atexit
 import json
+import shutil
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -26,11 +29,15 @@ def reply(obj: dict) -> None:
     REPLY.flush()
 
 
+CACHE = tempfile.mkdtemp(prefix="safemap-compare-")  # a sample cache, when a revision's demo uses one, starts empty
+atexit.register(shutil.rmtree, CACHE, True)
+
+
 def demo_config(overrides: list[str]) -> Any:
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(Path.cwd() / "conf"), version_base="1.3"):
-        return compose(config_name="train", overrides=["experiment=demo", *overrides])
+        return compose(config_name="train", overrides=["experiment=demo", f"paths.cache_dir={CACHE}", *overrides])
 
 
 class TrainBench:

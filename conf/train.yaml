@@ -79,6 +79,8 @@ optimizer:
   _partial_: true
   lr: 6.0e-4
   weight_decay: 0.01
+  # one fused kernel over all parameters: on CPU the default per-parameter loop costs several times more
+  fused: true
 
 scheduler:
   _target_: safemap_geo.lit.schedules.warmup_cosine

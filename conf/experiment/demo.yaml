@@ -3,7 +3,9 @@
 # machine; StepTimeEstimate says after 20 steps how long the run will take).
 #   safemap-train experiment=demo
 # Settings measured on 2 cores (see README): 50 x 25 BEV (1.2 m cells), batch 4, the MapTRv2 auxiliary BEV
-# segmentation loss on (it roughly doubles how fast the map head converges from scratch), rendering on the fly.
+# segmentation loss on (it roughly doubles how fast the map head converges from scratch), rendering on the fly
+# into the sample cache (paths.cache_dir, uint8, about 0.8 MB per sample): the second epoch and every validation
+# and evaluation after the first read the same pixels back instead of rendering them again.
 defaults:
   - override /trainer: cpu
 
@@ -18,7 +20,6 @@ data:
   batch_size: 4
   num_workers: 0
   image_size: [128, 352]
-  cache_dir: null
 
 grid:
   resolution: 1.2   # 50 x 25 BEV

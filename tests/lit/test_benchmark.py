@@ -81,3 +81,51 @@ def test_bad_arguments():
         run_benchmark(_Oracle(), _loader(), expand_conditions(["full"], CAMS), CAMS, GRID, max_batches=0)
     with pytest.raises(ValueError, match="no samples"):
         run_benchmark(_Oracle(), [], expand_conditions(["full"], CAMS), CAMS, GRID)
+
+
+class _ImagesOnly(torch.nn.Module):
+    """The wrapped model without ``forward_pv``: run_benchmark then feeds it the masked images."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, images, view_mask=None):
+        return self.model(images, view_mask=view_mask)
+
+
+@pytest.mark.parametrize("kind", ["maptr", "safemap"])
+def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images(kind):
+    from safemap_geo.geometry import CameraRig
+    from safemap_geo.lit.benchmark import shares_features
+    from safemap_geo.models import MapTRLite
+    from safemap_geo.models.safemap import SafeMap
+
+    tiny = dict(num_vec=4, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16,
+                num_heads=2, num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5))
+    rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
+    torch.manual_seed(0)
+    model = MapTRLite(rig, grid, **tiny) if kind == "maptr" else SafeMap(
+        rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **tiny)
+    assert shares_features(model) and not shares_features(_ImagesOnly(model))
+    g = torch.Generator().manual_seed(1)
+    loader = [{"images": torch.rand(2, 6, 3, 32, 96, generator=g), "gt_pts": [[LINE], [LINE]],
+               "gt_labels": [torch.tensor([2])] * 2, "meta": [{"index": 0}, {"index": 1}]}]
+    conds = expand_conditions(["full", "missing", "random:2"], rig.names)
+    shared = run_benchmark(model, loader, conds, rig.names, grid, top_k=5)
+    direct = run_benchmark(_ImagesOnly(model), loader, conds, rig.names, grid, top_k=5)
+    for name in map(str, conds):
+        for a, b in zip(shared.predictions[name], direct.predictions[name]):
+            np.testing.assert_allclose(np.asarray(a["scores"]), np.asarray(b["scores"]), atol=1e-5)
+            np.testing.assert_allclose(np.asarray(a["pts"]), np.asarray(b["pts"]), atol=1e-4)
+
+
+def test_masked_features_takes_the_blank_view_where_masked():
+    from safemap_geo.lit.benchmark import masked_features
+
+    complete, blank = torch.ones(2, 3, 4, 1, 1), torch.full((1, 1, 4, 1, 1), 7.0)
+    mask = torch.tensor([[True, False, True], [True, True, True]])
+    out = masked_features(complete, blank, mask)
+    assert (out[0, 1] == 7).all() and (out[0, 0] == 1).all() and (out[1] == 1).all()
+    with pytest.raises(ValueError, match="bool mask"):
+        masked_features(complete, blank, mask.float())

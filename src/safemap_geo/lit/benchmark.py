@@ -3,7 +3,9 @@
 A pure function of the model, the loader and the conditions: every batch is loaded once and fed to the
 model under each condition (:func:`safemap_geo.lit.conditions.condition_inputs`), so all conditions see the
 same samples; ``random:`` combinations and corruptions are seeded by the sample index, so two models (a
-baseline and SafeMap) are benchmarked on identical inputs.
+baseline and SafeMap) are benchmarked on identical inputs. The conditions that only drop views (full,
+missing, random) share one per-view feature extraction per batch when the model offers ``extract_pv`` and
+``forward_pv`` (MapTRLite, SafeMap).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from safemap_geo.lit.conditions import Condition, condition_inputs
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.memory import release_free_memory
 
-__all__ = ["BenchmarkResult", "run_benchmark"]
+__all__ = ["BenchmarkResult", "masked_features", "run_benchmark", "shares_features"]
 
 log = get_logger(__name__)
 
@@ -47,17 +49,52 @@ class BenchmarkResult:
 _EMPTY = {"pts": [], "labels": [], "scores": []}
 
 
-def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid,
-             top_k: int) -> list[dict[str, Any]]:
-    """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed)."""
+def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid, top_k: int,
+             pv: torch.Tensor | None = None) -> list[dict[str, Any]]:
+    """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed).
+
+    With ``pv`` (B, N, C, h, w), the features of the masked images (:func:`masked_features`), the model runs
+    from them (``model.forward_pv``) instead of from ``images``.
+    """
     seen = mask.any(dim=1)
-    out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(images.shape[0])]
+    out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(mask.shape[0])]
     idx = seen.nonzero().flatten().tolist()
     if idx:
-        outputs = model(images[idx], view_mask=mask[idx])
+        if pv is None:
+            outputs = model(images[idx], view_mask=mask[idx])
+        else:
+            outputs = model.forward_pv(pv[idx], mask[idx])
         for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
             out[i] = pred
     return out
+
+
+# conditions that only drop views: their inputs are the complete images with some views zeroed
+_VIEW_KINDS = ("full", "missing", "random")
+
+
+def shares_features(model: nn.Module) -> bool:
+    """Whether the model can run from per-view features (``extract_pv`` + ``forward_pv``), so that the
+    conditions that only drop views share one feature extraction per batch."""
+    return callable(getattr(model, "extract_pv", None)) and callable(getattr(model, "forward_pv", None))
+
+
+def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per-view features of the images with the views marked False zeroed.
+
+    Args:
+        complete: (B, N, C, h, w) features of the complete images.
+        blank: (1, 1, C, h, w) features of a zero image.
+        mask: (B, N) bool, True = the view is available.
+
+    Returns:
+        (B, N, C, h, w): ``complete`` where ``mask``, else ``blank`` (what extracting the masked images gives,
+        the backbone being per image in evaluation mode).
+    """
+    if complete.ndim != 5 or tuple(mask.shape) != tuple(complete.shape[:2]) or mask.dtype != torch.bool:
+        raise ValueError(f"masked_features: need complete (B, N, C, h, w) and a (B, N) bool mask, got "
+                         f"{tuple(complete.shape)} and {tuple(mask.shape)} {mask.dtype}")
+    return torch.where(mask[:, :, None, None, None], complete, blank.to(complete.dtype))
 
 
 @torch.no_grad()
@@ -100,6 +137,7 @@ def run_benchmark(
         p = next(model.parameters(), None)
         device = p.device if p is not None else torch.device("cpu")
     result = BenchmarkResult(predictions={str(c): [] for c in conditions})
+    share = shares_features(model) and callable(getattr(model, "validate", None))
     position = 0
     for bi, batch in enumerate(dataloader):
         if max_batches is not None and bi >= max_batches:
@@ -114,12 +152,20 @@ def run_benchmark(
         position += b
         result.keys.extend(keys)
         result.ground_truths.extend(metrics.ground_truth(batch))
+        features = None  # (complete, blank): one feature extraction for every view-dropping condition
         for cond in conditions:
             imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split)
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
-            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k))
+            pv = None
+            if share and cond.kind in _VIEW_KINDS:
+                if features is None:
+                    full = images if base_mask is None else images * base_mask[:, :, None, None, None].to(images.dtype)
+                    model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
+                    features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
+                pv = masked_features(*features, mask)
+            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, pv))
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))

@@ -178,7 +178,15 @@ class MapTRLite(nn.Module):
 
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> dict:
         view_mask = self.validate(images, view_mask)
-        pv = self.extract_pv(images, view_mask)
+        return self.forward_pv(self.extract_pv(images, view_mask), view_mask)
+
+    def forward_pv(self, pv: torch.Tensor, view_mask: torch.Tensor) -> dict:
+        """The output dict from :meth:`extract_pv`'s features (B, N, C, h, w) and the (B, N) bool view mask.
+
+        ``forward(images, mask) == forward_pv(extract_pv(images, mask), mask)``; an evaluation that feeds the
+        same images under several view masks extracts the features once (a masked view's features are those
+        of a zero image).
+        """
         return self.decode(self.pv_to_bev(pv, view_mask))
 
     @torch.no_grad()

@@ -181,11 +181,19 @@ class SafeMap(MapTRLite):
             return out
         view_mask = self.validate(images, view_mask)
         if not self.training:
-            if self.gpvr is None:
-                return super().forward(images, view_mask)
-            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask)
-            return self.decode(bev)
+            return self.forward_pv(self.extract_pv(images, view_mask), view_mask)
         return self._train_forward(images, view_mask, teacher_images)
+
+    def forward_pv(self, pv: torch.Tensor, view_mask: torch.Tensor) -> dict:
+        """Inference from :meth:`extract_pv`'s features (see :meth:`MapTRLite.forward_pv`); G-PVR reconstructs
+        the views marked False. With views missing, evaluation mode only (training needs the teacher's images)."""
+        if self.gpvr is None or bool(view_mask.all()):
+            return super().forward_pv(pv, view_mask)
+        if self.training:
+            raise RuntimeError("SafeMap.forward_pv with missing views is for evaluation mode (model.eval()); "
+                               "training uses forward (the teacher needs the images)")
+        bev, _ = self._student(pv, view_mask)
+        return self.decode(bev)
 
     def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None) -> dict:
         complete = images
