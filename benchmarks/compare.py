@@ -43,33 +43,33 @@ DEFAULT_AGAINST = "65a266b"
 KINDS = ("train", "render", "eval")
 
 
-def _git(*args: str, cwd: Path = ROOT) -> str:
+def _git(*args: str, cwd: Path) -> str:
     out = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"compare: git {' '.join(args)} failed: {out.stderr.strip() or out.stdout.strip()}")
     return out.stdout.strip()
 
 
-def checkout(rev: str, cache: Path) -> Path:
-    """A worktree of ``rev`` under ``cache`` (created once, detached, reused while its commit is the same)."""
-    sha = _git("rev-parse", "--verify", f"{rev}^{{commit}}")
+def checkout(rev: str, cache: Path, repo: Path = ROOT) -> Path:
+    """A worktree of ``rev`` of ``repo`` under ``cache`` (created once, detached, reused while its commit is the same)."""
+    sha = _git("rev-parse", "--verify", f"{rev}^{{commit}}", cwd=repo)
     tree = cache / sha[:12]
-    if (tree / "src" / "safemap_geo").is_dir() and _git("rev-parse", "HEAD", cwd=tree) == sha:
+    if (tree / ".git").exists() and _git("rev-parse", "HEAD", cwd=tree) == sha:
         return tree
     cache.mkdir(parents=True, exist_ok=True)
-    _git("worktree", "prune")
-    _git("worktree", "add", "--force", "--detach", str(tree), sha)
+    _git("worktree", "prune", cwd=repo)
+    _git("worktree", "add", "--force", "--detach", str(tree), sha, cwd=repo)
     return tree
 
 
 class Worker:
     """A benchmark worker process of one tree: ``setup`` once, then ``run`` timed blocks on request."""
 
-    def __init__(self, label: str, tree: Path, kind: str, options: dict) -> None:
+    def __init__(self, label: str, tree: Path, kind: str, options: dict, script: Path = WORKER) -> None:
         env = dict(os.environ, PYTHONPATH=str(tree / "src"), PYTHONUNBUFFERED="1")
         self.label = label
         self.proc = subprocess.Popen(
-            [sys.executable, str(WORKER), kind, json.dumps(options)], cwd=tree, env=env,
+            [sys.executable, str(script), kind, json.dumps(options)], cwd=tree, env=env,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )
 
@@ -90,16 +90,23 @@ class Worker:
                 self.request("quit")
             except SystemExit:
                 pass
-            self.proc.wait(timeout=60)
+            try:
+                self.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
 
 
-def compare(kind: str, trees: dict[str, Path], rounds: int, options: dict) -> tuple[list[float], list[float]]:
-    """Per-round ratios (other time / this time) of one benchmark: wall time and process CPU time."""
+def compare(kind: str, trees: dict[str, Path], rounds: int, options: dict,
+            script: Path = WORKER) -> tuple[list[float], list[float]]:
+    """Per-round ratios (other time / this time) of one benchmark: wall time and process CPU time.
+
+    ``trees`` maps ``this`` and ``other`` to tree roots; ``script`` is the worker (``compare_worker.py``).
+    """
     labels = list(trees)
     workers = {}
     try:
         for label in labels:  # set up one after the other so neither's setup slows the other's
-            workers[label] = Worker(label, trees[label], kind, options)
+            workers[label] = Worker(label, trees[label], kind, options, script)
             info = workers[label].request("setup")
             print(f"  {label:>8}: set up in {info['setup_s']:.1f} s ({info.get('detail', '')})", flush=True)
         ratios, cpu_ratios = [], []
@@ -141,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     other = checkout(args.against, Path(args.cache))
     trees = {"this": ROOT, "other": other}
-    head = _git("rev-parse", "--short", "HEAD")
-    dirty = " + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no") else ""
+    head = _git("rev-parse", "--short", "HEAD", cwd=ROOT)
+    dirty = " + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no", cwd=ROOT) else ""
     print(f"compare: this = {ROOT} ({head}{dirty}), other = {args.against} ({other}); ratio = other / this time "
           f"(> 1: this is faster); {rounds} interleaved rounds", flush=True)
     summary = {}
