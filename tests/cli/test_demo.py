@@ -1,6 +1,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from safemap_geo.cli import demo
 
 
@@ -75,3 +77,19 @@ def test_trained_steps_reads_the_planned_steps(tmp_path):
     (tmp_path / ".hydra").mkdir()
     (tmp_path / ".hydra" / "config.yaml").write_text("trainer:\n  max_steps: 300\n")
     assert demo.trained_steps(tmp_path) == (None, 300)
+
+
+@pytest.mark.parametrize("experiment", ["demo", "demo_maskaug", "demo_safemap"])
+def test_demo_stages_run_fixed_steps_into_the_sample_cache(experiment):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from safemap_geo.utils.paths import config_dir
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[f"experiment={experiment}"])
+    assert cfg.trainer.get("max_time") is None  # no wall-clock limit decides what the demo computes
+    assert cfg.trainer.max_steps == demo.STAGE_WORK[experiment][0]
+    assert cfg.callbacks.step_estimate._target_ == "safemap_geo.lit.budget.StepTimeEstimate"
+    assert cfg.data.cache_dir == cfg.paths.cache_dir
