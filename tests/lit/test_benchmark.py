@@ -94,8 +94,8 @@ class _ImagesOnly(torch.nn.Module):
         return self.model(images, view_mask=view_mask)
 
 
-@pytest.mark.parametrize("kind", ["maptr", "safemap"])
-def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images(kind):
+@pytest.mark.parametrize("kind,condition_batch", [("maptr", 32), ("safemap", 32), ("safemap", 2)])
+def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images(kind, condition_batch):
     from safemap_geo.geometry import CameraRig
     from safemap_geo.lit.benchmark import shares_features
     from safemap_geo.models import MapTRLite
@@ -112,7 +112,7 @@ def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images
     loader = [{"images": torch.rand(2, 6, 3, 32, 96, generator=g), "gt_pts": [[LINE], [LINE]],
                "gt_labels": [torch.tensor([2])] * 2, "meta": [{"index": 0}, {"index": 1}]}]
     conds = expand_conditions(["full", "missing", "random:2"], rig.names)
-    shared = run_benchmark(model, loader, conds, rig.names, grid, top_k=5)
+    shared = run_benchmark(model, loader, conds, rig.names, grid, top_k=5, condition_batch=condition_batch)
     direct = run_benchmark(_ImagesOnly(model), loader, conds, rig.names, grid, top_k=5)
     for name in map(str, conds):
         for a, b in zip(shared.predictions[name], direct.predictions[name]):

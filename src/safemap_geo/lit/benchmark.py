@@ -5,7 +5,7 @@ model under each condition (:func:`safemap_geo.lit.conditions.condition_inputs`)
 same samples; ``random:`` combinations and corruptions are seeded by the sample index, so two models (a
 baseline and SafeMap) are benchmarked on identical inputs. The conditions that only drop views (full,
 missing, random) share one per-view feature extraction per batch when the model offers ``extract_pv`` and
-``forward_pv`` (MapTRLite, SafeMap).
+``forward_pv`` (MapTRLite, SafeMap), and run stacked: several conditions in one forward.
 """
 
 from __future__ import annotations
@@ -73,6 +73,19 @@ def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: B
 _VIEW_KINDS = ("full", "missing", "random")
 
 
+def _stacked(items: Sequence[tuple[str, torch.Tensor, torch.Tensor]],
+             max_samples: int) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor]]:
+    """Conditions' ``(name, pv (B, ...), mask (B, N))`` stacked into batches of at most ``max_samples`` samples,
+    those with every view available apart from those with views missing (SafeMap takes another path for
+    them)."""
+    for complete in (True, False):
+        group = [it for it in items if bool(it[2].all()) == complete]
+        per = max(1, max_samples // max(1, group[0][1].shape[0])) if group else 1
+        for start in range(0, len(group), per):
+            part = group[start:start + per]
+            yield [n for n, _, _ in part], torch.cat([p for _, p, _ in part]), torch.cat([m for _, _, m in part])
+
+
 def shares_features(model: nn.Module) -> bool:
     """Whether the model can run from per-view features (``extract_pv`` + ``forward_pv``), so that the
     conditions that only drop views share one feature extraction per batch."""
@@ -111,6 +124,7 @@ def run_benchmark(
     class_names: Sequence[str] = metrics.CLASS_NAMES,
     max_batches: int | None = None,
     device: torch.device | str | None = None,
+    condition_batch: int = 32,
 ) -> BenchmarkResult:
     """Score ``model`` on every condition.
 
@@ -127,11 +141,15 @@ def run_benchmark(
         class_names: class names in label order.
         max_batches: stop after this many batches (None: the whole loader).
         device: where the model runs (default: the model's parameters' device).
+        condition_batch: samples per forward when the view-dropping conditions of a batch run stacked (from
+            shared features): up to ``condition_batch // B`` conditions at once.
     """
     if not conditions:
         raise ValueError("run_benchmark: no conditions")
     if max_batches is not None and max_batches < 1:
         raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
+    if int(condition_batch) < 1:
+        raise ValueError(f"run_benchmark: condition_batch must be >= 1, got {condition_batch}")
     model.eval()
     if device is None:
         p = next(model.parameters(), None)
@@ -153,19 +171,24 @@ def run_benchmark(
         result.keys.extend(keys)
         result.ground_truths.extend(metrics.ground_truth(batch))
         features = None  # (complete, blank): one feature extraction for every view-dropping condition
+        pending: list[tuple[str, torch.Tensor, torch.Tensor]] = []  # view conditions: (name, pv, mask)
         for cond in conditions:
             imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split)
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
-            pv = None
             if share and cond.kind in _VIEW_KINDS:
                 if features is None:
                     full = images if base_mask is None else images * base_mask[:, :, None, None, None].to(images.dtype)
                     model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
                     features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
-                pv = masked_features(*features, mask)
-            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, pv))
+                pending.append((str(cond), masked_features(*features, mask), mask))
+            else:
+                result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k))
+        for names, pv, mask in _stacked(pending, max(condition_batch, b)):
+            preds = _predict(model, None, mask, grid, top_k, pv)
+            for j, name in enumerate(names):
+                result.predictions[name].extend(preds[j * b:(j + 1) * b])
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))
