@@ -3,7 +3,9 @@
 A pure function of the model, the loader and the conditions: every batch is loaded once and fed to the
 model under each condition (:func:`safemap_geo.lit.conditions.condition_inputs`), so all conditions see the
 same samples; ``random:`` combinations and corruptions are seeded by the sample index, so two models (a
-baseline and SafeMap) are benchmarked on identical inputs.
+baseline and SafeMap) are benchmarked on identical inputs. The conditions that only drop views (full,
+missing, random) share one per-view feature extraction per batch when the model offers ``extract_pv`` and
+``forward_pv`` (MapTRLite, SafeMap), and run stacked: several conditions in one forward.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.memory import release_free_memory
 
-__all__ = ["BenchmarkResult", "run_benchmark"]
+__all__ = ["BenchmarkResult", "masked_features", "run_benchmark", "shares_features"]
 
 log = get_logger(__name__)
 
@@ -51,20 +53,72 @@ class BenchmarkResult:
 _EMPTY = {"pts": [], "labels": [], "scores": []}
 
 
-def _predict(model: nn.Module, images: torch.Tensor, mask: torch.Tensor, grid: BevGrid,
-             top_k: int, batch: Mapping[str, Any] | None = None,
-             prev: TemporalInputs | None = None) -> list[dict[str, Any]]:
-    """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed)."""
+def _predict(model: nn.Module, images: torch.Tensor | None, mask: torch.Tensor, grid: BevGrid, top_k: int,
+             batch: Mapping[str, Any] | None = None, prev: TemporalInputs | None = None,
+             pv: torch.Tensor | None = None) -> list[dict[str, Any]]:
+    """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed).
+
+    ``batch`` gives the per-sample calibration and ``prev`` the previous frames. With ``pv`` (S, N, C, h, w),
+    the features of the masked images (:func:`masked_features`) of S = k x B stacked samples (sample ``j``
+    is the batch's sample ``j % B``), the model runs from them (``model.forward_pv``) instead of from ``images``.
+    """
     seen = mask.any(dim=1)
-    out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(images.shape[0])]
+    out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(mask.shape[0])]
     idx = seen.nonzero().flatten().tolist()
     if idx:
-        calibration = metrics.calibration_inputs(batch, images.device, idx) if batch is not None else {}
-        kwargs = {} if prev is None else {"prev": TemporalInputs(*(t[idx] for t in prev))}
-        outputs = model(images[idx], view_mask=mask[idx], **calibration, **kwargs)
+        if pv is None:
+            calibration = metrics.calibration_inputs(batch, images.device, idx) if batch is not None else {}
+            kwargs = {} if prev is None else {"prev": TemporalInputs(*(t[idx] for t in prev))}
+            outputs = model(images[idx], view_mask=mask[idx], **calibration, **kwargs)
+        else:
+            rows = [i % len(batch["images"]) for i in idx] if batch is not None else idx
+            given = metrics.calibration_inputs(batch, pv.device, rows) if batch is not None else {}
+            calibration = model.calibration(given.get("intrinsics"), given.get("ego_T_cam"), len(rows))
+            outputs = model.forward_pv(pv[idx], mask[idx], calibration)
         for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
             out[i] = pred
     return out
+
+
+# conditions that only drop views: their inputs are the complete images with some views zeroed
+_VIEW_KINDS = ("full", "missing", "random")
+
+
+def _stacked(items: Sequence[tuple[str, torch.Tensor, torch.Tensor]],
+             max_samples: int) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor]]:
+    """Conditions' ``(name, pv (B, ...), mask (B, N))`` stacked into batches of at most ``max_samples`` samples,
+    those with every view available apart from those with views missing (SafeMap takes another path for
+    them)."""
+    for complete in (True, False):
+        group = [it for it in items if bool(it[2].all()) == complete]
+        per = max(1, max_samples // max(1, group[0][1].shape[0])) if group else 1
+        for start in range(0, len(group), per):
+            part = group[start:start + per]
+            yield [n for n, _, _ in part], torch.cat([p for _, p, _ in part]), torch.cat([m for _, _, m in part])
+
+
+def shares_features(model: nn.Module) -> bool:
+    """Whether the model can run from per-view features (``extract_pv`` + ``forward_pv``), so that the
+    conditions that only drop views share one feature extraction per batch."""
+    return callable(getattr(model, "extract_pv", None)) and callable(getattr(model, "forward_pv", None))
+
+
+def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per-view features of the images with the views marked False zeroed.
+
+    Args:
+        complete: (B, N, C, h, w) features of the complete images.
+        blank: (1, 1, C, h, w) features of a zero image.
+        mask: (B, N) bool, True = the view is available.
+
+    Returns:
+        (B, N, C, h, w): ``complete`` where ``mask``, else ``blank`` (what extracting the masked images gives,
+        the backbone being per image in evaluation mode).
+    """
+    if complete.ndim != 5 or tuple(mask.shape) != tuple(complete.shape[:2]) or mask.dtype != torch.bool:
+        raise ValueError(f"masked_features: need complete (B, N, C, h, w) and a (B, N) bool mask, got "
+                         f"{tuple(complete.shape)} and {tuple(mask.shape)} {mask.dtype}")
+    return torch.where(mask[:, :, None, None, None], complete, blank.to(complete.dtype))
 
 
 @torch.no_grad()
@@ -82,6 +136,7 @@ def run_benchmark(
     max_batches: int | None = None,
     device: torch.device | str | None = None,
     corruption: Mapping[str, Any] | None = None,
+    condition_batch: int = 32,
 ) -> BenchmarkResult:
     """Score ``model`` on every condition.
 
@@ -99,16 +154,21 @@ def run_benchmark(
         max_batches: stop after this many batches (None: the whole loader).
         device: where the model runs (default: the model's parameters' device).
         corruption: options of the corruptions (protocol, native_size, resolution), see ``condition_inputs``.
+        condition_batch: samples per forward when the view-dropping conditions of a batch run stacked (from
+            shared features): up to ``condition_batch // B`` conditions at once.
     """
     if not conditions:
         raise ValueError("run_benchmark: no conditions")
     if max_batches is not None and max_batches < 1:
         raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
+    if int(condition_batch) < 1:
+        raise ValueError(f"run_benchmark: condition_batch must be >= 1, got {condition_batch}")
     model.eval()
     if device is None:
         p = next(model.parameters(), None)
         device = p.device if p is not None else torch.device("cpu")
     result = BenchmarkResult(predictions={str(c): [] for c in conditions})
+    share = shares_features(model) and callable(getattr(model, "validate", None))
     position = 0
     for bi, batch in enumerate(dataloader):
         if max_batches is not None and bi >= max_batches:
@@ -125,6 +185,8 @@ def run_benchmark(
         if "prev_T_ego" in batch:
             result.prev_T_ego.extend(torch.as_tensor(batch["prev_T_ego"])[:, 0].double().cpu().numpy())
         result.ground_truths.extend(metrics.ground_truth(batch))
+        features = None  # (complete, blank): one feature extraction for every view-dropping condition
+        pending: list[tuple[str, torch.Tensor, torch.Tensor]] = []  # view conditions: (name, pv, mask)
         for cond in conditions:
             imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split,
                                           corruption=corruption)
@@ -132,7 +194,18 @@ def run_benchmark(
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
             prev = previous_inputs(batch, mask, persistent=cond.persistent)
-            result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch, prev))
+            if share and cond.kind in _VIEW_KINDS and prev is None:
+                if features is None:
+                    full = images if base_mask is None else images * base_mask[:, :, None, None, None].to(images.dtype)
+                    model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
+                    features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
+                pending.append((str(cond), masked_features(*features, mask), mask))
+            else:
+                result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch, prev))
+        for names, pv, mask in _stacked(pending, max(condition_batch, b)):
+            preds = _predict(model, None, mask, grid, top_k, batch, pv=pv)
+            for j, name in enumerate(names):
+                result.predictions[name].extend(preds[j * b:(j + 1) * b])
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))

@@ -254,9 +254,19 @@ class MapTRLite(nn.Module):
                 prev: TemporalInputs | None = None) -> dict:
         view_mask = self.validate(images, view_mask)
         calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
-        pv = self.extract_pv(images, view_mask)
-        bev = self.fuse_previous(self.frame_bev(pv, view_mask, calibration), self.previous_frame(prev, images))
-        return self.decode(bev)
+        return self.forward_pv(self.extract_pv(images, view_mask), view_mask, calibration,
+                               self.previous_frame(prev, images))
+
+    def forward_pv(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration: BatchCalibration | None = None,
+                   previous: PreviousFrame | None = None) -> dict:
+        """The output dict from :meth:`extract_pv`'s features (B, N, C, h, w) and the (B, N) bool view mask
+        (with the batch's :meth:`calibration` and :meth:`previous_frame`, when given).
+
+        ``forward(images, mask) == forward_pv(extract_pv(images, mask), mask)``; an evaluation that feeds the
+        same images under several view masks extracts the features once (a masked view's features are those
+        of a zero image).
+        """
+        return self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:

@@ -204,14 +204,23 @@ class SafeMap(MapTRLite):
             return out
         view_mask = self.validate(images, view_mask)
         if not self.training:
-            if self.gpvr is None:
-                return super().forward(images, view_mask, intrinsics, ego_T_cam, prev=prev)
             calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
-            previous = self.previous_frame(prev, images)
-            bev, _ = self._student(self.extract_pv(images, view_mask), view_mask, calibration, previous)
-            return self.decode(self.fuse_previous(bev, previous))
+            return self.forward_pv(self.extract_pv(images, view_mask), view_mask, calibration,
+                                   self.previous_frame(prev, images))
         return self._train_forward(images, view_mask, teacher_images,
                                    self.calibration(intrinsics, ego_T_cam, images.shape[0]), prev)
+
+    def forward_pv(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None,
+                   previous: PreviousFrame | None = None) -> dict:
+        """Inference from :meth:`extract_pv`'s features (see :meth:`MapTRLite.forward_pv`); G-PVR reconstructs
+        the views marked False. With views missing, evaluation mode only (training needs the teacher's images)."""
+        if self.gpvr is None or bool(view_mask.all()):
+            return super().forward_pv(pv, view_mask, calibration, previous)
+        if self.training:
+            raise RuntimeError("SafeMap.forward_pv with missing views is for evaluation mode (model.eval()); "
+                               "training uses forward (the teacher needs the images)")
+        bev, _ = self._student(pv, view_mask, calibration, previous)
+        return self.decode(self.fuse_previous(bev, previous))
 
     def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None,
                        calibration=None, prev=None) -> dict:
