@@ -51,7 +51,7 @@ grid:
   _target_: safemap_geo.lit.factories.bev_grid
   x_range: [-30.0, 30.0]
   y_range: [-15.0, 15.0]
-  # 1.2 m cells (50 x 25 BEV): what trains at >= 10 samples/s on 2 CPU cores; experiment=reference uses 0.6
+  # 1.2 m cells (50 x 25 BEV): what trains at >= 10 samples/s on 2 CPU cores
   resolution: 1.2
 
 # MapLitModule options (the model and the criterion are built from `model` and `criterion`)

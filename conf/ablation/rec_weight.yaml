@@ -4,23 +4,13 @@
 # rec_weight 1.0 gave 69.4 +- 0.3 mean one-missing mAP (2 seeds) vs 68.8 +- 0.4 with the paper's 0.05 at lr x1.
 #   safemap-train -m experiment=demo ablation=rec_weight [hydra/launcher=joblib_cpu]
 defaults:
-  - override /model: safemap
+  - base
 
 model_name: safemap_rec-${model.gpvr.rec_weight}
 module:
   lr_mults:
     gpvr: 10.0
-  view_masking:
-    prob: 0.5
-    k: 1
-model:
-  gpvr:
-    sampler: image
-
 hydra:
-  mode: MULTIRUN
-  sweep:
-    subdir: ${hydra.job.num}_${model_name}
   sweeper:
     params:
       model.gpvr.rec_weight: 0.05,1.0,5.0

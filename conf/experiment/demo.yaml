@@ -1,28 +1,14 @@
 # @package _global_
-# `make demo`, stage 1: the MapTR-style baseline, a fixed 1000 steps (no time limit: the same result on every
-# machine; StepTimeEstimate says after 20 steps how long the run will take).
+# `make demo`, stage 1: the MapTR-style baseline, 1000 steps at batch 4 (about 9 minutes on 2 CPU cores).
 #   safemap-train experiment=demo
-# Settings measured on 2 cores (see README): 50 x 25 BEV (1.2 m cells), batch 4, the MapTRv2 auxiliary BEV
-# segmentation loss on (it roughly doubles how fast the map head converges from scratch), rendering on the fly
-# into the sample cache (paths.cache_dir, uint8, about 0.8 MB per sample): the second epoch and every validation
-# and evaluation after the first read the same pixels back instead of rendering them again.
-defaults:
-  - override /trainer: cpu
-
+# On the defaults (50 x 25 BEV, 128 x 352 images, 2000 training scenes) it adds the MapTRv2 auxiliary BEV
+# segmentation loss, which roughly doubles how fast the map head converges from scratch.
 task_name: demo
-model_name: baseline
 tags: [demo]
 
 data:
-  train_size: 2000
-  val_size: 100
-  test_size: 100
   batch_size: 4
   num_workers: 0
-  image_size: [128, 352]
-
-grid:
-  resolution: 1.2   # 50 x 25 BEV
 
 model:
   bev_seg: true

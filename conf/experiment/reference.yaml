@@ -1,21 +1,18 @@
 # @package _global_
-# The reference run: at most 60 minutes of training on 2 CPU cores (45 minutes of steps + validation).
+# The reference baseline: the demo's settings on 20000 training scenes for 5500 steps (about 45 minutes of
+# training on 2 CPU cores), the start of every robust fine-tune (protocol=finetune).
 #   safemap-train experiment=reference
-# The demo's settings (50 x 25 BEV, batch 4, auxiliary BEV segmentation), trained 5x longer.
 defaults:
   - demo
 
 task_name: reference
-model_name: baseline
 tags: [reference]
 
 data:
   train_size: 20000
-  val_size: 100
 
 trainer:
   max_steps: 5500
-  max_time: "00:00:45:00"
   val_check_interval: 1000
 
 scheduler:

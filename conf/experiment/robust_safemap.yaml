@@ -1,16 +1,15 @@
 # @package _global_
-# Issue 6's measured comparison, SafeMap arm: the reference baseline fine-tuned with G-PVR + D-BEVC under the
-# same view masking, steps, data and schedule as robust_maskaug (they differ only in the SafeMap modules).
-#   safemap-train experiment=robust_safemap seed=0                                        # image sampler
+# The robust fine-tune comparison, SafeMap arm: G-PVR (image-space sampler, the paper's loss weights) + D-BEVC
+# under the protocol of robust_maskaug; the two differ only in the SafeMap modules.
+#   safemap-train experiment=robust_safemap seed=0 [protocol=finetune_long]
 #   safemap-train experiment=robust_safemap seed=0 model.gpvr.sampler=ray model_name=safemap-ray
 defaults:
-  - robust_maskaug
+  - demo
+  # the training protocol (conf/protocol/): what it starts from, steps, masking; `protocol=...` swaps it
+  - /protocol: finetune
+  - override /model: safemap
 
 model_name: safemap-image
 model:
   gpvr:
-    enabled: true
-    sampler: image
     seed: ${seed}
-  dbevc:
-    enabled: true

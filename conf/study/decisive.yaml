@@ -11,7 +11,8 @@ reference:
 split: test
 eval_size: 200
 seeds: [0, 1, 2]
-# every arm's protocol (experiment=robust_*_long: 3600 steps); screened arms: fewer steps, the first seed only
+# every arm's training protocol (conf/protocol/: 3600 steps); screened arms: fewer steps, the first seed only
+protocol: finetune_long
 screen_steps: 1200
 # the override that turns a run into a sequence run (previous key frame 0.5 s back, data/sequence.py)
 sequence: "data.sequence={frames:1,dt:0.5,speed:[4.0,14.0]}"
@@ -23,23 +24,23 @@ conditions:
 # name: run label; experiment: the fine-tuning preset; overrides: what differs; decides: every seed and the full
 # steps (else screened); sequence: trained and evaluated on sequences
 arms:
-  - {name: naive-maskaug, experiment: robust_maskaug_long, overrides: [model.masking_style=naive], decides: true}
-  - {name: informed-maskaug, experiment: robust_maskaug_long, overrides: [], decides: true}
-  - {name: naive-maskaug-noseg, experiment: robust_maskaug_long,
+  - {name: naive-maskaug, experiment: robust_maskaug, overrides: [model.masking_style=naive], decides: true}
+  - {name: informed-maskaug, experiment: robust_maskaug, overrides: [], decides: true}
+  - {name: naive-maskaug-noseg, experiment: robust_maskaug,
      overrides: [model.masking_style=naive, criterion.weight_seg=0.0], decides: false}
-  - {name: informed-maskaug-noseg, experiment: robust_maskaug_long, overrides: [criterion.weight_seg=0.0], decides: false}
-  - {name: safemap-image, experiment: robust_safemap_long, overrides: [], decides: true}
-  - {name: safemap-ray, experiment: robust_safemap_long, overrides: [model.gpvr.sampler=ray], decides: true}
-  - {name: safemap-ray-4blocks, experiment: robust_safemap_long,
+  - {name: informed-maskaug-noseg, experiment: robust_maskaug, overrides: [criterion.weight_seg=0.0], decides: false}
+  - {name: safemap-image, experiment: robust_safemap_tuned, overrides: [], decides: true}
+  - {name: safemap-ray, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: true}
+  - {name: safemap-ray-4blocks, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.num_blocks=4, model.gpvr.refine_sampling=true], decides: false}
-  - {name: informed-maskaug+bevfusion, experiment: robust_maskaug_long, overrides: [model.temporal_fusion=true],
+  - {name: informed-maskaug+bevfusion, experiment: robust_maskaug, overrides: [model.temporal_fusion=true],
      decides: true, sequence: true}
-  - {name: safemap-ray+bevfusion, experiment: robust_safemap_long,
+  - {name: safemap-ray+bevfusion, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.temporal_fusion=true], decides: true, sequence: true}
-  - {name: temporal-ray-gpvr, experiment: robust_safemap_long,
+  - {name: temporal-ray-gpvr, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.temporal=true], decides: true, sequence: true}
   # reads the key frame 2 s back (t-4), where the ground behind the ego was in front of it (docs/temporal.md)
-  - {name: temporal-ray-gpvr-2s, experiment: robust_safemap_long,
+  - {name: temporal-ray-gpvr-2s, experiment: robust_safemap_tuned,
      overrides: ["data.sequence={frames:4,dt:0.5,speed:[4.0,14.0]}", model.temporal_frame=4, model.gpvr.sampler=ray,
                  model.gpvr.temporal=true], decides: false, sequence: true}
 # --smoke: appended to every stage (toy sizes, a few steps; the corruption group is dropped)

@@ -1,4 +1,4 @@
-"""The issue-6 study runner: stages, dependencies, skipping, parallel jobs, failures."""
+"""The study runner: stages, dependencies, skipping, parallel jobs, failures."""
 
 import subprocess
 
@@ -111,7 +111,8 @@ def test_decisive_study_reads_its_arms_from_config():
         assert f"train {arm} s{seeds[0]}" in by_name and f"train {arm} s{seeds[1]}" not in by_name
         assert f"trainer.max_steps={spec['screen_steps']}" in by_name[f"train {arm} s{seeds[0]}"].stage.overrides
     naive = by_name["train naive-maskaug s0"].stage.overrides
-    assert "model.masking_style=naive" in naive and "experiment=robust_maskaug_long" in naive
+    assert "model.masking_style=naive" in naive and "experiment=robust_maskaug" in naive
+    assert f"protocol={spec['protocol']}" in naive
     assert f"model.init_from={spec['reference']['run']}/checkpoints/last.ckpt" in naive
     temporal = by_name["train temporal-ray-gpvr s1"].stage.overrides
     assert spec["sequence"] in temporal and "model.gpvr.temporal=true" in temporal

@@ -166,7 +166,7 @@ def test_resume_refuses_a_differently_configured_network(trained_run, tmp_path, 
 
 
 def test_robust_arms_differ_only_in_the_safemap_modules():
-    """The issue-6 comparison is fair: maskaug and SafeMap share data, schedule, steps, masking and start."""
+    """The robust fine-tune comparison is fair: maskaug and SafeMap share data, schedule, steps, masking and start."""
     mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", "seed=1"]), resolve=False)
     safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap", "seed=1"]), resolve=False)
     for key in ("data", "trainer", "optimizer", "scheduler", "module", "criterion", "grid", "seed"):
@@ -181,10 +181,11 @@ def test_robust_arms_differ_only_in_the_safemap_modules():
 
 
 def test_long_robust_arms_differ_only_in_the_safemap_modules():
-    """robust_*_long: 3x the steps of robust_*, and still a fair pair (the G-PVR learning-rate group acts on
-    G-PVR's parameters only, which the control does not have)."""
-    mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug_long", "seed=1"]), resolve=False)
-    safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap_long", "seed=1"]), resolve=False)
+    """protocol=finetune_long: 3x the steps of the default protocol, and still a fair pair with the tuned SafeMap
+    arm (the G-PVR learning-rate group acts on G-PVR's parameters only, which the control does not have)."""
+    long = ["protocol=finetune_long", "seed=1"]
+    mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", *long]), resolve=False)
+    safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap_tuned", *long]), resolve=False)
     short = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", "seed=1"]), resolve=False)
     assert mask["trainer"]["max_steps"] == 3 * short["trainer"]["max_steps"] == 3600
     for key in ("data", "trainer", "optimizer", "scheduler", "criterion", "grid", "seed"):

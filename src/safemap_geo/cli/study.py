@@ -109,7 +109,7 @@ def build_study(out: str = "runs/robust", seeds: Sequence[int] = (0, 1), referen
     return stages
 
 
-_STUDY_KEYS = {"out", "reference", "split", "eval_size", "seeds", "screen_steps", "sequence", "conditions", "arms",
+_STUDY_KEYS = {"out", "reference", "split", "eval_size", "seeds", "protocol", "screen_steps", "sequence", "conditions", "arms",
                "smoke"}
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
 
@@ -194,6 +194,7 @@ def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] 
     ]
     runs = [(a, x) for x in seeds for a in chosen if a.get("decides")]
     runs += [(a, seeds[0]) for a in chosen if not a.get("decides")]
+    protocol = (f"protocol={spec['protocol']}",) if spec.get("protocol") else ()
     for arm, seed in runs:
         name, run = arm["name"], f"{out}/{arm['name']}-s{seed}"
         seq = bool(arm.get("sequence"))
@@ -201,8 +202,8 @@ def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] 
         data = (spec["sequence"],) if seq else ()
         train = f"train {name} s{seed}"
         stages.append(StudyStage(Stage(train, "safemap_geo.cli.train",
-                                       (f"experiment={arm['experiment']}", f"model_name={name}", f"seed={seed}",
-                                        f"model.init_from={last}", *data, *arm.get("overrides", []), *steps,
+                                       (f"experiment={arm['experiment']}", *protocol, f"model_name={name}",
+                                        f"seed={seed}", f"model.init_from={last}", *data, *arm.get("overrides", []), *steps,
                                         f"hydra.run.dir={run}", "ckpt_path=last", *tiny_train), takes_extra=True),
                                  after=("train baseline",)))
         cond = list(conds.get("sequence" if seq else "single", ["full", "missing"]))

@@ -5,6 +5,7 @@ Kept apart from the CLI so tests and notebooks build exactly what ``safemap-trai
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from collections.abc import Mapping
 from typing import Any
@@ -82,9 +83,10 @@ def _check_training_values(cfg: DictConfig) -> None:
     vm = OmegaConf.select(cfg, "module.view_masking")
     if vm is not None:
         vm = OmegaConf.to_container(vm, resolve=True)
-        unknown = set(vm) - {"prob", "k", "seed"}
+        known = [f.name for f in dataclasses.fields(ViewMasking)]
+        unknown = set(vm) - set(known)
         if unknown:
-            raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed")
+            raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: {', '.join(known)}")
         masking = ViewMasking(**vm)
         if names is not None:
             num_views = len(names)
