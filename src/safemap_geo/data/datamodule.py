@@ -159,7 +159,41 @@ class ResumableDataLoader(DataLoader):
         sampler.skip(epoch, done)
 
 
-class SynthRoadDataModule(LightningDataModule):
+class SplitLoaders:
+    """The data loaders of a data module that has ``dataset(split)`` and the attributes ``batch_size``,
+    ``num_workers``, ``seed``, ``shuffle``, ``pin_memory`` and ``persistent_workers``: a resumable, seeded
+    training loader (:class:`ResumableDataLoader`) and ordered val / test / predict loaders."""
+
+    def _loader_kwargs(self) -> dict[str, Any]:
+        # a generator of its own: the loader's worker base seed never draws from (or moves) torch's global RNG
+        return {
+            "batch_size": self.batch_size, "num_workers": self.num_workers, "collate_fn": collate_samples,
+            "worker_init_fn": worker_init if self.num_workers > 0 else None,
+            "generator": torch.Generator().manual_seed(self.seed), "pin_memory": self.pin_memory,
+            "persistent_workers": self.persistent_workers,
+        }
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        return DataLoader(self.dataset(split), shuffle=shuffle, **self._loader_kwargs())
+
+    def train_dataloader(self) -> ResumableDataLoader:
+        """The training loader: resumable mid-epoch (see :class:`ResumableDataLoader`)."""
+        data = self.dataset("train")
+        kwargs = self._loader_kwargs()
+        sampler = ResumableSampler(data, shuffle=self.shuffle, seed=self.seed)
+        return ResumableDataLoader(data, sampler=sampler, **kwargs)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader("test", False)
+
+
+class SynthRoadDataModule(SplitLoaders, LightningDataModule):
     """Train / val / test SynthRoad splits with :func:`collate_samples`.
 
     Args:
@@ -232,31 +266,3 @@ class SynthRoadDataModule(LightningDataModule):
         splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
         for split in splits.get(stage, ("train", "val", "test")):
             self.dataset(split)
-
-    def _loader_kwargs(self) -> dict[str, Any]:
-        # a generator of its own: the loader's worker base seed never draws from (or moves) torch's global RNG
-        return {
-            "batch_size": self.batch_size, "num_workers": self.num_workers, "collate_fn": collate_samples,
-            "worker_init_fn": worker_init if self.num_workers > 0 else None,
-            "generator": torch.Generator().manual_seed(self.seed), "pin_memory": self.pin_memory,
-            "persistent_workers": self.persistent_workers,
-        }
-
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        return DataLoader(self.dataset(split), shuffle=shuffle, **self._loader_kwargs())
-
-    def train_dataloader(self) -> ResumableDataLoader:
-        """The training loader: resumable mid-epoch (see :class:`ResumableDataLoader`)."""
-        data = self.dataset("train")
-        kwargs = self._loader_kwargs()
-        sampler = ResumableSampler(data, shuffle=self.shuffle, seed=self.seed)
-        return ResumableDataLoader(data, sampler=sampler, **kwargs)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", False)
-
-    def predict_dataloader(self) -> DataLoader:
-        return self._loader("test", False)

@@ -28,9 +28,9 @@ import numpy as np
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 from lightning.pytorch import LightningDataModule
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
-from safemap_geo.data.datamodule import collate_samples, worker_init
+from safemap_geo.data.datamodule import SplitLoaders
 from safemap_geo.geometry import scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
@@ -238,7 +238,7 @@ class RealDataset(Dataset):
         return item
 
 
-class RealDataModule(LightningDataModule):
+class RealDataModule(SplitLoaders, LightningDataModule):
     """Train / val / test loaders over a real data set (subclasses give :meth:`make_dataset`).
 
     Args:
@@ -276,22 +276,3 @@ class RealDataModule(LightningDataModule):
         splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
         for split in splits.get(stage, ("train", "val", "test")):
             self.dataset(split)
-
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        generator = torch.Generator().manual_seed(self.seed) if shuffle else None
-        return DataLoader(self.dataset(split), batch_size=self.batch_size, shuffle=shuffle,
-                          num_workers=self.num_workers, collate_fn=collate_samples,
-                          worker_init_fn=worker_init if self.num_workers > 0 else None, generator=generator,
-                          pin_memory=self.pin_memory, persistent_workers=self.persistent_workers)
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", self.shuffle)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", False)
-
-    def predict_dataloader(self) -> DataLoader:
-        return self._loader("test", False)
