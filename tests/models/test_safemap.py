@@ -277,7 +277,7 @@ EXPECTED = {
 
 def test_every_ablation_composes_and_sweeps(hydra_conf):
     files = sorted(p.stem for p in (CONF / "ablation").glob("*.yaml"))
-    assert files == sorted(EXPECTED)
+    assert files == sorted([*EXPECTED, "base"])  # base: what the sweeps share, not a sweep itself
     for name, (values, n_jobs) in EXPECTED.items():
         cfg = hydra_conf([f"ablation={name}", "data.image_size=[32,96]", "grid.resolution=3.0"])
         params = OmegaConf.to_container(cfg.hydra.sweeper.params)
