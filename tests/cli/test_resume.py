@@ -5,6 +5,7 @@ use one torch thread, like the subprocess runs (OMP_NUM_THREADS=1), so every run
 """
 
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -116,21 +117,24 @@ def test_sigterm_writes_last_exits_143_and_the_same_command_resumes(straight, tm
     assert _max_abs_diff(straight("baseline"), _ckpt(tmp_path)["state_dict"]) == 0.0
 
 
-def test_nonfinite_loss_stops_naming_step_and_terms_and_keeps_finite_checkpoints(tmp_path, one_thread, monkeypatch,
+def test_nonfinite_loss_stops_naming_step_and_terms_and_keeps_finite_checkpoints(tmp_path, run_cli,
                                                                                  tiny_train_overrides):
-    monkeypatch.syspath_prepend(HERE)  # crash_callback
+    """Each run in a fresh process (the NaN comes from tests/cli/crash_callback.py at step 3)."""
     nan = ["+callbacks.nan._target_=crash_callback.NanLossAtStep", "+callbacks.nan.step=3"]
     run = [*tiny_train_overrides, *RESUME, *nan]
-    with pytest.raises(FloatingPointError, match=r"global step 3 .*loss_pts.* not finite; terms: .*loss_pts=nan"):
-        _train_in_process(tmp_path / "error", run)
+    proc = run_cli("safemap_geo.cli.train", *run, f"hydra.run.dir={tmp_path / 'error'}", extra_pythonpath=HERE,
+                   check=False)
+    assert proc.returncode != 0
+    assert re.search(r"FloatingPointError: non-finite training loss at global step 3 .*loss_pts.* not finite; "
+                     r"terms: .*loss_pts=nan", proc.stderr), proc.stderr[-3000:]
     last = _ckpt(tmp_path / "error")
     assert last["global_step"] == 2
     assert all(bool(torch.isfinite(v).all()) for v in last["state_dict"].values() if v.is_floating_point())
 
-    result = _train_in_process(tmp_path / "skip", [*run, "module.nonfinite_loss=skip"])
-    assert result["global_step"] == 9
-    assert result["metrics"]["train/nonfinite_skipped"] == 1.0
+    run_cli("safemap_geo.cli.train", *run, "module.nonfinite_loss=skip", f"hydra.run.dir={tmp_path / 'skip'}",
+            extra_pythonpath=HERE)
     last = _ckpt(tmp_path / "skip")
+    assert last["global_step"] == 9
     assert last["nonfinite_skipped"] == 1
     assert all(bool(torch.isfinite(v).all()) for v in last["state_dict"].values() if v.is_floating_point())
 
