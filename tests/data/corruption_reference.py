@@ -12,15 +12,21 @@ import numpy as np
 
 if not hasattr(np, "float_"):  # imagecorruptions 1.1.2 allocates its plasma map with np.float_ (numpy < 2)
     np.float_ = np.float64
+_shim = None
 if "pkg_resources" not in sys.modules:  # imported for the frost images only; setuptools >= 81 dropped it
     try:
         import pkg_resources  # noqa: F401
     except ImportError:
-        shim = types.ModuleType("pkg_resources")
-        shim.resource_filename = lambda package, name: name
-        sys.modules["pkg_resources"] = shim
+        _shim = types.ModuleType("pkg_resources")
+        _shim.resource_filename = lambda package, name: name
+        sys.modules["pkg_resources"] = _shim
 
 import imagecorruptions.corruptions as ic  # noqa: E402
+
+if _shim is not None and sys.modules.get("pkg_resources") is _shim:
+    # imagecorruptions has bound what it needs: the stand-in must not stay visible to code that later imports
+    # the real pkg_resources API (Hydra / Lightning plugin discovery in the same test process)
+    del sys.modules["pkg_resources"]
 
 # MapBench's severities of the imagecorruptions functions (easy, moderate, hard)
 LEVELS = {"brightness": (2, 4, 5), "fog": (2, 4, 5), "motion_blur": (2, 4, 5), "snow": (1, 2, 3)}
