@@ -26,7 +26,7 @@ import numpy as np
 from shapely.geometry import LineString, MultiPolygon, Polygon
 
 from safemap_geo.data.dataset import SynthRoad
-from safemap_geo.data.map_gt import MapGeometry
+from safemap_geo.data.map_gt import MapGeometry, pose_matrix_2d
 from safemap_geo.data.nuscenes import official_splits
 from safemap_geo.data.real import matrix_quaternion
 from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
@@ -60,14 +60,6 @@ class _Tokens:
     def __call__(self) -> str:
         self.count += 1
         return hashlib.md5(f"{self.salt}:{self.count}".encode()).hexdigest()
-
-
-def _rigid_2d(x: float, y: float, yaw: float) -> np.ndarray:
-    T = np.eye(4)
-    c, s = math.cos(yaw), math.sin(yaw)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:2, 3] = [x, y]
-    return T
 
 
 def _pose_record(token: str, T: np.ndarray, timestamp: int) -> dict:
@@ -176,7 +168,7 @@ def export_nuscenes(out: str | Path, datasets: Mapping[str, SynthRoad], version:
                 sensors[name] = token()
                 tables["sensor"].append({"token": sensors[name], "channel": name, "modality": "camera"})
                 # the camera relative to its own exposure-time ego pose E_c = E_key @ drift_c
-                drift = _rigid_2d(c * CAMERA_DRIFT_M, 0.0, math.radians(c * _CAMERA_TURN_DEG))
+                drift = pose_matrix_2d(c * CAMERA_DRIFT_M, 0.0, math.radians(c * _CAMERA_TURN_DEG))
                 C = np.linalg.inv(drift) @ rig.ego_T_cam[c].double().numpy()
                 calibs[name] = (token(), drift)
                 tables["calibrated_sensor"].append({
@@ -197,7 +189,7 @@ def export_nuscenes(out: str | Path, datasets: Mapping[str, SynthRoad], version:
             sample_toks = [token() for _ in idx]
             for j, (i, stok) in enumerate(zip(idx, sample_toks)):
                 t_us = _T0_US + g * 500_000
-                city_T_ego = _rigid_2d(1000.0 + _SCENE_SPACING_M * g, 2000.0, float(rng.uniform(-math.pi, math.pi)))
+                city_T_ego = pose_matrix_2d(1000.0 + _SCENE_SPACING_M * g, 2000.0, float(rng.uniform(-math.pi, math.pi)))
                 g += 1
                 images, _, _, scene = ds.render_uint8(i)
                 scene = scene if scene is not None else ds.scene(i)

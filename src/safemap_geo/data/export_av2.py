@@ -29,6 +29,7 @@ from shapely.geometry import LineString, MultiPolygon, Polygon
 
 from safemap_geo.data.argoverse2 import CAMERAS
 from safemap_geo.data.dataset import SynthRoad
+from safemap_geo.data.map_gt import pose_matrix_2d
 from safemap_geo.data.real import matrix_quaternion
 from safemap_geo.data.render import SceneRenderer
 from safemap_geo.geometry import CameraRig
@@ -39,14 +40,6 @@ __all__ = ["export_av2"]
 _T0_NS = 315_969_000_000_000_000
 _CAMERA_DELAY_NS = 3_000_000
 _MARKS = {"double": "DOUBLE_SOLID_YELLOW", "solid": "SOLID_WHITE", "dashed": "DASHED_WHITE"}
-
-
-def _rigid_2d(x: float, y: float, yaw: float) -> np.ndarray:
-    T = np.eye(4)
-    c, s = math.cos(yaw), math.sin(yaw)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:2, 3] = [x, y]
-    return T
 
 
 def _write_feather(path: Path, columns: dict) -> None:
@@ -149,13 +142,13 @@ def export_av2(out: str | Path, datasets: Mapping[str, SynthRoad], seed: int = 0
             log_id = f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}"
             d = sdir / log_id
             t0 = _T0_NS + g * 1_000_000_000
-            city_T_ego = _rigid_2d(1000.0 + 400.0 * g, -3000.0, float(rng.uniform(-math.pi, math.pi)))
+            city_T_ego = pose_matrix_2d(1000.0 + 400.0 * g, -3000.0, float(rng.uniform(-math.pi, math.pi)))
             g += 1
             images, _, _, scene = ds.render_uint8(i)
             scene = scene if scene is not None else ds.scene(i)
             images = list(images)
             images[front] = portrait.render(scene)[0]
-            drifts = [_rigid_2d(0.03 * c, 0.0, math.radians(0.05 * c)) for c in range(len(CAMERAS))]
+            drifts = [pose_matrix_2d(0.03 * c, 0.0, math.radians(0.05 * c)) for c in range(len(CAMERAS))]
             stamps = [t0 + c * _CAMERA_DELAY_NS for c in range(len(CAMERAS))]
             for c, cam in enumerate(CAMERAS):
                 ok, buf = cv2.imencode(".jpg", cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR),

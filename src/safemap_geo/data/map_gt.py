@@ -32,7 +32,7 @@ from shapely.strtree import STRtree
 
 from safemap_geo.data.gt import WINDOW, _line_parts, _window_box, polygon_rings
 
-__all__ = ["MapGeometry", "map_instances", "pose_2d", "merge_parallel_crossings"]
+__all__ = ["MapGeometry", "map_instances", "pose_2d", "pose_matrix_2d", "merge_parallel_crossings"]
 
 
 @dataclass
@@ -67,6 +67,15 @@ def pose_2d(city_T_ego: np.ndarray) -> tuple[float, float, float]:
         raise ValueError(f"city_T_ego must be a finite (4, 4) or (3, 3) transform, got shape {T.shape}")
     t = T[:2, -1]
     return float(t[0]), float(t[1]), float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def pose_matrix_2d(x: float, y: float, yaw: float) -> np.ndarray:
+    """The (4, 4) planar pose of ``(x, y, yaw)`` (yaw in radians about z): the inverse of :func:`pose_2d`."""
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = [x, y]
+    return T
 
 
 def _to_ego(geom, x: float, y: float, yaw: float):
