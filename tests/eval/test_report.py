@@ -9,6 +9,7 @@ import json
 import pytest
 
 from safemap_geo.eval.report import (
+    Condition,
     format_metrics,
     gather_reports,
     load_report,
@@ -45,9 +46,12 @@ def rows():
 
 def test_parse_condition():
     assert parse_condition("full").kind == "full"
-    assert parse_condition("missing:CAM_FRONT") == ("missing", "CAM_FRONT", None)
-    assert parse_condition("random:2") == ("random", 2, None)
-    assert parse_condition("corruption:low_light:hard") == ("corruption", "low_light", "hard")
+    assert parse_condition("missing:CAM_FRONT") == Condition("missing", camera="CAM_FRONT")
+    assert parse_condition("random:2") == Condition("random", k=2)
+    assert parse_condition("corruption:low_light:hard") == Condition("corruption", corruption="low_light",
+                                                                      severity="hard")
+    for text in ("full", "persistent:CAM_BACK", "persistent-random:3", "corruption:fog:easy"):
+        assert str(parse_condition(text)) == text
     for bad in ("", "missing:", "random:x", "corruption:fog:extreme", "fully", "corruption:fog"):
         with pytest.raises(ValueError, match="unknown condition"):
             parse_condition(bad)

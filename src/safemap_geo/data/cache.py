@@ -1,8 +1,8 @@
 """On-disk sample cache: one ``.npz`` per sample, atomic writes, sha256 checksums, self-healing reads.
 
 Each entry holds the rendered images as uint8 (N, H, W, 3), the GT points concatenated with their offsets,
-the labels and a sha256 over all of them plus the entry's key. Writes go to a temporary file in the same
-folder followed by :func:`os.replace`, so a reader never sees a half-written entry. A read that fails (bad
+the labels and a sha256 over all of them plus the entry's key. Writes go through :func:`safemap_geo.utils.io.atomic_open`
+(a temporary file in the same folder, then ``os.replace``), so a reader never sees a half-written entry. A read that fails (bad
 zip, truncated file, missing array, checksum mismatch) returns ``None`` after a warning and removes the
 entry, and the caller renders the sample again.
 """
@@ -12,12 +12,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import warnings
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from safemap_geo.utils.io import atomic_open
 
 __all__ = ["SampleCache", "CachedSample"]
 
@@ -89,17 +90,6 @@ class SampleCache:
         offsets = np.concatenate([[0], np.cumsum([len(p) for p in gt_pts])]).astype(np.int64)
         labels = np.asarray(gt_labels, dtype=np.int64)
         digest = _digest(self.key(split, index), images, pts, offsets, labels)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, images=images, pts=pts, offsets=offsets, labels=labels, sha256=np.array(digest))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        with atomic_open(path, "wb") as f:
+            np.savez(f, images=images, pts=pts, offsets=offsets, labels=labels, sha256=np.array(digest))
         return path

@@ -15,7 +15,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 import torch
 
 from safemap_geo.deploy.graph import INPUT_NAMES, OUTPUT_NAMES, MapExportGraph
+from safemap_geo.utils.io import atomic_open
 
 __all__ = ["OnnxMapRunner", "export_onnx", "require_export_extra"]
 
@@ -81,14 +81,8 @@ def export_onnx(graph: MapExportGraph, path: str | os.PathLike, opset: int = OPS
     for key, value in meta.items():
         entry = proto.metadata_props.add()
         entry.key, entry.value = f"safemap.{key}", value
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        onnx.save_model(proto, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_open(path, "wb") as f:
+        onnx.save_model(proto, f)
     return path
 
 

@@ -1,7 +1,7 @@
 """Evaluation: MapTR's Chamfer AP, MapBench robustness metrics (mRR, mCE), result reports.
 
 Depends on numpy, scipy, shapely and (for plots) matplotlib only; imports no model, no torch and nothing else
-of the project.
+of the project but its atomic file writers (``safemap_geo.utils.io``).
 """
 
 from .chamfer_ap import (
@@ -12,12 +12,12 @@ from .chamfer_ap import (
     resample_polylines,
     score_matrix,
 )
+from .conditions import Condition, parse_condition
 from .io import DEFAULT_CLASS_NAMES, align_samples, load_samples, pack_samples, samples_to_json
 from .report import (
     format_metrics,
     gather_reports,
     load_report,
-    parse_condition,
     plot_corruptions,
     plot_missing_views,
     plot_random_k,
@@ -36,6 +36,7 @@ from .robustness import (
 )
 
 __all__ = [
+    "Condition",
     "DEFAULT_CLASS_NAMES",
     "DEFAULT_THRESHOLDS",
     "align_samples",

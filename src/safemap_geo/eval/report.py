@@ -20,14 +20,15 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
+from safemap_geo.utils.io import atomic_write_text
+
+from .conditions import SEVERITIES, Condition, parse_condition
 from .io import _jsonable
 from .robustness import corruption_error, missing_view_summary, resilience_rate
 
@@ -50,38 +51,7 @@ __all__ = [
     "write_report",
 ]
 
-SEVERITIES: tuple[str, ...] = ("easy", "moderate", "hard")
 BASELINE = "baseline"
-
-
-class Condition(NamedTuple):
-    """A parsed condition: ``kind`` in full / missing / random / corruption; ``arg`` the camera name, k or the
-    corruption name; ``severity`` for corruptions."""
-
-    kind: str
-    arg: str | int | None = None
-    severity: str | None = None
-
-
-def parse_condition(condition: str) -> Condition:
-    """``"full"`` | ``"missing:<CAM>"`` | ``"persistent:<CAM>"`` | ``"random:<k>"`` | ``"persistent-random:<k>"`` |
-    ``"corruption:<name>:<severity>"`` -> Condition."""
-    if not isinstance(condition, str):
-        raise ValueError(f"condition must be a string, got {condition!r}")
-    parts = condition.split(":")
-    if parts == ["full"]:
-        return Condition("full")
-    if len(parts) == 2 and parts[0] in ("missing", "persistent") and parts[1]:
-        return Condition(parts[0], parts[1])
-    if len(parts) == 2 and parts[0] in ("random", "persistent-random") and parts[1].isdigit():
-        return Condition(parts[0], int(parts[1]))
-    if len(parts) == 3 and parts[0] == "corruption" and parts[1] and parts[2] in SEVERITIES:
-        return Condition("corruption", parts[1], parts[2])
-    raise ValueError(
-        f"unknown condition {condition!r}: expected 'full', 'missing:<CAM>', 'persistent:<CAM>', "
-        "'random:<k>', 'persistent-random:<k>' or "
-        f"'corruption:<name>:<{'|'.join(SEVERITIES)}>'"
-    )
 
 
 def _fraction(value: Any, what: str) -> float:
@@ -376,23 +346,9 @@ def format_metrics(result: Mapping[str, Any]) -> str:
 # -------------------------------------------------------------------------------------------------- files
 
 
-def _write_text_atomic(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def write_json_atomic(path: str | Path, data: Any) -> Path:
     """Write strict JSON (NaN/inf -> null, numpy -> Python) through a temporary file and ``os.replace``."""
-    return _write_text_atomic(Path(path), json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+    return atomic_write_text(path, json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_report(
@@ -423,8 +379,8 @@ def write_report(
     md = rows_to_markdown(rows)
     if summary and all(isinstance(v, Mapping) and "full" in v for v in summary.values()):
         md += "\n" + summary_to_markdown(summary)
-    paths["md"] = _write_text_atomic(out_dir / f"{stem}.md", md)
-    paths["csv"] = _write_text_atomic(out_dir / f"{stem}.csv", rows_to_csv(rows))
+    paths["md"] = atomic_write_text(out_dir / f"{stem}.md", md)
+    paths["csv"] = atomic_write_text(out_dir / f"{stem}.csv", rows_to_csv(rows))
     if plots:
         for name, fn in (("missing_views", plot_missing_views), ("random_k", plot_random_k),
                          ("corruptions", plot_corruptions)):

@@ -3,8 +3,8 @@
 :class:`AtomicModelCheckpoint` is Lightning's ``ModelCheckpoint`` with two changes:
 
 - **Atomic writes.** Every write (``last.ckpt``, the best checkpoint) goes to a temporary file in the same
-  directory that is then ``os.replace``d over the destination, so an interrupted run never leaves a truncated
-  checkpoint behind: a resume always finds either the previous complete checkpoint or the new one.
+  directory that ``utils.io.atomic_replace`` then commits (fsync + ``os.replace``), so an interrupted run
+  never leaves a truncated checkpoint behind: a resume always finds either the previous complete checkpoint or the new one.
 - **``last.ckpt`` is the most recent save point.** Lightning 2.6 writes ``last.ckpt`` only at a step where a
   top-k checkpoint is written (when the monitored metric improves), which makes it a copy of the best one.
   Here ``last.ckpt`` is written after every validation, every ``every_n_train_steps`` optimiser steps, at
@@ -32,7 +32,7 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-from safemap_geo.utils.io import load_torch_file
+from safemap_geo.utils.io import atomic_replace, load_torch_file
 
 __all__ = [
     "CHECKPOINT_NAMES",
@@ -138,9 +138,7 @@ class AtomicModelCheckpoint(ModelCheckpoint):
         try:
             trainer.save_checkpoint(tmp, self.save_weights_only)
             if trainer.is_global_zero:
-                with open(tmp, "rb+") as f:
-                    os.fsync(f.fileno())
-                os.replace(tmp, filepath)
+                atomic_replace(tmp, filepath)
         except BaseException:
             if trainer.is_global_zero:
                 with contextlib.suppress(FileNotFoundError):

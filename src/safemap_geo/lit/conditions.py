@@ -1,6 +1,6 @@
 """Evaluation conditions: which views a benchmark removes or corrupts, as strings and as model inputs.
 
-Condition strings (docs/ARCHITECTURE.md):
+Condition strings (the grammar of :mod:`safemap_geo.eval.conditions`):
 
 - ``full``: every view available;
 - ``missing:<CAM>``: camera ``CAM`` (a rig name) missing in the current frame (a sequence's previous frames
@@ -24,17 +24,17 @@ benchmark can leak a missing view.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import torch
 
+from safemap_geo.eval.conditions import KINDS, Condition
+from safemap_geo.eval.conditions import parse_condition as _parse
 from safemap_geo.utils.seeding import make_generator
 
 __all__ = ["GROUPS", "Condition", "condition_inputs", "expand_conditions", "parse_condition"]
 
 GROUPS = ("full", "missing", "persistent", "random", "corruption")
-_KINDS = (*GROUPS, "persistent-random")
 
 
 def _corruption_tables() -> tuple[tuple[str, ...], tuple[object, ...]]:
@@ -43,78 +43,21 @@ def _corruption_tables() -> tuple[tuple[str, ...], tuple[object, ...]]:
     return tuple(corruptions.CORRUPTIONS), tuple(corruptions.SEVERITIES)
 
 
-@dataclass(frozen=True)
-class Condition:
-    """A parsed evaluation condition; ``str(condition)`` gives back the canonical string."""
-
-    kind: str
-    camera: str | None = None
-    k: int | None = None
-    corruption: str | None = None
-    severity: object | None = None
-
-    @property
-    def persistent(self) -> bool:
-        """Whether the missing views stay missing in a sequence's previous frames."""
-        return self.kind in ("persistent", "persistent-random")
-
-    def __str__(self) -> str:
-        if self.kind in ("missing", "persistent"):
-            return f"{self.kind}:{self.camera}"
-        if self.kind in ("random", "persistent-random"):
-            return f"{self.kind}:{self.k}"
-        if self.kind == "corruption":
-            return f"corruption:{self.corruption}:{self.severity}"
-        return "full"
-
-
-def _match_severity(text: str, severities: Sequence[object]) -> object | None:
-    for s in severities:
-        if str(s) == text:
-            return s
-    return None
-
-
 def parse_condition(text: str, camera_names: Sequence[str],
                     corruptions: Sequence[str] | None = None,
                     severities: Sequence[object] | None = None) -> Condition:
-    """Parse one condition string against the rig's cameras (and the corruption tables).
+    """:func:`safemap_geo.eval.conditions.parse_condition` against the rig's cameras and the corruption tables
+    (``data.corruptions`` unless given); errors are prefixed with ``eval.conditions:``.
 
     Raises:
         ValueError: unknown kind, unknown camera, ``k`` outside ``[1, N-1]``, unknown corruption or severity.
     """
-    if not isinstance(text, str) or not text:
-        raise ValueError(f"eval.conditions: a condition must be a non-empty string, got {text!r}")
-    kind, _, rest = text.partition(":")
-    names = list(camera_names)
-    if kind == "full" and not rest:
-        return Condition("full")
-    if kind in ("missing", "persistent"):
-        if rest not in names:
-            raise ValueError(f"eval.conditions: {text!r}: unknown camera {rest!r}; this rig has {names}")
-        return Condition(kind, camera=rest)
-    if kind in ("random", "persistent-random"):
-        try:
-            k = int(rest)
-        except ValueError:
-            raise ValueError(f"eval.conditions: {text!r}: {kind}:<k> needs an integer k") from None
-        if not 1 <= k < len(names):
-            raise ValueError(f"eval.conditions: {text!r}: k must lie in [1, {len(names) - 1}] for {len(names)} views")
-        return Condition(kind, k=k)
-    if kind == "corruption":
-        name, _, sev = rest.partition(":")
-        if corruptions is None or severities is None:
-            corruptions, severities = _corruption_tables()
-        if name not in corruptions:
-            raise ValueError(f"eval.conditions: {text!r}: unknown corruption {name!r}; known: {list(corruptions)}")
-        severity = _match_severity(sev, severities)
-        if severity is None:
-            raise ValueError(f"eval.conditions: {text!r}: unknown severity {sev!r}; known: {[str(s) for s in severities]}")
-        return Condition("corruption", corruption=name, severity=severity)
-    raise ValueError(
-        f"eval.conditions: unknown condition {text!r}; use a group {list(GROUPS)} or full, missing:<CAM>, "
-        "persistent:<CAM>, random:<k>, persistent-random:<k>, corruption:<name>:<severity>"
-    )
+    if corruptions is None or severities is None:
+        corruptions, severities = _corruption_tables()
+    try:
+        return _parse(text, list(camera_names), corruptions, severities)
+    except ValueError as e:
+        raise ValueError(f"eval.conditions: {e}; groups: {list(GROUPS)}") from None
 
 
 def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
@@ -193,6 +136,6 @@ def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: S
                              index=[int(k) for k in sample_keys], split=split, **dict(corruption or {}))
         mask = vm.to(device=images.device, dtype=torch.bool)
     else:
-        raise ValueError(f"unknown condition kind {condition.kind!r}; known: {list(_KINDS)}")
+        raise ValueError(f"unknown condition kind {condition.kind!r}; known: {list(KINDS)}")
     return images * mask[:, :, None, None, None].to(images.dtype), mask
 

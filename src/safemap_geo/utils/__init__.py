@@ -1,33 +1,38 @@
 """Small helpers shared by the training stack: seeding, atomic file writes, logging, paths.
 
-This package imports nothing else of safemap_geo.
+This package imports nothing else of safemap_geo. Its names load on first use, so that a light user (the
+vector evaluator) that needs only the file writers does not import torch.
 """
 
-from safemap_geo.utils.io import (
-    UnsafeFileError,
-    atomic_open,
-    atomic_save_torch,
-    atomic_write_bytes,
-    atomic_write_json,
-    atomic_write_text,
-    load_torch_file,
-)
-from safemap_geo.utils.logging import get_logger
-from safemap_geo.utils.paths import config_dir, repo_root
-from safemap_geo.utils.seeding import derive_seed, make_generator, seed_all
+from __future__ import annotations
 
-__all__ = [
-    "UnsafeFileError",
-    "atomic_open",
-    "atomic_save_torch",
-    "atomic_write_bytes",
-    "atomic_write_json",
-    "atomic_write_text",
-    "config_dir",
-    "derive_seed",
-    "get_logger",
-    "load_torch_file",
-    "make_generator",
-    "repo_root",
-    "seed_all",
-]
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "UnsafeFileError": "io",
+    "atomic_open": "io",
+    "atomic_save_torch": "io",
+    "atomic_write_bytes": "io",
+    "atomic_write_json": "io",
+    "atomic_write_text": "io",
+    "load_torch_file": "io",
+    "get_logger": "logging",
+    "config_dir": "paths",
+    "repo_root": "paths",
+    "derive_seed": "seeding",
+    "make_generator": "seeding",
+    "seed_all": "seeding",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'safemap_geo.utils' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"safemap_geo.utils.{_EXPORTS[name]}"), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -24,6 +24,7 @@ __all__ = [
     "UnsafeFileError",
     "DirectoryLock",
     "atomic_open",
+    "atomic_replace",
     "atomic_save_torch",
     "atomic_write_bytes",
     "atomic_write_json",
@@ -52,14 +53,24 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", encoding: str | None =
     try:
         with os.fdopen(fd, mode, encoding=None if "b" in mode else encoding) as f:
             yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        atomic_replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
-    _fsync_dir(path.parent)
+
+
+def atomic_replace(tmp: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """Commit a finished temporary file: ``fsync`` it, ``os.replace`` it over ``path``, persist the rename.
+
+    The one commit step of every writer here; for a writer that can only write to a path of its own (a
+    Lightning checkpoint), write to a temporary name in ``path``'s directory and call this.
+    """
+    with open(tmp, "rb+") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(Path(path).parent)
+    return Path(path)
 
 
 def _fsync_dir(directory: Path) -> None:
