@@ -27,7 +27,8 @@ $(STAMP): pyproject.toml setup.py
 demo: install
 	$(BIN)/python -m safemap_geo.cli.demo
 
-# the seeded SafeMap study (reference baseline, maskaug / safemap-image / safemap-ray x seeds, ablations):
+# the seeded SafeMap study of conf/study/robust.yaml (reference baseline, maskaug / safemap-image / safemap-ray x
+# seeds, ablations):
 # about 1.5 h on 2 cores with two one-thread jobs; results in runs/robust/report.md
 study: install
 	$(BIN)/python -m safemap_geo.cli.study --jobs $(JOBS)

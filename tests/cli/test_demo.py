@@ -56,10 +56,35 @@ def test_list_prints_commands(capsys):
 
 
 def test_stages_carry_the_time_estimate_of_the_rest_of_the_demo():
-    stages = [s for s in demo.build_stages() if s.module == "safemap_geo.cli.train"]
+    spec = demo.load_demo()
+    stages = [s for s in demo.build_stages(spec) if s.module == "safemap_geo.cli.train"]
     later = [float(next(o for o in s.overrides if o.startswith("callbacks.step_estimate.later_steps=")).split("=")[1])
              for s in stages]
     assert later[0] > later[1] > later[2] > 0  # less of the demo is left after each stage
+    steps = [demo.planned_steps(m["experiment"]) for m in spec["models"]]
+    last = spec["models"][-1]
+    assert later[-1] == pytest.approx(spec["eval_cost"] / last["step_cost"], abs=0.5)  # its own evaluation only
+    first = spec["models"][0]
+    expected = (3 * spec["eval_cost"] + sum(n * m["step_cost"] for m, n in zip(spec["models"][1:], steps[1:])))
+    assert later[0] == pytest.approx(expected / first["step_cost"], abs=0.5)
+
+
+def test_demo_plan_is_read_from_config_and_checked(tmp_path):
+    spec = demo.load_demo()
+    assert [m["name"] for m in spec["models"]] == ["baseline", "baseline+maskaug", "safemap-image"]
+    plan = tmp_path / "plan.yaml"
+    plan.write_text("models:\n  - {name: a, experiment: demo}\n  - {name: b, experiment: demo_maskaug, init_from: a}\n")
+    stages = demo.build_stages(demo.load_demo(plan), out="o", steps=[10, 5])
+    assert [s.name for s in stages][:4] == ["train a", "evaluate a", "train b", "evaluate b"]
+    assert "model.init_from=o/a/checkpoints/last.ckpt" in stages[2].overrides
+    for text, match in [("models: []\n", "at least one"), ("models:\n  - {name: a}\n", "name and an experiment"),
+                        ("models:\n  - {name: a, experiment: demo, init_from: z}\n", "not an earlier model"),
+                        ("budget_min: 0\nmodels:\n  - {name: a, experiment: demo}\n", "budget_min"),
+                        ("modles: []\n", "keys among")]:
+        plan.write_text(text)
+        with pytest.raises(ValueError, match=match):
+            demo.load_demo(plan)
+    assert demo.main(["--plan", str(tmp_path / "none.yaml"), "--list"]) == 2
 
 
 def test_training_summary_marks_a_run_that_stopped_early(tmp_path, monkeypatch):
@@ -68,7 +93,7 @@ def test_training_summary_marks_a_run_that_stopped_early(tmp_path, monkeypatch):
         (tmp_path / name / ".hydra" / "config.yaml").write_text("trainer:\n  max_steps: 1000\n")
     steps = {"baseline": (1000, 1000), "baseline+maskaug": (305, 1000), "safemap-image": (None, None)}
     monkeypatch.setattr(demo, "trained_steps", lambda run_dir: steps[run_dir.name])
-    text = demo.training_summary(tmp_path)
+    text = demo.training_summary(tmp_path, ["baseline", "baseline+maskaug", "safemap-image"])
     assert "baseline: 1000 of 1000 steps\n" in text
     assert "baseline+maskaug: 305 of 1000 steps, CUT SHORT" in text
     assert "safemap-image: no checkpoint" in text
@@ -91,6 +116,6 @@ def test_demo_stages_run_fixed_steps_into_the_sample_cache(experiment):
     with initialize_config_dir(str(config_dir()), version_base="1.3"):
         cfg = compose("train", overrides=[f"experiment={experiment}"])
     assert cfg.trainer.get("max_time") is None  # no wall-clock limit decides what the demo computes
-    assert cfg.trainer.max_steps == demo.STAGE_WORK[experiment][0]
+    assert cfg.trainer.max_steps == demo.planned_steps(experiment) > 0
     assert cfg.callbacks.step_estimate._target_ == "safemap_geo.lit.budget.StepTimeEstimate"
     assert cfg.data.cache_dir == cfg.paths.cache_dir

@@ -11,8 +11,9 @@ def _names(stages):
     return [s.name for s in stages]
 
 
-def test_study_stages_cover_every_arm_and_seed():
-    stages = study.build_study(seeds=(0, 1))
+def test_default_study_covers_every_arm_and_seed():
+    assert study.DEFAULT_STUDY == "robust"
+    stages = study.build_config_study(study.load_study("robust"), seeds=(0, 1))
     names = _names(stages)
     for arm in ("baseline+maskaug", "safemap-image", "safemap-ray"):
         for seed in (0, 1):
@@ -31,12 +32,18 @@ def test_study_stages_cover_every_arm_and_seed():
     assert by_name["train baseline"].skip_if == "runs/reference/baseline/checkpoints/last.ckpt"
     # seed-major: the whole first-seed comparison comes before the second seed
     assert names.index("train safemap-ray s0") < names.index("train baseline+maskaug s1")
+    # the ablations run at their experiment's steps (screen_steps: null), without the wedge split
+    assert not any(o.startswith("trainer.max_steps") for o in by_name["train gpvr-only s0"].stage.overrides)
+    assert "eval.wedge_split=true" not in ev.stage.overrides
+    moved = study.build_config_study(study.load_study("robust"), reference="r/b", eval_size=7)
+    assert "model.init_from=r/b/checkpoints/last.ckpt" in moved[2].stage.overrides
+    assert "data.test_size=7" in moved[1].stage.overrides
 
 
 @pytest.mark.parametrize("seeds", [(), (0, 0), (-1,)])
 def test_bad_seeds_are_rejected(seeds):
     with pytest.raises(ValueError, match="seed"):
-        study.build_study(seeds=seeds)
+        study.build_config_study(study.load_study("robust"), seeds=seeds)
 
 
 class _FakeProc:
@@ -156,7 +163,8 @@ def test_study_list_of_a_config_study(capsys):
     assert study.main(["--study", "decisive", "--list", "--seeds", "5"]) == 0
     out = capsys.readouterr().out
     assert "model_name=temporal-ray-gpvr seed=5" in out and "hydra.run.dir=runs/decisive/temporal-ray-gpvr-s5" in out
-    assert study.main(["--smoke"]) == 2
+    assert study.main(["--study", "no-such-study", "--list"]) == 2
+    assert study.main(["--list", "--test-size", "0"]) == 2
 
 
 @pytest.mark.slow

@@ -1,11 +1,14 @@
 """``make demo``: train the ``demo`` experiments on SynthRoad, evaluate their last checkpoints on the test split.
 
-Each stage is a console command run in a subprocess (the same code path as typing it), so the demo is a
-list of :class:`Stage` and is extended by appending stages (e.g. SafeMap)::
+The plan is ``conf/demo.yaml``: the models in order, each an experiment of ``conf/experiment/`` (a model with
+``init_from`` is fine-tuned from an earlier one), the evaluation conditions and the time budget; a model is
+added to the demo by adding a line there. Each stage is a console command run in a subprocess (the same code
+path as typing it)::
 
     python -m safemap_geo.cli.demo                 # runs/demo/{report.json, report.md, *.png}
     python -m safemap_geo.cli.demo --list          # print the commands only
     python -m safemap_geo.cli.demo --out runs/d2 --override data.train_size=64 --override trainer.max_steps=5
+    python -m safemap_geo.cli.demo --plan my_demo.yaml
 
 Training stages pass ``ckpt_path=last``: an interrupted demo resumes, and a finished one is not trained
 again (delete the output folder to start over).
@@ -29,7 +32,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Stage", "build_stages", "later_work", "main", "trained_steps", "training_summary"]
+__all__ = ["Stage", "build_stages", "later_work", "load_demo", "main", "planned_steps", "trained_steps",
+           "training_summary"]
 
 
 @dataclass(frozen=True)
@@ -52,52 +56,99 @@ class Stage:
         return [sys.executable, "-m", self.module, *self.overrides, *(extra if self.takes_extra else ())]
 
 
-DEMO_MODELS: tuple[tuple[str, str], ...] = (
-    ("baseline", "demo"),                    # MapTR-style baseline, 1000 steps
-    ("baseline+maskaug", "demo_maskaug"),    # fine-tuned with random view masking (the reviewers' control)
-    ("safemap-image", "demo_safemap"),       # fine-tuned with G-PVR (image-space Gaussian) + D-BEVC
-)
-
-# Work of each stage in baseline training steps, for the time estimate only (never for what is computed):
-# planned steps x the cost of one step relative to a baseline step, and an evaluation (measured 2026-12-12:
-# baseline 0.47 s/step, maskaug 0.37, SafeMap 0.44, an evaluation 26 s).
-STAGE_WORK: dict[str, tuple[int, float]] = {"demo": (1000, 1.0), "demo_maskaug": (300, 0.8),
-                                           "demo_safemap": (300, 0.95)}
-EVAL_WORK = 55.0
+_DEMO_KEYS = {"out", "conditions", "budget_min", "eval_cost", "models"}
+_MODEL_KEYS = {"name", "experiment", "init_from", "step_cost"}
 
 
-def later_work(models: Sequence[tuple[str, str]], index: int) -> float:
-    """Baseline-step equivalents of everything after training stage ``index``: its evaluation, the later stages."""
-    work = EVAL_WORK * (len(models) - index)
-    for _, experiment in models[index + 1:]:
-        steps, cost = STAGE_WORK.get(experiment, (0, 1.0))
-        work += steps * cost
-    first_cost = STAGE_WORK.get(models[index][1], (0, 1.0))[1]
-    return work / first_cost
+def load_demo(path: str | Path | None = None) -> dict:
+    """The demo's plan, ``conf/demo.yaml`` (or a YAML file), as plain containers, checked.
 
-
-def build_stages(out: str = "runs/demo", models: Sequence[tuple[str, str]] = DEMO_MODELS,
-                 conditions: str = "[full,missing]") -> list[Stage]:
-    """Train and evaluate each ``(model_name, experiment)``; all rows go to ``<out>/report.json``.
-
-    The fine-tuning experiments start from ``runs/demo/baseline/checkpoints/last.ckpt`` (their
-    ``model.init_from``), so with another ``out`` they get ``model.init_from=<out>/baseline/...``.
+    Raises:
+        ValueError: a missing file, unknown keys, a model without name / experiment, duplicate names, an
+            ``init_from`` that names no earlier model, a non-positive cost or budget.
     """
+    from omegaconf import OmegaConf
+
+    from safemap_geo.utils.paths import config_dir
+
+    path = Path(path) if path is not None else Path(config_dir()) / "demo.yaml"
+    if not path.is_file():
+        raise ValueError(f"demo: no file {path}")
+    spec = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    if not isinstance(spec, dict) or set(spec) - _DEMO_KEYS:
+        raise ValueError(f"demo {path}: expected a mapping with keys among {sorted(_DEMO_KEYS)}")
+    models, seen = spec.get("models") or [], []
+    if not models:
+        raise ValueError(f"demo {path}: needs at least one model")
+    for m in models:
+        if not isinstance(m, dict) or not m.get("name") or not m.get("experiment") or set(m) - _MODEL_KEYS:
+            raise ValueError(f"demo {path}: every model needs a name and an experiment (keys {sorted(_MODEL_KEYS)}), "
+                             f"got {m!r}")
+        if m["name"] in seen:
+            raise ValueError(f"demo {path}: duplicate model {m['name']!r}")
+        if m.get("init_from") is not None and m["init_from"] not in seen:
+            raise ValueError(f"demo {path}: {m['name']!r} is fine-tuned from {m['init_from']!r}, which is not an "
+                             f"earlier model of {seen}")
+        if not float(m.get("step_cost", 1.0)) > 0:
+            raise ValueError(f"demo {path}: {m['name']!r}: step_cost must be > 0")
+        seen.append(m["name"])
+    for key in ("budget_min", "eval_cost"):
+        if key in spec and not (isinstance(spec[key], int | float) and math.isfinite(spec[key]) and spec[key] > 0):
+            raise ValueError(f"demo {path}: {key} must be a positive number, got {spec[key]!r}")
+    return spec
+
+
+def planned_steps(experiment: str) -> int:
+    """``trainer.max_steps`` of a training experiment, read from the composed config."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from safemap_geo.utils.paths import config_dir
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(str(config_dir()), version_base="1.3"):
+            return int(compose("train", overrides=[f"experiment={experiment}"]).trainer.max_steps)
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def later_work(models: Sequence[dict], index: int, steps: Sequence[int], eval_cost: float) -> float:
+    """Steps of model ``index`` that cost as much as everything after its training: its evaluation and the later
+    models' trainings and evaluations (``steps``: each model's planned steps)."""
+    work = eval_cost * (len(models) - index)
+    work += sum(n * float(m.get("step_cost", 1.0)) for m, n in zip(models[index + 1:], steps[index + 1:]))
+    return work / float(models[index].get("step_cost", 1.0))
+
+
+def build_stages(spec: dict | None = None, out: str | None = None,
+                 steps: Sequence[int] | None = None) -> list[Stage]:
+    """Train and evaluate each model of the demo plan (:func:`load_demo`); all rows go to ``<out>/report.json``.
+
+    A model with ``init_from`` starts from ``<out>/<init_from>/checkpoints/last.ckpt``. ``steps`` (each model's
+    planned steps, for the time estimate) are read from the experiments' configs unless given.
+    """
+    spec = spec if spec is not None else load_demo()
+    out = out or spec.get("out", "runs/demo")
+    models = spec["models"]
+    steps = list(steps) if steps is not None else [planned_steps(m["experiment"]) for m in models]
+    conditions = "[" + ",".join(str(c) for c in spec.get("conditions", ["full", "missing"])) + "]"
+    eval_cost = float(spec.get("eval_cost", 55.0))
     stages: list[Stage] = []
-    for i, (model_name, experiment) in enumerate(models):
-        run_dir = f"{out}/{model_name}"
-        init = () if experiment == "demo" else (f"model.init_from={out}/baseline/checkpoints/last.ckpt",)
+    for i, m in enumerate(models):
+        run_dir = f"{out}/{m['name']}"
+        init = (f"model.init_from={out}/{m['init_from']}/checkpoints/last.ckpt",) if m.get("init_from") else ()
         stages.append(Stage(
-            f"train {model_name}", "safemap_geo.cli.train",
-            (f"experiment={experiment}", f"model_name={model_name}", f"hydra.run.dir={run_dir}", "ckpt_path=last",
-             *init, f"callbacks.step_estimate.later_steps={later_work(models, i):.0f}",
+            f"train {m['name']}", "safemap_geo.cli.train",
+            (f"experiment={m['experiment']}", f"model_name={m['name']}", f"hydra.run.dir={run_dir}", "ckpt_path=last",
+             *init, f"callbacks.step_estimate.later_steps={later_work(models, i, steps, eval_cost):.0f}",
              "callbacks.step_estimate.label=demo"),
             takes_extra=True,
         ))
         stages.append(Stage(
-            f"evaluate {model_name}", "safemap_geo.cli.evaluate",
-            (f"ckpt_path={run_dir}/checkpoints/last.ckpt", f"model_name={model_name}", f"hydra.run.dir={out}", "split=test",
-             f"eval.conditions={conditions}"),
+            f"evaluate {m['name']}", "safemap_geo.cli.evaluate",
+            (f"ckpt_path={run_dir}/checkpoints/last.ckpt", f"model_name={m['name']}", f"hydra.run.dir={out}",
+             "split=test", f"eval.conditions={conditions}"),
         ))
     stages.append(Stage("G-PVR reference points", "safemap_geo.cli.gpvr_figure",
                         ("--missing", "CAM_FRONT", "--out", f"{out}/gpvr_reference_points.png")))
@@ -106,15 +157,24 @@ def build_stages(out: str = "runs/demo", models: Sequence[tuple[str, str]] = DEM
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="safemap-demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    parser.add_argument("--out", default=None, help="output folder (default: the plan's out, runs/demo)")
     parser.add_argument("--override", action="append", default=[], help="extra Hydra override for training stages")
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
-    parser.add_argument("--budget-min", type=float, default=15.0,
-                        help="minutes the demo should take; a warning when the first steps say it will not (15)")
+    parser.add_argument("--plan", default=None, help="the demo plan, a YAML file (default conf/demo.yaml)")
+    parser.add_argument("--budget-min", type=float, default=None,
+                        help="minutes the demo should take; a warning when the first steps say it will not "
+                             "(default: the plan's budget_min)")
     args = parser.parse_args(argv)
+    try:
+        spec = load_demo(args.plan)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    args.out = args.out or spec.get("out", "runs/demo")
+    args.budget_min = args.budget_min if args.budget_min is not None else float(spec.get("budget_min", 15.0))
     if not (math.isfinite(args.budget_min) and args.budget_min > 0):
         parser.error(f"--budget-min must be a positive number of minutes, got {args.budget_min}")
-    stages = build_stages(args.out)
+    stages = build_stages(spec, args.out)
     if args.list:
         for s in stages:
             print(f"# {s.name}\n{shlex.join(s.command(args.override))}")
@@ -138,7 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         print(f"no {report} was written", file=sys.stderr)
         return 1
-    print(training_summary(args.out))
+    print(training_summary(args.out, [m["name"] for m in spec["models"]]))
     print(f"demo: {(time.perf_counter() - start) / 60:.1f} min")
     return 0
 
@@ -165,10 +225,12 @@ def trained_steps(run_dir: str | Path) -> tuple[int | None, int | None]:
     return done, planned
 
 
-def training_summary(out: str | Path, models: Sequence[tuple[str, str]] = DEMO_MODELS) -> str:
-    """One line per model: steps trained of those planned; a run that stopped early is marked CUT SHORT."""
+def training_summary(out: str | Path, names: Sequence[str] | None = None) -> str:
+    """One line per model (default: the demo plan's): steps trained of those planned; a run that stopped early
+    is marked CUT SHORT."""
+    names = list(names) if names is not None else [m["name"] for m in load_demo()["models"]]
     lines = ["training steps (every stage runs a fixed number of steps; a shorter one is not the documented result):"]
-    for model_name, _ in models:
+    for model_name in names:
         done, planned = trained_steps(Path(out) / model_name)
         if done is None:
             lines.append(f"  {model_name}: no checkpoint")

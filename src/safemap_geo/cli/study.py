@@ -1,34 +1,27 @@
-"""``make study``: the measured comparison of SafeMap against its controls, seeds included.
+"""``safemap-study`` / ``make study``: seeded comparisons of SafeMap against its controls, read from config.
 
-The reference baseline (``experiment=reference``) is fine-tuned in every arm for the same steps with the
-same random view masking (``experiment=robust_maskaug`` / ``robust_safemap``); the arms differ only in the
-SafeMap modules:
+A study is a file ``conf/study/<name>.yaml`` (or any YAML path): a reference baseline, the arms (each a
+fine-tuning experiment plus the overrides that make the arm), seeds, steps, the evaluation split and the
+conditions. Every arm fine-tunes the same reference checkpoint; every run's ``last.ckpt`` (the same number of
+steps in every arm, no selection on validation) is evaluated into one ``<out>/report.json`` whose rows carry the
+training seed, so the summary is a mean ± std over seeds.
 
-- ``baseline+maskaug``: view masking alone (the reviewers' control);
-- ``safemap-image``: G-PVR with the paper's image-space Gaussian sampler + D-BEVC;
-- ``safemap-ray``: G-PVR with the 3D ray-space sampler + D-BEVC;
-- ``gpvr-only`` / ``dbevc-only``: the module ablations (first seed only).
+- ``robust`` (the default, ``make study``): view masking alone, SafeMap with the image-space and the ray-space
+  sampler (two seeds), and the G-PVR-only / D-BEVC-only ablations (first seed);
+- ``decisive`` (docs/temporal.md): naive vs informed masking controls, SafeMap image vs ray, sequence arms with
+  BEV fusion and temporal ray G-PVR, with the AP split by wedge group.
 
-Every arm's ``last.ckpt`` (the end of training: the same number of steps in every arm, no selection on
-validation) is evaluated on the ``test`` split into one ``<out>/report.json`` (rows carry the training seed, so the summary is a mean ± std over seeds): ``full``, each ``missing:<CAM>``, ``random:1..5``, and for the reference baseline
-and the first seed of the main arms the 24 MapBench corruptions too (the baseline is the mCE reference)::
+::
 
-    python -m safemap_geo.cli.study                  # everything in turn (about 2.5 h on 2 cores, one job)
     python -m safemap_geo.cli.study --jobs 2         # two stages at a time, one thread each (faster on 2 cores)
     python -m safemap_geo.cli.study --list           # print the commands only
     python -m safemap_geo.cli.study --seeds 0 --override trainer.max_steps=300
+    python -m safemap_geo.cli.study --study decisive --list
+    python -m safemap_geo.cli.study --study decisive --smoke --out /tmp/smoke --seeds 0 --arms temporal-ray-gpvr
 
 Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delete the folder to redo them), and
-training stages pass ``ckpt_path=last``: an interrupted training resumes.
-
-``--study NAME`` runs a study defined in ``conf/study/NAME.yaml`` (or a YAML path) instead: its arms,
-conditions, seeds, steps and evaluation split are read from the file (:func:`build_config_study`; the decisive
-study of docs/temporal.md is ``--study decisive``); ``--smoke`` runs such a study at toy size, a few steps per
-stage, to check the whole chain; ``--arms`` keeps some arms only::
-
-    python -m safemap_geo.cli.study --study decisive --list
-    python -m safemap_geo.cli.study --study decisive --jobs 2
-    python -m safemap_geo.cli.study --study decisive --smoke --out /tmp/smoke --seeds 0 --arms temporal-ray-gpvr
+training stages pass ``ckpt_path=last``: an interrupted training resumes. ``--smoke`` runs a study at toy size,
+a few steps per stage, to check the whole chain; ``--arms`` keeps some arms only.
 """
 
 from __future__ import annotations
@@ -44,16 +37,8 @@ from dataclasses import dataclass, field
 
 from safemap_geo.cli.demo import Stage
 
-__all__ = ["STUDY_ARMS", "StudyStage", "build_config_study", "build_study", "load_study", "main", "run_stages"]
+__all__ = ["DEFAULT_STUDY", "StudyStage", "build_config_study", "load_study", "main", "run_stages"]
 
-# (model_name, experiment, extra overrides, every seed?)
-STUDY_ARMS: tuple[tuple[str, str, tuple[str, ...], bool], ...] = (
-    ("baseline+maskaug", "robust_maskaug", (), True),
-    ("safemap-image", "robust_safemap", (), True),
-    ("safemap-ray", "robust_safemap", ("model.gpvr.sampler=ray",), True),
-    ("gpvr-only", "robust_safemap", ("model.dbevc.enabled=false",), False),
-    ("dbevc-only", "robust_safemap", ("model.gpvr.enabled=false",), False),
-)
 REFERENCE_RUN = "runs/reference/baseline"
 
 
@@ -70,47 +55,9 @@ class StudyStage:
         return self.stage.name
 
 
-def build_study(out: str = "runs/robust", seeds: Sequence[int] = (0, 1), reference: str = REFERENCE_RUN,
-                test_size: int = 200) -> list[StudyStage]:
-    """The stages: train + evaluate the reference baseline, then train + evaluate every arm and seed."""
-    if not seeds:
-        raise ValueError("study: need at least one seed")
-    if len(set(seeds)) != len(seeds) or any(int(s) < 0 for s in seeds):
-        raise ValueError(f"study: seeds must be distinct non-negative integers, got {list(seeds)}")
-    # reported on the test split: best.ckpt and every choice of the study are made on val
-    common_eval = (f"hydra.run.dir={out}", "split=test", f"data.test_size={test_size}", "eval.num_vis=0")
-    everything = "eval.conditions=[full,missing,random,corruption]"
-    # an existing reference checkpoint is taken as it is (resuming it would change what the arms start from)
-    stages = [
-        StudyStage(Stage("train baseline", "safemap_geo.cli.train",
-                         ("experiment=reference", f"hydra.run.dir={reference}", "ckpt_path=last"), takes_extra=False),
-                   skip_if=f"{reference}/checkpoints/last.ckpt"),
-    ]
-    stages.append(StudyStage(Stage("evaluate baseline", "safemap_geo.cli.evaluate",
-                                   (f"ckpt_path={reference}/checkpoints/last.ckpt", "model_name=baseline", everything,
-                                    *common_eval)),
-                             after=("train baseline",)))
-    init = f"model.init_from={reference}/checkpoints/last.ckpt"
-    # seed-major over the main arms (every seed's comparison is complete early), then the one-seed ablations
-    runs = [(arm, seed) for seed in seeds for arm in STUDY_ARMS if arm[3]]
-    runs += [(arm, seeds[0]) for arm in STUDY_ARMS if not arm[3]]
-    for (name, experiment, extra, main_arm), seed in runs:
-        run = f"{out}/{name}-s{seed}"
-        train = f"train {name} s{seed}"
-        stages.append(StudyStage(Stage(train, "safemap_geo.cli.train",
-                                       (f"experiment={experiment}", f"model_name={name}", f"seed={seed}", init,
-                                        *extra, f"hydra.run.dir={run}", "ckpt_path=last"), takes_extra=True),
-                                 after=("train baseline",)))
-        conditions = everything if (main_arm and seed == seeds[0]) else "eval.conditions=[full,missing,random]"
-        stages.append(StudyStage(Stage(f"evaluate {name} s{seed}", "safemap_geo.cli.evaluate",
-                                       (f"ckpt_path={run}/checkpoints/last.ckpt", f"model_name={name}", conditions,
-                                        *common_eval)),
-                                 after=(train,)))
-    return stages
-
-
-_STUDY_KEYS = {"out", "reference", "split", "eval_size", "seeds", "protocol", "screen_steps", "sequence", "conditions", "arms",
-               "smoke"}
+_STUDY_KEYS = {"out", "reference", "split", "eval_size", "seeds", "protocol", "screen_steps", "wedge_split", "sequence",
+               "conditions", "arms", "smoke"}
+DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
 
 
@@ -155,14 +102,16 @@ def _conditions(items) -> str:
 
 
 def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] | None = None, smoke: bool = False,
-                       arms: Sequence[str] | None = None) -> list[StudyStage]:
+                       arms: Sequence[str] | None = None, reference: str | None = None,
+                       eval_size: int | None = None) -> list[StudyStage]:
     """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then every arm and seed.
 
     Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first seed
-    at ``screen_steps``. Sequence arms (``sequence: true``) train and evaluate with the spec's ``sequence``
+    at ``screen_steps`` (null: their experiment's steps). Sequence arms (``sequence: true``) train and evaluate with the spec's ``sequence``
     override and its sequence conditions. The first seed of a deciding arm and the reference also get the
     ``first_seed`` conditions (corruptions; dropped with ``smoke``). Every evaluation scores the run's last
-    checkpoint on ``split`` with the AP split by wedge group (``eval.wedge_split``), into ``<out>/report.json``.
+    checkpoint on ``split``, with the AP split by wedge group unless ``wedge_split: false``, into
+    ``<out>/report.json``. ``reference`` / ``eval_size`` replace the spec's reference run and evaluation size.
     """
     out = out or spec.get("out", "runs/study")
     seeds = list(seeds if seeds is not None else spec.get("seeds", [0]))
@@ -173,16 +122,19 @@ def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] 
     if missing:
         raise ValueError(f"study: unknown arms {missing}; this study has {[a['name'] for a in spec['arms']]}")
     ref = spec.get("reference", {})
-    ref_run, ref_exp = ref.get("run", REFERENCE_RUN), ref.get("experiment", "reference")
+    ref_run, ref_exp = reference or ref.get("run", REFERENCE_RUN), ref.get("experiment", "reference")
     if smoke:  # a toy reference of its own, never the real one
         ref_run = f"{out}/reference"
-    split, size = str(spec.get("split", "test")), int(spec.get("eval_size", 200))
+    split = str(spec.get("split", "test"))
+    size = int(eval_size if eval_size is not None else spec.get("eval_size", 200))
+    if size < 1:
+        raise ValueError(f"study: the evaluation size must be >= 1, got {size}")
     conds = spec.get("conditions", {})
     first = [] if smoke else list(conds.get("first_seed", []))
     tiny_train = tuple(spec.get("smoke", {}).get("train", [])) if smoke else ()
     tiny_eval = tuple(spec.get("smoke", {}).get("eval", [])) if smoke else ()
-    common_eval = (f"split={split}", f"data.{split}_size={size}", "eval.num_vis=0", "eval.wedge_split=true",
-                   f"hydra.run.dir={out}")
+    wedge = ("eval.wedge_split=true",) if spec.get("wedge_split", True) else ()
+    common_eval = (f"split={split}", f"data.{split}_size={size}", "eval.num_vis=0", *wedge, f"hydra.run.dir={out}")
     last = f"{ref_run}/checkpoints/last.ckpt"
     stages = [
         StudyStage(Stage("train baseline", "safemap_geo.cli.train",
@@ -198,7 +150,8 @@ def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] 
     for arm, seed in runs:
         name, run = arm["name"], f"{out}/{arm['name']}-s{seed}"
         seq = bool(arm.get("sequence"))
-        steps = () if arm.get("decides") else (f"trainer.max_steps={int(spec.get('screen_steps', 1200))}",)
+        screen = spec.get("screen_steps", 1200)
+        steps = () if arm.get("decides") or screen is None else (f"trainer.max_steps={int(screen)}",)
         data = (spec["sequence"],) if seq else ()
         train = f"train {name} s{seed}"
         stages.append(StudyStage(Stage(train, "safemap_geo.cli.train",
@@ -281,28 +234,23 @@ def _marker(markers: str | os.PathLike | None, name: str) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="safemap-study", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="runs/robust", help="output folder (default runs/robust)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds (default 0 1)")
-    parser.add_argument("--reference", default=REFERENCE_RUN, help=f"the baseline run folder (default {REFERENCE_RUN})")
-    parser.add_argument("--test-size", type=int, default=200, help="test scenes per condition (default 200)")
+    parser.add_argument("--study", default=DEFAULT_STUDY,
+                        help=f"a study of conf/study/ (default {DEFAULT_STUDY}; e.g. decisive) or a YAML file")
+    parser.add_argument("--out", default=None, help="output folder (default: the study's `out`)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default: the study's)")
+    parser.add_argument("--reference", default=None, help="the baseline run folder (default: the study's)")
+    parser.add_argument("--test-size", type=int, default=None, help="scenes per condition (default: the study's)")
     parser.add_argument("--jobs", type=int, default=1, help="stages run at once (default 1)")
     parser.add_argument("--override", action="append", default=[], help="extra Hydra override for the fine-tunes")
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
-    parser.add_argument("--study", default=None, help="a study of conf/study/ (e.g. decisive) or a YAML file")
-    parser.add_argument("--smoke", action="store_true", help="--study at toy size, a few steps per stage")
-    parser.add_argument("--arms", nargs="+", default=None, help="--study: run these arms only")
+    parser.add_argument("--smoke", action="store_true", help="the study at toy size, a few steps per stage")
+    parser.add_argument("--arms", nargs="+", default=None, help="run these arms only")
     args = parser.parse_args(argv)
     try:
-        if args.study is not None:
-            spec = load_study(args.study)
-            out = args.out if args.out != parser.get_default("out") else spec.get("out")
-            seeds = args.seeds if args.seeds != parser.get_default("seeds") else None
-            stages = build_config_study(spec, out, seeds, smoke=args.smoke, arms=args.arms)
-            args.out = out or "runs/study"
-        elif args.smoke or args.arms:
-            raise ValueError("--smoke and --arms need --study")
-        else:
-            stages = build_study(args.out, args.seeds, args.reference, args.test_size)
+        spec = load_study(args.study)
+        args.out = args.out or spec.get("out") or "runs/study"
+        stages = build_config_study(spec, args.out, args.seeds, smoke=args.smoke, arms=args.arms,
+                                    reference=args.reference, eval_size=args.test_size)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
