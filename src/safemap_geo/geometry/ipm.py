@@ -18,6 +18,7 @@ import torch
 from kornia.geometry.transform import warp_perspective
 
 from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.projection import project_points
 from safemap_geo.geometry.rig import CameraRig
 
@@ -43,10 +44,7 @@ def ground_homography(rig: CameraRig, grid: BevGrid) -> torch.Tensor:
     Returns:
         (N, 3, 3), defined up to scale (the third row gives the camera depth of the ground point).
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
-    if not isinstance(grid, BevGrid):
-        raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
+    check_rig_grid(rig, grid)
     cam_T_ego = rig.cam_T_ego
     plane = torch.cat([cam_T_ego[:, :3, 0:2], cam_T_ego[:, :3, 3:4]], dim=-1)  # [r1 r2 t] (N, 3, 3)
     return rig.intrinsics @ plane @ _cell_to_ego(grid, cam_T_ego)
@@ -86,8 +84,7 @@ def ipm_warp(
     if not isinstance(images, torch.Tensor) or images.ndim != 5:
         shape = tuple(images.shape) if isinstance(images, torch.Tensor) else type(images).__name__
         raise ValueError(f"ipm_warp: images must have shape (B, N, C, H, W), got {shape}")
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
+    check_rig_grid(rig)
     b, n, c, h, w = images.shape
     if n != len(rig):
         raise ValueError(f"ipm_warp: images have {n} views but the rig has {len(rig)} cameras")

@@ -32,6 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.projection import project_points
 from safemap_geo.geometry.rig import CameraRig
 
@@ -112,10 +113,7 @@ def bev_sampling_grid(
         ``[-1, 1]`` image coordinates (``align_corners=False``), independent of the feature size; invalid
         entries are set to -2 (outside).
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
-    if not isinstance(grid, BevGrid):
-        raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
+    check_rig_grid(rig, grid)
     hs = _check_heights(heights)
     hb, wb = grid.shape
     z = len(hs)
@@ -316,10 +314,7 @@ def lift_to_bev(
         ``(bev (B, C, Hb, Wb), coverage (B, Hb, Wb))``; coverage = number of (camera, height) samples used,
         in the features' dtype.
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
-    if not isinstance(grid, BevGrid):
-        raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
+    check_rig_grid(rig, grid)
     _check_features(features, len(rig))
     b, n, _, h, w = features.shape
     _check_view_mask(view_mask, b, n)
@@ -366,8 +361,7 @@ class BevLifter(nn.Module):
         check_inputs: bool = True,
     ) -> None:
         super().__init__()
-        if not isinstance(rig, CameraRig):
-            raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
+        check_rig_grid(rig)
         self.rig = rig
         self.grid = grid
         self.heights = _check_heights(heights)

@@ -19,6 +19,7 @@ import torch
 from kornia.geometry.conversions import convert_points_from_homogeneous
 from kornia.geometry.linalg import transform_points
 
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.rig import CameraRig
 
 __all__ = ["Projection", "project_points", "project_camera_points", "inside_image"]
@@ -111,8 +112,7 @@ def project_points(points_ego: torch.Tensor, rig: CameraRig, min_depth: float = 
         >>> proj.uv.shape, bool(proj.valid[0, 0])
         (torch.Size([6, 1, 2]), True)
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
+    check_rig_grid(rig)
     _check_points(points_ego, "points_ego")
     n = len(rig)
     batched = points_ego.ndim == 3

@@ -15,6 +15,7 @@ import torch
 from kornia.geometry import create_meshgrid
 from kornia.geometry.linalg import transform_points
 
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.projection import project_camera_points
 from safemap_geo.geometry.rig import CameraRig
 
@@ -60,8 +61,7 @@ def pixel_rays(
     Returns:
         (N, H, W, 3) unit directions in the ego frame.
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
+    check_rig_grid(rig)
     h_img, w_img = rig.image_size
     h = h_img if H is None else int(H)
     w = w_img if W is None else int(W)
@@ -161,8 +161,7 @@ def directions_to_pixels(
     Returns:
         :class:`CameraHit` ``(camera (M,) long index into rig.names, uv (M, 2), visible (M,) bool)``.
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
+    check_rig_grid(rig)
     if not isinstance(directions, torch.Tensor) or directions.ndim != 2 or directions.shape[-1] != 3:
         shape = tuple(directions.shape) if isinstance(directions, torch.Tensor) else type(directions).__name__
         raise ValueError(f"directions_to_pixels: directions must have shape (M, 3), got {shape}")

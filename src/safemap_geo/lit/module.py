@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.view_masking import ViewMasking, previous_inputs
 from safemap_geo.utils.logging import get_logger
@@ -98,8 +99,7 @@ class MapLitModule(pl.LightningModule):
         nonfinite_loss: str = "error",
     ) -> None:
         super().__init__()
-        if not isinstance(grid, BevGrid):
-            raise ValueError(f"MapLitModule: grid must be a BevGrid, got {type(grid).__name__}")
+        check_rig_grid(grid=grid, owner="MapLitModule")
         if int(num_pts) < 2:
             raise ValueError(f"module.num_pts must be >= 2, got {num_pts}")
         if int(top_k) < 1:

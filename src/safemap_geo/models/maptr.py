@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
@@ -145,10 +146,7 @@ class MapTRLite(nn.Module):
         temporal_frame: int = 1,
     ) -> None:
         super().__init__()
-        if not isinstance(rig, CameraRig):
-            raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
-        if not isinstance(grid, BevGrid):
-            raise ValueError(f"grid must be a BevGrid, got {type(grid).__name__}")
+        check_rig_grid(rig, grid)
         if masking_style not in MASKING_STYLES:
             raise ValueError(f"masking_style must be one of {list(MASKING_STYLES)}, got {masking_style!r}")
         if isinstance(temporal_frame, bool) or int(temporal_frame) != temporal_frame or int(temporal_frame) < 1:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import torch
 
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.rig import CameraRig
 
 __all__ = ["PanoramaLayout", "panorama_layout", "build_panorama", "panorama_index"]
@@ -130,8 +131,7 @@ def panorama_layout(rig: CameraRig, missing: str, available: Sequence[str], widt
         >>> [rig.names[c] for c in lay.camera[8:12:2].tolist()]  # just left and right of the centre
         ['CAM_FRONT_LEFT', 'CAM_FRONT_RIGHT']
     """
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"panorama_layout: rig must be a CameraRig, got {type(rig).__name__}")
+    check_rig_grid(rig, owner="panorama_layout")
     m = rig.index(missing)
     names = [rig.names[rig.index(a)] for a in available]
     if len(set(names)) != len(names):

@@ -22,6 +22,7 @@ from kornia.geometry.linalg import transform_points
 from torch import nn
 
 from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.geometry.checks import check_rig_grid
 
 __all__ = ["BEVTemporalFusion", "TemporalInputs", "check_temporal_inputs", "warp_bev"]
 
@@ -107,8 +108,7 @@ class BEVTemporalFusion(nn.Module):
 
     def __init__(self, grid: BevGrid, channels: int) -> None:
         super().__init__()
-        if not isinstance(grid, BevGrid):
-            raise ValueError(f"BEVTemporalFusion: grid must be a BevGrid, got {type(grid).__name__}")
+        check_rig_grid(grid=grid, owner="BEVTemporalFusion")
         self.grid = grid
         self.mix = nn.Conv2d(2 * channels + 1, channels, 3, padding=1)
         self.out = nn.Conv2d(channels, channels, 1)
