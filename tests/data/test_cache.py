@@ -99,3 +99,30 @@ def test_entry_with_pickled_objects_is_never_unpickled(tmp_path):
     with pytest.warns(UserWarning, match="corrupt"):
         assert cache.load("train", 0) is None
     assert not marker.exists() and not path.exists()
+
+
+def test_a_bounded_cache_removes_the_least_recently_used_entries(tmp_path):
+    import os
+
+    images = np.zeros((2, 8, 8, 3), np.uint8)
+    probe = SampleCache(tmp_path / "probe", {"v": 1})
+    size = probe.save("train", 0, images, [], np.zeros(0, np.int64)).stat().st_size
+    cache = SampleCache(tmp_path / "c", {"v": 1}, max_bytes=3 * size)
+    for i in range(3):
+        cache.save("train", i, images, [], np.zeros(0, np.int64))
+        os.utime(cache.path("train", i), (1000 + i, 1000 + i))
+    assert cache.load("train", 0) is not None  # read: entry 0 becomes the most recently used
+    cache.save("train", 3, images, [], np.zeros(0, np.int64))  # over the bound: entry 1 is the oldest
+    assert [cache.path("train", i).exists() for i in range(4)] == [True, False, True, True]
+    assert sum(p.stat().st_size for p in (tmp_path / "c").rglob("*.npz")) <= 3 * size
+    with pytest.raises(ValueError, match="max_bytes"):
+        SampleCache(tmp_path, {"v": 1}, max_bytes=0)
+
+
+def test_synthroad_passes_the_cache_bound(tmp_path):
+    from safemap_geo.data import SynthRoad
+
+    ds = SynthRoad("val", 1, image_size=(32, 64), cache_dir=tmp_path, cache_max_gb=0.5)
+    assert ds.cache.max_bytes == 2**29
+    with pytest.raises(ValueError, match="cache_max_gb"):
+        SynthRoad("val", 1, image_size=(32, 64), cache_dir=tmp_path, cache_max_gb=-1)

@@ -5,6 +5,11 @@ the labels and a sha256 over all of them plus the entry's key. Writes go through
 (a temporary file in the same folder, then ``os.replace``), so a reader never sees a half-written entry. A read that fails (bad
 zip, truncated file, missing array, checksum mismatch) returns ``None`` after a warning and removes the
 entry, and the caller renders the sample again.
+
+The cache is bounded: with ``max_bytes`` set, a write that takes the folder over the bound removes the least
+recently used entries (reads refresh an entry's modification time) until it is under the bound again. Each
+process keeps its own running total, so with several writers at once (data-loader workers) the folder may
+exceed the bound by about one entry per writer.
 """
 
 from __future__ import annotations
@@ -40,10 +45,16 @@ class SampleCache:
         root: the cache folder (created if missing).
         config: everything that determines the pixels apart from (split, index): seed, image size, rig
             fingerprint, renderer version and options. Different configs never share entries.
+        max_bytes: bound on the size of every entry under ``root`` together (all configurations); None:
+            unbounded.
     """
 
-    def __init__(self, root: str | os.PathLike, config: dict) -> None:
+    def __init__(self, root: str | os.PathLike, config: dict, max_bytes: int | None = None) -> None:
+        if max_bytes is not None and not (isinstance(max_bytes, int | float) and max_bytes > 0):
+            raise ValueError(f"SampleCache: max_bytes must be a positive number or None, got {max_bytes!r}")
         self.root = Path(root)
+        self.max_bytes = None if max_bytes is None else int(max_bytes)
+        self._used: int | None = None  # bytes under root, counted on the first write
         self.config = dict(config)
         try:
             self._config_key = json.dumps(self.config, sort_keys=True)
@@ -78,6 +89,11 @@ class SampleCache:
             except OSError:
                 pass
             return None
+        if self.max_bytes is not None:
+            try:
+                os.utime(path)  # most recently used
+            except OSError:
+                pass
         gt = [pts[a:b].copy() for a, b in zip(offsets[:-1], offsets[1:])]
         return images, gt, labels
 
@@ -92,4 +108,37 @@ class SampleCache:
         digest = _digest(self.key(split, index), images, pts, offsets, labels)
         with atomic_open(path, "wb") as f:
             np.savez(f, images=images, pts=pts, offsets=offsets, labels=labels, sha256=np.array(digest))
+        if self.max_bytes is not None:
+            self._account(path)
         return path
+
+    def _entries(self) -> list[tuple[float, int, Path]]:
+        out = []
+        for p in self.root.glob("*/*.npz"):
+            try:
+                st = p.stat()
+            except OSError:  # removed by another process meanwhile
+                continue
+            out.append((st.st_mtime, st.st_size, p))
+        return out
+
+    def _account(self, written: Path) -> None:
+        """Add ``written`` to the running total; over the bound, remove the least recently used entries."""
+        if self._used is None:
+            self._used = sum(size for _, size, _ in self._entries())
+        else:
+            self._used += written.stat().st_size
+        if self._used <= self.max_bytes:
+            return
+        entries = sorted(self._entries(), key=lambda e: e[0])
+        self._used = sum(size for _, size, _ in entries)
+        for _, size, p in entries:
+            if self._used <= self.max_bytes:
+                break
+            if p == written:
+                continue
+            try:
+                p.unlink()
+            except OSError:
+                continue
+            self._used -= size

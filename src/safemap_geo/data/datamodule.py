@@ -204,6 +204,7 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
         image_size: ``(H, W)`` of the rendered images.
         rig: :class:`CameraRig`, preset name (``nuscenes``, ``argoverse2``) or ``None`` (nuScenes).
         cache_dir: optional on-disk cache (one sub-folder per configuration).
+        cache_max_gb: bound on the cache's size in GB (least recently used samples are removed); None: unbounded.
         dataset_kwargs: extra keyword arguments of :class:`SynthRoad` (occluders, texture_strength, ...).
         shuffle: shuffle the training split.
         pin_memory, persistent_workers: DataLoader options.
@@ -222,6 +223,7 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
         image_size: Sequence[int] = DEFAULT_IMAGE_SIZE,
         rig: CameraRig | str | None = None,
         cache_dir: str | Path | None = None,
+        cache_max_gb: float | None = None,
         dataset_kwargs: Mapping | None = None,
         shuffle: bool = True,
         pin_memory: bool = False,
@@ -240,6 +242,9 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
         self.rig = resolve_rig(rig, None if image_size is None else tuple(int(v) for v in image_size))
         self.image_size = tuple(self.rig.image_size)
         self.cache_dir = None if cache_dir in (None, "") else str(cache_dir)
+        if cache_max_gb is not None and not (isinstance(cache_max_gb, int | float) and cache_max_gb > 0):
+            raise ValueError(f"data.cache_max_gb must be a positive number of GB or null, got {cache_max_gb!r}")
+        self.cache_max_gb = cache_max_gb
         self.dataset_kwargs = dict(dataset_kwargs or {})
         self.shuffle = bool(shuffle)
         self.pin_memory = bool(pin_memory)
@@ -257,8 +262,8 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
                 raise ValueError(f"unknown split {split!r}; valid splits are {list(self.sizes)}")
             cls, extra = (SynthRoad, {}) if self.sequence is None else (SynthRoadSequence, self.sequence)
             self.datasets[split] = cls(
-                split, self.sizes[split], seed=self.seed, rig=self.rig, cache_dir=self.cache_dir, **self.dataset_kwargs,
-                **extra,
+                split, self.sizes[split], seed=self.seed, rig=self.rig, cache_dir=self.cache_dir,
+                cache_max_gb=self.cache_max_gb, **self.dataset_kwargs, **extra,
             )
         return self.datasets[split]
 

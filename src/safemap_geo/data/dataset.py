@@ -84,6 +84,8 @@ class SynthRoad(Dataset):
         rig: :class:`CameraRig`, preset name or ``None`` (nuScenes); see :func:`resolve_rig`.
         image_size: ``(H, W)`` of the rendered images.
         cache_dir: optional on-disk cache folder.
+        cache_max_gb: bound on the cache folder's size in GB (least recently used entries are removed); None:
+            unbounded.
         occluders: vehicles, poles and facades on/off (the roads and GT do not change); None: the
             ``scene_config``'s setting (on by default).
         texture_strength, lighting_jitter, sensor_noise: appearance knobs (1 = default, 0 = off).
@@ -108,6 +110,7 @@ class SynthRoad(Dataset):
         image_size: Sequence[int] | None = None,
         cache_dir: str | Path | None = None,
         *,
+        cache_max_gb: float | None = None,
         occluders: bool | None = None,
         texture_strength: float = 1.0,
         lighting_jitter: float = 1.0,
@@ -148,8 +151,11 @@ class SynthRoad(Dataset):
         self._intrinsics = self.rig.intrinsics.float()
         self._ego_T_cam = self.rig.ego_T_cam.float()
         self.cache = None
+        if cache_max_gb is not None and not (isinstance(cache_max_gb, int | float) and cache_max_gb > 0):
+            raise ValueError(f"cache_max_gb must be a positive number of GB or None, got {cache_max_gb!r}")
         if cache_dir is not None:
-            self.cache = SampleCache(cache_dir, self.fingerprint_config())
+            max_bytes = None if cache_max_gb is None else int(float(cache_max_gb) * 2**30)
+            self.cache = SampleCache(cache_dir, self.fingerprint_config(), max_bytes=max_bytes)
 
     # ------------------------------------------------------------------ identity
     def fingerprint_config(self) -> dict:
