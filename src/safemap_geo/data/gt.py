@@ -22,20 +22,22 @@ from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, b
 
 from safemap_geo.data.scene import Scene
 
-__all__ = ["CLASSES", "WINDOW", "extract_gt", "clip_polyline", "polygon_rings"]
+__all__ = ["CLASSES", "WINDOW", "clip_polyline", "extract_gt", "line_parts", "polygon_rings", "window_box"]
 
 CLASSES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
 WINDOW: tuple[tuple[float, float], tuple[float, float]] = ((-30.0, 30.0), (-15.0, 15.0))
 
 
-def _window_box(window) -> Polygon:
+def window_box(window) -> Polygon:
+    """The map window ``((x_min, x_max), (y_min, y_max))`` (metres) as a shapely box, checked."""
     (x0, x1), (y0, y1) = window
     if not (x0 < x1 and y0 < y1):
         raise ValueError(f"window must be ((x_min, x_max), (y_min, y_max)) with min < max, got {window!r}")
     return box(x0, y0, x1, y1)
 
 
-def _line_parts(geom) -> list[LineString]:
+def line_parts(geom) -> list[LineString]:
+    """The non-empty line pieces of a shapely geometry (a clipped line may come back as several or as points)."""
     if geom.is_empty:
         return []
     if isinstance(geom, LineString):
@@ -45,20 +47,20 @@ def _line_parts(geom) -> list[LineString]:
         return [merged] if isinstance(merged, LineString) else list(merged.geoms)
     out = []
     for g in getattr(geom, "geoms", []):
-        out += _line_parts(g)
+        out += line_parts(g)
     return out
 
 
 def clip_polyline(pts: np.ndarray, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
     """A polyline (P, 2) intersected with the window: the list of its pieces (Q, 2) at least ``min_length`` long."""
-    win = window if isinstance(window, Polygon) else _window_box(window)
+    win = window if isinstance(window, Polygon) else window_box(window)
     line = LineString(np.asarray(pts, dtype=np.float64))
-    return [np.asarray(p.coords) for p in _line_parts(line.intersection(win)) if p.length >= min_length]
+    return [np.asarray(p.coords) for p in line_parts(line.intersection(win)) if p.length >= min_length]
 
 
 def polygon_rings(area, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
     """The contour of a (multi)polygon inside the window as separate polylines (MapTR's boundary rule)."""
-    win = _window_box(window)
+    win = window_box(window)
     polys = [area] if isinstance(area, Polygon) else list(getattr(area, "geoms", []))
     out = []
     for poly in polys:
@@ -70,7 +72,7 @@ def polygon_rings(area, window=WINDOW, min_length: float = 1.0) -> list[np.ndarr
             coords = np.asarray(ring.coords)
             if ring.is_ccw != interior:  # exterior clockwise, interiors counter-clockwise
                 coords = coords[::-1]
-            for part in _line_parts(LineString(coords).intersection(win)):
+            for part in line_parts(LineString(coords).intersection(win)):
                 if part.length >= min_length:
                     out.append(np.asarray(part.coords))
     return out
@@ -79,7 +81,7 @@ def polygon_rings(area, window=WINDOW, min_length: float = 1.0) -> list[np.ndarr
 def _crossing_rings(crossings: list[np.ndarray], window, min_area: float) -> list[np.ndarray]:
     if not crossings:
         return []
-    win = _window_box(window)
+    win = window_box(window)
     union = shapely.union_all([Polygon(c) for c in crossings]).intersection(win)
     polys = [union] if isinstance(union, Polygon) else [g for g in getattr(union, "geoms", []) if isinstance(g, Polygon)]
     out = []
@@ -112,7 +114,7 @@ def extract_gt(
     """
     pts: list[np.ndarray] = []
     labels: list[int] = []
-    win = _window_box(window)
+    win = window_box(window)
     (x0, x1), (y0, y1) = window
     for d in scene.dividers:
         lo, hi = d.pts.min(axis=0), d.pts.max(axis=0)

@@ -30,7 +30,7 @@ from shapely import affinity
 from shapely.geometry import LinearRing, LineString, Polygon, box
 from shapely.strtree import STRtree
 
-from safemap_geo.data.gt import WINDOW, _line_parts, _window_box, polygon_rings
+from safemap_geo.data.gt import WINDOW, line_parts, polygon_rings, window_box
 
 __all__ = ["MapGeometry", "map_instances", "pose_2d", "pose_matrix_2d", "merge_parallel_crossings"]
 
@@ -158,7 +158,7 @@ def map_instances(
         ``labels``: (K,) int64.
     """
     x, y, yaw = pose_2d(city_T_ego)
-    win = _window_box(window)
+    win = window_box(window)
     (x0, x1), (y0, y1) = window
     if not 0 <= shrink < min(x1 - x0, y1 - y0) / 2:
         raise ValueError(f"shrink must be >= 0 and less than half the window, got {shrink}")
@@ -167,7 +167,7 @@ def map_instances(
     pts: list[np.ndarray] = []
     labels: list[int] = []
     for line in geometry.near("dividers", footprint):
-        for piece in _line_parts(_to_ego(line, x, y, yaw).intersection(win)):
+        for piece in line_parts(_to_ego(line, x, y, yaw).intersection(win)):
             if piece.length >= min_length:
                 pts.append(np.asarray(piece.coords))
                 labels.append(0)
