@@ -6,6 +6,8 @@ STAMP := $(VENV)/.installed
 TORCH_PIN := torch==2.13.0
 IMAGECORRUPTIONS_PIN := imagecorruptions==1.1.2
 JOBS ?= 2
+# test worker processes (one torch thread each; files are spread over them whole)
+TEST_JOBS ?= 2
 
 .PHONY: install demo study test bench lint clean
 
@@ -34,7 +36,7 @@ study: install
 	$(BIN)/python -m safemap_geo.cli.study --jobs $(JOBS)
 
 test: install
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 bench: install
 	$(BIN)/python benchmarks/run_all.py
