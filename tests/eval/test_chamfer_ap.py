@@ -453,11 +453,11 @@ def _curly_line(rng, kind):
 
 
 def test_fast_gate_never_contradicts_geos():
-    from safemap_geo.eval.chamfer_ap import (
-        _buffers_intersect,
-        _certainly_overlapping,
-        _chamfer_block,
-        _far_from_ends,
+    from safemap_geo.eval.gating import (
+        buffers_intersect,
+        certainly_overlapping,
+        chamfer_block,
+        far_from_ends,
     )
 
     rng = np.random.default_rng(7)
@@ -470,10 +470,10 @@ def test_fast_gate_never_contradicts_geos():
         b_lines.append(b + rng.uniform(-3, 3, size=2))
     a, b = resample_polylines(a_lines), resample_polylines(b_lines)
     ax, ay, bx, by = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
-    _, near_a, near_b = _chamfer_block(ax, ay, bx, by)
-    certain = _certainly_overlapping(near_a, near_b, _far_from_ends(ax, ay, 2.5), _far_from_ends(bx, by, 2.5), 2.0)
+    _, near_a, near_b = chamfer_block(ax, ay, bx, by)
+    certain = certainly_overlapping(near_a, near_b, far_from_ends(ax, ay, 2.5), far_from_ends(bx, by, 2.5), 2.0)
     idx = np.arange(len(a))
-    geos = _buffers_intersect((ax, ay), (bx, by), idx, idx, 2.0)
+    geos = buffers_intersect((ax, ay), (bx, by), idx, idx, 2.0)
     assert certain.sum() > 100  # the test exercises the shortcut
     assert not np.any(certain & ~geos)
 

@@ -36,9 +36,11 @@ __all__ = [
     "FORMAT",
     "InstanceSet",
     "align_samples",
+    "jsonable",
     "load_samples",
     "pack_samples",
     "samples_to_json",
+    "to_numpy",
 ]
 
 DEFAULT_CLASS_NAMES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
@@ -77,7 +79,7 @@ def _where(kind: str, index: int, sample: Any) -> str:
 def _as_polylines(pts: Any, where: str) -> list[np.ndarray]:
     """``pts`` of one sample -> list of (P_k, 2) float64 arrays (shape-checked, not yet finite-checked)."""
     if hasattr(pts, "__array__"):
-        arr = np.asarray(_to_numpy(pts))
+        arr = np.asarray(to_numpy(pts))
         if arr.ndim == 1 and arr.size == 0:
             return []
         if arr.ndim != 3 or arr.shape[-1] != 2:
@@ -98,7 +100,7 @@ def _as_polylines(pts: Any, where: str) -> list[np.ndarray]:
 
 def _as_polyline(p: Any, where: str) -> np.ndarray:
     try:
-        arr = np.asarray(_to_numpy(p), dtype=np.float64)
+        arr = np.asarray(to_numpy(p), dtype=np.float64)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{where}: points are not a numeric (P, 2) array (ragged or non-numeric): {exc}") from None
     if arr.size == 0:
@@ -108,7 +110,7 @@ def _as_polyline(p: Any, where: str) -> np.ndarray:
     return arr
 
 
-def _to_numpy(x: Any) -> Any:
+def to_numpy(x: Any) -> Any:
     """Tensors (torch, jax, ...) -> numpy without importing their libraries; anything else unchanged."""
     for attr in ("detach", "cpu"):
         if hasattr(x, attr) and callable(getattr(x, attr)) and not isinstance(x, np.ndarray):
@@ -118,7 +120,7 @@ def _to_numpy(x: Any) -> Any:
 
 def _as_vector(values: Any, name: str, k: int, where: str, integer: bool) -> np.ndarray:
     try:
-        arr = np.asarray(_to_numpy(values))
+        arr = np.asarray(to_numpy(values))
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{where}: '{name}' is not a numeric vector: {exc}") from None
     if arr.ndim == 0 or (arr.ndim != 1 and arr.size):
@@ -345,15 +347,17 @@ def align_samples(
     return [by_token.get(t, {"token": t, **empty}) for t in gt_tokens]
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """Strict-JSON-safe copy: mappings (keys as str), sequences, arrays and tensors (as lists), numpy scalars,
+    paths (as str); non-finite floats -> None."""
     if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if hasattr(x, "__array__") and not isinstance(x, np.ndarray):
-        x = _to_numpy(x)
+        x = to_numpy(x)
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, np.generic):
         x = x.item()
     if isinstance(x, Path):
@@ -367,4 +371,4 @@ def samples_to_json(
     samples: Sequence[Mapping[str, Any]], class_names: Sequence[str] = DEFAULT_CLASS_NAMES
 ) -> dict[str, Any]:
     """Per-sample dicts (numpy arrays allowed) -> the JSON document of the schema (``json.dump`` it)."""
-    return {"format": FORMAT, "class_names": list(class_names), "samples": _jsonable(list(samples))}
+    return {"format": FORMAT, "class_names": list(class_names), "samples": jsonable(list(samples))}
