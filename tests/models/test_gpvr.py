@@ -194,8 +194,8 @@ def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(
 @pytest.mark.parametrize("sampler", ["image", "ray", "uniform"])
 def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_updates(rig, sampler):
     """Without autograd the query-only plan is cached (pixels read + sparse sampling operator): the result equals
-    the recomputed (autograd, grid_sample) one, and an in-place parameter update (an optimiser step) or a
-    checkpoint load is seen by the next inference."""
+    the recomputed (autograd, grid_sample) one, and an optimiser step, a hand edit followed by ``clear_cache``
+    or a checkpoint load is seen by the next inference (each alone: tests/models/test_gpvr_cache.py)."""
     torch.manual_seed(0)
     g = GPVR(rig, C, (H, W), sampler=sampler, num_points=4, num_heads=2, num_blocks=1).eval()
     pv = torch.randn(2, len(rig), C, H, W)
@@ -217,6 +217,7 @@ def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_update
     state = {k: v.clone() for k, v in g.state_dict().items()}
     with torch.no_grad():
         g.attention.sampling_offsets.bias.add_(0.5)  # only a plan parameter moves
+        g.clear_cache()  # an edit by hand is announced
         shifted = g(pv, mask).features
     torch.testing.assert_close(shifted, g(pv, mask).features.detach(), rtol=0, atol=1e-5)
     assert not torch.allclose(shifted, stepped, atol=1e-4)

@@ -11,10 +11,23 @@ refine the ``Q`` tokens, and a projection gives the reconstructed feature map (C
 The ``mean`` variant (the paper's Mean-PVR baseline) fills the slot with the mean of the available views and
 has no parameters.
 
-Inference (no autograd): the query map does not depend on the input, so its sampling plan (locations and
-weights of the deformable attention) is computed once per panorama layout and parameter version and cached,
-and only the panorama columns that the plan reads are gathered and projected; the result is the training-mode
+Inference (eval mode, no autograd): the query map does not depend on the input, so its sampling plan
+(locations and weights of the deformable attention) is computed once per panorama layout and cached, and only
+the panorama columns that the plan reads are gathered and projected; the result is the training-mode
 computation's, to float rounding (tested).
+
+Caches and when they are dropped (explicitly; nothing is inferred from tensor internals):
+
+- the panorama index and reference points of each layout combination depend on the sampler's draws only:
+  they follow the sampler's :attr:`~safemap_geo.models.samplers.ReferenceSampler.generation`, which every
+  redraw and every checkpoint load advances;
+- the inference plans depend on the parameters: they are made and kept only in eval mode without autograd,
+  and dropped by :meth:`GPVR.train` / ``eval()`` (any mode switch), by ``load_state_dict`` (of the module or
+  of any model holding it), by every forward with autograd (an optimiser step may follow it) and by
+  :meth:`GPVR.clear_cache`. Plans are keyed by the device and dtype of the inputs and of the parameters, so
+  ``to()`` / ``half()`` never serve a plan of another placement. In training mode the plan is recomputed at
+  every call. Editing parameters or draws in place by hand in eval mode (outside ``load_state_dict`` and
+  outside an autograd step) needs a :meth:`GPVR.clear_cache` before the next inference.
 
 Per-sample calibration: with a :class:`~safemap_geo.models.calibration.BatchCalibration` each
 reconstruction uses its sample's rig for the panorama's ring order, the viewing rays of its queries and the
@@ -110,6 +123,11 @@ class MAEBlock(nn.Module):
         return x + self.drop(self.mlp(self.norm2(x)))
 
 
+def _clear_cache_after_load(module: GPVR, incompatible_keys) -> None:
+    """``load_state_dict`` post hook: new parameters and draws, so no cached plan or reference point holds."""
+    module.clear_cache()
+
+
 class GPVR(nn.Module):
     """Reconstruct the PV features of missing cameras from the available ones.
 
@@ -169,12 +187,14 @@ class GPVR(nn.Module):
         self.channels, self.feature_size = int(channels), (h, w)
         self.sampler_name, self.resample = sampler, bool(resample)
         self._layouts: dict[tuple, PanoramaLayout] = {}
-        # per panorama-layout combination: (panorama index, reference points), keyed with the sampler draws'
-        # versions (resample and load_state_dict update them in place, which bumps the versions)
+        # per panorama-layout combination: (panorama index, reference points) of the sampler's draws of
+        # generation _static_generation (see _static_inputs)
         self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
-        # without autograd: per layout combination, the query-only part (queries, the pixels read and the
-        # sampling operator), see _inference_plan
+        self._static_generation: int | None = None
+        # eval mode without autograd: per layout combination, the query-only part (queries, the pixels read and
+        # the sampling operator), see _inference_plan; dropped on parameter changes (module docstring)
         self._plans: dict[tuple, tuple[torch.Tensor, ...]] = {}
+        self.register_load_state_dict_post_hook(_clear_cache_after_load)
         self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
         if self.sampler is None:  # mean: no parameters
             self.query = None
@@ -191,6 +211,24 @@ class GPVR(nn.Module):
         self.blocks = nn.ModuleList(MAEBlock(c, num_heads, mlp_ratio, dropout) for _ in range(int(num_blocks)))
         self.norm_out = nn.LayerNorm(c)
         self.proj_out = nn.Linear(c, c)
+
+    # ------------------------------------------------------------------ caches
+    def clear_cache(self) -> None:
+        """Forget everything cached from the parameters and the sampler's draws (inference plans, reference
+        points); the next forward recomputes it. Called on mode switches and checkpoint loads; call it after
+        editing parameters or draws in place by hand."""
+        self._static.clear()
+        self._static_generation = None
+        self._plans.clear()
+        if self.sampler is not None:
+            self.sampler.draws_changed()
+
+    def train(self, mode: bool = True) -> GPVR:
+        """Set training mode (``eval()`` = ``train(False)``) and drop the cached inference plans: training, where
+        the parameters move, begins or ends here."""
+        out = super().train(mode)
+        self._plans.clear()
+        return out
 
     # ------------------------------------------------------------------ layouts
     @staticmethod
@@ -262,6 +300,8 @@ class GPVR(nn.Module):
         if self.sampler is None:
             feats = self._mean(pv, mask)[bi]
         else:
+            if torch.is_grad_enabled():  # an optimiser step may follow: the cached plans may go stale
+                self._plans.clear()
             if self.training and self.resample:
                 self.sampler.resample()
             feats = self._attend(pv, mask_cpu, pairs, bi, ci, self._job_rigs(calibration, [p[0] for p in pairs]))
@@ -302,11 +342,15 @@ class GPVR(nn.Module):
         """(cache key, panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
 
         Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed once
-        per layout combination and draw version (a resample or a checkpoint load gives new versions).
+        per layout combination and kept while the sampler's draws stay the same (its ``generation``: a redraw or
+        a checkpoint load advances it and empties this cache, and with it the plans made from these points).
         """
         rigs = [(None, None)] * len(layouts) if rigs is None else rigs
-        draws = tuple((t.data_ptr(), t._version) for t in self.sampler.buffers())
-        key = (tuple(keys), like.device, like.dtype, torch.is_inference_mode_enabled(), draws)
+        if self._static_generation != self.sampler.generation:
+            self._static.clear()
+            self._plans.clear()
+            self._static_generation = self.sampler.generation
+        key = (tuple(keys), like.device, like.dtype, torch.is_inference_mode_enabled())
         hit = self._static.get(key)
         if hit is None:
             if len(self._static) > 256:  # bounded: many random combinations at evaluation
@@ -344,17 +388,15 @@ class GPVR(nn.Module):
         sampling operator over them (:func:`~safemap_geo.models.attention.sampling_operator`).
 
         None of it depends on the input features: it is a function of the learnt query map, the cameras' rays
-        and the reference points only, so it is cached per ``static_key`` (layout combination and
-        reference-point draws, :meth:`_static_inputs`) and the versions of every parameter it comes from (an
-        optimiser step or a checkpoint load changes them). A reconstruction then gathers and projects only the
-        pixels some sampling point reads (no panorama is built) and applies the operator: the same result as the
-        autograd path (to float rounding) at a fraction of the cost.
+        and the reference points only, so in eval mode it is cached per ``static_key`` (layout combination,
+        input device and dtype, :meth:`_static_inputs`) and the parameters' device and dtype, until the
+        parameters may change (module docstring); in training mode it is recomputed at every call. A
+        reconstruction then gathers and projects only the pixels some sampling point reads (no panorama is
+        built) and applies the operator: the same result as the autograd path (to float rounding) at a fraction
+        of the cost.
         """
-        sources = (self.query, self.rays, *self.ray_encoding.parameters(), *self.camera_embedding.parameters(),
-                   *self.norm_query.parameters(), *self.attention.sampling_offsets.parameters(),
-                   *self.attention.attention_weights.parameters())
-        key = (static_key, tuple((t.data_ptr(), t._version) for t in sources))
-        hit = self._plans.get(key)
+        key = (static_key, self.query.device, self.query.dtype)
+        hit = None if self.training else self._plans.get(key)
         if hit is not None:
             return hit
         h, w = self.feature_size
@@ -366,6 +408,8 @@ class GPVR(nn.Module):
         job, rest = pixels // (h * width), pixels % (h * width)
         source = index[job, rest % width]  # camera * w + column of each panorama pixel
         plan = (query, job, source // w, (rest // width) * w + source % w, operator)
+        if self.training:  # the parameters move between calls
+            return plan
         if len(self._plans) > 32:  # bounded (an entry of J reconstructions holds ~0.3 MB x J): random masks rarely repeat
             self._plans.clear()
         self._plans[key] = plan

@@ -9,6 +9,8 @@ height ``h``; edge coordinates divided by the size, so ``grid_sample`` takes ``2
 The random draws are made once, at construction, with a seeded :class:`torch.Generator`, and kept as
 (persistent) buffers: inference is deterministic, costs a few element-wise operations per call, and a
 checkpoint restores the same points. :meth:`ReferenceSampler.resample` redraws them (a training option).
+Every change of the draws (a redraw, a checkpoint load, :meth:`ReferenceSampler.draws_changed`) advances the
+sampler's ``generation``, so what its users derive from the draws can tell when to recompute.
 
 - ``image`` (the paper's Gaussian-PVR): ``p_x ~ N(T / 2, sigma^2)`` with ``sigma`` in feature columns
   (default 3), centred on the seam between the missing camera's two neighbours (the panorama centre, see
@@ -45,6 +47,11 @@ def _check_counts(num_queries: int, num_points: int) -> tuple[int, int]:
     return q, k
 
 
+def _draws_loaded(module: ReferenceSampler, incompatible_keys) -> None:
+    """``load_state_dict`` post hook: the draws were restored in place."""
+    module.draws_changed()
+
+
 class ReferenceSampler(nn.Module):
     """Base class: seeded draws kept as buffers, ``forward(layout, height) -> (Q, K, 2)``.
 
@@ -52,6 +59,10 @@ class ReferenceSampler(nn.Module):
         num_queries: ``Q`` (``h * w`` of the missing view's query map).
         num_points: ``K`` reference points per query.
         seed: seed of the generator of the draws.
+
+    Attributes:
+        generation: int, advanced by every change of the draws (:meth:`resample`, ``load_state_dict``,
+            :meth:`draws_changed`): results derived from the draws are valid while it stays the same.
     """
 
     def __init__(self, num_queries: int, num_points: int, seed: int = 0) -> None:
@@ -59,6 +70,13 @@ class ReferenceSampler(nn.Module):
         self.num_queries, self.num_points = _check_counts(num_queries, num_points)
         self.seed = int(seed)
         self._generator = torch.Generator().manual_seed(self.seed)
+        self.generation = 0
+        self.register_load_state_dict_post_hook(_draws_loaded)
+
+    def draws_changed(self) -> None:
+        """Record that the draws changed (call it after editing them in place by hand): advances
+        ``generation`` and forgets what the sampler cached from them."""
+        self.generation += 1
 
     def _draw(self) -> dict[str, torch.Tensor]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -72,6 +90,7 @@ class ReferenceSampler(nn.Module):
         """Redraw the random draws in place from the sampler's generator (continues its stream)."""
         for name, value in self._draw().items():
             getattr(self, name).copy_(value)
+        self.draws_changed()
 
     def forward(self, layout: PanoramaLayout, height: int,
                 rig: CameraRig | None = None) -> torch.Tensor:  # pragma: no cover - abstract
@@ -202,13 +221,9 @@ class RaySampler(ReferenceSampler):
         shape = (len(self.rig), self.num_queries, self.num_points)
         return {"z": torch.randn(shape, generator=self._generator), "u": torch.rand(shape, generator=self._generator)}
 
-    def resample(self) -> None:
-        super().resample()
-        self._cache.clear()
-
-    def _load_from_state_dict(self, *args, **kwargs) -> None:  # draws restored: forget the cached points
-        super()._load_from_state_dict(*args, **kwargs)
-        self._cache.clear()
+    def draws_changed(self) -> None:
+        super().draws_changed()
+        self._cache.clear()  # the points of the old draws
 
     def directions(self, missing: int, rig: CameraRig | None = None) -> torch.Tensor:
         """The sampled unit directions (Q, K, 3) in the ego frame for missing camera index ``missing``, around
