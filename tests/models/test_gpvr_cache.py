@@ -3,6 +3,9 @@ between two inferences is followed by a result equal to a freshly built model's.
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import pytest
 import torch
 from torch import nn
@@ -163,3 +166,16 @@ def test_eval_mode_inference_reuses_one_plan(rig, monkeypatch):
     g.eval()
     _infer(g, pv, mask)
     assert len(calls) == 3  # a mode switch rebuilds it
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_used_model_copies_without_its_caches(rig, how):
+    """A model that has run inference (sparse plans cached) deep-copies and pickles; the copy recomputes."""
+    pv, mask = _inputs(rig)
+    g = _model(rig, "ray", seed=0)
+    expected = _infer(g, pv, mask)
+    twin = copy.deepcopy(g) if how == "deepcopy" else pickle.loads(pickle.dumps(g))
+    _assert_same(_infer(twin, pv, mask), expected)
+    twin.load_state_dict(_model(rig, "ray", seed=1).state_dict())  # the copy's hooks act on the copy
+    _assert_same(_infer(g, pv, mask), expected)
+    assert not torch.allclose(_infer(twin, pv, mask), expected, atol=1e-4)

@@ -223,6 +223,12 @@ class GPVR(nn.Module):
         if self.sampler is not None:
             self.sampler.draws_changed()
 
+    def __getstate__(self) -> dict:
+        state = dict(super().__getstate__())
+        state["_static"], state["_plans"] = {}, {}  # rebuilt on demand (sparse operators do not deep-copy)
+        state["_static_generation"] = None
+        return state
+
     def train(self, mode: bool = True) -> GPVR:
         """Set training mode (``eval()`` = ``train(False)``) and drop the cached inference plans: training, where
         the parameters move, begins or ends here."""
