@@ -81,8 +81,8 @@ def export_onnx(graph: MapExportGraph, path: str | os.PathLike, opset: int = OPS
     for key, value in meta.items():
         entry = proto.metadata_props.add()
         entry.key, entry.value = f"safemap.{key}", value
-    with atomic_open(path, "wb") as f:
-        onnx.save_model(proto, f)
+    with atomic_open(path, "wb") as f:  # bytes: onnx.save_model takes an fd-opened file's int name for a path
+        f.write(proto.SerializeToString())
     return path
 
 
