@@ -1,4 +1,4 @@
-"""Camera mosaics: every view of a rig in its surround layout, missing views marked."""
+"""Camera mosaics: every view of a rig in its surround layout, missing views marked, map vectors projected."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from safemap_geo.geometry import CameraRig  # noqa: E402
+from safemap_geo.geometry import CameraRig, project_points  # noqa: E402
+from safemap_geo.viz.bev import CLASS_COLOURS  # noqa: E402
 
-__all__ = ["mosaic_layout", "camera_mosaic", "to_hwc_uint8"]
+__all__ = ["mosaic_layout", "camera_mosaic", "project_polylines", "to_hwc_uint8"]
 
 
 def mosaic_layout(rig: CameraRig, layout: str = "surround") -> list[list[int | None]]:
@@ -38,6 +39,63 @@ def mosaic_layout(rig: CameraRig, layout: str = "surround") -> list[list[int | N
     return out
 
 
+def _densify(line: np.ndarray, step: float) -> np.ndarray:
+    """A (P, 2) polyline with extra points so that no segment is longer than ``step`` metres."""
+    out = [line[:1]]
+    for a, b in zip(line[:-1], line[1:]):
+        k = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+        out.append(a + (b - a) * (np.arange(1, k + 1)[:, None] / k))
+    return np.concatenate(out)
+
+
+def project_polylines(pts, rig: CameraRig, height: float = 0.0, step: float = 0.5,
+                      min_depth: float = 0.5) -> list[list[tuple[int, np.ndarray]]]:
+    """Ego-frame map polylines on the plane ``z = height`` as seen by every camera.
+
+    Each polyline is resampled every ``step`` metres, the points are projected (:func:`project_points`) and
+    cut into runs of consecutive points that the camera sees (in front of it by more than ``min_depth`` and
+    inside the image), so a line that leaves the image or passes behind the camera is drawn only where seen.
+
+    Args:
+        pts: K polylines: a list of (P_k, 2) arrays / tensors or an array (K, P, 2), metres, ego (x, y).
+        rig: the N cameras (per-sample calibration: build the rig from the sample's ``intrinsics`` and
+            ``ego_T_cam``).
+        height: z of the plane the polylines lie on (m, ego frame; the ground is 0).
+        step: resampling distance (m, > 0).
+        min_depth: camera depth (m) below which points are not drawn.
+
+    Returns:
+        Per camera (rig order), a list of ``(instance index, uv (M, 2) pixels)`` runs with M >= 2.
+    """
+    if not step > 0:
+        raise ValueError(f"project_polylines: step must be positive metres, got {step!r}")
+    lines = []
+    for k, p in enumerate(list(pts)):
+        a = np.asarray(p.detach().cpu().numpy() if isinstance(p, torch.Tensor) else p, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 2 or len(a) < 2:
+            raise ValueError(f"project_polylines: instance {k} must have shape (P >= 2, 2), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"project_polylines: instance {k} contains NaN or inf")
+        lines.append(_densify(a, float(step)))
+    runs: list[list[tuple[int, np.ndarray]]] = [[] for _ in range(len(rig))]
+    if not lines:
+        return runs
+    sizes = [len(a) for a in lines]
+    flat = np.concatenate(lines)
+    xyz = torch.from_numpy(np.concatenate([flat, np.full((len(flat), 1), float(height))], 1))
+    proj = project_points(xyz, rig.to(dtype=torch.float64), min_depth=min_depth)
+    uv, valid = proj.uv.numpy(), proj.valid.numpy()
+    starts = np.cumsum([0, *sizes])
+    for n in range(len(rig)):
+        for k in range(len(lines)):
+            ok = valid[n, starts[k]:starts[k + 1]]
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
+            for a, b in zip(edges[::2], edges[1::2]):
+                if b - a >= 2:
+                    runs[n].append((k, uv[n, starts[k] + a:starts[k] + b]))
+    return runs
+
+
 def to_hwc_uint8(images) -> np.ndarray:
     """(N, 3, H, W) float [0, 1] tensor/array or (N, H, W, 3) uint8 -> (N, H, W, 3) uint8."""
     if isinstance(images, torch.Tensor):
@@ -62,6 +120,8 @@ def camera_mosaic(
     layout: str = "surround",
     titles: bool = True,
     gap: int = 4,
+    vectors: tuple | None = None,
+    linewidth: float = 1.2,
 ):
     """Draw the views of one sample as a mosaic.
 
@@ -73,6 +133,10 @@ def camera_mosaic(
         layout: ``surround`` or ``ring`` (see :func:`mosaic_layout`).
         titles: write the camera names.
         gap: pixels between tiles.
+        vectors: optional map GT ``(pts, labels)`` in the ego frame (metres, on the ground), projected into
+            every available view with :func:`project_polylines` and drawn in the class colours of
+            :mod:`safemap_geo.viz.bev`.
+        linewidth: width of the projected vectors.
 
     Returns:
         The axes.
@@ -110,4 +174,29 @@ def camera_mosaic(
                 ax.add_patch(Rectangle((x0 - 0.5, y0 - 0.5), w, h, fill=False, hatch="//", edgecolor="red", linewidth=1.5))
                 ax.text(x0 + w / 2, y0 + h / 2, "MISSING", color="red", fontsize=11, ha="center", va="center",
                         fontweight="bold")
+    if vectors is not None:
+        _draw_vectors(ax, vectors, rig, grid, mask, (h, w), gap, linewidth)
     return ax
+
+
+def _draw_vectors(ax, vectors, rig: CameraRig, grid, mask: np.ndarray, size: tuple[int, int], gap: int,
+                  linewidth: float) -> None:
+    pts, labels = vectors
+    pts = list(pts)
+    lab = np.asarray(torch.as_tensor(labels).cpu(), dtype=np.int64).reshape(-1)
+    if lab.shape[0] != len(pts):
+        raise ValueError(f"vectors: {lab.shape[0]} labels for {len(pts)} instances")
+    if lab.size and (lab.min() < 0 or lab.max() >= len(CLASS_COLOURS)):
+        raise ValueError(f"vectors: labels must be in [0, {len(CLASS_COLOURS) - 1}], got {sorted(set(lab.tolist()))}")
+    h, w = size
+    runs = project_polylines(pts, rig if rig.image_size == (h, w) else rig.resized(h, w))
+    limits = ax.get_xlim(), ax.get_ylim()
+    for r, row in enumerate(grid):
+        for c, i in enumerate(row):
+            if i is None or not mask[i]:
+                continue
+            y0, x0 = r * (h + gap), c * (w + gap)
+            for k, uv in runs[i]:
+                ax.plot(uv[:, 0] + x0, uv[:, 1] + y0, color=CLASS_COLOURS[lab[k]], linewidth=linewidth)
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
