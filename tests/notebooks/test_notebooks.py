@@ -3,7 +3,8 @@
 Each notebook runs in a fresh kernel of *this* interpreter (a kernelspec written to a temporary folder, so the
 test does not depend on which ``python3`` kernelspec Jupyter would find) with the working directory in a
 temporary folder, the Agg backend and one OpenMP thread (the default run sizes are tiny; on a shared 2-core
-machine one thread is also much faster).
+machine one thread is also much faster). A test may set parameters as papermill does: a cell with the
+assignments is inserted after the cell tagged ``parameters``.
 """
 
 from __future__ import annotations
@@ -31,8 +32,13 @@ EXPECTED = {
          "of the cells unseen", "IPM mosaic"], 5),
     "02_synthroad": (["missing:CAM_FRONT", "corruption:camera_crash:moderate   view_mask", "dropped in"], 3),
     "03_gpvr_sampling": (["seam at column", "ray    sigma="], 4),
-    "04_train_and_evaluate": (["| full |", "| missing:CAM_FRONT |"], 3),
+    "04_train_and_evaluate": (["| full |", "| missing:CAM_FRONT |", "training a tiny model"], 3),
+    "05_real_data": (["nuScenes v1.0-mini", "Argoverse 2", "ring_front_center", "max |K - K_synthroad|"], 4),
+    "06_sequences_and_persistent_failures": (["prev_T_ego", "persistent:CAM_BACK", "seen at t-1"], 4),
 }
+# parameters the tests set (the notebooks' defaults are for users): 04 trains its tiny model even where a
+# `make demo` checkpoint exists
+PARAMETERS = {"04_train_and_evaluate": {"CKPT_PATH": None}}
 
 
 def _notebooks() -> list[Path]:
@@ -70,7 +76,7 @@ def _outputs(nb) -> tuple[str, int, list[str]]:
     return "\n".join(texts), pngs, errors
 
 
-def test_all_four_notebooks_exist():
+def test_every_notebook_is_tested():
     assert [p.stem for p in _notebooks()] == sorted(EXPECTED)
 
 
@@ -86,18 +92,31 @@ def test_notebook_is_stored_clean(path: Path):
         assert cell.outputs == [] and cell.execution_count is None, "outputs must be stripped before committing"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("path", _notebooks(), ids=lambda p: p.stem)
-def test_notebook_executes(path: Path, tmp_path: Path, kernel_specs: KernelSpecManager, monkeypatch):
+def _execute(path: Path, cwd: Path, kernel_specs: KernelSpecManager, parameters: dict | None = None):
+    """Run a notebook in a fresh kernel with ``cwd`` as its working directory; returns the executed notebook."""
+    nb = nbformat.read(path, as_version=4)
+    if parameters:
+        at = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", [])) + 1
+        source = "\n".join(f"{k} = {v!r}" for k, v in parameters.items())
+        nb.cells.insert(at, nbformat.v4.new_code_cell(source, metadata={"tags": ["injected-parameters"]}))
+    km = KernelManager(kernel_name=KERNEL_NAME, kernel_spec_manager=kernel_specs)
+    client = NotebookClient(nb, km=km, timeout=CELL_TIMEOUT_S, allow_errors=False,
+                            resources={"metadata": {"path": str(cwd)}})
+    client.execute()
+    return nb
+
+
+@pytest.fixture()
+def notebook_env(monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.setenv("OMP_NUM_THREADS", os.environ.get("OMP_NUM_THREADS", "1"))
     monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
-    nb = nbformat.read(path, as_version=4)
-    km = KernelManager(kernel_name=KERNEL_NAME, kernel_spec_manager=kernel_specs)
-    client = NotebookClient(nb, km=km, timeout=CELL_TIMEOUT_S, allow_errors=False,
-                            resources={"metadata": {"path": str(tmp_path)}})
-    client.execute()
 
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", _notebooks(), ids=lambda p: p.stem)
+def test_notebook_executes(path: Path, tmp_path: Path, kernel_specs: KernelSpecManager, notebook_env):
+    nb = _execute(path, tmp_path, kernel_specs, PARAMETERS.get(path.stem))
     text, pngs, errors = _outputs(nb)
     assert not errors
     expected_texts, min_pngs = EXPECTED[path.stem]
@@ -110,3 +129,27 @@ def test_notebook_executes(path: Path, tmp_path: Path, kernel_specs: KernelSpecM
         assert conditions[0] == "full" and len(conditions) == 7
         assert all(0.0 <= row["mAP"] <= 1.0 for row in report["results"])
         assert (tmp_path / "runs" / "notebook_04" / "checkpoints" / "last.ckpt").is_file()
+
+
+@pytest.mark.slow
+def test_notebook_04_evaluates_a_safemap_checkpoint_with_gpvr_on_and_off(tmp_path: Path, kernel_specs, notebook_env,
+                                                                         run_cli, tiny_train_overrides):
+    run = tmp_path / "safemap-run"
+    run_cli("safemap_geo.cli.train", *tiny_train_overrides, "model=safemap", "model.gpvr.num_heads=2",
+            "model.gpvr.num_points=4", "module.view_masking.prob=1.0", "trainer.max_steps=2",
+            "trainer.val_check_interval=2", "model_name=tiny-safemap", f"hydra.run.dir={run}")
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    nb = _execute(NOTEBOOK_DIR / "04_train_and_evaluate.ipynb", cwd, kernel_specs,
+                  {"CKPT_PATH": str(run), "EVAL_SIZE": 2, "CONDITIONS": ["full", "missing:CAM_FRONT"]})
+    text, pngs, errors = _outputs(nb)
+    assert not errors
+    assert "evaluating the checkpoint" in text and "training a tiny model" not in text
+    assert "| tiny-safemap (G-PVR off) | missing:CAM_FRONT |" in text and "| tiny-safemap | full |" in text
+    assert pngs >= 3  # curves, table, pictures
+    report = json.loads((cwd / "runs" / "notebook_04" / "report.json").read_text())
+    rows = {(r["model"], r["condition"]): r for r in report["results"]}
+    assert sorted(rows) == [("tiny-safemap", "full"), ("tiny-safemap", "missing:CAM_FRONT"),
+                            ("tiny-safemap (G-PVR off)", "full"), ("tiny-safemap (G-PVR off)", "missing:CAM_FRONT")]
+    assert {r["num_samples"] for r in rows.values()} == {2} and {r["step"] for r in rows.values()} == {2}
+    assert not (cwd / "runs" / "notebook_04" / "checkpoints").exists()  # nothing trained

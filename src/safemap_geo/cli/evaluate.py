@@ -21,7 +21,7 @@ are chosen on ``val``); one report holds one split; rows of other models already
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from safemap_geo.utils.logging import get_logger, route_lightning_logs
 from safemap_geo.utils.paths import config_dir
 
-__all__ = ["evaluate", "load_model", "main", "resolve_eval_checkpoint"]
+__all__ = ["Evaluation", "evaluate", "evaluate_checkpoint", "load_model", "main", "resolve_eval_checkpoint"]
 
 log = get_logger("safemap_geo.cli.evaluate")
 
@@ -139,8 +139,25 @@ def _train_loader(saved: DictConfig, cfg: DictConfig) -> Any:
     return DataLoader(dm.dataset("train"), batch_size=int(data_cfg.batch_size), shuffle=False, collate_fn=collate_samples)
 
 
+class Evaluation(NamedTuple):
+    """What :func:`evaluate_checkpoint` scored: the written ``report``, the
+    :class:`~safemap_geo.lit.benchmark.BenchmarkResult` (per-condition predictions and the GT, for pictures),
+    the row label, and the checkpoint's rig and grid."""
+
+    report: dict[str, Any]
+    result: Any
+    model_name: str
+    rig: Any
+    grid: Any
+
+
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Benchmark ``cfg.ckpt_path``; writes the report into ``cfg.paths.output_dir`` and returns it."""
+    return evaluate_checkpoint(cfg).report
+
+
+def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
+    """:func:`evaluate`, returning the benchmark's predictions with the report (notebooks draw them)."""
     if OmegaConf.is_missing(cfg, "ckpt_path"):
         raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
     ckpt_file = resolve_eval_checkpoint(cfg.ckpt_path)
@@ -176,7 +193,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         _write_reconstruction(model, loader, rig.names, cfg, model_name, extra, saved)  # the same scenes, one loader
     if cfg.eval.get("wedge_split"):
         _write_wedge_split(result, rig, cfg, model_name, extra)
-    return write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
+    report = write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
+    return Evaluation(report, result, str(model_name), rig, grid)
 
 
 def _tag(model_name: str, extra: dict[str, Any]) -> str:
