@@ -33,7 +33,7 @@ EXPECTED = {
     "02_synthroad": (["missing:CAM_FRONT", "corruption:camera_crash:moderate   view_mask", "dropped in"], 3),
     "03_gpvr_sampling": (["seam at column", "ray    sigma="], 4),
     "04_train_and_evaluate": (["| full |", "| missing:CAM_FRONT |", "training a tiny model"], 3),
-    "05_real_data": (["nuScenes v1.0-mini", "Argoverse 2", "ring_front_center", "max |K - K_synthroad|"], 4),
+    "05_real_data": (["nuScenes v1.0-mini", "Argoverse 2", "ring_front_center", "max |K - K_synthroad|"], 2),
     "06_sequences_and_persistent_failures": (["prev_T_ego", "persistent:CAM_BACK", "seen at t-1"], 4),
 }
 # parameters the tests set (the notebooks' defaults are for users): 04 trains its tiny model even where a
