@@ -95,3 +95,20 @@ def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction
     assert all(q["r2_gpvr"] <= 1.0 for q in quality["cameras"].values())
     proc = run_cli("safemap_geo.cli.evaluate", *common, "eval.disable_gpvr=true", "eval.reconstruction=true", check=False)
     assert proc.returncode != 0 and "eval.reconstruction: needs a SafeMap checkpoint" in proc.stderr + proc.stdout
+
+
+def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_run, tmp_path):
+    import hydra
+
+    from safemap_geo.cli.evaluate import evaluate_checkpoint
+    from safemap_geo.utils.paths import config_dir
+
+    overrides = [f"ckpt_path={trained_run}", f"paths.output_dir={tmp_path}", "split=val", "data.val_size=2",
+                 "eval.conditions=[full,missing:CAM_BACK]", "eval.num_vis=0"]
+    with hydra.initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        ev = evaluate_checkpoint(hydra.compose("eval", overrides=overrides))
+    assert ev.model_name == "tiny" and ev.rig.names == tuple(CAMS) and ev.grid.resolution == 3.0
+    assert [r["condition"] for r in ev.report["results"]] == ["full", "missing:CAM_BACK"]
+    assert set(ev.result.predictions) == {"full", "missing:CAM_BACK"} and len(ev.result.ground_truths) == 2
+    assert [r["mAP"] for r in ev.result.rows] == [r["mAP"] for r in ev.report["results"]]
+    assert (tmp_path / "report.json").is_file()
