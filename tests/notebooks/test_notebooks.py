@@ -85,6 +85,7 @@ def test_notebook_is_stored_clean(path: Path):
     nb = nbformat.read(path, as_version=4)
     nbformat.validate(nb)
     assert nb.cells[0].cell_type == "markdown", "a notebook starts with a markdown cell saying what it shows"
+    assert "for real use" in nb.cells[0].source.lower(), "the first cell says which parameters to change for real use"
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert code and "parameters" in code[0].metadata.get("tags", []), "the first code cell is tagged 'parameters'"
     assert 10 <= len(nb.cells) <= 20
