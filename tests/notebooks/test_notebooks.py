@@ -38,7 +38,7 @@ EXPECTED = {
 }
 # parameters the tests set (the notebooks' defaults are for users): 04 trains its tiny model even where a
 # `make demo` checkpoint exists
-PARAMETERS = {"04_train_and_evaluate": {"CKPT_PATH": None}}
+PARAMETERS = {"04_train_and_evaluate": {"CKPT_PATH": None, "TRAIN_STEPS": 20, "VAL_EVERY": 10}}
 
 
 def _notebooks() -> list[Path]:
@@ -134,11 +134,18 @@ def test_notebook_executes(path: Path, tmp_path: Path, kernel_specs: KernelSpecM
 
 @pytest.mark.slow
 def test_notebook_04_evaluates_a_safemap_checkpoint_with_gpvr_on_and_off(tmp_path: Path, kernel_specs, notebook_env,
-                                                                         run_cli, tiny_train_overrides):
-    run = tmp_path / "safemap-run"
-    run_cli("safemap_geo.cli.train", *tiny_train_overrides, "model=safemap", "model.gpvr.num_heads=2",
-            "model.gpvr.num_points=4", "module.view_masking.prob=1.0", "trainer.max_steps=2",
-            "trainer.val_check_interval=2", "model_name=tiny-safemap", f"hydra.run.dir={run}")
+                                                                         tiny_train_overrides):
+    import hydra
+
+    from safemap_geo.cli.train import train
+    from safemap_geo.utils.paths import config_dir
+
+    run = tmp_path / "safemap-run"  # a tiny SafeMap, 2 steps, trained in this process (seconds)
+    overrides = [*tiny_train_overrides, "model=safemap", "model.gpvr.num_heads=2", "model.gpvr.num_points=4",
+                 "module.view_masking.prob=1.0", "trainer.max_steps=2", "trainer.val_check_interval=2",
+                 "model_name=tiny-safemap", f"paths.output_dir={run}"]
+    with hydra.initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        train(hydra.compose("train", overrides=overrides))
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     nb = _execute(NOTEBOOK_DIR / "04_train_and_evaluate.ipynb", cwd, kernel_specs,
