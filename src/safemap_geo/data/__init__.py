@@ -7,24 +7,34 @@ Real data sets read from their own files: :mod:`safemap_geo.data.nuscenes`, :mod
 :mod:`safemap_geo.data.export` and :mod:`safemap_geo.data.export_av2`.
 """
 
-from safemap_geo.data.datamodule import (
-    ResumableDataLoader,
-    ResumableSampler,
-    SynthRoadDataModule,
-    collate_samples,
-)
-from safemap_geo.data.dataset import DEFAULT_IMAGE_SIZE, SPLITS, SynthRoad, scene_seed
-from safemap_geo.data.gt import CLASSES, WINDOW
+from __future__ import annotations
 
-__all__ = [
-    "SynthRoad",
-    "SynthRoadDataModule",
-    "ResumableDataLoader",
-    "ResumableSampler",
-    "collate_samples",
-    "scene_seed",
-    "SPLITS",
-    "CLASSES",
-    "WINDOW",
-    "DEFAULT_IMAGE_SIZE",
-]
+import importlib
+from typing import Any
+
+# names load on first use, so that a user of the data sets alone (a notebook, a loader script) does not import
+# Lightning, which only the data modules need
+_EXPORTS = {
+    "ResumableDataLoader": "datamodule",
+    "ResumableSampler": "datamodule",
+    "SynthRoadDataModule": "datamodule",
+    "collate_samples": "datamodule",
+    "DEFAULT_IMAGE_SIZE": "dataset",
+    "SPLITS": "dataset",
+    "SynthRoad": "dataset",
+    "scene_seed": "dataset",
+    "CLASSES": "gt",
+    "WINDOW": "gt",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'safemap_geo.data' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"safemap_geo.data.{_EXPORTS[name]}"), name)
+
+
+def __dir__() -> list[str]:
+    return __all__
