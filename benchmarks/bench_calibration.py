@@ -78,8 +78,14 @@ def main(argv: list[str] | None = None) -> int:
 
     model.eval()
     fresh = [_turned(rig, -1.0 - k, 1.01) for k in range(b)]
-    first = _cpu_ms(lambda: infer({"intrinsics": torch.stack([r.intrinsics.float() for r in fresh]),
-                                   "ego_T_cam": torch.stack([r.ego_T_cam.float() for r in fresh])}))
+    first = _cpu_ms(
+        lambda: infer(
+            {
+                "intrinsics": torch.stack([r.intrinsics.float() for r in fresh]),
+                "ego_T_cam": torch.stack([r.ego_T_cam.float() for r in fresh]),
+            }
+        )
+    )
     results = {}
     for mode, fn, train_mode in (("forward", infer, False), ("fwd+bwd", train, True)):
         model.train(train_mode)
@@ -90,8 +96,10 @@ def main(argv: list[str] | None = None) -> int:
             for name, kw in arms.items():
                 times[name].append(_cpu_ms(lambda kw=kw, fn=fn: fn(kw)))
         results[mode] = {k: min(v) for k, v in times.items()}
-    print(f"per-sample calibration: MapTRLite (maptr_lite), nuScenes rig 128x352, BEV {grid.shape}, batch {b}, "
-          f"1 thread, {rounds} interleaved rounds (min process-CPU ms per batch)")
+    print(
+        f"per-sample calibration: MapTRLite (maptr_lite), nuScenes rig 128x352, BEV {grid.shape}, batch {b}, "
+        f"1 thread, {rounds} interleaved rounds (min process-CPU ms per batch)"
+    )
     print(f"  {'':18s} {'forward':>10s} {'fwd+bwd':>10s}")
     for name in arms:
         print(f"  {name:18s} {results['forward'][name]:8.1f} ms {results['fwd+bwd'][name]:8.1f} ms")

@@ -88,8 +88,13 @@ def make_dataset(num_samples: int, seed: int = 0, num_gt: int = 10, num_pred: in
             pts.append(_road_line(rng, 20) + rng.normal(0.0, 0.2, size=(20, 2)))
             lab.append(rng.integers(3))
             score.append(rng.uniform(0.0, 0.4))
-        predictions.append({"pts": np.stack(pts[:num_pred]), "labels": np.array(lab[:num_pred]),
-                            "scores": np.array(score[:num_pred])})
+        predictions.append(
+            {
+                "pts": np.stack(pts[:num_pred]),
+                "labels": np.array(lab[:num_pred]),
+                "scores": np.array(score[:num_pred]),
+            }
+        )
         ground_truth.append({"pts": gt, "labels": labels})
     return predictions, ground_truth
 
@@ -156,8 +161,11 @@ def naive_evaluate(predictions, ground_truth, class_names=CLASSES, thresholds=TH
             scores.append(pred_scores)
         order = np.argsort(-np.concatenate(scores), kind="stable")
         ap_thr[name] = {t: _naive_ap(np.concatenate(tps[t])[order], num_gts) for t in thresholds}
-    evaluated = [n for n in class_names if any(lab == class_names.index(n) for g in ground_truth
-                                                for lab in g["labels"])]
+    evaluated = [
+        n
+        for n in class_names
+        if any(lab == class_names.index(n) for g in ground_truth for lab in g["labels"])
+    ]
     m_ap = float(np.mean([np.mean(list(ap_thr[n].values())) for n in evaluated])) if evaluated else 0.0
     return {"AP_thr": ap_thr, "mAP": m_ap}
 
@@ -173,7 +181,9 @@ def _max_diff(a, b):
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=1000)
-    parser.add_argument("--quick", action="store_true", help="100 samples; the speed-up target is not enforced")
+    parser.add_argument(
+        "--quick", action="store_true", help="100 samples; the speed-up target is not enforced"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeat", type=int, default=3, help="runs of the vectorized evaluator (best kept)")
     args = parser.parse_args(argv)
@@ -199,15 +209,19 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(("naive per-pair / per-point", *timed(lambda: naive_evaluate(predictions, ground_truth), 1)))
     _, naive_wall, naive_cpu, reference = rows[-1][0], *rows[-1][1:]
 
-    print(f"\n| {'implementation':<36} | {'seconds':>8} | {'CPU s':>8} | {'samples/s':>9} | {'speed-up':>8} "
-          f"| {'(CPU)':>7} | {'max |AP diff|':>13} |")
+    print(
+        f"\n| {'implementation':<36} | {'seconds':>8} | {'CPU s':>8} | {'samples/s':>9} | {'speed-up':>8} "
+        f"| {'(CPU)':>7} | {'max |AP diff|':>13} |"
+    )
     print(f"|{'-' * 38}|{'-' * 10}|{'-' * 10}|{'-' * 11}|{'-' * 10}|{'-' * 9}|{'-' * 15}|")
     worst = 0.0
     for name, wall, cpu, res in rows:
         diff = _max_diff(res, reference)
         worst = max(worst, diff)
-        print(f"| {name:<36} | {wall:8.3f} | {cpu:8.3f} | {n / wall:9.1f} | {naive_wall / wall:7.1f}x "
-              f"| {naive_cpu / cpu:6.1f}x | {diff:13.2e} |")
+        print(
+            f"| {name:<36} | {wall:8.3f} | {cpu:8.3f} | {n / wall:9.1f} | {naive_wall / wall:7.1f}x "
+            f"| {naive_cpu / cpu:6.1f}x | {diff:13.2e} |"
+        )
     fast = rows[0][3]
     print(f"\nmAP {fast['mAP']:.4f}; AP " + ", ".join(f"{k} {v:.4f}" for k, v in fast["AP"].items()))
     # the target is checked on CPU time: other processes on a shared machine stretch wall time unevenly
@@ -216,7 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     if not ok:
         print(f"FAIL: APs differ by {worst:.2e} > {TOLERANCE:.0e}")
     if speedup < TARGET_SPEEDUP:
-        print(f"{'FAIL' if not args.quick else 'note'}: CPU-time speed-up {speedup:.1f}x < {TARGET_SPEEDUP:.0f}x")
+        print(
+            f"{'FAIL' if not args.quick else 'note'}: CPU-time speed-up {speedup:.1f}x < {TARGET_SPEEDUP:.0f}x"
+        )
         ok = ok and args.quick
     return 0 if ok else 1
 

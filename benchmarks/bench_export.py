@@ -65,10 +65,18 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         runners = {
-            "baseline": OnnxMapRunner(export_onnx(MapExportGraph(baseline), Path(tmp) / "b.onnx", exporter=args.exporter), threads=1),
-            "safemap": OnnxMapRunner(export_onnx(MapExportGraph(safemap), Path(tmp) / "s.onnx", exporter=args.exporter), threads=1),
-            "safemap_m1": OnnxMapRunner(export_onnx(MapExportGraph(safemap, max_missing=1), Path(tmp) / "s1.onnx",
-                                                    exporter=args.exporter), threads=1),
+            "baseline": OnnxMapRunner(
+                export_onnx(MapExportGraph(baseline), Path(tmp) / "b.onnx", exporter=args.exporter), threads=1
+            ),
+            "safemap": OnnxMapRunner(
+                export_onnx(MapExportGraph(safemap), Path(tmp) / "s.onnx", exporter=args.exporter), threads=1
+            ),
+            "safemap_m1": OnnxMapRunner(
+                export_onnx(
+                    MapExportGraph(safemap, max_missing=1), Path(tmp) / "s1.onnx", exporter=args.exporter
+                ),
+                threads=1,
+            ),
         }
         export_s = time.perf_counter() - t0
     images = torch.rand(1, n, 3, *args.image, generator=torch.Generator().manual_seed(0))
@@ -102,24 +110,42 @@ def main(argv: list[str] | None = None) -> int:
         "safemap_m1_over_baseline_ort": med["ort_safemap_m1"] / med["ort_baseline"],
         "safemap_over_baseline_eager": med["eager_safemap"] / med["eager_baseline"],
     }
-    print(f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, {grid.shape[1]}x{grid.shape[0]} BEV, "
-          f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export {export_s:.0f} s)")
+    print(
+        f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, {grid.shape[1]}x{grid.shape[0]} BEV, "
+        f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export {export_s:.0f} s)"
+    )
     for k, v in med.items():
         print(f"  {k:18s} median {v:8.2f} ms")
     checks = {
         "ort_speedup_baseline": ratios["ort_speedup_baseline"] >= TARGETS["ort_speedup_baseline"],
-        "safemap_over_baseline_ort": ratios["safemap_over_baseline_ort"] <= TARGETS["safemap_over_baseline_ort"],
-        "safemap_m1_over_baseline_ort": ratios["safemap_m1_over_baseline_ort"] <= TARGETS["safemap_over_baseline_ort"],
+        "safemap_over_baseline_ort": ratios["safemap_over_baseline_ort"]
+        <= TARGETS["safemap_over_baseline_ort"],
+        "safemap_m1_over_baseline_ort": ratios["safemap_m1_over_baseline_ort"]
+        <= TARGETS["safemap_over_baseline_ort"],
     }
     for k, v in ratios.items():
-        target = {"ort_speedup_baseline": ">= 1.5", "safemap_over_baseline_ort": "<= 1.03",
-                  "safemap_m1_over_baseline_ort": "<= 1.03"}.get(k)
+        target = {
+            "ort_speedup_baseline": ">= 1.5",
+            "safemap_over_baseline_ort": "<= 1.03",
+            "safemap_m1_over_baseline_ort": "<= 1.03",
+        }.get(k)
         verdict = "" if target is None else f"  (target {target}: {'met' if checks[k] else 'MISSED'})"
         print(f"  {k:30s} {v:6.3f}{verdict}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"median_ms": med, "ratios": ratios, "checks": checks,
-                                               "repeats": repeats, "image": list(args.image),
-                                               "resolution": args.resolution, "exporter": args.exporter}, indent=2))
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "median_ms": med,
+                    "ratios": ratios,
+                    "checks": checks,
+                    "repeats": repeats,
+                    "image": list(args.image),
+                    "resolution": args.resolution,
+                    "exporter": args.exporter,
+                },
+                indent=2,
+            )
+        )
     return 1 if args.check and not all(checks.values()) else 0
 
 

@@ -61,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stride", type=int, default=16)
     parser.add_argument("--resolution", type=float, default=0.6)
     parser.add_argument("--heights", type=float, nargs="+", default=(0.0,))
-    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1: steady timings)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch.set_num_threads (default 1: steady timings)"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -101,7 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"  {'':16s} {'wall (median)':>14s} {'CPU (min)':>11s}")
     for label, (wall, cpu) in (
-        ("cached", t_cached), ("module", t_module), ("recompute", t_recompute), ("dense reference", t_dense),
+        ("cached", t_cached),
+        ("module", t_module),
+        ("recompute", t_recompute),
+        ("dense reference", t_dense),
         ("cached fwd+bwd", t_train),
     ):
         print(f"  {label:16s} {wall:11.2f} ms {cpu:8.2f} ms  per batch")

@@ -34,18 +34,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer passes")
     parser.add_argument("--samples", type=int, default=3, help="exported key frames (1600 x 900, 6 cameras)")
     parser.add_argument("--passes", type=int, default=4)
-    parser.add_argument("--sensor-noise", type=float, default=1.0,
-                        help="SynthRoad's sensor noise (1 = default); noise makes larger JPEGs, whose entropy "
-                             "decoding dominates")
+    parser.add_argument(
+        "--sensor-noise",
+        type=float,
+        default=1.0,
+        help="SynthRoad's sensor noise (1 = default); noise makes larger JPEGs, whose entropy "
+        "decoding dominates",
+    )
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     passes = 2 if args.quick else args.passes
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "nuscenes"
         t0 = time.perf_counter()
-        export_nuscenes(root, {"val": SynthRoad("val", args.samples, seed=0, image_size=(900, 1600),
-                                                      sensor_noise=args.sensor_noise)},
-                        version="v1.0-trainval")
+        export_nuscenes(
+            root,
+            {
+                "val": SynthRoad(
+                    "val", args.samples, seed=0, image_size=(900, 1600), sensor_noise=args.sensor_noise
+                )
+            },
+            version="v1.0-trainval",
+        )
         t_export = time.perf_counter() - t0
         t0 = time.perf_counter()
         ds = NuScenes(root, "val", "v1.0-trainval", image_size=(128, 352), cache_dir=Path(tmp) / "cache")
@@ -72,19 +82,25 @@ def main(argv: list[str] | None = None) -> int:
                 cpu[name].append(time.process_time() - p0)
                 times[name].append(time.perf_counter() - c0)
     n = len(ds)
-    print(f"nuScenes-format loading: {n} key frames x 6 cameras, 1600x900 JPEGs -> 128x352, 1 process, "
-          f"1 OpenCV thread, {passes} interleaved passes (best pass)")
+    print(
+        f"nuScenes-format loading: {n} key frames x 6 cameras, 1600x900 JPEGs -> 128x352, 1 process, "
+        f"1 OpenCV thread, {passes} interleaved passes (best pass)"
+    )
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"  export {t_export:.1f} s, index build {t_index:.2f} s, mean JPEG {kb:.0f} KB, "
-          f"load average {load:.1f} on {os.cpu_count()} CPUs")
+    print(
+        f"  export {t_export:.1f} s, index build {t_index:.2f} s, mean JPEG {kb:.0f} KB, "
+        f"load average {load:.1f} on {os.cpu_count()} CPUs"
+    )
     rates = {}
     print(f"  {'':26s} {'CPU time':>14s} {'wall time':>14s}")
     for name, ts in times.items():
         rates[name] = n / min(cpu[name])
         print(f"  {name:26s} {rates[name]:7.1f} samples/s {n / min(ts):7.1f} samples/s")
     speedup = rates["loader (reduced decoding)"] / rates["full decode + resize"]
-    print(f"  reduced / full decoding (CPU): {speedup:.2f}x; target loader >= {TARGET:.0f} samples/s of process CPU "
-          f"(one core; the wall rate drops with the machine's load)")
+    print(
+        f"  reduced / full decoding (CPU): {speedup:.2f}x; target loader >= {TARGET:.0f} samples/s of process CPU "
+        f"(one core; the wall rate drops with the machine's load)"
+    )
     if rates["loader (reduced decoding)"] < TARGET:
         print("  MISSED: the loader reads fewer than 30 samples/s")
         return 1

@@ -104,12 +104,16 @@ def main(argv: list[str] | None = None) -> int:
         stages["decode"] = time.perf_counter() - t0
 
     h, w = args.image
-    print(f"MapTRLite: {n_params / 1e6:.2f} M parameters; {len(rig)} cameras {h}x{w}, BEV {grid.shape}, "
-          f"queries {model.num_vec}x{model.num_pts}, batch {args.batch}, threads {torch.get_num_threads()}")
+    print(
+        f"MapTRLite: {n_params / 1e6:.2f} M parameters; {len(rig)} cameras {h}x{w}, BEV {grid.shape}, "
+        f"queries {model.num_vec}x{model.num_pts}, batch {args.batch}, threads {torch.get_num_threads()}"
+    )
     print("forward (no grad) ms: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in stages.items()))
-    print(f"train step: {t_step * 1e3:.0f} ms median of {steps} -> {rate:.2f} samples/s (target {args.target}); "
-          f"best {t_best * 1e3:.0f} ms -> {args.batch / t_best:.2f} samples/s; "
-          f"CPU time {statistics.median(cpu) * 1e3:.0f} ms per step")
+    print(
+        f"train step: {t_step * 1e3:.0f} ms median of {steps} -> {rate:.2f} samples/s (target {args.target}); "
+        f"best {t_best * 1e3:.0f} ms -> {args.batch / t_best:.2f} samples/s; "
+        f"CPU time {statistics.median(cpu) * 1e3:.0f} ms per step"
+    )
     return 0 if rate >= args.target else 1
 
 

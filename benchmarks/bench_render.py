@@ -61,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     from safemap_geo.data import SynthRoad
 
     n = 40 if args.quick else int(args.samples)
-    ds = SynthRoad("train", n + 5, rig=args.rig, image_size=tuple(args.image_size), occluders=not args.no_occluders)
+    ds = SynthRoad(
+        "train", n + 5, rig=args.rig, image_size=tuple(args.image_size), occluders=not args.no_occluders
+    )
     for i in range(n, n + 5):  # warm-up: textures, per-rig maps, haze levels
         ds[i]
     blocks = 4
@@ -81,8 +83,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_render: {len(ds.rig)} cameras {h}x{w}, {n} samples, one process (1 OpenCV / torch thread)")
     total = size * blocks
     print(f"  wall: {total / wall:7.1f} samples/s ({1e3 * wall / total:.1f} ms/sample)")
-    print(f"  cpu:  {total / cpu:7.1f} samples/s ({1e3 * cpu / total:.1f} ms/sample), best of {blocks} blocks of"
-          f" {size}: {best:.1f} samples/s   target >= {TARGET:.0f}")
+    print(
+        f"  cpu:  {total / cpu:7.1f} samples/s ({1e3 * cpu / total:.1f} ms/sample), best of {blocks} blocks of"
+        f" {size}: {best:.1f} samples/s   target >= {TARGET:.0f}"
+    )
     print("  stages (ms/sample, cpu): " + ", ".join(f"{k} {v * per:.1f}" for k, v in stages.items()))
     if args.quick:
         return 0

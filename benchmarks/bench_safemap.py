@@ -61,20 +61,37 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="timed rounds (default 30, 8 with --quick)")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--sampler", default="image", choices=["image", "ray", "uniform", "mean"])
-    parser.add_argument("--gpvr", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="other G-PVR options, e.g. num_blocks=1 num_points=4 (values parsed as Python literals)")
+    parser.add_argument(
+        "--gpvr",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="other G-PVR options, e.g. num_blocks=1 num_points=4 (values parsed as Python literals)",
+    )
     parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
-    parser.add_argument("--resolution", type=float, default=1.2, help="BEV cell size in metres (default 1.2, the training default)")
+    parser.add_argument(
+        "--resolution",
+        type=float,
+        default=1.2,
+        help="BEV cell size in metres (default 1.2, the training default)",
+    )
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--ckpt", default=None, help="a SafeMap checkpoint of safemap-train (overrides --sampler, "
-                        "--gpvr, --image and --resolution)")
+    parser.add_argument(
+        "--ckpt",
+        default=None,
+        help="a SafeMap checkpoint of safemap-train (overrides --sampler, --gpvr, --image and --resolution)",
+    )
     parser.add_argument("--json", default=None, help="write the results here as JSON")
     parser.add_argument("--check", action="store_true", help="exit 1 when a latency target is missed")
-    parser.add_argument("--clock", default="wall", choices=["wall", "cpu"],
-                        help="wall: time.perf_counter; cpu: process CPU time (with --threads 1 it is less "
-                             "sensitive to other processes on a shared machine)")
+    parser.add_argument(
+        "--clock",
+        default="wall",
+        choices=["wall", "cpu"],
+        help="wall: time.perf_counter; cpu: process CPU time (with --threads 1 it is less "
+        "sensitive to other processes on a shared machine)",
+    )
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -116,7 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         missing_masks.append(m)
 
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
-    times: dict[tuple[str, str], list[float]] = {(m, c): [] for m in ("baseline", "safemap") for c in ("full", "missing")}
+    times: dict[tuple[str, str], list[float]] = {
+        (m, c): [] for m in ("baseline", "safemap") for c in ("full", "missing")
+    }
     # A/A control: the baseline timed a second time per round; its ratio to the first is the noise floor
     times[("baseline_again", "full")] = []
     gpvr_times: list[float] = []
@@ -150,34 +169,53 @@ def main(argv: list[str] | None = None) -> int:
     ratios = {c: med[f"safemap/{c}"] / med[f"baseline/{c}"] for c in ("full", "missing")}
     control = med["baseline_again/full"] / med["baseline/full"]
     result = {
-        "config": {"image": list(args.image), "bev": list(grid.shape), "batch": b, "gpvr": gpvr_opts,
-                   "repeats": repeats, "threads": torch.get_num_threads(), "device": str(device),
-                   "clock": args.clock},
+        "config": {
+            "image": list(args.image),
+            "bev": list(grid.shape),
+            "batch": b,
+            "gpvr": gpvr_opts,
+            "repeats": repeats,
+            "threads": torch.get_num_threads(),
+            "device": str(device),
+            "clock": args.clock,
+        },
         "median_ms": {k: v * 1e3 for k, v in med.items()},
         "min_ms": {k: v * 1e3 for k, v in best.items()},
         "gpvr_ms": statistics.median(gpvr_times) * 1e3 if gpvr_times else 0.0,
         "ratio": ratios,
         "ratio_of_min": {c: best[f"safemap/{c}"] / best[f"baseline/{c}"] for c in ("full", "missing")},
         # the two models timed in the same round on the same view mask: the median of the per-round ratios
-        "ratio_paired": {c: statistics.median(s / b for s, b in zip(times[("safemap", c)], times[("baseline", c)]))
-                         for c in ("full", "missing")},
+        "ratio_paired": {
+            c: statistics.median(s / b for s, b in zip(times[("safemap", c)], times[("baseline", c)]))
+            for c in ("full", "missing")
+        },
         "control_ratio": control,
         "targets": TARGETS,
-        "params": {"baseline": n_base, "safemap": n_safe, "overhead": n_safe - n_base,
-                   "overhead_pct": 100.0 * (n_safe - n_base) / n_base},
+        "params": {
+            "baseline": n_base,
+            "safemap": n_safe,
+            "overhead": n_safe - n_base,
+            "overhead_pct": 100.0 * (n_safe - n_base) / n_base,
+        },
     }
     h, w = args.image
-    print(f"SafeMap vs MapTRLite: {n} cameras {h}x{w}, BEV {grid.shape}, batch {b}, sampler {args.sampler}, "
-          f"threads {torch.get_num_threads()}, {repeats} rounds, device {device}, {args.clock} clock")
+    print(
+        f"SafeMap vs MapTRLite: {n} cameras {h}x{w}, BEV {grid.shape}, batch {b}, sampler {args.sampler}, "
+        f"threads {torch.get_num_threads()}, {repeats} rounds, device {device}, {args.clock} clock"
+    )
     for c in ("full", "missing"):
-        print(f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap {med[f'safemap/{c}'] * 1e3:7.1f} ms  "
-              f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; paired {result['ratio_paired'][c]:.3f}, "
-              f"of minima {result['ratio_of_min'][c]:.3f})")
+        print(
+            f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap {med[f'safemap/{c}'] * 1e3:7.1f} ms  "
+            f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; paired {result['ratio_paired'][c]:.3f}, "
+            f"of minima {result['ratio_of_min'][c]:.3f})"
+        )
     print(f"  noise floor (baseline / baseline, A/A): {control:.3f}")
     print(f"  G-PVR alone (one view): {result['gpvr_ms']:.2f} ms")
     p = result["params"]
-    print(f"  parameters: baseline {p['baseline'] / 1e6:.3f} M, SafeMap {p['safemap'] / 1e6:.3f} M, "
-          f"overhead {p['overhead'] / 1e3:.1f} k ({p['overhead_pct']:.1f}%)")
+    print(
+        f"  parameters: baseline {p['baseline'] / 1e6:.3f} M, SafeMap {p['safemap'] / 1e6:.3f} M, "
+        f"overhead {p['overhead'] / 1e3:.1f} k ({p['overhead_pct']:.1f}%)"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

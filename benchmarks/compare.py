@@ -69,8 +69,12 @@ class Worker:
         env = dict(os.environ, PYTHONPATH=str(tree / "src"), PYTHONUNBUFFERED="1")
         self.label = label
         self.proc = subprocess.Popen(
-            [sys.executable, str(script), kind, json.dumps(options)], cwd=tree, env=env,
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            [sys.executable, str(script), kind, json.dumps(options)],
+            cwd=tree,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
         )
 
     def request(self, command: str) -> dict:
@@ -96,8 +100,9 @@ class Worker:
                 self.proc.kill()
 
 
-def compare(kind: str, trees: dict[str, Path], rounds: int, options: dict,
-            script: Path = WORKER) -> tuple[list[float], list[float]]:
+def compare(
+    kind: str, trees: dict[str, Path], rounds: int, options: dict, script: Path = WORKER
+) -> tuple[list[float], list[float]]:
     """Per-round ratios (other time / this time) of one benchmark: wall time and process CPU time.
 
     ``trees`` maps ``this`` and ``other`` to tree roots; ``script`` is the worker (``compare_worker.py``).
@@ -118,8 +123,11 @@ def compare(kind: str, trees: dict[str, Path], rounds: int, options: dict,
             c = {k: v["cpu_seconds"] for k, v in res.items()}
             ratios.append(t["other"] / t["this"])
             cpu_ratios.append(c["other"] / c["this"])
-            print(f"  round {r + 1}: this {t['this'] * 1e3:8.1f} ms/{unit}   other {t['other'] * 1e3:8.1f} "
-                  f"ms/{unit}   ratio {ratios[-1]:5.2f}   (CPU time ratio {cpu_ratios[-1]:5.2f})", flush=True)
+            print(
+                f"  round {r + 1}: this {t['this'] * 1e3:8.1f} ms/{unit}   other {t['other'] * 1e3:8.1f} "
+                f"ms/{unit}   ratio {ratios[-1]:5.2f}   (CPU time ratio {cpu_ratios[-1]:5.2f})",
+                flush=True,
+            )
         return ratios, cpu_ratios
     finally:
         for w in workers.values():
@@ -128,13 +136,21 @@ def compare(kind: str, trees: dict[str, Path], rounds: int, options: dict,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--against", default=DEFAULT_AGAINST, help=f"the other revision (default {DEFAULT_AGAINST})")
+    parser.add_argument(
+        "--against", default=DEFAULT_AGAINST, help=f"the other revision (default {DEFAULT_AGAINST})"
+    )
     parser.add_argument("--rounds", type=int, default=5, help="timed rounds per benchmark (default 5)")
     parser.add_argument("--only", nargs="*", choices=KINDS, default=list(KINDS))
     parser.add_argument("--quick", action="store_true", help="3 rounds, smaller blocks")
-    parser.add_argument("--train-steps", type=int, default=None, help="training steps per block (default 4, quick 2)")
-    parser.add_argument("--render-samples", type=int, default=None, help="samples per block (default 16, quick 8)")
-    parser.add_argument("--eval-scenes", type=int, default=None, help="validation scenes (default 16, quick 8)")
+    parser.add_argument(
+        "--train-steps", type=int, default=None, help="training steps per block (default 4, quick 2)"
+    )
+    parser.add_argument(
+        "--render-samples", type=int, default=None, help="samples per block (default 16, quick 8)"
+    )
+    parser.add_argument(
+        "--eval-scenes", type=int, default=None, help="validation scenes (default 16, quick 8)"
+    )
     parser.add_argument("--cache", default=str(ROOT / ".cache" / "compare"), help="where the worktrees go")
     args = parser.parse_args(argv)
     rounds = 3 if args.quick and args.rounds == 5 else args.rounds
@@ -149,19 +165,29 @@ def main(argv: list[str] | None = None) -> int:
     other = checkout(args.against, Path(args.cache))
     trees = {"this": ROOT, "other": other}
     head = _git("rev-parse", "--short", "HEAD", cwd=ROOT)
-    dirty = " + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no", cwd=ROOT) else ""
-    print(f"compare: this = {ROOT} ({head}{dirty}), other = {args.against} ({other}); ratio = other / this time "
-          f"(> 1: this is faster); {rounds} interleaved rounds", flush=True)
+    dirty = (
+        " + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no", cwd=ROOT) else ""
+    )
+    print(
+        f"compare: this = {ROOT} ({head}{dirty}), other = {args.against} ({other}); ratio = other / this time "
+        f"(> 1: this is faster); {rounds} interleaved rounds",
+        flush=True,
+    )
     summary = {}
     for kind in args.only:
         print(f"\n[{kind}]", flush=True)
         t0 = time.perf_counter()
         ratios, cpu_ratios = compare(kind, trees, rounds, options)
         summary[kind] = (statistics.median(ratios), statistics.median(cpu_ratios))
-        print(f"  median ratio {summary[kind][0]:.2f} (min {min(ratios):.2f}, max {max(ratios):.2f}); CPU time "
-              f"{summary[kind][1]:.2f}; in {time.perf_counter() - t0:.0f} s", flush=True)
-    print(f"\nspeed-up vs {args.against} (median wall-time ratio; CPU-time ratio): "
-          + ", ".join(f"{k} {w:.2f}x ({c:.2f}x)" for k, (w, c) in summary.items()))
+        print(
+            f"  median ratio {summary[kind][0]:.2f} (min {min(ratios):.2f}, max {max(ratios):.2f}); CPU time "
+            f"{summary[kind][1]:.2f}; in {time.perf_counter() - t0:.0f} s",
+            flush=True,
+        )
+    print(
+        f"\nspeed-up vs {args.against} (median wall-time ratio; CPU-time ratio): "
+        + ", ".join(f"{k} {w:.2f}x ({c:.2f}x)" for k, (w, c) in summary.items())
+    )
     return 0
 
 

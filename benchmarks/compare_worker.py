@@ -29,7 +29,9 @@ def reply(obj: dict) -> None:
     REPLY.flush()
 
 
-CACHE = tempfile.mkdtemp(prefix="safemap-compare-")  # a sample cache, when a revision's demo uses one, starts empty
+CACHE = tempfile.mkdtemp(
+    prefix="safemap-compare-"
+)  # a sample cache, when a revision's demo uses one, starts empty
 atexit.register(shutil.rmtree, CACHE, True)
 
 
@@ -37,7 +39,9 @@ def demo_config(overrides: list[str]) -> Any:
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(Path.cwd() / "conf"), version_base="1.3"):
-        return compose(config_name="train", overrides=["experiment=demo", f"paths.cache_dir={CACHE}", *overrides])
+        return compose(
+            config_name="train", overrides=["experiment=demo", f"paths.cache_dir={CACHE}", *overrides]
+        )
 
 
 class TrainBench:

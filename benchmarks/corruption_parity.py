@@ -44,7 +44,9 @@ def main(argv: list[str]) -> None:
             for res in ("native", "scaled"):
                 out, _ = corrupt(xt, name, sev, seed=1, native_size=native, resolution=res)
                 cells.append(strength(x, out[0].permute(1, 2, 0).numpy()))
-            fmt = " | ".join(f"{c['ssim']:.3f} / {c['mean_shift']:+.3f} / {c['hf_energy']:.2f}" for c in cells)
+            fmt = " | ".join(
+                f"{c['ssim']:.3f} / {c['mean_shift']:+.3f} / {c['hf_energy']:.2f}" for c in cells
+            )
             print(f"| {name} | {sev} | {fmt} |", flush=True)
 
 

@@ -23,16 +23,24 @@ HERE = Path(__file__).resolve().parent
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="pass --quick to the benchmarks that take it")
-    parser.add_argument("--only", nargs="*", default=None, help="names like geometry, eval, render, model, safemap, compare")
-    parser.add_argument("--against", default=None, help="revision for compare.py (default its own; none: skip)")
+    parser.add_argument(
+        "--only", nargs="*", default=None, help="names like geometry, eval, render, model, safemap, compare"
+    )
+    parser.add_argument(
+        "--against", default=None, help="revision for compare.py (default its own; none: skip)"
+    )
     args = parser.parse_args(argv)
     scripts = sorted(HERE.glob("bench_*.py"))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in set(args.only)]
     runs = [(s, ["--quick"] if args.quick else []) for s in scripts]
     if (args.against or "").lower() != "none" and (not args.only or "compare" in args.only):
-        runs.append((HERE / "compare.py", (["--quick"] if args.quick else [])
-                     + (["--against", args.against] if args.against else [])))
+        runs.append(
+            (
+                HERE / "compare.py",
+                (["--quick"] if args.quick else []) + (["--against", args.against] if args.against else []),
+            )
+        )
     failures = []
     for script, extra in runs:
         cmd = [sys.executable, str(script), *extra]
@@ -42,7 +50,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"--- {script.name}: exit {rc} in {time.perf_counter() - t0:.1f} s", flush=True)
         if rc != 0:
             failures.append(script.name)
-    print("\nbenchmarks failed or missed a target: " + ", ".join(failures) if failures else "\nall benchmarks passed")
+    print(
+        "\nbenchmarks failed or missed a target: " + ", ".join(failures)
+        if failures
+        else "\nall benchmarks passed"
+    )
     return 1 if failures else 0
 
 

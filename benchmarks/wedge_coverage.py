@@ -24,7 +24,10 @@ def coverage(scenes: int, split: str, lookback: int, dt: float) -> dict[str, dic
     """``{"now" | "with previous": {camera: Counter(group -> instances)}}``."""
     ds = SynthRoadSequence(split, scenes, frames=lookback, dt=dt)
     rig = ds.rig
-    out = {"now": collections.defaultdict(collections.Counter), "with previous": collections.defaultdict(collections.Counter)}
+    out = {
+        "now": collections.defaultdict(collections.Counter),
+        "with previous": collections.defaultdict(collections.Counter),
+    }
     for i in range(scenes):
         sc = ds.scene(i)
         pts, _ = extract_gt(sc, ds.window)
@@ -44,14 +47,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dt", type=float, default=0.5)
     args = parser.parse_args(argv)
     result = coverage(args.scenes, args.split, args.lookback, args.dt)
-    print(f"GT instances per wedge group, {args.scenes} {args.split} scenes, camera persistently missing, "
-          f"previous frame {args.lookback * args.dt:g} s back")
-    print("| camera | " + " | ".join(f"{g} now" for g in GROUPS[:2]) + " | " + " | ".join(f"{g} with t-{args.lookback}" for g in GROUPS[:2]) + " | outside |")
+    print(
+        f"GT instances per wedge group, {args.scenes} {args.split} scenes, camera persistently missing, "
+        f"previous frame {args.lookback * args.dt:g} s back"
+    )
+    print(
+        "| camera | "
+        + " | ".join(f"{g} now" for g in GROUPS[:2])
+        + " | "
+        + " | ".join(f"{g} with t-{args.lookback}" for g in GROUPS[:2])
+        + " | outside |"
+    )
     print("|---" * 6 + "|")
     for cam, now in result["now"].items():
         prev = result["with previous"][cam]
-        print(f"| {cam} | {now['inside-covered']} | {now['inside-unseen']} | {prev['inside-covered']} | "
-              f"{prev['inside-unseen']} | {now['outside']} |")
+        print(
+            f"| {cam} | {now['inside-covered']} | {now['inside-unseen']} | {prev['inside-covered']} | "
+            f"{prev['inside-unseen']} | {now['outside']} |"
+        )
     return 0
 
 

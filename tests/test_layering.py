@@ -34,7 +34,9 @@ def _imports(path: Path, layer: str) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             names = [f"safemap_geo.{layer}"] if node.level == 1 else [node.module or ""]
             if node.level > 1:
-                raise AssertionError(f"{path}: relative import above its package ({'.' * node.level}{node.module})")
+                raise AssertionError(
+                    f"{path}: relative import above its package ({'.' * node.level}{node.module})"
+                )
         else:
             continue
         out |= {n.split(".")[1] for n in names if n.startswith("safemap_geo.")}
@@ -51,8 +53,11 @@ def test_every_layer_is_listed():
 
 @pytest.mark.parametrize("layer", sorted(ALLOWED))
 def test_layer_imports_only_the_layers_below(layer):
-    bad = {str(p.relative_to(ROOT)): sorted(_imports(p, layer) - ALLOWED[layer])
-           for p in _modules() if p.relative_to(ROOT).parts[0] == layer}
+    bad = {
+        str(p.relative_to(ROOT)): sorted(_imports(p, layer) - ALLOWED[layer])
+        for p in _modules()
+        if p.relative_to(ROOT).parts[0] == layer
+    }
     assert not {k: v for k, v in bad.items() if v}, f"{layer} may import only {sorted(ALLOWED[layer])}"
 
 
@@ -63,7 +68,12 @@ def test_one_atomic_writer():
         if p == ROOT / "utils" / "io.py":
             continue
         for node in ast.walk(ast.parse(p.read_text())):
-            if isinstance(node, ast.Attribute) and node.attr in ("replace", "rename", "mkstemp", "NamedTemporaryFile"):
+            if isinstance(node, ast.Attribute) and node.attr in (
+                "replace",
+                "rename",
+                "mkstemp",
+                "NamedTemporaryFile",
+            ):
                 base = node.value
                 if isinstance(base, ast.Name) and base.id in ("os", "tempfile"):
                     offenders.append(f"{p.relative_to(ROOT)}:{node.lineno} {base.id}.{node.attr}")

@@ -19,9 +19,32 @@ def test_bench_export_reports_ratios(tmp_path):
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     out = tmp_path / "bench.json"
-    assert bench.main(["--image", "32", "96", "--resolution", "3.0", "--repeats", "2", "--warmup", "1",
-                       "--json", str(out)]) == 0
+    assert (
+        bench.main(
+            [
+                "--image",
+                "32",
+                "96",
+                "--resolution",
+                "3.0",
+                "--repeats",
+                "2",
+                "--warmup",
+                "1",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     result = json.loads(out.read_text())
-    assert set(result["ratios"]) >= {"ort_speedup_baseline", "safemap_over_baseline_ort", "safemap_m1_over_baseline_ort"}
+    assert set(result["ratios"]) >= {
+        "ort_speedup_baseline",
+        "safemap_over_baseline_ort",
+        "safemap_m1_over_baseline_ort",
+    }
     assert all(v > 0 for v in result["ratios"].values()) and set(result["checks"]) == {
-        "ort_speedup_baseline", "safemap_over_baseline_ort", "safemap_m1_over_baseline_ort"}
+        "ort_speedup_baseline",
+        "safemap_over_baseline_ort",
+        "safemap_m1_over_baseline_ort",
+    }

@@ -14,8 +14,23 @@ def test_bench_safemap_reports_ratios_and_parameters(tmp_path):
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     out = tmp_path / "bench.json"
-    rc = bench.main(["--image", "32", "96", "--resolution", "3.0", "--repeats", "2", "--warmup", "1",
-                     "--threads", "1", "--json", str(out)])
+    rc = bench.main(
+        [
+            "--image",
+            "32",
+            "96",
+            "--resolution",
+            "3.0",
+            "--repeats",
+            "2",
+            "--warmup",
+            "1",
+            "--threads",
+            "1",
+            "--json",
+            str(out),
+        ]
+    )
     assert rc == 0
     result = json.loads(out.read_text())
     for key in ("ratio", "ratio_paired", "ratio_of_min"):

@@ -11,7 +11,7 @@ import pytest
 COMPARE = Path(__file__).resolve().parents[2] / "benchmarks" / "compare.py"
 
 # a stand-in worker: replies like compare_worker.py, with the time per unit read from the tree's speed.txt
-FAKE_WORKER = '''
+FAKE_WORKER = """
 import json, sys, time
 from pathlib import Path
 seconds = float(Path("speed.txt").read_text())
@@ -27,7 +27,7 @@ for line in sys.stdin:
     print("@@" + json.dumps(out), flush=True)
     if cmd == "quit":
         break
-'''
+"""
 
 
 def _module():

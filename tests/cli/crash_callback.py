@@ -55,6 +55,7 @@ class NanLossAtStep(pl.Callback):
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
         if trainer.global_step == self.step:
+
             def poison(module, args, losses):
                 nan = losses["loss_pts"] * float("nan")
                 return {**losses, "loss_pts": nan, "loss": losses["loss"] + nan}

@@ -9,8 +9,13 @@ from safemap_geo.cli import demo
 def test_stages_train_then_evaluate_into_runs_demo():
     stages = demo.build_stages()
     assert [s.name for s in stages] == [
-        "train baseline", "evaluate baseline", "train baseline+maskaug", "evaluate baseline+maskaug",
-        "train safemap-image", "evaluate safemap-image", "G-PVR reference points",
+        "train baseline",
+        "evaluate baseline",
+        "train baseline+maskaug",
+        "evaluate baseline+maskaug",
+        "train safemap-image",
+        "evaluate safemap-image",
+        "G-PVR reference points",
     ]
     train, ev = stages[:2]
     assert not any(o.startswith("model.init_from=") for o in train.overrides)
@@ -19,7 +24,9 @@ def test_stages_train_then_evaluate_into_runs_demo():
     assert train.module == "safemap_geo.cli.train" and "experiment=demo" in train.overrides
     assert "hydra.run.dir=runs/demo/baseline" in train.overrides and "ckpt_path=last" in train.overrides
     assert ev.module == "safemap_geo.cli.evaluate"
-    assert "ckpt_path=runs/demo/baseline/checkpoints/last.ckpt" in ev.overrides and "split=test" in ev.overrides
+    assert (
+        "ckpt_path=runs/demo/baseline/checkpoints/last.ckpt" in ev.overrides and "split=test" in ev.overrides
+    )
     assert "hydra.run.dir=runs/demo" in ev.overrides
     assert train.command(["trainer.max_steps=3"])[-1] == "trainer.max_steps=3"
     assert "trainer.max_steps=3" not in ev.command(["trainer.max_steps=3"])
@@ -37,7 +44,8 @@ def test_main_runs_stages_in_order_and_prints_the_table(tmp_path, monkeypatch, c
     monkeypatch.setattr(subprocess, "call", fake_call)
     assert demo.main(["--out", str(tmp_path), "--override", "data.train_size=8"]) == 0
     assert [c[2] for c in calls] == ["safemap_geo.cli.train", "safemap_geo.cli.evaluate"] * 3 + [
-        "safemap_geo.cli.gpvr_figure"]
+        "safemap_geo.cli.gpvr_figure"
+    ]
     assert calls[0][0] == sys.executable and "data.train_size=8" in calls[0]
     assert "| condition | baseline |" in capsys.readouterr().out
 
@@ -58,14 +66,20 @@ def test_list_prints_commands(capsys):
 def test_stages_carry_the_time_estimate_of_the_rest_of_the_demo():
     spec = demo.load_demo()
     stages = [s for s in demo.build_stages(spec) if s.module == "safemap_geo.cli.train"]
-    later = [float(next(o for o in s.overrides if o.startswith("callbacks.step_estimate.later_steps=")).split("=")[1])
-             for s in stages]
+    later = [
+        float(
+            next(o for o in s.overrides if o.startswith("callbacks.step_estimate.later_steps=")).split("=")[1]
+        )
+        for s in stages
+    ]
     assert later[0] > later[1] > later[2] > 0  # less of the demo is left after each stage
     steps = [demo.planned_steps(m["experiment"]) for m in spec["models"]]
     last = spec["models"][-1]
-    assert later[-1] == pytest.approx(spec["eval_cost"] / last["step_cost"], abs=0.5)  # its own evaluation only
+    assert later[-1] == pytest.approx(
+        spec["eval_cost"] / last["step_cost"], abs=0.5
+    )  # its own evaluation only
     first = spec["models"][0]
-    expected = (3 * spec["eval_cost"] + sum(n * m["step_cost"] for m, n in zip(spec["models"][1:], steps[1:])))
+    expected = 3 * spec["eval_cost"] + sum(n * m["step_cost"] for m, n in zip(spec["models"][1:], steps[1:]))
     assert later[0] == pytest.approx(expected / first["step_cost"], abs=0.5)
 
 
@@ -73,14 +87,19 @@ def test_demo_plan_is_read_from_config_and_checked(tmp_path):
     spec = demo.load_demo()
     assert [m["name"] for m in spec["models"]] == ["baseline", "baseline+maskaug", "safemap-image"]
     plan = tmp_path / "plan.yaml"
-    plan.write_text("models:\n  - {name: a, experiment: demo}\n  - {name: b, experiment: demo_maskaug, init_from: a}\n")
+    plan.write_text(
+        "models:\n  - {name: a, experiment: demo}\n  - {name: b, experiment: demo_maskaug, init_from: a}\n"
+    )
     stages = demo.build_stages(demo.load_demo(plan), out="o", steps=[10, 5])
     assert [s.name for s in stages][:4] == ["train a", "evaluate a", "train b", "evaluate b"]
     assert "model.init_from=o/a/checkpoints/last.ckpt" in stages[2].overrides
-    for text, match in [("models: []\n", "at least one"), ("models:\n  - {name: a}\n", "name and an experiment"),
-                        ("models:\n  - {name: a, experiment: demo, init_from: z}\n", "not an earlier model"),
-                        ("budget_min: 0\nmodels:\n  - {name: a, experiment: demo}\n", "budget_min"),
-                        ("modles: []\n", "keys among")]:
+    for text, match in [
+        ("models: []\n", "at least one"),
+        ("models:\n  - {name: a}\n", "name and an experiment"),
+        ("models:\n  - {name: a, experiment: demo, init_from: z}\n", "not an earlier model"),
+        ("budget_min: 0\nmodels:\n  - {name: a, experiment: demo}\n", "budget_min"),
+        ("modles: []\n", "keys among"),
+    ]:
         plan.write_text(text)
         with pytest.raises(ValueError, match=match):
             demo.load_demo(plan)

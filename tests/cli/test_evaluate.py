@@ -10,23 +10,42 @@ CAMS = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_
 
 def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     out = tmp_path / "eval"
-    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}", f"hydra.run.dir={out}",
-            "eval.conditions=[full,missing,random:2,corruption:fog:easy]", "eval.num_vis=2")
+    run_cli(
+        "safemap_geo.cli.evaluate",
+        f"ckpt_path={trained_run}",
+        f"hydra.run.dir={out}",
+        "eval.conditions=[full,missing,random:2,corruption:fog:easy]",
+        "eval.num_vis=2",
+    )
     report = json.loads((out / "report.json").read_text())
     rows = report["results"]
-    assert [r["condition"] for r in rows] == ["full", *(f"missing:{c}" for c in CAMS), "random:2",
-                                              "corruption:fog:easy"]
+    assert [r["condition"] for r in rows] == [
+        "full",
+        *(f"missing:{c}" for c in CAMS),
+        "random:2",
+        "corruption:fog:easy",
+    ]
     for r in rows:
         assert r["model"] == "tiny"  # the checkpoint's model_name
         assert 0.0 <= r["mAP"] <= 1.0
         assert set(r["AP"]) == {"divider", "ped_crossing", "boundary"}
         assert r["num_samples"] == 4 and r["step"] == 2
-        assert (r["split"], r["checkpoint"]) == ("test", "best")  # defaults: the test split, the run's best.ckpt
+        assert (r["split"], r["checkpoint"]) == (
+            "test",
+            "best",
+        )  # defaults: the test split, the run's best.ckpt
     assert "tiny" in report["summary"]
     md = (out / "report.md").read_text()
     assert "missing:CAM_BACK" in md
-    for png in ("report_missing_views.png", "report_random_k.png", "report_corruptions.png", "bev_tiny_full_0.png",
-                "bev_tiny_full_1.png", "bev_tiny_missing_CAM_BACK_0.png", "bev_tiny_corruption_fog_easy_1.png"):
+    for png in (
+        "report_missing_views.png",
+        "report_random_k.png",
+        "report_corruptions.png",
+        "bev_tiny_full_0.png",
+        "bev_tiny_full_1.png",
+        "bev_tiny_missing_CAM_BACK_0.png",
+        "bev_tiny_corruption_fog_easy_1.png",
+    ):
         assert (out / png).stat().st_size > 1000, png
         assert png.startswith("report_") or f"![{png}]({png})" in md  # BEV pictures per condition, embedded
     assert not (out / "bev_tiny_full_2.png").exists()
@@ -34,21 +53,32 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     # a second model into the same run dir: rows appended, mCE against the first report as the CE reference
     baseline = tmp_path / "baseline_report.json"
     baseline.write_text((out / "report.json").read_text())
-    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}/checkpoints/last.ckpt", f"hydra.run.dir={out}",
-            "model_name=other", "eval.conditions=[full,corruption:fog:easy]", f"eval.baseline_report={baseline}",
-            "eval.num_vis=0", "data.test_size=2")  # a data override merged onto the saved data config
+    run_cli(
+        "safemap_geo.cli.evaluate",
+        f"ckpt_path={trained_run}/checkpoints/last.ckpt",
+        f"hydra.run.dir={out}",
+        "model_name=other",
+        "eval.conditions=[full,corruption:fog:easy]",
+        f"eval.baseline_report={baseline}",
+        "eval.num_vis=0",
+        "data.test_size=2",
+    )  # a data override merged onto the saved data config
     report = json.loads((out / "report.json").read_text())
     models = [r["model"] for r in report["results"]]
     assert models.count("tiny") == 9 and models.count("other") == 2
     assert {r["num_samples"] for r in report["results"] if r["model"] == "other"} == {2}
     assert {r["checkpoint"] for r in report["results"] if r["model"] == "other"} == {"last"}
-    assert "Scored on: tiny: split `test`, checkpoint `best` (step 2); other: split `test`, checkpoint `last`" in (
-        out / "report.md").read_text()
+    assert (
+        "Scored on: tiny: split `test`, checkpoint `best` (step 2); other: split `test`, checkpoint `last`"
+        in (out / "report.md").read_text()
+    )
     assert report["summary"]["other"]["corruption_mCE"] is not None
 
 
 def test_eval_without_checkpoint_is_a_clear_error(run_cli):
-    proc = run_cli("safemap_geo.cli.evaluate", "hydra.run.dir=/tmp/safemap-eval-should-not-exist", check=False)
+    proc = run_cli(
+        "safemap_geo.cli.evaluate", "hydra.run.dir=/tmp/safemap-eval-should-not-exist", check=False
+    )
     assert proc.returncode != 0
     assert "ckpt_path is required" in proc.stderr
 
@@ -74,27 +104,56 @@ def test_load_model_rebuilds_the_trained_network(trained_run):
     assert type(model).__name__ == "MapTRLite" and model.num_vec == 10
 
 
-def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction_off(trained_run, tmp_path, run_cli,
-                                                                                      tiny_train_overrides):
-    proc = run_cli("safemap_geo.cli.evaluate", f"ckpt_path={trained_run}", f"hydra.run.dir={tmp_path / 'a'}",
-                   "eval.disable_gpvr=true", check=False)
+def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction_off(
+    trained_run, tmp_path, run_cli, tiny_train_overrides
+):
+    proc = run_cli(
+        "safemap_geo.cli.evaluate",
+        f"ckpt_path={trained_run}",
+        f"hydra.run.dir={tmp_path / 'a'}",
+        "eval.disable_gpvr=true",
+        check=False,
+    )
     assert proc.returncode != 0 and "not a SafeMap checkpoint with G-PVR" in proc.stderr + proc.stdout
     run = tmp_path / "safemap"
-    run_cli("safemap_geo.cli.train", *tiny_train_overrides, "model=safemap", "module.view_masking.prob=1.0",
-            "trainer.max_steps=2", "trainer.val_check_interval=2", "model_name=tiny-safemap", f"hydra.run.dir={run}")
+    run_cli(
+        "safemap_geo.cli.train",
+        *tiny_train_overrides,
+        "model=safemap",
+        "module.view_masking.prob=1.0",
+        "trainer.max_steps=2",
+        "trainer.val_check_interval=2",
+        "model_name=tiny-safemap",
+        f"hydra.run.dir={run}",
+    )
     out = tmp_path / "eval"
-    common = ("eval.conditions=[missing:CAM_FRONT]", "eval.num_vis=0", f"hydra.run.dir={out}", f"ckpt_path={run}")
+    common = (
+        "eval.conditions=[missing:CAM_FRONT]",
+        "eval.num_vis=0",
+        f"hydra.run.dir={out}",
+        f"ckpt_path={run}",
+    )
     for flag, name in (("false", "with-gpvr"), ("true", "no-gpvr")):
-        proc = run_cli("safemap_geo.cli.evaluate", *common, f"model_name={name}", f"eval.disable_gpvr={flag}",
-                       f"eval.reconstruction={flag == 'false'}")  # G-PVR's R^2 where it is on
+        proc = run_cli(
+            "safemap_geo.cli.evaluate",
+            *common,
+            f"model_name={name}",
+            f"eval.disable_gpvr={flag}",
+            f"eval.reconstruction={flag == 'false'}",
+        )  # G-PVR's R^2 where it is on
         assert ("G-PVR switched off" in proc.stdout + proc.stderr) == (flag == "true")
     rows = json.loads((out / "report.json").read_text())["results"]
     assert sorted(r["model"] for r in rows) == ["no-gpvr", "with-gpvr"]
     quality = json.loads((out / "reconstruction_with-gpvr-s42.json").read_text())
     assert quality["model"] == "with-gpvr" and set(quality["cameras"]) == {*CAMS, "all"}
     assert all(q["r2_gpvr"] <= 1.0 for q in quality["cameras"].values())
-    proc = run_cli("safemap_geo.cli.evaluate", *common, "eval.disable_gpvr=true", "eval.reconstruction=true", check=False)
-    assert proc.returncode != 0 and "eval.reconstruction: needs a SafeMap checkpoint" in proc.stderr + proc.stdout
+    proc = run_cli(
+        "safemap_geo.cli.evaluate", *common, "eval.disable_gpvr=true", "eval.reconstruction=true", check=False
+    )
+    assert (
+        proc.returncode != 0
+        and "eval.reconstruction: needs a SafeMap checkpoint" in proc.stderr + proc.stdout
+    )
 
 
 def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_run, tmp_path):
@@ -103,8 +162,14 @@ def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_r
     from safemap_geo.cli.evaluate import evaluate_checkpoint
     from safemap_geo.utils.paths import config_dir
 
-    overrides = [f"ckpt_path={trained_run}", f"paths.output_dir={tmp_path}", "split=val", "data.val_size=2",
-                 "eval.conditions=[full,missing:CAM_BACK]", "eval.num_vis=0"]
+    overrides = [
+        f"ckpt_path={trained_run}",
+        f"paths.output_dir={tmp_path}",
+        "split=val",
+        "data.val_size=2",
+        "eval.conditions=[full,missing:CAM_BACK]",
+        "eval.num_vis=0",
+    ]
     with hydra.initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         ev = evaluate_checkpoint(hydra.compose("eval", overrides=overrides))
     assert ev.model_name == "tiny" and ev.rig.names == tuple(CAMS) and ev.grid.resolution == 3.0

@@ -10,8 +10,13 @@ pytest.importorskip("onnxruntime", reason="the [export] extra (make install inst
 @pytest.mark.slow
 def test_export_a_trained_checkpoint(trained_run, run_cli, tmp_path):
     out = tmp_path / "model.onnx"
-    proc = run_cli("safemap_geo.cli.export_onnx", f"ckpt_path={trained_run}", f"out={out}", "exporter=torchscript",
-                   f"hydra.run.dir={tmp_path / 'log'}")
+    proc = run_cli(
+        "safemap_geo.cli.export_onnx",
+        f"ckpt_path={trained_run}",
+        f"out={out}",
+        "exporter=torchscript",
+        f"hydra.run.dir={tmp_path / 'log'}",
+    )
     assert out.is_file()
     log = proc.stdout + proc.stderr
     assert "onnxruntime vs eager" in log and "2 view(s)" in log
@@ -23,7 +28,14 @@ def test_export_a_trained_checkpoint(trained_run, run_cli, tmp_path):
 
 
 def test_user_errors_are_one_line(run_cli, tmp_path):
-    proc = run_cli("safemap_geo.cli.export_onnx", f"ckpt_path={tmp_path / 'nope.ckpt'}",
-                   f"hydra.run.dir={tmp_path / 'log'}", check=False)
+    proc = run_cli(
+        "safemap_geo.cli.export_onnx",
+        f"ckpt_path={tmp_path / 'nope.ckpt'}",
+        f"hydra.run.dir={tmp_path / 'log'}",
+        check=False,
+    )
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1].startswith("error: ckpt_path=") and "Traceback" not in proc.stderr
+    assert (
+        proc.stderr.strip().splitlines()[-1].startswith("error: ckpt_path=")
+        and "Traceback" not in proc.stderr
+    )

@@ -10,18 +10,44 @@ import pytest
 @pytest.mark.slow
 def test_export_train_and_evaluate_on_a_nuscenes_root(tmp_path, run_cli, tiny_train_overrides):
     root = tmp_path / "nuscenes"
-    run_cli("safemap_geo.cli.export", f"out={root}", "train_size=4", "val_size=2", "image_size=[64,128]",
-            f"hydra.run.dir={tmp_path / 'export'}")
+    run_cli(
+        "safemap_geo.cli.export",
+        f"out={root}",
+        "train_size=4",
+        "val_size=2",
+        "image_size=[64,128]",
+        f"hydra.run.dir={tmp_path / 'export'}",
+    )
     assert (root / "maps" / "expansion" / "synthroad.json").is_file()
-    data = ("data=nuscenes", f"data.root={root}", "data.version=v1.0-mini", "data.train_split=mini_train",
-            "data.val_split=mini_val", "data.test_split=mini_val", f"data.cache_dir={tmp_path / 'cache'}")
+    data = (
+        "data=nuscenes",
+        f"data.root={root}",
+        "data.version=v1.0-mini",
+        "data.train_split=mini_train",
+        "data.val_split=mini_val",
+        "data.test_split=mini_val",
+        f"data.cache_dir={tmp_path / 'cache'}",
+    )
     run_dir = tmp_path / "run"
-    run_cli("safemap_geo.cli.train", *tiny_train_overrides, *data, "trainer.max_steps=2",
-            "trainer.val_check_interval=2", "model_name=tiny", f"hydra.run.dir={run_dir}")
+    run_cli(
+        "safemap_geo.cli.train",
+        *tiny_train_overrides,
+        *data,
+        "trainer.max_steps=2",
+        "trainer.val_check_interval=2",
+        "model_name=tiny",
+        f"hydra.run.dir={run_dir}",
+    )
     assert list((tmp_path / "cache" / "index").glob("nuscenes-mini_train-*.json"))
     out = tmp_path / "eval"
-    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}", f"data.root={root}",
-            "eval.conditions=[full,missing:CAM_FRONT,random:2,corruption:fog:easy]", "eval.num_vis=1")
+    run_cli(
+        "safemap_geo.cli.evaluate",
+        f"ckpt_path={run_dir}",
+        f"hydra.run.dir={out}",
+        f"data.root={root}",
+        "eval.conditions=[full,missing:CAM_FRONT,random:2,corruption:fog:easy]",
+        "eval.num_vis=1",
+    )
     rows = json.loads((out / "report.json").read_text())["results"]
     assert [r["condition"] for r in rows] == ["full", "missing:CAM_FRONT", "random:2", "corruption:fog:easy"]
     assert all(r["num_samples"] == 2 and 0.0 <= r["mAP"] <= 1.0 for r in rows)
@@ -45,15 +71,38 @@ def test_export_user_errors_are_one_line(tmp_path, capsys):
 def test_export_train_and_evaluate_on_argoverse2_logs(tmp_path, run_cli, tiny_train_overrides):
     pytest.importorskip("pyarrow")
     root = tmp_path / "av2"
-    run_cli("safemap_geo.cli.export", "format=av2", "rig=argoverse2", f"out={root}", "train_size=4", "val_size=2",
-            "image_size=[48,64]", f"hydra.run.dir={tmp_path / 'export'}")
+    run_cli(
+        "safemap_geo.cli.export",
+        "format=av2",
+        "rig=argoverse2",
+        f"out={root}",
+        "train_size=4",
+        "val_size=2",
+        "image_size=[48,64]",
+        f"hydra.run.dir={tmp_path / 'export'}",
+    )
     assert len(list((root / "val").iterdir())) == 2
     run_dir = tmp_path / "run"
-    run_cli("safemap_geo.cli.train", *tiny_train_overrides, "data=av2", f"data.root={root}", "data.image_size=[48,64]",
-            "trainer.max_steps=2", "trainer.val_check_interval=2", "model_name=tiny", f"hydra.run.dir={run_dir}")
+    run_cli(
+        "safemap_geo.cli.train",
+        *tiny_train_overrides,
+        "data=av2",
+        f"data.root={root}",
+        "data.image_size=[48,64]",
+        "trainer.max_steps=2",
+        "trainer.val_check_interval=2",
+        "model_name=tiny",
+        f"hydra.run.dir={run_dir}",
+    )
     out = tmp_path / "eval"
-    run_cli("safemap_geo.cli.evaluate", f"ckpt_path={run_dir}", f"hydra.run.dir={out}", f"data.root={root}",
-            "eval.conditions=[full,missing:ring_front_center]", "eval.num_vis=0")
+    run_cli(
+        "safemap_geo.cli.evaluate",
+        f"ckpt_path={run_dir}",
+        f"hydra.run.dir={out}",
+        f"data.root={root}",
+        "eval.conditions=[full,missing:ring_front_center]",
+        "eval.num_vis=0",
+    )
     rows = json.loads((out / "report.json").read_text())["results"]
     assert [r["condition"] for r in rows] == ["full", "missing:ring_front_center"]
     assert all(r["num_samples"] == 2 for r in rows)

@@ -49,7 +49,10 @@ def test_submitit_launchers_compose(launcher):
     cfg = _compose([f"hydra/launcher={launcher}", "trainer=ddp_slurm"])
     assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
     if launcher == "slurm":
-        assert cfg.hydra.launcher.nodes == 2 and cfg.hydra.launcher.tasks_per_node == cfg.hydra.launcher.gpus_per_node
+        assert (
+            cfg.hydra.launcher.nodes == 2
+            and cfg.hydra.launcher.tasks_per_node == cfg.hydra.launcher.gpus_per_node
+        )
         assert cfg.hydra.launcher.max_num_timeout > 0
 
 
@@ -71,11 +74,23 @@ def test_cfg_job_prints_the_composed_config(run_cli, group):
 def test_optuna_sweep_runs_two_tiny_trials(run_cli, tiny_train_overrides, tmp_path):
     pytest.importorskip("hydra_plugins.hydra_optuna_sweeper", reason="the [cluster] extra")
     sweep = tmp_path / "sweep"
-    run_cli("safemap_geo.cli.train", "-m", "hparams_search=optuna_lr_wd", "hydra.sweeper.n_trials=2",
-            *tiny_train_overrides, "trainer.max_steps=1", "trainer.val_check_interval=1", "logger=csv",
-            f"hydra.sweep.dir={sweep}", timeout=600)
+    run_cli(
+        "safemap_geo.cli.train",
+        "-m",
+        "hparams_search=optuna_lr_wd",
+        "hydra.sweeper.n_trials=2",
+        *tiny_train_overrides,
+        "trainer.max_steps=1",
+        "trainer.val_check_interval=1",
+        "logger=csv",
+        f"hydra.sweep.dir={sweep}",
+        timeout=600,
+    )
     result = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
-    assert result["name"] == "optuna" and set(result["best_params"]) == {"optimizer.lr", "optimizer.weight_decay"}
+    assert result["name"] == "optuna" and set(result["best_params"]) == {
+        "optimizer.lr",
+        "optimizer.weight_decay",
+    }
     assert 0.0 <= float(result["best_value"]) <= 1.0
     runs = sorted(p.name for p in Path(sweep).iterdir() if p.is_dir() and p.name.isdigit())
     assert runs == ["0", "1"]

@@ -27,7 +27,9 @@ def test_default_study_covers_every_arm_and_seed():
     ev = by_name["evaluate safemap-image s0"]
     assert ev.after == ("train safemap-image s0",)
     assert "ckpt_path=runs/robust/safemap-image-s0/checkpoints/last.ckpt" in ev.stage.overrides
-    assert "eval.conditions=[full,missing,random,corruption]" in ev.stage.overrides  # first seed: corruptions too
+    assert (
+        "eval.conditions=[full,missing,random,corruption]" in ev.stage.overrides
+    )  # first seed: corruptions too
     assert "eval.conditions=[full,missing,random]" in by_name["evaluate safemap-image s1"].stage.overrides
     assert by_name["train baseline"].skip_if == "runs/reference/baseline/checkpoints/last.ckpt"
     # seed-major: the whole first-seed comparison comes before the second seed
@@ -97,7 +99,9 @@ def test_markers_make_a_rerun_skip_finished_stages(tmp_path, monkeypatch):
     stages = [S(St("train x s0", "m", ("t",))), S(St("evaluate x s0", "m", ("e",)), after=("train x s0",))]
     assert study.run_stages(stages, markers=tmp_path / ".done") == 0
     assert started == ["t", "e"] and sorted(p.name for p in (tmp_path / ".done").iterdir()) == [
-        "evaluate_x_s0", "train_x_s0"]
+        "evaluate_x_s0",
+        "train_x_s0",
+    ]
     (tmp_path / ".done" / "evaluate_x_s0").unlink()
     started.clear()
     assert study.run_stages(stages, markers=tmp_path / ".done") == 0
@@ -116,7 +120,9 @@ def test_decisive_study_reads_its_arms_from_config():
         assert all(f"train {arm} s{x}" in by_name and f"evaluate {arm} s{x}" in by_name for x in seeds)
     for arm in screened:
         assert f"train {arm} s{seeds[0]}" in by_name and f"train {arm} s{seeds[1]}" not in by_name
-        assert f"trainer.max_steps={spec['screen_steps']}" in by_name[f"train {arm} s{seeds[0]}"].stage.overrides
+        assert (
+            f"trainer.max_steps={spec['screen_steps']}" in by_name[f"train {arm} s{seeds[0]}"].stage.overrides
+        )
     naive = by_name["train naive-maskaug s0"].stage.overrides
     assert "model.masking_style=naive" in naive and "experiment=robust_maskaug" in naive
     assert f"protocol={spec['protocol']}" in naive
@@ -133,11 +139,20 @@ def test_decisive_study_reads_its_arms_from_config():
 
 def test_config_study_split_is_one_override_and_smoke_is_tiny(tmp_path):
     spec = {**study.load_study("decisive"), "split": "val"}
-    stages = study.build_config_study(spec, out=str(tmp_path), seeds=[0], smoke=True, arms=["temporal-ray-gpvr"])
-    assert [s.name for s in stages] == ["train baseline", "evaluate baseline", "train temporal-ray-gpvr s0",
-                                        "evaluate temporal-ray-gpvr s0"]
+    stages = study.build_config_study(
+        spec, out=str(tmp_path), seeds=[0], smoke=True, arms=["temporal-ray-gpvr"]
+    )
+    assert [s.name for s in stages] == [
+        "train baseline",
+        "evaluate baseline",
+        "train temporal-ray-gpvr s0",
+        "evaluate temporal-ray-gpvr s0",
+    ]
     train = stages[2].stage.overrides
-    assert "trainer.max_steps=2" in train and f"model.init_from={tmp_path}/reference/checkpoints/last.ckpt" in train
+    assert (
+        "trainer.max_steps=2" in train
+        and f"model.init_from={tmp_path}/reference/checkpoints/last.ckpt" in train
+    )
     assert "split=val" in stages[3].stage.overrides and "data.val_size=200" in stages[3].stage.overrides
     assert "corruption" not in " ".join(stages[1].stage.overrides)
     with pytest.raises(ValueError, match="unknown arms"):
@@ -162,7 +177,10 @@ def test_load_study_rejects_bad_files(tmp_path):
 def test_study_list_of_a_config_study(capsys):
     assert study.main(["--study", "decisive", "--list", "--seeds", "5"]) == 0
     out = capsys.readouterr().out
-    assert "model_name=temporal-ray-gpvr seed=5" in out and "hydra.run.dir=runs/decisive/temporal-ray-gpvr-s5" in out
+    assert (
+        "model_name=temporal-ray-gpvr seed=5" in out
+        and "hydra.run.dir=runs/decisive/temporal-ray-gpvr-s5" in out
+    )
     assert study.main(["--study", "no-such-study", "--list"]) == 2
     assert study.main(["--list", "--test-size", "0"]) == 2
 
@@ -171,8 +189,19 @@ def test_study_list_of_a_config_study(capsys):
 def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
     """The decisive study's chain at toy size: reference, a temporal sequence arm, test-split evaluations."""
     out = tmp_path / "smoke"
-    run_cli("safemap_geo.cli.study", "--study", "decisive", "--smoke", "--out", str(out), "--seeds", "0",
-            "--arms", "temporal-ray-gpvr", timeout=1200)
+    run_cli(
+        "safemap_geo.cli.study",
+        "--study",
+        "decisive",
+        "--smoke",
+        "--out",
+        str(out),
+        "--seeds",
+        "0",
+        "--arms",
+        "temporal-ray-gpvr",
+        timeout=1200,
+    )
     import json
 
     report = json.loads((out / "report.json").read_text())
@@ -182,4 +211,8 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
     wedge = json.loads((out / "wedge_temporal-ray-gpvr-s0.json").read_text())
     assert {r["group"] for r in wedge["rows"]} == {"inside-covered", "inside-unseen", "outside"}
     assert sorted(p.name for p in (out / ".done").iterdir()) == [
-        "evaluate_baseline", "evaluate_temporal-ray-gpvr_s0", "train_baseline", "train_temporal-ray-gpvr_s0"]
+        "evaluate_baseline",
+        "evaluate_temporal-ray-gpvr_s0",
+        "train_baseline",
+        "train_temporal-ray-gpvr_s0",
+    ]

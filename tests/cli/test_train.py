@@ -40,10 +40,16 @@ def test_demo_and_reference_shapes():
     assert mask.model_name == "baseline+maskaug" and mask.module.view_masking.prob > 0
 
 
-@pytest.mark.parametrize("overrides", [
-    ["trainer=ddp_cpu"], ["hparams_search=lr_wd"], ["hydra/launcher=joblib"], ["hydra/launcher=joblib_cpu"],
-    ["logger=csv"],
-])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["trainer=ddp_cpu"],
+        ["hparams_search=lr_wd"],
+        ["hydra/launcher=joblib"],
+        ["hydra/launcher=joblib_cpu"],
+        ["logger=csv"],
+    ],
+)
 def test_groups_compose(overrides):
     cfg = _compose("train", overrides)
     if overrides == ["trainer=ddp_cpu"]:
@@ -61,24 +67,37 @@ def test_eval_config_composes():
     assert cfg.eval.baseline_report is None
 
 
-@pytest.mark.parametrize("override,match", [
-    ("data.batch_size=-2", "data.batch_size"), ("data.image_size=[0,64]", "data.image_size"),
-    ("seed=-1", "seed"), ("optimizer.lr=0", "optimizer.lr"), ("data.num_workers=-1", "data.num_workers"),
-    # values of features that are off are checked too
-    ("module.view_masking.k=6", "module.view_masking.k=6 leaves no view"), ("module.view_masking.prob=2", "prob"),
-    ("eval_after.conditions=[full,missing:CAM_NOPE]", "eval_after.conditions"),
-    ("eval_after.split=train", "eval_after.split"), ("scheduler.min_lr_ratio=2", "scheduler.min_lr_ratio"),
-    ("callbacks.model_checkpoint.every_n_train_steps=-5", "every_n_train_steps"),
-    ("module.nonfinite_loss=ignore", "module.nonfinite_loss"), ("trainer.max_steps=-3", "trainer.max_steps"),
-])
+@pytest.mark.parametrize(
+    "override,match",
+    [
+        ("data.batch_size=-2", "data.batch_size"),
+        ("data.image_size=[0,64]", "data.image_size"),
+        ("seed=-1", "seed"),
+        ("optimizer.lr=0", "optimizer.lr"),
+        ("data.num_workers=-1", "data.num_workers"),
+        # values of features that are off are checked too
+        ("module.view_masking.k=6", "module.view_masking.k=6 leaves no view"),
+        ("module.view_masking.prob=2", "prob"),
+        ("eval_after.conditions=[full,missing:CAM_NOPE]", "eval_after.conditions"),
+        ("eval_after.split=train", "eval_after.split"),
+        ("scheduler.min_lr_ratio=2", "scheduler.min_lr_ratio"),
+        ("callbacks.model_checkpoint.every_n_train_steps=-5", "every_n_train_steps"),
+        ("module.nonfinite_loss=ignore", "module.nonfinite_loss"),
+        ("trainer.max_steps=-3", "trainer.max_steps"),
+    ],
+)
 def test_bad_values_raise_naming_the_key(override, match):
     with pytest.raises(ValueError, match=match):
         check_config(_compose("train", [override]))
 
 
 def test_fast_dev_run_through_the_cli(tmp_path, run_cli, tiny_train_overrides):
-    proc = run_cli("safemap_geo.cli.train", *tiny_train_overrides, "trainer.fast_dev_run=true",
-                   f"hydra.run.dir={tmp_path}")
+    proc = run_cli(
+        "safemap_geo.cli.train",
+        *tiny_train_overrides,
+        "trainer.fast_dev_run=true",
+        f"hydra.run.dir={tmp_path}",
+    )
     log = proc.stdout + proc.stderr
     assert "global step 1" in log
     assert (tmp_path / ".hydra" / "config.yaml").is_file()
@@ -99,7 +118,9 @@ def test_resume_after_crash_continues_from_checkpoint(tmp_path, run_cli, tiny_tr
     run = [*tiny_train_overrides, "trainer.val_check_interval=2", f"hydra.run.dir={tmp_path}"]
     crash = ["+callbacks.crash._target_=crash_callback.CrashAfterStep", "+callbacks.crash.step=3"]
     here = str(Path(__file__).parent)
-    proc = run_cli("safemap_geo.cli.train", *run, "trainer.max_steps=100", *crash, extra_pythonpath=here, check=False)
+    proc = run_cli(
+        "safemap_geo.cli.train", *run, "trainer.max_steps=100", *crash, extra_pythonpath=here, check=False
+    )
     assert proc.returncode == 17, proc.stderr[-3000:]
     last = tmp_path / "checkpoints" / "last.ckpt"
     assert torch.load(last, map_location="cpu", weights_only=True)["global_step"] == 2
@@ -125,8 +146,15 @@ def header_index(header: str, name: str) -> int:
 
 
 def test_ddp_cpu_smoke_run(tmp_path, run_cli, tiny_train_overrides):
-    proc = run_cli("safemap_geo.cli.train", *tiny_train_overrides, "trainer=ddp_cpu", "trainer.max_steps=2",
-                   "trainer.val_check_interval=2", f"hydra.run.dir={tmp_path}", timeout=400)
+    proc = run_cli(
+        "safemap_geo.cli.train",
+        *tiny_train_overrides,
+        "trainer=ddp_cpu",
+        "trainer.max_steps=2",
+        "trainer.val_check_interval=2",
+        f"hydra.run.dir={tmp_path}",
+        timeout=400,
+    )
     log = proc.stdout + proc.stderr
     assert "MEMBER: 2/2" in log
     ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
@@ -141,12 +169,24 @@ def test_ablation_sweep_evaluates_each_run_and_gathers(tmp_path, run_cli, tiny_t
     shutil.copytree(CONF, conf)
     (conf / "ablation").mkdir(exist_ok=True)
     for name, layers in (("one_layer", 1), ("two_layers", 2)):
-        (conf / "ablation" / f"{name}.yaml").write_text(f"# @package _global_\nmodel:\n  num_layers: {layers}\n")
+        (conf / "ablation" / f"{name}.yaml").write_text(
+            f"# @package _global_\nmodel:\n  num_layers: {layers}\n"
+        )
     monkeypatch.setenv("SAFEMAP_CONFIG_DIR", str(conf))
     sweep = tmp_path / "sweep"
-    run_cli("safemap_geo.cli.train", "-m", *tiny_train_overrides, "trainer.max_steps=1", "trainer.val_check_interval=1",
-            "eval_after.enabled=true", "eval_after.conditions=[full,missing:CAM_FRONT]", "eval_after.num_vis=1",
-            "model_name=abl", "ablation=one_layer,two_layers", f"hydra.sweep.dir={sweep}")
+    run_cli(
+        "safemap_geo.cli.train",
+        "-m",
+        *tiny_train_overrides,
+        "trainer.max_steps=1",
+        "trainer.val_check_interval=1",
+        "eval_after.enabled=true",
+        "eval_after.conditions=[full,missing:CAM_FRONT]",
+        "eval_after.num_vis=1",
+        "model_name=abl",
+        "ablation=one_layer,two_layers",
+        f"hydra.sweep.dir={sweep}",
+    )
     for job in ("0", "1"):
         rows = json.loads((sweep / job / "report.json").read_text())["results"]
         assert [r["condition"] for r in rows] == ["full", "missing:CAM_FRONT"]
@@ -154,13 +194,22 @@ def test_ablation_sweep_evaluates_each_run_and_gathers(tmp_path, run_cli, tiny_t
     assert "abl [ablation=one_layer]" in proc.stdout and "abl [ablation=two_layers]" in proc.stdout
 
 
-def test_resume_refuses_a_differently_configured_network(trained_run, tmp_path, run_cli, tiny_train_overrides):
+def test_resume_refuses_a_differently_configured_network(
+    trained_run, tmp_path, run_cli, tiny_train_overrides
+):
     import shutil
 
     run = tmp_path / "run"
     shutil.copytree(trained_run, run)
-    proc = run_cli("safemap_geo.cli.train", *tiny_train_overrides, "model.num_vec=12", "trainer.max_steps=4",
-                   "ckpt_path=last", f"hydra.run.dir={run}", check=False)
+    proc = run_cli(
+        "safemap_geo.cli.train",
+        *tiny_train_overrides,
+        "model.num_vec=12",
+        "trainer.max_steps=4",
+        "ckpt_path=last",
+        f"hydra.run.dir={run}",
+        check=False,
+    )
     assert proc.returncode != 0
     assert "different model config" in proc.stderr
 
@@ -171,11 +220,17 @@ def test_robust_arms_differ_only_in_the_safemap_modules():
     safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap", "seed=1"]), resolve=False)
     for key in ("data", "trainer", "optimizer", "scheduler", "module", "criterion", "grid", "seed"):
         assert mask[key] == safe[key], key
-    assert mask["model"]["init_from"] == safe["model"]["init_from"] == "runs/reference/baseline/checkpoints/last.ckpt"
+    assert (
+        mask["model"]["init_from"]
+        == safe["model"]["init_from"]
+        == "runs/reference/baseline/checkpoints/last.ckpt"
+    )
     assert mask["module"]["view_masking"]["prob"] > 0
     assert not mask["model"]["gpvr"]["enabled"] and not mask["model"]["dbevc"]["enabled"]
     assert safe["model"]["gpvr"]["enabled"] and safe["model"]["dbevc"]["enabled"]
-    other = {k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)}
+    other = {
+        k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)
+    }
     assert other == {"gpvr", "dbevc"}
     assert safe["hydra"]["run"]["dir"] == "runs/robust/${model_name}-s${seed}"
 
@@ -185,13 +240,17 @@ def test_long_robust_arms_differ_only_in_the_safemap_modules():
     arm (the G-PVR learning-rate group acts on G-PVR's parameters only, which the control does not have)."""
     long = ["protocol=finetune_long", "seed=1"]
     mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", *long]), resolve=False)
-    safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap_tuned", *long]), resolve=False)
+    safe = OmegaConf.to_container(
+        _compose("train", ["experiment=robust_safemap_tuned", *long]), resolve=False
+    )
     short = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", "seed=1"]), resolve=False)
     assert mask["trainer"]["max_steps"] == 3 * short["trainer"]["max_steps"] == 3600
     for key in ("data", "trainer", "optimizer", "scheduler", "criterion", "grid", "seed"):
         assert mask[key] == safe[key], key
     assert {k for k in mask["module"] if mask["module"][k] != safe["module"][k]} == {"lr_mults"}
     assert safe["module"]["lr_mults"] == {"gpvr": 10.0}
-    other = {k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)}
+    other = {
+        k for k in set(mask["model"]) | set(safe["model"]) if mask["model"].get(k) != safe["model"].get(k)
+    }
     assert other == {"gpvr", "dbevc"}
     assert safe["model"]["gpvr"]["enabled"] and safe["model"]["gpvr"]["rec_weight"] == 5.0

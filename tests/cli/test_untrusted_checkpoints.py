@@ -35,7 +35,10 @@ def _snapshot(root, skip=()):
     out = {}
     for p in sorted(root.rglob("*")):
         if p.is_file() and not any(s in p.parents for s in skip):
-            out[p.relative_to(root).as_posix()] = (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
+            out[p.relative_to(root).as_posix()] = (
+                hashlib.sha256(p.read_bytes()).hexdigest(),
+                p.stat().st_mtime_ns,
+            )
     return out
 
 
@@ -54,16 +57,22 @@ def _edits(sb):
         "copyfile": lambda c: c.update(model={"_target_": "shutil.copyfile", "_args_": [victim, copied]}),
         "io_open": lambda c: c.update(model={"_target_": "io.open", "_args_": [victim, "w"]}),
         "in_package_not_a_model": lambda c: c.update(
-            model={"_target_": "safemap_geo.utils.io.atomic_write_text", "path": victim, "text": ""}),
-        "nested_in_model": lambda c: c["model"].update(rig={"_target_": "shutil.copyfile", "src": victim,
-                                                            "dst": copied}),
-        "nested_in_data": lambda c: c["data"].update(rig={"_target_": "io.open", "file": victim, "mode": "w"}),
+            model={"_target_": "safemap_geo.utils.io.atomic_write_text", "path": victim, "text": ""}
+        ),
+        "nested_in_model": lambda c: c["model"].update(
+            rig={"_target_": "shutil.copyfile", "src": victim, "dst": copied}
+        ),
+        "nested_in_data": lambda c: c["data"].update(
+            rig={"_target_": "io.open", "file": victim, "mode": "w"}
+        ),
         "grid": lambda c: c.update(grid={"_target_": "io.open", "_args_": [victim, "w"]}),
     }
 
 
-@pytest.mark.parametrize("case", ["pickle", "copyfile", "io_open", "in_package_not_a_model", "nested_in_model",
-                                  "nested_in_data", "grid"])
+@pytest.mark.parametrize(
+    "case",
+    ["pickle", "copyfile", "io_open", "in_package_not_a_model", "nested_in_model", "nested_in_data", "grid"],
+)
 def test_crafted_checkpoints_are_refused_and_change_nothing(trained_run, sandbox, case):
     before = _snapshot(sandbox)
     path = sandbox / f"evil_{case}.ckpt"
@@ -84,8 +93,9 @@ def test_crafted_checkpoints_are_refused_and_change_nothing(trained_run, sandbox
 def test_safemap_eval_touches_no_file_outside_its_run_dir(trained_run, sandbox, run_cli):
     """Refused checkpoints fail with the reason; a vetted one evaluates without following its saved paths."""
     edits = _edits(sandbox)
-    crafted = {case: _craft(trained_run, sandbox / f"evil_{case}.ckpt", edits[case])
-               for case in ("nested_in_model",)}  # the other crafts are refused by the same load_model (above)
+    crafted = {
+        case: _craft(trained_run, sandbox / f"evil_{case}.ckpt", edits[case]) for case in ("nested_in_model",)
+    }  # the other crafts are refused by the same load_model (above)
 
     def paths_elsewhere(c):  # a legitimate model, but a sample cache outside the run dir
         c["data"]["cache_dir"] = str(sandbox / "their_cache")
@@ -94,8 +104,14 @@ def test_safemap_eval_touches_no_file_outside_its_run_dir(trained_run, sandbox, 
     runs = {case: sandbox / "runs" / case for case in crafted}
     before = _snapshot(sandbox, skip=list(runs.values()))
     for case, ckpt in crafted.items():
-        proc = run_cli("safemap_geo.cli.evaluate", f"ckpt_path={ckpt}", f"hydra.run.dir={runs[case]}",
-                       "eval.conditions=[full]", "eval.num_vis=0", check=case == "paths")
+        proc = run_cli(
+            "safemap_geo.cli.evaluate",
+            f"ckpt_path={ckpt}",
+            f"hydra.run.dir={runs[case]}",
+            "eval.conditions=[full]",
+            "eval.num_vis=0",
+            check=case == "paths",
+        )
         if case != "paths":
             assert proc.returncode != 0
             assert "refused to build model" in proc.stderr and "nothing was called" in proc.stderr

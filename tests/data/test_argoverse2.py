@@ -42,11 +42,15 @@ def test_round_trip(exported, tmp_path):
         i = order[item["meta"]["scene"]]
         torch.testing.assert_close(item["ego_T_cam"], rig.ego_T_cam.float(), atol=1e-4, rtol=0)
         others = [c for c in range(7) if c != front]
-        torch.testing.assert_close(item["intrinsics"][others], rig.intrinsics.float()[others], atol=1e-3, rtol=0)
+        torch.testing.assert_close(
+            item["intrinsics"][others], rig.intrinsics.float()[others], atol=1e-3, rtol=0
+        )
         # portrait 72 x 96 (W x H) fitted into 64 x 48: scale 0.5, the right part padded; K takes the one scale
         kp = synth.rig.intrinsics[front].double().clone()
         kp[0, 2], kp[1, 2] = (SIZE[0] - 1) / 2, (SIZE[1] - 1) / 2
-        torch.testing.assert_close(item["intrinsics"][front], scale_intrinsics(kp, 0.5, 0.5).float(), atol=1e-3, rtol=0)
+        torch.testing.assert_close(
+            item["intrinsics"][front], scale_intrinsics(kp, 0.5, 0.5).float(), atol=1e-3, rtol=0
+        )
         front_img = item["images"][front]
         assert front_img[:, :, 36:].abs().max() == 0 and front_img[:, :, :36].mean() > 0.05
         images, _, _, scene = synth.render_uint8(i)

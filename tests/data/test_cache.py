@@ -56,7 +56,9 @@ def test_dataset_uses_cache_and_rerenders_corrupt_entries(tmp_path, monkeypatch)
     assert path.exists()
 
     fresh = SynthRoad("train", 2, image_size=(32, 64), cache_dir=tmp_path)
-    monkeypatch.setattr(type(fresh.renderer), "render", lambda *a, **k: (_ for _ in ()).throw(AssertionError("rendered")))
+    monkeypatch.setattr(
+        type(fresh.renderer), "render", lambda *a, **k: (_ for _ in ()).throw(AssertionError("rendered"))
+    )
     hit = fresh[1]  # served from disk: rendering would raise
     assert torch.equal(hit["images"], first["images"])
     monkeypatch.undo()

@@ -67,7 +67,9 @@ def test_low_light_noise_statistics():
 
 def test_area_samples():
     assert ops.area_samples((128, 192), (32, 48)) == 16.0
-    assert 31.9 < 900 * 1600 / (128 * 352) < ops.area_samples((900, 1600), (128, 352)) < 40  # fractional overlaps
+    assert (
+        31.9 < 900 * 1600 / (128 * 352) < ops.area_samples((900, 1600), (128, 352)) < 40
+    )  # fractional overlaps
 
 
 def test_low_light_averaged_moments():
@@ -102,4 +104,6 @@ def test_linear_zoom_equals_scipy(shape, zoom):
     import scipy.ndimage
 
     a = np.random.default_rng(0).standard_normal(shape)
-    np.testing.assert_allclose(ops.linear_zoom(a, zoom), scipy.ndimage.zoom(a, (zoom, zoom), order=1), atol=1e-12)
+    np.testing.assert_allclose(
+        ops.linear_zoom(a, zoom), scipy.ndimage.zoom(a, (zoom, zoom), order=1), atol=1e-12
+    )

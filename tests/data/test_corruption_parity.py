@@ -25,7 +25,9 @@ from safemap_geo.data.corruptions import (
 
 
 def _load_reference():
-    spec = importlib.util.spec_from_file_location("corruption_reference", Path(__file__).with_name("corruption_reference.py"))
+    spec = importlib.util.spec_from_file_location(
+        "corruption_reference", Path(__file__).with_name("corruption_reference.py")
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)  # imports imagecorruptions with its shims
     return module
@@ -53,8 +55,12 @@ def view():
 
 @pytest.mark.parametrize("sev,level", list(zip(SEVERITIES, R.LEVELS["brightness"])))
 def test_brightness_pixel_equal(view, sev, level):
-    ours = ops.hsv_value_shift(torch.from_numpy(view / 255.0).permute(2, 0, 1), float(PARAMETERS["brightness"][sev]))
-    np.testing.assert_allclose(ours.permute(1, 2, 0).numpy(), R.reference("brightness", view, level), atol=1e-9)
+    ours = ops.hsv_value_shift(
+        torch.from_numpy(view / 255.0).permute(2, 0, 1), float(PARAMETERS["brightness"][sev])
+    )
+    np.testing.assert_allclose(
+        ours.permute(1, 2, 0).numpy(), R.reference("brightness", view, level), atol=1e-9
+    )
 
 
 @pytest.mark.parametrize("sev,level", list(zip(SEVERITIES, R.LEVELS["fog"])))
@@ -85,7 +91,7 @@ def test_snow_equal_with_the_same_random_stream(view, sev, level, monkeypatch):
     crop = g.standard_normal((ch, cw))
     angle = g.uniform(-135.0, -45.0)
     full = np.zeros((h, w))
-    full[(h - ch) // 2:(h - ch) // 2 + ch, (w - cw) // 2:(w - cw) // 2 + cw] = crop
+    full[(h - ch) // 2 : (h - ch) // 2 + ch, (w - cw) // 2 : (w - cw) // 2 + cw] = crop
     monkeypatch.setattr(np.random, "normal", lambda size, loc, scale: loc + scale * full)
     monkeypatch.setattr(np.random, "uniform", lambda *a, **k: angle)
     ref = R.reference("snow", view, level)
@@ -142,6 +148,7 @@ def test_scaled_matches_the_reference_at_native_size(name, monkeypatch):
     size, native, n, tol_ssim, tol_mean = _SCALED[name]
     small = R.scene(*size)
     for sev, level in zip(SEVERITIES, R.LEVELS[name]):
+
         def ref_draw(k, sev=sev, level=level):
             np.random.seed(k)  # the reference draws from numpy's global stream
             if name == "motion_blur":  # the same blur direction as ours draws for sample k
@@ -150,8 +157,12 @@ def test_scaled_matches_the_reference_at_native_size(name, monkeypatch):
             return strength(small, R.at_native(name, small, native, level))
 
         ref = _mean_strength(ref_draw, n)
-        got = _mean_strength(lambda k, sev=sev: strength(small, _np(corrupt(_t(small), name, sev, seed=0, index=k,
-                                                                             native_size=native)[0])), n)
+        got = _mean_strength(
+            lambda k, sev=sev: strength(
+                small, _np(corrupt(_t(small), name, sev, seed=0, index=k, native_size=native)[0])
+            ),
+            n,
+        )
         assert _close(got, ref, "ssim", tol_ssim), (sev, got, ref)
         assert _close(got, ref, "mean_shift", tol_mean), (sev, got, ref)
         assert abs(got["hf_energy"] / ref["hf_energy"] - 1) < 0.3, (sev, got, ref)
@@ -164,8 +175,12 @@ def test_snow_and_motion_blur_at_nuscenes_size():
     np.random.seed(0)
     for name, level in (("snow", 3), ("motion_blur", 5)):
         ref = strength(small, R.at_native(name, small, native, level))
-        got = _mean_strength(lambda k, name=name: strength(small, _np(corrupt(_t(small), name, "hard", index=k,
-                                                                               native_size=native)[0])), 2)
+        got = _mean_strength(
+            lambda k, name=name: strength(
+                small, _np(corrupt(_t(small), name, "hard", index=k, native_size=native)[0])
+            ),
+            2,
+        )
         assert abs(got["ssim"] - ref["ssim"]) < 0.05, (name, got, ref)
         assert abs(got["mean_shift"] - ref["mean_shift"]) < 0.02, (name, got, ref)
 
@@ -186,7 +201,9 @@ def test_frame_lost_rate_like_the_reference():
     legacy = np.random.RandomState(0)
     for sev, k in zip(SEVERITIES, (2, 4, 5)):
         ref = np.mean(legacy.rand(20000) < k / 6)
-        ours = np.mean([(~frame_lost_mask(6, sev, seed=0, index=i)).float().mean().item() for i in range(3000)])
+        ours = np.mean(
+            [(~frame_lost_mask(6, sev, seed=0, index=i)).float().mean().item() for i in range(3000)]
+        )
         assert abs(ours - ref) < 0.02, (sev, ours, ref)
 
 

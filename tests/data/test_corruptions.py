@@ -23,12 +23,23 @@ def images():
 
 
 def test_tables_hold_mapbench_parameters():
-    assert CORRUPTIONS == ("camera_crash", "frame_lost", "color_quant", "motion_blur", "brightness", "low_light",
-                           "fog", "snow")
+    assert CORRUPTIONS == (
+        "camera_crash",
+        "frame_lost",
+        "color_quant",
+        "motion_blur",
+        "brightness",
+        "low_light",
+        "fog",
+        "snow",
+    )
     assert SEVERITIES == ("easy", "moderate", "hard")
     assert [PARAMETERS["brightness"][s] for s in SEVERITIES] == [0.2, 0.4, 0.5]
-    assert [PARAMETERS["low_light"][s] for s in SEVERITIES] == [(0.4, 120.0, 0.018), (0.3, 50.0, 0.026),
-                                                                (0.2, 30.0, 0.038)]
+    assert [PARAMETERS["low_light"][s] for s in SEVERITIES] == [
+        (0.4, 120.0, 0.018),
+        (0.3, 50.0, 0.026),
+        (0.2, 30.0, 0.038),
+    ]
     assert [PARAMETERS["fog"][s] for s in SEVERITIES] == [(2.0, 2.0), (2.5, 1.5), (3.0, 1.4)]
     assert PARAMETERS["snow"]["hard"] == (0.55, 0.3, 4, 0.9, 12, 8, 0.7)
     assert [PARAMETERS["motion_blur"][s] for s in SEVERITIES] == [(15, 5), (15, 12), (20, 15)]
@@ -72,7 +83,9 @@ def test_camera_crash_fixed_for_the_split(images):
         for index in range(5):
             _, mask = corrupt(images, "camera_crash", sev, seed=11, index=index, split="val")
             assert sorted(np.flatnonzero(~mask.numpy()).tolist()) == list(views)
-    assert any(camera_crash_views(6, "easy", seed=s) != camera_crash_views(6, "easy", seed=11) for s in range(5))
+    assert any(
+        camera_crash_views(6, "easy", seed=s) != camera_crash_views(6, "easy", seed=11) for s in range(5)
+    )
     assert camera_crash_views(3, "hard", seed=0, protocol="mapbench_table") == (0, 1, 2)
     with pytest.raises(ValueError, match="valid protocols"):
         camera_crash_views(6, "easy", protocol="maptr")

@@ -30,8 +30,16 @@ def test_collate_errors():
 
 
 def test_datamodule_loaders_and_seeded_shuffle():
-    dm = SynthRoadDataModule(train_size=6, val_size=2, test_size=2, batch_size=2, num_workers=0, seed=1,
-                             image_size=OmegaConf.create([32, 64]), rig="nuscenes")
+    dm = SynthRoadDataModule(
+        train_size=6,
+        val_size=2,
+        test_size=2,
+        batch_size=2,
+        num_workers=0,
+        seed=1,
+        image_size=OmegaConf.create([32, 64]),
+        rig="nuscenes",
+    )
     dm.setup("fit")
     assert set(dm.datasets) == {"train", "val"}
     order = [[m["index"] for m in b["meta"]] for b in dm.train_dataloader()]
@@ -45,8 +53,9 @@ def test_datamodule_loaders_and_seeded_shuffle():
 
 
 def test_datamodule_passes_dataset_kwargs():
-    dm = SynthRoadDataModule(train_size=1, val_size=1, test_size=1, image_size=(32, 64),
-                             dataset_kwargs={"occluders": False})
+    dm = SynthRoadDataModule(
+        train_size=1, val_size=1, test_size=1, image_size=(32, 64), dataset_kwargs={"occluders": False}
+    )
     assert dm.dataset("train").scene_config.occluders is False
 
 
@@ -63,8 +72,12 @@ def test_training_loader_resumes_mid_epoch_and_refuses_another_loader():
     data = list(range(10))
 
     def loader(seed=3, batch_size=3):
-        return ResumableDataLoader(data, sampler=ResumableSampler(data, shuffle=True, seed=seed),
-                                   batch_size=batch_size, collate_fn=list)
+        return ResumableDataLoader(
+            data,
+            sampler=ResumableSampler(data, shuffle=True, seed=seed),
+            batch_size=batch_size,
+            collate_fn=list,
+        )
 
     full = loader()
     full.sampler.set_epoch(1)

@@ -94,8 +94,12 @@ def test_scene_config_from_a_mapping_and_occluder_flag():
 
     from safemap_geo.data.scene import SceneConfig
 
-    ds = SynthRoad("train", 1, image_size=(32, 64), scene_config=OmegaConf.create({"p_junction": 1.0,
-                                                                                     "lane_width": [3.0, 3.1]}))
+    ds = SynthRoad(
+        "train",
+        1,
+        image_size=(32, 64),
+        scene_config=OmegaConf.create({"p_junction": 1.0, "lane_width": [3.0, 3.1]}),
+    )
     assert ds.scene_config.lane_width == (3.0, 3.1) and ds.scene(0).info["junction"] != "none"
     off = SynthRoad("train", 1, image_size=(32, 64), scene_config=SceneConfig(occluders=False))
     assert off.scene_config.occluders is False  # occluders=None keeps the scene_config's choice

@@ -31,14 +31,20 @@ def _straight() -> MapGeometry:
 
 def _crossing() -> MapGeometry:
     """Two roads crossing at the origin (10 m wide), a zebra on the north arm."""
-    return MapGeometry(dividers=[LineString([(-100, 0), (100, 0)])], crossings=[box(-5, 8, 5, 11)],
-                       drivable=[box(-100, -5, 100, 5), box(-5, -100, 5, 100)])
+    return MapGeometry(
+        dividers=[LineString([(-100, 0), (100, 0)])],
+        crossings=[box(-5, 8, 5, 11)],
+        drivable=[box(-100, -5, 100, 5), box(-5, -100, 5, 100)],
+    )
 
 
 def _ring() -> MapGeometry:
     """A ring road: an annulus of radii 6 and 12 around the origin."""
-    return MapGeometry(dividers=[], crossings=[],
-                       drivable=[Point(0, 0).buffer(12.0, 256).difference(Point(0, 0).buffer(6.0, 256))])
+    return MapGeometry(
+        dividers=[],
+        crossings=[],
+        drivable=[Point(0, 0).buffer(12.0, 256).difference(Point(0, 0).buffer(6.0, 256))],
+    )
 
 
 def _by_label(pts, labels, k):
@@ -97,7 +103,9 @@ def test_rotated_translated_copy_gives_the_same_ego_gt(make):
         return affinity.translate(affinity.rotate(g, yaw, origin=(0, 0)), tx, ty)
 
     m = make()
-    moved = MapGeometry([move(g) for g in m.dividers], [move(g) for g in m.crossings], [move(g) for g in m.drivable])
+    moved = MapGeometry(
+        [move(g) for g in m.dividers], [move(g) for g in m.crossings], [move(g) for g in m.drivable]
+    )
     c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
     world_T_map = np.array([[c, -s, 0, tx], [s, c, 0, ty], [0, 0, 1, 0], [0, 0, 0, 1]])
     pts, labels = map_instances(moved, world_T_map @ _pose(3.0, -1.0, 10.0))

@@ -23,8 +23,10 @@ LOAD = (48, 80)  # what the loader returns
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("nuscenes")
-    datasets = {"train": SynthRoad("train", 2, seed=3, image_size=SIZE),
-                "val": SynthRoad("val", 3, seed=3, image_size=SIZE)}
+    datasets = {
+        "train": SynthRoad("train", 2, seed=3, image_size=SIZE),
+        "val": SynthRoad("val", 3, seed=3, image_size=SIZE),
+    }
     summary = export_nuscenes(root, datasets, version="v1.0-mini", seed=1)
     return root, datasets, summary
 
@@ -45,8 +47,18 @@ def test_pose_matrix_uses_w_x_y_z():
 def test_export_layout(exported):
     root, _, summary = exported
     assert summary["scenes"] == {"train": ["scene-0061", "scene-0553"], "val": ["scene-0103", "scene-0916"]}
-    for name in ("scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor", "log", "map",
-                 "category", "sample_annotation"):
+    for name in (
+        "scene",
+        "sample",
+        "sample_data",
+        "calibrated_sensor",
+        "ego_pose",
+        "sensor",
+        "log",
+        "map",
+        "category",
+        "sample_annotation",
+    ):
         assert isinstance(json.loads((root / "v1.0-mini" / f"{name}.json").read_text()), list)
     expansion = json.loads((root / "maps" / "expansion" / "synthroad.json").read_text())
     assert expansion["version"] == "1.3" and expansion["road_segment"] and expansion["lane_divider"]
@@ -76,7 +88,7 @@ def test_round_trip_calibration_images_and_gt(exported, tmp_path):
         # images: the render resized the same way, to JPEG tolerance
         images, gt_pts, gt_labels, scene = synth.render_uint8(i)
         ref = np.stack([cv2.resize(im, LOAD[::-1], interpolation=cv2.INTER_AREA) for im in images])
-        got = (item["images"].permute(0, 2, 3, 1).numpy() * 255.0)
+        got = item["images"].permute(0, 2, 3, 1).numpy() * 255.0
         assert item["images"].shape == (6, 3, *LOAD)
         assert np.abs(got - ref).mean() < 4.0
         # GT: the shared rules on SynthRoad's own geometry (exactly, up to float32 and the map-frame round trip) ...
@@ -108,8 +120,16 @@ def test_index_is_built_once_and_cached(exported, tmp_path):
 
 def test_datamodule_batches(exported, tmp_path):
     root, _, _ = exported
-    dm = NuScenesDataModule(str(root), "v1.0-mini", "mini_train", "mini_val", "mini_val", image_size=LOAD,
-                            cache_dir=str(tmp_path), batch_size=2)
+    dm = NuScenesDataModule(
+        str(root),
+        "v1.0-mini",
+        "mini_train",
+        "mini_val",
+        "mini_val",
+        image_size=LOAD,
+        cache_dir=str(tmp_path),
+        batch_size=2,
+    )
     batch = next(iter(dm.val_dataloader()))
     assert batch["images"].shape == (2, 6, 3, *LOAD) and batch["intrinsics"].shape == (2, 6, 3, 3)
     assert batch["view_mask"].all() and len(batch["gt_pts"]) == 2
@@ -142,7 +162,9 @@ def _first_val_image(root):
     sd = json.loads((root / "v1.0-mini" / "sample_data.json").read_text())
     samples = {r["token"]: r for r in json.loads((root / "v1.0-mini" / "sample.json").read_text())}
     scenes = {r["token"]: r["name"] for r in json.loads((root / "v1.0-mini" / "scene.json").read_text())}
-    return next(root / r["filename"] for r in sd if scenes[samples[r["sample_token"]]["scene_token"]] == "scene-0103")
+    return next(
+        root / r["filename"] for r in sd if scenes[samples[r["sample_token"]]["scene_token"]] == "scene-0103"
+    )
 
 
 def test_missing_image_names_it_or_is_skipped(broken):
@@ -156,7 +178,7 @@ def test_missing_image_names_it_or_is_skipped(broken):
 
 def test_corrupt_jpeg(broken):
     path = _first_val_image(broken)
-    path.write_bytes(path.read_bytes()[: 200])  # truncated
+    path.write_bytes(path.read_bytes()[:200])  # truncated
     with pytest.raises(ValueError, match=f"image {path} is corrupt"):
         NuScenes(broken, "mini_val", "v1.0-mini", image_size=LOAD)
 

@@ -12,9 +12,18 @@ def _camera():
 
 def _scene(objects):
     base = generate_scene(0)
-    return Scene(base.roads, base.road_area, 0.0, 0.3, [], [], [],
-                 vehicles=[o for o in objects if isinstance(o, Prism)],
-                 facades=[o for o in objects if isinstance(o, Wall)], appearance=base.appearance)
+    return Scene(
+        base.roads,
+        base.road_area,
+        0.0,
+        0.3,
+        [],
+        [],
+        [],
+        vehicles=[o for o in objects if isinstance(o, Prism)],
+        facades=[o for o in objects if isinstance(o, Wall)],
+        appearance=base.appearance,
+    )
 
 
 def _box(x, y, size=1.0, colour=(250, 0, 0)):

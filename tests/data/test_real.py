@@ -23,7 +23,9 @@ from safemap_geo.geometry import CameraRig, scale_intrinsics
 @pytest.fixture()
 def jpeg(tmp_path):
     x = np.linspace(0, 255, 160, dtype=np.float64)
-    img = np.stack([np.tile(x, (96, 1)), np.tile(x[::-1], (96, 1)), np.full((96, 160), 90.0)], -1).astype(np.uint8)
+    img = np.stack([np.tile(x, (96, 1)), np.tile(x[::-1], (96, 1)), np.full((96, 160), 90.0)], -1).astype(
+        np.uint8
+    )
     path = tmp_path / "a.jpg"
     path.write_bytes(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 98])[1].tobytes())
     return path, img[..., ::-1]  # the file holds BGR; decode_image returns RGB
@@ -58,8 +60,9 @@ def test_fit_and_pad(jpeg):
 
 def test_scale_intrinsics_is_rig_resizing():
     rig = CameraRig.nuscenes()
-    torch.testing.assert_close(scale_intrinsics(rig.intrinsics, 0.22, 0.1422), rig.resized(128, 352).intrinsics,
-                               atol=0.2, rtol=1e-3)
+    torch.testing.assert_close(
+        scale_intrinsics(rig.intrinsics, 0.22, 0.1422), rig.resized(128, 352).intrinsics, atol=0.2, rtol=1e-3
+    )
     K = scale_intrinsics(rig.intrinsics, 0.5, 0.5)
     assert float(K[0, 0, 2]) == pytest.approx((float(rig.intrinsics[0, 0, 2]) + 0.5) * 0.5 - 0.5)
 

@@ -81,8 +81,12 @@ def _bright(images, uv, cam):
     u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
     fu, fv = u - u0, v - v0
     u1, v1 = np.minimum(u0 + 1, img.shape[1] - 1), np.minimum(v0 + 1, img.shape[0] - 1)
-    return (img[v0, u0] * (1 - fu) * (1 - fv) + img[v0, u1] * fu * (1 - fv) + img[v1, u0] * (1 - fu) * fv
-            + img[v1, u1] * fu * fv)
+    return (
+        img[v0, u0] * (1 - fu) * (1 - fv)
+        + img[v0, u1] * fu * (1 - fv)
+        + img[v1, u0] * (1 - fu) * fv
+        + img[v1, u1] * fu * fv
+    )
 
 
 def _visible(points_xy, rig, max_depth=20.0):
@@ -100,15 +104,20 @@ def test_labels_are_where_the_pixels_are(rig):
     mark_means, asphalt_means, n_cross = [], [], 0
     for i in range(len(ds)):
         images, gt_pts, gt_labels, scene = ds.render_uint8(i)
-        marks = [resample_polyline(p, max(4, int(np.ceil(len(p) and LineString(p).length / 0.25))))
-                 for p, c in zip(gt_pts, gt_labels) if c in (0, 1)]
+        marks = [
+            resample_polyline(p, max(4, int(np.ceil(len(p) and LineString(p).length / 0.25))))
+            for p, c in zip(gt_pts, gt_labels)
+            if c in (0, 1)
+        ]
         n_cross += int((gt_labels == 1).sum())
         if not marks:
             continue
         mark_xy = np.concatenate(marks)
         # asphalt: road points at least 1 m from every marking and 1.5 m inside the kerb
-        paint = shapely.union_all([LineString(p).buffer(1.0) for p in gt_pts if len(p) > 1]
-                                  + [Polygon(c).buffer(1.0) for c in scene.crossings])
+        paint = shapely.union_all(
+            [LineString(p).buffer(1.0) for p in gt_pts if len(p) > 1]
+            + [Polygon(c).buffer(1.0) for c in scene.crossings]
+        )
         free = scene.road_area.buffer(-1.5).difference(paint)
         rng = np.random.default_rng(i)
         cand = rng.uniform([-20, -15], [20, 15], size=(3000, 2))
@@ -132,6 +141,8 @@ def test_labels_are_where_the_pixels_are(rig):
 def test_gt_is_unchanged_by_rendering_options():
     scene = generate_scene(5)
     pts, labels = extract_gt(scene)
-    SceneRenderer(CameraRig.nuscenes().resized(48, 88), texture_strength=0.0, lighting_jitter=0.0).render(scene)
+    SceneRenderer(CameraRig.nuscenes().resized(48, 88), texture_strength=0.0, lighting_jitter=0.0).render(
+        scene
+    )
     pts2, labels2 = extract_gt(scene)
     assert np.array_equal(labels, labels2) and all(np.array_equal(a, b) for a, b in zip(pts, pts2))

@@ -60,7 +60,7 @@ def test_ego_motion_follows_speed(seq_items):
 
 def test_lane_poses_zero_distance_is_the_ego():
     sc = generate_scene(123)
-    (x, y, yaw), = lane_poses(sc, [0.0])
+    ((x, y, yaw),) = lane_poses(sc, [0.0])
     assert abs(x) < 1e-6 and abs(y) < 1e-6 and abs(yaw) < 1e-9
 
 
@@ -94,9 +94,15 @@ def test_transform_scene_moves_points_into_the_pose_frame():
 
 
 def test_collate_sequence_and_datamodule():
-    dm = SynthRoadDataModule(train_size=2, val_size=2, test_size=2, batch_size=2, image_size=SIZE,
-                             sequence={"frames": 1, "dt": 0.5, "speed": [5.0, 6.0]},
-                             dataset_kwargs={"occluders": False})
+    dm = SynthRoadDataModule(
+        train_size=2,
+        val_size=2,
+        test_size=2,
+        batch_size=2,
+        image_size=SIZE,
+        sequence={"frames": 1, "dt": 0.5, "speed": [5.0, 6.0]},
+        dataset_kwargs={"occluders": False},
+    )
     batch = next(iter(dm.val_dataloader()))
     assert batch["prev_images"].shape == (2, 1, 6, 3, *SIZE)
     assert batch["prev_T_ego"].shape == (2, 1, 4, 4)
@@ -108,8 +114,15 @@ def test_collate_sequence_and_datamodule():
         collate_samples([dm.dataset("val")[0], single.dataset("val")[0]])
 
 
-@pytest.mark.parametrize("kwargs, match", [({"frames": 0}, "frames"), ({"dt": -1.0}, "dt"),
-                                           ({"speed": (5.0, 2.0)}, "speed"), ({"speed": 3}, "speed")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"frames": 0}, "frames"),
+        ({"dt": -1.0}, "dt"),
+        ({"speed": (5.0, 2.0)}, "speed"),
+        ({"speed": 3}, "speed"),
+    ],
+)
 def test_bad_sequence_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SynthRoadSequence("train", 1, image_size=SIZE, **kwargs)

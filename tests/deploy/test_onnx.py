@@ -17,8 +17,18 @@ from safemap_geo.models.safemap import SafeMap
 pytest.importorskip("onnxruntime", reason="the [export] extra (make install installs it)")
 
 TINY = dict(
-    num_vec=6, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16, num_heads=2,
-    num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5),
+    num_vec=6,
+    num_pts=5,
+    pv_channels=16,
+    bev_channels=16,
+    bev_mid_channels=16,
+    d_model=16,
+    num_heads=2,
+    num_points=2,
+    ffn_dim=32,
+    num_layers=2,
+    backbone_widths=(8, 16, 16),
+    heights=(0.0, 0.5),
 )
 SIZE = (32, 96)
 
@@ -27,9 +37,13 @@ SIZE = (32, 96)
 def samples() -> dict:
     ds = SynthRoad("val", 3, image_size=SIZE)
     items = [ds[i] for i in range(len(ds))]
-    return {"images": torch.stack([it["images"] for it in items]),
-            "gt": [{"pts": [np.asarray(p, np.float64) for p in it["gt_pts"]], "labels": it["gt_labels"].numpy()}
-                   for it in items]}
+    return {
+        "images": torch.stack([it["images"] for it in items]),
+        "gt": [
+            {"pts": [np.asarray(p, np.float64) for p in it["gt_pts"]], "labels": it["gt_labels"].numpy()}
+            for it in items
+        ],
+    }
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +54,11 @@ def grid() -> BevGrid:
 def _model(kind: str, grid: BevGrid):
     rig = CameraRig.nuscenes(SIZE).to(dtype=torch.float32)
     torch.manual_seed(0)
-    model = MapTRLite(rig, grid, **TINY) if kind == "baseline" else SafeMap(
-        rig, grid, gpvr={"num_points": 4, "num_heads": 2}, **TINY)
+    model = (
+        MapTRLite(rig, grid, **TINY)
+        if kind == "baseline"
+        else SafeMap(rig, grid, gpvr={"num_points": 4, "num_heads": 2}, **TINY)
+    )
     with torch.no_grad():  # non-trivial weights: zero-initialised offsets would hide layout errors
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.2)
@@ -51,8 +68,11 @@ def _model(kind: str, grid: BevGrid):
 @pytest.fixture(scope="module", params=["baseline", "safemap"])
 def exported(request, grid, tmp_path_factory):
     model = _model(request.param, grid)
-    path = export_onnx(MapExportGraph(model), tmp_path_factory.mktemp("onnx") / f"{request.param}.onnx",
-                       exporter="torchscript")
+    path = export_onnx(
+        MapExportGraph(model),
+        tmp_path_factory.mktemp("onnx") / f"{request.param}.onnx",
+        exporter="torchscript",
+    )
     return request.param, model, OnnxMapRunner(path, threads=1)
 
 
@@ -77,8 +97,9 @@ def test_onnxruntime_matches_eager_on_synthroad(exported, samples, grid, missing
     # the decoded vectors score the same through the evaluator, against the SynthRoad GT and against the eager
     # model's own confident vectors as GT (a non-trivial mAP, so a difference would show)
     dec_eager = decode_outputs(eager, grid, top_k=10)
-    dec_ort = decode_outputs({"pred_logits": torch.from_numpy(logits), "pred_points": torch.from_numpy(points)},
-                             grid, top_k=10)
+    dec_ort = decode_outputs(
+        {"pred_logits": torch.from_numpy(logits), "pred_points": torch.from_numpy(points)}, grid, top_k=10
+    )
     pseudo = [{"pts": list(d["pts"][:4].astype(np.float64)), "labels": d["labels"][:4]} for d in dec_eager]
     for gt in (samples["gt"], pseudo):
         a, b = score(dec_eager, gt)["mAP"], score(dec_ort, gt)["mAP"]
@@ -112,8 +133,9 @@ def test_runner_checks_inputs(exported, samples):
 
 def test_max_missing_graph_refuses_larger_masks(grid, samples, tmp_path):
     model = _model("safemap", grid)
-    runner = OnnxMapRunner(export_onnx(MapExportGraph(model, max_missing=1), tmp_path / "m1.onnx",
-                                       exporter="torchscript"))
+    runner = OnnxMapRunner(
+        export_onnx(MapExportGraph(model, max_missing=1), tmp_path / "m1.onnx", exporter="torchscript")
+    )
     images, mask = samples["images"][:2], _mask(2, [3])
     with torch.no_grad():
         eager = model(images, mask)
@@ -135,7 +157,9 @@ def test_not_an_export(tmp_path):
 def test_dynamo_exporter_matches_eager(grid, samples, tmp_path):
     """The default (torch.export based) exporter gives the same graph: SafeMap, views missing, two batch sizes."""
     model = _model("safemap", grid)
-    runner = OnnxMapRunner(export_onnx(MapExportGraph(model, max_missing=2), tmp_path / "d.onnx", exporter="dynamo"))
+    runner = OnnxMapRunner(
+        export_onnx(MapExportGraph(model, max_missing=2), tmp_path / "d.onnx", exporter="dynamo")
+    )
     for b, missing in ((1, [0]), (3, [1, 4])):
         images, mask = samples["images"][:b], _mask(b, missing)
         with torch.no_grad():

@@ -183,9 +183,13 @@ def test_result_layout():
 
 @pytest.mark.parametrize(
     ("shift", "expected"),
-    [(0.3, {0.5: 1.0, 1.0: 1.0, 1.5: 1.0}), (0.5, {0.5: 1.0, 1.0: 1.0, 1.5: 1.0}),
-     (0.75, {0.5: 0.0, 1.0: 1.0, 1.5: 1.0}), (1.25, {0.5: 0.0, 1.0: 0.0, 1.5: 1.0}),
-     (1.75, {0.5: 0.0, 1.0: 0.0, 1.5: 0.0})],
+    [
+        (0.3, {0.5: 1.0, 1.0: 1.0, 1.5: 1.0}),
+        (0.5, {0.5: 1.0, 1.0: 1.0, 1.5: 1.0}),
+        (0.75, {0.5: 0.0, 1.0: 1.0, 1.5: 1.0}),
+        (1.25, {0.5: 0.0, 1.0: 0.0, 1.5: 1.0}),
+        (1.75, {0.5: 0.0, 1.0: 0.0, 1.5: 0.0}),
+    ],
 )
 def test_shifted_line_at_each_threshold(shift, expected):
     g = line(0, 0, 10, 0)
@@ -278,8 +282,10 @@ def test_closed_ped_crossing_either_direction():
 
 def test_pts_as_one_array_and_numpy_types():
     g = np.stack([line(0, 0, 10, 0), line(0, 5, 10, 5)])
-    res = evaluate([{"pts": g + 0.1, "labels": np.array([0, 2]), "scores": np.array([0.9, 0.8])}],
-                   [{"pts": g, "labels": np.array([0, 2])}])
+    res = evaluate(
+        [{"pts": g + 0.1, "labels": np.array([0, 2]), "scores": np.array([0.9, 0.8])}],
+        [{"pts": g, "labels": np.array([0, 2])}],
+    )
     assert res["mAP"] == 1.0
 
 
@@ -302,7 +308,10 @@ def test_average_precision_voc_area():
         ({"pts": [line(0, 0, 1, 1)], "labels": [7], "scores": [0.5]}, r"predictions\[1\].*unknown label 7"),
         ({"pts": [line(0, 0, 1, 1)], "labels": [0.5], "scores": [0.5]}, r"predictions\[1\].*not an integer"),
         ({"pts": [line(0, 0, 1, 1)], "labels": [0, 1], "scores": [0.5]}, r"predictions\[1\].*2 entries"),
-        ({"pts": [line(0, 0, 1, 1)], "labels": [0], "scores": [float("inf")]}, r"predictions\[1\].*not finite"),
+        (
+            {"pts": [line(0, 0, 1, 1)], "labels": [0], "scores": [float("inf")]},
+            r"predictions\[1\].*not finite",
+        ),
         ({"pts": [np.zeros((3, 3))], "labels": [0], "scores": [0.5]}, r"predictions\[1\].*\(3, 3\)"),
         ({"pts": "abc", "labels": [0], "scores": [0.5]}, r"predictions\[1\].*sequence"),
     ],
@@ -441,14 +450,21 @@ def _curly_line(rng, kind):
     elif kind == "spiral":
         t = np.linspace(0, rng.uniform(2, 6) * np.pi, max(v, 10))
         pts = np.linspace(rng.uniform(0.1, 2), rng.uniform(2, 8), len(t))[:, None] * np.stack(
-            [np.cos(t), np.sin(t)], axis=1)
+            [np.cos(t), np.sin(t)], axis=1
+        )
     elif kind == "zigzag":
-        pts = np.stack([np.arange(v) * rng.uniform(0.05, 2), (np.arange(v) % 2) * rng.uniform(0.1, 4)], axis=1)
+        pts = np.stack(
+            [np.arange(v) * rng.uniform(0.05, 2), (np.arange(v) % 2) * rng.uniform(0.1, 4)], axis=1
+        )
     elif kind == "ring":
         w, h = rng.uniform(0.5, 8, 2)
         pts = np.array([[0, 0], [w, 0], [w, h], [0, h], [0, 0]], dtype=float)
     else:  # noisy or self-crossing
-        pts = rng.uniform(-5, 5, size=(v, 2)) if kind == "cross" else np.cumsum(rng.normal(0, 1, (v, 2)), axis=0)
+        pts = (
+            rng.uniform(-5, 5, size=(v, 2))
+            if kind == "cross"
+            else np.cumsum(rng.normal(0, 1, (v, 2)), axis=0)
+        )
     return pts + rng.normal(0, 0.05, size=pts.shape)
 
 
@@ -471,7 +487,9 @@ def test_fast_gate_never_contradicts_geos():
     a, b = resample_polylines(a_lines), resample_polylines(b_lines)
     ax, ay, bx, by = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
     _, near_a, near_b = chamfer_block(ax, ay, bx, by)
-    certain = certainly_overlapping(near_a, near_b, far_from_ends(ax, ay, 2.5), far_from_ends(bx, by, 2.5), 2.0)
+    certain = certainly_overlapping(
+        near_a, near_b, far_from_ends(ax, ay, 2.5), far_from_ends(bx, by, 2.5), 2.0
+    )
     idx = np.arange(len(a))
     geos = buffers_intersect((ax, ay), (bx, by), idx, idx, 2.0)
     assert certain.sum() > 100  # the test exercises the shortcut

@@ -16,8 +16,10 @@ from safemap_geo.eval.report import load_report
 def _scene():
     g = [np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0.0, 5.0], [10.0, 5.0], [12.0, 8.0]])]
     gts = [{"token": "a", "pts": g, "labels": [0, 2]}, {"token": "b", "pts": [g[0] + 3], "labels": [0]}]
-    preds = [{"token": "b", "pts": [g[0] + 3.2], "labels": [0], "scores": [0.7]},
-             {"token": "a", "pts": [g[0] + 0.1, g[1]], "labels": [0, 2], "scores": [0.9, 0.8]}]
+    preds = [
+        {"token": "b", "pts": [g[0] + 3.2], "labels": [0], "scores": [0.7]},
+        {"token": "a", "pts": [g[0] + 0.1, g[1]], "labels": [0, 2], "scores": [0.9, 0.8]},
+    ]
     return preds, gts
 
 
@@ -53,10 +55,17 @@ def test_cli_reads_bare_lists_names_and_maptr_layout(tmp_path, capsys):
     doc[0]["labels"] = ["divider", "boundary"]
     g = _write(tmp_path, "gt.json", samples_to_json(gts)["samples"])
     assert main([str(_write(tmp_path, "p.json", doc)), str(g)]) == 0
-    maptr = {"results": {str(i): {"vectors": [{"pts": np.asarray(pt).tolist(), "type": int(lab),
-                                               "confidence_level": float(sc)}
-                                              for pt, lab, sc in zip(s["pts"], s["labels"], s["scores"])]}
-                         for i, s in enumerate(samples_to_json(preds)["samples"])}}
+    maptr = {
+        "results": {
+            str(i): {
+                "vectors": [
+                    {"pts": np.asarray(pt).tolist(), "type": int(lab), "confidence_level": float(sc)}
+                    for pt, lab, sc in zip(s["pts"], s["labels"], s["scores"])
+                ]
+            }
+            for i, s in enumerate(samples_to_json(preds)["samples"])
+        }
+    }
     assert main([str(_write(tmp_path, "maptr.json", maptr)), str(g)]) == 0
     assert capsys.readouterr().out.count("mAP") == 2
 
@@ -105,7 +114,10 @@ def test_align_samples_by_token_and_position():
     from safemap_geo.eval.io import align_samples
 
     gts = [{"token": t, "pts": [], "labels": []} for t in ("a", "b", "c")]
-    preds = [{"token": "c", "pts": [], "labels": [], "scores": []}, {"token": "a", "pts": [], "labels": [], "scores": []}]
+    preds = [
+        {"token": "c", "pts": [], "labels": [], "scores": []},
+        {"token": "a", "pts": [], "labels": [], "scores": []},
+    ]
     aligned = align_samples(preds, gts)
     assert [p["token"] for p in aligned] == ["a", "b", "c"] and aligned[1]["labels"] == []
     with pytest.raises(ValueError, match="duplicate token 'a'"):

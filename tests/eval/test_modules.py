@@ -28,7 +28,8 @@ def test_module_imports_no_private_name_of_the_project(path):
     private = [
         f"line {node.lineno}: {alias.name} from {'.' * node.level}{node.module or ''}"
         for node in ast.walk(tree)
-        if isinstance(node, ast.ImportFrom) and (node.level > 0 or (node.module or "").startswith("safemap_geo"))
+        if isinstance(node, ast.ImportFrom)
+        and (node.level > 0 or (node.module or "").startswith("safemap_geo"))
         for alias in node.names
         if alias.name.startswith("_") and alias.name != "__future__"
     ]
@@ -38,14 +39,43 @@ def test_module_imports_no_private_name_of_the_project(path):
 @pytest.mark.parametrize(
     ("module", "names"),
     [
-        ("safemap_geo.eval.chamfer_ap", ["DEFAULT_THRESHOLDS", "NUM_POINTS", "BUFFER_WIDTH", "UNMATCHED_SCORE",
-                                         "average_precision", "decode_predictions", "evaluate",
-                                         "resample_polylines", "score_matrix"]),
-        ("safemap_geo.eval.report", ["BASELINE", "SEVERITIES", "Condition", "format_metrics", "gather_reports",
-                                     "load_report", "parse_condition", "plot_corruptions", "plot_missing_views",
-                                     "plot_random_k", "provenance", "rows_to_csv", "rows_to_markdown",
-                                     "summarize", "summary_to_markdown", "validate_rows", "write_json_atomic",
-                                     "write_report"]),
+        (
+            "safemap_geo.eval.chamfer_ap",
+            [
+                "DEFAULT_THRESHOLDS",
+                "NUM_POINTS",
+                "BUFFER_WIDTH",
+                "UNMATCHED_SCORE",
+                "average_precision",
+                "decode_predictions",
+                "evaluate",
+                "resample_polylines",
+                "score_matrix",
+            ],
+        ),
+        (
+            "safemap_geo.eval.report",
+            [
+                "BASELINE",
+                "SEVERITIES",
+                "Condition",
+                "format_metrics",
+                "gather_reports",
+                "load_report",
+                "parse_condition",
+                "plot_corruptions",
+                "plot_missing_views",
+                "plot_random_k",
+                "provenance",
+                "rows_to_csv",
+                "rows_to_markdown",
+                "summarize",
+                "summary_to_markdown",
+                "validate_rows",
+                "write_json_atomic",
+                "write_report",
+            ],
+        ),
         ("safemap_geo.eval", list(ev.__all__)),
     ],
 )

@@ -27,8 +27,13 @@ CAMS = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK")
 
 
 def row(model, condition, m, **extra):
-    return {"model": model, "condition": condition, "mAP": m,
-            "AP": {"divider": m, "ped_crossing": m / 2, "boundary": min(1.0, m * 1.2)}, **extra}
+    return {
+        "model": model,
+        "condition": condition,
+        "mAP": m,
+        "AP": {"divider": m, "ped_crossing": m / 2, "boundary": min(1.0, m * 1.2)},
+        **extra,
+    }
 
 
 @pytest.fixture
@@ -48,8 +53,9 @@ def test_parse_condition():
     assert parse_condition("full").kind == "full"
     assert parse_condition("missing:CAM_FRONT") == Condition("missing", camera="CAM_FRONT")
     assert parse_condition("random:2") == Condition("random", k=2)
-    assert parse_condition("corruption:low_light:hard") == Condition("corruption", corruption="low_light",
-                                                                      severity="hard")
+    assert parse_condition("corruption:low_light:hard") == Condition(
+        "corruption", corruption="low_light", severity="hard"
+    )
     for text in ("full", "persistent:CAM_BACK", "persistent-random:3", "corruption:fog:easy"):
         assert str(parse_condition(text)) == text
     for bad in ("", "missing:", "random:x", "corruption:fog:extreme", "fully", "corruption:fog"):
@@ -94,7 +100,15 @@ def test_csv_round_trip(rows):
     text = rows_to_csv([{**r, "seed": 3} for r in rows])
     records = list(csv.DictReader(io.StringIO(text)))
     assert len(records) == len(rows)
-    assert list(records[0]) == ["model", "condition", "mAP", "AP_divider", "AP_ped_crossing", "AP_boundary", "seed"]
+    assert list(records[0]) == [
+        "model",
+        "condition",
+        "mAP",
+        "AP_divider",
+        "AP_ped_crossing",
+        "AP_boundary",
+        "seed",
+    ]
     assert float(records[0]["mAP"]) == rows[0]["mAP"] and records[0]["seed"] == "3"
 
 
@@ -141,7 +155,10 @@ def test_gather_reports(tmp_path):
         ({"condition": "full", "mAP": 0.5}, r"row 0: missing key.*model"),
         ({"model": "m", "condition": "sometimes", "mAP": 0.5}, r"row 0: unknown condition"),
         ({"model": "m", "condition": "full", "mAP": 50.0}, r"row 0: mAP must be a fraction"),
-        ({"model": "m", "condition": "full", "mAP": 0.5, "AP": {"divider": float("nan")}}, r"AP\['divider'\]"),
+        (
+            {"model": "m", "condition": "full", "mAP": 0.5, "AP": {"divider": float("nan")}},
+            r"AP\['divider'\]",
+        ),
     ],
 )
 def test_bad_rows(tmp_path, bad, match):
@@ -159,9 +176,16 @@ def test_load_report_errors(tmp_path):
 
 
 def test_format_metrics():
-    result = {"thresholds": [0.5, 1.0], "class_names": ["divider"], "AP_thr": {"divider": {0.5: 0.25, 1.0: 0.75}},
-              "AP": {"divider": 0.5}, "mAP_thr": {0.5: 0.25, 1.0: 0.75}, "mAP": 0.5,
-              "num_gts": {"divider": 4}, "num_preds": {"divider": 9}}
+    result = {
+        "thresholds": [0.5, 1.0],
+        "class_names": ["divider"],
+        "AP_thr": {"divider": {0.5: 0.25, 1.0: 0.75}},
+        "AP": {"divider": 0.5},
+        "mAP_thr": {0.5: 0.25, 1.0: 0.75},
+        "mAP": 0.5,
+        "num_gts": {"divider": 4},
+        "num_preds": {"divider": 9},
+    }
     text = format_metrics(result)
     assert "AP@0.5" in text and "AP@1" in text
     assert text.splitlines()[2].split() == ["divider", "4", "9", "25.0", "75.0", "50.0"]
@@ -203,10 +227,20 @@ def test_a_report_from_someone_else_is_data(tmp_path):
     """A ``_target_`` or a path inside a report is kept as a string: nothing is built, opened or followed."""
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
-    row = {"model": "m", "condition": "full", "mAP": 0.5, "AP": {"divider": 0.5},
-           "extra": {"_target_": "io.open", "_args_": [str(victim), "w"]}, "ckpt": str(tmp_path / "elsewhere")}
-    (tmp_path / "report.json").write_text(json.dumps({"results": [row], "summary": {"_target_": "os.remove"}}))
+    row = {
+        "model": "m",
+        "condition": "full",
+        "mAP": 0.5,
+        "AP": {"divider": 0.5},
+        "extra": {"_target_": "io.open", "_args_": [str(victim), "w"]},
+        "ckpt": str(tmp_path / "elsewhere"),
+    }
+    (tmp_path / "report.json").write_text(
+        json.dumps({"results": [row], "summary": {"_target_": "os.remove"}})
+    )
     report = load_report(tmp_path)
     assert report["results"][0]["extra"] == row["extra"] and report["summary"] == {"_target_": "os.remove"}
-    assert victim.read_text() == "precious" and sorted(p.name for p in tmp_path.iterdir()) == ["report.json",
-                                                                                              "victim.txt"]
+    assert victim.read_text() == "precious" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "report.json",
+        "victim.txt",
+    ]

@@ -16,8 +16,14 @@ from safemap_geo.eval.robustness import (
 # MapBench's published MapTR camera row: clean 50.3 mAP and the per-corruption means over severities.
 MAPTR_CLEAN = 0.503
 MAPTR_MEANS = {
-    "camera_crash": 0.150, "frame_lost": 0.142, "color_quant": 0.354, "motion_blur": 0.235,
-    "brightness": 0.443, "low_light": 0.227, "fog": 0.385, "snow": 0.038,
+    "camera_crash": 0.150,
+    "frame_lost": 0.142,
+    "color_quant": 0.354,
+    "motion_blur": 0.235,
+    "brightness": 0.443,
+    "low_light": 0.227,
+    "fog": 0.385,
+    "snow": 0.038,
 }
 
 
@@ -38,7 +44,9 @@ def test_corruption_error_and_baseline_is_one():
     assert corruption_error(base["fog"], base["fog"]) == pytest.approx(1.0)
     assert mean_corruption_error(base, base) == pytest.approx(1.0)
     better = {"fog": [0.5, 0.4, 0.3], "snow": [0.2, 0.1, 0.05]}
-    assert corruption_error(better["fog"], base["fog"]) == pytest.approx((0.5 + 0.6 + 0.7) / (0.6 + 0.7 + 0.8))
+    assert corruption_error(better["fog"], base["fog"]) == pytest.approx(
+        (0.5 + 0.6 + 0.7) / (0.6 + 0.7 + 0.8)
+    )
     assert mean_corruption_error(better, base) < 1.0
 
 

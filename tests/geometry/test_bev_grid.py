@@ -32,7 +32,9 @@ def test_hashable_frozen_equal():
 def test_round_trips():
     grid = BevGrid((-20, 40), (-10, 14), 0.5)
     g = torch.Generator().manual_seed(0)
-    xy = torch.rand(100, 2, generator=g, dtype=torch.float64) * torch.tensor([60.0, 24.0]) + torch.tensor([-20.0, -10.0])
+    xy = torch.rand(100, 2, generator=g, dtype=torch.float64) * torch.tensor([60.0, 24.0]) + torch.tensor(
+        [-20.0, -10.0]
+    )
     assert torch.allclose(grid.normalized_to_metric(grid.metric_to_normalized(xy)), xy)
     assert torch.allclose(grid.cell_to_metric(grid.metric_to_cell(xy)), xy)
     n = grid.metric_to_normalized(xy)
@@ -64,7 +66,10 @@ def test_non_dividing_resolution():
 def test_contains():
     grid = BevGrid()
     assert grid.contains(torch.tensor([[0.0, 0.0], [30.0, -15.0], [31.0, 0.0], [0.0, -15.1]])).tolist() == [
-        True, True, False, False,
+        True,
+        True,
+        False,
+        False,
     ]
 
 

@@ -42,7 +42,9 @@ def test_ipm_warp_equals_sampling_at_projected_centres():
     rig = CameraRig.nuscenes((48, 88))
     grid = BevGrid((-30, 30), (-15, 15), 1.2)
     g = torch.Generator().manual_seed(0)
-    images = F.avg_pool2d(torch.rand(6, 3, 48, 88, generator=g, dtype=torch.float64), 3, 1, 1).reshape(1, 6, 3, 48, 88)
+    images = F.avg_pool2d(torch.rand(6, 3, 48, 88, generator=g, dtype=torch.float64), 3, 1, 1).reshape(
+        1, 6, 3, 48, 88
+    )
     bev, valid = ipm_warp(images, rig, grid)
     hb, wb = grid.shape
     assert bev.shape == (1, 6, 3, hb, wb) and valid.shape == (6, hb, wb) and valid.dtype == torch.bool

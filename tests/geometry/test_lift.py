@@ -122,7 +122,11 @@ def test_cache_and_module_agree_with_recomputation():
     assert "points" not in lifter.state_dict() and len(lifter.state_dict()) == 0
     lifter64 = lifter.double()
     assert lifter64.points.dtype == torch.float64 and lifter64.valid.dtype == torch.bool
-    assert lifter64.camera.dtype == torch.long and lifter64.points.shape == (4, 50 * 25, 2)  # K = 2 cameras x 2 heights
+    assert lifter64.camera.dtype == torch.long and lifter64.points.shape == (
+        4,
+        50 * 25,
+        2,
+    )  # K = 2 cameras x 2 heights
 
 
 def test_sampling_grid_is_pixel_centre_normalised():
@@ -136,7 +140,9 @@ def test_sampling_grid_is_pixel_centre_normalised():
     u = 19.5 + f * (-0.5) / 2.0
     v = 9.5 + f * 0.5 / 2.0
     assert bool(valid[0, 0, row, col])
-    assert torch.allclose(g[0, row, col].double(), torch.tensor([(u + 0.5) / 40 * 2 - 1, (v + 0.5) / 20 * 2 - 1]).double())
+    assert torch.allclose(
+        g[0, row, col].double(), torch.tensor([(u + 0.5) / 40 * 2 - 1, (v + 0.5) / 20 * 2 - 1]).double()
+    )
 
 
 def test_gradcheck_features_and_calibration():
@@ -164,7 +170,11 @@ def test_gradcheck_features_and_calibration():
         (torch.zeros(1, 3, 2, 8, 16), None, "features have 3 views but the rig has 2 cameras"),
         (torch.full((1, 2, 2, 8, 16), float("nan")), None, "features contain NaN or inf"),
         (torch.zeros(1, 2, 2, 8, 16), torch.ones(1, 2), "view_mask must be a bool tensor"),
-        (torch.zeros(1, 2, 2, 8, 16), torch.ones(2, dtype=torch.bool), r"view_mask must have shape \(B, N\) = \(1, 2\)"),
+        (
+            torch.zeros(1, 2, 2, 8, 16),
+            torch.ones(2, dtype=torch.bool),
+            r"view_mask must have shape \(B, N\) = \(1, 2\)",
+        ),
     ],
 )
 def test_validation(feats, mask, message):

@@ -12,7 +12,9 @@ from safemap_geo.geometry import CameraRig, inside_image, project_points
 
 def _points_around(seed: int = 0, num: int = 400) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
-    xy = (torch.rand(num, 2, generator=g, dtype=torch.float64) * 2 - 1) * torch.tensor([40.0, 40.0], dtype=torch.float64)
+    xy = (torch.rand(num, 2, generator=g, dtype=torch.float64) * 2 - 1) * torch.tensor(
+        [40.0, 40.0], dtype=torch.float64
+    )
     z = torch.rand(num, 1, generator=g, dtype=torch.float64) * 4 - 1
     return torch.cat([xy, z], dim=-1)
 
@@ -50,7 +52,8 @@ def test_behind_and_at_camera_are_invalid_and_finite():
     rig = CameraRig.from_yaws(["F"], [0.0], (40, 80), height=1.5)
     pts = torch.tensor(
         [[10.0, 0.0, 1.5], [-10.0, 0.0, 1.5], [0.0, 0.0, 1.5], [0.0, 3.0, 1.5], [0.0005, 0.0, 1.5]],
-        dtype=torch.float64, requires_grad=True,
+        dtype=torch.float64,
+        requires_grad=True,
     )
     proj = project_points(pts, rig)
     assert proj.valid[0].tolist() == [True, False, False, False, False]
@@ -77,7 +80,9 @@ def test_image_border_convention():
 
 def test_gradcheck_points_and_calibration():
     base = CameraRig.from_yaws(["A", "B"], [0.0, 60.0], (20, 30), height=1.5)
-    pts = torch.tensor([[8.0, 1.0, 0.2], [6.0, 5.0, 0.0], [4.0, -1.0, 1.0]], dtype=torch.float64, requires_grad=True)
+    pts = torch.tensor(
+        [[8.0, 1.0, 0.2], [6.0, 5.0, 0.0], [4.0, -1.0, 1.0]], dtype=torch.float64, requires_grad=True
+    )
     K = base.intrinsics.clone().requires_grad_(True)
     T = base.ego_T_cam.clone().requires_grad_(True)
 

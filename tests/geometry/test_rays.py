@@ -22,7 +22,9 @@ def test_pixel_rays_unit_and_optical_axis():
     assert torch.allclose(rays.norm(dim=-1), torch.ones(2, 9, 15, dtype=rays.dtype))
     assert torch.allclose(rays[:, 4, 7], rig.ego_T_cam[:, :3, 2])
     az, el = ray_angles(rays[:, 4, 7])
-    assert torch.allclose(az, rig.azimuths()) and torch.allclose(el, torch.zeros(2, dtype=el.dtype), atol=1e-12)
+    assert torch.allclose(az, rig.azimuths()) and torch.allclose(
+        el, torch.zeros(2, dtype=el.dtype), atol=1e-12
+    )
     # top rows look up, the left columns look left (larger azimuth)
     az_all, el_all = ray_angles(rays)
     assert (el_all[:, 0] > el_all[:, -1]).all() and (az_all[0, :, 0] > az_all[0, :, -1]).all()
@@ -36,7 +38,9 @@ def test_round_trip_pixel_ray_ground_pixel():
     down = rays[..., 2] < -0.05
     t = -centres[:, None, None, 2] / rays[..., 2]
     ground = centres[:, None, None] + t[..., None] * rays
-    j, i = torch.meshgrid(torch.arange(w, dtype=torch.float64), torch.arange(h, dtype=torch.float64), indexing="xy")
+    j, i = torch.meshgrid(
+        torch.arange(w, dtype=torch.float64), torch.arange(h, dtype=torch.float64), indexing="xy"
+    )
     expected = torch.stack([(j + 0.5) * 160 / w - 0.5, (i + 0.5) * 90 / h - 0.5], dim=-1)
     checked = 0
     for n in range(len(rig)):
@@ -103,7 +107,9 @@ def test_directions_to_pixels_unseen_and_subset():
 def test_directions_to_pixels_vectorised_matches_single():
     rig = CameraRig.argoverse2((64, 96))
     g = torch.Generator().manual_seed(3)
-    d = angles_to_directions(torch.rand(40, generator=g) * 360 - 180, torch.randn(40, generator=g) * 15).double()
+    d = angles_to_directions(
+        torch.rand(40, generator=g) * 360 - 180, torch.randn(40, generator=g) * 15
+    ).double()
     hit = directions_to_pixels(d, rig)
     for m in range(0, 40, 7):
         one = directions_to_pixels(d[m : m + 1], rig)

@@ -14,8 +14,12 @@ NUSC_NAMES = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM
 
 def _two_cams(**overrides):
     rig = CameraRig.from_yaws(["A", "B"], [0.0, 90.0], (20, 40))
-    args = {"names": rig.names, "intrinsics": rig.intrinsics.clone(), "ego_T_cam": rig.ego_T_cam.clone(),
-            "image_size": rig.image_size}
+    args = {
+        "names": rig.names,
+        "intrinsics": rig.intrinsics.clone(),
+        "ego_T_cam": rig.ego_T_cam.clone(),
+        "image_size": rig.image_size,
+    }
     args.update(overrides)
     return args
 
@@ -52,7 +56,12 @@ def test_argoverse2_preset():
 def test_ring_order_and_neighbours():
     rig = CameraRig.nuscenes()
     assert rig.ring_order() == (
-        "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT"
+        "CAM_BACK",
+        "CAM_BACK_LEFT",
+        "CAM_FRONT_LEFT",
+        "CAM_FRONT",
+        "CAM_FRONT_RIGHT",
+        "CAM_BACK_RIGHT",
     )
     assert rig.neighbours("CAM_FRONT") == ("CAM_FRONT_LEFT", "CAM_FRONT_RIGHT")
     assert rig.neighbours("CAM_BACK") == ("CAM_BACK_RIGHT", "CAM_BACK_LEFT")
@@ -66,7 +75,9 @@ def test_resized_scales_pixels_under_centre_convention():
     # a pixel (u, v) maps to ((u + 0.5) * s - 0.5): check through the principal point and a focal step
     assert math.isclose(float(Ks[0, 2]), (float(K[0, 2]) + 0.5) * 0.25 - 0.5, rel_tol=1e-12)
     assert math.isclose(float(Ks[1, 2]), (float(K[1, 2]) + 0.5) * 0.5 - 0.5, rel_tol=1e-12)
-    assert math.isclose(float(Ks[0, 0]), float(K[0, 0]) * 0.25) and math.isclose(float(Ks[1, 1]), float(K[1, 1]) * 0.5)
+    assert math.isclose(float(Ks[0, 0]), float(K[0, 0]) * 0.25) and math.isclose(
+        float(Ks[1, 1]), float(K[1, 1]) * 0.5
+    )
     assert small.image_size == (450, 400)
     assert torch.equal(small.ego_T_cam, rig.ego_T_cam)
     assert CameraRig.nuscenes((450, 400)).fingerprint() == small.fingerprint()

@@ -34,10 +34,14 @@ def _loader(n=4, bs=2):
     batches = []
     for start in range(0, n, bs):
         k = min(bs, n - start)
-        batches.append({
-            "images": torch.rand(k, 6, 3, 4, 8) + 0.1, "gt_pts": [[LINE] for _ in range(k)],
-            "gt_labels": [torch.tensor([2]) for _ in range(k)], "meta": [{"index": start + i} for i in range(k)],
-        })
+        batches.append(
+            {
+                "images": torch.rand(k, 6, 3, 4, 8) + 0.1,
+                "gt_pts": [[LINE] for _ in range(k)],
+                "gt_labels": [torch.tensor([2]) for _ in range(k)],
+                "meta": [{"index": start + i} for i in range(k)],
+            }
+        )
     return batches
 
 
@@ -101,16 +105,37 @@ def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images
     from safemap_geo.models import MapTRLite
     from safemap_geo.models.safemap import SafeMap
 
-    tiny = dict(num_vec=4, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16,
-                num_heads=2, num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5))
+    tiny = dict(
+        num_vec=4,
+        num_pts=5,
+        pv_channels=16,
+        bev_channels=16,
+        bev_mid_channels=16,
+        d_model=16,
+        num_heads=2,
+        num_points=2,
+        ffn_dim=32,
+        num_layers=2,
+        backbone_widths=(8, 16, 16),
+        heights=(0.0, 0.5),
+    )
     rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
     torch.manual_seed(0)
-    model = MapTRLite(rig, grid, **tiny) if kind == "maptr" else SafeMap(
-        rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **tiny)
+    model = (
+        MapTRLite(rig, grid, **tiny)
+        if kind == "maptr"
+        else SafeMap(rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **tiny)
+    )
     assert shares_features(model) and not shares_features(_ImagesOnly(model))
     g = torch.Generator().manual_seed(1)
-    loader = [{"images": torch.rand(2, 6, 3, 32, 96, generator=g), "gt_pts": [[LINE], [LINE]],
-               "gt_labels": [torch.tensor([2])] * 2, "meta": [{"index": 0}, {"index": 1}]}]
+    loader = [
+        {
+            "images": torch.rand(2, 6, 3, 32, 96, generator=g),
+            "gt_pts": [[LINE], [LINE]],
+            "gt_labels": [torch.tensor([2])] * 2,
+            "meta": [{"index": 0}, {"index": 1}],
+        }
+    ]
     conds = expand_conditions(["full", "missing", "random:2"], rig.names)
     shared = run_benchmark(model, loader, conds, rig.names, grid, top_k=5, condition_batch=condition_batch)
     direct = run_benchmark(_ImagesOnly(model), loader, conds, rig.names, grid, top_k=5)

@@ -26,14 +26,28 @@ class _Tiny(pl.LightningModule):
 
 def _loader():
     g = torch.Generator().manual_seed(0)
-    return DataLoader(TensorDataset(torch.randn(32, 4, generator=g), torch.randn(32, 1, generator=g)), batch_size=4)
+    return DataLoader(
+        TensorDataset(torch.randn(32, 4, generator=g), torch.randn(32, 1, generator=g)), batch_size=4
+    )
 
 
 def _fit(tmp_path, max_steps, ckpt_path=None):
-    cb = AtomicModelCheckpoint(dirpath=tmp_path / "checkpoints", save_last=True, every_n_train_steps=1,
-                               save_top_k=0, enable_version_counter=False)
-    trainer = pl.Trainer(max_steps=max_steps, accelerator="cpu", logger=False, enable_progress_bar=False,
-                         enable_model_summary=False, callbacks=[cb], num_sanity_val_steps=0)
+    cb = AtomicModelCheckpoint(
+        dirpath=tmp_path / "checkpoints",
+        save_last=True,
+        every_n_train_steps=1,
+        save_top_k=0,
+        enable_version_counter=False,
+    )
+    trainer = pl.Trainer(
+        max_steps=max_steps,
+        accelerator="cpu",
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[cb],
+        num_sanity_val_steps=0,
+    )
     trainer.fit(_Tiny(), train_dataloaders=_loader(), ckpt_path=ckpt_path)
     return trainer
 
@@ -124,6 +138,8 @@ def test_load_checkpoint_refuses_pickled_objects(tmp_path):
     torch.save({"state_dict": {}, "hook": print}, tmp_path / "evil.ckpt")  # a reference to a callable
     with pytest.raises(ValueError, match=r"evil.ckpt: refused: .*pickled Python objects"):
         load_checkpoint(tmp_path / "evil.ckpt")
+
+
 def test_non_finite_weights_are_never_written(tmp_path):
     trainer = _fit(tmp_path, 2)
     last = tmp_path / "checkpoints" / "last.ckpt"

@@ -15,14 +15,17 @@ def test_parse_roundtrip():
     assert c.corruption == "snow" and c.severity == 3
 
 
-@pytest.mark.parametrize("text,match", [
-    ("missing:FOO", "unknown camera 'FOO'"),
-    ("random:6", r"k must lie in \[1, 5\]"),
-    ("random:x", "integer"),
-    ("corruption:rain:1", "unknown corruption"),
-    ("corruption:fog:9", "unknown severity"),
-    ("blur", "unknown condition"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("missing:FOO", "unknown camera 'FOO'"),
+        ("random:6", r"k must lie in \[1, 5\]"),
+        ("random:x", "integer"),
+        ("corruption:rain:1", "unknown corruption"),
+        ("corruption:fog:9", "unknown severity"),
+        ("blur", "unknown condition"),
+    ],
+)
 def test_parse_errors(text, match):
     with pytest.raises(ValueError, match=match):
         parse_condition(text, CAMS, CORR, SEV)
@@ -85,9 +88,14 @@ def test_eval_corruption_options_default_to_the_rig_native_size():
     from safemap_geo.cli.evaluate import corruption_options
 
     saved = OmegaConf.create({"rig": {"preset": "nuscenes", "image_size": [128, 352]}})
-    ev = OmegaConf.create({"corruption": {"protocol": "mapbench_table", "resolution": "native", "native_size": None}})
-    assert corruption_options(ev, saved) == {"protocol": "mapbench_table", "resolution": "native",
-                                             "native_size": (900, 1600)}
+    ev = OmegaConf.create(
+        {"corruption": {"protocol": "mapbench_table", "resolution": "native", "native_size": None}}
+    )
+    assert corruption_options(ev, saved) == {
+        "protocol": "mapbench_table",
+        "resolution": "native",
+        "native_size": (900, 1600),
+    }
     assert corruption_options(OmegaConf.create({}), saved)["protocol"] == "mapbench_code"
     with pytest.raises(ValueError, match="valid protocols"):
         corruption_options(OmegaConf.create({"corruption": {"protocol": "x"}}), saved)

@@ -22,8 +22,14 @@ def test_bev_grid_from_lists_is_hashable():
     assert hash(g) == hash(BevGrid((-30.0, 30.0), (-15.0, 15.0), 1.2))
 
 
-@pytest.mark.parametrize("kw,match", [({"preset": "kitti"}, "rig.preset"), ({"image_size": [0, 4]}, "image_size"),
-                                      ({"image_size": [4]}, "image_size")])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"preset": "kitti"}, "rig.preset"),
+        ({"image_size": [0, 4]}, "image_size"),
+        ({"image_size": [4]}, "image_size"),
+    ],
+)
 def test_bad_rig_values(kw, match):
     with pytest.raises(ValueError, match=match):
         camera_rig(**kw)

@@ -17,8 +17,12 @@ def test_decode_outputs_top_k_in_metres():
     preds = decode_outputs({"pred_logits": logits, "pred_points": points}, GRID, top_k=3)
     assert len(preds) == 1 and preds[0]["pts"].shape == (3, 5, 2)
     best = preds[0]
-    assert best["labels"][0] == 1 and best["scores"][0] == pytest.approx(torch.sigmoid(torch.tensor(5.0)).item())
-    np.testing.assert_allclose(best["pts"][0][:, 0], np.linspace(0.0, 30.0, 5), atol=1e-5)  # x_n 0.5..1 -> 0..30 m
+    assert best["labels"][0] == 1 and best["scores"][0] == pytest.approx(
+        torch.sigmoid(torch.tensor(5.0)).item()
+    )
+    np.testing.assert_allclose(
+        best["pts"][0][:, 0], np.linspace(0.0, 30.0, 5), atol=1e-5
+    )  # x_n 0.5..1 -> 0..30 m
     np.testing.assert_allclose(best["pts"][0][:, 1], 0.0, atol=1e-5)
 
 

@@ -16,8 +16,21 @@ RIG = nuscenes_rig((32, 64))
 
 
 def _tiny_model():
-    return MapTRLite(RIG, GRID, num_vec=6, pv_channels=8, bev_channels=8, heights=(0.0,), backbone_widths=(8, 8, 16),
-                     bev_mid_channels=8, d_model=16, num_layers=2, num_heads=2, ffn_dim=32, num_pts=8)
+    return MapTRLite(
+        RIG,
+        GRID,
+        num_vec=6,
+        pv_channels=8,
+        bev_channels=8,
+        heights=(0.0,),
+        backbone_widths=(8, 8, 16),
+        bev_mid_channels=8,
+        d_model=16,
+        num_layers=2,
+        num_heads=2,
+        ffn_dim=32,
+        num_pts=8,
+    )
 
 
 class _Recorder(torch.nn.Module):
@@ -37,27 +50,47 @@ def _items(n, start=0):
     g = torch.Generator().manual_seed(start)
     items = []
     for i in range(start, start + n):
-        items.append({
-            "images": torch.rand(6, 3, 32, 64, generator=g),
-            "intrinsics": RIG.intrinsics.float(), "ego_T_cam": RIG.ego_T_cam.float(), "camera_names": RIG.names,
-            "gt_pts": [np.array([[-20.0, 3.0], [20.0, 3.0]], np.float32), np.array([[-20.0, -4.0], [25.0, -5.0]], np.float32)],
-            "gt_labels": np.array([0, 2]), "meta": {"index": i},
-        })
+        items.append(
+            {
+                "images": torch.rand(6, 3, 32, 64, generator=g),
+                "intrinsics": RIG.intrinsics.float(),
+                "ego_T_cam": RIG.ego_T_cam.float(),
+                "camera_names": RIG.names,
+                "gt_pts": [
+                    np.array([[-20.0, 3.0], [20.0, 3.0]], np.float32),
+                    np.array([[-20.0, -4.0], [25.0, -5.0]], np.float32),
+                ],
+                "gt_labels": np.array([0, 2]),
+                "meta": {"index": i},
+            }
+        )
     return items
 
 
 def _module(model=None, **kw):
     return MapLitModule(
-        model=model or _tiny_model(), criterion=MapCriterion(grid=GRID),
+        model=model or _tiny_model(),
+        criterion=MapCriterion(grid=GRID),
         optimizer=lambda params: torch.optim.AdamW(params, lr=1e-3, weight_decay=0.01),
         scheduler=lambda opt, total_steps: warmup_cosine(opt, total_steps=total_steps, warmup_steps=1),
-        grid=GRID, num_pts=8, top_k=10, **kw,
+        grid=GRID,
+        num_pts=8,
+        top_k=10,
+        **kw,
     )
 
 
 def _trainer(tmp_path, **kw):
-    return pl.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False,
-                      enable_checkpointing=False, num_sanity_val_steps=0, default_root_dir=tmp_path, **kw)
+    return pl.Trainer(
+        accelerator="cpu",
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        enable_checkpointing=False,
+        num_sanity_val_steps=0,
+        default_root_dir=tmp_path,
+        **kw,
+    )
 
 
 def test_training_applies_view_masking_deterministically(tmp_path):
@@ -79,7 +112,14 @@ def test_validation_logs_chamfer_map(tmp_path):
     trainer = _trainer(tmp_path, max_steps=1)
     trainer.fit(module, train_dataloaders=train, val_dataloaders=val)
     metrics = trainer.callback_metrics
-    for key in ("val/mAP", "val/AP_divider", "val/AP_ped_crossing", "val/AP_boundary", "val/loss", "train/loss"):
+    for key in (
+        "val/mAP",
+        "val/AP_divider",
+        "val/AP_ped_crossing",
+        "val/AP_boundary",
+        "val/loss",
+        "train/loss",
+    ):
         assert key in metrics, key
     assert 0.0 <= float(metrics["val/mAP"]) <= 1.0
 
@@ -91,7 +131,10 @@ def test_parameter_groups_scale_backbone_lr():
     lrs = {g["name"]: g["lr"] for g in opt.param_groups}
     assert lrs["backbone"] == pytest.approx(0.1 * lrs["head"])
     n_backbone = sum(p.numel() for p in module.model.backbone.parameters())
-    assert sum(p.numel() for p in next(g for g in opt.param_groups if g["name"] == "backbone")["params"]) == n_backbone
+    assert (
+        sum(p.numel() for p in next(g for g in opt.param_groups if g["name"] == "backbone")["params"])
+        == n_backbone
+    )
 
 
 def test_checkpoint_carries_run_config():
@@ -101,16 +144,28 @@ def test_checkpoint_carries_run_config():
     assert ckpt["run_config"]["seed"] == 1
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"num_pts": 1}, "num_pts"), ({"top_k": 0}, "top_k"), ({"view_masking": {"prob": 2.0}}, "view_masking.prob"),
-    ({"view_masking": {"p": 0.5}}, "unknown keys"), ({"backbone_lr_mult": -1.0}, "backbone_lr_mult"),
-    ({"num_pts": 20}, "model predicts 8"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"num_pts": 1}, "num_pts"),
+        ({"top_k": 0}, "top_k"),
+        ({"view_masking": {"prob": 2.0}}, "view_masking.prob"),
+        ({"view_masking": {"p": 0.5}}, "unknown keys"),
+        ({"backbone_lr_mult": -1.0}, "backbone_lr_mult"),
+        ({"num_pts": 20}, "model predicts 8"),
+    ],
+)
 def test_bad_arguments(kw, match):
     args = {"num_pts": 8, "top_k": 10} | kw
     with pytest.raises(ValueError, match=match):
-        MapLitModule(model=_tiny_model(), criterion=MapCriterion(grid=GRID), optimizer=torch.optim.AdamW,
-                     scheduler=None, grid=GRID, **args)
+        MapLitModule(
+            model=_tiny_model(),
+            criterion=MapCriterion(grid=GRID),
+            optimizer=torch.optim.AdamW,
+            scheduler=None,
+            grid=GRID,
+            **args,
+        )
 
 
 def test_validation_gathers_ranks_and_drops_padded_duplicates(monkeypatch):
@@ -151,7 +206,9 @@ def test_lr_mults_add_prefix_groups():
     assert total == sum(p.numel() for p in module.model.parameters() if p.requires_grad)
 
 
-@pytest.mark.parametrize("mults,match", [({"decoder": -1.0}, "lr_mults"), ({"nothing_here": 2.0}, "no trainable")])
+@pytest.mark.parametrize(
+    "mults,match", [({"decoder": -1.0}, "lr_mults"), ({"nothing_here": 2.0}, "no trainable")]
+)
 def test_lr_mults_errors(mults, match):
     with pytest.raises(ValueError, match=match):
         module = _module(lr_mults=mults)

@@ -30,14 +30,18 @@ def test_parse_and_expand_persistent_conditions():
 def test_persistent_random_uses_the_random_combination():
     images = torch.rand(4, 6, 3, 8, 8)
     _, a = condition_inputs(parse_condition("random:2", NAMES), images, NAMES, [0, 1, 2, 3], seed=3)
-    _, b = condition_inputs(parse_condition("persistent-random:2", NAMES), images, NAMES, [0, 1, 2, 3], seed=3)
+    _, b = condition_inputs(
+        parse_condition("persistent-random:2", NAMES), images, NAMES, [0, 1, 2, 3], seed=3
+    )
     assert torch.equal(a, b) and int((~a).sum()) == 8
 
 
 def _seq_batch(b=2, t=2):
     g = torch.Generator().manual_seed(0)
-    return {"prev_images": torch.rand(b, t, 6, 3, 8, 8, generator=g) + 0.1,
-            "prev_T_ego": torch.eye(4).expand(b, t, 4, 4).clone()}
+    return {
+        "prev_images": torch.rand(b, t, 6, 3, 8, 8, generator=g) + 0.1,
+        "prev_T_ego": torch.eye(4).expand(b, t, 4, 4).clone(),
+    }
 
 
 def test_previous_inputs_persistent_and_per_frame():
@@ -77,9 +81,13 @@ class _Recorder(nn.Module):
 def test_benchmark_passes_previous_frames_per_condition():
     import numpy as np
 
-    batch = {**_seq_batch(), "images": torch.rand(2, 6, 3, 8, 8), "meta": [{"index": 0}, {"index": 1}],
-             "gt_pts": [[np.zeros((2, 2), np.float32)], [np.zeros((2, 2), np.float32)]],
-             "gt_labels": [torch.zeros(1, dtype=torch.long), torch.zeros(1, dtype=torch.long)]}
+    batch = {
+        **_seq_batch(),
+        "images": torch.rand(2, 6, 3, 8, 8),
+        "meta": [{"index": 0}, {"index": 1}],
+        "gt_pts": [[np.zeros((2, 2), np.float32)], [np.zeros((2, 2), np.float32)]],
+        "gt_labels": [torch.zeros(1, dtype=torch.long), torch.zeros(1, dtype=torch.long)],
+    }
     model = _Recorder()
     conds = expand_conditions(["missing:CAM_BACK", "persistent:CAM_BACK"], NAMES)
     run_benchmark(model, [batch], conds, NAMES, BevGrid(resolution=3.0))

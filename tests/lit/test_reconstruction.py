@@ -8,8 +8,18 @@ from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap
 
 SIZE = (32, 96)
-TINY = dict(pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16, ffn_dim=32, num_layers=1,
-            num_vec=5, num_pts=4, backbone_widths=(8, 16, 16), heights=(0.0,))
+TINY = dict(
+    pv_channels=16,
+    bev_channels=16,
+    bev_mid_channels=16,
+    d_model=16,
+    ffn_dim=32,
+    num_layers=1,
+    num_vec=5,
+    num_pts=4,
+    backbone_widths=(8, 16, 16),
+    heights=(0.0,),
+)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +50,9 @@ def test_scores_against_the_complete_view_features(model, monkeypatch):
     expected = 1 - (mean_views - target).square().sum() / sst
     assert q[names[0]]["r2_mean_of_views"] == pytest.approx(float(expected), abs=1e-9)
 
-    def oracle(pv, mask, calibration=None):  # returns the missing view's own features: a perfect reconstruction
+    def oracle(
+        pv, mask, calibration=None
+    ):  # returns the missing view's own features: a perfect reconstruction
         b, cam = (~mask).nonzero(as_tuple=True)
         return Reconstruction(pv, pv[b, cam], b, cam)
 
@@ -70,7 +82,9 @@ def test_zero_point_is_the_training_mean_per_position(model):
     target = pv_val[:, 0]
     mean_views = (pv_val.sum(1) - target) / 5
     sst = (target - ref[0]).square().sum()
-    assert q[names[0]]["r2_mean_of_views"] == pytest.approx(float(1 - (mean_views - target).square().sum() / sst), abs=1e-9)
+    assert q[names[0]]["r2_mean_of_views"] == pytest.approx(
+        float(1 - (mean_views - target).square().sum() / sst), abs=1e-9
+    )
     assert q[names[0]]["zero_point"].startswith("training mean")
     with pytest.raises(ValueError, match="reference must be"):
         reconstruction_quality(model, val, names, reference=ref[:, :2])

@@ -34,15 +34,21 @@ def test_write_eval_outputs_appends_and_draws(tmp_path, capsys):
     line = np.stack([np.linspace(-20, 20, 5), np.zeros(5)], 1)
     pred = {"pts": np.stack([line]), "labels": np.array([0]), "scores": np.array([0.8])}
     gt = {"pts": [line], "labels": np.array([0])}
-    result = BenchmarkResult(rows=[{"condition": "full", "mAP": 1.0, "AP": AP}], predictions={"full": [pred, pred]},
-                             ground_truths=[gt, gt], keys=[3, 4])
+    result = BenchmarkResult(
+        rows=[{"condition": "full", "mAP": 1.0, "AP": AP}],
+        predictions={"full": [pred, pred]},
+        ground_truths=[gt, gt],
+        keys=[3, 4],
+    )
     (tmp_path / "report.json").write_text(json.dumps({"results": [_row("other", "full")], "summary": {}}))
     cfg = {"append": True, "num_vis": 1, "vis_score_threshold": 0.3, "baseline_report": None}
     out = write_eval_outputs(result, "safemap", tmp_path, BevGrid(), cfg, extra={"split": "val"})
     assert [r["model"] for r in out["results"]] == ["other", "safemap"]
     saved = json.loads((tmp_path / "report.json").read_text())
     assert saved["results"][1]["split"] == "val" and set(saved["summary"]) == {"other", "safemap"}
-    assert (tmp_path / "bev_safemap_full_0.png").is_file() and not (tmp_path / "bev_safemap_full_1.png").exists()
+    assert (tmp_path / "bev_safemap_full_0.png").is_file() and not (
+        tmp_path / "bev_safemap_full_1.png"
+    ).exists()
     md = (tmp_path / "report.md").read_text()
     assert "## BEV pictures" in md and "![bev_safemap_full_0.png](bev_safemap_full_0.png)" in md
     assert "safemap" in capsys.readouterr().out
@@ -50,8 +56,14 @@ def test_write_eval_outputs_appends_and_draws(tmp_path, capsys):
 
 def test_plot_samples(tmp_path):
     line = np.stack([np.linspace(-20, 20, 5), np.zeros(5)], 1)
-    paths = plot_samples([{"pts": [line], "labels": [1]}], [{"pts": [line], "labels": [1], "scores": [0.1]}],
-                         tmp_path, "x", BevGrid(), titles=["t"])
+    paths = plot_samples(
+        [{"pts": [line], "labels": [1]}],
+        [{"pts": [line], "labels": [1], "scores": [0.1]}],
+        tmp_path,
+        "x",
+        BevGrid(),
+        titles=["t"],
+    )
     assert paths == [tmp_path / "x_0.png"] and paths[0].stat().st_size > 1000
 
 
@@ -81,8 +93,9 @@ def _write_one(out_dir, model):
     from pathlib import Path
     from types import SimpleNamespace
 
-    result = SimpleNamespace(rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[],
-                             keys=[])
+    result = SimpleNamespace(
+        rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[], keys=[]
+    )
     write_eval_outputs(result, model, Path(out_dir), BevGrid((-30, 30), (-15, 15), 1.2), {"num_vis": 0})
 
 
@@ -98,12 +111,16 @@ def test_report_names_split_and_checkpoint_and_refuses_mixing_splits(tmp_path):
     from types import SimpleNamespace
 
     grid = BevGrid((-30, 30), (-15, 15), 1.2)
-    result = SimpleNamespace(rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[],
-                             keys=[])
-    write_eval_outputs(result, "a", tmp_path, grid, {"num_vis": 0}, extra={"split": "test", "checkpoint": "last",
-                                                                          "step": 9})
+    result = SimpleNamespace(
+        rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[], keys=[]
+    )
+    write_eval_outputs(
+        result, "a", tmp_path, grid, {"num_vis": 0}, extra={"split": "test", "checkpoint": "last", "step": 9}
+    )
     md = (tmp_path / "report.md").read_text()
     assert "Scored on: a: split `test`, checkpoint `last` (step 9)." in md
     with pytest.raises(ValueError, match="one report compares one split"):
-        write_eval_outputs(result, "b", tmp_path, grid, {"num_vis": 0}, extra={"split": "val", "checkpoint": "best"})
+        write_eval_outputs(
+            result, "b", tmp_path, grid, {"num_vis": 0}, extra={"split": "val", "checkpoint": "best"}
+        )
     assert [r["model"] for r in json.loads((tmp_path / "report.json").read_text())["results"]] == ["a"]

@@ -16,8 +16,11 @@ pytest.importorskip("tensorboard", reason="the [tracking] extra")
 
 def _sample(key):
     line = np.stack([np.linspace(-20, 20, 5), np.zeros(5)], 1)
-    return {"key": key, "gt": {"pts": [line], "labels": np.array([0])},
-            "pred": {"pts": np.stack([line]), "labels": np.array([0]), "scores": np.array([0.9])}}
+    return {
+        "key": key,
+        "gt": {"pts": [line], "labels": np.array([0])},
+        "pred": {"pts": np.stack([line]), "labels": np.array([0]), "scores": np.array([0.9])},
+    }
 
 
 def test_pictures_are_logged_to_tensorboard_only(tmp_path):

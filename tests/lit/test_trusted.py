@@ -11,15 +11,26 @@ from safemap_geo.lit.trusted import (
 from safemap_geo.models import MapTRLite
 
 RIG = {"_target_": "safemap_geo.lit.factories.camera_rig", "preset": "nuscenes", "image_size": [32, 64]}
-GRID = {"_target_": "safemap_geo.lit.factories.bev_grid", "x_range": [-30.0, 30.0], "y_range": [-15.0, 15.0],
-        "resolution": 3.0}
+GRID = {
+    "_target_": "safemap_geo.lit.factories.bev_grid",
+    "x_range": [-30.0, 30.0],
+    "y_range": [-15.0, 15.0],
+    "resolution": 3.0,
+}
 MODEL = {"_target_": "safemap_geo.models.MapTRLite", "rig": RIG, "grid": GRID, "num_vec": 10}
 DATA = {"_target_": "safemap_geo.data.SynthRoadDataModule", "rig": RIG, "cache_dir": "/elsewhere/cache"}
 
 
 def _run_config(**changes):
-    cfg = {"model_name": "m", "seed": 1, "model": MODEL, "rig": RIG, "grid": GRID, "data": DATA,
-           "optimizer": {"_target_": "torch.optim.AdamW", "_partial_": True, "lr": 1e-3}}
+    cfg = {
+        "model_name": "m",
+        "seed": 1,
+        "model": MODEL,
+        "rig": RIG,
+        "grid": GRID,
+        "data": DATA,
+        "optimizer": {"_target_": "torch.optim.AdamW", "_partial_": True, "lr": 1e-3},
+    }
     return {**cfg, **changes}
 
 
@@ -30,8 +41,11 @@ def test_registry_names_the_project_classes():
         kinds.setdefault(entry.kind, []).append(obj)
     assert all(issubclass(c, MapTRLite) for c in kinds["model"])
     assert {c.__name__ for c in kinds["model"]} == {"MapTRLite", "SafeMap"}
-    assert {c.__name__ for c in kinds["data"]} == {"SynthRoadDataModule", "NuScenesDataModule",
-                                                   "Argoverse2DataModule"}
+    assert {c.__name__ for c in kinds["data"]} == {
+        "SynthRoadDataModule",
+        "NuScenesDataModule",
+        "Argoverse2DataModule",
+    }
 
 
 def test_saved_config_of_the_project_passes_and_drops_its_paths():
@@ -41,27 +55,47 @@ def test_saved_config_of_the_project_passes_and_drops_its_paths():
     safemap = {**MODEL, "_target_": "safemap_geo.models.safemap.SafeMap", "init_from": "/their/baseline.ckpt"}
     section, gone = vet_section(safemap, "model", "x.ckpt")
     assert "init_from" not in section and gone == ["init_from"]
-    nuscenes = {"_target_": "safemap_geo.data.nuscenes.NuScenesDataModule", "root": "/their/data", "cache_dir": "/c"}
+    nuscenes = {
+        "_target_": "safemap_geo.data.nuscenes.NuScenesDataModule",
+        "root": "/their/data",
+        "cache_dir": "/c",
+    }
     section, gone = vet_section(nuscenes, "data", "x.ckpt")  # a dataset root is a path: the user names it
     assert set(section) == {"_target_"} and gone == ["root", "cache_dir"]
 
 
-@pytest.mark.parametrize(("section", "node", "named"), [
-    ("model", {"_target_": "shutil.copyfile", "_args_": ["/etc/hostname", "/tmp/x"]}, "shutil.copyfile"),
-    ("model", {"_target_": "io.open", "_args_": ["/tmp/victim", "w"]}, "io.open"),
-    ("model", {"_target_": "safemap_geo.utils.io.atomic_write_text", "path": "/tmp/x", "text": ""},
-     "safemap_geo.utils.io.atomic_write_text"),
-    ("model", {"_target_": "safemap_geo.models.MapCriterion"}, "safemap_geo.models.MapCriterion"),
-    ("model", {**MODEL, "rig": {"_target_": "shutil.rmtree", "path": "/tmp/x"}}, "shutil.rmtree"),
-    ("model", {**MODEL, "grid": GRID, "extra": [{"_target_": "os.remove", "path": "/tmp/x"}]}, "os.remove"),
-    ("model", {**MODEL, "rig": {**RIG, "preset": {"_target_": "io.open", "_args_": ["/tmp/x", "w"]}}}, "io.open"),
-    ("model", RIG, "safemap_geo.lit.factories.camera_rig"),  # a rig where a model belongs
-    ("data", {**DATA, "_target_": "io.open"}, "io.open"),
-    ("rig", {"_target_": "subprocess.run", "args": ["true"]}, "subprocess.run"),
-    ("grid", {**GRID, "_target_": "builtins.eval"}, "builtins.eval"),
-])
+@pytest.mark.parametrize(
+    ("section", "node", "named"),
+    [
+        ("model", {"_target_": "shutil.copyfile", "_args_": ["/etc/hostname", "/tmp/x"]}, "shutil.copyfile"),
+        ("model", {"_target_": "io.open", "_args_": ["/tmp/victim", "w"]}, "io.open"),
+        (
+            "model",
+            {"_target_": "safemap_geo.utils.io.atomic_write_text", "path": "/tmp/x", "text": ""},
+            "safemap_geo.utils.io.atomic_write_text",
+        ),
+        ("model", {"_target_": "safemap_geo.models.MapCriterion"}, "safemap_geo.models.MapCriterion"),
+        ("model", {**MODEL, "rig": {"_target_": "shutil.rmtree", "path": "/tmp/x"}}, "shutil.rmtree"),
+        (
+            "model",
+            {**MODEL, "grid": GRID, "extra": [{"_target_": "os.remove", "path": "/tmp/x"}]},
+            "os.remove",
+        ),
+        (
+            "model",
+            {**MODEL, "rig": {**RIG, "preset": {"_target_": "io.open", "_args_": ["/tmp/x", "w"]}}},
+            "io.open",
+        ),
+        ("model", RIG, "safemap_geo.lit.factories.camera_rig"),  # a rig where a model belongs
+        ("data", {**DATA, "_target_": "io.open"}, "io.open"),
+        ("rig", {"_target_": "subprocess.run", "args": ["true"]}, "subprocess.run"),
+        ("grid", {**GRID, "_target_": "builtins.eval"}, "builtins.eval"),
+    ],
+)
 def test_targets_outside_the_registry_are_refused_naming_target_and_file(section, node, named):
-    with pytest.raises(UntrustedConfigError, match=rf"evil.ckpt: refused to build {section}.*{named}.*nothing was called"):
+    with pytest.raises(
+        UntrustedConfigError, match=rf"evil.ckpt: refused to build {section}.*{named}.*nothing was called"
+    ):
         vet_run_config(_run_config(**{section: node}), "evil.ckpt")
 
 
@@ -90,19 +124,34 @@ def test_missing_sections_and_user_trusted_models():
 
 
 def _cb_state(dirpath, **paths):
-    state = {"dirpath": dirpath, "best_model_path": "", "kth_best_model_path": "", "last_model_path": "",
-             "best_k_models": {}, "best_model_score": None}
+    state = {
+        "dirpath": dirpath,
+        "best_model_path": "",
+        "kth_best_model_path": "",
+        "last_model_path": "",
+        "best_k_models": {},
+        "best_model_score": None,
+    }
     return {"callbacks": {"ModelCheckpoint{...}": {**state, **paths}}}
 
 
 def test_resume_state_paths_must_stay_in_the_checkpoint_folder(tmp_path):
     d = str(tmp_path / "run" / "checkpoints")
-    vet_resume_state(_cb_state(d, best_model_path=f"{d}/best.ckpt", last_model_path=f"{d}/last.ckpt",
-                               best_k_models={f"{d}/best.ckpt": 0.5}), "ok.ckpt")
+    vet_resume_state(
+        _cb_state(
+            d,
+            best_model_path=f"{d}/best.ckpt",
+            last_model_path=f"{d}/last.ckpt",
+            best_k_models={f"{d}/best.ckpt": 0.5},
+        ),
+        "ok.ckpt",
+    )
     vet_resume_state({"callbacks": {"LearningRateMonitor": {}}}, "ok.ckpt")
-    for bad in (_cb_state(d, best_k_models={f"{d}/../../victim.txt": 0.0}),
-                _cb_state(d, kth_best_model_path="/home/someone/important"),
-                _cb_state(d, last_model_path="s3://bucket/key"),
-                _cb_state(d, best_model_path=d)):
+    for bad in (
+        _cb_state(d, best_k_models={f"{d}/../../victim.txt": 0.0}),
+        _cb_state(d, kth_best_model_path="/home/someone/important"),
+        _cb_state(d, last_model_path="s3://bucket/key"),
+        _cb_state(d, best_model_path=d),
+    ):
         with pytest.raises(UntrustedConfigError, match="evil.ckpt: refused to resume"):
             vet_resume_state(bad, "evil.ckpt")

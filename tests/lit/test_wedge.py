@@ -39,7 +39,9 @@ def test_wedge_groups_now_and_with_the_previous_frame(rig):
     # the ego drove 20 m forward: 0.5 s earlier the line 9 m ahead was 29 m ahead, again only in the front camera
     pose = np.linalg.inv(pose_matrix(-20.0, 0.0, 0.0))
     near = _line(8.0, 10.0, 0.0)
-    assert wedge_groups([near], rig, front, pose, prev_available=[i != front for i in range(6)]) == ["inside-unseen"]
+    assert wedge_groups([near], rig, front, pose, prev_available=[i != front for i in range(6)]) == [
+        "inside-unseen"
+    ]
     # but when the front camera worked then (a per-frame failure) it saw it
     assert wedge_groups([near], rig, front, pose, prev_available=[True] * 6) == ["inside-covered"]
     assert wedge_groups([], rig, front) == []
@@ -50,12 +52,17 @@ def test_wedge_groups_now_and_with_the_previous_frame(rig):
 def test_split_and_scores(rig):
     front = rig.index("CAM_FRONT")
     gt = {"pts": [_line(15.0, 25.0, 0.0), _line(-25.0, -15.0, 0.0)], "labels": np.array([0, 0])}
-    pred = {"pts": np.stack([_line(15.0, 25.0, 0.1), _line(-25.0, -15.0, 5.0)]), "labels": np.array([0, 0]),
-            "scores": np.array([0.9, 0.8])}
+    pred = {
+        "pts": np.stack([_line(15.0, 25.0, 0.1), _line(-25.0, -15.0, 5.0)]),
+        "labels": np.array([0, 0]),
+        "scores": np.array([0.9, 0.8]),
+    }
     split = split_by_wedge([pred], [gt], rig, front)
     assert set(split) == set(GROUPS)
     assert len(split["inside-unseen"][1][0]["pts"]) == 1 and len(split["outside"][0][0]["pts"]) == 1
-    result = BenchmarkResult(predictions={"missing:CAM_FRONT": [pred], "full": [pred]}, ground_truths=[gt], keys=[0])
+    result = BenchmarkResult(
+        predictions={"missing:CAM_FRONT": [pred], "full": [pred]}, ground_truths=[gt], keys=[0]
+    )
     rows = wedge_scores(result, rig)
     by = {r["group"]: r for r in rows}
     assert [r["condition"] for r in rows] == ["missing:CAM_FRONT"] * 3

@@ -148,6 +148,8 @@ def test_attend_pixels_equals_attend_and_checks_its_values():
         loc, wts = attn.sampling_plan(query, ref, value.shape[-2:])
         pixels, op = sampling_operator(loc, wts, value.shape[-2:])
         at_pixels = value.permute(0, 2, 3, 1).reshape(-1, 8)[pixels]  # (P, Cv)
-        torch.testing.assert_close(attn.attend_pixels(at_pixels, op, 2), attn(query, ref, value), rtol=0, atol=1e-5)
+        torch.testing.assert_close(
+            attn.attend_pixels(at_pixels, op, 2), attn(query, ref, value), rtol=0, atol=1e-5
+        )
         with pytest.raises(ValueError, match="attend_pixels: values must have shape"):
             attn.attend_pixels(at_pixels[:-1], op, 2)

@@ -44,7 +44,7 @@ def test_stacked_heights_are_per_height_lifts_and_sum_is_their_sum(rig):
     refs = []
     for z, height in enumerate(HEIGHTS):
         ref, _ = lift_to_bev(feats, rig, GRID, (height,), view_mask=_mask())
-        assert torch.allclose(stacked[:, z * 5:(z + 1) * 5], ref, atol=1e-10)
+        assert torch.allclose(stacked[:, z * 5 : (z + 1) * 5], ref, atol=1e-10)
         refs.append(ref)
     # "sum" of per-height features: height z reads features[:, :, z]
     per_height = torch.stack([feats, 2 * feats, -feats], dim=2)
@@ -70,13 +70,17 @@ def test_lifter_copies_and_rebuilds_its_matrices(rig):
     a = lifter(feats)[0]
     clone = copy.deepcopy(lifter)
     assert torch.equal(clone(feats)[0], a)
-    assert torch.allclose(lifter(feats.double())[0], a.double(), atol=1e-6)  # a second dtype, its own matrices
+    assert torch.allclose(
+        lifter(feats.double())[0], a.double(), atol=1e-6
+    )  # a second dtype, its own matrices
 
 
 def test_encoder_shapes_and_gradients(rig):
     torch.manual_seed(0)
     for stack in (True, False):
-        enc = BEVEncoder(rig, GRID, in_channels=8, out_channels=16, heights=HEIGHTS, stack_heights=stack, mid_channels=8)
+        enc = BEVEncoder(
+            rig, GRID, in_channels=8, out_channels=16, heights=HEIGHTS, stack_heights=stack, mid_channels=8
+        )
         pv = torch.randn(2, 6, 8, 4, 11, requires_grad=True)
         bev = enc(pv, _mask())
         assert bev.shape == (2, 16, *GRID.shape)

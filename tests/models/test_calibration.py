@@ -34,7 +34,10 @@ def _perturbed(rig: CameraRig, yaw_deg: float, focal: float, lift: float = 0.0) 
 
 
 def _batch(*rigs: CameraRig) -> tuple[torch.Tensor, torch.Tensor]:
-    return (torch.stack([r.intrinsics.float() for r in rigs]), torch.stack([r.ego_T_cam.float() for r in rigs]))
+    return (
+        torch.stack([r.intrinsics.float() for r in rigs]),
+        torch.stack([r.ego_T_cam.float() for r in rigs]),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -115,9 +118,23 @@ def test_lifter_calibration_cache_is_bounded(rig):
 
 def _tiny(cls, rig, **kw):
     torch.manual_seed(0)
-    return cls(rig, GRID, num_vec=4, num_pts=4, pv_channels=8, bev_channels=16, heights=(0.0, 0.5),
-               backbone_widths=(8, 8, 16), bev_mid_channels=8, d_model=16, num_layers=1, num_heads=2,
-               num_points=2, ffn_dim=16, **kw).eval()
+    return cls(
+        rig,
+        GRID,
+        num_vec=4,
+        num_pts=4,
+        pv_channels=8,
+        bev_channels=16,
+        heights=(0.0, 0.5),
+        backbone_widths=(8, 8, 16),
+        bev_mid_channels=8,
+        d_model=16,
+        num_layers=1,
+        num_heads=2,
+        num_points=2,
+        ffn_dim=16,
+        **kw,
+    ).eval()
 
 
 def test_maptr_per_sample_calibration_equals_a_model_built_for_it(rig):
@@ -163,7 +180,9 @@ def test_gpvr_uses_each_samples_calibration(rig, sampler):
 
 def test_safemap_training_forward_with_calibration(rig):
     other = _perturbed(rig, 4.0, 1.1)
-    model = _tiny(SafeMap, rig, gpvr={"sampler": "ray", "num_points": 2, "num_heads": 2}, shared_pv=True).train()
+    model = _tiny(
+        SafeMap, rig, gpvr={"sampler": "ray", "num_points": 2, "num_heads": 2}, shared_pv=True
+    ).train()
     images = torch.rand(2, 6, 3, 32, 96)
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[0, 1] = False

@@ -11,7 +11,9 @@ from safemap_geo.models.dbevc import DBEVC, bev_distance
 
 def _pair(seed: int = 0):
     g = torch.Generator().manual_seed(seed)
-    return torch.randn(2, 4, 3, 5, generator=g, requires_grad=True), torch.randn(2, 4, 3, 5, generator=g, requires_grad=True)
+    return torch.randn(2, 4, 3, 5, generator=g, requires_grad=True), torch.randn(
+        2, 4, 3, 5, generator=g, requires_grad=True
+    )
 
 
 def test_distances_match_their_definitions():

@@ -13,7 +13,9 @@ GRID = BevGrid(resolution=3.0)
 
 
 def _decoder(**kw):
-    args = dict(num_vec=6, num_pts=5, d_model=16, num_layers=3, num_heads=2, num_points=2, ffn_dim=32, bev_channels=8)
+    args = dict(
+        num_vec=6, num_pts=5, d_model=16, num_layers=3, num_heads=2, num_points=2, ffn_dim=32, bev_channels=8
+    )
     args.update(kw)
     return MapDecoder(GRID, **args)
 
@@ -84,6 +86,6 @@ def test_samples_are_decoded_independently():
     bev = torch.randn(3, 8, *GRID.shape)
     batched = dec(bev)[-1]
     for i in range(3):
-        single = dec(bev[i:i + 1])[-1]
+        single = dec(bev[i : i + 1])[-1]
         assert torch.allclose(batched["pred_points"][i], single["pred_points"][0], atol=1e-5)
         assert torch.allclose(batched["pred_logits"][i], single["pred_logits"][0], atol=1e-5)

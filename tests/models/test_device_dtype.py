@@ -18,8 +18,18 @@ from safemap_geo.models.safemap import SafeMap
 from safemap_geo.models.targets import build_targets
 
 TINY = dict(
-    num_vec=4, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16, num_heads=2,
-    num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5),
+    num_vec=4,
+    num_pts=5,
+    pv_channels=16,
+    bev_channels=16,
+    bev_mid_channels=16,
+    d_model=16,
+    num_heads=2,
+    num_points=2,
+    ffn_dim=32,
+    num_layers=2,
+    backbone_widths=(8, 16, 16),
+    heights=(0.0, 0.5),
 )
 
 
@@ -41,7 +51,9 @@ def _model(kind, rig, grid):
 
 
 def _batch(dtype=torch.float32, device="cpu"):
-    images = torch.rand(2, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0)).to(device=device, dtype=dtype)
+    images = torch.rand(2, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0)).to(
+        device=device, dtype=dtype
+    )
     mask = torch.ones(2, 6, dtype=torch.bool, device=device)
     mask[0, 1] = False
     return images, mask
@@ -50,7 +62,9 @@ def _batch(dtype=torch.float32, device="cpu"):
 def _loss(model, out, grid):
     """The training loss (Hungarian matching included) of ``out`` against two samples of GT vectors."""
     pts = [np.array([[-10.0, -5.0], [10.0, -5.0]]), np.array([[0.0, 3.0], [20.0, 4.0]])]
-    targets = build_targets([pts, pts[:1]], [torch.tensor([0, 2]), torch.tensor([1])], grid, num_pts=model.num_pts)
+    targets = build_targets(
+        [pts, pts[:1]], [torch.tensor([0, 2]), torch.tensor([1])], grid, num_pts=model.num_pts
+    )
     return MapCriterion(num_classes=3, grid=grid)(out, targets)["loss"]
 
 
@@ -115,6 +129,9 @@ def test_meta_device_forward(rig, grid, kind):
     meta_model = graph.model
     pv = meta_model.extract_pv(images, mask)
     hb, wb = graph.lifter.shape
-    out = meta_model.decode(meta_model.bev_encoder.encode(torch.zeros(2, 16, hb, wb, device="meta"),
-                                                          torch.zeros(2, hb, wb, device="meta")))
+    out = meta_model.decode(
+        meta_model.bev_encoder.encode(
+            torch.zeros(2, 16, hb, wb, device="meta"), torch.zeros(2, hb, wb, device="meta")
+        )
+    )
     assert pv.device.type == "meta" and out["pred_points"].device.type == "meta"

@@ -39,7 +39,16 @@ def test_keys_weights_and_total():
     out = _outputs(targets, noise=0.02)
     out["aux_losses"] = {"loss_cor": torch.tensor(0.5)}
     losses = crit(out, targets)
-    expected = {"loss_cls", "loss_pts", "loss_dir", "d0.loss_cls", "d0.loss_pts", "d0.loss_dir", "loss_cor", "loss"}
+    expected = {
+        "loss_cls",
+        "loss_pts",
+        "loss_dir",
+        "d0.loss_cls",
+        "d0.loss_pts",
+        "d0.loss_dir",
+        "loss_cor",
+        "loss",
+    }
     assert set(losses) == expected
     total = sum(v for k, v in losses.items() if k != "loss")
     assert torch.isclose(losses["loss"], total)

@@ -14,8 +14,19 @@ from safemap_geo.models.maptr import validate_inputs
 SIZE = (32, 88)
 GRID = BevGrid(resolution=2.0)
 TINY = dict(
-    num_vec=8, num_pts=20, pv_channels=16, bev_channels=32, backbone_widths=(8, 16, 32), backbone_blocks=(0, 1, 1),
-    pv_stride=8, bev_mid_channels=16, d_model=32, num_layers=2, num_heads=4, num_points=4, ffn_dim=64,
+    num_vec=8,
+    num_pts=20,
+    pv_channels=16,
+    bev_channels=32,
+    backbone_widths=(8, 16, 32),
+    backbone_blocks=(0, 1, 1),
+    pv_stride=8,
+    bev_mid_channels=16,
+    d_model=32,
+    num_layers=2,
+    num_heads=4,
+    num_points=4,
+    ffn_dim=64,
 )
 
 
@@ -54,8 +65,13 @@ def test_output_contract_and_backward(rig, one_thread):
     targets = build_targets(gt, [torch.tensor([0]), torch.tensor([2])], GRID, 20)
     losses = MapCriterion(weight_seg=1.0, grid=GRID)(out, targets)
     losses["loss"].backward()
-    for name in ("backbone.stem.0.0.weight", "bev_encoder.project.weight", "decoder.layers.0.cross_attn.sampling_offsets.weight",
-                 "decoder.cls_heads.2.6.bias", "seg_head.weight"):
+    for name in (
+        "backbone.stem.0.0.weight",
+        "bev_encoder.project.weight",
+        "decoder.layers.0.cross_attn.sampling_offsets.weight",
+        "decoder.cls_heads.2.6.bias",
+        "seg_head.weight",
+    ):
         grad = dict(model.named_parameters())[name].grad
         assert grad is not None and grad.abs().sum() > 0, name
     assert "bev_seg" not in _model(rig)(images)
@@ -133,7 +149,9 @@ def _overfit_data(rng: np.random.Generator, n: int = 4):
         y1, y2 = rng.uniform(-12, -2), rng.uniform(2, 12)
         x0, y0 = rng.uniform(-20, 15), rng.uniform(-10, 5)
         ring = np.array([[x0, y0], [x0 + 4, y0], [x0 + 4, y0 + 5], [x0, y0 + 5], [x0, y0]])
-        gt_pts.append([np.stack([xs, y1 + rng.normal(0, 1, 5)], 1), np.stack([xs, y2 + rng.normal(0, 1, 5)], 1), ring])
+        gt_pts.append(
+            [np.stack([xs, y1 + rng.normal(0, 1, 5)], 1), np.stack([xs, y2 + rng.normal(0, 1, 5)], 1), ring]
+        )
         gt_labels.append(torch.tensor([0, 2, 1]))
     return gt_pts, gt_labels
 
@@ -159,7 +177,9 @@ def test_overfits_four_samples(rig, one_thread):
             with torch.no_grad():
                 out = model(images)
             model.train()
-            preds = decode_predictions(out["pred_logits"], GRID.normalized_to_metric(out["pred_points"]), k=20)
+            preds = decode_predictions(
+                out["pred_logits"], GRID.normalized_to_metric(out["pred_points"]), k=20
+            )
             history.append(evaluate(preds, ground_truth)["mAP"])
             if history[-1] >= 0.9:
                 break

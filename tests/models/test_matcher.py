@@ -27,7 +27,7 @@ def test_matcher_picks_the_best_permutation_and_query():
     reversed_shift = int(torch.nonzero(t["perm_valid"][1]).max()) - 12  # some permutation in the second half
     points[1] = t["perms"][1, reversed_shift] - 0.001
     logits = torch.full((1, q, 3), -3.0)
-    (query_idx, gt_idx, perm_idx), = HungarianMatcher()(logits, points[None], [t])
+    ((query_idx, gt_idx, perm_idx),) = HungarianMatcher()(logits, points[None], [t])
     assert gt_idx.tolist() == [0, 1]
     assert query_idx.tolist() == [4, 1]
     assert perm_idx.tolist() == [1, reversed_shift]
@@ -39,7 +39,7 @@ def test_matcher_class_cost_breaks_geometric_ties():
     points = torch.cat([points, torch.rand(3, 20, 2)])
     logits = torch.full((1, 5, 3), -4.0)
     logits[0, 1, 0] = 3.0  # query 1 is confident about class 0 (divider)
-    (query_idx, gt_idx, _), = HungarianMatcher()(logits, points[None], [t])
+    ((query_idx, gt_idx, _),) = HungarianMatcher()(logits, points[None], [t])
     assert query_idx[gt_idx == 0].item() == 1
 
 

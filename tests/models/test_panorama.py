@@ -29,17 +29,28 @@ def test_front_missing_neighbours_at_centre_and_back_split():
     lay = panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT"), w)
     assert lay.total_width == 5 * w and lay.centre == 10 == 5 * w // 2
     # left neighbour ends just left of the centre with its last (inner, right) column ...
-    assert rig.names[int(lay.camera[lay.centre - 1])] == "CAM_FRONT_LEFT" and int(lay.column[lay.centre - 1]) == w - 1
+    assert (
+        rig.names[int(lay.camera[lay.centre - 1])] == "CAM_FRONT_LEFT"
+        and int(lay.column[lay.centre - 1]) == w - 1
+    )
     # ... the right neighbour starts at the centre with its first (inner, left) column
     assert rig.names[int(lay.camera[lay.centre])] == "CAM_FRONT_RIGHT" and int(lay.column[lay.centre]) == 0
     # outwards in ring order; the opposite camera (odd N_a) is cut at the border, halves at both ends
-    assert _blocks(rig, lay) == ["CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT",
-                                 "CAM_BACK"]
+    assert _blocks(rig, lay) == [
+        "CAM_BACK",
+        "CAM_BACK_LEFT",
+        "CAM_FRONT_LEFT",
+        "CAM_FRONT_RIGHT",
+        "CAM_BACK_RIGHT",
+        "CAM_BACK",
+    ]
     back = rig.index("CAM_BACK")
     assert lay.column[:2].tolist() == [2, 3] and lay.column[-2:].tolist() == [0, 1]
     # every available camera column appears exactly once
     flat = lay.flat_index()
-    assert sorted(flat.tolist()) == sorted(c * w + j for c in range(6) if c != rig.index("CAM_FRONT") for j in range(w))
+    assert sorted(flat.tolist()) == sorted(
+        c * w + j for c in range(6) if c != rig.index("CAM_FRONT") for j in range(w)
+    )
     assert int((lay.camera == back).sum()) == w
 
 
@@ -99,8 +110,10 @@ def test_build_panorama_gathers_columns_and_gradients():
     rig = CameraRig.nuscenes()
     b, n, c, h, w = 2, 6, 3, 2, 4
     pv = torch.randn(b, n, c, h, w, requires_grad=True)
-    lays = [panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT"), w),
-            panorama_layout(rig, "CAM_BACK_LEFT", _others(rig, "CAM_BACK_LEFT"), w)]
+    lays = [
+        panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT"), w),
+        panorama_layout(rig, "CAM_BACK_LEFT", _others(rig, "CAM_BACK_LEFT"), w),
+    ]
     pano = build_panorama(pv, panorama_index(lays))
     assert pano.shape == (2, c, h, 5 * w)
     for j, lay in enumerate(lays):
@@ -127,7 +140,9 @@ def test_errors_name_the_problem():
         build_panorama(torch.zeros(1, 6, 2, 2), torch.zeros(1, 3, dtype=torch.long))
     with pytest.raises(ValueError, match="out of range"):
         build_panorama(torch.zeros(1, 6, 2, 2, 2), torch.full((1, 3), 12, dtype=torch.long))
-    lays = [panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT"), 4),
-            panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT", "CAM_BACK"), 4)]
+    lays = [
+        panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT"), 4),
+        panorama_layout(rig, "CAM_FRONT", _others(rig, "CAM_FRONT", "CAM_BACK"), 4),
+    ]
     with pytest.raises(ValueError, match="one panorama width"):
         panorama_index(lays)

@@ -19,8 +19,18 @@ from safemap_geo.models.safemap import SafeMap, load_baseline_weights, pv_featur
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 TINY = dict(
-    num_vec=4, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16, num_heads=2,
-    num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5),
+    num_vec=4,
+    num_pts=5,
+    pv_channels=16,
+    bev_channels=16,
+    bev_mid_channels=16,
+    d_model=16,
+    num_heads=2,
+    num_points=2,
+    ffn_dim=32,
+    num_layers=2,
+    backbone_widths=(8, 16, 16),
+    heights=(0.0, 0.5),
 )
 GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
 
@@ -61,7 +71,9 @@ def _baseline_from(model: SafeMap, rig, grid) -> MapTRLite:
 def test_full_views_is_exactly_the_baseline_path(rig, grid, monkeypatch):
     model = _model(rig, grid).eval()
     base = _baseline_from(model, rig, grid).eval()
-    monkeypatch.setattr(model.gpvr, "forward", lambda *a, **k: pytest.fail("G-PVR ran with every view present"))
+    monkeypatch.setattr(
+        model.gpvr, "forward", lambda *a, **k: pytest.fail("G-PVR ran with every view present")
+    )
     x = _images()
     with torch.no_grad():
         for mask in (None, torch.ones(2, 6, dtype=torch.bool)):
@@ -162,7 +174,9 @@ def test_module_flags_and_samplers(rig, grid):
     a = _model(rig, grid, seed=3, norm="gn").train()
     b = _model(rig, grid, seed=3, norm="gn", gpvr={"rec_weight": 0.1}, dbevc={"weight": 10.0}).train()
     la, lb = a(x, mask)["aux_losses"], b(x, mask)["aux_losses"]
-    assert torch.allclose(lb["loss_rec"], 2 * la["loss_rec"]) and torch.allclose(lb["loss_cor"], 2 * la["loss_cor"])
+    assert torch.allclose(lb["loss_rec"], 2 * la["loss_rec"]) and torch.allclose(
+        lb["loss_cor"], 2 * la["loss_cor"]
+    )
 
 
 def test_teacher_images_and_black_teacher(rig, grid):
@@ -215,7 +229,9 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     with pytest.raises(ValueError, match="no such checkpoint"):
         load_baseline_weights(model, tmp_path / "nope.ckpt")
     other = MapTRLite(rig, grid, **{**TINY, "pv_channels": 8})
-    torch.save({"state_dict": {f"model.{k}": v for k, v in other.state_dict().items()}}, tmp_path / "other.ckpt")
+    torch.save(
+        {"state_dict": {f"model.{k}": v for k, v in other.state_dict().items()}}, tmp_path / "other.ckpt"
+    )
     with pytest.raises(ValueError, match="shape mismatch"):
         load_baseline_weights(model, tmp_path / "other.ckpt")
     partial = {f"model.{k}": v for k, v in base.state_dict().items() if not k.startswith("decoder.")}

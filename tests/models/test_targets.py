@@ -56,7 +56,9 @@ def test_permutation_set_closed_ring_38_distinct_closed_orderings():
 
 def test_build_targets_shapes_padding_and_normalisation():
     line = np.array([[30.0, 15.0], [-30.0, -15.0]])
-    targets = build_targets([[line, SQUARE], [line]], [torch.tensor([0, 1]), torch.tensor([2])], GRID, num_pts=20)
+    targets = build_targets(
+        [[line, SQUARE], [line]], [torch.tensor([0, 1]), torch.tensor([2])], GRID, num_pts=20
+    )
     t0, t1 = targets
     assert t0["labels"].tolist() == [0, 1] and t0["labels"].dtype == torch.long
     assert t0["points"].shape == (2, 20, 2) and t0["perms"].shape == (2, 38, 20, 2)

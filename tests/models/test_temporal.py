@@ -22,8 +22,18 @@ from safemap_geo.models.safemap import SafeMap
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs, warp_bev
 
 TINY = dict(
-    num_vec=4, num_pts=5, pv_channels=16, bev_channels=16, bev_mid_channels=16, d_model=16, num_heads=2,
-    num_points=2, ffn_dim=32, num_layers=2, backbone_widths=(8, 16, 16), heights=(0.0, 0.5),
+    num_vec=4,
+    num_pts=5,
+    pv_channels=16,
+    bev_channels=16,
+    bev_mid_channels=16,
+    d_model=16,
+    num_heads=2,
+    num_points=2,
+    ffn_dim=32,
+    num_layers=2,
+    backbone_widths=(8, 16, 16),
+    heights=(0.0, 0.5),
 )
 GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
 
@@ -44,8 +54,11 @@ def _pose(x, y, yaw, b=1):
 
 def _prev(b=2, t=1, x=-4.0, seed=1):
     g = torch.Generator().manual_seed(seed)
-    return TemporalInputs(torch.rand(b, t, 6, 3, 32, 96, generator=g), torch.ones(b, t, 6, dtype=torch.bool),
-                          _pose(x, 0.0, 0.0, b)[:, None].expand(b, t, 4, 4).clone())
+    return TemporalInputs(
+        torch.rand(b, t, 6, 3, 32, 96, generator=g),
+        torch.ones(b, t, 6, dtype=torch.bool),
+        _pose(x, 0.0, 0.0, b)[:, None].expand(b, t, 4, 4).clone(),
+    )
 
 
 # ------------------------------------------------------------------ warp_bev
@@ -147,8 +160,15 @@ def test_naive_masking_lifts_the_black_image(rig, grid):
 
 def test_safemap_naive_maskaug_training_reads_black_features(rig, grid):
     torch.manual_seed(0)
-    model = SafeMap(rig, grid, gpvr={"enabled": False}, dbevc={"enabled": True}, masking_style="naive",
-                    shared_pv=True, **{**TINY, "norm": "gn"}).train()
+    model = SafeMap(
+        rig,
+        grid,
+        gpvr={"enabled": False},
+        dbevc={"enabled": True},
+        masking_style="naive",
+        shared_pv=True,
+        **{**TINY, "norm": "gn"},
+    ).train()
     x = torch.rand(1, 6, 3, 32, 96)
     mask = torch.ones(1, 6, dtype=torch.bool)
     mask[0, 2] = False
@@ -162,7 +182,9 @@ def test_safemap_naive_maskaug_training_reads_black_features(rig, grid):
 
 # ------------------------------------------------------------------ G-PVR variants
 def test_ray_points_end_on_the_ground(rig):
-    rays = torch.nn.functional.normalize(torch.tensor([[[0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]]).expand(6, 2, 3), dim=-1)
+    rays = torch.nn.functional.normalize(
+        torch.tensor([[[0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]]).expand(6, 2, 3), dim=-1
+    )
     pts = ray_points(rig, rays, [1.0, 100.0])
     c = rig.centres
     # a ray straight down is cut at the ground (z = 0); a horizontal ray keeps its depths
@@ -240,8 +262,14 @@ def test_temporal_gpvr_reads_the_previous_frame(rig):
 
 def test_safemap_temporal_gpvr_and_fusion_train(rig, grid):
     torch.manual_seed(0)
-    model = SafeMap(rig, grid, gpvr={**GPVR_TINY, "sampler": "ray", "temporal": True}, temporal_fusion=True,
-                    shared_pv=True, **{**TINY, "norm": "gn"}).train()
+    model = SafeMap(
+        rig,
+        grid,
+        gpvr={**GPVR_TINY, "sampler": "ray", "temporal": True},
+        temporal_fusion=True,
+        shared_pv=True,
+        **{**TINY, "norm": "gn"},
+    ).train()
     x = torch.rand(2, 6, 3, 32, 96)
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[:, 0] = False

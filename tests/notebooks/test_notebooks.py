@@ -28,8 +28,13 @@ CELL_TIMEOUT_S = 240
 # notebook -> (texts that must appear in the outputs, minimum number of PNG figures)
 EXPECTED = {
     "01_camera_geometry": (
-        ["ring order (left -> right): back | back left | front left | front | front right | back right",
-         "of the cells unseen", "IPM mosaic"], 5),
+        [
+            "ring order (left -> right): back | back left | front left | front | front right | back right",
+            "of the cells unseen",
+            "IPM mosaic",
+        ],
+        5,
+    ),
     "02_synthroad": (["missing:CAM_FRONT", "corruption:camera_crash:moderate   view_mask", "dropped in"], 3),
     "03_gpvr_sampling": (["seam at column", "ray    sigma="], 4),
     "04_train_and_evaluate": (["| full |", "| missing:CAM_FRONT |", "training a tiny model"], 3),
@@ -85,12 +90,18 @@ def test_notebook_is_stored_clean(path: Path):
     nb = nbformat.read(path, as_version=4)
     nbformat.validate(nb)
     assert nb.cells[0].cell_type == "markdown", "a notebook starts with a markdown cell saying what it shows"
-    assert "for real use" in nb.cells[0].source.lower(), "the first cell says which parameters to change for real use"
+    assert "for real use" in nb.cells[0].source.lower(), (
+        "the first cell says which parameters to change for real use"
+    )
     code = [c for c in nb.cells if c.cell_type == "code"]
-    assert code and "parameters" in code[0].metadata.get("tags", []), "the first code cell is tagged 'parameters'"
+    assert code and "parameters" in code[0].metadata.get("tags", []), (
+        "the first code cell is tagged 'parameters'"
+    )
     assert 10 <= len(nb.cells) <= 20
     for cell in code:
-        assert cell.outputs == [] and cell.execution_count is None, "outputs must be stripped before committing"
+        assert cell.outputs == [] and cell.execution_count is None, (
+            "outputs must be stripped before committing"
+        )
 
 
 def _execute(path: Path, cwd: Path, kernel_specs: KernelSpecManager, parameters: dict | None = None):
@@ -101,8 +112,9 @@ def _execute(path: Path, cwd: Path, kernel_specs: KernelSpecManager, parameters:
         source = "\n".join(f"{k} = {v!r}" for k, v in parameters.items())
         nb.cells.insert(at, nbformat.v4.new_code_cell(source, metadata={"tags": ["injected-parameters"]}))
     km = KernelManager(kernel_name=KERNEL_NAME, kernel_spec_manager=kernel_specs)
-    client = NotebookClient(nb, km=km, timeout=CELL_TIMEOUT_S, allow_errors=False,
-                            resources={"metadata": {"path": str(cwd)}})
+    client = NotebookClient(
+        nb, km=km, timeout=CELL_TIMEOUT_S, allow_errors=False, resources={"metadata": {"path": str(cwd)}}
+    )
     client.execute()
     return nb
 
@@ -133,23 +145,36 @@ def test_notebook_executes(path: Path, tmp_path: Path, kernel_specs: KernelSpecM
 
 
 @pytest.mark.slow
-def test_notebook_04_evaluates_a_safemap_checkpoint_with_gpvr_on_and_off(tmp_path: Path, kernel_specs, notebook_env,
-                                                                         tiny_train_overrides):
+def test_notebook_04_evaluates_a_safemap_checkpoint_with_gpvr_on_and_off(
+    tmp_path: Path, kernel_specs, notebook_env, tiny_train_overrides
+):
     import hydra
 
     from safemap_geo.cli.train import train
     from safemap_geo.utils.paths import config_dir
 
     run = tmp_path / "safemap-run"  # a tiny SafeMap, 2 steps, trained in this process (seconds)
-    overrides = [*tiny_train_overrides, "model=safemap", "model.gpvr.num_heads=2", "model.gpvr.num_points=4",
-                 "module.view_masking.prob=1.0", "trainer.max_steps=2", "trainer.val_check_interval=2",
-                 "model_name=tiny-safemap", f"paths.output_dir={run}"]
+    overrides = [
+        *tiny_train_overrides,
+        "model=safemap",
+        "model.gpvr.num_heads=2",
+        "model.gpvr.num_points=4",
+        "module.view_masking.prob=1.0",
+        "trainer.max_steps=2",
+        "trainer.val_check_interval=2",
+        "model_name=tiny-safemap",
+        f"paths.output_dir={run}",
+    ]
     with hydra.initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         train(hydra.compose("train", overrides=overrides))
     cwd = tmp_path / "cwd"
     cwd.mkdir()
-    nb = _execute(NOTEBOOK_DIR / "04_train_and_evaluate.ipynb", cwd, kernel_specs,
-                  {"CKPT_PATH": str(run), "EVAL_SIZE": 2, "CONDITIONS": ["full", "missing:CAM_FRONT"]})
+    nb = _execute(
+        NOTEBOOK_DIR / "04_train_and_evaluate.ipynb",
+        cwd,
+        kernel_specs,
+        {"CKPT_PATH": str(run), "EVAL_SIZE": 2, "CONDITIONS": ["full", "missing:CAM_FRONT"]},
+    )
     text, pngs, errors = _outputs(nb)
     assert not errors
     assert "evaluating the checkpoint" in text and "training a tiny model" not in text
@@ -157,7 +182,11 @@ def test_notebook_04_evaluates_a_safemap_checkpoint_with_gpvr_on_and_off(tmp_pat
     assert pngs >= 3  # curves, table, pictures
     report = json.loads((cwd / "runs" / "notebook_04" / "report.json").read_text())
     rows = {(r["model"], r["condition"]): r for r in report["results"]}
-    assert sorted(rows) == [("tiny-safemap", "full"), ("tiny-safemap", "missing:CAM_FRONT"),
-                            ("tiny-safemap (G-PVR off)", "full"), ("tiny-safemap (G-PVR off)", "missing:CAM_FRONT")]
+    assert sorted(rows) == [
+        ("tiny-safemap", "full"),
+        ("tiny-safemap", "missing:CAM_FRONT"),
+        ("tiny-safemap (G-PVR off)", "full"),
+        ("tiny-safemap (G-PVR off)", "missing:CAM_FRONT"),
+    ]
     assert {r["num_samples"] for r in rows.values()} == {2} and {r["step"] for r in rows.values()} == {2}
     assert not (cwd / "runs" / "notebook_04" / "checkpoints").exists()  # nothing trained

@@ -60,7 +60,11 @@ class _Payload:
 
 
 def test_load_torch_file_reads_tensors_and_plain_containers(tmp_path):
-    obj = {"state_dict": {"w": torch.ones(2)}, "run_config": {"model": {"_target_": "x"}, "tags": ["a"]}, "step": 3}
+    obj = {
+        "state_dict": {"w": torch.ones(2)},
+        "run_config": {"model": {"_target_": "x"}, "tags": ["a"]},
+        "step": 3,
+    }
     torch.save(obj, tmp_path / "ok.ckpt")
     back = load_torch_file(tmp_path / "ok.ckpt")
     assert torch.equal(back["state_dict"]["w"], torch.ones(2)) and back["run_config"] == obj["run_config"]
@@ -81,11 +85,15 @@ def test_load_torch_file_errors_name_the_file(tmp_path):
     with pytest.raises(ValueError, match=r"junk.ckpt: not a readable checkpoint") as info:
         load_torch_file(tmp_path / "junk.ckpt")
     assert not isinstance(info.value, UnsafeFileError)
+
+
 def test_directory_lock_is_exclusive_and_released(tmp_path):
     from safemap_geo.utils.io import DirectoryLock
 
     with DirectoryLock(tmp_path) as held:
-        with pytest.raises(ValueError, match=rf"{tmp_path} is in use by another process \(pid {os.getpid()}\)"):
+        with pytest.raises(
+            ValueError, match=rf"{tmp_path} is in use by another process \(pid {os.getpid()}\)"
+        ):
             DirectoryLock(tmp_path).acquire()
         assert held.path.read_text().strip() == str(os.getpid())
     DirectoryLock(tmp_path).acquire().release()  # free again once released

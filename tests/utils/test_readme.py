@@ -16,8 +16,13 @@ from safemap_geo.utils.paths import config_dir
 
 REPO = Path(__file__).resolve().parents[2]
 #: console script -> its Hydra config (the scripts not listed here take argparse options)
-HYDRA_CONFIGS = {"safemap-train": "train", "safemap-eval": "eval", "safemap-gen": "gen", "safemap-export": "export",
-                 "safemap-export-onnx": "export_onnx"}
+HYDRA_CONFIGS = {
+    "safemap-train": "train",
+    "safemap-eval": "eval",
+    "safemap-gen": "gen",
+    "safemap-export": "export",
+    "safemap-export-onnx": "export_onnx",
+}
 
 
 def _readme_commands() -> list[list[str]]:

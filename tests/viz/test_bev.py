@@ -20,7 +20,9 @@ def test_orientation_forward_up_left_on_the_left():
 def test_class_colours_and_score_threshold():
     pts = torch.zeros(3, 20, 2)
     pts[:, :, 0] = torch.linspace(0, 10, 20)
-    ax = plot_bev_vectors(pts, torch.tensor([0, 1, 2]), scores=torch.tensor([0.9, 0.2, 0.6]), score_threshold=0.5)
+    ax = plot_bev_vectors(
+        pts, torch.tensor([0, 1, 2]), scores=torch.tensor([0.9, 0.2, 0.6]), score_threshold=0.5
+    )
     drawn = [ln for ln in ax.lines if len(ln.get_xdata()) == 20]
     assert len(drawn) == 2
     assert drawn[0].get_color() == CLASS_COLOURS[0] and drawn[1].get_color() == CLASS_COLOURS[2]

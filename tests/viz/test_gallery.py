@@ -13,8 +13,15 @@ def rig():
 
 
 def test_sample_gallery_writes_png(tmp_path, rig):
-    samples = [{"images": torch.rand(6, 3, 24, 40), "gt_pts": [np.array([[0.0, 0.0], [10.0, 0.0]])],
-                "gt_labels": torch.tensor([0]), "meta": {"split": "val", "index": i}} for i in range(2)]
+    samples = [
+        {
+            "images": torch.rand(6, 3, 24, 40),
+            "gt_pts": [np.array([[0.0, 0.0], [10.0, 0.0]])],
+            "gt_labels": torch.tensor([0]),
+            "meta": {"split": "val", "index": i},
+        }
+        for i in range(2)
+    ]
     fig = sample_gallery(samples, rig, tmp_path / "g.png", dpi=40)
     assert (tmp_path / "g.png").stat().st_size > 1000 and len(fig.axes) == 4
     plt.close(fig)

@@ -10,7 +10,10 @@ from safemap_geo.viz import camera_mosaic, mosaic_layout, to_hwc_uint8
 def test_nuscenes_surround_layout():
     rig = CameraRig.nuscenes()
     grid = [[rig.names[i] for i in row] for row in mosaic_layout(rig)]
-    assert grid == [["CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"], ["CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"]]
+    assert grid == [
+        ["CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"],
+        ["CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"],
+    ]
     ring = mosaic_layout(rig, "ring")
     assert [rig.names[i] for i in ring[0]] == list(rig.ring_order())
 
@@ -54,10 +57,12 @@ def test_project_polylines_cuts_lines_to_what_each_camera_sees():
     front, back = rig.index("CAM_FRONT"), rig.index("CAM_BACK")
     # a line straight ahead along the ego axis, from behind the car to 30 m ahead
     runs = project_polylines([np.array([[-20.0, 0.0], [30.0, 0.0]])], rig, step=0.5)
-    (k, uv), = runs[front]
+    ((k, uv),) = runs[front]
     assert k == 0 and len(uv) >= 2
     cx = float(rig.intrinsics[front, 0, 2])
-    assert np.allclose(uv[:, 0], cx, atol=1.5)  # on the image's vertical centre line (camera ~on the ego axis)
+    assert np.allclose(
+        uv[:, 0], cx, atol=1.5
+    )  # on the image's vertical centre line (camera ~on the ego axis)
     assert np.all(np.diff(uv[:, 1]) < 0)  # farther away = higher in the image
     assert uv[:, 1].max() < 90 - 0.5 and uv[:, 1].min() >= -0.5
     assert len(runs[back]) == 1  # the part behind the car, in the back camera only
@@ -83,7 +88,9 @@ def test_camera_mosaic_draws_projected_vectors_in_available_views_only():
     ax = camera_mosaic(images, rig, vectors=(line, [0]))
     assert len(ax.lines) == 1  # the front camera only
     x, y = ax.lines[0].get_data()
-    assert np.all((x >= 40 + 4 - 0.5) & (x < 80 + 4)) and np.all(y < 24)  # inside the CAM_FRONT tile (top middle)
+    assert np.all((x >= 40 + 4 - 0.5) & (x < 80 + 4)) and np.all(
+        y < 24
+    )  # inside the CAM_FRONT tile (top middle)
     assert ax.get_xlim() == (-0.5, 3 * 40 + 8 - 0.5)
     plt.close(ax.figure)
     mask = torch.tensor([r != "CAM_FRONT" for r in rig.names])

@@ -32,8 +32,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Stage", "build_stages", "later_work", "load_demo", "main", "planned_steps", "trained_steps",
-           "training_summary"]
+__all__ = [
+    "Stage",
+    "build_stages",
+    "later_work",
+    "load_demo",
+    "main",
+    "planned_steps",
+    "trained_steps",
+    "training_summary",
+]
 
 
 @dataclass(frozen=True)
@@ -82,18 +90,24 @@ def load_demo(path: str | Path | None = None) -> dict:
         raise ValueError(f"demo {path}: needs at least one model")
     for m in models:
         if not isinstance(m, dict) or not m.get("name") or not m.get("experiment") or set(m) - _MODEL_KEYS:
-            raise ValueError(f"demo {path}: every model needs a name and an experiment (keys {sorted(_MODEL_KEYS)}), "
-                             f"got {m!r}")
+            raise ValueError(
+                f"demo {path}: every model needs a name and an experiment (keys {sorted(_MODEL_KEYS)}), "
+                f"got {m!r}"
+            )
         if m["name"] in seen:
             raise ValueError(f"demo {path}: duplicate model {m['name']!r}")
         if m.get("init_from") is not None and m["init_from"] not in seen:
-            raise ValueError(f"demo {path}: {m['name']!r} is fine-tuned from {m['init_from']!r}, which is not an "
-                             f"earlier model of {seen}")
+            raise ValueError(
+                f"demo {path}: {m['name']!r} is fine-tuned from {m['init_from']!r}, which is not an "
+                f"earlier model of {seen}"
+            )
         if not float(m.get("step_cost", 1.0)) > 0:
             raise ValueError(f"demo {path}: {m['name']!r}: step_cost must be > 0")
         seen.append(m["name"])
     for key in ("budget_min", "eval_cost"):
-        if key in spec and not (isinstance(spec[key], int | float) and math.isfinite(spec[key]) and spec[key] > 0):
+        if key in spec and not (
+            isinstance(spec[key], int | float) and math.isfinite(spec[key]) and spec[key] > 0
+        ):
             raise ValueError(f"demo {path}: {key} must be a positive number, got {spec[key]!r}")
     return spec
 
@@ -117,12 +131,13 @@ def later_work(models: Sequence[dict], index: int, steps: Sequence[int], eval_co
     """Steps of model ``index`` that cost as much as everything after its training: its evaluation and the later
     models' trainings and evaluations (``steps``: each model's planned steps)."""
     work = eval_cost * (len(models) - index)
-    work += sum(n * float(m.get("step_cost", 1.0)) for m, n in zip(models[index + 1:], steps[index + 1:]))
+    work += sum(n * float(m.get("step_cost", 1.0)) for m, n in zip(models[index + 1 :], steps[index + 1 :]))
     return work / float(models[index].get("step_cost", 1.0))
 
 
-def build_stages(spec: dict | None = None, out: str | None = None,
-                 steps: Sequence[int] | None = None) -> list[Stage]:
+def build_stages(
+    spec: dict | None = None, out: str | None = None, steps: Sequence[int] | None = None
+) -> list[Stage]:
     """Train and evaluate each model of the demo plan (:func:`load_demo`); all rows go to ``<out>/report.json``.
 
     A model with ``init_from`` starts from ``<out>/<init_from>/checkpoints/last.ckpt``. ``steps`` (each model's
@@ -137,33 +152,63 @@ def build_stages(spec: dict | None = None, out: str | None = None,
     stages: list[Stage] = []
     for i, m in enumerate(models):
         run_dir = f"{out}/{m['name']}"
-        init = (f"model.init_from={out}/{m['init_from']}/checkpoints/last.ckpt",) if m.get("init_from") else ()
-        stages.append(Stage(
-            f"train {m['name']}", "safemap_geo.cli.train",
-            (f"experiment={m['experiment']}", f"model_name={m['name']}", f"hydra.run.dir={run_dir}", "ckpt_path=last",
-             *init, f"callbacks.step_estimate.later_steps={later_work(models, i, steps, eval_cost):.0f}",
-             "callbacks.step_estimate.label=demo"),
-            takes_extra=True,
-        ))
-        stages.append(Stage(
-            f"evaluate {m['name']}", "safemap_geo.cli.evaluate",
-            (f"ckpt_path={run_dir}/checkpoints/last.ckpt", f"model_name={m['name']}", f"hydra.run.dir={out}",
-             "split=test", f"eval.conditions={conditions}"),
-        ))
-    stages.append(Stage("G-PVR reference points", "safemap_geo.cli.gpvr_figure",
-                        ("--missing", "CAM_FRONT", "--out", f"{out}/gpvr_reference_points.png")))
+        init = (
+            (f"model.init_from={out}/{m['init_from']}/checkpoints/last.ckpt",) if m.get("init_from") else ()
+        )
+        stages.append(
+            Stage(
+                f"train {m['name']}",
+                "safemap_geo.cli.train",
+                (
+                    f"experiment={m['experiment']}",
+                    f"model_name={m['name']}",
+                    f"hydra.run.dir={run_dir}",
+                    "ckpt_path=last",
+                    *init,
+                    f"callbacks.step_estimate.later_steps={later_work(models, i, steps, eval_cost):.0f}",
+                    "callbacks.step_estimate.label=demo",
+                ),
+                takes_extra=True,
+            )
+        )
+        stages.append(
+            Stage(
+                f"evaluate {m['name']}",
+                "safemap_geo.cli.evaluate",
+                (
+                    f"ckpt_path={run_dir}/checkpoints/last.ckpt",
+                    f"model_name={m['name']}",
+                    f"hydra.run.dir={out}",
+                    "split=test",
+                    f"eval.conditions={conditions}",
+                ),
+            )
+        )
+    stages.append(
+        Stage(
+            "G-PVR reference points",
+            "safemap_geo.cli.gpvr_figure",
+            ("--missing", "CAM_FRONT", "--out", f"{out}/gpvr_reference_points.png"),
+        )
+    )
     return stages
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="safemap-demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=None, help="output folder (default: the plan's out, runs/demo)")
-    parser.add_argument("--override", action="append", default=[], help="extra Hydra override for training stages")
+    parser.add_argument(
+        "--override", action="append", default=[], help="extra Hydra override for training stages"
+    )
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
     parser.add_argument("--plan", default=None, help="the demo plan, a YAML file (default conf/demo.yaml)")
-    parser.add_argument("--budget-min", type=float, default=None,
-                        help="minutes the demo should take; a warning when the first steps say it will not "
-                             "(default: the plan's budget_min)")
+    parser.add_argument(
+        "--budget-min",
+        type=float,
+        default=None,
+        help="minutes the demo should take; a warning when the first steps say it will not "
+        "(default: the plan's budget_min)",
+    )
     args = parser.parse_args(argv)
     try:
         spec = load_demo(args.plan)
@@ -182,13 +227,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     for s in stages:
         left = max(args.budget_min * 60 - (time.perf_counter() - start), 1.0)
-        budget = (f"callbacks.step_estimate.budget_s={left:.0f}",) if s.module == "safemap_geo.cli.train" else ()
+        budget = (
+            (f"callbacks.step_estimate.budget_s={left:.0f}",) if s.module == "safemap_geo.cli.train" else ()
+        )
         cmd = s.command((*budget, *args.override))
         print(f"\n=== {s.name}: {shlex.join(cmd)}", flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call(cmd)
-        print(f"=== {s.name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {time.perf_counter() - t0:.0f} s",
-              flush=True)
+        print(
+            f"=== {s.name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {time.perf_counter() - t0:.0f} s",
+            flush=True,
+        )
         if rc != 0:
             return rc
     report = Path(args.out) / "report.md"
@@ -229,7 +278,9 @@ def training_summary(out: str | Path, names: Sequence[str] | None = None) -> str
     """One line per model (default: the demo plan's): steps trained of those planned; a run that stopped early
     is marked CUT SHORT."""
     names = list(names) if names is not None else [m["name"] for m in load_demo()["models"]]
-    lines = ["training steps (every stage runs a fixed number of steps; a shorter one is not the documented result):"]
+    lines = [
+        "training steps (every stage runs a fixed number of steps; a shorter one is not the documented result):"
+    ]
     for model_name in names:
         done, planned = trained_steps(Path(out) / model_name)
         if done is None:
@@ -238,7 +289,9 @@ def training_summary(out: str | Path, names: Sequence[str] | None = None) -> str
         if planned is not None and done < planned:
             lines.append(f"  {model_name}: {done} of {planned} steps, CUT SHORT")
         else:
-            lines.append(f"  {model_name}: {done}" + (f" of {planned}" if planned is not None else "") + " steps")
+            lines.append(
+                f"  {model_name}: {done}" + (f" of {planned}" if planned is not None else "") + " steps"
+            )
     return "\n".join(lines)
 
 

@@ -40,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
         preds, pred_classes = load_samples(args.pred, args.classes)
         gts, gt_classes = load_samples(args.gt, args.classes)
         if pred_classes != gt_classes:
-            raise ValueError(f"class names differ: {args.pred} has {list(pred_classes)}, {args.gt} has {list(gt_classes)}")
+            raise ValueError(
+                f"class names differ: {args.pred} has {list(pred_classes)}, {args.gt} has {list(gt_classes)}"
+            )
         for path, samples, kind in ((args.pred, preds, "predictions"), (args.gt, gts, "ground_truth")):
             try:  # validate in file order, so that messages give the file's sample index
                 pack_samples(samples, len(gt_classes), kind)
@@ -54,8 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.pred} vs {args.gt}: {len(gts)} samples")
     print(format_metrics(result))
     if args.out is not None:
-        row = {"model": args.model or args.pred.stem, "condition": args.condition, "mAP": result["mAP"],
-               "AP": result["AP"]}
+        row = {
+            "model": args.model or args.pred.stem,
+            "condition": args.condition,
+            "mAP": result["mAP"],
+            "AP": result["AP"],
+        }
         write_json_atomic(args.out, {"results": [row], "summary": summarize([row]), "metrics": result})
         print(f"wrote {args.out}")
     return 0

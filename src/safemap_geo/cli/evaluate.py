@@ -39,7 +39,9 @@ def resolve_eval_checkpoint(ckpt_path: Any) -> Path:
     from safemap_geo.lit.checkpoint import find_checkpoint
 
     if ckpt_path is None or str(ckpt_path).strip() in ("", "???", "null", "None"):
-        raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
+        raise ValueError(
+            "ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>"
+        )
     return find_checkpoint(str(ckpt_path), prefer=("best", "last"))
 
 
@@ -65,15 +67,22 @@ def load_model(ckpt_path: Any, trusted_models: Any = ()) -> tuple[Any, DictConfi
     ckpt = load_checkpoint(path)
     run_cfg = ckpt.get("run_config")
     if not isinstance(run_cfg, dict) or "model" not in run_cfg:
-        raise ValueError(f"ckpt_path={path}: checkpoint has no saved run config (not written by safemap-train)")
+        raise ValueError(
+            f"ckpt_path={path}: checkpoint has no saved run config (not written by safemap-train)"
+        )
     vetted, dropped = vet_run_config(run_cfg, str(path), trusted_models=list(trusted_models or ()))
     if dropped:
-        log.info("%s: saved paths not followed (give them in this run's config to use them): %s", path,
-                 ", ".join(dropped))
+        log.info(
+            "%s: saved paths not followed (give them in this run's config to use them): %s",
+            path,
+            ", ".join(dropped),
+        )
     saved = OmegaConf.create(vetted)
     model = instantiate(saved.model)
     if not isinstance(model, torch.nn.Module):
-        raise ValueError(f"ckpt_path={path}: model._target_={saved.model._target_} did not build a torch module")
+        raise ValueError(
+            f"ckpt_path={path}: model._target_={saved.model._target_} did not build a torch module"
+        )
     state = ckpt.get("state_dict")
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"ckpt_path={path}: state_dict is not a mapping of tensors")
@@ -97,10 +106,14 @@ def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")
     given = OmegaConf.to_container(cfg.get("data") or OmegaConf.create({}), resolve=True)
     data_cfg = OmegaConf.merge(saved.data, {k: v for k, v in given.items() if v is not None})
-    if "root" in TRUSTED_TARGETS.get(str(data_cfg.get("_target_")), TrustedTarget("data")).path_args \
-            and data_cfg.get("root") is None:
-        raise ValueError(f"data.root is required: the checkpoint was trained on {data_cfg._target_}; give "
-                         "data.root=<dataset root> (paths saved in a checkpoint are not followed, SECURITY.md)")
+    if (
+        "root" in TRUSTED_TARGETS.get(str(data_cfg.get("_target_")), TrustedTarget("data")).path_args
+        and data_cfg.get("root") is None
+    ):
+        raise ValueError(
+            f"data.root is required: the checkpoint was trained on {data_cfg._target_}; give "
+            "data.root=<dataset root> (paths saved in a checkpoint are not followed, SECURITY.md)"
+        )
     ev = cfg.eval
     if ev.get("batch_size") is not None:
         data_cfg.batch_size = ev.batch_size
@@ -123,8 +136,11 @@ def corruption_options(ev: DictConfig, saved: DictConfig) -> dict[str, Any]:
     native = opts.get("native_size")
     if native is None:
         native = native_image_size(str(saved.get("rig", {}).get("preset", "nuscenes")))
-    return {"protocol": check_protocol(str(opts.get("protocol", DEFAULT_PROTOCOL))),
-            "resolution": str(opts.get("resolution", "scaled")), "native_size": tuple(int(v) for v in native)}
+    return {
+        "protocol": check_protocol(str(opts.get("protocol", DEFAULT_PROTOCOL))),
+        "resolution": str(opts.get("resolution", "scaled")),
+        "native_size": tuple(int(v) for v in native),
+    }
 
 
 def _train_loader(saved: DictConfig, cfg: DictConfig) -> Any:
@@ -136,7 +152,9 @@ def _train_loader(saved: DictConfig, cfg: DictConfig) -> Any:
 
     data_cfg = OmegaConf.merge(saved.data, {"num_workers": 0, "cache_dir": cfg.data.get("cache_dir")})
     dm = instantiate(data_cfg)
-    return DataLoader(dm.dataset("train"), batch_size=int(data_cfg.batch_size), shuffle=False, collate_fn=collate_samples)
+    return DataLoader(
+        dm.dataset("train"), batch_size=int(data_cfg.batch_size), shuffle=False, collate_fn=collate_samples
+    )
 
 
 class Evaluation(NamedTuple):
@@ -159,7 +177,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
     """:func:`evaluate`, returning the benchmark's predictions with the report (notebooks draw them)."""
     if OmegaConf.is_missing(cfg, "ckpt_path"):
-        raise ValueError("ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>")
+        raise ValueError(
+            "ckpt_path is required: safemap-eval ckpt_path=<checkpoint file or training run directory>"
+        )
     ckpt_file = resolve_eval_checkpoint(cfg.ckpt_path)
     from hydra.utils import instantiate
 
@@ -173,7 +193,9 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
     model_name = cfg.get("model_name") or saved.get("model_name") or "baseline"
     if cfg.eval.get("disable_gpvr"):
         if getattr(model, "gpvr", None) is None:
-            raise ValueError(f"eval.disable_gpvr=true: ckpt_path={cfg.ckpt_path} is not a SafeMap checkpoint with G-PVR")
+            raise ValueError(
+                f"eval.disable_gpvr=true: ckpt_path={cfg.ckpt_path} is not a SafeMap checkpoint with G-PVR"
+            )
         model.gpvr = None  # SafeMap then lifts the available views only (the masked-mean path)
         log.info("G-PVR switched off at inference (eval.disable_gpvr)")
     grid = instantiate(saved.grid)
@@ -181,16 +203,27 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
     conditions = expand_conditions(list(cfg.eval.conditions), rig.names)
     loader = _eval_dataloader(saved, cfg)
     top_k = int(cfg.eval.get("top_k", saved.get("module", {}).get("top_k", 50)))
-    result = run_benchmark(model, loader, conditions, rig.names, grid, seed=int(cfg.eval.seed), split=cfg.split,
-                           top_k=top_k, max_batches=cfg.eval.get("max_batches"),
-                           corruption=corruption_options(cfg.eval, saved))
+    result = run_benchmark(
+        model,
+        loader,
+        conditions,
+        rig.names,
+        grid,
+        seed=int(cfg.eval.seed),
+        split=cfg.split,
+        top_k=top_k,
+        max_batches=cfg.eval.get("max_batches"),
+        corruption=corruption_options(cfg.eval, saved),
+    )
     # every row names what it was scored on: the split and the checkpoint (last = end of training, best =
     # selected on val/mAP, so only a test-split row of a best checkpoint is free of that selection)
     extra = {"split": str(cfg.split), "checkpoint": ckpt_file.stem, "step": int(ckpt.get("global_step", 0))}
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)
     if cfg.eval.get("reconstruction"):
-        _write_reconstruction(model, loader, rig.names, cfg, model_name, extra, saved)  # the same scenes, one loader
+        _write_reconstruction(
+            model, loader, rig.names, cfg, model_name, extra, saved
+        )  # the same scenes, one loader
     if cfg.eval.get("wedge_split"):
         _write_wedge_split(result, rig, cfg, model_name, extra)
     report = write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
@@ -201,39 +234,62 @@ def _tag(model_name: str, extra: dict[str, Any]) -> str:
     return model_name.replace("/", "_") + (f"-s{extra['seed']}" if "seed" in extra else "")
 
 
-def _write_wedge_split(result: Any, rig: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]) -> None:
+def _write_wedge_split(
+    result: Any, rig: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]
+) -> None:
     """``eval.wedge_split=true``: AP by wedge group (:mod:`safemap_geo.lit.wedge`) into ``wedge_<model>[-s<seed>].json``."""
     from safemap_geo.lit.wedge import wedge_scores
     from safemap_geo.utils.io import atomic_write_json
 
     rows = wedge_scores(result, rig)
     if not rows:
-        raise ValueError("eval.wedge_split=true needs a missing:<CAM> or persistent:<CAM> condition in eval.conditions")
+        raise ValueError(
+            "eval.wedge_split=true needs a missing:<CAM> or persistent:<CAM> condition in eval.conditions"
+        )
     lines = [f"AP by wedge group of {model_name} (mAP %, GT instances):"]
     for r in rows:
         value = "     -" if r["mAP"] is None else f"{100 * r['mAP']:6.1f}"
         lines.append(f"  {r['condition']:28s} {r['group']:15s} {value}  ({r['num_gt']})")
     log.info("\n".join(lines))
-    atomic_write_json(Path(cfg.paths.output_dir) / f"wedge_{_tag(model_name, extra)}.json",
-                      {"model": model_name, **extra, "rows": rows})
+    atomic_write_json(
+        Path(cfg.paths.output_dir) / f"wedge_{_tag(model_name, extra)}.json",
+        {"model": model_name, **extra, "rows": rows},
+    )
 
 
-def _write_reconstruction(model: Any, loader: Any, names: list[str], cfg: DictConfig, model_name: str,
-                          extra: dict[str, Any], saved: DictConfig) -> None:
+def _write_reconstruction(
+    model: Any,
+    loader: Any,
+    names: list[str],
+    cfg: DictConfig,
+    model_name: str,
+    extra: dict[str, Any],
+    saved: DictConfig,
+) -> None:
     """``eval.reconstruction=true``: G-PVR's per-camera R^2 into ``reconstruction_<model_name>[-s<seed>].json``;
     the zero point is the per-(camera, position, channel) mean of the training split's features."""
     from safemap_geo.lit.reconstruction import feature_mean, reconstruction_quality
     from safemap_geo.utils.io import atomic_write_json
 
-    reference = feature_mean(model, _train_loader(saved, cfg), max_batches=cfg.eval.get("reconstruction_reference_batches"))
-    quality = reconstruction_quality(model, loader, names, max_batches=cfg.eval.get("max_batches"), reference=reference)
-    lines = [f"G-PVR reconstruction of {model_name} (R^2 vs the complete-view features; 0 = the training mean "
-             "per camera, position and channel):"]
-    lines += [f"  {cam:18s} G-PVR {q['r2_gpvr']:7.3f}   mean of the other views {q['r2_mean_of_views']:7.3f}"
-              for cam, q in quality.items()]
+    reference = feature_mean(
+        model, _train_loader(saved, cfg), max_batches=cfg.eval.get("reconstruction_reference_batches")
+    )
+    quality = reconstruction_quality(
+        model, loader, names, max_batches=cfg.eval.get("max_batches"), reference=reference
+    )
+    lines = [
+        f"G-PVR reconstruction of {model_name} (R^2 vs the complete-view features; 0 = the training mean "
+        "per camera, position and channel):"
+    ]
+    lines += [
+        f"  {cam:18s} G-PVR {q['r2_gpvr']:7.3f}   mean of the other views {q['r2_mean_of_views']:7.3f}"
+        for cam, q in quality.items()
+    ]
     log.info("\n".join(lines))
-    atomic_write_json(Path(cfg.paths.output_dir) / f"reconstruction_{_tag(model_name, extra)}.json",
-                      {"model": model_name, **extra, "cameras": quality})
+    atomic_write_json(
+        Path(cfg.paths.output_dir) / f"reconstruction_{_tag(model_name, extra)}.json",
+        {"model": model_name, **extra, "cameras": quality},
+    )
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")

@@ -48,17 +48,37 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     if cfg.format == "av2":
         from safemap_geo.data.export_av2 import export_av2
 
-        summary = export_av2(str(cfg.out), datasets, seed=int(cfg.pose_seed), jpeg_quality=int(cfg.jpeg_quality),
-                             overwrite=bool(cfg.overwrite))
-        log.info("wrote Argoverse 2 logs at %s: %s", summary["root"],
-                 ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items()))
+        summary = export_av2(
+            str(cfg.out),
+            datasets,
+            seed=int(cfg.pose_seed),
+            jpeg_quality=int(cfg.jpeg_quality),
+            overwrite=bool(cfg.overwrite),
+        )
+        log.info(
+            "wrote Argoverse 2 logs at %s: %s",
+            summary["root"],
+            ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items()),
+        )
         return summary
     from safemap_geo.data.export import export_nuscenes
 
-    summary = export_nuscenes(str(cfg.out), datasets, version=str(cfg.version), seed=int(cfg.pose_seed),
-                              jpeg_quality=int(cfg.jpeg_quality), overwrite=bool(cfg.overwrite))
-    log.info("wrote a nuScenes %s root at %s: %s", summary["version"], summary["root"],
-             ", ".join(f"{k} {v} samples in {len(summary['scenes'][k])} scenes" for k, v in summary["samples"].items()))
+    summary = export_nuscenes(
+        str(cfg.out),
+        datasets,
+        version=str(cfg.version),
+        seed=int(cfg.pose_seed),
+        jpeg_quality=int(cfg.jpeg_quality),
+        overwrite=bool(cfg.overwrite),
+    )
+    log.info(
+        "wrote a nuScenes %s root at %s: %s",
+        summary["version"],
+        summary["root"],
+        ", ".join(
+            f"{k} {v} samples in {len(summary['scenes'][k])} scenes" for k, v in summary["samples"].items()
+        ),
+    )
     return summary
 
 

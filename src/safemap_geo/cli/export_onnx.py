@@ -46,15 +46,19 @@ def check_parity(model: Any, runner: Any, seed: int = 0, batch: int = 2) -> dict
         with torch.no_grad():
             eager = model(images, mask)
         logits, points = runner(images, mask)
-        out[f"missing_{k}"] = max(float((eager["pred_logits"] - torch.from_numpy(logits)).abs().max()),
-                                  float((eager["pred_points"] - torch.from_numpy(points)).abs().max()))
+        out[f"missing_{k}"] = max(
+            float((eager["pred_logits"] - torch.from_numpy(logits)).abs().max()),
+            float((eager["pred_points"] - torch.from_numpy(points)).abs().max()),
+        )
     return out
 
 
 def export(cfg: DictConfig) -> Path:
     """Export ``cfg.ckpt_path`` to ``cfg.out``; returns the written path."""
     if OmegaConf.is_missing(cfg, "ckpt_path"):
-        raise ValueError("ckpt_path is required: safemap-export-onnx ckpt_path=<checkpoint file or run directory>")
+        raise ValueError(
+            "ckpt_path is required: safemap-export-onnx ckpt_path=<checkpoint file or run directory>"
+        )
     if cfg.exporter not in ("dynamo", "torchscript"):
         raise ValueError(f"exporter must be dynamo or torchscript, got {cfg.exporter!r}")
     from safemap_geo.cli.evaluate import load_model
@@ -68,11 +72,15 @@ def export(cfg: DictConfig) -> Path:
     log.info("wrote %s (%s, %.1f MB)", path, graph.kind, path.stat().st_size / 1e6)
     if cfg.check:
         diffs = check_parity(model, OnnxMapRunner(path), seed=int(cfg.seed))
-        log.info("onnxruntime vs eager, max |diff| of logits and points: %s",
-                 ", ".join(f"{k.replace('_', ' ')} view(s) {v:.2e}" for k, v in diffs.items()))
+        log.info(
+            "onnxruntime vs eager, max |diff| of logits and points: %s",
+            ", ".join(f"{k.replace('_', ' ')} view(s) {v:.2e}" for k, v in diffs.items()),
+        )
         worst = max(diffs.values())
         if not worst <= float(cfg.tol):
-            raise ValueError(f"onnxruntime differs from eager PyTorch by {worst:.3g} > tol={cfg.tol} ({path})")
+            raise ValueError(
+                f"onnxruntime differs from eager PyTorch by {worst:.3g} > tol={cfg.tol} ({path})"
+            )
     return path
 
 

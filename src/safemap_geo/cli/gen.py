@@ -48,8 +48,13 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
     ci = int(cfg.corruption_index)
     size = max(start + num, ci + 1)
     ds = SynthRoad(
-        str(cfg.split), size, seed=int(cfg.seed), rig=str(cfg.rig), image_size=tuple(int(v) for v in cfg.image_size),
-        occluders=bool(cfg.occluders), texture_strength=float(cfg.texture_strength),
+        str(cfg.split),
+        size,
+        seed=int(cfg.seed),
+        rig=str(cfg.rig),
+        image_size=tuple(int(v) for v in cfg.image_size),
+        occluders=bool(cfg.occluders),
+        texture_strength=float(cfg.texture_strength),
         lighting_jitter=float(cfg.lighting_jitter),
     )
     out = _out_dir(cfg)
@@ -73,11 +78,19 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
 
         native = native_image_size(str(cfg.rig))
         results = {
-            (str(n), str(s)): corrupt(clean, str(n), str(s), seed=int(cfg.corruption_seed), index=ci,
-                                      split=str(cfg.split),
-                                      protocol=str(cfg.corruption_protocol), native_size=native,
-                                      resolution=str(cfg.corruption_resolution))
-            for n in names for s in sevs
+            (str(n), str(s)): corrupt(
+                clean,
+                str(n),
+                str(s),
+                seed=int(cfg.corruption_seed),
+                index=ci,
+                split=str(cfg.split),
+                protocol=str(cfg.corruption_protocol),
+                native_size=native,
+                resolution=str(cfg.corruption_resolution),
+            )
+            for n in names
+            for s in sevs
         }
         fig = corruption_gallery(results, ds.rig, clean=clean, path=out / "corruptions.png", dpi=dpi)
         plt.close(fig)

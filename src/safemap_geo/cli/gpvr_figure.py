@@ -34,9 +34,15 @@ def _segments(layout, names: Sequence[str]) -> list[tuple[str, float, float]]:
     return out
 
 
-def reference_point_figure(missing: str = "CAM_FRONT", image_size=(128, 352), stride: int = 16,
-                           num_points: int = 8, sigma: float = 3.0, sigma_deg: float | None = None,
-                           seed: int = 0):
+def reference_point_figure(
+    missing: str = "CAM_FRONT",
+    image_size=(128, 352),
+    stride: int = 16,
+    num_points: int = 8,
+    sigma: float = 3.0,
+    sigma_deg: float | None = None,
+    seed: int = 0,
+):
     """The figure: one panorama, image sampler points (red) and ray sampler points (blue).
 
     Args:
@@ -55,13 +61,22 @@ def reference_point_figure(missing: str = "CAM_FRONT", image_size=(128, 352), st
     pano = build_panorama(images[None], layout_img.flat_index()[None])[0].permute(1, 2, 0).numpy()
     q = h * w
     points = {
-        f"image (sigma = {sigma:g} columns)": ImageSampler(q, num_points, sigma=sigma, seed=seed)(layout, h).numpy(),
-        "ray (sigma = " + ("hfov/2" if sigma_deg is None else f"{sigma_deg:g} deg") + ")":
-            RaySampler(rig, q, num_points, sigma_deg=sigma_deg, seed=seed)(layout, h).numpy(),
+        f"image (sigma = {sigma:g} columns)": ImageSampler(q, num_points, sigma=sigma, seed=seed)(
+            layout, h
+        ).numpy(),
+        "ray (sigma = " + ("hfov/2" if sigma_deg is None else f"{sigma_deg:g} deg") + ")": RaySampler(
+            rig, q, num_points, sigma_deg=sigma_deg, seed=seed
+        )(layout, h).numpy(),
     }
     fig, ax = plt.subplots(figsize=(12, 2.4))
-    plot_panorama_points(pano, _segments(layout, rig.names), points, centre=layout.centre / layout.total_width,
-                         title=f"G-PVR reference points for missing {rig.names[m]}", ax=ax)
+    plot_panorama_points(
+        pano,
+        _segments(layout, rig.names),
+        points,
+        centre=layout.centre / layout.total_width,
+        title=f"G-PVR reference points for missing {rig.names[m]}",
+        ax=ax,
+    )
     fig.tight_layout()
     return fig
 

@@ -55,8 +55,20 @@ class StudyStage:
         return self.stage.name
 
 
-_STUDY_KEYS = {"out", "reference", "split", "eval_size", "seeds", "protocol", "screen_steps", "wedge_split", "sequence",
-               "conditions", "arms", "smoke"}
+_STUDY_KEYS = {
+    "out",
+    "reference",
+    "split",
+    "eval_size",
+    "seeds",
+    "protocol",
+    "screen_steps",
+    "wedge_split",
+    "sequence",
+    "conditions",
+    "arms",
+    "smoke",
+}
 DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
 
@@ -90,7 +102,9 @@ def load_study(name: str) -> dict:
             raise ValueError(f"study {path}: every arm needs a name and an experiment, got {arm!r}")
         bad = set(arm) - _ARM_KEYS
         if bad:
-            raise ValueError(f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: {sorted(_ARM_KEYS)}")
+            raise ValueError(
+                f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: {sorted(_ARM_KEYS)}"
+            )
         names.append(arm["name"])
     if len(set(names)) != len(names):
         raise ValueError(f"study {path}: duplicate arm names in {names}")
@@ -101,9 +115,15 @@ def _conditions(items) -> str:
     return "eval.conditions=[" + ",".join(f'"{c}"' if ":" in str(c) else str(c) for c in items) + "]"
 
 
-def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] | None = None, smoke: bool = False,
-                       arms: Sequence[str] | None = None, reference: str | None = None,
-                       eval_size: int | None = None) -> list[StudyStage]:
+def build_config_study(
+    spec: dict,
+    out: str | None = None,
+    seeds: Sequence[int] | None = None,
+    smoke: bool = False,
+    arms: Sequence[str] | None = None,
+    reference: str | None = None,
+    eval_size: int | None = None,
+) -> list[StudyStage]:
     """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then every arm and seed.
 
     Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first seed
@@ -134,15 +154,38 @@ def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] 
     tiny_train = tuple(spec.get("smoke", {}).get("train", [])) if smoke else ()
     tiny_eval = tuple(spec.get("smoke", {}).get("eval", [])) if smoke else ()
     wedge = ("eval.wedge_split=true",) if spec.get("wedge_split", True) else ()
-    common_eval = (f"split={split}", f"data.{split}_size={size}", "eval.num_vis=0", *wedge, f"hydra.run.dir={out}")
+    common_eval = (
+        f"split={split}",
+        f"data.{split}_size={size}",
+        "eval.num_vis=0",
+        *wedge,
+        f"hydra.run.dir={out}",
+    )
     last = f"{ref_run}/checkpoints/last.ckpt"
     stages = [
-        StudyStage(Stage("train baseline", "safemap_geo.cli.train",
-                         (f"experiment={ref_exp}", f"hydra.run.dir={ref_run}", "ckpt_path=last", *tiny_train),
-                         takes_extra=False), skip_if=last),
-        StudyStage(Stage("evaluate baseline", "safemap_geo.cli.evaluate",
-                         (f"ckpt_path={last}", "model_name=baseline", _conditions([*conds.get("single", ["full"]), *first]),
-                          *common_eval, *tiny_eval)), after=("train baseline",)),
+        StudyStage(
+            Stage(
+                "train baseline",
+                "safemap_geo.cli.train",
+                (f"experiment={ref_exp}", f"hydra.run.dir={ref_run}", "ckpt_path=last", *tiny_train),
+                takes_extra=False,
+            ),
+            skip_if=last,
+        ),
+        StudyStage(
+            Stage(
+                "evaluate baseline",
+                "safemap_geo.cli.evaluate",
+                (
+                    f"ckpt_path={last}",
+                    "model_name=baseline",
+                    _conditions([*conds.get("single", ["full"]), *first]),
+                    *common_eval,
+                    *tiny_eval,
+                ),
+            ),
+            after=("train baseline",),
+        ),
     ]
     runs = [(a, x) for x in seeds for a in chosen if a.get("decides")]
     runs += [(a, seeds[0]) for a in chosen if not a.get("decides")]
@@ -154,22 +197,57 @@ def build_config_study(spec: dict, out: str | None = None, seeds: Sequence[int] 
         steps = () if arm.get("decides") or screen is None else (f"trainer.max_steps={int(screen)}",)
         data = (spec["sequence"],) if seq else ()
         train = f"train {name} s{seed}"
-        stages.append(StudyStage(Stage(train, "safemap_geo.cli.train",
-                                       (f"experiment={arm['experiment']}", *protocol, f"model_name={name}",
-                                        f"seed={seed}", f"model.init_from={last}", *data, *arm.get("overrides", []), *steps,
-                                        f"hydra.run.dir={run}", "ckpt_path=last", *tiny_train), takes_extra=True),
-                                 after=("train baseline",)))
+        stages.append(
+            StudyStage(
+                Stage(
+                    train,
+                    "safemap_geo.cli.train",
+                    (
+                        f"experiment={arm['experiment']}",
+                        *protocol,
+                        f"model_name={name}",
+                        f"seed={seed}",
+                        f"model.init_from={last}",
+                        *data,
+                        *arm.get("overrides", []),
+                        *steps,
+                        f"hydra.run.dir={run}",
+                        "ckpt_path=last",
+                        *tiny_train,
+                    ),
+                    takes_extra=True,
+                ),
+                after=("train baseline",),
+            )
+        )
         cond = list(conds.get("sequence" if seq else "single", ["full", "missing"]))
         if arm.get("decides") and seed == seeds[0]:
             cond += first
-        stages.append(StudyStage(Stage(f"evaluate {name} s{seed}", "safemap_geo.cli.evaluate",
-                                       (f"ckpt_path={run}/checkpoints/last.ckpt", f"model_name={name}", _conditions(cond),
-                                        *common_eval, *tiny_eval)), after=(train,)))
+        stages.append(
+            StudyStage(
+                Stage(
+                    f"evaluate {name} s{seed}",
+                    "safemap_geo.cli.evaluate",
+                    (
+                        f"ckpt_path={run}/checkpoints/last.ckpt",
+                        f"model_name={name}",
+                        _conditions(cond),
+                        *common_eval,
+                        *tiny_eval,
+                    ),
+                ),
+                after=(train,),
+            )
+        )
     return stages
 
 
-def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: int = 1,
-               markers: str | os.PathLike | None = None) -> int:
+def run_stages(
+    stages: Sequence[StudyStage],
+    extra: Sequence[str] = (),
+    jobs: int = 1,
+    markers: str | os.PathLike | None = None,
+) -> int:
     """Run the stages, up to ``jobs`` at a time in dependency order; returns the first failing exit code.
 
     With ``markers`` (a folder) every stage that succeeds leaves an empty file named after it there, and a
@@ -213,8 +291,10 @@ def run_stages(stages: Sequence[StudyStage], extra: Sequence[str] = (), jobs: in
             if rc is None:
                 continue
             del running[name]
-            print(f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {time.perf_counter() - t0:.0f} s",
-                  flush=True)
+            print(
+                f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {time.perf_counter() - t0:.0f} s",
+                flush=True,
+            )
             if rc == 0:
                 done.add(name)
                 marker = _marker(markers, name)
@@ -234,14 +314,23 @@ def _marker(markers: str | os.PathLike | None, name: str) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="safemap-study", description=__doc__.splitlines()[0])
-    parser.add_argument("--study", default=DEFAULT_STUDY,
-                        help=f"a study of conf/study/ (default {DEFAULT_STUDY}; e.g. decisive) or a YAML file")
+    parser.add_argument(
+        "--study",
+        default=DEFAULT_STUDY,
+        help=f"a study of conf/study/ (default {DEFAULT_STUDY}; e.g. decisive) or a YAML file",
+    )
     parser.add_argument("--out", default=None, help="output folder (default: the study's `out`)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default: the study's)")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="training seeds (default: the study's)"
+    )
     parser.add_argument("--reference", default=None, help="the baseline run folder (default: the study's)")
-    parser.add_argument("--test-size", type=int, default=None, help="scenes per condition (default: the study's)")
+    parser.add_argument(
+        "--test-size", type=int, default=None, help="scenes per condition (default: the study's)"
+    )
     parser.add_argument("--jobs", type=int, default=1, help="stages run at once (default 1)")
-    parser.add_argument("--override", action="append", default=[], help="extra Hydra override for the fine-tunes")
+    parser.add_argument(
+        "--override", action="append", default=[], help="extra Hydra override for the fine-tunes"
+    )
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
     parser.add_argument("--smoke", action="store_true", help="the study at toy size, a few steps per stage")
     parser.add_argument("--arms", nargs="+", default=None, help="run these arms only")
@@ -249,15 +338,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         spec = load_study(args.study)
         args.out = args.out or spec.get("out") or "runs/study"
-        stages = build_config_study(spec, args.out, args.seeds, smoke=args.smoke, arms=args.arms,
-                                    reference=args.reference, eval_size=args.test_size)
+        stages = build_config_study(
+            spec,
+            args.out,
+            args.seeds,
+            smoke=args.smoke,
+            arms=args.arms,
+            reference=args.reference,
+            eval_size=args.test_size,
+        )
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.list:
         for s in stages:
-            print(f"# {s.name}{' (after ' + ', '.join(s.after) + ')' if s.after else ''}\n"
-                  f"{shlex.join(s.stage.command(args.override))}")
+            print(
+                f"# {s.name}{' (after ' + ', '.join(s.after) + ')' if s.after else ''}\n"
+                f"{shlex.join(s.stage.command(args.override))}"
+            )
         return 0
     rc = run_stages(stages, args.override, args.jobs, markers=os.path.join(args.out, ".done"))
     report = os.path.join(args.out, "report.md")

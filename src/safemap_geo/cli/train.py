@@ -46,7 +46,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     output_dir = cfg.paths.output_dir
     lock = None
     if _is_launcher_process():
-        check_writable_dir(output_dir, int(float(cfg.paths.get("min_free_mb", 0)) * 2**20), what="run directory")
+        check_writable_dir(
+            output_dir, int(float(cfg.paths.get("min_free_mb", 0)) * 2**20), what="run directory"
+        )
         lock = DirectoryLock(output_dir, name=".train.lock", what="run directory").acquire()
     try:
         return _train(cfg, output_dir)
@@ -82,17 +84,25 @@ def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
     loggers = build_loggers(cfg)
     trainer = build_trainer(cfg, callbacks, loggers)
     for lg in loggers:
-        lg.log_hyperparams({"model_name": cfg.get("model_name"), "seed": int(cfg.seed), "task_name": cfg.task_name})
+        lg.log_hyperparams(
+            {"model_name": cfg.get("model_name"), "seed": int(cfg.seed), "task_name": cfg.task_name}
+        )
 
     if cfg.get("train", True):
         try:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path, weights_only=True)  # SECURITY.md
         except SIGTERMException:
             last = getattr(trainer.checkpoint_callback, "last_model_path", "") or "no checkpoint"
-            log.warning("SIGTERM: stopped at global step %d, wrote %s; run the same command with ckpt_path=last "
-                        "to resume", trainer.global_step, last)
+            log.warning(
+                "SIGTERM: stopped at global step %d, wrote %s; run the same command with ckpt_path=last "
+                "to resume",
+                trainer.global_step,
+                last,
+            )
             raise SystemExit(EXIT_SIGTERM) from None
-    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1}
+    metrics = {
+        k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1
+    }
     ckpt_cb = trainer.checkpoint_callback
     result = {
         "metrics": metrics,
@@ -101,7 +111,12 @@ def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
         "global_step": int(trainer.global_step),
     }
     ea = cfg.get("eval_after") or {}
-    if ea.get("enabled", False) and cfg.get("train", True) and trainer.is_global_zero and not trainer.fast_dev_run:
+    if (
+        ea.get("enabled", False)
+        and cfg.get("train", True)
+        and trainer.is_global_zero
+        and not trainer.fast_dev_run
+    ):
         which = ea.get("checkpoint", "best")
         if which not in ("best", "last"):
             raise ValueError(f"eval_after.checkpoint must be 'best' or 'last', got {which!r}")
@@ -110,9 +125,14 @@ def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
             raise ValueError("eval_after.enabled=true needs a checkpoint, but this run saved none")
         result["report"] = evaluate_after_training(cfg, ckpt)
     if trainer.is_global_zero:
-        log.info("run dir %s: global step %d, best checkpoint %s, %s", output_dir, result["global_step"],
-                 result["best_model_path"] or "-",
-                 ", ".join(f"{k}={v:.4f}" for k, v in sorted(metrics.items()) if k.startswith("val/")) or "no val metrics")
+        log.info(
+            "run dir %s: global step %d, best checkpoint %s, %s",
+            output_dir,
+            result["global_step"],
+            result["best_model_path"] or "-",
+            ", ".join(f"{k}={v:.4f}" for k, v in sorted(metrics.items()) if k.startswith("val/"))
+            or "no val metrics",
+        )
     return result
 
 
@@ -146,19 +166,32 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
     from safemap_geo.cli.evaluate import evaluate
 
     defaults = OmegaConf.load(config_dir() / "eval.yaml")["eval"]
-    options = OmegaConf.merge(defaults, {k: v for k, v in cfg.eval_after.items()
-                                         if k not in ("enabled", "split", "checkpoint")})
+    options = OmegaConf.merge(
+        defaults, {k: v for k, v in cfg.eval_after.items() if k not in ("enabled", "split", "checkpoint")}
+    )
     # this run's own config names the sample cache and the model class (paths and targets saved in a checkpoint
     # are not followed by safemap-eval, SECURITY.md)
-    eval_cfg = OmegaConf.create({
-        "ckpt_path": ckpt_path, "model_name": cfg.get("model_name"), "seed": int(cfg.seed),
-        "split": cfg.eval_after.get("split", "test"),
-        "data": {"cache_dir": OmegaConf.select(cfg, "data.cache_dir"),
-                 "root": OmegaConf.select(cfg, "data.root", default=None)}, "eval": options,
-        "trusted_models": [str(OmegaConf.select(cfg, "model._target_"))],
-        "paths": {"output_dir": str(cfg.paths.output_dir)},
-    })
-    log.info("eval_after: evaluating %s on the %s split under %s", ckpt_path, eval_cfg.split, list(options.conditions))
+    eval_cfg = OmegaConf.create(
+        {
+            "ckpt_path": ckpt_path,
+            "model_name": cfg.get("model_name"),
+            "seed": int(cfg.seed),
+            "split": cfg.eval_after.get("split", "test"),
+            "data": {
+                "cache_dir": OmegaConf.select(cfg, "data.cache_dir"),
+                "root": OmegaConf.select(cfg, "data.root", default=None),
+            },
+            "eval": options,
+            "trusted_models": [str(OmegaConf.select(cfg, "model._target_"))],
+            "paths": {"output_dir": str(cfg.paths.output_dir)},
+        }
+    )
+    log.info(
+        "eval_after: evaluating %s on the %s split under %s",
+        ckpt_path,
+        eval_cfg.split,
+        list(options.conditions),
+    )
     return evaluate(eval_cfg)
 
 

@@ -41,11 +41,25 @@ from safemap_geo.data.real import (
     progress,
 )
 
-__all__ = ["CAMERAS", "MATCH_TOLERANCE_NS", "Argoverse2", "Argoverse2DataModule", "build_av2_index", "load_av2_map",
-           "read_feather"]
+__all__ = [
+    "CAMERAS",
+    "MATCH_TOLERANCE_NS",
+    "Argoverse2",
+    "Argoverse2DataModule",
+    "build_av2_index",
+    "load_av2_map",
+    "read_feather",
+]
 
-CAMERAS: tuple[str, ...] = ("ring_front_center", "ring_front_left", "ring_front_right", "ring_side_left",
-                            "ring_side_right", "ring_rear_left", "ring_rear_right")
+CAMERAS: tuple[str, ...] = (
+    "ring_front_center",
+    "ring_front_left",
+    "ring_front_right",
+    "ring_side_left",
+    "ring_side_right",
+    "ring_rear_left",
+    "ring_rear_right",
+)
 MATCH_TOLERANCE_NS = 25_000_000
 NOT_PAINTED = ("NONE", "UNKNOWN")
 SPLITS = ("train", "val", "test")
@@ -75,7 +89,9 @@ def _columns(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
 
 
 def _poses(cols: dict[str, np.ndarray], i: int) -> np.ndarray:
-    return pose_matrix([cols[k][i] for k in ("qw", "qx", "qy", "qz")], [cols[k][i] for k in ("tx_m", "ty_m", "tz_m")])
+    return pose_matrix(
+        [cols[k][i] for k in ("qw", "qx", "qy", "qz")], [cols[k][i] for k in ("tx_m", "ty_m", "tz_m")]
+    )
 
 
 def _xy(points: list[dict], what: str, path: Path) -> list[tuple[float, float]]:
@@ -137,7 +153,9 @@ def _log_dirs(root: Path, split: str) -> list[Path]:
 def _stamps(folder: Path, suffix: str) -> np.ndarray:
     if not folder.is_dir():
         return np.zeros(0, dtype=np.int64)
-    return np.array(sorted(int(p.stem) for p in folder.glob(f"*{suffix}") if p.stem.isdigit()), dtype=np.int64)
+    return np.array(
+        sorted(int(p.stem) for p in folder.glob(f"*{suffix}") if p.stem.isdigit()), dtype=np.int64
+    )
 
 
 def _nearest(sorted_stamps: np.ndarray, t: int) -> int:
@@ -150,8 +168,13 @@ def _nearest(sorted_stamps: np.ndarray, t: int) -> int:
     return i if sorted_stamps[i] - t < t - sorted_stamps[i - 1] else i - 1
 
 
-def build_av2_index(root: str | os.PathLike, split: str, cameras: Sequence[str] = CAMERAS, window=WINDOW,
-                    skip_missing: bool = False) -> dict:
+def build_av2_index(
+    root: str | os.PathLike,
+    split: str,
+    cameras: Sequence[str] = CAMERAS,
+    window=WINDOW,
+    skip_missing: bool = False,
+) -> dict:
     """Scan the logs of a split: one record per lidar sweep with every camera within 25 ms."""
     root = Path(root)
     dropped: dict[str, int] = {}
@@ -164,17 +187,25 @@ def build_av2_index(root: str | os.PathLike, split: str, cameras: Sequence[str] 
 
     for log_dir in progress(_log_dirs(root, split), f"Argoverse 2 {split}"):
         cal = log_dir / "calibration"
-        intr = _columns(cal / "intrinsics.feather", ("sensor_name", "fx_px", "fy_px", "cx_px", "cy_px", "width_px",
-                                                      "height_px"))
-        ext = _columns(cal / "egovehicle_SE3_sensor.feather", ("sensor_name", "qw", "qx", "qy", "qz", "tx_m", "ty_m",
-                                                                "tz_m"))
-        city = _columns(log_dir / "city_SE3_egovehicle.feather", ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m",
-                                                                   "ty_m", "tz_m"))
+        intr = _columns(
+            cal / "intrinsics.feather",
+            ("sensor_name", "fx_px", "fy_px", "cx_px", "cy_px", "width_px", "height_px"),
+        )
+        ext = _columns(
+            cal / "egovehicle_SE3_sensor.feather",
+            ("sensor_name", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m"),
+        )
+        city = _columns(
+            log_dir / "city_SE3_egovehicle.feather",
+            ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m"),
+        )
         i_names, e_names = [str(n) for n in intr["sensor_name"]], [str(n) for n in ext["sensor_name"]]
         unknown = [c for c in cameras if c not in i_names or c not in e_names]
         if unknown:
-            raise ValueError(f"Argoverse 2: unknown camera {unknown[0]!r}; {cal} calibrates "
-                             f"{sorted(set(i_names) & set(e_names))}")
+            raise ValueError(
+                f"Argoverse 2: unknown camera {unknown[0]!r}; {cal} calibrates "
+                f"{sorted(set(i_names) & set(e_names))}"
+            )
         order = np.argsort(city["timestamp_ns"])
         pose_t = city["timestamp_ns"][order].astype(np.int64)
         if len(pose_t) == 0:
@@ -183,10 +214,21 @@ def build_av2_index(root: str | os.PathLike, split: str, cameras: Sequence[str] 
         cams = {}
         for c in cameras:
             i, j = i_names.index(c), e_names.index(c)
-            K = np.array([[intr["fx_px"][i], 0.0, intr["cx_px"][i]], [0.0, intr["fy_px"][i], intr["cy_px"][i]],
-                          [0.0, 0.0, 1.0]], dtype=np.float64)
-            cams[c] = (K, int(intr["width_px"][i]), int(intr["height_px"][i]), _poses(ext, j),
-                       _stamps(log_dir / "sensors" / "cameras" / c, ".jpg"))
+            K = np.array(
+                [
+                    [intr["fx_px"][i], 0.0, intr["cx_px"][i]],
+                    [0.0, intr["fy_px"][i], intr["cy_px"][i]],
+                    [0.0, 0.0, 1.0],
+                ],
+                dtype=np.float64,
+            )
+            cams[c] = (
+                K,
+                int(intr["width_px"][i]),
+                int(intr["height_px"][i]),
+                _poses(ext, j),
+                _stamps(log_dir / "sensors" / "cameras" / c, ".jpg"),
+            )
         for t in _stamps(log_dir / "sensors" / "lidar", ".feather").tolist():
             city_T_key = _poses(city, int(order[_nearest(pose_t, t)]))
             key_T_city = np.linalg.inv(city_T_key)
@@ -195,17 +237,30 @@ def build_av2_index(root: str | os.PathLike, split: str, cameras: Sequence[str] 
                 K, w, h, ego_T_cam, stamps = cams[c]
                 k = _nearest(stamps, t) if len(stamps) else -1
                 if k < 0 or abs(int(stamps[k]) - t) > MATCH_TOLERANCE_NS:
-                    bad = ("no_image_within_25ms", f"Argoverse 2: log {log_dir.name} sweep {t}: no {c} image within 25 ms")
+                    bad = (
+                        "no_image_within_25ms",
+                        f"Argoverse 2: log {log_dir.name} sweep {t}: no {c} image within 25 ms",
+                    )
                     break
                 ts = int(stamps[k])
                 rel = f"{split}/{log_dir.name}/sensors/cameras/{c}/{ts}.jpg"
                 problem = check_jpeg(root / rel)
                 if problem is not None:
-                    bad = (f"{problem}_image", f"Argoverse 2: log {log_dir.name} sweep {t}: image {root / rel} is {problem}")
+                    bad = (
+                        f"{problem}_image",
+                        f"Argoverse 2: log {log_dir.name} sweep {t}: image {root / rel} is {problem}",
+                    )
                     break
                 city_T_cam_ego = _poses(city, int(order[_nearest(pose_t, ts)]))
-                rec_cams.append({"file": rel, "width": w, "height": h, "K": K.tolist(),
-                                 "ego_T_cam": (key_T_city @ city_T_cam_ego @ ego_T_cam).tolist()})
+                rec_cams.append(
+                    {
+                        "file": rel,
+                        "width": w,
+                        "height": h,
+                        "K": K.tolist(),
+                        "ego_T_cam": (key_T_city @ city_T_cam_ego @ ego_T_cam).tolist(),
+                    }
+                )
             if bad is not None:
                 if bad[0] == "no_image_within_25ms":  # a sweep without a full set of images: always dropped
                     dropped[bad[0]] = dropped.get(bad[0], 0) + 1
@@ -213,16 +268,28 @@ def build_av2_index(root: str | os.PathLike, split: str, cameras: Sequence[str] 
                     drop(*bad)
                 continue
             gt_pts, gt_labels = map_instances(geometry, city_T_key, window)
-            samples.append({"token": f"{log_dir.name}/{t}", "scene": log_dir.name, "timestamp": t, "cameras": rec_cams,
-                            "gt_pts": [p.tolist() for p in gt_pts], "gt_labels": gt_labels.tolist()})
+            samples.append(
+                {
+                    "token": f"{log_dir.name}/{t}",
+                    "scene": log_dir.name,
+                    "timestamp": t,
+                    "cameras": rec_cams,
+                    "gt_pts": [p.tolist() for p in gt_pts],
+                    "gt_labels": gt_labels.tolist(),
+                }
+            )
     return {"format": "av2", "split": split, "cameras": list(cameras), "samples": samples, "dropped": dropped}
 
 
 def _sources(root: Path, split: str) -> list[Path]:
     out = []
     for d in _log_dirs(root, split):
-        out += [d / "city_SE3_egovehicle.feather", d / "calibration" / "intrinsics.feather",
-                d / "calibration" / "egovehicle_SE3_sensor.feather", *sorted((d / "map").glob("*.json"))]
+        out += [
+            d / "city_SE3_egovehicle.feather",
+            d / "calibration" / "intrinsics.feather",
+            d / "calibration" / "egovehicle_SE3_sensor.feather",
+            *sorted((d / "map").glob("*.json")),
+        ]
     return [p for p in out if p.is_file()]
 
 
@@ -236,15 +303,33 @@ class Argoverse2(RealDataset):
         cameras, cache_dir, skip_missing, size, window: as :class:`~safemap_geo.data.nuscenes.NuScenes`.
     """
 
-    def __init__(self, root: str | os.PathLike, split: str, image_size: Sequence[int] = (192, 256),
-                 cameras: Sequence[str] = CAMERAS, cache_dir: str | os.PathLike | None = None,
-                 skip_missing: bool = False, size: int | None = None, window=WINDOW) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        split: str,
+        image_size: Sequence[int] = (192, 256),
+        cameras: Sequence[str] = CAMERAS,
+        cache_dir: str | os.PathLike | None = None,
+        skip_missing: bool = False,
+        size: int | None = None,
+        window=WINDOW,
+    ) -> None:
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
-        key = {"format": "av2", "root": str(root.resolve()), "split": split, "cameras": list(cameras),
-               "window": [list(w) for w in window], "skip_missing": bool(skip_missing)}
-        index = load_or_build_index(cache_dir, key, _sources(root, split),
-                                    lambda: build_av2_index(root, split, cameras, window, skip_missing))
+        key = {
+            "format": "av2",
+            "root": str(root.resolve()),
+            "split": split,
+            "cameras": list(cameras),
+            "window": [list(w) for w in window],
+            "skip_missing": bool(skip_missing),
+        }
+        index = load_or_build_index(
+            cache_dir,
+            key,
+            _sources(root, split),
+            lambda: build_av2_index(root, split, cameras, window, skip_missing),
+        )
         super().__init__(root, index, image_size, pad=True, skip_missing=skip_missing, size=size)
 
 
@@ -257,12 +342,23 @@ class Argoverse2DataModule(RealDataModule):
         **kwargs: :class:`~safemap_geo.data.real.RealDataModule` options.
     """
 
-    def __init__(self, root: str, train_split: str = "train", val_split: str = "val", test_split: str = "val",
-                 image_size: Sequence[int] = (192, 256), cameras: Sequence[str] = CAMERAS, cache_dir: str | None = None,
-                 skip_missing: bool = False, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        root: str,
+        train_split: str = "train",
+        val_split: str = "val",
+        test_split: str = "val",
+        image_size: Sequence[int] = (192, 256),
+        cameras: Sequence[str] = CAMERAS,
+        cache_dir: str | None = None,
+        skip_missing: bool = False,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(**kwargs)
         if root in (None, "", "???"):
-            raise ValueError("data.root is required: the Argoverse 2 sensor root (holding train/, val/, test/)")
+            raise ValueError(
+                "data.root is required: the Argoverse 2 sensor root (holding train/, val/, test/)"
+            )
         self.root = str(root)
         self.splits = {"train": str(train_split), "val": str(val_split), "test": str(test_split)}
         for s in self.splits.values():
@@ -274,5 +370,12 @@ class Argoverse2DataModule(RealDataModule):
         self.skip_missing = bool(skip_missing)
 
     def make_dataset(self, split: str, size: int | None) -> Argoverse2:
-        return Argoverse2(self.root, self.splits[split], self.image_size, self.cameras, self.cache_dir,
-                          self.skip_missing, size)
+        return Argoverse2(
+            self.root,
+            self.splits[split],
+            self.image_size,
+            self.cameras,
+            self.cache_dir,
+            self.skip_missing,
+            size,
+        )

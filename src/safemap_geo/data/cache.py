@@ -83,7 +83,9 @@ class SampleCache:
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
             ok, stored = False, f"unreadable ({type(e).__name__}: {e})"
         if not ok:
-            warnings.warn(f"SampleCache: corrupt entry {path} ({stored[:40]}); it will be rendered again", stacklevel=2)
+            warnings.warn(
+                f"SampleCache: corrupt entry {path} ({stored[:40]}); it will be rendered again", stacklevel=2
+            )
             try:
                 path.unlink()
             except OSError:
@@ -97,7 +99,9 @@ class SampleCache:
         gt = [pts[a:b].copy() for a, b in zip(offsets[:-1], offsets[1:])]
         return images, gt, labels
 
-    def save(self, split: str, index: int, images: np.ndarray, gt_pts: list[np.ndarray], gt_labels: np.ndarray) -> Path:
+    def save(
+        self, split: str, index: int, images: np.ndarray, gt_pts: list[np.ndarray], gt_labels: np.ndarray
+    ) -> Path:
         """Write one entry atomically; returns its path."""
         path = self.path(split, index)
         path.parent.mkdir(parents=True, exist_ok=True)

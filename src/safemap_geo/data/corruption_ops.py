@@ -91,6 +91,7 @@ def area_samples(native: tuple[int, int], size: tuple[int, int]) -> float:
     integer ratios, a little more otherwise); the product of the two axes: independent per-pixel noise keeps
     ``1 / area_samples`` of its variance.
     """
+
     def axis(n_in: int, n_out: int) -> float:
         r = n_in / n_out
         total = 0.0
@@ -113,7 +114,9 @@ def _floor8(x: np.ndarray) -> np.ndarray:
     return np.floor(x * 255.0) / 255.0
 
 
-def low_light(x: np.ndarray, scale: float, c_poisson: float, c_gauss: float, rng: np.random.Generator) -> np.ndarray:
+def low_light(
+    x: np.ndarray, scale: float, c_poisson: float, c_gauss: float, rng: np.random.Generator
+) -> np.ndarray:
     """Low light as the reference does it: imadjust with gamma 2 to ``[0, scale]``, then sensor noise.
 
     ``y = ((x - min) / (max - min)) ** 2 * scale``; photon noise ``Poisson(y c_poisson) / c_poisson`` and read
@@ -129,8 +132,14 @@ def low_light(x: np.ndarray, scale: float, c_poisson: float, c_gauss: float, rng
     return _floor8(q).astype(np.float32)
 
 
-def low_light_averaged(x: np.ndarray, scale: float, c_poisson: float, c_gauss: float, rng: np.random.Generator,
-                       block: float = 1.0) -> np.ndarray:
+def low_light_averaged(
+    x: np.ndarray,
+    scale: float,
+    c_poisson: float,
+    c_gauss: float,
+    rng: np.random.Generator,
+    block: float = 1.0,
+) -> np.ndarray:
     """:func:`low_light` as seen after averaging ``block`` native pixels into one (area downsampling).
 
     Each output pixel is the mean of ``block`` independent native pixels of the same clean value, so it has the
@@ -151,7 +160,9 @@ def low_light_averaged(x: np.ndarray, scale: float, c_poisson: float, c_gauss: f
     da, db = np.exp(-0.5 * a * a) / math.sqrt(2 * math.pi), np.exp(-0.5 * b * b) / math.sqrt(2 * math.pi)
     inside = pb - pa
     mean = (1.0 - pb) + y * inside + sigma * (da - db)
-    second = (1.0 - pb) + (y * y + sigma**2) * inside + 2 * y * sigma * (da - db) + sigma**2 * (a * da - b * db)
+    second = (
+        (1.0 - pb) + (y * y + sigma**2) * inside + 2 * y * sigma * (da - db) + sigma**2 * (a * da - b * db)
+    )
     var = np.maximum(second - mean**2, 0.0) + 2.0 / (12.0 * 255.0**2)
     out = mean - 0.5 / 255.0 + np.sqrt(var / block) * rng.standard_normal(y.shape)
     return np.clip(out, 0.0, 1.0).astype(np.float32)
@@ -191,8 +202,13 @@ def _next_pow2(n: float) -> int:
     return 1 << max(1, math.ceil(math.log2(max(n, 2))))
 
 
-def fog(x: np.ndarray, thickness: float, smoothness: float, rng: np.random.Generator,
-        native_size: tuple[int, int] | None = None) -> np.ndarray:
+def fog(
+    x: np.ndarray,
+    thickness: float,
+    smoothness: float,
+    rng: np.random.Generator,
+    native_size: tuple[int, int] | None = None,
+) -> np.ndarray:
     """Fog: add ``thickness`` times a plasma fractal, then renormalise by ``max / (max + thickness)``.
 
     The fractal is the reference's: a map of the next power of two of the native image's longer side, its
@@ -214,7 +230,9 @@ def fog(x: np.ndarray, thickness: float, smoothness: float, rng: np.random.Gener
         ch, cw = max(1, round(nh * size / full)), max(1, round(nw * size / full))
         layer = resize_area(plasma_fractal(size, smoothness, rng)[:ch, :cw], (h, w))
     peak = float(x.max())
-    return np.clip((x + thickness * layer[..., None]) * peak / (peak + thickness), 0.0, 1.0).astype(np.float32)
+    return np.clip((x + thickness * layer[..., None]) * peak / (peak + thickness), 0.0, 1.0).astype(
+        np.float32
+    )
 
 
 def motion_blur_offsets(radius: float, sigma: float, angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -236,8 +254,9 @@ def motion_blur_offsets(radius: float, sigma: float, angle_deg: float) -> tuple[
     return np.stack([dy, dx], axis=1), taps
 
 
-def motion_blur_kernel(radius: float, sigma: float, angle_deg: float,
-                       scale: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+def motion_blur_kernel(
+    radius: float, sigma: float, angle_deg: float, scale: tuple[float, float] = (1.0, 1.0)
+) -> np.ndarray:
     """The correlation kernel (k, k) float32 (sum 1) of :func:`motion_blur_offsets`.
 
     With ``scale = (sy, sx)`` < 1 (an image resized by that factor from the native one) every tap lands at
@@ -258,8 +277,9 @@ def motion_blur_kernel(radius: float, sigma: float, angle_deg: float,
     return kernel.astype(np.float32)
 
 
-def motion_blur(x: np.ndarray, radius: float, sigma: float, angle_deg: float,
-                scale: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+def motion_blur(
+    x: np.ndarray, radius: float, sigma: float, angle_deg: float, scale: tuple[float, float] = (1.0, 1.0)
+) -> np.ndarray:
     """Directional motion blur (see :func:`motion_blur_kernel`), replicated borders. ``x`` (H, W[, C]) float32."""
     k = motion_blur_kernel(radius, sigma, angle_deg, scale)
     return cv2.filter2D(x, -1, k, borderType=cv2.BORDER_REPLICATE)
@@ -272,6 +292,7 @@ def linear_zoom(a: np.ndarray, zoom: float) -> np.ndarray:
     as two separable gathers (about twice as fast as scipy's spline path on the snow layer, measured side by
     side on 225 x 400 -> 900 x 1600).
     """
+
     def axis(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = int(round(n * zoom))
         pos = np.arange(m) * ((n - 1) / (m - 1)) if m > 1 else np.zeros(1)
@@ -283,8 +304,12 @@ def linear_zoom(a: np.ndarray, zoom: float) -> np.ndarray:
     return rows[:, c0] * (1.0 - fc)[None] + rows[:, c1] * fc[None]
 
 
-def snow(x: np.ndarray, params: tuple[float, float, float, float, float, float, float],
-         rng: np.random.Generator, native_size: tuple[int, int] | None = None) -> np.ndarray:
+def snow(
+    x: np.ndarray,
+    params: tuple[float, float, float, float, float, float, float],
+    rng: np.random.Generator,
+    native_size: tuple[int, int] | None = None,
+) -> np.ndarray:
     """Snow (imagecorruptions' model).
 
     A normal noise layer (``mean``, ``std``) of the centre ``1 / zoom`` crop is zoomed back (bilinear, as

@@ -158,7 +158,9 @@ def drop_views(images: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"view_mask must be a bool tensor, got {mask.dtype}")
     lead = tuple(images.shape[:-3])
     if tuple(mask.shape) != lead and not (images.ndim == 5 and tuple(mask.shape) == lead[1:]):
-        raise ValueError(f"view_mask must have shape {lead} for images {tuple(images.shape)}, got {tuple(mask.shape)}")
+        raise ValueError(
+            f"view_mask must have shape {lead} for images {tuple(images.shape)}, got {tuple(mask.shape)}"
+        )
     return images * mask.to(images.dtype)[..., None, None, None]
 
 
@@ -183,15 +185,18 @@ def random_view_mask(
         if generator is None or isinstance(generator, int | np.integer):
             generator = np.random.default_rng(_check_seed(0 if generator is None else generator))
         if not isinstance(generator, np.random.Generator):
-            raise ValueError(f"generator must be a numpy Generator, torch.Generator or int, got {type(generator).__name__}")
+            raise ValueError(
+                f"generator must be a numpy Generator, torch.Generator or int, got {type(generator).__name__}"
+            )
         drop = torch.as_tensor(generator.permutation(n)[:k], dtype=torch.long)
     mask = torch.ones(n, dtype=torch.bool)
     mask[drop] = False
     return mask
 
 
-def camera_crash_views(num_cameras: int, severity: str, seed: int = 0,
-                       protocol: str = DEFAULT_PROTOCOL) -> tuple[int, ...]:
+def camera_crash_views(
+    num_cameras: int, severity: str, seed: int = 0, protocol: str = DEFAULT_PROTOCOL
+) -> tuple[int, ...]:
     """The cameras (sorted indices) that ``camera_crash`` drops for a whole split: fixed per (seed, severity).
 
     ``mapbench_code``: 2 / 4 / 5 uniform draws with replacement (the distinct ones drop); ``mapbench_table``:
@@ -202,7 +207,9 @@ def camera_crash_views(num_cameras: int, severity: str, seed: int = 0,
     if int(num_cameras) < 1:
         raise ValueError(f"num_cameras must be >= 1, got {num_cameras}")
     count = int(PARAMETERS["camera_crash"][severity])
-    ss = np.random.SeedSequence(_check_seed(seed), spawn_key=(CORRUPTIONS.index("camera_crash"), SEVERITIES.index(severity)))
+    ss = np.random.SeedSequence(
+        _check_seed(seed), spawn_key=(CORRUPTIONS.index("camera_crash"), SEVERITIES.index(severity))
+    )
     rng = np.random.default_rng(ss)
     if protocol == "mapbench_code":
         drawn = rng.choice(int(num_cameras), size=count, replace=True)
@@ -214,11 +221,18 @@ def camera_crash_views(num_cameras: int, severity: str, seed: int = 0,
 def _sample_rng(seed: int, name: str, severity: str, split: str, index: int) -> np.random.Generator:
     if split not in _SPLIT_KEYS:
         raise ValueError(f"unknown split {split!r}; valid splits are {list(_SPLIT_KEYS)}")
-    key = (CORRUPTIONS.index(name), SEVERITIES.index(severity), _SPLIT_KEYS[split], _check_seed(index, "index"))
+    key = (
+        CORRUPTIONS.index(name),
+        SEVERITIES.index(severity),
+        _SPLIT_KEYS[split],
+        _check_seed(index, "index"),
+    )
     return np.random.default_rng(np.random.SeedSequence(_check_seed(seed), spawn_key=key))
 
 
-def frame_lost_mask(num_views: int, severity: str, seed: int = 0, index: int = 0, split: str = "test") -> torch.Tensor:
+def frame_lost_mask(
+    num_views: int, severity: str, seed: int = 0, index: int = 0, split: str = "test"
+) -> torch.Tensor:
     """The ``frame_lost`` view mask (N,) of one sample: each view dropped with probability 2/6, 4/6 or 5/6."""
     check_corruption("frame_lost", severity)
     rng = _sample_rng(seed, "frame_lost", severity, split, index)
@@ -234,13 +248,21 @@ def _per_view_numpy(images: torch.Tensor, fn) -> torch.Tensor:
 
 def _at_native(fn, native_size: tuple[int, int]):
     """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and area-resized back."""
+
     def run(v: np.ndarray) -> np.ndarray:
         return ops.resize_area(fn(ops.native_view(v, native_size)), v.shape[:2])
+
     return run
 
 
-def _photometric(name: str, p: object, rng: np.random.Generator, size: tuple[int, int],
-                 native: tuple[int, int], resolution: str):
+def _photometric(
+    name: str,
+    p: object,
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    native: tuple[int, int],
+    resolution: str,
+):
     """The per-view function of a photometric corruption for views of ``size`` from a ``native`` camera."""
     (h, w), (nh, nw) = size, native
     scaled = resolution == "scaled" and (h, w) != (nh, nw)
@@ -266,8 +288,17 @@ def _photometric(name: str, p: object, rng: np.random.Generator, size: tuple[int
     return fn if (h, w) == (nh, nw) else _at_native(fn, native)
 
 
-def _corrupt_one(images: torch.Tensor, name: str, severity: str, seed: int, index: int, split: str,
-                 protocol: str, native: tuple[int, int], resolution: str) -> tuple[torch.Tensor, torch.Tensor]:
+def _corrupt_one(
+    images: torch.Tensor,
+    name: str,
+    severity: str,
+    seed: int,
+    index: int,
+    split: str,
+    protocol: str,
+    native: tuple[int, int],
+    resolution: str,
+) -> tuple[torch.Tensor, torch.Tensor]:
     n, _, h, w = images.shape
     mask = torch.ones(n, dtype=torch.bool)
     p = parameters(name, severity, protocol)
@@ -295,8 +326,10 @@ def _check_native(native_size: Sequence[int] | None, image_size: tuple[int, int]
     except (TypeError, ValueError):
         raise ValueError(f"native_size must be (H, W) or None, got {native_size!r}") from None
     if nh < image_size[0] or nw < image_size[1]:
-        raise ValueError(f"native_size {(nh, nw)} must be at least the image size {image_size}: corruptions "
-                         "are applied at the camera's native resolution or scaled down from it")
+        raise ValueError(
+            f"native_size {(nh, nw)} must be at least the image size {image_size}: corruptions "
+            "are applied at the camera's native resolution or scaled down from it"
+        )
     return nh, nw
 
 
@@ -334,7 +367,9 @@ def corrupt(
     _check_images(images)
     _check_seed(seed)
     if resolution not in RESOLUTIONS:
-        raise ValueError(f"unknown corruption resolution {resolution!r}; valid resolutions are {list(RESOLUTIONS)}")
+        raise ValueError(
+            f"unknown corruption resolution {resolution!r}; valid resolutions are {list(RESOLUTIONS)}"
+        )
     native = _check_native(native_size, tuple(images.shape[-2:]))
     args = (protocol, native, resolution)
     if images.ndim == 4:
@@ -342,10 +377,14 @@ def corrupt(
             raise ValueError(f"index must be an int for one sample, got {index!r}")
         return _corrupt_one(images, name, severity, seed, _check_seed(index, "index"), split, *args)
     b = images.shape[0]
-    indices = [int(index) + i for i in range(b)] if isinstance(index, int | np.integer) else [int(i) for i in index]
+    indices = (
+        [int(index) + i for i in range(b)] if isinstance(index, int | np.integer) else [int(i) for i in index]
+    )
     if len(indices) != b:
         raise ValueError(f"index must give {b} indices for a batch of {b}, got {len(indices)}")
-    outs, masks = zip(*(_corrupt_one(images[i], name, severity, seed, indices[i], split, *args) for i in range(b)))
+    outs, masks = zip(
+        *(_corrupt_one(images[i], name, severity, seed, indices[i], split, *args) for i in range(b))
+    )
     return torch.stack(outs), torch.stack(masks)
 
 
@@ -374,7 +413,9 @@ def strength(clean: np.ndarray | torch.Tensor, corrupted: np.ndarray | torch.Ten
         raise ValueError(f"strength: clean {tuple(a.shape)} and corrupted {tuple(b.shape)} differ in shape")
 
     def hf(t):
-        return float(((t - kornia.filters.gaussian_blur2d(t, (7, 7), (1.0, 1.0), border_type="replicate")) ** 2).mean())
+        return float(
+            ((t - kornia.filters.gaussian_blur2d(t, (7, 7), (1.0, 1.0), border_type="replicate")) ** 2).mean()
+        )
 
     return {
         "ssim": float(kornia.metrics.ssim(a, b, 11).mean()),

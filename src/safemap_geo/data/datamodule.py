@@ -42,14 +42,18 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
     names = tuple(items[0]["camera_names"])
     for k, it in enumerate(items):
         if tuple(it["camera_names"]) != names:
-            raise ValueError(f"collate_samples: item {k} has cameras {tuple(it['camera_names'])}, item 0 has {names}")
+            raise ValueError(
+                f"collate_samples: item {k} has cameras {tuple(it['camera_names'])}, item 0 has {names}"
+            )
         if tuple(it["images"].shape) != tuple(items[0]["images"].shape):
             raise ValueError(
                 f"collate_samples: item {k} has images {tuple(it['images'].shape)}, item 0 has {tuple(items[0]['images'].shape)}"
             )
     n = len(names)
     masks = [
-        torch.as_tensor(it["view_mask"], dtype=torch.bool) if "view_mask" in it else torch.ones(n, dtype=torch.bool)
+        torch.as_tensor(it["view_mask"], dtype=torch.bool)
+        if "view_mask" in it
+        else torch.ones(n, dtype=torch.bool)
         for it in items
     ]
     return {
@@ -95,14 +99,18 @@ class ResumableSampler(DistributedSampler):
 
     def __init__(self, dataset: Any, shuffle: bool = True, seed: int = 0) -> None:
         replicas, rank = _dist_world()
-        super().__init__(dataset, num_replicas=replicas, rank=rank, shuffle=shuffle, seed=int(seed), drop_last=False)
+        super().__init__(
+            dataset, num_replicas=replicas, rank=rank, shuffle=shuffle, seed=int(seed), drop_last=False
+        )
         self.start = 0
         self.iter_epoch = 0
 
     def skip(self, epoch: int, samples: int) -> None:
         """Make the next iteration the rest of epoch ``epoch`` after its first ``samples`` indices."""
         if not 0 <= int(samples) <= self.num_samples:
-            raise ValueError(f"ResumableSampler: cannot skip {samples} of an epoch of {self.num_samples} samples")
+            raise ValueError(
+                f"ResumableSampler: cannot skip {samples} of an epoch of {self.num_samples} samples"
+            )
         self.set_epoch(int(epoch))
         self.start = int(samples)
 
@@ -123,7 +131,9 @@ class ResumableDataLoader(DataLoader):
     def __init__(self, dataset: Any, *, sampler: ResumableSampler, batch_size: int, **kwargs: Any) -> None:
         if not isinstance(sampler, ResumableSampler):
             raise ValueError(f"ResumableDataLoader needs a ResumableSampler, got {type(sampler).__name__}")
-        super().__init__(dataset, sampler=sampler, batch_size=batch_size, shuffle=False, drop_last=False, **kwargs)
+        super().__init__(
+            dataset, sampler=sampler, batch_size=batch_size, shuffle=False, drop_last=False, **kwargs
+        )
         self._yielded = 0
 
     def __iter__(self) -> Iterator[Any]:
@@ -140,19 +150,31 @@ class ResumableDataLoader(DataLoader):
     def state_dict(self) -> dict[str, Any]:
         sampler = self.sampler
         assert isinstance(sampler, ResumableSampler)
-        return {"epoch": sampler.iter_epoch, "batches": self._yielded, "batch_size": self.batch_size,
-                "num_samples": sampler.num_samples, "seed": sampler.seed, "shuffle": sampler.shuffle}
+        return {
+            "epoch": sampler.iter_epoch,
+            "batches": self._yielded,
+            "batch_size": self.batch_size,
+            "num_samples": sampler.num_samples,
+            "seed": sampler.seed,
+            "shuffle": sampler.shuffle,
+        }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         sampler = self.sampler
         assert isinstance(sampler, ResumableSampler) and self.batch_size is not None
         saved = {k: state.get(k) for k in ("batch_size", "num_samples", "seed", "shuffle")}
-        current = {"batch_size": self.batch_size, "num_samples": sampler.num_samples, "seed": sampler.seed,
-                   "shuffle": sampler.shuffle}
+        current = {
+            "batch_size": self.batch_size,
+            "num_samples": sampler.num_samples,
+            "seed": sampler.seed,
+            "shuffle": sampler.shuffle,
+        }
         if saved != current:
             differ = {k: (saved[k], current[k]) for k in saved if saved[k] != current[k]}
-            raise ValueError(f"resume: the training data loader differs from the checkpoint's ({differ}: "
-                             "(checkpoint, now)); resume only the same run")
+            raise ValueError(
+                f"resume: the training data loader differs from the checkpoint's ({differ}: "
+                "(checkpoint, now)); resume only the same run"
+            )
         epoch, done = int(state["epoch"]), int(state["batches"]) * self.batch_size
         if done >= sampler.num_samples:
             epoch, done = epoch + 1, 0
@@ -167,9 +189,12 @@ class SplitLoaders:
     def _loader_kwargs(self) -> dict[str, Any]:
         # a generator of its own: the loader's worker base seed never draws from (or moves) torch's global RNG
         return {
-            "batch_size": self.batch_size, "num_workers": self.num_workers, "collate_fn": collate_samples,
+            "batch_size": self.batch_size,
+            "num_workers": self.num_workers,
+            "collate_fn": collate_samples,
             "worker_init_fn": worker_init if self.num_workers > 0 else None,
-            "generator": torch.Generator().manual_seed(self.seed), "pin_memory": self.pin_memory,
+            "generator": torch.Generator().manual_seed(self.seed),
+            "pin_memory": self.pin_memory,
             "persistent_workers": self.persistent_workers,
         }
 
@@ -243,7 +268,9 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
         self.image_size = tuple(self.rig.image_size)
         self.cache_dir = None if cache_dir in (None, "") else str(cache_dir)
         if cache_max_gb is not None and not (isinstance(cache_max_gb, int | float) and cache_max_gb > 0):
-            raise ValueError(f"data.cache_max_gb must be a positive number of GB or null, got {cache_max_gb!r}")
+            raise ValueError(
+                f"data.cache_max_gb must be a positive number of GB or null, got {cache_max_gb!r}"
+            )
         self.cache_max_gb = cache_max_gb
         self.dataset_kwargs = dict(dataset_kwargs or {})
         self.shuffle = bool(shuffle)
@@ -262,8 +289,14 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
                 raise ValueError(f"unknown split {split!r}; valid splits are {list(self.sizes)}")
             cls, extra = (SynthRoad, {}) if self.sequence is None else (SynthRoadSequence, self.sequence)
             self.datasets[split] = cls(
-                split, self.sizes[split], seed=self.seed, rig=self.rig, cache_dir=self.cache_dir,
-                cache_max_gb=self.cache_max_gb, **self.dataset_kwargs, **extra,
+                split,
+                self.sizes[split],
+                seed=self.seed,
+                rig=self.rig,
+                cache_dir=self.cache_dir,
+                cache_max_gb=self.cache_max_gb,
+                **self.dataset_kwargs,
+                **extra,
             )
         return self.datasets[split]
 

@@ -129,13 +129,21 @@ class SynthRoad(Dataset):
         self.image_size = tuple(self.rig.image_size)
         (x0, x1), (y0, y1) = window
         if not (x0 < x1 and y0 < y1):
-            raise ValueError(f"window must be ((x_min, x_max), (y_min, y_max)) with min < max, got {window!r}")
+            raise ValueError(
+                f"window must be ((x_min, x_max), (y_min, y_max)) with min < max, got {window!r}"
+            )
         self.window = ((float(x0), float(x1)), (float(y0), float(y1)))
         if isinstance(scene_config, dict | Mapping):  # e.g. from a Hydra config
-            scene_config = SceneConfig(**{k: tuple(v) if isinstance(v, Sequence) and not isinstance(v, str) else v
-                                          for k, v in dict(scene_config).items()})
+            scene_config = SceneConfig(
+                **{
+                    k: tuple(v) if isinstance(v, Sequence) and not isinstance(v, str) else v
+                    for k, v in dict(scene_config).items()
+                }
+            )
         if scene_config is not None and not isinstance(scene_config, SceneConfig):
-            raise ValueError(f"scene_config must be a SceneConfig or a mapping, got {type(scene_config).__name__}")
+            raise ValueError(
+                f"scene_config must be a SceneConfig or a mapping, got {type(scene_config).__name__}"
+            )
         base = scene_config or SceneConfig()
         if occluders is not None:
             base = SceneConfig(**{**base.__dict__, "occluders": bool(occluders)})
@@ -224,7 +232,12 @@ class SynthRoad(Dataset):
         images, gt_pts, gt_labels, _ = self.render_uint8(i)
         tensor = torch.empty((images.shape[0], 3, *images.shape[1:3]), dtype=torch.float32)
         tensor.copy_(torch.from_numpy(images).permute(0, 3, 1, 2)).div_(255.0)
-        meta = {"scene_seed": scene_seed(self.seed, self.split, i), "seed": self.seed, "split": self.split, "index": i}
+        meta = {
+            "scene_seed": scene_seed(self.seed, self.split, i),
+            "seed": self.seed,
+            "split": self.split,
+            "index": i,
+        }
         return {
             "images": tensor,
             "intrinsics": self._intrinsics.clone(),

@@ -83,19 +83,32 @@ def _map_json(scene, city_T_ego: np.ndarray) -> dict:
         line = to_city(d.pts)
         normal = R @ np.array([0.0, 3.0])
         mark = _MARKS.get(d.style, "SOLID_WHITE")
-        for left, right, left_mark, right_mark in ((line, line - normal, mark, "NONE"),
-                                                   (line + normal, line, "NONE", mark)):
+        for left, right, left_mark, right_mark in (
+            (line, line - normal, mark, "NONE"),
+            (line + normal, line, "NONE", mark),
+        ):
             n += 1
-            lanes[str(n)] = {"id": n, "is_intersection": False, "lane_type": "VEHICLE",
-                             "left_lane_boundary": _points(left), "right_lane_boundary": _points(right),
-                             "left_lane_mark_type": left_mark, "right_lane_mark_type": right_mark,
-                             "successors": [], "predecessors": [], "left_neighbor_id": None, "right_neighbor_id": None}
+            lanes[str(n)] = {
+                "id": n,
+                "is_intersection": False,
+                "lane_type": "VEHICLE",
+                "left_lane_boundary": _points(left),
+                "right_lane_boundary": _points(right),
+                "left_lane_mark_type": left_mark,
+                "right_lane_mark_type": right_mark,
+                "successors": [],
+                "predecessors": [],
+                "left_neighbor_id": None,
+                "right_neighbor_id": None,
+            }
     for c in scene.crossings:
         n += 1
         ring = to_city(c)
         crossings[str(n)] = {"id": n, "edge1": _points(ring[[0, 1]]), "edge2": _points(ring[[3, 2]])}
     area = scene.road_area
-    polys = [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
+    polys = (
+        [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
+    )
     for p in polys:
         for q in _hole_free(p):
             n += 1
@@ -112,8 +125,13 @@ def _portrait(rig: CameraRig) -> CameraRig:
     return CameraRig(("ring_front_center",), K, rig.ego_T_cam[i : i + 1].double(), (w, h))
 
 
-def export_av2(out: str | Path, datasets: Mapping[str, SynthRoad], seed: int = 0, jpeg_quality: int = 95,
-               overwrite: bool = False) -> dict:
+def export_av2(
+    out: str | Path,
+    datasets: Mapping[str, SynthRoad],
+    seed: int = 0,
+    jpeg_quality: int = 95,
+    overwrite: bool = False,
+) -> dict:
     """Write SynthRoad splits as Argoverse 2 sensor logs under ``out/<split>/`` (module docstring).
 
     Returns:
@@ -129,8 +147,10 @@ def export_av2(out: str | Path, datasets: Mapping[str, SynthRoad], seed: int = 0
         if split not in ("train", "val", "test"):
             raise ValueError(f"export: split {split!r} cannot be exported; use train, val or test")
         if tuple(ds.rig.names) != CAMERAS:
-            raise ValueError(f"export: the rig must have the Argoverse 2 ring cameras {list(CAMERAS)}, got "
-                             f"{list(ds.rig.names)} (use rig=argoverse2)")
+            raise ValueError(
+                f"export: the rig must have the Argoverse 2 ring cameras {list(CAMERAS)}, got "
+                f"{list(ds.rig.names)} (use rig=argoverse2)"
+            )
         sdir = root / split
         if sdir.exists() and any(sdir.iterdir()) and not overwrite:
             raise ValueError(f"export: {sdir} exists and is not empty (pass overwrite=true to replace it)")
@@ -151,29 +171,56 @@ def export_av2(out: str | Path, datasets: Mapping[str, SynthRoad], seed: int = 0
             drifts = [pose_matrix_2d(0.03 * c, 0.0, math.radians(0.05 * c)) for c in range(len(CAMERAS))]
             stamps = [t0 + c * _CAMERA_DELAY_NS for c in range(len(CAMERAS))]
             for c, cam in enumerate(CAMERAS):
-                ok, buf = cv2.imencode(".jpg", cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR),
-                                       [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+                ok, buf = cv2.imencode(
+                    ".jpg",
+                    cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR),
+                    [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)],
+                )
                 if not ok:  # pragma: no cover
                     raise ValueError(f"export: JPEG encoding failed for {log_id} {cam}")
                 atomic_write_bytes(d / "sensors" / "cameras" / cam / f"{stamps[c]}.jpg", buf.tobytes())
             for t in (t0, t0 + 100_000_000):
-                _write_feather(d / "sensors" / "lidar" / f"{t}.feather",
-                               {"x": np.zeros(0, np.float32), "y": np.zeros(0, np.float32), "z": np.zeros(0, np.float32)})
+                _write_feather(
+                    d / "sensors" / "lidar" / f"{t}.feather",
+                    {
+                        "x": np.zeros(0, np.float32),
+                        "y": np.zeros(0, np.float32),
+                        "z": np.zeros(0, np.float32),
+                    },
+                )
             K = ds.rig.intrinsics.double().numpy()
             Kp = _portrait(ds.rig).intrinsics[0].double().numpy()
             sizes = [(img.shape[1], img.shape[0]) for img in images]
             Ks = [Kp if c == front else K[c] for c in range(len(CAMERAS))]
-            _write_feather(d / "calibration" / "intrinsics.feather", {
-                "sensor_name": list(CAMERAS), "fx_px": [k[0, 0] for k in Ks], "fy_px": [k[1, 1] for k in Ks],
-                "cx_px": [k[0, 2] for k in Ks], "cy_px": [k[1, 2] for k in Ks], "k1": [0.0] * 7, "k2": [0.0] * 7,
-                "k3": [0.0] * 7, "width_px": [s[0] for s in sizes], "height_px": [s[1] for s in sizes]})
-            extr = [np.linalg.inv(drifts[c]) @ ds.rig.ego_T_cam[c].double().numpy() for c in range(len(CAMERAS))]
-            _write_feather(d / "calibration" / "egovehicle_SE3_sensor.feather",
-                           {"sensor_name": list(CAMERAS), **_pose_columns(extr)})
+            _write_feather(
+                d / "calibration" / "intrinsics.feather",
+                {
+                    "sensor_name": list(CAMERAS),
+                    "fx_px": [k[0, 0] for k in Ks],
+                    "fy_px": [k[1, 1] for k in Ks],
+                    "cx_px": [k[0, 2] for k in Ks],
+                    "cy_px": [k[1, 2] for k in Ks],
+                    "k1": [0.0] * 7,
+                    "k2": [0.0] * 7,
+                    "k3": [0.0] * 7,
+                    "width_px": [s[0] for s in sizes],
+                    "height_px": [s[1] for s in sizes],
+                },
+            )
+            extr = [
+                np.linalg.inv(drifts[c]) @ ds.rig.ego_T_cam[c].double().numpy() for c in range(len(CAMERAS))
+            ]
+            _write_feather(
+                d / "calibration" / "egovehicle_SE3_sensor.feather",
+                {"sensor_name": list(CAMERAS), **_pose_columns(extr)},
+            )
             times = [t0, *stamps[1:], t0 + 100_000_000]
             poses = [city_T_ego, *(city_T_ego @ drifts[c] for c in range(1, len(CAMERAS))), city_T_ego]
             _write_feather(d / "city_SE3_egovehicle.feather", {"timestamp_ns": times, **_pose_columns(poses)})
-            atomic_write_json(d / "map" / f"log_map_archive_{log_id}____SYNTHROAD_city_00000.json",
-                              _map_json(scene, city_T_ego), indent=None)
+            atomic_write_json(
+                d / "map" / f"log_map_archive_{log_id}____SYNTHROAD_city_00000.json",
+                _map_json(scene, city_T_ego),
+                indent=None,
+            )
             summary["logs"][split].append(log_id)
     return summary

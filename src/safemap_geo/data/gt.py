@@ -83,7 +83,11 @@ def _crossing_rings(crossings: list[np.ndarray], window, min_area: float) -> lis
         return []
     win = window_box(window)
     union = shapely.union_all([Polygon(c) for c in crossings]).intersection(win)
-    polys = [union] if isinstance(union, Polygon) else [g for g in getattr(union, "geoms", []) if isinstance(g, Polygon)]
+    polys = (
+        [union]
+        if isinstance(union, Polygon)
+        else [g for g in getattr(union, "geoms", []) if isinstance(g, Polygon)]
+    )
     out = []
     for poly in polys:
         if poly.is_empty or poly.area < min_area:

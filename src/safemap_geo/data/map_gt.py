@@ -171,8 +171,11 @@ def map_instances(
             if piece.length >= min_length:
                 pts.append(np.asarray(piece.coords))
                 labels.append(0)
-    crossings = [q for p in geometry.near("crossings", footprint)
-                 for q in _polygons(shapely.make_valid(_to_ego(p, x, y, yaw)).intersection(win))]
+    crossings = [
+        q
+        for p in geometry.near("crossings", footprint)
+        for q in _polygons(shapely.make_valid(_to_ego(p, x, y, yaw)).intersection(win))
+    ]
     for poly in merge_parallel_crossings(crossings):
         if poly.area >= min_area:
             pts.append(_closed_ccw(poly))

@@ -41,12 +41,26 @@ from safemap_geo.data.real import (
     progress,
 )
 
-__all__ = ["CAMERAS", "MAP_VERSION", "NuScenes", "NuScenesDataModule", "build_nuscenes_index", "load_map_expansion",
-           "official_splits", "pose_matrix"]
+__all__ = [
+    "CAMERAS",
+    "MAP_VERSION",
+    "NuScenes",
+    "NuScenesDataModule",
+    "build_nuscenes_index",
+    "load_map_expansion",
+    "official_splits",
+    "pose_matrix",
+]
 
 log = logging.getLogger(__name__)
-CAMERAS: tuple[str, ...] = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT",
-                            "CAM_BACK_RIGHT")
+CAMERAS: tuple[str, ...] = (
+    "CAM_FRONT",
+    "CAM_FRONT_RIGHT",
+    "CAM_FRONT_LEFT",
+    "CAM_BACK",
+    "CAM_BACK_LEFT",
+    "CAM_BACK_RIGHT",
+)
 TABLES: tuple[str, ...] = ("scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor", "log")
 MAP_VERSION: tuple[int, int] = (1, 3)
 VERSIONS: tuple[str, ...] = ("v1.0-trainval", "v1.0-mini", "v1.0-test")
@@ -74,7 +88,9 @@ def _version_dir(root: Path, version: str) -> Path:
         raise ValueError(f"nuScenes: unknown version {version!r}; valid versions are {list(VERSIONS)}")
     path = root / version
     if not path.is_dir():
-        raise ValueError(f"nuScenes: {path} is not a directory (data.root must hold {version}/ with the tables)")
+        raise ValueError(
+            f"nuScenes: {path} is not a directory (data.root must hold {version}/ with the tables)"
+        )
     return path
 
 
@@ -101,8 +117,10 @@ def load_map_expansion(root: Path, location: str) -> MapGeometry:
     path = root / "maps" / "expansion" / f"{location}.json"
     need = ".".join(map(str, MAP_VERSION))
     if not path.is_file():
-        raise ValueError(f"nuScenes map expansion missing: {path} (the map expansion v{need} or newer is a separate "
-                         f"download from nuscenes.org; unzip it so that maps/expansion/{location}.json exists)")
+        raise ValueError(
+            f"nuScenes map expansion missing: {path} (the map expansion v{need} or newer is a separate "
+            f"download from nuscenes.org; unzip it so that maps/expansion/{location}.json exists)"
+        )
     data = _read_json(path)
     version = str(data.get("version", "unknown"))
     if _map_version(version) < MAP_VERSION:
@@ -112,7 +130,9 @@ def load_map_expansion(root: Path, location: str) -> MapGeometry:
     def pts(tokens: list[str], what: str) -> list[tuple[float, float]]:
         missing = [t for t in tokens if t not in nodes]
         if missing:
-            raise ValueError(f"nuScenes map expansion {path}: {what} refers to unknown node token {missing[0]!r}")
+            raise ValueError(
+                f"nuScenes map expansion {path}: {what} refers to unknown node token {missing[0]!r}"
+            )
         return [nodes[t] for t in tokens]
 
     lines = {r["token"]: r for r in data.get("line", [])}
@@ -125,17 +145,30 @@ def load_map_expansion(root: Path, location: str) -> MapGeometry:
 
     def polygon(token: str, layer: str) -> Polygon:
         if token not in polygons:
-            raise ValueError(f"nuScenes map expansion {path}: {layer} refers to unknown polygon token {token!r}")
+            raise ValueError(
+                f"nuScenes map expansion {path}: {layer} refers to unknown polygon token {token!r}"
+            )
         rec = polygons[token]
         holes = [pts(h["node_tokens"], f"polygon {token}") for h in rec.get("holes", [])]
         return Polygon(pts(rec["exterior_node_tokens"], f"polygon {token}"), holes)
 
-    dividers = [line(r["line_token"], layer) for layer in ("lane_divider", "road_divider") for r in data.get(layer, [])]
+    dividers = [
+        line(r["line_token"], layer)
+        for layer in ("lane_divider", "road_divider")
+        for r in data.get(layer, [])
+    ]
     crossings = [polygon(r["polygon_token"], "ped_crossing") for r in data.get("ped_crossing", [])]
-    drivable = [polygon(r["polygon_token"], layer) for layer in ("road_segment", "lane") for r in data.get(layer, [])
-                if r.get("polygon_token")]
-    return MapGeometry([g for g in dividers if g.length > 0], [g for g in crossings if g.area > 0],
-                       [g for g in drivable if g.area > 0])
+    drivable = [
+        polygon(r["polygon_token"], layer)
+        for layer in ("road_segment", "lane")
+        for r in data.get(layer, [])
+        if r.get("polygon_token")
+    ]
+    return MapGeometry(
+        [g for g in dividers if g.length > 0],
+        [g for g in crossings if g.area > 0],
+        [g for g in drivable if g.area > 0],
+    )
 
 
 def _split_scenes(split: str) -> tuple[str, ...]:
@@ -145,8 +178,14 @@ def _split_scenes(split: str) -> tuple[str, ...]:
     return splits[split]
 
 
-def build_nuscenes_index(root: str | os.PathLike, version: str, split: str, cameras: Sequence[str] = CAMERAS,
-                         window=WINDOW, skip_missing: bool = False) -> dict:
+def build_nuscenes_index(
+    root: str | os.PathLike,
+    version: str,
+    split: str,
+    cameras: Sequence[str] = CAMERAS,
+    window=WINDOW,
+    skip_missing: bool = False,
+) -> dict:
     """Scan a nuScenes root: one record per key frame of the split's scenes (see :mod:`safemap_geo.data.real`).
 
     Raises:
@@ -158,13 +197,20 @@ def build_nuscenes_index(root: str | os.PathLike, version: str, split: str, came
     scenes = set(_split_scenes(split))
     tables = load_tables(root, version)
     channels = {r["channel"]: tok for tok, r in tables["sensor"].items()}
-    unknown = [c for c in cameras if c not in channels or tables["sensor"][channels[c]].get("modality") != "camera"]
+    unknown = [
+        c for c in cameras if c not in channels or tables["sensor"][channels[c]].get("modality") != "camera"
+    ]
     if unknown:
         known = sorted(c for c, t in channels.items() if tables["sensor"][t].get("modality") == "camera")
-        raise ValueError(f"nuScenes: unknown camera {unknown[0]!r}; the cameras of {root / version} are {known}")
+        raise ValueError(
+            f"nuScenes: unknown camera {unknown[0]!r}; the cameras of {root / version} are {known}"
+        )
     calib, poses = tables["calibrated_sensor"], tables["ego_pose"]
-    channel_of = {tok: tables["sensor"][r["sensor_token"]]["channel"] for tok, r in calib.items()
-                  if r.get("sensor_token") in tables["sensor"]}
+    channel_of = {
+        tok: tables["sensor"][r["sensor_token"]]["channel"]
+        for tok, r in calib.items()
+        if r.get("sensor_token") in tables["sensor"]
+    }
     key_frames: dict[str, dict[str, dict]] = {}  # sample token -> channel -> sample_data
     for sd in tables["sample_data"].values():
         if sd.get("is_key_frame") and sd.get("calibrated_sensor_token") in channel_of:
@@ -176,7 +222,9 @@ def build_nuscenes_index(root: str | os.PathLike, version: str, split: str, came
     for scene in progress(chosen, f"nuScenes {version} {split}"):
         logrec = tables["log"].get(scene["log_token"])
         if logrec is None:
-            raise ValueError(f"nuScenes: scene {scene['name']} refers to unknown log token {scene['log_token']!r}")
+            raise ValueError(
+                f"nuScenes: scene {scene['name']} refers to unknown log token {scene['log_token']!r}"
+            )
         location = logrec["location"]
         if location not in maps:
             maps[location] = load_map_expansion(root, location)
@@ -186,8 +234,19 @@ def build_nuscenes_index(root: str | os.PathLike, version: str, split: str, came
             if sample is None:
                 raise ValueError(f"nuScenes: scene {scene['name']} refers to unknown sample token {token!r}")
             try:
-                samples.append(_record(root, sample, scene, key_frames.get(token, {}), cameras, calib, poses,
-                                       maps[location], window))
+                samples.append(
+                    _record(
+                        root,
+                        sample,
+                        scene,
+                        key_frames.get(token, {}),
+                        cameras,
+                        calib,
+                        poses,
+                        maps[location],
+                        window,
+                    )
+                )
             except _BadSample as e:
                 if not skip_missing:
                     raise ValueError(str(e)) from None
@@ -196,8 +255,14 @@ def build_nuscenes_index(root: str | os.PathLike, version: str, split: str, came
             token = sample.get("next") or ""
     if dropped:
         log.warning("nuScenes %s %s: %d samples dropped (%s)", version, split, sum(dropped.values()), dropped)
-    return {"format": "nuscenes", "version": version, "split": split, "cameras": list(cameras),
-            "samples": samples, "dropped": dropped}
+    return {
+        "format": "nuscenes",
+        "version": version,
+        "split": split,
+        "cameras": list(cameras),
+        "samples": samples,
+        "dropped": dropped,
+    }
 
 
 class _BadSample(Exception):
@@ -206,18 +271,32 @@ class _BadSample(Exception):
         self.reason = reason
 
 
-def _record(root: Path, sample: dict, scene: dict, frames: dict[str, dict], cameras: Sequence[str], calib: dict,
-            poses: dict, geometry: MapGeometry, window) -> dict:
+def _record(
+    root: Path,
+    sample: dict,
+    scene: dict,
+    frames: dict[str, dict],
+    cameras: Sequence[str],
+    calib: dict,
+    poses: dict,
+    geometry: MapGeometry,
+    window,
+) -> dict:
     def pose(sd: dict) -> np.ndarray:
         rec = poses.get(sd["ego_pose_token"])
         if rec is None:
-            raise _BadSample("dangling_token", f"nuScenes: sample_data {sd['token']} refers to unknown ego_pose "
-                                               f"token {sd['ego_pose_token']!r}")
+            raise _BadSample(
+                "dangling_token",
+                f"nuScenes: sample_data {sd['token']} refers to unknown ego_pose "
+                f"token {sd['ego_pose_token']!r}",
+            )
         return pose_matrix(rec["rotation"], rec["translation"])
 
     missing = [c for c in cameras if c not in frames]
     if missing:
-        raise _BadSample("missing_camera", f"nuScenes: sample {sample['token']} has no key-frame {missing[0]} image")
+        raise _BadSample(
+            "missing_camera", f"nuScenes: sample {sample['token']} has no key-frame {missing[0]} image"
+        )
     key_sd = frames.get("LIDAR_TOP", frames[cameras[0]])
     city_T_key = pose(key_sd)
     key_T_city = np.linalg.inv(city_T_key)
@@ -227,17 +306,32 @@ def _record(root: Path, sample: dict, scene: dict, frames: dict[str, dict], came
         path = root / sd["filename"]
         problem = check_jpeg(path)
         if problem is not None:
-            raise _BadSample(f"{problem}_image", f"nuScenes: sample {sample['token']}: image {path} is {problem}")
+            raise _BadSample(
+                f"{problem}_image", f"nuScenes: sample {sample['token']}: image {path} is {problem}"
+            )
         cs = calib[sd["calibrated_sensor_token"]]
         ego_T_cam = key_T_city @ pose(sd) @ pose_matrix(cs["rotation"], cs["translation"])
         K = np.asarray(cs["camera_intrinsic"], dtype=np.float64)
         if K.shape != (3, 3) or not np.isfinite(K).all():
             raise ValueError(f"nuScenes: calibrated_sensor {cs['token']} has no 3x3 camera_intrinsic")
-        cams.append({"file": sd["filename"], "width": int(sd["width"]), "height": int(sd["height"]),
-                     "K": K.tolist(), "ego_T_cam": ego_T_cam.tolist()})
+        cams.append(
+            {
+                "file": sd["filename"],
+                "width": int(sd["width"]),
+                "height": int(sd["height"]),
+                "K": K.tolist(),
+                "ego_T_cam": ego_T_cam.tolist(),
+            }
+        )
     gt_pts, gt_labels = map_instances(geometry, city_T_key, window)
-    return {"token": sample["token"], "scene": scene["name"], "timestamp": int(sample["timestamp"]),
-            "cameras": cams, "gt_pts": [p.tolist() for p in gt_pts], "gt_labels": gt_labels.tolist()}
+    return {
+        "token": sample["token"],
+        "scene": scene["name"],
+        "timestamp": int(sample["timestamp"]),
+        "cameras": cams,
+        "gt_pts": [p.tolist() for p in gt_pts],
+        "gt_labels": gt_labels.tolist(),
+    }
 
 
 def _index_sources(root: Path, version: str) -> list[Path]:
@@ -266,18 +360,36 @@ class NuScenes(RealDataset):
         window: the GT window.
     """
 
-    def __init__(self, root: str | os.PathLike, split: str, version: str = "v1.0-trainval",
-                 image_size: Sequence[int] = (128, 352), cameras: Sequence[str] = CAMERAS,
-                 cache_dir: str | os.PathLike | None = None, skip_missing: bool = False, size: int | None = None,
-                 window=WINDOW) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        split: str,
+        version: str = "v1.0-trainval",
+        image_size: Sequence[int] = (128, 352),
+        cameras: Sequence[str] = CAMERAS,
+        cache_dir: str | os.PathLike | None = None,
+        skip_missing: bool = False,
+        size: int | None = None,
+        window=WINDOW,
+    ) -> None:
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
         _split_scenes(split)
-        key = {"format": "nuscenes", "root": str(root.resolve()), "version": version, "split": split,
-               "cameras": list(cameras), "window": [list(w) for w in window], "skip_missing": bool(skip_missing)}
+        key = {
+            "format": "nuscenes",
+            "root": str(root.resolve()),
+            "version": version,
+            "split": split,
+            "cameras": list(cameras),
+            "window": [list(w) for w in window],
+            "skip_missing": bool(skip_missing),
+        }
         index = load_or_build_index(
-            cache_dir, key, _index_sources(root, version),
-            lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing))
+            cache_dir,
+            key,
+            _index_sources(root, version),
+            lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing),
+        )
         super().__init__(root, index, image_size, pad=False, skip_missing=skip_missing, size=size)
 
 
@@ -290,12 +402,24 @@ class NuScenesDataModule(RealDataModule):
         **kwargs: :class:`~safemap_geo.data.real.RealDataModule` options (batch_size, num_workers, ...).
     """
 
-    def __init__(self, root: str, version: str = "v1.0-trainval", train_split: str = "train", val_split: str = "val",
-                 test_split: str = "val", image_size: Sequence[int] = (128, 352), cameras: Sequence[str] = CAMERAS,
-                 cache_dir: str | None = None, skip_missing: bool = False, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        root: str,
+        version: str = "v1.0-trainval",
+        train_split: str = "train",
+        val_split: str = "val",
+        test_split: str = "val",
+        image_size: Sequence[int] = (128, 352),
+        cameras: Sequence[str] = CAMERAS,
+        cache_dir: str | None = None,
+        skip_missing: bool = False,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(**kwargs)
         if root in (None, "", "???"):
-            raise ValueError("data.root is required: the nuScenes root (holding v1.0-*/, samples/ and maps/expansion/)")
+            raise ValueError(
+                "data.root is required: the nuScenes root (holding v1.0-*/, samples/ and maps/expansion/)"
+            )
         self.root, self.version = str(root), str(version)
         self.splits = {"train": str(train_split), "val": str(val_split), "test": str(test_split)}
         for s in self.splits.values():
@@ -306,5 +430,13 @@ class NuScenesDataModule(RealDataModule):
         self.skip_missing = bool(skip_missing)
 
     def make_dataset(self, split: str, size: int | None) -> NuScenes:
-        return NuScenes(self.root, self.splits[split], self.version, self.image_size, self.cameras, self.cache_dir,
-                        self.skip_missing, size)
+        return NuScenes(
+            self.root,
+            self.splits[split],
+            self.version,
+            self.image_size,
+            self.cameras,
+            self.cache_dir,
+            self.skip_missing,
+            size,
+        )

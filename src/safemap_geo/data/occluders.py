@@ -51,8 +51,13 @@ def _prism_faces(prisms: list[Prism]) -> tuple[np.ndarray, np.ndarray]:
     m = fp.shape[0]
     za, zb = np.broadcast_to(z0, (m, 4)), np.broadcast_to(z1, (m, 4))
     sides = np.stack(
-        [np.concatenate([a, za[..., None]], -1), np.concatenate([b, za[..., None]], -1),
-         np.concatenate([b, zb[..., None]], -1), np.concatenate([a, zb[..., None]], -1)], axis=2
+        [
+            np.concatenate([a, za[..., None]], -1),
+            np.concatenate([b, za[..., None]], -1),
+            np.concatenate([b, zb[..., None]], -1),
+            np.concatenate([a, zb[..., None]], -1),
+        ],
+        axis=2,
     )  # (M, 4, 4, 3)
     top = np.concatenate([fp, zb[..., None]], -1)[:, None]  # (M, 1, 4, 3)
     e = b - a
@@ -72,9 +77,13 @@ def _wall_faces(w: Wall) -> tuple[np.ndarray, np.ndarray, list]:
     lo = np.repeat(z[:, 0], k)[:, None]
     hi = np.repeat(z[:, 1], k)[:, None]
     aa, bb = np.tile(a, (len(spans), 1)), np.tile(b, (len(spans), 1))
-    faces = np.stack([np.hstack([aa, lo]), np.hstack([bb, lo]), np.hstack([bb, hi]), np.hstack([aa, hi])], axis=1)
+    faces = np.stack(
+        [np.hstack([aa, lo]), np.hstack([bb, lo]), np.hstack([bb, hi]), np.hstack([aa, hi])], axis=1
+    )
     e = b - a
-    n = np.hstack([e[:, 1:2], -e[:, 0:1], np.zeros((k, 1))]) / (np.linalg.norm(e, axis=1, keepdims=True) + 1e-12)
+    n = np.hstack([e[:, 1:2], -e[:, 0:1], np.zeros((k, 1))]) / (
+        np.linalg.norm(e, axis=1, keepdims=True) + 1e-12
+    )
     colours = [c for _, _, c in spans for _ in range(k)]
     return faces, np.tile(n, (len(spans), 1)), colours
 
@@ -82,7 +91,11 @@ def _wall_faces(w: Wall) -> tuple[np.ndarray, np.ndarray, list]:
 def scene_faces(scene: Scene, sun_azimuth: float = 0.8, sun_elevation: float = 0.8) -> FaceSet:
     """All occluder quads of a scene with Lambert shading under a sun direction (radians)."""
     sun = np.array(
-        [np.cos(sun_elevation) * np.cos(sun_azimuth), np.cos(sun_elevation) * np.sin(sun_azimuth), np.sin(sun_elevation)]
+        [
+            np.cos(sun_elevation) * np.cos(sun_azimuth),
+            np.cos(sun_elevation) * np.sin(sun_azimuth),
+            np.sin(sun_elevation),
+        ]
     )
     faces, normals, colours, obj, two, centres, layer = [], [], [], [], [], [], []
     for k, w in enumerate(scene.facades):
@@ -172,7 +185,10 @@ def draw_faces(
     zs = np.where(allfront[:, None], z, 1.0)
     uv = np.einsum("ij,fkj->fki", K[:2, :3], pc / zs[..., None])
     off = (
-        (uv[..., 0].max(1) < -1) | (uv[..., 0].min(1) > w) | (uv[..., 1].max(1) < -1) | (uv[..., 1].min(1) > h)
+        (uv[..., 0].max(1) < -1)
+        | (uv[..., 0].min(1) > w)
+        | (uv[..., 1].max(1) < -1)
+        | (uv[..., 1].min(1) > h)
     ) & allfront
     keep &= ~off
     idx = np.flatnonzero(keep)

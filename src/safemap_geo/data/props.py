@@ -73,7 +73,6 @@ class Appearance:
     wear_seed: int = 0
 
 
-
 # ---------------------------------------------------------------------------------------------------------
 # helpers
 
@@ -88,7 +87,9 @@ def line_parts(geom) -> list[LineString]:
     return [g for g in getattr(geom, "geoms", []) if isinstance(g, LineString)]
 
 
-def rect_quad(centre: np.ndarray, t: np.ndarray, n: np.ndarray, along: tuple[float, float], across: tuple[float, float]):
+def rect_quad(
+    centre: np.ndarray, t: np.ndarray, n: np.ndarray, along: tuple[float, float], across: tuple[float, float]
+):
     """Rectangle (4, 2), counter-clockwise, spanning ``along`` on tangent ``t`` and ``across`` on normal ``n``."""
     a = np.array([along[0], along[1], along[1], along[0]])[:, None]
     c = np.array([across[0], across[0], across[1], across[1]])[:, None]
@@ -104,7 +105,6 @@ def choice_index(rng: np.random.Generator, probs) -> int:
 def _u8(values) -> tuple[int, ...]:
     """Clip integer colour levels to [0, 255]."""
     return tuple(min(255, max(0, int(v))) for v in values)
-
 
 
 def _nearest_s(road: Road, point=(0.0, 0.0)) -> float:
@@ -166,7 +166,15 @@ _VEHICLES = (  # (length, width, height, weight)
     (9.0, 2.5, 3.2, 0.1),
     (12.0, 2.55, 3.2, 0.05),
 )
-_PAINT = ((200, 200, 205), (30, 30, 35), (120, 125, 130), (150, 30, 30), (30, 50, 110), (225, 225, 220), (90, 90, 70))
+_PAINT = (
+    (200, 200, 205),
+    (30, 30, 35),
+    (120, 125, 130),
+    (150, 30, 30),
+    (30, 50, 110),
+    (225, 225, 220),
+    (90, 90, 70),
+)
 
 
 def place_vehicles(rng: np.random.Generator, roads: list[Road], area, rate: float = 3.0) -> list[Prism]:
@@ -204,7 +212,13 @@ def place_vehicles(rng: np.random.Generator, roads: list[Road], area, rate: floa
         body_h = height * (0.55 if height < 2.0 else 1.0)
         out.append(Prism(fp, 0.25, body_h, paint))
         if height < 2.0:  # a glass cabin on cars
-            cabin = rect_quad(centre - 0.2 * length * t, t, n, (-0.28 * length, 0.22 * length), (-0.45 * width, 0.45 * width))
+            cabin = rect_quad(
+                centre - 0.2 * length * t,
+                t,
+                n,
+                (-0.28 * length, 0.22 * length),
+                (-0.45 * width, 0.45 * width),
+            )
             out.append(Prism(cabin, body_h, height, (40, 45, 55)))
     return out
 
@@ -249,12 +263,15 @@ def place_facades(rng: np.random.Generator, area, sidewalk: float) -> list[Wall]
                 ts = np.linspace(pos, end, max(2, int((end - pos) / 6.0) + 1))
                 pts = shapely.get_coordinates(shapely.line_interpolate_point(piece, ts))
                 g = int(rng.integers(90, 200))
-                colour = (g + int(rng.integers(-20, 25)), g + int(rng.integers(-15, 15)), g + int(rng.integers(-25, 10)))
+                colour = (
+                    g + int(rng.integers(-20, 25)),
+                    g + int(rng.integers(-15, 15)),
+                    g + int(rng.integers(-25, 10)),
+                )
                 height = rng.uniform(4.0, 14.0)
                 floor = rng.uniform(2.8, 3.6)
                 bands = tuple((z + 0.9, z + floor - 0.7) for z in np.arange(0.0, height - floor + 0.5, floor))
                 glass = int(rng.integers(35, 80))
-                out.append(Wall(pts, height, _u8(colour), bands,
-                                (glass, glass + 8, glass + 18)))
+                out.append(Wall(pts, height, _u8(colour), bands, (glass, glass + 8, glass + 18)))
                 pos = end + rng.uniform(2.0, 12.0)
     return out

@@ -34,8 +34,16 @@ from safemap_geo.data.datamodule import SplitLoaders
 from safemap_geo.geometry import scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
-__all__ = ["RealDataModule", "RealDataset", "check_jpeg", "decode_image", "fit_image", "load_or_build_index",
-           "matrix_quaternion", "pose_matrix"]
+__all__ = [
+    "RealDataModule",
+    "RealDataset",
+    "check_jpeg",
+    "decode_image",
+    "fit_image",
+    "load_or_build_index",
+    "matrix_quaternion",
+    "pose_matrix",
+]
 
 log = logging.getLogger(__name__)
 INDEX_SCHEMA = 1
@@ -85,7 +93,9 @@ def fit_image(width: int, height: int, size: tuple[int, int]) -> tuple[float, in
     return s, min(tw, round(width * s)), min(th, round(height * s))
 
 
-def decode_image(path: Path, width: int, height: int, size: tuple[int, int], pad: bool = False) -> tuple[np.ndarray, float, float]:
+def decode_image(
+    path: Path, width: int, height: int, size: tuple[int, int], pad: bool = False
+) -> tuple[np.ndarray, float, float]:
     """Decode a JPEG of ``width x height`` to RGB uint8 ``size`` (H, W); returns ``(image, sx, sy)``.
 
     OpenCV decodes at the largest reduction (8, 4, 2) that keeps both sides at least the target's, then
@@ -111,8 +121,10 @@ def decode_image(path: Path, width: int, height: int, size: tuple[int, int], pad
         problem = "missing" if not path.is_file() else "not a decodable JPEG (corrupt file)"
         raise ValueError(f"image {path}: {problem}")
     if img.shape[:2] != (height // factor, width // factor):
-        raise ValueError(f"image {path}: decoded size {img.shape[1] * factor}x{img.shape[0] * factor} (W x H), "
-                         f"the index says {width}x{height}")
+        raise ValueError(
+            f"image {path}: decoded size {img.shape[1] * factor}x{img.shape[0] * factor} (W x H), "
+            f"the index says {width}x{height}"
+        )
     if img.shape[:2] != (h, w):
         # after a reduced decode the rest of the scaling is mild: bilinear is ~4x cheaper than INTER_AREA and
         # does not alias above a factor 1/2; a stronger reduction averages (INTER_AREA)
@@ -135,8 +147,12 @@ def _stamp(paths: Sequence[Path]) -> list:
     return out
 
 
-def load_or_build_index(cache_dir: str | os.PathLike | None, key: Mapping[str, Any], sources: Sequence[Path],
-                        build: Callable[[], dict]) -> dict:
+def load_or_build_index(
+    cache_dir: str | os.PathLike | None,
+    key: Mapping[str, Any],
+    sources: Sequence[Path],
+    build: Callable[[], dict],
+) -> dict:
     """The index for ``key``: read from ``cache_dir`` when built before from unchanged ``sources``, else
     ``build()`` it and write it atomically (``cache_dir`` None: build every time)."""
     stamp = _stamp(sources)
@@ -144,7 +160,9 @@ def load_or_build_index(cache_dir: str | os.PathLike | None, key: Mapping[str, A
     digest = hashlib.sha1(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
     path = None
     if cache_dir not in (None, ""):
-        path = Path(cache_dir) / "index" / f"{key.get('format', 'data')}-{key.get('split', 'all')}-{digest}.json"
+        path = (
+            Path(cache_dir) / "index" / f"{key.get('format', 'data')}-{key.get('split', 'all')}-{digest}.json"
+        )
         if path.is_file():
             try:
                 with open(path, encoding="utf-8") as f:
@@ -187,8 +205,15 @@ class RealDataset(Dataset):
     int64; ``view_mask`` (N,) bool; ``meta`` (``index``, ``token``, ``scene``).
     """
 
-    def __init__(self, root: str | os.PathLike, index: Mapping[str, Any], image_size: Sequence[int],
-                 pad: bool = False, skip_missing: bool = False, size: int | None = None) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        index: Mapping[str, Any],
+        image_size: Sequence[int],
+        pad: bool = False,
+        skip_missing: bool = False,
+        size: int | None = None,
+    ) -> None:
         self.root = Path(root)
         self.cameras = tuple(index["cameras"])
         self.samples = list(index["samples"])[: None if size is None else int(size)]
@@ -212,8 +237,9 @@ class RealDataset(Dataset):
         mask = np.ones(n, dtype=bool)
         for i, cam in enumerate(rec["cameras"]):
             try:
-                images[i], scales[0, i], scales[1, i] = decode_image(self.root / cam["file"], cam["width"],
-                                                                     cam["height"], self.image_size, self.pad)
+                images[i], scales[0, i], scales[1, i] = decode_image(
+                    self.root / cam["file"], cam["width"], cam["height"], self.image_size, self.pad
+                )
             except ValueError:
                 if not self.skip_missing:
                     raise
@@ -247,9 +273,18 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         train_size, val_size, test_size: use only the first N samples of a split (None: all).
     """
 
-    def __init__(self, batch_size: int = 8, num_workers: int = 0, seed: int = 0, shuffle: bool = True,
-                 train_size: int | None = None, val_size: int | None = None, test_size: int | None = None,
-                 pin_memory: bool = False, persistent_workers: bool = False) -> None:
+    def __init__(
+        self,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        seed: int = 0,
+        shuffle: bool = True,
+        train_size: int | None = None,
+        val_size: int | None = None,
+        test_size: int | None = None,
+        pin_memory: bool = False,
+        persistent_workers: bool = False,
+    ) -> None:
         super().__init__()
         if int(batch_size) < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")

@@ -45,7 +45,11 @@ def ground_homographies(
     """
     ex, ey = extent
     A = np.array(
-        [[0.0, -resolution, ex - 0.5 * resolution], [-resolution, 0.0, ey - 0.5 * resolution], [0.0, 0.0, 1.0]]
+        [
+            [0.0, -resolution, ex - 0.5 * resolution],
+            [-resolution, 0.0, ey - 0.5 * resolution],
+            [0.0, 0.0, 1.0],
+        ]
     )
     M = cam_T_ego[:, :3][:, :, [0, 1, 3]]  # (N, 3, 3) = [r1 r2 t]
     return intrinsics @ M @ A
@@ -78,10 +82,16 @@ class SceneRenderer:
     ) -> None:
         if not isinstance(rig, CameraRig):
             raise ValueError(f"rig must be a CameraRig, got {type(rig).__name__}")
-        for name, v in (("resolution", resolution), ("texture_strength", texture_strength),
-                        ("lighting_jitter", lighting_jitter), ("sensor_noise", sensor_noise)):
+        for name, v in (
+            ("resolution", resolution),
+            ("texture_strength", texture_strength),
+            ("lighting_jitter", lighting_jitter),
+            ("sensor_noise", sensor_noise),
+        ):
             if not np.isfinite(v) or v < 0 or (name == "resolution" and v == 0):
-                raise ValueError(f"{name} must be a finite number {'> 0' if name == 'resolution' else '>= 0'}, got {v}")
+                raise ValueError(
+                    f"{name} must be a finite number {'> 0' if name == 'resolution' else '>= 0'}, got {v}"
+                )
         self.rig = rig
         self.resolution = float(resolution)
         self.extent = (float(extent[0]), float(extent[1]))
@@ -171,7 +181,11 @@ class SceneRenderer:
         return np.round(np.stack([col, row], axis=-1) * (1 << _SHIFT)).astype(np.int32)
 
     def _fill_geom(self, img: np.ndarray, geom, colour) -> None:
-        polys = [geom] if geom.geom_type == "Polygon" else [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+        polys = (
+            [geom]
+            if geom.geom_type == "Polygon"
+            else [g for g in getattr(geom, "geoms", []) if g.geom_type == "Polygon"]
+        )
         rings = []
         for p in polys:
             rings.append(self._to_px(shapely.get_coordinates(p.exterior)))
@@ -187,7 +201,9 @@ class SceneRenderer:
         app = scene.appearance
         rng = np.random.default_rng(app.wear_seed)
         hr, wr = self.raster_shape
-        if out is not None and (out.shape != (hr, wr, 3) or out.dtype != np.uint8 or not out.flags.c_contiguous):
+        if out is not None and (
+            out.shape != (hr, wr, 3) or out.dtype != np.uint8 or not out.flags.c_contiguous
+        ):
             raise ValueError(f"ground_raster: out must be a contiguous ({hr}, {wr}, 3) uint8 array")
         img = np.empty((hr, wr, 3), dtype=np.uint8) if out is None else out
         cv2.rectangle(img, (0, 0), (wr, hr), app.grass, -1)  # much faster than numpy broadcasting
@@ -200,8 +216,15 @@ class SceneRenderer:
         area = scene.road_area
         rings = [area.exterior, *area.interiors] if area.geom_type == "Polygon" else []
         if rings:
-            cv2.polylines(img, [self._to_px(shapely.get_coordinates(r)) for r in rings], True, app.kerb,
-                          self._thickness(scene.kerb_width), cv2.LINE_AA, _SHIFT)
+            cv2.polylines(
+                img,
+                [self._to_px(shapely.get_coordinates(r)) for r in rings],
+                True,
+                app.kerb,
+                self._thickness(scene.kerb_width),
+                cv2.LINE_AA,
+                _SHIFT,
+            )
         shadow = tuple(int(c * 0.45) for c in app.asphalt)
         for v in scene.vehicles:
             if v.z0 < 0.5:
@@ -242,8 +265,15 @@ class SceneRenderer:
                 for k in range(3):
                     sel = segs[lv == k]
                     if len(sel):
-                        cv2.polylines(img, list(sel), False, self._worn(d.colour, asphalt, wear_levels[k]), th,
-                                      cv2.LINE_AA, _SHIFT)
+                        cv2.polylines(
+                            img,
+                            list(sel),
+                            False,
+                            self._worn(d.colour, asphalt, wear_levels[k]),
+                            th,
+                            cv2.LINE_AA,
+                            _SHIFT,
+                        )
             else:
                 level = float(wear_levels[rng.choice(3, p=[0.6, 0.25, 0.15])])
                 colour = self._worn(d.colour, asphalt, level)
@@ -291,7 +321,11 @@ class SceneRenderer:
         sky = np.linspace(np.asarray(app.sky_horizon, float), np.asarray(app.sky_zenith, float), 256)
         sky_lut = np.round(sky).astype(np.uint8).reshape(256, 1, 3)
         w_ground, w_sky = self._haze_weights(app.haze_density)
-        faces = scene_faces(scene, app.sun_azimuth, app.sun_elevation) if (scene.vehicles or scene.poles or scene.facades) else None
+        faces = (
+            scene_faces(scene, app.sun_azimuth, app.sun_elevation)
+            if (scene.vehicles or scene.poles or scene.facades)
+            else None
+        )
         luts = self._tone_luts(scene, rng)
         grain = 0.25 * self.sensor_noise
         tex = grain_texture() if grain > 0 else None
@@ -301,8 +335,13 @@ class SceneRenderer:
             if b > a:  # sky only
                 cv2.LUT(self._sky_t[a:b], sky_lut, dst=stack[a:b])
             if c > b:  # ground * (1 - haze) + sky * haze, in uint8 (faster than cv2.blendLinear)
-                ground = cv2.remap(raster, self._map1[b:c], self._map2[b:c], cv2.INTER_LINEAR,
-                                   borderMode=cv2.BORDER_REPLICATE)
+                ground = cv2.remap(
+                    raster,
+                    self._map1[b:c],
+                    self._map2[b:c],
+                    cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE,
+                )
                 cv2.multiply(ground, w_ground[b:c], dst=ground, scale=1.0 / 255.0)
                 sky_img = cv2.LUT(self._sky_t[b:c], sky_lut)
                 cv2.multiply(sky_img, w_sky[b:c], dst=sky_img, scale=1.0 / 255.0)

@@ -36,7 +36,9 @@ def integrate_curvature(
     heading = start_heading + np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
     mid = 0.5 * (heading[1:] + heading[:-1])
     steps = np.stack([np.cos(mid) * ds, np.sin(mid) * ds], axis=1)
-    xy = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)], axis=0) + np.asarray(start_xy, dtype=np.float64)
+    xy = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)], axis=0) + np.asarray(
+        start_xy, dtype=np.float64
+    )
     return xy, heading
 
 
@@ -67,7 +69,11 @@ def curvature_profile(
         cur += hold
         knots_s.append(cur)
         knots_k.append(k)
-        k = 0.0 if rng.random() < p_straight else float(rng.choice([-1, 1]) / rng.uniform(min_radius, max_radius))
+        k = (
+            0.0
+            if rng.random() < p_straight
+            else float(rng.choice([-1, 1]) / rng.uniform(min_radius, max_radius))
+        )
         cur += trans
         knots_s.append(cur)
         knots_k.append(k)

@@ -151,8 +151,15 @@ def _crop(road: Road, radius: float) -> Road:
     lo = i - int(np.argmax(far[i::-1])) if far[: i + 1].any() else 0
     hi = i + int(np.argmax(far[i:])) if far[i:].any() else road.s.size - 1
     sl = slice(lo, hi + 1)
-    return Road(road.xy[sl], road.heading[sl], road.s[sl], road.lane_width, road.n_left[sl], road.n_right[sl],
-                road.centre_style)
+    return Road(
+        road.xy[sl],
+        road.heading[sl],
+        road.s[sl],
+        road.lane_width,
+        road.n_left[sl],
+        road.n_right[sl],
+        road.centre_style,
+    )
 
 
 def _divider_lines(road: Road) -> list[tuple[LineString, str]]:
@@ -236,7 +243,9 @@ def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
         length = 150.0
         s_range = {"X": (-length, length), "T-left": (0.0, length), "T-right": (-length, 0.0)}[kind]
         style = ["double", "solid", "dashed"][choice_index(rng, (0.4, 0.3, 0.3))]
-        cross_road = _crop(straight_road(c_j, phi, s_range, wc, nc, nc, style), float(np.hypot(*cfg.extent)) + 40.0)
+        cross_road = _crop(
+            straight_road(c_j, phi, s_range, wc, nc, nc, style), float(np.hypot(*cfg.extent)) + 40.0
+        )
         roads.append(cross_road)
         s_jc = -s_range[0]  # the junction's arc length on the crossing road
         half_c = nc * wc
@@ -310,7 +319,9 @@ def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
                     continue
                 pts = np.asarray(piece.coords, dtype=np.float64)
                 if kind == "centre":
-                    dividers.append(Divider(pts, road.centre_style, centre_colour, mark_w, dash, app.uniform(0, 9)))
+                    dividers.append(
+                        Divider(pts, road.centre_style, centre_colour, mark_w, dash, app.uniform(0, 9))
+                    )
                 else:
                     dividers.append(Divider(pts, "dashed", white, mark_w, dash, app.uniform(0, 9)))
 
@@ -336,5 +347,3 @@ def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
         appearance=appearance,
         info=info,
     )
-
-

@@ -93,9 +93,16 @@ def transform_scene(scene: Scene, pose: tuple[float, float, float], resolution: 
     app = scene.appearance
     if app is not None:
         # raster rows run along -x and columns along -y: a world point moves by (x, y) / resolution pixels
-        off = (int(app.texture_offset[0] - round(o[0] / resolution)), int(app.texture_offset[1] - round(o[1] / resolution)))
-        app = replace(app, patches=tuple(pts(p) for p in app.patches), sun_azimuth=app.sun_azimuth - yaw,
-                      texture_offset=off)
+        off = (
+            int(app.texture_offset[0] - round(o[0] / resolution)),
+            int(app.texture_offset[1] - round(o[1] / resolution)),
+        )
+        app = replace(
+            app,
+            patches=tuple(pts(p) for p in app.patches),
+            sun_azimuth=app.sun_azimuth - yaw,
+            texture_offset=off,
+        )
     return replace(
         scene,
         roads=[r.transformed(o, yaw) for r in scene.roads],
@@ -121,8 +128,20 @@ class SynthRoadSequence(SynthRoad):
         speed: ``(min, max)`` ego speed in m/s, drawn uniformly per item (0 <= min <= max <= 30).
     """
 
-    def __init__(self, split: str, size: int, seed: int = 0, rig=None, image_size=None, cache_dir=None, *,
-                 frames: int = 1, dt: float = 0.5, speed: Sequence[float] = (4.0, 14.0), **kwargs) -> None:
+    def __init__(
+        self,
+        split: str,
+        size: int,
+        seed: int = 0,
+        rig=None,
+        image_size=None,
+        cache_dir=None,
+        *,
+        frames: int = 1,
+        dt: float = 0.5,
+        speed: Sequence[float] = (4.0, 14.0),
+        **kwargs,
+    ) -> None:
         super().__init__(split, size, seed, rig, image_size, cache_dir, **kwargs)
         if isinstance(frames, bool) or int(frames) != frames or int(frames) < 1:
             raise ValueError(f"sequence.frames must be an integer >= 1, got {frames!r}")
@@ -183,10 +202,16 @@ def collate_sequence(items: Sequence[Mapping]) -> dict:
     shape = tuple(items[0]["prev_images"].shape)
     for k, it in enumerate(items):
         if tuple(it["prev_images"].shape) != shape:
-            raise ValueError(f"collate_samples: item {k} has prev_images {tuple(it['prev_images'].shape)}, item 0 has {shape}")
+            raise ValueError(
+                f"collate_samples: item {k} has prev_images {tuple(it['prev_images'].shape)}, item 0 has {shape}"
+            )
     t, n = shape[:2]
-    masks = [torch.as_tensor(it["prev_view_mask"], dtype=torch.bool) if "prev_view_mask" in it
-             else torch.ones(t, n, dtype=torch.bool) for it in items]
+    masks = [
+        torch.as_tensor(it["prev_view_mask"], dtype=torch.bool)
+        if "prev_view_mask" in it
+        else torch.ones(t, n, dtype=torch.bool)
+        for it in items
+    ]
     return {
         "prev_images": torch.stack([it["prev_images"] for it in items]),
         "prev_T_ego": torch.stack([torch.as_tensor(it["prev_T_ego"]) for it in items]),

@@ -31,11 +31,18 @@ def noise_texture(size: int = 1536, channels: int = 3, seed: int = 20240601) -> 
     result as read-only.
     """
     if size < 16 or channels < 1:
-        raise ValueError(f"noise_texture: size must be >= 16 and channels >= 1, got size={size}, channels={channels}")
+        raise ValueError(
+            f"noise_texture: size must be >= 16 and channels >= 1, got size={size}, channels={channels}"
+        )
     rng = np.random.default_rng(seed)
     grain = cv2.GaussianBlur(rng.standard_normal((size, size)).astype(np.float32), (0, 0), 0.7)
     grain /= grain.std() + 1e-6
-    lum = 0.55 * grain + 0.35 * _octave(rng, size, 6) + 0.45 * _octave(rng, size, 40) + 0.35 * _octave(rng, size, 200)
+    lum = (
+        0.55 * grain
+        + 0.35 * _octave(rng, size, 6)
+        + 0.45 * _octave(rng, size, 40)
+        + 0.35 * _octave(rng, size, 200)
+    )
     lum /= lum.std() + 1e-6
     out = np.empty((size, size, channels), dtype=np.uint8)
     for c in range(channels):

@@ -126,7 +126,9 @@ class DenseGPVR(nn.Module):
         super().__init__()
         n = len(gpvr.rig)
         if not 1 <= int(max_missing) <= n - 1:
-            raise ValueError(f"max_missing must be in [1, {n - 1}] for a rig of {n} cameras, got {max_missing}")
+            raise ValueError(
+                f"max_missing must be in [1, {n - 1}] for a rig of {n} cameras, got {max_missing}"
+            )
         self.gpvr, self.num_cameras, self.max_missing = gpvr, n, int(max_missing)
         self.register_buffer("bits", 2 ** torch.arange(n), persistent=False)
         if gpvr.sampler is None:  # mean: no plan
@@ -144,17 +146,24 @@ class DenseGPVR(nn.Module):
         table = torch.zeros(n, 2**n, dtype=torch.long)  # row 0 of the bank: no taps (the unused job slots)
         rows: list[tuple[torch.Tensor, torch.Tensor]] = []
         for jobs in groups.values():
-            _, job, camera, pixel, operator = gpvr.layout_plans([j[0] for j in jobs], [j[1] for j in jobs], like)
+            _, job, camera, pixel, operator = gpvr.layout_plans(
+                [j[0] for j in jobs], [j[1] for j in jobs], like
+            )
             p = camera.numel()
             index, weight = csr_to_padded(operator.cpu())  # rows (job, q, m), columns m * P + p
             head, col = index // p, index % p
             flat = head * (n * h * w) + camera.cpu()[col] * (h * w) + pixel.cpu()[col]  # per-head value table
-            flat, weight = flat.reshape(len(jobs), -1, flat.shape[-1]), weight.reshape(len(jobs), -1, weight.shape[-1])
+            flat, weight = (
+                flat.reshape(len(jobs), -1, flat.shape[-1]),
+                weight.reshape(len(jobs), -1, weight.shape[-1]),
+            )
             for k, (cam, _, code) in enumerate(jobs):
                 table[cam, code] = len(rows) + 1
                 rows.append((flat[k], weight[k]))
         everyone = [[i for i in range(n) if i != cam] for cam in range(n)]
-        queries = gpvr.layout_plans(list(range(n)), everyone, like)[0]  # (N, Q, C): depends on the camera only
+        queries = gpvr.layout_plans(list(range(n)), everyone, like)[
+            0
+        ]  # (N, Q, C): depends on the camera only
         width = max(r[0].shape[1] for r in rows)
         q = h * w
         index = torch.zeros(len(rows) + 1, q * m, width, dtype=torch.long)
@@ -171,7 +180,9 @@ class DenseGPVR(nn.Module):
         """(cameras (B, J), missing (B, J) bool): the J = max_missing lowest-index missing cameras per sample."""
         n = self.num_cameras
         rank = torch.arange(n, 0, -1, device=mask.device, dtype=torch.float32)
-        score = (~mask).to(torch.float32) * rank  # missing cameras by ascending index, then the available ones
+        score = (~mask).to(
+            torch.float32
+        ) * rank  # missing cameras by ascending index, then the available ones
         cams = torch.topk(score, self.max_missing, dim=1).indices
         return cams, torch.gather(~mask, 1, cams)
 
@@ -223,7 +234,9 @@ class MapExportGraph(nn.Module):
     def __init__(self, model: MapTRLite, max_missing: int | None = None) -> None:
         super().__init__()
         if not isinstance(model, MapTRLite):
-            raise ValueError(f"MapExportGraph: model must be a MapTRLite or SafeMap, got {type(model).__name__}")
+            raise ValueError(
+                f"MapExportGraph: model must be a MapTRLite or SafeMap, got {type(model).__name__}"
+            )
         model.eval()
         self.model = model
         n = len(model.rig)
@@ -244,17 +257,21 @@ class MapExportGraph(nn.Module):
         n = len(self.model.rig)
         h, w = self.model.rig.image_size
         device = self.model.bev_encoder.coords.device
-        return (torch.zeros(batch, n, 3, h, w, device=device), torch.ones(batch, n, dtype=torch.bool, device=device))
+        return (
+            torch.zeros(batch, n, 3, h, w, device=device),
+            torch.ones(batch, n, dtype=torch.bool, device=device),
+        )
 
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
         pv = model.extract_pv(images, view_mask)
         lift_mask = view_mask
-        if self.gpvr is not None:  # the missing slots reconstructed, then lifted as if every view were present
+        if (
+            self.gpvr is not None
+        ):  # the missing slots reconstructed, then lifted as if every view were present
             pv = self.gpvr(pv, view_mask)
             lift_mask = torch.ones_like(view_mask)
         enc = model.bev_encoder
         bev = enc.encode(*self.lifter(enc.project_pv(pv), lift_mask.to(pv.dtype)))
         out = model.decode(bev)
         return out["pred_logits"], out["pred_points"]
-

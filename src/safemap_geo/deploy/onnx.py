@@ -42,7 +42,9 @@ def require_export_extra() -> None:
         raise ValueError(f"ONNX export needs {', '.join(missing)}: pip install 'safemap-geo[export]'")
 
 
-def export_onnx(graph: MapExportGraph, path: str | os.PathLike, opset: int = OPSET, exporter: str = "dynamo") -> Path:
+def export_onnx(
+    graph: MapExportGraph, path: str | os.PathLike, opset: int = OPSET, exporter: str = "dynamo"
+) -> Path:
     """Export ``graph`` to ``path`` (ONNX, batch axis dynamic); returns the path.
 
     Args:
@@ -61,23 +63,44 @@ def export_onnx(graph: MapExportGraph, path: str | os.PathLike, opset: int = OPS
     path.parent.mkdir(parents=True, exist_ok=True)
     graph.eval()
     inputs = graph.example_inputs(batch=2)
-    names = {"input_names": list(INPUT_NAMES), "output_names": list(OUTPUT_NAMES), "opset_version": int(opset)}
+    names = {
+        "input_names": list(INPUT_NAMES),
+        "output_names": list(OUTPUT_NAMES),
+        "opset_version": int(opset),
+    }
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
         if exporter == "dynamo":
             batch = torch.export.Dim("batch", min=1, max=1024)
-            program = torch.onnx.export(graph, inputs, dynamic_shapes={k: {0: batch} for k in INPUT_NAMES},
-                                        dynamo=True, verbose=False, **names)
+            program = torch.onnx.export(
+                graph,
+                inputs,
+                dynamic_shapes={k: {0: batch} for k in INPUT_NAMES},
+                dynamo=True,
+                verbose=False,
+                **names,
+            )
             proto = program.model_proto
         else:
             buffer = io.BytesIO()
-            torch.onnx.export(graph, inputs, buffer, dynamic_axes={k: {0: "batch"} for k in (*INPUT_NAMES, *OUTPUT_NAMES)},
-                              dynamo=False, **names)
+            torch.onnx.export(
+                graph,
+                inputs,
+                buffer,
+                dynamic_axes={k: {0: "batch"} for k in (*INPUT_NAMES, *OUTPUT_NAMES)},
+                dynamo=False,
+                **names,
+            )
             proto = onnx.load_model_from_string(buffer.getvalue())
     rig = graph.model.rig
-    meta = {"kind": graph.kind, "cameras": json.dumps(list(rig.names)), "image_size": json.dumps(list(rig.image_size)),
-            "max_missing": json.dumps(graph.max_missing), "inputs": json.dumps(list(INPUT_NAMES)),
-            "outputs": json.dumps(list(OUTPUT_NAMES))}
+    meta = {
+        "kind": graph.kind,
+        "cameras": json.dumps(list(rig.names)),
+        "image_size": json.dumps(list(rig.image_size)),
+        "max_missing": json.dumps(graph.max_missing),
+        "inputs": json.dumps(list(INPUT_NAMES)),
+        "outputs": json.dumps(list(OUTPUT_NAMES)),
+    }
     for key, value in meta.items():
         entry = proto.metadata_props.add()
         entry.key, entry.value = f"safemap.{key}", value
@@ -98,7 +121,9 @@ class OnnxMapRunner:
     numpy arrays; tensors or arrays in.
     """
 
-    def __init__(self, path: str | os.PathLike, threads: int | None = None, providers: list[str] | None = None) -> None:
+    def __init__(
+        self, path: str | os.PathLike, threads: int | None = None, providers: list[str] | None = None
+    ) -> None:
         require_export_extra()
         import onnxruntime as ort
 
@@ -110,7 +135,9 @@ class OnnxMapRunner:
             options.intra_op_num_threads = int(threads)
             options.inter_op_num_threads = 1
         try:
-            self.session = ort.InferenceSession(str(path), options, providers=providers or ["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(
+                str(path), options, providers=providers or ["CPUExecutionProvider"]
+            )
         except Exception as e:  # noqa: BLE001 - onnxruntime raises its own types for unreadable files
             raise ValueError(f"{path}: not a loadable ONNX model ({type(e).__name__}: {e})") from None
         meta = self.session.get_modelmeta().custom_metadata_map
@@ -136,16 +163,24 @@ class OnnxMapRunner:
         if view_mask is None:
             m = np.ones((b, n), dtype=bool)
         else:
-            m = view_mask.detach().cpu().numpy() if isinstance(view_mask, torch.Tensor) else np.asarray(view_mask)
+            m = (
+                view_mask.detach().cpu().numpy()
+                if isinstance(view_mask, torch.Tensor)
+                else np.asarray(view_mask)
+            )
             if m.dtype != np.bool_ or m.shape != (b, n):
-                raise ValueError(f"view_mask must be a bool array of shape ({b}, {n}), got {m.dtype} {m.shape}")
+                raise ValueError(
+                    f"view_mask must be a bool array of shape ({b}, {n}), got {m.dtype} {m.shape}"
+                )
         empty = np.flatnonzero(~m.any(1))
         if empty.size:
             raise ValueError(f"all views missing in sample {int(empty[0])} (view_mask has no True entry)")
         most = int((~m).sum(1).max())
         if self.max_missing is not None and most > self.max_missing:
-            raise ValueError(f"a sample has {most} missing views; this graph reconstructs at most {self.max_missing} "
-                             "(export with a larger max_missing)")
+            raise ValueError(
+                f"a sample has {most} missing views; this graph reconstructs at most {self.max_missing} "
+                "(export with a larger max_missing)"
+            )
         return np.ascontiguousarray(x, dtype=np.float32), np.ascontiguousarray(m)
 
     def __call__(self, images: Any, view_mask: Any = None) -> tuple[np.ndarray, np.ndarray]:

@@ -33,8 +33,15 @@ __all__ = [
 
 BASELINE = "baseline"  # the model the corruption errors (mCE) are measured against
 # the summary numbers that get a spread over training seeds (and the columns of the summary table)
-SPREAD_KEYS = ("full", "missing_mean", "missing_mRR", "persistent_mean", "random_mean", "corruption_mRR",
-               "corruption_mCE")
+SPREAD_KEYS = (
+    "full",
+    "missing_mean",
+    "missing_mRR",
+    "persistent_mean",
+    "random_mean",
+    "corruption_mRR",
+    "corruption_mCE",
+)
 
 
 def _fraction(value: Any, what: str) -> float:
@@ -105,7 +112,14 @@ def condition_order(conditions: Iterable[str]) -> list[str]:
     parsed = {c: parse_condition(c) for c in conds}
     first_seen = {c: i for i, c in enumerate(conds)}
     names = list(dict.fromkeys(p.arg for p in parsed.values() if p.kind == "corruption"))
-    kind_rank = {"full": 0, "missing": 1, "persistent": 1.5, "random": 2, "persistent-random": 2.5, "corruption": 3}
+    kind_rank = {
+        "full": 0,
+        "missing": 1,
+        "persistent": 1.5,
+        "random": 2,
+        "persistent-random": 2.5,
+        "corruption": 3,
+    }
 
     def key(c: str) -> tuple:
         p = parsed[c]
@@ -178,10 +192,14 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         if corr and base is not None and base["corruption"]:
             ces = []
             for name, levels in k["corruption"].items():
-                common = [sev for sev in SEVERITIES if sev in levels and sev in base["corruption"].get(name, {})]
+                common = [
+                    sev for sev in SEVERITIES if sev in levels and sev in base["corruption"].get(name, {})
+                ]
                 if common:
                     ces.append(
-                        corruption_error([levels[v] for v in common], [base["corruption"][name][v] for v in common])
+                        corruption_error(
+                            [levels[v] for v in common], [base["corruption"][name][v] for v in common]
+                        )
                     )
             s["corruption_mCE"] = float(np.mean(ces)) if ces else None
         s.update(_seed_spread([r for r in rows if r["model"] == model], base_rows))
@@ -189,7 +207,9 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _seed_spread(model_rows: Sequence[Mapping[str, Any]], base_rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def _seed_spread(
+    model_rows: Sequence[Mapping[str, Any]], base_rows: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
     """``{"seeds": [...], "std": {key: std over seeds}}`` when the rows carry two or more ``seed`` values.
 
     Each seed's rows are summarised on their own (the CE reference rows shared); every summary number becomes

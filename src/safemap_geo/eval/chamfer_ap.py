@@ -89,7 +89,9 @@ def _ap_from_tp(tp_sorted: np.ndarray, num_gts: int) -> tuple[float, float]:
     return average_precision(recall, precision), float(recall[-1]) if recall.size else 0.0
 
 
-def _best_gt(ip: np.ndarray, ig: np.ndarray, score: np.ndarray, num_pred: int) -> tuple[np.ndarray, np.ndarray]:
+def _best_gt(
+    ip: np.ndarray, ig: np.ndarray, score: np.ndarray, num_pred: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Row-wise max and argmax (first on ties) of a sparse score matrix.
 
     Args:
@@ -224,7 +226,9 @@ def evaluate(
     pred_pts = resample_packed(preds.vertices, preds.counts, num_points)[:2]
     gt_pts = resample_packed(gts.vertices, gts.counts, num_points)[:2]
     pred_ok, gt_ok = has_length(*pred_pts), has_length(*gt_pts)
-    best, arg = _score_all(preds, gts, pred_pts, gt_pts, pred_ok, gt_ok, len(names), max(thr), buffer_width, gate)
+    best, arg = _score_all(
+        preds, gts, pred_pts, gt_pts, pred_ok, gt_ok, len(names), max(thr), buffer_width, gate
+    )
 
     order = np.argsort(-preds.scores, kind="stable")
     result: dict[str, Any] = {"mAP": 0.0, "AP": {}, "AP_thr": {}, "mAP_thr": {}, "recall": {}}
@@ -241,7 +245,9 @@ def evaluate(
         result["num_preds"][name] = int(ranked.shape[0])
     evaluated = [n for n in names if result["num_gts"][n] > 0]
     for t in thr:
-        result["mAP_thr"][t] = float(np.mean([result["AP_thr"][n][t] for n in evaluated])) if evaluated else 0.0
+        result["mAP_thr"][t] = (
+            float(np.mean([result["AP_thr"][n][t] for n in evaluated])) if evaluated else 0.0
+        )
     result["mAP"] = float(np.mean([result["AP"][n] for n in evaluated])) if evaluated else 0.0
     return result
 

@@ -20,8 +20,10 @@ __all__ = ["KINDS", "SEVERITIES", "Condition", "parse_condition"]
 
 SEVERITIES: tuple[str, ...] = ("easy", "moderate", "hard")
 KINDS: tuple[str, ...] = ("full", "missing", "persistent", "random", "persistent-random", "corruption")
-_SYNTAX = ("'full', 'missing:<CAM>', 'persistent:<CAM>', 'random:<k>', 'persistent-random:<k>' or "
-           "'corruption:<name>:<severity>'")
+_SYNTAX = (
+    "'full', 'missing:<CAM>', 'persistent:<CAM>', 'random:<k>', 'persistent-random:<k>' or "
+    "'corruption:<name>:<severity>'"
+)
 
 
 @dataclass(frozen=True)
@@ -42,8 +44,13 @@ class Condition:
     @property
     def arg(self) -> str | int | None:
         """The camera, ``k`` or corruption name: what a condition's rows are grouped by within its kind."""
-        return {"missing": self.camera, "persistent": self.camera, "random": self.k,
-                "persistent-random": self.k, "corruption": self.corruption}.get(self.kind)
+        return {
+            "missing": self.camera,
+            "persistent": self.camera,
+            "random": self.k,
+            "persistent-random": self.k,
+            "corruption": self.corruption,
+        }.get(self.kind)
 
     def __str__(self) -> str:
         if self.kind in ("missing", "persistent"):
@@ -55,9 +62,12 @@ class Condition:
         return "full"
 
 
-def parse_condition(text: str, camera_names: Sequence[str] | None = None,
-                    corruptions: Sequence[str] | None = None,
-                    severities: Sequence[object] | None = None) -> Condition:
+def parse_condition(
+    text: str,
+    camera_names: Sequence[str] | None = None,
+    corruptions: Sequence[str] | None = None,
+    severities: Sequence[object] | None = None,
+) -> Condition:
     """Parse one condition string.
 
     Args:
@@ -70,6 +80,7 @@ def parse_condition(text: str, camera_names: Sequence[str] | None = None,
     Raises:
         ValueError: ``unknown condition '<text>': <reason>``.
     """
+
     def fail(reason: str) -> ValueError:
         return ValueError(f"unknown condition {text!r}: {reason}")
 

@@ -148,7 +148,10 @@ def _linestrings(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def buffers_intersect(
-    a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray], ia: np.ndarray, ib: np.ndarray,
+    a: tuple[np.ndarray, np.ndarray],
+    b: tuple[np.ndarray, np.ndarray],
+    ia: np.ndarray,
+    ib: np.ndarray,
     width: float,
 ) -> np.ndarray:
     """GEOS gate of pairs, as MapTR computes it.
@@ -258,4 +261,3 @@ def score_matrix(
     gated = buffers_intersect(p, g, ip, ig, buffer_width)
     out[ip[gated], ig[gated]] = -chamfer[gated]
     return out
-

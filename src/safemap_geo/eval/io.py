@@ -102,7 +102,9 @@ def _as_polyline(p: Any, where: str) -> np.ndarray:
     try:
         arr = np.asarray(to_numpy(p), dtype=np.float64)
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"{where}: points are not a numeric (P, 2) array (ragged or non-numeric): {exc}") from None
+        raise ValueError(
+            f"{where}: points are not a numeric (P, 2) array (ragged or non-numeric): {exc}"
+        ) from None
     if arr.size == 0:
         return arr.reshape(0, 2)
     if arr.ndim != 2 or arr.shape[1] != 2:
@@ -176,7 +178,9 @@ def pack_samples(
     for i, sample in enumerate(samples):
         where = _where(kind, i, sample)
         if not isinstance(sample, Mapping):
-            raise ValueError(f"{where}: expected a dict with keys {list(required)}, got {type(sample).__name__}")
+            raise ValueError(
+                f"{where}: expected a dict with keys {list(required)}, got {type(sample).__name__}"
+            )
         missing = [key for key in required if key not in sample]
         if missing:
             raise ValueError(f"{where}: missing key(s) {missing} (has {sorted(map(str, sample))})")
@@ -195,7 +199,9 @@ def pack_samples(
         else:
             if k and num_pts.min() < 2:
                 bad = int(np.flatnonzero(num_pts < 2)[0])
-                raise ValueError(f"{where}: instance {bad} has {num_pts[bad]} point(s); a polyline needs >= 2")
+                raise ValueError(
+                    f"{where}: instance {bad} has {num_pts[bad]} point(s); a polyline needs >= 2"
+                )
             keep = np.ones(k, dtype=bool)
         for p, keep_p in zip(lines, keep):
             if keep_p:
@@ -211,8 +217,10 @@ def pack_samples(
         v = int(np.flatnonzero(~np.isfinite(vertices).all(axis=1))[0])
         line = int(np.searchsorted(np.cumsum(counts), v, side="right"))
         s, k = int(np.concatenate(sample_ids)[line]), int(np.concatenate(instance_ids)[line])
-        raise ValueError(f"{_where(kind, s, samples[s])}: instance {k} has a non-finite point {vertices[v].tolist()}")
-    cat = (lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt))  # noqa: E731
+        raise ValueError(
+            f"{_where(kind, s, samples[s])}: instance {k} has a non-finite point {vertices[v].tolist()}"
+        )
+    cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
     return InstanceSet(
         vertices=vertices,
         counts=counts,
@@ -233,7 +241,9 @@ def _labels_from_json(labels: Any, class_names: Sequence[str], where: str) -> li
     for k, lab in enumerate(labels):
         if isinstance(lab, str):
             if lab not in class_names:
-                raise ValueError(f"{where}: unknown label {lab!r} at instance {k} (classes {list(class_names)})")
+                raise ValueError(
+                    f"{where}: unknown label {lab!r} at instance {k} (classes {list(class_names)})"
+                )
             out.append(list(class_names).index(lab))
         elif isinstance(lab, bool) or not isinstance(lab, int | float):
             raise ValueError(f"{where}: label {lab!r} at instance {k} is neither a class index nor a name")

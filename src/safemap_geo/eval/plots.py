@@ -49,7 +49,9 @@ def plot_missing_views(rows: Sequence[Mapping[str, Any]], path: str | Path) -> P
     models = [m for m in row_models(rows) if means_by_kind(agg, m)["missing"]]
     if not models:
         return None
-    views = list(dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == "missing"))
+    views = list(
+        dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == "missing")
+    )
     fig = _figure(max(6.0, 1.1 * len(views) + 2), 4.0)
     ax = fig.add_subplot()
     width = 0.8 / len(models)
@@ -102,7 +104,9 @@ def plot_corruptions(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Pat
     models = [m for m in row_models(rows) if means_by_kind(agg, m)["corruption"]]
     if not models:
         return None
-    names = list(dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == "corruption"))
+    names = list(
+        dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == "corruption")
+    )
     fig = _figure(2.6 * len(models) + 1.5, 0.45 * len(names) + 1.6)
     axes = fig.subplots(1, len(models), squeeze=False)[0]
     image = None

@@ -91,8 +91,11 @@ def write_report(
     paths["md"] = atomic_write_text(out_dir / f"{stem}.md", md)
     paths["csv"] = atomic_write_text(out_dir / f"{stem}.csv", rows_to_csv(rows))
     if plots:
-        for name, fn in (("missing_views", plot_missing_views), ("random_k", plot_random_k),
-                         ("corruptions", plot_corruptions)):
+        for name, fn in (
+            ("missing_views", plot_missing_views),
+            ("random_k", plot_random_k),
+            ("corruptions", plot_corruptions),
+        ):
             p = fn(rows, out_dir / f"{stem}_{name}.png")
             if p is not None:
                 paths[name] = p

@@ -77,7 +77,9 @@ def _resample_planes(
     # GEOS walks the segments and stops at the first one whose end lies beyond the distance: its index is the
     # number of vertices after the first whose cumulative length is <= the distance (V - 1: the end point).
     rank = _first_at_least(cum[:, 1:], step, length, num_points)  # vertex t+1 counts for distances j >= rank
-    hist = np.bincount((rank + (num_points + 1) * np.arange(m)[:, None]).ravel(), minlength=m * (num_points + 1))
+    hist = np.bincount(
+        (rank + (num_points + 1) * np.arange(m)[:, None]).ravel(), minlength=m * (num_points + 1)
+    )
     index = np.cumsum(hist.reshape(m, num_points + 1), axis=1)[:, :num_points]
     k = np.minimum(index, v - 2)
     flat = k + v * np.arange(m)[:, None]

@@ -41,7 +41,9 @@ def _levels(values: Levels, what: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         raise ValueError(f"{what}: accuracies must be finite, got {arr.tolist()}")
     if (arr < 0).any() or (arr > 1).any():
-        raise ValueError(f"{what}: accuracies must be fractions in [0, 1] (not percentages), got {arr.tolist()}")
+        raise ValueError(
+            f"{what}: accuracies must be fractions in [0, 1] (not percentages), got {arr.tolist()}"
+        )
     return arr
 
 

@@ -82,15 +82,26 @@ def provenance(rows: Sequence[Mapping[str, Any]]) -> str:
 def summary_to_markdown(summary: Mapping[str, Mapping[str, Any]]) -> str:
     """Markdown table of :func:`summarize`'s output, one row per model (percentages; ``mean ± std`` over the
     seeds and a ``seeds`` column when a model was run with several seeds)."""
-    header = ["model", "full", "missing mean", "missing mRR", "persistent mean", "random mean", "corr. mRR", "corr. mCE"]
+    header = [
+        "model",
+        "full",
+        "missing mean",
+        "missing mRR",
+        "persistent mean",
+        "random mean",
+        "corr. mRR",
+        "corr. mCE",
+    ]
     seeded = any(s.get("seeds") for s in summary.values())
 
     def cell(s: Mapping[str, Any], key: str) -> str:
         std = (s.get("std") or {}).get(key)
         return _pct(s.get(key)) + (f" ± {_pct(std)}" if std is not None and s.get(key) is not None else "")
 
-    body = [[m, *(cell(s, k) for k in SPREAD_KEYS)] + ([str(len(s.get("seeds") or []) or 1)] if seeded else [])
-            for m, s in summary.items()]
+    body = [
+        [m, *(cell(s, k) for k in SPREAD_KEYS)] + ([str(len(s.get("seeds") or []) or 1)] if seeded else [])
+        for m, s in summary.items()
+    ]
     return "### Robustness summary (%)\n\n" + _md_table(header + (["seeds"] if seeded else []), body) + "\n"
 
 
@@ -103,8 +114,12 @@ def rows_to_csv(rows: Sequence[Mapping[str, Any]]) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["model", "condition", "mAP", *(f"AP_{c}" for c in classes), *extras])
     for r in rows:
-        extra = [r.get(k, "") if isinstance(r.get(k, ""), str | int | float) else json.dumps(r[k]) for k in extras]
-        writer.writerow([r["model"], r["condition"], r["mAP"], *(r["AP"].get(c, "") for c in classes), *extra])
+        extra = [
+            r.get(k, "") if isinstance(r.get(k, ""), str | int | float) else json.dumps(r[k]) for k in extras
+        ]
+        writer.writerow(
+            [r["model"], r["condition"], r["mAP"], *(r["AP"].get(c, "") for c in classes), *extra]
+        )
     return buf.getvalue()
 
 
@@ -115,11 +130,17 @@ def format_metrics(result: Mapping[str, Any]) -> str:
     body = []
     for name in result["class_names"]:
         aps = [result["AP_thr"][name][t] for t in thr]
-        body.append([name, str(result["num_gts"][name]), str(result["num_preds"][name]),
-                     *(_pct(a) for a in aps), _pct(result["AP"][name])])
+        body.append(
+            [
+                name,
+                str(result["num_gts"][name]),
+                str(result["num_preds"][name]),
+                *(_pct(a) for a in aps),
+                _pct(result["AP"][name]),
+            ]
+        )
     body.append(["mAP", "", "", *(_pct(result["mAP_thr"][t]) for t in thr), _pct(result["mAP"])])
     widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
     fmt = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))  # noqa: E731
     rule = "-" * len(fmt(header))
     return "\n".join([fmt(header), rule, *map(fmt, body[:-1]), rule, fmt(body[-1])])
-

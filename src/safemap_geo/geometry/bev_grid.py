@@ -69,7 +69,9 @@ class BevGrid:
         object.__setattr__(self, "resolution", res)
         hb, wb = self.shape
         if hb < 1 or wb < 1:
-            raise ValueError(f"BevGrid: resolution {res} is larger than the window, shape would be ({hb}, {wb})")
+            raise ValueError(
+                f"BevGrid: resolution {res} is larger than the window, shape would be ({hb}, {wb})"
+            )
 
     # ------------------------------------------------------------------ geometry of the raster
     @property
@@ -90,11 +92,15 @@ class BevGrid:
         """``(left, right, bottom, top)`` for ``matplotlib.imshow`` of a raster in (y, x) axes: (y_max, y_min, x_min, x_max)."""
         return self.y_range[1], self.y_range[0], self.x_range[0], self.x_range[1]
 
-    def cell_centres(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> torch.Tensor:
+    def cell_centres(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> torch.Tensor:
         """Metric centres ``(x, y)`` of every cell, (Hb, Wb, 2)."""
         hb, wb = self.shape
         dtype = dtype or torch.get_default_dtype()
-        colrow = create_meshgrid(hb, wb, normalized_coordinates=False, device=device, dtype=dtype)[0]  # (x=col, y=row)
+        colrow = create_meshgrid(hb, wb, normalized_coordinates=False, device=device, dtype=dtype)[
+            0
+        ]  # (x=col, y=row)
         return self.cell_to_metric(colrow.flip(-1))
 
     # ------------------------------------------------------------------ conversions

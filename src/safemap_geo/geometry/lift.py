@@ -139,7 +139,9 @@ def _check_features(features: torch.Tensor, n: int) -> None:
     if features.ndim != 5:
         raise ValueError(f"features must have shape (B, N, C, h, w), got {tuple(features.shape)}")
     if features.shape[1] != n:
-        raise ValueError(f"features have {features.shape[1]} views but the rig has {n} cameras (shape {tuple(features.shape)})")
+        raise ValueError(
+            f"features have {features.shape[1]} views but the rig has {n} cameras (shape {tuple(features.shape)})"
+        )
     if not features.is_floating_point():
         raise ValueError(f"features must be floating point, got {features.dtype}")
     if not torch.isfinite(features).all():
@@ -266,8 +268,14 @@ def lift_with_plan(
 
 
 def _cached_grid(
-    rig: CameraRig, grid: BevGrid, h: int, w: int, heights: tuple[float, ...], min_depth: float,
-    device: torch.device, dtype: torch.dtype,
+    rig: CameraRig,
+    grid: BevGrid,
+    h: int,
+    w: int,
+    heights: tuple[float, ...],
+    min_depth: float,
+    device: torch.device,
+    dtype: torch.dtype,
 ) -> LiftPlan:
     key = (rig.fingerprint(), grid, h, w, heights, float(min_depth), str(device), dtype)
     hit = _CACHE.get(key)
@@ -324,7 +332,12 @@ def lift_to_bev(
     else:
         plan = make_lift_plan(
             *bev_sampling_grid(
-                rig.to(device=features.device), grid, hs, min_depth, device=features.device, dtype=features.dtype
+                rig.to(device=features.device),
+                grid,
+                hs,
+                min_depth,
+                device=features.device,
+                dtype=features.dtype,
             )
         )
     if view_mask is not None:

@@ -70,7 +70,9 @@ def pixel_rays(
     device = rig.intrinsics.device if device is None else device
     dtype = rig.intrinsics.dtype if dtype is None else dtype
     n = len(rig)
-    ji = create_meshgrid(h, w, normalized_coordinates=False, device=device, dtype=dtype)  # (1, h, w, 2) = (j, i)
+    ji = create_meshgrid(
+        h, w, normalized_coordinates=False, device=device, dtype=dtype
+    )  # (1, h, w, 2) = (j, i)
     scale = torch.tensor([w_img / w, h_img / h], device=device, dtype=dtype)
     uv = ((ji + 0.5) * scale - 0.5).reshape(1, h * w, 2).expand(n, h * w, 2)
     K_inv = torch.linalg.inv(rig.intrinsics.to(device=device, dtype=dtype))
@@ -107,13 +109,17 @@ def angles_to_directions(azimuth_deg: torch.Tensor, elevation_deg: torch.Tensor)
     return torch.stack([torch.cos(el) * torch.cos(az), torch.cos(el) * torch.sin(az), torch.sin(el)], dim=-1)
 
 
-def _camera_mask(rig: CameraRig, cameras: Sequence[str] | Sequence[int] | torch.Tensor | None) -> torch.Tensor:
+def _camera_mask(
+    rig: CameraRig, cameras: Sequence[str] | Sequence[int] | torch.Tensor | None
+) -> torch.Tensor:
     n = len(rig)
     if cameras is None:
         return torch.ones(n, dtype=torch.bool)
     if isinstance(cameras, torch.Tensor) and cameras.dtype == torch.bool:
         if cameras.shape != (n,):
-            raise ValueError(f"directions_to_pixels: a bool camera mask must have shape ({n},), got {tuple(cameras.shape)}")
+            raise ValueError(
+                f"directions_to_pixels: a bool camera mask must have shape ({n},), got {tuple(cameras.shape)}"
+            )
         mask = cameras.detach().cpu().clone()
     else:
         items = cameras.tolist() if isinstance(cameras, torch.Tensor) else list(cameras)
@@ -127,7 +133,9 @@ def _camera_mask(rig: CameraRig, cameras: Sequence[str] | Sequence[int] | torch.
             except TypeError:
                 i = None
             if i is None or isinstance(c, bool) or not -n <= i < n:
-                raise ValueError(f"directions_to_pixels: unknown camera {c!r}; this rig has {list(rig.names)}")
+                raise ValueError(
+                    f"directions_to_pixels: unknown camera {c!r}; this rig has {list(rig.names)}"
+                )
             mask[i] = True
     if not mask.any():
         raise ValueError("directions_to_pixels: cameras selects no camera")

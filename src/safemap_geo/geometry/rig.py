@@ -161,9 +161,13 @@ class CameraRig:
         if not T.is_floating_point():
             T = T.double()
         if K.shape != (n, 3, 3):
-            raise ValueError(f"CameraRig: intrinsics must have shape ({n}, 3, 3) for {n} cameras, got {tuple(K.shape)}")
+            raise ValueError(
+                f"CameraRig: intrinsics must have shape ({n}, 3, 3) for {n} cameras, got {tuple(K.shape)}"
+            )
         if T.shape != (n, 4, 4):
-            raise ValueError(f"CameraRig: ego_T_cam must have shape ({n}, 4, 4) for {n} cameras, got {tuple(T.shape)}")
+            raise ValueError(
+                f"CameraRig: ego_T_cam must have shape ({n}, 4, 4) for {n} cameras, got {tuple(T.shape)}"
+            )
         try:
             h, w = (int(s) for s in self.image_size)
         except (TypeError, ValueError):
@@ -181,15 +185,24 @@ class CameraRig:
                 raise ValueError(
                     f"CameraRig: camera {name!r}: focal lengths must be positive, got fx={k[0, 0]:.4g}, fy={k[1, 1]:.4g}"
                 )
-            if not torch.allclose(k[2], k.new_tensor([0.0, 0.0, 1.0]), atol=1e-6) or abs(float(k[1, 0])) > 1e-6:
-                raise ValueError(f"CameraRig: camera {name!r}: intrinsics must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+            if (
+                not torch.allclose(k[2], k.new_tensor([0.0, 0.0, 1.0]), atol=1e-6)
+                or abs(float(k[1, 0])) > 1e-6
+            ):
+                raise ValueError(
+                    f"CameraRig: camera {name!r}: intrinsics must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"
+                )
             if not torch.allclose(t[3], t.new_tensor([0.0, 0.0, 0.0, 1.0]), atol=1e-6):
                 raise ValueError(f"CameraRig: camera {name!r}: ego_T_cam last row must be [0, 0, 0, 1]")
             r = t[:3, :3]
             if not torch.allclose(r.T @ r, torch.eye(3, dtype=r.dtype), atol=1e-4):
-                raise ValueError(f"CameraRig: camera {name!r}: ego_T_cam rotation is not orthonormal (not rigid)")
+                raise ValueError(
+                    f"CameraRig: camera {name!r}: ego_T_cam rotation is not orthonormal (not rigid)"
+                )
             if torch.linalg.det(r) < 0:
-                raise ValueError(f"CameraRig: camera {name!r}: ego_T_cam rotation has det -1 (a reflection, not rigid)")
+                raise ValueError(
+                    f"CameraRig: camera {name!r}: ego_T_cam rotation has det -1 (a reflection, not rigid)"
+                )
         object.__setattr__(self, "intrinsics", K)
         object.__setattr__(self, "ego_T_cam", T)
 
@@ -249,13 +262,19 @@ class CameraRig:
         n = len(names)
         fovs = [float(hfov_deg)] * n if isinstance(hfov_deg, int | float) else [float(f) for f in hfov_deg]
         if len(yaws_deg) != n or len(fovs) != n:
-            raise ValueError(f"CameraRig.from_yaws: need {n} yaws and fields of view, got {len(yaws_deg)} and {len(fovs)}")
+            raise ValueError(
+                f"CameraRig.from_yaws: need {n} yaws and fields of view, got {len(yaws_deg)} and {len(fovs)}"
+            )
         Ks, Ts = [], []
         for i in range(n):
             f = (w / 2) / math.tan(math.radians(fovs[i]) / 2)
             t = translations[i] if translations is not None else (0.0, 0.0, height)
             Ks.append(_pinhole(f, f, (w - 1) / 2, (h - 1) / 2))
-            Ts.append(_rigid(_camera_rotation_from_yaw(yaws_deg[i], pitch_deg), torch.tensor(t, dtype=torch.float64)))
+            Ts.append(
+                _rigid(
+                    _camera_rotation_from_yaw(yaws_deg[i], pitch_deg), torch.tensor(t, dtype=torch.float64)
+                )
+            )
         return cls(tuple(names), torch.stack(Ks), torch.stack(Ts), (h, w))
 
     # ------------------------------------------------------------------ derived rigs
@@ -278,7 +297,9 @@ class CameraRig:
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> CameraRig:
         """The rig with its tensors moved to ``device`` and/or cast to ``dtype``."""
         return CameraRig(
-            self.names, self.intrinsics.to(device=device, dtype=dtype), self.ego_T_cam.to(device=device, dtype=dtype),
+            self.names,
+            self.intrinsics.to(device=device, dtype=dtype),
+            self.ego_T_cam.to(device=device, dtype=dtype),
             self.image_size,
         )
 

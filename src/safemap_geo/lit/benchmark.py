@@ -53,9 +53,16 @@ class BenchmarkResult:
 _EMPTY = {"pts": [], "labels": [], "scores": []}
 
 
-def _predict(model: nn.Module, images: torch.Tensor | None, mask: torch.Tensor, grid: BevGrid, top_k: int,
-             batch: Mapping[str, Any] | None = None, prev: TemporalInputs | None = None,
-             pv: torch.Tensor | None = None) -> list[dict[str, Any]]:
+def _predict(
+    model: nn.Module,
+    images: torch.Tensor | None,
+    mask: torch.Tensor,
+    grid: BevGrid,
+    top_k: int,
+    batch: Mapping[str, Any] | None = None,
+    prev: TemporalInputs | None = None,
+    pv: torch.Tensor | None = None,
+) -> list[dict[str, Any]]:
     """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed).
 
     ``batch`` gives the per-sample calibration and ``prev`` the previous frames. With ``pv`` (S, N, C, h, w),
@@ -84,8 +91,9 @@ def _predict(model: nn.Module, images: torch.Tensor | None, mask: torch.Tensor, 
 _VIEW_KINDS = ("full", "missing", "random")
 
 
-def _stacked(items: Sequence[tuple[str, torch.Tensor, torch.Tensor]],
-             max_samples: int) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor]]:
+def _stacked(
+    items: Sequence[tuple[str, torch.Tensor, torch.Tensor]], max_samples: int
+) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor]]:
     """Conditions' ``(name, pv (B, ...), mask (B, N))`` stacked into batches of at most ``max_samples`` samples,
     those with every view available apart from those with views missing (SafeMap takes another path for
     them)."""
@@ -93,8 +101,12 @@ def _stacked(items: Sequence[tuple[str, torch.Tensor, torch.Tensor]],
         group = [it for it in items if bool(it[2].all()) == complete]
         per = max(1, max_samples // max(1, group[0][1].shape[0])) if group else 1
         for start in range(0, len(group), per):
-            part = group[start:start + per]
-            yield [n for n, _, _ in part], torch.cat([p for _, p, _ in part]), torch.cat([m for _, _, m in part])
+            part = group[start : start + per]
+            yield (
+                [n for n, _, _ in part],
+                torch.cat([p for _, p, _ in part]),
+                torch.cat([m for _, _, m in part]),
+            )
 
 
 def shares_features(model: nn.Module) -> bool:
@@ -116,8 +128,10 @@ def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Ten
         the backbone being per image in evaluation mode).
     """
     if complete.ndim != 5 or tuple(mask.shape) != tuple(complete.shape[:2]) or mask.dtype != torch.bool:
-        raise ValueError(f"masked_features: need complete (B, N, C, h, w) and a (B, N) bool mask, got "
-                         f"{tuple(complete.shape)} and {tuple(mask.shape)} {mask.dtype}")
+        raise ValueError(
+            f"masked_features: need complete (B, N, C, h, w) and a (B, N) bool mask, got "
+            f"{tuple(complete.shape)} and {tuple(mask.shape)} {mask.dtype}"
+        )
     return torch.where(mask[:, :, None, None, None], complete, blank.to(complete.dtype))
 
 
@@ -188,15 +202,20 @@ def run_benchmark(
         features = None  # (complete, blank): one feature extraction for every view-dropping condition
         pending: list[tuple[str, torch.Tensor, torch.Tensor]] = []  # view conditions: (name, pv, mask)
         for cond in conditions:
-            imgs, mask = condition_inputs(cond, images, camera_names, keys, seed=seed, split=split,
-                                          corruption=corruption)
+            imgs, mask = condition_inputs(
+                cond, images, camera_names, keys, seed=seed, split=split, corruption=corruption
+            )
             if base_mask is not None:
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
             prev = previous_inputs(batch, mask, persistent=cond.persistent)
             if share and cond.kind in _VIEW_KINDS and prev is None:
                 if features is None:
-                    full = images if base_mask is None else images * base_mask[:, :, None, None, None].to(images.dtype)
+                    full = (
+                        images
+                        if base_mask is None
+                        else images * base_mask[:, :, None, None, None].to(images.dtype)
+                    )
                     model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
                     features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
                 pending.append((str(cond), masked_features(*features, mask), mask))
@@ -205,7 +224,7 @@ def run_benchmark(
         for names, pv, mask in _stacked(pending, max(condition_batch, b)):
             preds = _predict(model, None, mask, grid, top_k, batch, pv=pv)
             for j, name in enumerate(names):
-                result.predictions[name].extend(preds[j * b:(j + 1) * b])
+                result.predictions[name].extend(preds[j * b : (j + 1) * b])
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))
@@ -214,7 +233,13 @@ def run_benchmark(
     for cond in conditions:
         name = str(cond)
         scores = metrics.score(result.predictions[name], result.ground_truths, class_names)
-        result.rows.append({"condition": name, "mAP": scores["mAP"], "AP": scores["AP"],
-                            "num_samples": len(result.ground_truths)})
+        result.rows.append(
+            {
+                "condition": name,
+                "mAP": scores["mAP"],
+                "AP": scores["AP"],
+                "num_samples": len(result.ground_truths),
+            }
+        )
         log.info("%-32s mAP %.4f", name, scores["mAP"])
     return result

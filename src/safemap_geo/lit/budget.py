@@ -26,7 +26,9 @@ def estimate_seconds(seconds_per_step: float, remaining_steps: int, later_steps:
     if not seconds_per_step >= 0.0:
         raise ValueError(f"seconds_per_step must be >= 0, got {seconds_per_step}")
     if remaining_steps < 0 or not later_steps >= 0.0:
-        raise ValueError(f"remaining_steps and later_steps must be >= 0, got {remaining_steps}, {later_steps}")
+        raise ValueError(
+            f"remaining_steps and later_steps must be >= 0, got {remaining_steps}, {later_steps}"
+        )
     return seconds_per_step * (remaining_steps + later_steps)
 
 
@@ -40,8 +42,13 @@ class StepTimeEstimate(pl.Callback):
         label: what the estimate is of, in the message (e.g. ``the demo``).
     """
 
-    def __init__(self, warmup_steps: int = 20, budget_s: float | None = None, later_steps: float = 0.0,
-                 label: str = "this run") -> None:
+    def __init__(
+        self,
+        warmup_steps: int = 20,
+        budget_s: float | None = None,
+        later_steps: float = 0.0,
+        label: str = "this run",
+    ) -> None:
         super().__init__()
         if int(warmup_steps) < 2:
             raise ValueError(f"warmup_steps must be >= 2, got {warmup_steps}")
@@ -57,8 +64,9 @@ class StepTimeEstimate(pl.Callback):
         self.estimate_s: float | None = None
         self.seconds_per_step: float | None = None
 
-    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any,
-                           batch_idx: int) -> None:
+    def on_train_batch_end(
+        self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any, batch_idx: int
+    ) -> None:
         step = int(trainer.global_step)
         if self.estimate_s is not None or step < self.warmup_steps // 2:
             return
@@ -74,12 +82,19 @@ class StepTimeEstimate(pl.Callback):
         remaining = max(max_steps - step, 0)
         self.estimate_s = estimate_seconds(self.seconds_per_step, remaining, self.later_steps)
         own = self.seconds_per_step * remaining
-        msg = (f"step {step}: {self.seconds_per_step:.2f} s/step; the remaining {remaining} steps take about "
-               f"{own / 60:.1f} min (validation not included)")
+        msg = (
+            f"step {step}: {self.seconds_per_step:.2f} s/step; the remaining {remaining} steps take about "
+            f"{own / 60:.1f} min (validation not included)"
+        )
         if self.later_steps:
             msg += f"; {self.label} about {self.estimate_s / 60:.1f} min more"
         if self.budget_s is not None and self.estimate_s > self.budget_s:
-            log.warning("%s: more than the %.1f min budget of %s. The run is not cut short (its result does not "
-                        "depend on the machine's speed); it only ends later.", msg, self.budget_s / 60, self.label)
+            log.warning(
+                "%s: more than the %.1f min budget of %s. The run is not cut short (its result does not "
+                "depend on the machine's speed); it only ends later.",
+                msg,
+                self.budget_s / 60,
+                self.label,
+            )
         else:
             log.info("%s", msg)

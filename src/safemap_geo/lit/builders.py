@@ -42,7 +42,9 @@ def _positive_int(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
     if value is None:
         return
     if isinstance(value, bool) or not isinstance(value, int) or value < (0 if allow_zero else 1):
-        raise ValueError(f"{key} must be a {'non-negative' if allow_zero else 'positive'} integer, got {value!r}")
+        raise ValueError(
+            f"{key} must be a {'non-negative' if allow_zero else 'positive'} integer, got {value!r}"
+        )
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -86,18 +88,24 @@ def _check_training_values(cfg: DictConfig) -> None:
         known = [f.name for f in dataclasses.fields(ViewMasking)]
         unknown = set(vm) - set(known)
         if unknown:
-            raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: {', '.join(known)}")
+            raise ValueError(
+                f"module.view_masking: unknown keys {sorted(unknown)}; known: {', '.join(known)}"
+            )
         masking = ViewMasking(**vm)
         if names is not None:
             num_views = len(names)
             if masking.k >= num_views:
-                raise ValueError(f"module.view_masking.k={masking.k} leaves no view of the rig's {num_views} "
-                                 f"cameras; use k < {num_views} (checked also while view_masking.prob=0)")
+                raise ValueError(
+                    f"module.view_masking.k={masking.k} leaves no view of the rig's {num_views} "
+                    f"cameras; use k < {num_views} (checked also while view_masking.prob=0)"
+                )
     mode = OmegaConf.select(cfg, "module.nonfinite_loss")
     if mode is not None and mode not in ("error", "skip"):
         raise ValueError(f"module.nonfinite_loss must be 'error' or 'skip', got {mode!r}")
     steps = OmegaConf.select(cfg, "trainer.max_steps")
-    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps == 0 or steps < -1):
+    if steps is not None and (
+        isinstance(steps, bool) or not isinstance(steps, int) or steps == 0 or steps < -1
+    ):
         raise ValueError(f"trainer.max_steps must be a positive integer (or -1: no limit), got {steps!r}")
     vci = OmegaConf.select(cfg, "trainer.val_check_interval")
     if isinstance(vci, int) and not isinstance(vci, bool):
@@ -148,14 +156,27 @@ def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None
     module_cfg = OmegaConf.to_container(cfg.get("module", {}), resolve=True)
     assert isinstance(module_cfg, dict)
-    known = {"num_pts", "top_k", "view_masking", "backbone_lr_mult", "backbone_prefixes", "lr_mults", "class_names",
-             "nonfinite_loss"}
+    known = {
+        "num_pts",
+        "top_k",
+        "view_masking",
+        "backbone_lr_mult",
+        "backbone_prefixes",
+        "lr_mults",
+        "class_names",
+        "nonfinite_loss",
+    }
     unknown = set(module_cfg) - known
     if unknown:
         raise ValueError(f"module: unknown keys {sorted(unknown)}; known: {sorted(known)}")
     return MapLitModule(
-        model=model, criterion=criterion, optimizer=optimizer, scheduler=scheduler, grid=grid,
-        run_config=run_config(cfg) if save_config else None, **module_cfg,
+        model=model,
+        criterion=criterion,
+        optimizer=optimizer,
+        scheduler=scheduler,
+        grid=grid,
+        run_config=run_config(cfg) if save_config else None,
+        **module_cfg,
     )
 
 
@@ -186,8 +207,11 @@ def build_loggers(cfg: DictConfig) -> list[pl.loggers.Logger]:
     return _instantiate_group(cfg.get("logger"), "logger")
 
 
-def build_trainer(cfg: DictConfig, callbacks: list[pl.Callback] | None = None,
-                  loggers: list[pl.loggers.Logger] | None = None) -> pl.Trainer:
+def build_trainer(
+    cfg: DictConfig,
+    callbacks: list[pl.Callback] | None = None,
+    loggers: list[pl.loggers.Logger] | None = None,
+) -> pl.Trainer:
     """Instantiate ``cfg.trainer`` with the callbacks and loggers (no loggers: logging off).
 
     Progress-bar callbacks are dropped when ``trainer.enable_progress_bar`` is false.

@@ -50,7 +50,9 @@ def _is_local(path: str) -> bool:
 
 def nonfinite_parameters(module: torch.nn.Module) -> list[str]:
     """Names of the parameters and floating-point buffers of ``module`` holding NaN or inf."""
-    named = list(module.named_parameters()) + [(n, b) for n, b in module.named_buffers() if b.is_floating_point()]
+    named = list(module.named_parameters()) + [
+        (n, b) for n, b in module.named_buffers() if b.is_floating_point()
+    ]
     return [name for name, t in named if not bool(torch.isfinite(t.detach()).all())]
 
 
@@ -66,8 +68,10 @@ class AtomicModelCheckpoint(ModelCheckpoint):
     def __init__(self, *args: Any, every_n_train_steps: int | None = None, **kwargs: Any) -> None:
         n = 0 if every_n_train_steps is None else every_n_train_steps
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise ValueError(f"callbacks.model_checkpoint.every_n_train_steps must be a non-negative integer or "
-                             f"null, got {every_n_train_steps!r}")
+            raise ValueError(
+                f"callbacks.model_checkpoint.every_n_train_steps must be a non-negative integer or "
+                f"null, got {every_n_train_steps!r}"
+            )
         super().__init__(*args, **kwargs)
         self.last_every_n_train_steps = n
         self._last_step_of_last = -1
@@ -76,7 +80,9 @@ class AtomicModelCheckpoint(ModelCheckpoint):
     def _may_save(self, trainer: pl.Trainer) -> bool:
         from lightning.pytorch.trainer.states import TrainerFn
 
-        return not (bool(trainer.fast_dev_run) or trainer.state.fn != TrainerFn.FITTING or trainer.sanity_checking)
+        return not (
+            bool(trainer.fast_dev_run) or trainer.state.fn != TrainerFn.FITTING or trainer.sanity_checking
+        )
 
     def _write_last(self, trainer: pl.Trainer) -> None:
         if not self.save_last or (self._last_step_of_last == trainer.global_step and self.last_model_path):
@@ -84,8 +90,9 @@ class AtomicModelCheckpoint(ModelCheckpoint):
         self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
         self._last_step_of_last = trainer.global_step
 
-    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any,
-                           batch_idx: int) -> None:
+    def on_train_batch_end(
+        self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any, batch_idx: int
+    ) -> None:
         n = self.last_every_n_train_steps
         if n >= 1 and trainer.global_step % n == 0 and trainer.global_step > 0 and self._may_save(trainer):
             self._write_last(trainer)
@@ -111,7 +118,9 @@ class AtomicModelCheckpoint(ModelCheckpoint):
         if self._may_save(trainer):
             self._write_last(trainer)
 
-    def on_exception(self, trainer: pl.Trainer, pl_module: pl.LightningModule, exception: BaseException) -> None:
+    def on_exception(
+        self, trainer: pl.Trainer, pl_module: pl.LightningModule, exception: BaseException
+    ) -> None:
         """SIGTERM (Lightning raises it after the current batch) or Ctrl-C: write ``last.ckpt`` now.
 
         Any other exception writes nothing: the previous save point stays the newest checkpoint.
@@ -128,7 +137,8 @@ class AtomicModelCheckpoint(ModelCheckpoint):
         if bad:
             raise FloatingPointError(
                 f"refusing to write {os.path.basename(str(filepath))} at step {trainer.global_step}: non-finite "
-                f"weights in {', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}")
+                f"weights in {', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}"
+            )
         if not _is_local(filepath):
             super()._save_checkpoint(trainer, filepath)
             return
@@ -166,7 +176,9 @@ def _check_prefer(prefer: tuple[str, ...] | list[str]) -> tuple[str, ...]:
     return prefer
 
 
-def find_checkpoint(path: str | os.PathLike, prefer: tuple[str, ...] = ("last",), label: str = "ckpt_path") -> Path:
+def find_checkpoint(
+    path: str | os.PathLike, prefer: tuple[str, ...] = ("last",), label: str = "ckpt_path"
+) -> Path:
     """The checkpoint file that ``path`` names, trying run-directory checkpoints in the order ``prefer``.
 
     Args:
@@ -194,8 +206,12 @@ def find_checkpoint(path: str | os.PathLike, prefer: tuple[str, ...] = ("last",)
     return p
 
 
-def resolve_ckpt_path(ckpt_path: str | os.PathLike | None, output_dir: str | os.PathLike,
-                      must_exist: bool = False, prefer: tuple[str, ...] = ("last",)) -> str | None:
+def resolve_ckpt_path(
+    ckpt_path: str | os.PathLike | None,
+    output_dir: str | os.PathLike,
+    must_exist: bool = False,
+    prefer: tuple[str, ...] = ("last",),
+) -> str | None:
     """Turn the training CLI's ``ckpt_path`` config value into a checkpoint file (or None to start fresh).
 
     Args:

@@ -43,9 +43,12 @@ def _corruption_tables() -> tuple[tuple[str, ...], tuple[object, ...]]:
     return tuple(corruptions.CORRUPTIONS), tuple(corruptions.SEVERITIES)
 
 
-def parse_condition(text: str, camera_names: Sequence[str],
-                    corruptions: Sequence[str] | None = None,
-                    severities: Sequence[object] | None = None) -> Condition:
+def parse_condition(
+    text: str,
+    camera_names: Sequence[str],
+    corruptions: Sequence[str] | None = None,
+    severities: Sequence[object] | None = None,
+) -> Condition:
     """:func:`safemap_geo.eval.conditions.parse_condition` against the rig's cameras and the corruption tables
     (``data.corruptions`` unless given); errors are prefixed with ``eval.conditions:``.
 
@@ -60,9 +63,12 @@ def parse_condition(text: str, camera_names: Sequence[str],
         raise ValueError(f"eval.conditions: {e}; groups: {list(GROUPS)}") from None
 
 
-def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
-                      corruptions: Sequence[str] | None = None,
-                      severities: Sequence[object] | None = None) -> list[Condition]:
+def expand_conditions(
+    spec: Sequence[str] | str,
+    camera_names: Sequence[str],
+    corruptions: Sequence[str] | None = None,
+    severities: Sequence[object] | None = None,
+) -> list[Condition]:
     """Expand groups and single conditions into a list of conditions, duplicates dropped, order kept.
 
     Args:
@@ -84,16 +90,24 @@ def expand_conditions(spec: Sequence[str] | str, camera_names: Sequence[str],
         elif entry == "corruption":
             if corruptions is None or severities is None:
                 corruptions, severities = _corruption_tables()
-            items = [Condition("corruption", corruption=c, severity=s) for c in corruptions for s in severities]
+            items = [
+                Condition("corruption", corruption=c, severity=s) for c in corruptions for s in severities
+            ]
         else:
             items = [parse_condition(entry, camera_names, corruptions, severities)]
         out.extend(c for c in items if c not in out)
     return out
 
 
-def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: Sequence[str],
-                     sample_keys: Sequence[int], seed: int = 0, split: str = "val",
-                     corruption: Mapping[str, Any] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def condition_inputs(
+    condition: Condition,
+    images: torch.Tensor,
+    camera_names: Sequence[str],
+    sample_keys: Sequence[int],
+    seed: int = 0,
+    split: str = "val",
+    corruption: Mapping[str, Any] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The model inputs of a batch under ``condition``.
 
     Args:
@@ -132,10 +146,16 @@ def condition_inputs(condition: Condition, images: torch.Tensor, camera_names: S
     elif condition.kind == "corruption":
         from safemap_geo.data.corruptions import corrupt
 
-        images, vm = corrupt(images, condition.corruption, condition.severity, seed=int(seed),
-                             index=[int(k) for k in sample_keys], split=split, **dict(corruption or {}))
+        images, vm = corrupt(
+            images,
+            condition.corruption,
+            condition.severity,
+            seed=int(seed),
+            index=[int(k) for k in sample_keys],
+            split=split,
+            **dict(corruption or {}),
+        )
         mask = vm.to(device=images.device, dtype=torch.bool)
     else:
         raise ValueError(f"unknown condition kind {condition.kind!r}; known: {list(KINDS)}")
     return images * mask[:, :, None, None, None].to(images.dtype), mask
-

@@ -24,8 +24,9 @@ def _image_size(image_size: Sequence[int] | None, key: str) -> tuple[int, int] |
     return h, w
 
 
-def camera_rig(preset: str = "nuscenes", image_size: Sequence[int] | None = None,
-               cameras: Sequence[str] | None = None) -> CameraRig:
+def camera_rig(
+    preset: str = "nuscenes", image_size: Sequence[int] | None = None, cameras: Sequence[str] | None = None
+) -> CameraRig:
     """A preset rig (``nuscenes`` or ``argoverse2``) at ``image_size`` (H, W), optionally a subset of cameras."""
     if preset not in _PRESETS:
         raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
@@ -47,7 +48,10 @@ def nuscenes_rig(image_size: Sequence[int] | None = None) -> CameraRig:
     return camera_rig("nuscenes", image_size)
 
 
-def bev_grid(x_range: Sequence[float] = (-30.0, 30.0), y_range: Sequence[float] = (-15.0, 15.0),
-             resolution: float = 0.6) -> BevGrid:
+def bev_grid(
+    x_range: Sequence[float] = (-30.0, 30.0),
+    y_range: Sequence[float] = (-15.0, 15.0),
+    resolution: float = 0.6,
+) -> BevGrid:
     """A :class:`BevGrid` from plain lists (Hydra passes ListConfigs; the grid must stay hashable)."""
     return BevGrid(tuple(float(v) for v in x_range), tuple(float(v) for v in y_range), float(resolution))

@@ -36,8 +36,9 @@ def sample_keys(batch: Mapping[str, Any], fallback_offset: Any = None) -> list[A
     return keys
 
 
-def calibration_inputs(batch: Mapping[str, Any], device: torch.device | str | None = None,
-                       index: Sequence[int] | None = None) -> dict[str, torch.Tensor]:
+def calibration_inputs(
+    batch: Mapping[str, Any], device: torch.device | str | None = None, index: Sequence[int] | None = None
+) -> dict[str, torch.Tensor]:
     """The batch's per-sample calibration as model keyword arguments: ``{intrinsics (B, N, 3, 3), ego_T_cam
     (B, N, 4, 4)}`` (rows ``index`` only when given, on ``device``), or ``{}`` when the batch carries none."""
     if batch.get("intrinsics") is None or batch.get("ego_T_cam") is None:
@@ -50,7 +51,9 @@ def calibration_inputs(batch: Mapping[str, Any], device: torch.device | str | No
     return out
 
 
-def decode_outputs(outputs: Mapping[str, torch.Tensor], grid: BevGrid, top_k: int = 50) -> list[dict[str, np.ndarray]]:
+def decode_outputs(
+    outputs: Mapping[str, torch.Tensor], grid: BevGrid, top_k: int = 50
+) -> list[dict[str, np.ndarray]]:
     """Top-k predictions per sample in metres.
 
     Args:
@@ -79,15 +82,20 @@ def ground_truth(batch: Mapping[str, Any]) -> list[dict[str, Any]]:
     """B dicts ``pts`` (list of (P_k, 2) float arrays, metres) and ``labels`` (K,) int64 from a collated batch."""
     out = []
     for pts, labels in zip(batch["gt_pts"], batch["gt_labels"]):
-        out.append({
-            "pts": [np.asarray(p, dtype=np.float64) for p in pts],
-            "labels": np.asarray(torch.as_tensor(labels).cpu().numpy(), dtype=np.int64).reshape(-1),
-        })
+        out.append(
+            {
+                "pts": [np.asarray(p, dtype=np.float64) for p in pts],
+                "labels": np.asarray(torch.as_tensor(labels).cpu().numpy(), dtype=np.int64).reshape(-1),
+            }
+        )
     return out
 
 
-def score(predictions: Sequence[Mapping[str, Any]], ground_truths: Sequence[Mapping[str, Any]],
-          class_names: Sequence[str] = CLASS_NAMES) -> dict[str, Any]:
+def score(
+    predictions: Sequence[Mapping[str, Any]],
+    ground_truths: Sequence[Mapping[str, Any]],
+    class_names: Sequence[str] = CLASS_NAMES,
+) -> dict[str, Any]:
     """Chamfer AP over a data set: ``{"mAP": float, "AP": {class_name: float}}``."""
     from safemap_geo.eval.chamfer_ap import evaluate
 

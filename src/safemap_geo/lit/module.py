@@ -108,8 +108,15 @@ class MapLitModule(pl.LightningModule):
             raise ValueError(f"module.backbone_lr_mult must be >= 0, got {backbone_lr_mult}")
         lr_mults = {str(k): v for k, v in dict(lr_mults or {}).items()}
         for prefix, mult in lr_mults.items():
-            if not prefix or not isinstance(mult, int | float) or isinstance(mult, bool) or not float(mult) >= 0.0:
-                raise ValueError(f"module.lr_mults: need non-empty prefix -> multiplier >= 0, got {prefix!r}: {mult!r}")
+            if (
+                not prefix
+                or not isinstance(mult, int | float)
+                or isinstance(mult, bool)
+                or not float(mult) >= 0.0
+            ):
+                raise ValueError(
+                    f"module.lr_mults: need non-empty prefix -> multiplier >= 0, got {prefix!r}: {mult!r}"
+                )
         if nonfinite_loss not in ("error", "skip"):
             raise ValueError(f"module.nonfinite_loss must be 'error' or 'skip', got {nonfinite_loss!r}")
         model_pts = getattr(model, "num_pts", None)
@@ -128,7 +135,9 @@ class MapLitModule(pl.LightningModule):
             vm = dict(view_masking)
             unknown = set(vm) - {"prob", "k", "seed", "persistent"}
             if unknown:
-                raise ValueError(f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed, persistent")
+                raise ValueError(
+                    f"module.view_masking: unknown keys {sorted(unknown)}; known: prob, k, seed, persistent"
+                )
             view_masking = ViewMasking(**vm)
         self.view_masking = view_masking
         self.backbone_lr_mult = float(backbone_lr_mult)
@@ -142,10 +151,14 @@ class MapLitModule(pl.LightningModule):
         self.nonfinite_skipped = 0
 
     # ------------------------------------------------------------------ steps
-    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None, **calibration: Any) -> dict[str, Any]:
+    def forward(
+        self, images: torch.Tensor, view_mask: torch.Tensor | None = None, **calibration: Any
+    ) -> dict[str, Any]:
         return self.model(images, view_mask=view_mask, **calibration)
 
-    def _run(self, batch: Mapping[str, Any], images: torch.Tensor, view_mask: torch.Tensor, persistent: bool) -> dict:
+    def _run(
+        self, batch: Mapping[str, Any], images: torch.Tensor, view_mask: torch.Tensor, persistent: bool
+    ) -> dict:
         """The model's outputs with the batch's calibration; a sequence batch's previous frames go in as ``prev``
         (their masks persistent or not)."""
         calibration = metrics.calibration_inputs(batch, self.device)
@@ -157,8 +170,14 @@ class MapLitModule(pl.LightningModule):
     def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
         from safemap_geo.models import build_targets
 
-        return build_targets(batch["gt_pts"], batch["gt_labels"], self.grid, self.num_pts, device=self.device,
-                             num_classes=len(self.class_names))
+        return build_targets(
+            batch["gt_pts"],
+            batch["gt_labels"],
+            self.grid,
+            self.num_pts,
+            device=self.device,
+            num_classes=len(self.class_names),
+        )
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor | None:
         images = batch["images"]
@@ -174,9 +193,11 @@ class MapLitModule(pl.LightningModule):
         if not finite:
             terms = {k: float(v.detach()) for k, v in losses.items() if "." not in k}
             bad = [k for k, v in terms.items() if not torch.isfinite(torch.tensor(v))]
-            message = (f"non-finite training loss at global step {self.global_step} (batch {batch_idx}): "
-                       f"{', '.join(bad) or 'on another rank'} not finite; terms: "
-                       + ", ".join(f"{k}={v:.4g}" for k, v in terms.items()))
+            message = (
+                f"non-finite training loss at global step {self.global_step} (batch {batch_idx}): "
+                f"{', '.join(bad) or 'on another rank'} not finite; terms: "
+                + ", ".join(f"{k}={v:.4g}" for k, v in terms.items())
+            )
             if self.nonfinite_loss == "error":
                 raise FloatingPointError(message + "; module.nonfinite_loss=skip skips such batches")
             self.nonfinite_skipped += 1
@@ -186,8 +207,10 @@ class MapLitModule(pl.LightningModule):
         if self.nonfinite_loss == "skip":
             self.log("train/nonfinite_skipped", float(self.nonfinite_skipped), batch_size=b)
         self.log("train/loss", loss, prog_bar=True, batch_size=b)
-        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items() if k != "loss" and "." not in k},
-                      batch_size=b)
+        self.log_dict(
+            {f"train/{k}": v.detach() for k, v in losses.items() if k != "loss" and "." not in k},
+            batch_size=b,
+        )
         if self.view_masking.enabled:
             self.log("train/views_dropped", (~view_mask).sum(dim=1).float().mean(), batch_size=b)
         return loss
@@ -255,7 +278,10 @@ class MapLitModule(pl.LightningModule):
             return optimizer
         total = int(self.trainer.estimated_stepping_batches) if self._trainer is not None else 1
         scheduler = self.scheduler_factory(optimizer, total_steps=max(total, 1))
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step", "frequency": 1}}
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "step", "frequency": 1},
+        }
 
     def on_train_start(self) -> None:
         """Give a resumed run's schedule the length of this run (a resume with more steps stretches it)."""
@@ -265,9 +291,14 @@ class MapLitModule(pl.LightningModule):
         for scheduler in _as_list(self.lr_schedulers()):
             for fn in getattr(scheduler, "lr_lambdas", ()):
                 if hasattr(fn, "total_steps") and int(fn.total_steps) != total:
-                    log.warning("scheduler: the checkpoint's schedule spans %d steps, this run %d; continuing with "
-                                "%d (the curve changes from step %d on)", fn.total_steps, total, total,
-                                self.global_step)
+                    log.warning(
+                        "scheduler: the checkpoint's schedule spans %d steps, this run %d; continuing with "
+                        "%d (the curve changes from step %d on)",
+                        fn.total_steps,
+                        total,
+                        total,
+                        self.global_step,
+                    )
                     fn.total_steps = total
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
@@ -279,8 +310,12 @@ class MapLitModule(pl.LightningModule):
     # ------------------------------------------------------------------ checkpoints
     def _generators(self) -> dict[str, torch.Generator]:
         """Every ``torch.Generator`` held by a submodule (e.g. G-PVR's sampler), by ``module.attribute``."""
-        return {f"{name}.{attr}" if name else attr: value for name, mod in self.named_modules()
-                for attr, value in vars(mod).items() if isinstance(value, torch.Generator)}
+        return {
+            f"{name}.{attr}" if name else attr: value
+            for name, mod in self.named_modules()
+            for attr, value in vars(mod).items()
+            if isinstance(value, torch.Generator)
+        }
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         if self.run_config is not None:

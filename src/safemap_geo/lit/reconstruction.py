@@ -26,7 +26,9 @@ from safemap_geo.lit import metrics
 __all__ = ["feature_mean", "reconstruction_quality"]
 
 
-def feature_mean(model: Any, loader: Iterable[Mapping[str, Any]], max_batches: int | None = None) -> torch.Tensor:
+def feature_mean(
+    model: Any, loader: Iterable[Mapping[str, Any]], max_batches: int | None = None
+) -> torch.Tensor:
     """The mean (N, C, h, w) float64 of the model's complete-view PV features over a loader (the training split).
 
     Raises:
@@ -45,9 +47,13 @@ def feature_mean(model: Any, loader: Iterable[Mapping[str, Any]], max_batches: i
     return total / count
 
 
-def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], names: Sequence[str],
-                           max_batches: int | None = None, reference: torch.Tensor | None = None
-                           ) -> dict[str, dict[str, float]]:
+def reconstruction_quality(
+    model: Any,
+    loader: Iterable[Mapping[str, Any]],
+    names: Sequence[str],
+    max_batches: int | None = None,
+    reference: torch.Tensor | None = None,
+) -> dict[str, dict[str, float]]:
     """Per camera ``{"r2_gpvr", "r2_mean_of_views", "mse_gpvr", "cells", "zero_point"}``, plus ``"all"`` pooling
     the cameras.
 
@@ -63,8 +69,10 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
         ValueError: the model has no G-PVR, or the loader yields no batch.
     """
     if getattr(model, "gpvr", None) is None or getattr(model.gpvr, "sampler", None) is None:
-        raise ValueError("eval.reconstruction: needs a SafeMap checkpoint whose G-PVR attends (not gpvr.sampler=mean "
-                         "or gpvr.enabled=false)")
+        raise ValueError(
+            "eval.reconstruction: needs a SafeMap checkpoint whose G-PVR attends (not gpvr.sampler=mean "
+            "or gpvr.enabled=false)"
+        )
     n = len(names)
     stats: dict[int, dict[str, torch.Tensor | float]] = {}
     batches = 0
@@ -79,8 +87,10 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
             pv_model = model.extract_pv(images)  # (B, N, C, h, w), complete views
             pv = pv_model.double()  # statistics in float64
             if reference is not None and tuple(reference.shape) != tuple(pv.shape[1:]):
-                raise ValueError(f"reconstruction_quality: reference must be (N, C, h, w) = {tuple(pv.shape[1:])}, "
-                                 f"got {tuple(reference.shape)}")
+                raise ValueError(
+                    f"reconstruction_quality: reference must be (N, C, h, w) = {tuple(pv.shape[1:])}, "
+                    f"got {tuple(reference.shape)}"
+                )
             b = pv.shape[0]
             for cam in range(n):
                 mask = torch.ones(b, n, dtype=torch.bool, device=pv.device)
@@ -88,8 +98,9 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
                 rec = model.reconstruct(pv_model, mask, calibration).features.double()  # (B, C, h, w)
                 target = pv[:, cam]
                 mean_views = (pv.sum(1) - target) / (n - 1)
-                s = stats.setdefault(cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0,
-                                           "sst_ref": 0.0})
+                s = stats.setdefault(
+                    cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0, "sst_ref": 0.0}
+                )
                 if reference is not None:
                     s["sst_ref"] += float((target - reference[cam].to(target)).square().sum())
                 s["sum"] = s["sum"] + target.sum(dim=(0, 2, 3))
@@ -104,12 +115,26 @@ def reconstruction_quality(model: Any, loader: Iterable[Mapping[str, Any]], name
     total = {"sse": 0.0, "sse_mean": 0.0, "sst": 0.0, "cells": 0.0}
     zero = "per-channel mean" if reference is None else "training mean per camera, position and channel"
     for cam, s in stats.items():
-        sst = s["sst_ref"] if reference is not None else float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
+        sst = (
+            s["sst_ref"]
+            if reference is not None
+            else float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
+        )
         cells = s["count"] * s["sum"].numel()
-        out[names[cam]] = {"r2_gpvr": 1.0 - s["sse"] / sst, "r2_mean_of_views": 1.0 - s["sse_mean"] / sst,
-                           "mse_gpvr": s["sse"] / cells, "cells": cells, "zero_point": zero}
+        out[names[cam]] = {
+            "r2_gpvr": 1.0 - s["sse"] / sst,
+            "r2_mean_of_views": 1.0 - s["sse_mean"] / sst,
+            "mse_gpvr": s["sse"] / cells,
+            "cells": cells,
+            "zero_point": zero,
+        }
         for key, value in (("sse", s["sse"]), ("sse_mean", s["sse_mean"]), ("sst", sst), ("cells", cells)):
             total[key] += value
-    out["all"] = {"r2_gpvr": 1.0 - total["sse"] / total["sst"], "r2_mean_of_views": 1.0 - total["sse_mean"] / total["sst"],
-                  "mse_gpvr": total["sse"] / total["cells"], "cells": total["cells"], "zero_point": zero}
+    out["all"] = {
+        "r2_gpvr": 1.0 - total["sse"] / total["sst"],
+        "r2_mean_of_views": 1.0 - total["sse_mean"] / total["sst"],
+        "mse_gpvr": total["sse"] / total["cells"],
+        "cells": total["cells"],
+        "zero_point": zero,
+    }
     return out

@@ -23,7 +23,9 @@ __all__ = ["baseline_rows", "gather_directory", "merge_rows", "plot_samples", "w
 log = get_logger(__name__)
 
 
-def merge_rows(existing: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def merge_rows(
+    existing: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]
+) -> list[dict[str, Any]]:
     """``existing`` rows minus those of the (model, seed) pairs in ``new``, then ``new``.
 
     Re-evaluating a model replaces its rows; rows of the same model trained with another ``seed`` are kept, so
@@ -77,16 +79,24 @@ def baseline_rows(path: str | Path, model: str = ev.BASELINE) -> list[dict[str, 
     return [{**r, "model": ev.BASELINE} for r in chosen]
 
 
-def plot_samples(ground_truths: Sequence[Mapping[str, Any]], predictions: Sequence[Mapping[str, Any]],
-                 out_dir: Path, stem: str, grid: BevGrid, score_threshold: float = 0.3,
-                 titles: Sequence[str] | None = None) -> list[Path]:
+def plot_samples(
+    ground_truths: Sequence[Mapping[str, Any]],
+    predictions: Sequence[Mapping[str, Any]],
+    out_dir: Path,
+    stem: str,
+    grid: BevGrid,
+    score_threshold: float = 0.3,
+    titles: Sequence[str] | None = None,
+) -> list[Path]:
     """One PNG per sample: GT (left) and predictions above ``score_threshold`` (right), BEV, metres."""
     from safemap_geo.viz.bev import bev_comparison_figure
 
     window = (grid.x_range, grid.y_range)
     paths = []
     for i, (gt, pred) in enumerate(zip(ground_truths, predictions)):
-        fig = bev_comparison_figure(gt, pred, window, score_threshold, titles[i] if titles is not None else "")
+        fig = bev_comparison_figure(
+            gt, pred, window, score_threshold, titles[i] if titles is not None else ""
+        )
         path = out_dir / f"{stem}_{i}.png"
         fig.savefig(path)
         paths.append(path)
@@ -105,7 +115,13 @@ def _embed_pictures(out_dir: Path) -> None:
     groups: dict[str, list[str]] = {}
     for p in pictures:
         groups.setdefault(p.stem.rsplit("_", 1)[0].removeprefix("bev_"), []).append(p.name)
-    lines = ["", "## BEV pictures", "", "Ground truth (left) and predictions (right), per model and condition.", ""]
+    lines = [
+        "",
+        "## BEV pictures",
+        "",
+        "Ground truth (left) and predictions (right), per model and condition.",
+        "",
+    ]
     for group, names in groups.items():
         lines += [f"### {group}", "", " ".join(f"![{n}]({n})" for n in names), ""]
     atomic_write_text(md, text + "\n" + "\n".join(lines))
@@ -115,8 +131,14 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGrid,
-                       eval_cfg: Mapping[str, Any], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def write_eval_outputs(
+    result: Any,
+    model_name: str,
+    out_dir: Path,
+    grid: BevGrid,
+    eval_cfg: Mapping[str, Any],
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """Write ``report.json`` / ``report.md`` / ``report.csv``, the plots and the BEV pictures into ``out_dir``.
 
     Args:
@@ -139,9 +161,11 @@ def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGri
             existing = ev.load_report(out_dir / "report.json")["results"]
         splits = {r.get("split") for r in existing + rows if r.get("split") is not None}
         if len(splits) > 1:
-            raise ValueError(f"{out_dir / 'report.json'} holds rows of split {sorted(str(s) for s in splits - {rows[0].get('split')})}"
-                             f", these are split {rows[0].get('split')!r}: one report compares one split; write to "
-                             "another directory (hydra.run.dir) or set eval.append=false")
+            raise ValueError(
+                f"{out_dir / 'report.json'} holds rows of split {sorted(str(s) for s in splits - {rows[0].get('split')})}"
+                f", these are split {rows[0].get('split')!r}: one report compares one split; write to "
+                "another directory (hydra.run.dir) or set eval.append=false"
+            )
         all_rows = merge_rows(existing, rows)
         summary_rows = all_rows
         if eval_cfg.get("baseline_report"):
@@ -150,14 +174,22 @@ def write_eval_outputs(result: Any, model_name: str, out_dir: Path, grid: BevGri
         summary = ev.summarize(summary_rows)
         files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
     num_vis = int(eval_cfg.get("num_vis", 0) or 0)
-    if num_vis > 0:  # prediction-vs-GT pictures of the first samples under every condition, embedded in report.md
+    if (
+        num_vis > 0
+    ):  # prediction-vs-GT pictures of the first samples under every condition, embedded in report.md
         n = min(num_vis, len(result.ground_truths))
         files["bev"] = []
         for cond, preds in result.predictions.items():
             titles = [f"{model_name}, {cond}, sample {k}" for k in result.keys[:n]]
-            files["bev"] += plot_samples(result.ground_truths[:n], preds[:n], out_dir,
-                                         f"bev_{_safe(model_name)}_{_safe(cond)}", grid,
-                                         float(eval_cfg.get("vis_score_threshold", 0.3)), titles)
+            files["bev"] += plot_samples(
+                result.ground_truths[:n],
+                preds[:n],
+                out_dir,
+                f"bev_{_safe(model_name)}_{_safe(cond)}",
+                grid,
+                float(eval_cfg.get("vis_score_threshold", 0.3)),
+                titles,
+            )
         _embed_pictures(out_dir)
     print(ev.rows_to_markdown(rows))
     if model_name in summary:
@@ -191,7 +223,9 @@ def gather_directory(directory: Path, out: Path, stem: str = "summary") -> Path:
     for r in rows:
         runs_per_model.setdefault(r["model"], set()).add(r["run"])
     overrides = {run: _run_overrides(directory / run) for run in {r["run"] for r in rows}}
-    common = {m: set.intersection(*(set(overrides[run]) for run in runs)) for m, runs in runs_per_model.items()}
+    common = {
+        m: set.intersection(*(set(overrides[run]) for run in runs)) for m, runs in runs_per_model.items()
+    }
     for r in rows:
         if len(runs_per_model[r["model"]]) > 1:
             differing = [o for o in overrides[r["run"]] if o not in common[r["model"]]]

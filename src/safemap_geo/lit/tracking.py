@@ -29,15 +29,28 @@ class BevPictureLogger(pl.Callback):
 
     def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         samples = getattr(pl_module, "val_samples", None) or []
-        targets = [lg.experiment for lg in trainer.loggers if hasattr(getattr(lg, "experiment", None), "add_figure")]
-        if not trainer.is_global_zero or trainer.sanity_checking or not samples or not targets or not self.num_samples:
+        targets = [
+            lg.experiment for lg in trainer.loggers if hasattr(getattr(lg, "experiment", None), "add_figure")
+        ]
+        if (
+            not trainer.is_global_zero
+            or trainer.sanity_checking
+            or not samples
+            or not targets
+            or not self.num_samples
+        ):
             return
         from safemap_geo.viz.bev import bev_comparison_figure
 
         grid = pl_module.grid
         window = (grid.x_range, grid.y_range)
         for k, rec in enumerate(samples[: self.num_samples]):
-            fig = bev_comparison_figure(rec["gt"], rec["pred"], window, self.score_threshold,
-                                        f"step {trainer.global_step}, sample {rec['key']}")
+            fig = bev_comparison_figure(
+                rec["gt"],
+                rec["pred"],
+                window,
+                self.score_threshold,
+                f"step {trainer.global_step}, sample {rec['key']}",
+            )
             for exp in targets:
                 exp.add_figure(f"val/bev_{k}", fig, global_step=trainer.global_step, close=False)

@@ -63,26 +63,34 @@ _REAL_DATA = TrustedTarget("data", path_args=("root", "cache_dir"))
 
 #: ``_target_`` -> entry: the project's model classes, the rig and grid factories and the data modules,
 #: each under the names the shipped configs use and the defining module's name.
-TRUSTED_TARGETS: Mapping[str, TrustedTarget] = MappingProxyType({
-    "safemap_geo.models.MapTRLite": _MAPTR,
-    "safemap_geo.models.maptr.MapTRLite": _MAPTR,
-    "safemap_geo.models.safemap.SafeMap": _SAFEMAP,
-    "safemap_geo.lit.factories.camera_rig": TrustedTarget("rig"),
-    "safemap_geo.lit.factories.bev_grid": TrustedTarget("grid"),
-    "safemap_geo.data.SynthRoadDataModule": _SYNTHROAD,
-    "safemap_geo.data.datamodule.SynthRoadDataModule": _SYNTHROAD,
-    "safemap_geo.data.nuscenes.NuScenesDataModule": _REAL_DATA,
-    "safemap_geo.data.argoverse2.Argoverse2DataModule": _REAL_DATA,
-})
+TRUSTED_TARGETS: Mapping[str, TrustedTarget] = MappingProxyType(
+    {
+        "safemap_geo.models.MapTRLite": _MAPTR,
+        "safemap_geo.models.maptr.MapTRLite": _MAPTR,
+        "safemap_geo.models.safemap.SafeMap": _SAFEMAP,
+        "safemap_geo.lit.factories.camera_rig": TrustedTarget("rig"),
+        "safemap_geo.lit.factories.bev_grid": TrustedTarget("grid"),
+        "safemap_geo.data.SynthRoadDataModule": _SYNTHROAD,
+        "safemap_geo.data.datamodule.SynthRoadDataModule": _SYNTHROAD,
+        "safemap_geo.data.nuscenes.NuScenesDataModule": _REAL_DATA,
+        "safemap_geo.data.argoverse2.Argoverse2DataModule": _REAL_DATA,
+    }
+)
 
 #: kinds that may be nested inside a target of each kind (a model's and a data module's rig and grid).
-NESTED_KINDS: Mapping[str, tuple[str, ...]] = MappingProxyType({
-    "model": ("rig", "grid"), "data": ("rig", "grid"), "rig": (), "grid": (),
-})
+NESTED_KINDS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        "model": ("rig", "grid"),
+        "data": ("rig", "grid"),
+        "rig": (),
+        "grid": (),
+    }
+)
 
 #: the run-config sections ``safemap-eval`` builds, each with the kind its top-level target must be.
-RUN_CONFIG_SECTIONS: Mapping[str, str] = MappingProxyType({"model": "model", "rig": "rig", "grid": "grid",
-                                                            "data": "data"})
+RUN_CONFIG_SECTIONS: Mapping[str, str] = MappingProxyType(
+    {"model": "model", "rig": "rig", "grid": "grid", "data": "data"}
+)
 
 
 def _registry(trusted_models: Iterable[str]) -> dict[str, TrustedTarget]:
@@ -95,11 +103,14 @@ def _registry(trusted_models: Iterable[str]) -> dict[str, TrustedTarget]:
 
 
 def _refuse(source: str, where: str, what: str) -> UntrustedConfigError:
-    return UntrustedConfigError(f"{source}: refused to build {where}: {what}; nothing was called (SECURITY.md)")
+    return UntrustedConfigError(
+        f"{source}: refused to build {where}: {what}; nothing was called (SECURITY.md)"
+    )
 
 
-def _vet_value(value: Any, kinds: tuple[str, ...], source: str, where: str,
-               registry: Mapping[str, TrustedTarget]) -> None:
+def _vet_value(
+    value: Any, kinds: tuple[str, ...], source: str, where: str, registry: Mapping[str, TrustedTarget]
+) -> None:
     if isinstance(value, Mapping):
         if "_target_" in value:
             _vet_node(value, kinds, source, where, registry)
@@ -110,7 +121,9 @@ def _vet_value(value: Any, kinds: tuple[str, ...], source: str, where: str,
         for i, item in enumerate(value):
             _vet_value(item, kinds, source, f"{where}[{i}]", registry)
     elif isinstance(value, str) and "${" in value:
-        raise _refuse(source, where, f"the saved value {value!r} is an interpolation (a saved config is resolved)")
+        raise _refuse(
+            source, where, f"the saved value {value!r} is an interpolation (a saved config is resolved)"
+        )
 
 
 def _vet_data(value: Any, source: str, where: str) -> None:
@@ -122,11 +135,14 @@ def _vet_data(value: Any, source: str, where: str) -> None:
         for i, item in enumerate(value):
             _vet_data(item, source, f"{where}[{i}]")
     elif isinstance(value, str) and "${" in value:
-        raise _refuse(source, where, f"the saved value {value!r} is an interpolation (a saved config is resolved)")
+        raise _refuse(
+            source, where, f"the saved value {value!r} is an interpolation (a saved config is resolved)"
+        )
 
 
-def _vet_node(node: Any, kinds: tuple[str, ...], source: str, where: str,
-              registry: Mapping[str, TrustedTarget]) -> TrustedTarget:
+def _vet_node(
+    node: Any, kinds: tuple[str, ...], source: str, where: str, registry: Mapping[str, TrustedTarget]
+) -> TrustedTarget:
     if not isinstance(node, Mapping):
         raise _refuse(source, where, f"expected a config with a _target_, got {type(node).__name__}")
     target = node.get("_target_")
@@ -134,8 +150,12 @@ def _vet_node(node: Any, kinds: tuple[str, ...], source: str, where: str,
     if entry is None or entry.kind not in kinds:
         allowed = sorted(name for name, e in registry.items() if e.kind in kinds)
         kind_words = " / ".join(kinds) if kinds else "no nested"
-        raise _refuse(source, where, f"`_target_: {target}` is not one of the project's {kind_words} targets "
-                                     f"({', '.join(allowed) or 'none may be nested here'})")
+        raise _refuse(
+            source,
+            where,
+            f"`_target_: {target}` is not one of the project's {kind_words} targets "
+            f"({', '.join(allowed) or 'none may be nested here'})",
+        )
     for key in node:
         if isinstance(key, str) and key.startswith("_") and key.endswith("_") and key != "_target_":
             raise _refuse(source, f"{where}.{key}", f"Hydra's {key} is not accepted in a saved config")
@@ -145,8 +165,9 @@ def _vet_node(node: Any, kinds: tuple[str, ...], source: str, where: str,
     return entry
 
 
-def vet_section(node: Any, kind: str, source: str, where: str | None = None,
-                trusted_models: Iterable[str] = ()) -> tuple[dict[str, Any], list[str]]:
+def vet_section(
+    node: Any, kind: str, source: str, where: str | None = None, trusted_models: Iterable[str] = ()
+) -> tuple[dict[str, Any], list[str]]:
     """Check one saved config section before it is instantiated; drop its path arguments.
 
     Args:
@@ -169,8 +190,12 @@ def vet_section(node: Any, kind: str, source: str, where: str | None = None,
     return {k: v for k, v in node.items() if k not in entry.path_args}, dropped
 
 
-def vet_run_config(run_cfg: Any, source: str, sections: Mapping[str, str] = RUN_CONFIG_SECTIONS,
-                   trusted_models: Iterable[str] = ()) -> tuple[dict[str, Any], list[str]]:
+def vet_run_config(
+    run_cfg: Any,
+    source: str,
+    sections: Mapping[str, str] = RUN_CONFIG_SECTIONS,
+    trusted_models: Iterable[str] = (),
+) -> tuple[dict[str, Any], list[str]]:
     """Check a checkpoint's saved run config: the sections in ``sections`` fully, interpolations everywhere.
 
     Sections not in ``sections`` (``optimizer``, ``trainer``, ``callbacks``, ...) are never instantiated
@@ -195,7 +220,9 @@ def vet_run_config(run_cfg: Any, source: str, sections: Mapping[str, str] = RUN_
     dropped: list[str] = []
     for key, value in run_cfg.items():
         if key in sections:
-            out[key], gone = vet_section(value, sections[key], source, where=key, trusted_models=trusted_models)
+            out[key], gone = vet_section(
+                value, sections[key], source, where=key, trusted_models=trusted_models
+            )
             dropped += [f"{key}.{name}" for name in gone]
         else:  # never instantiated (optimizer, trainer, ...): read as data only
             _vet_data(value, str(source), str(key))
@@ -243,4 +270,5 @@ def vet_resume_state(ckpt: Mapping[str, Any], source: str) -> None:
             if not isinstance(path, str) or not isinstance(dirpath, str) or not _inside(path, dirpath):
                 raise UntrustedConfigError(
                     f"{source}: refused to resume: callback state {name!r} {key} = {path!r} lies outside its "
-                    f"checkpoint folder {dirpath!r}; nothing was called (SECURITY.md)")
+                    f"checkpoint folder {dirpath!r}; nothing was called (SECURITY.md)"
+                )

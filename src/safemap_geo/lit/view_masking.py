@@ -83,8 +83,9 @@ class ViewMasking:
             return torch.ones(num_views, dtype=torch.bool)
         return sample_view_mask(num_views, self.k, g)
 
-    def __call__(self, num_views: int, epoch: int, keys: Sequence[Hashable],
-                 device: torch.device | str | None = None) -> torch.Tensor:
+    def __call__(
+        self, num_views: int, epoch: int, keys: Sequence[Hashable], device: torch.device | str | None = None
+    ) -> torch.Tensor:
         """Masks (B, num_views) bool for the samples ``keys`` (B,) of a batch, on ``device``."""
         masks = [self.sample(num_views, epoch, key) for key in keys]
         if not masks:
@@ -92,7 +93,9 @@ class ViewMasking:
         return torch.stack(masks).to(device)
 
 
-def previous_inputs(batch: Mapping[str, Any], view_mask: torch.Tensor, persistent: bool) -> TemporalInputs | None:
+def previous_inputs(
+    batch: Mapping[str, Any], view_mask: torch.Tensor, persistent: bool
+) -> TemporalInputs | None:
     """The previous frames of a sequence batch as model inputs, or None for a batch of single frames.
 
     Args:
@@ -112,8 +115,11 @@ def previous_inputs(batch: Mapping[str, Any], view_mask: torch.Tensor, persisten
     if tuple(view_mask.shape) != (b, n):
         raise ValueError(f"previous_inputs: view_mask must be ({b}, {n}), got {tuple(view_mask.shape)}")
     mask = batch.get("prev_view_mask")
-    mask = (torch.ones(b, t, n, dtype=torch.bool, device=device) if mask is None
-            else torch.as_tensor(mask, dtype=torch.bool).to(device))
+    mask = (
+        torch.ones(b, t, n, dtype=torch.bool, device=device)
+        if mask is None
+        else torch.as_tensor(mask, dtype=torch.bool).to(device)
+    )
     if persistent:
         mask = mask & view_mask[:, None, :]
     images = images * mask[..., None, None, None].to(images.dtype)

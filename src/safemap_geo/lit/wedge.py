@@ -58,8 +58,14 @@ def _resample(pts: np.ndarray, num: int = 20) -> np.ndarray:
     return np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], 1)
 
 
-def wedge_groups(instances: Sequence[np.ndarray], rig: CameraRig, missing: int, prev_T_ego: np.ndarray | None = None,
-                 prev_available: Sequence[bool] | None = None, min_inside: float = 0.3) -> list[str]:
+def wedge_groups(
+    instances: Sequence[np.ndarray],
+    rig: CameraRig,
+    missing: int,
+    prev_T_ego: np.ndarray | None = None,
+    prev_available: Sequence[bool] | None = None,
+    min_inside: float = 0.3,
+) -> list[str]:
     """The group (:data:`GROUPS`) of each instance (P_k, 2) for missing camera index ``missing``.
 
     Args:
@@ -95,9 +101,14 @@ def wedge_groups(instances: Sequence[np.ndarray], rig: CameraRig, missing: int, 
     return out
 
 
-def split_by_wedge(predictions: Sequence[Mapping[str, Any]], ground_truths: Sequence[Mapping[str, Any]],
-                   rig: CameraRig, missing: int, prev_T_ego: Sequence[np.ndarray | None] | None = None,
-                   persistent: bool = False) -> dict[str, tuple[list[dict], list[dict]]]:
+def split_by_wedge(
+    predictions: Sequence[Mapping[str, Any]],
+    ground_truths: Sequence[Mapping[str, Any]],
+    rig: CameraRig,
+    missing: int,
+    prev_T_ego: Sequence[np.ndarray | None] | None = None,
+    persistent: bool = False,
+) -> dict[str, tuple[list[dict], list[dict]]]:
     """Per group, ``(predictions, ground truths)`` of every sample restricted to the group's instances.
 
     ``prev_T_ego``: per sample, (4, 4) or None; ``persistent``: the missing camera is missing in the previous
@@ -116,12 +127,19 @@ def split_by_wedge(predictions: Sequence[Mapping[str, Any]], ground_truths: Sequ
             gi = [k for k, g in enumerate(g_gt) if g == group]
             pi = [k for k, g in enumerate(g_pr) if g == group]
             out[group][1].append({"pts": [gt["pts"][k] for k in gi], "labels": np.asarray(gt["labels"])[gi]})
-            out[group][0].append({"pts": np.asarray(pred["pts"])[pi], "labels": np.asarray(pred["labels"])[pi],
-                                  "scores": np.asarray(pred["scores"])[pi]})
+            out[group][0].append(
+                {
+                    "pts": np.asarray(pred["pts"])[pi],
+                    "labels": np.asarray(pred["labels"])[pi],
+                    "scores": np.asarray(pred["scores"])[pi],
+                }
+            )
     return out
 
 
-def wedge_scores(result: Any, rig: CameraRig, class_names: Sequence[str] = metrics.CLASS_NAMES) -> list[dict[str, Any]]:
+def wedge_scores(
+    result: Any, rig: CameraRig, class_names: Sequence[str] = metrics.CLASS_NAMES
+) -> list[dict[str, Any]]:
     """Rows ``{condition, group, mAP, AP, num_gt}`` for every one-missing-camera condition of a benchmark result
     (``mAP`` None for a group without GT instances).
 
@@ -135,7 +153,9 @@ def wedge_scores(result: Any, rig: CameraRig, class_names: Sequence[str] = metri
         kind, _, cam = cond.partition(":")
         if kind not in ("missing", "persistent"):
             continue
-        split = split_by_wedge(preds, result.ground_truths, rig, rig.index(cam), poses, persistent=kind == "persistent")
+        split = split_by_wedge(
+            preds, result.ground_truths, rig, rig.index(cam), poses, persistent=kind == "persistent"
+        )
         for group, (p, g) in split.items():
             num = int(sum(len(x["pts"]) for x in g))
             s = metrics.score(p, g, class_names) if num else {"mAP": None, "AP": {}}  # no GT in the group

@@ -56,7 +56,11 @@ def deformable_sample(value: torch.Tensor, locations: torch.Tensor, weights: tor
     # (about 1.4x faster on CPU than reducing a K-long last axis)
     grid = locations.permute(0, 2, 3, 1, 4).reshape(b * m, k, q, 2)
     sampled = F.grid_sample(
-        value.reshape(b * m, d, h, w), grid.to(value.dtype), mode="bilinear", padding_mode="zeros", align_corners=False
+        value.reshape(b * m, d, h, w),
+        grid.to(value.dtype),
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=False,
     )  # (B*M, D, K, Q)
     attn = weights.permute(0, 2, 3, 1).reshape(b * m, 1, k, q).to(value.dtype)
     out = (sampled * attn).sum(2)  # (B*M, D, Q)
@@ -107,7 +111,9 @@ def sampling_operator(
     index = torch.stack([row, head * p + column])
     with warnings.catch_warnings():  # "sparse CSR support is in beta": matrix @ dense is all we use
         warnings.simplefilter("ignore", UserWarning)
-        coo = torch.sparse_coo_tensor(index, tap, (b * q * m, m * p), check_invariants=True).coalesce()  # sums repeats
+        coo = torch.sparse_coo_tensor(
+            index, tap, (b * q * m, m * p), check_invariants=True
+        ).coalesce()  # sums repeats
         return pixels, coo.to_sparse_csr()
 
 
@@ -145,7 +151,9 @@ class DeformableAttention(nn.Module):
         self.embed_dim, self.num_heads, self.num_points = embed_dim, num_heads, num_points
         self.value_dim = value_dim or embed_dim
         if not project_value and self.value_dim != embed_dim:
-            raise ValueError(f"project_value=False needs value_dim == embed_dim, got {self.value_dim} and {embed_dim}")
+            raise ValueError(
+                f"project_value=False needs value_dim == embed_dim, got {self.value_dim} and {embed_dim}"
+            )
         self.offset_scale = float(offset_scale)
         self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_points * 2)
         self.attention_weights = nn.Linear(embed_dim, num_heads * num_points)
@@ -160,7 +168,9 @@ class DeformableAttention(nn.Module):
         theta = torch.arange(m, dtype=torch.float32) * (2.0 * math.pi / m)
         dirs = torch.stack([theta.cos(), theta.sin()], -1)
         dirs = dirs / dirs.abs().max(-1, keepdim=True).values  # (M, 2), on the unit square
-        bias = dirs[:, None, :] * torch.arange(1, k + 1, dtype=torch.float32)[None, :, None] * self.offset_scale
+        bias = (
+            dirs[:, None, :] * torch.arange(1, k + 1, dtype=torch.float32)[None, :, None] * self.offset_scale
+        )
         with torch.no_grad():
             self.sampling_offsets.bias.copy_(bias.reshape(-1))
         nn.init.zeros_(self.attention_weights.weight)
@@ -195,9 +205,13 @@ class DeformableAttention(nn.Module):
             raise ValueError(f"value must have shape (B, {self.value_dim}, H, W), got {tuple(value.shape)}")
         b = value.shape[0]
         if query.ndim != 3 or query.shape[0] not in (1, b) or query.shape[-1] != self.embed_dim:
-            raise ValueError(f"query must have shape ({b} or 1, Q, {self.embed_dim}), got {tuple(query.shape)}")
+            raise ValueError(
+                f"query must have shape ({b} or 1, Q, {self.embed_dim}), got {tuple(query.shape)}"
+            )
         if reference.ndim not in (3, 4) or reference.shape[0] not in (1, b):
-            raise ValueError(f"reference must have shape ({b} or 1, Q, 2) or ({b} or 1, Q, K, 2), got {tuple(reference.shape)}")
+            raise ValueError(
+                f"reference must have shape ({b} or 1, Q, 2) or ({b} or 1, Q, K, 2), got {tuple(reference.shape)}"
+            )
         locations, weights = self.sampling_plan(query, reference, value.shape[-2:], query_pos)
         return self.attend(value, locations, weights)
 
@@ -230,7 +244,9 @@ class DeformableAttention(nn.Module):
         elif reference.ndim == 4 and reference.shape[1:] == (q, k, 2):
             ref = reference[:, :, None, :, :]
         else:
-            raise ValueError(f"reference must have shape (B, {q}, 2) or (B, {q}, {k}, 2), got {tuple(reference.shape)}")
+            raise ValueError(
+                f"reference must have shape (B, {q}, 2) or (B, {q}, {k}, 2), got {tuple(reference.shape)}"
+            )
         h, w = (int(s) for s in value_size)
         qp = query if query_pos is None else query + query_pos
         bq = qp.shape[0]
@@ -276,8 +292,10 @@ class DeformableAttention(nn.Module):
         m, d = self.num_heads, self.embed_dim // self.num_heads
         p = values.shape[0]
         if values.ndim != 2 or values.shape[1] != self.value_dim or operator.shape[1] != m * p:
-            raise ValueError(f"attend_pixels: values must have shape ({operator.shape[1] // m}, {self.value_dim}), "
-                             f"got {tuple(values.shape)}")
+            raise ValueError(
+                f"attend_pixels: values must have shape ({operator.shape[1] // m}, {self.value_dim}), "
+                f"got {tuple(values.shape)}"
+            )
         v = values if self.value_proj is None else self.value_proj(values)  # (P, C)
         v = v.reshape(p, m, d).transpose(0, 1).reshape(m * p, d)
         with torch.autocast(v.device.type, enabled=False):  # a sparse product in the operator's dtype

@@ -29,7 +29,9 @@ def make_norm(kind: str, channels: int) -> nn.Module:
 class ConvNormAct(nn.Sequential):
     """Conv2d (no bias) + norm + ReLU (``act=False``: no ReLU)."""
 
-    def __init__(self, cin: int, cout: int, k: int = 3, stride: int = 1, norm: str = "bn", act: bool = True) -> None:
+    def __init__(
+        self, cin: int, cout: int, k: int = 3, stride: int = 1, norm: str = "bn", act: bool = True
+    ) -> None:
         layers: list[nn.Module] = [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), make_norm(norm, cout)]
         if act:
             layers.append(nn.ReLU(inplace=True))
@@ -46,7 +48,9 @@ class BasicBlock(nn.Module):
         super().__init__()
         self.conv1 = ConvNormAct(cin, cout, 3, stride, norm)
         self.conv2 = ConvNormAct(cout, cout, 3, 1, norm, act=False)
-        self.short = None if stride == 1 and cin == cout else ConvNormAct(cin, cout, 1, stride, norm, act=False)
+        self.short = (
+            None if stride == 1 and cin == cout else ConvNormAct(cin, cout, 1, stride, norm, act=False)
+        )
         nn.init.zeros_(self.conv2[1].weight)  # zero-init the last norm: each block starts as the identity
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -79,11 +83,14 @@ class ResNetLite(nn.Module):
     ) -> None:
         super().__init__()
         if len(widths) != len(blocks) or len(widths) == 0:
-            raise ValueError(f"widths and blocks must be non-empty and of equal length, got {widths} and {blocks}")
+            raise ValueError(
+                f"widths and blocks must be non-empty and of equal length, got {widths} and {blocks}"
+            )
         self.widths = tuple(int(w) for w in widths)
         self.strides = tuple(4 * 2**i for i in range(len(widths)))
         self.stem = nn.Sequential(
-            ConvNormAct(in_channels, stem_channels, 3, 2, norm), ConvNormAct(stem_channels, self.widths[0], 3, 2, norm)
+            ConvNormAct(in_channels, stem_channels, 3, 2, norm),
+            ConvNormAct(stem_channels, self.widths[0], 3, 2, norm),
         )
         if any(int(n) < 1 for n in blocks[1:]) or int(blocks[0]) < 0:
             raise ValueError(f"blocks must be >= 1 per stage (>= 0 for the first), got {tuple(blocks)}")

@@ -28,7 +28,13 @@ __all__ = ["BEVEncoder", "SparseLifter", "bilinear_lift_matrix"]
 
 
 def bilinear_lift_matrix(
-    cam: torch.Tensor, target: torch.Tensor, coords: torch.Tensor, num_targets: int, num_cameras: int, h: int, w: int
+    cam: torch.Tensor,
+    target: torch.Tensor,
+    coords: torch.Tensor,
+    num_targets: int,
+    num_cameras: int,
+    h: int,
+    w: int,
 ) -> torch.Tensor:
     """Sparse COO matrix (num_targets, N * h * w) of bilinear ``grid_sample`` taps, border clamped.
 
@@ -148,8 +154,9 @@ class SparseLifter(nn.Module):
         """M, the number of visible (camera, pillar point) pairs."""
         return int(self.cam.numel())
 
-    def _build_matrices(self, pairs: tuple[torch.Tensor, ...], h: int, w: int, device: torch.device,
-                        dtype: torch.dtype) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    def _build_matrices(
+        self, pairs: tuple[torch.Tensor, ...], h: int, w: int, device: torch.device, dtype: torch.dtype
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
         cam, target, coords = pairs[:3]
         hw = self.shape[0] * self.shape[1]
         mats = []
@@ -162,11 +169,15 @@ class SparseLifter(nn.Module):
                 mats.append((coo.to_sparse_csr(), coo.t().coalesce().to_sparse_csr()))
         return mats
 
-    def tap_matrices(self, h: int, w: int, device: torch.device, dtype: torch.dtype) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    def tap_matrices(
+        self, h: int, w: int, device: torch.device, dtype: torch.dtype
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """Per height, the CSR tap matrix (Hb * Wb, N * h * w) and its transpose, for features of size (h, w)."""
         key = (h, w, str(device), dtype)
         if key not in self._matrices:
-            self._matrices[key] = self._build_matrices((self.cam, self.target, self.coords), h, w, device, dtype)
+            self._matrices[key] = self._build_matrices(
+                (self.cam, self.target, self.coords), h, w, device, dtype
+            )
         return self._matrices[key]
 
     def calibrated(self, key: str, rig: CameraRig, h: int, w: int, device: torch.device, dtype: torch.dtype):
@@ -177,16 +188,25 @@ class SparseLifter(nn.Module):
             raise ValueError(f"calibration has {len(rig)} cameras, the lifter {self.num_cameras}")
         pairs = self._calibrated_pairs.get(key, lambda: self._pairs(rig))
         mats = self._calibrated_matrices.get(
-            (key, h, w, str(device), dtype), lambda: self._build_matrices(pairs, h, w, device, dtype))
+            (key, h, w, str(device), dtype), lambda: self._build_matrices(pairs, h, w, device, dtype)
+        )
         return mats, pairs[3].to(device=device)
 
-    def forward(self, features: torch.Tensor, view_mask: torch.Tensor | None = None,
-                calibration: BatchCalibration | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self,
+        features: torch.Tensor,
+        view_mask: torch.Tensor | None = None,
+        calibration: BatchCalibration | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Args: features (B, N, C, h, w) or (B, N, Z, C, h, w), each map covering its whole image;
         view_mask (B, N) bool or None; calibration: each sample's rig (None: the construction rig)."""
         z = self.num_heights
         per_height = features.ndim == 6
-        if features.ndim not in (5, 6) or features.shape[1] != self.num_cameras or (per_height and features.shape[2] != z):
+        if (
+            features.ndim not in (5, 6)
+            or features.shape[1] != self.num_cameras
+            or (per_height and features.shape[2] != z)
+        ):
             raise ValueError(
                 f"features must be (B, {self.num_cameras}, C, h, w) or (B, {self.num_cameras}, {z}, C, h, w) "
                 f"for a lifter of {self.num_cameras} cameras and {z} heights, got {tuple(features.shape)}"
@@ -199,8 +219,9 @@ class SparseLifter(nn.Module):
         bev, coverage = self._lift_calibrated(features, view_mask, calibration)
         return bev.to(out_dtype), coverage.to(out_dtype)
 
-    def _lift_calibrated(self, features: torch.Tensor, view_mask: torch.Tensor | None,
-                         calibration: BatchCalibration | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def _lift_calibrated(
+        self, features: torch.Tensor, view_mask: torch.Tensor | None, calibration: BatchCalibration | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The lift of every sample with its calibration's tap matrices (grouped by calibration)."""
         b, n = features.shape[:2]
         h, w = features.shape[-2:]
@@ -210,14 +231,19 @@ class SparseLifter(nn.Module):
             mask = view_mask.to(device=features.device, dtype=features.dtype)
             features = features * mask.reshape(b, n, *([1] * (features.ndim - 2)))
         if calibration is None:
-            return self._lift(features, mask, self.tap_matrices(h, w, features.device, features.dtype), self.visible)
+            return self._lift(
+                features, mask, self.tap_matrices(h, w, features.device, features.dtype), self.visible
+            )
         if len(calibration.keys) != b:
             raise ValueError(f"calibration describes {len(calibration.keys)} samples, features have {b}")
         groups = calibration.groups()
         if len(groups) == 1:
             key = groups[0][0]
-            return self._lift(features, mask, *self.calibrated(key, calibration.rigs[key], h, w, features.device,
-                                                               features.dtype))
+            return self._lift(
+                features,
+                mask,
+                *self.calibrated(key, calibration.rigs[key], h, w, features.device, features.dtype),
+            )
         bevs, covs, order = [], [], []
         for key, idx in groups:
             sel = torch.tensor(idx, dtype=torch.long, device=features.device)
@@ -306,13 +332,19 @@ class BEVEncoder(nn.Module):
         self.lifter = SparseLifter(rig, grid, heights, "sum" if stack_heights else "mean")
         self.num_heights = self.lifter.num_heights
         self.inv_heights = 1.0 / self.num_heights
-        coords = grid.metric_to_normalized(grid.cell_centres(dtype=torch.float32)).permute(2, 0, 1)  # (2, Hb, Wb)
+        coords = grid.metric_to_normalized(grid.cell_centres(dtype=torch.float32)).permute(
+            2, 0, 1
+        )  # (2, Hb, Wb)
         self.register_buffer("coords", coords[None].contiguous(), persistent=False)
-        self.project = nn.Conv2d(in_channels, mid_channels * (self.num_heights if stack_heights else 1), 1, bias=False)
+        self.project = nn.Conv2d(
+            in_channels, mid_channels * (self.num_heights if stack_heights else 1), 1, bias=False
+        )
         self.reduce_extra = nn.Conv2d(3, mid_channels, 1, bias=False)
         self.reduce_norm = make_norm(norm, mid_channels)
         self.down = ConvNormAct(mid_channels, out_channels, 3, 2, norm)
-        self.blocks = nn.Sequential(*[BasicBlock(out_channels, out_channels, 1, norm) for _ in range(num_blocks)])
+        self.blocks = nn.Sequential(
+            *[BasicBlock(out_channels, out_channels, 1, norm) for _ in range(num_blocks)]
+        )
         self.skip = ConvNormAct(mid_channels, out_channels, 1, 1, norm, act=False)
         self.out_channels = out_channels
 
@@ -325,19 +357,29 @@ class BEVEncoder(nn.Module):
             return x.reshape(b, n, self.num_heights, self.mid_channels, h, w)
         return x.reshape(b, n, self.mid_channels, h, w)
 
-    def lift(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
-             calibration: BatchCalibration | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def lift(
+        self,
+        pv: torch.Tensor,
+        view_mask: torch.Tensor | None = None,
+        calibration: BatchCalibration | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The reduced lifted raster before norm and convolutions: ``(bev (B, mid, Hb, Wb), coverage (B, Hb, Wb))``."""
         return self.lifter(self.project_pv(pv), view_mask, calibration)
 
-    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
-                calibration: BatchCalibration | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        pv: torch.Tensor,
+        view_mask: torch.Tensor | None = None,
+        calibration: BatchCalibration | None = None,
+    ) -> torch.Tensor:
         return self.encode(*self.lift(pv, view_mask, calibration))
 
     def encode(self, bev: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
         """BEV features (B, Cb, Hb, Wb) from the lifted raster (B, mid, Hb, Wb) and its coverage (B, Hb, Wb)."""
         b = bev.shape[0]
-        extra = torch.cat([coverage[:, None] * self.inv_heights, self.coords.expand(b, -1, -1, -1).to(bev)], 1)
+        extra = torch.cat(
+            [coverage[:, None] * self.inv_heights, self.coords.expand(b, -1, -1, -1).to(bev)], 1
+        )
         full = F.relu(self.reduce_norm(bev + self.reduce_extra(extra)))
         low = self.blocks(self.down(full))
         up = F.interpolate(low, size=full.shape[-2:], mode="bilinear", align_corners=False)

@@ -107,7 +107,10 @@ class BatchCalibration(NamedTuple):
 
 
 def batch_calibration(
-    rig: CameraRig, intrinsics: torch.Tensor | None, ego_T_cam: torch.Tensor | None, batch: int,
+    rig: CameraRig,
+    intrinsics: torch.Tensor | None,
+    ego_T_cam: torch.Tensor | None,
+    batch: int,
     rigs: LRUCache | None = None,
 ) -> BatchCalibration | None:
     """Check a batch's calibration against the model's rig and describe it; None when none is given.
@@ -131,8 +134,10 @@ def batch_calibration(
     for name, t, shape in (("intrinsics", intrinsics, (3, 3)), ("ego_T_cam", ego_T_cam, (4, 4))):
         if not isinstance(t, torch.Tensor) or tuple(t.shape) != (batch, n, *shape):
             got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
-            raise ValueError(f"{name} must have shape (B, N, {shape[0]}, {shape[1]}) = ({batch}, {n}, {shape[0]}, "
-                             f"{shape[1]}), got {got}")
+            raise ValueError(
+                f"{name} must have shape (B, N, {shape[0]}, {shape[1]}) = ({batch}, {n}, {shape[0]}, "
+                f"{shape[1]}), got {got}"
+            )
         if not t.is_floating_point() or not bool(torch.isfinite(t).all()):
             raise ValueError(f"{name} must be finite floating-point values")
     keys = calibration_fingerprints(intrinsics, ego_T_cam)

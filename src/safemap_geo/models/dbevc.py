@@ -47,7 +47,9 @@ def bev_distance(
     if distance not in DISTANCES:
         raise ValueError(f"bev_distance: unknown distance {distance!r}; choose one of {list(DISTANCES)}")
     if not isinstance(student, torch.Tensor) or student.ndim != 4:
-        raise ValueError(f"bev_distance: student must have shape (B, C, Hb, Wb), got {getattr(student, 'shape', student)}")
+        raise ValueError(
+            f"bev_distance: student must have shape (B, C, Hb, Wb), got {getattr(student, 'shape', student)}"
+        )
     if not isinstance(teacher, torch.Tensor) or teacher.shape != student.shape:
         raise ValueError(
             f"bev_distance: teacher must have the student's shape {tuple(student.shape)}, "
@@ -67,7 +69,9 @@ def bev_distance(
     if sample_weight is None:
         return per.mean()
     if sample_weight.shape != per.shape:
-        raise ValueError(f"bev_distance: sample_weight must have shape ({per.shape[0]},), got {tuple(sample_weight.shape)}")
+        raise ValueError(
+            f"bev_distance: sample_weight must have shape ({per.shape[0]},), got {tuple(sample_weight.shape)}"
+        )
     wts = sample_weight.to(per.dtype)
     return (per * wts).sum() / wts.sum().clamp(min=1e-12)
 

@@ -81,18 +81,29 @@ class MapDecoderLayer(nn.Module):
     """
 
     def __init__(
-        self, d_model: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float = 0.0, inter: str = "mean"
+        self,
+        d_model: int,
+        num_heads: int,
+        num_points: int,
+        ffn_dim: int,
+        dropout: float = 0.0,
+        inter: str = "mean",
     ) -> None:
         super().__init__()
         self.self_attn = DecoupledSelfAttention(d_model, num_heads, dropout, inter)
         self.cross_attn = DeformableAttention(d_model, num_heads, num_points, project_value=False)
         self.norm_cross, self.norm_ffn = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
         self.ffn = nn.Sequential(
-            nn.Linear(d_model, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(ffn_dim, d_model)
+            nn.Linear(d_model, ffn_dim),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(ffn_dim, d_model),
         )
         self.dropout = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, ref_grid: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, pos: torch.Tensor, ref_grid: torch.Tensor, value: torch.Tensor
+    ) -> torch.Tensor:
         """``x`` may have batch 1 (queries shared by every sample, as before the first layer); the result has B."""
         bx, v, p, c = x.shape
         b = value.shape[0]
@@ -156,10 +167,15 @@ class MapDecoder(nn.Module):
         self.reference = nn.Linear(d_model, 2)
         self.value_proj = nn.Conv2d(bev_channels, d_model, 1)
         self.layers = nn.ModuleList(
-            [MapDecoderLayer(d_model, num_heads, num_points, ffn_dim, dropout, inter_attention) for _ in range(num_layers)]
+            [
+                MapDecoderLayer(d_model, num_heads, num_points, ffn_dim, dropout, inter_attention)
+                for _ in range(num_layers)
+            ]
         )
         self.cls_heads = nn.ModuleList([_mlp(d_model, num_classes, norm=True) for _ in range(num_layers)])
-        self.reg_heads = nn.ModuleList([_mlp(d_model, 2, norm=False, hidden_layers=1) for _ in range(num_layers)])
+        self.reg_heads = nn.ModuleList(
+            [_mlp(d_model, 2, norm=False, hidden_layers=1) for _ in range(num_layers)]
+        )
         bias = -math.log((1 - prior_prob) / prior_prob)
         for head in self.cls_heads:
             nn.init.constant_(head[-1].bias, bias)

@@ -73,7 +73,9 @@ class Reconstruction(NamedTuple):
     camera: torch.Tensor
 
 
-def check_view_mask(view_mask: torch.Tensor | None, batch: int, num_views: int, device: torch.device) -> torch.Tensor:
+def check_view_mask(
+    view_mask: torch.Tensor | None, batch: int, num_views: int, device: torch.device
+) -> torch.Tensor:
     """Validate a view mask (B, N) bool (True = available); None -> all available. Every sample needs a view."""
     if view_mask is None:
         return torch.ones(batch, num_views, dtype=torch.bool, device=device)
@@ -117,8 +119,14 @@ class MAEBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, n, c = x.shape
-        qkv = self.qkv(self.norm1(x)).reshape(b, n, 3, self.num_heads, c // self.num_heads).permute(2, 0, 3, 1, 4)
-        attn = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2], dropout_p=self.dropout if self.training else 0.0)
+        qkv = (
+            self.qkv(self.norm1(x))
+            .reshape(b, n, 3, self.num_heads, c // self.num_heads)
+            .permute(2, 0, 3, 1, 4)
+        )
+        attn = F.scaled_dot_product_attention(
+            qkv[0], qkv[1], qkv[2], dropout_p=self.dropout if self.training else 0.0
+        )
         x = x + self.drop(self.proj(attn.transpose(1, 2).reshape(b, n, c)))
         return x + self.drop(self.mlp(self.norm2(x)))
 
@@ -195,20 +203,26 @@ class GPVR(nn.Module):
         # the sampling operator), see _inference_plan; dropped on parameter changes (module docstring)
         self._plans: dict[tuple, tuple[torch.Tensor, ...]] = {}
         self.register_load_state_dict_post_hook(_clear_cache_after_load)
-        self.sampler = build_sampler(sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed)
+        self.sampler = build_sampler(
+            sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed
+        )
         if self.sampler is None:  # mean: no parameters
             self.query = None
             return
         c = self.channels
         self.query = nn.Parameter(torch.randn(h * w, c) * 0.02)
-        self.register_buffer("rays", pixel_rays(rig, h, w).reshape(len(rig), h * w, 3).float(), persistent=False)
+        self.register_buffer(
+            "rays", pixel_rays(rig, h, w).reshape(len(rig), h * w, 3).float(), persistent=False
+        )
         self.ray_encoding = nn.Sequential(nn.Linear(3, c), nn.GELU(), nn.Linear(c, c))
         self.camera_embedding = nn.Embedding(len(rig), c)
         nn.init.normal_(self.camera_embedding.weight, std=0.02)
         self.norm_query = nn.LayerNorm(c)
         # offset_scale 0: the initial sampling locations are exactly the sampler's reference points
         self.attention = DeformableAttention(c, num_heads=num_heads, num_points=num_points, offset_scale=0.0)
-        self.blocks = nn.ModuleList(MAEBlock(c, num_heads, mlp_ratio, dropout) for _ in range(int(num_blocks)))
+        self.blocks = nn.ModuleList(
+            MAEBlock(c, num_heads, mlp_ratio, dropout) for _ in range(int(num_blocks))
+        )
         self.norm_out = nn.LayerNorm(c)
         self.proj_out = nn.Linear(c, c)
 
@@ -257,7 +271,9 @@ class GPVR(nn.Module):
             self._layouts[(key, ring)] = lay
         return lay
 
-    def _job_rigs(self, calibration: BatchCalibration | None, bi: list[int]) -> list[tuple[str | None, CameraRig | None]]:
+    def _job_rigs(
+        self, calibration: BatchCalibration | None, bi: list[int]
+    ) -> list[tuple[str | None, CameraRig | None]]:
         """Per job ``(fingerprint, rig)``; ``(None, None)`` for the construction rig's calibration."""
         if calibration is None:
             return [(None, None)] * len(bi)
@@ -270,12 +286,15 @@ class GPVR(nn.Module):
     def _rays(self, key: str, rig: CameraRig, device: torch.device) -> torch.Tensor:
         """Viewing rays (N, h * w, 3) of the cameras of a calibration (cached per fingerprint)."""
         h, w = self.feature_size
-        rays = self._calibrated_rays.get(key, lambda: pixel_rays(rig, h, w).reshape(len(rig), h * w, 3).float())
+        rays = self._calibrated_rays.get(
+            key, lambda: pixel_rays(rig, h, w).reshape(len(rig), h * w, 3).float()
+        )
         return rays.to(device)
 
     # ------------------------------------------------------------------ forward
-    def forward(self, pv: torch.Tensor, view_mask: torch.Tensor | None,
-                calibration: BatchCalibration | None = None) -> Reconstruction:
+    def forward(
+        self, pv: torch.Tensor, view_mask: torch.Tensor | None, calibration: BatchCalibration | None = None
+    ) -> Reconstruction:
         """Fill the missing slots of ``pv``.
 
         Args:
@@ -310,7 +329,9 @@ class GPVR(nn.Module):
                 self._plans.clear()
             if self.training and self.resample:
                 self.sampler.resample()
-            feats = self._attend(pv, mask_cpu, pairs, bi, ci, self._job_rigs(calibration, [p[0] for p in pairs]))
+            feats = self._attend(
+                pv, mask_cpu, pairs, bi, ci, self._job_rigs(calibration, [p[0] for p in pairs])
+            )
         out = pv.clone()
         out[bi, ci] = feats.to(pv.dtype)
         return Reconstruction(out, feats, bi, ci)
@@ -322,8 +343,15 @@ class GPVR(nn.Module):
         total = torch.where(m > 0, pv, torch.zeros_like(pv)).sum(1)
         return total / m.sum(1).clamp(min=1.0)
 
-    def _attend(self, pv: torch.Tensor, mask_cpu: torch.Tensor, pairs: list[list[int]], bi: torch.Tensor,
-                ci: torch.Tensor, rigs: list[tuple[str | None, CameraRig | None]]) -> torch.Tensor:
+    def _attend(
+        self,
+        pv: torch.Tensor,
+        mask_cpu: torch.Tensor,
+        pairs: list[list[int]],
+        bi: torch.Tensor,
+        ci: torch.Tensor,
+        rigs: list[tuple[str | None, CameraRig | None]],
+    ) -> torch.Tensor:
         available = [row.nonzero().flatten().tolist() for row in mask_cpu]
         keys = [self.layout_key(cam, available[b]) for b, cam in pairs]
         layouts = [self.layout(*key, rig=rig) for key, (_, rig) in zip(keys, rigs)]
@@ -337,14 +365,27 @@ class GPVR(nn.Module):
         parts, order = [], []
         for js in groups.values():
             sel = torch.tensor(js, dtype=torch.long, device=pv.device)
-            parts.append(self._reconstruct(pv, bi[sel], [keys[j] for j in js], [layouts[j] for j in js], ci[sel],
-                                           [rigs[j] for j in js]))
+            parts.append(
+                self._reconstruct(
+                    pv,
+                    bi[sel],
+                    [keys[j] for j in js],
+                    [layouts[j] for j in js],
+                    ci[sel],
+                    [rigs[j] for j in js],
+                )
+            )
             order.extend(js)
         inverse = torch.argsort(torch.tensor(order, device=pv.device))
         return torch.cat(parts)[inverse]
 
-    def _static_inputs(self, keys: Sequence[tuple], layouts: Sequence[PanoramaLayout], like: torch.Tensor,
-                       rigs: Sequence[tuple[str | None, CameraRig | None]] | None = None):
+    def _static_inputs(
+        self,
+        keys: Sequence[tuple],
+        layouts: Sequence[PanoramaLayout],
+        like: torch.Tensor,
+        rigs: Sequence[tuple[str | None, CameraRig | None]] | None = None,
+    ):
         """(cache key, panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
 
         Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed once
@@ -370,23 +411,37 @@ class GPVR(nn.Module):
             hit = self._static[key] = (index, ref * 2.0 - 1.0)
         return (key, *hit)
 
-    def _job_rays(self, cameras: torch.Tensor, rigs: Sequence[tuple[str | None, CameraRig | None]]) -> torch.Tensor:
+    def _job_rays(
+        self, cameras: torch.Tensor, rigs: Sequence[tuple[str | None, CameraRig | None]]
+    ) -> torch.Tensor:
         """(J, Q, 3) viewing rays of the J missing cameras, each in its sample's calibration."""
         if all(fp is None for fp, _ in rigs):
             return self.rays[cameras]
         cams = cameras.tolist()
-        return torch.stack([self.rays[c] if fp is None else self._rays(fp, rig, self.rays.device)[c]
-                            for c, (fp, rig) in zip(cams, rigs)])
+        return torch.stack(
+            [
+                self.rays[c] if fp is None else self._rays(fp, rig, self.rays.device)[c]
+                for c, (fp, rig) in zip(cams, rigs)
+            ]
+        )
 
-    def _queries(self, cameras: torch.Tensor, dtype: torch.dtype, rays: torch.Tensor | None = None) -> torch.Tensor:
+    def _queries(
+        self, cameras: torch.Tensor, dtype: torch.dtype, rays: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(J, Q, C) query maps of the J missing cameras: learnt map + ray encoding + camera embedding (in the
         parameters' dtype; ``dtype`` is that of the reference points, which autocast may keep apart)."""
         rays = self.rays[cameras] if rays is None else rays
         query = self.query[None] + self.ray_encoding(rays.to(self.query.dtype))
         return query + self.camera_embedding(cameras)[:, None, :]
 
-    def _inference_plan(self, static_key: tuple, cameras: torch.Tensor, ref: torch.Tensor, index: torch.Tensor,
-                        rays: torch.Tensor):
+    def _inference_plan(
+        self,
+        static_key: tuple,
+        cameras: torch.Tensor,
+        ref: torch.Tensor,
+        index: torch.Tensor,
+        rays: torch.Tensor,
+    ):
         """Without autograd: the query-only part of J reconstructions from panoramas of index (J, T), cached.
 
         Returns ``(queries (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the P perspective-view
@@ -407,23 +462,35 @@ class GPVR(nn.Module):
             return hit
         h, w = self.feature_size
         width = index.shape[1]
-        with torch.autocast(ref.device.type, enabled=False):  # a constant: built in the reference points' dtype
+        with torch.autocast(
+            ref.device.type, enabled=False
+        ):  # a constant: built in the reference points' dtype
             query = self._queries(cameras, ref.dtype, rays)
             locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
-            pixels, operator = sampling_operator(locations.to(ref.dtype), weights.to(ref.dtype), (h, width))  # (J, h, T) pixels
+            pixels, operator = sampling_operator(
+                locations.to(ref.dtype), weights.to(ref.dtype), (h, width)
+            )  # (J, h, T) pixels
         job, rest = pixels // (h * width), pixels % (h * width)
         source = index[job, rest % width]  # camera * w + column of each panorama pixel
         plan = (query, job, source // w, (rest // width) * w + source % w, operator)
         if self.training:  # the parameters move between calls
             return plan
-        if len(self._plans) > 32:  # bounded (an entry of J reconstructions holds ~0.3 MB x J): random masks rarely repeat
+        if (
+            len(self._plans) > 32
+        ):  # bounded (an entry of J reconstructions holds ~0.3 MB x J): random masks rarely repeat
             self._plans.clear()
         self._plans[key] = plan
         return plan
 
-    def _reconstruct(self, pv: torch.Tensor, bi: torch.Tensor, keys: Sequence[tuple],
-                     layouts: Sequence[PanoramaLayout], cameras: torch.Tensor,
-                     rigs: Sequence[tuple[str | None, CameraRig | None]]) -> torch.Tensor:
+    def _reconstruct(
+        self,
+        pv: torch.Tensor,
+        bi: torch.Tensor,
+        keys: Sequence[tuple],
+        layouts: Sequence[PanoramaLayout],
+        cameras: torch.Tensor,
+        rigs: Sequence[tuple[str | None, CameraRig | None]],
+    ) -> torch.Tensor:
         """Reconstructions (J, C, h, w) of J missing cameras, job j from sample ``bi[j]`` of pv (B, N, C, h, w),
         with J layouts (and their keys) of one panorama width and J calibrations."""
         h, w = self.feature_size
@@ -431,7 +498,9 @@ class GPVR(nn.Module):
         rays = self._job_rays(cameras, rigs)
         if torch.is_grad_enabled():  # recomputed every call: gradients reach the query map and its predictors
             query = self._queries(cameras, ref.dtype, rays)
-            locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, index.shape[1]))
+            locations, weights = self.attention.sampling_plan(
+                self.norm_query(query), ref, (h, index.shape[1])
+            )
             x = query + self.attention.attend(build_panorama(pv[bi], index), locations, weights)
         else:
             query, job, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index, rays)
@@ -441,8 +510,15 @@ class GPVR(nn.Module):
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
         return x.transpose(1, 2).reshape(x.shape[0], self.channels, h, w)
 
-    def refine(self, x: torch.Tensor, pv: torch.Tensor, bi: torch.Tensor, cameras: torch.Tensor,
-               index: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    def refine(
+        self,
+        x: torch.Tensor,
+        pv: torch.Tensor,
+        bi: torch.Tensor,
+        cameras: torch.Tensor,
+        index: torch.Tensor,
+        ref: torch.Tensor,
+    ) -> torch.Tensor:
         """The transformer blocks on the attended queries x (J, Q, C) of jobs (sample ``bi``, camera ``cameras``)
         with panorama index (J, T) and reference points (J, Q, K, 2); a hook for the variants of
         :mod:`~safemap_geo.models.gpvr_variants`."""
@@ -469,7 +545,9 @@ class GPVR(nn.Module):
         if self.sampler is None:
             raise ValueError("GPVR.layout_plans: the mean variant has no attention plan")
         if len(missing) != len(available) or not missing or len({len(a) for a in available}) != 1:
-            raise ValueError("GPVR.layout_plans: need J >= 1 missing cameras and J available lists of one length")
+            raise ValueError(
+                "GPVR.layout_plans: need J >= 1 missing cameras and J available lists of one length"
+            )
         keys = [self.layout_key(m, a) for m, a in zip(missing, available)]
         static_key, index, ref = self._static_inputs(keys, [self.layout(*k) for k in keys], like)
         cameras = torch.tensor([k[0] for k in keys], dtype=torch.long, device=like.device)

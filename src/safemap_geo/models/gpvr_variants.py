@@ -52,8 +52,9 @@ def ray_points(rig: CameraRig, rays: torch.Tensor, depths: Sequence[float]) -> t
     return c + r[..., None] * rays[:, :, None, :]
 
 
-def previous_frame_reference(points: torch.Tensor, prev_T_ego: torch.Tensor, rig: CameraRig,
-                             available: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def previous_frame_reference(
+    points: torch.Tensor, prev_T_ego: torch.Tensor, rig: CameraRig, available: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Where J jobs' points (J, Q, K, 3) (current ego frame) appear in the previous frame's cameras.
 
     Args:
@@ -103,7 +104,8 @@ class RefinedGPVR(GPVR):
         n_extra = max(0, len(self.blocks) - 1) if self.refine_sampling else 0
         self.block_norms = nn.ModuleList(nn.LayerNorm(self.channels) for _ in range(n_extra))
         self.block_attention = nn.ModuleList(
-            DeformableAttention(self.channels, num_heads=heads, num_points=k, offset_scale=0.0) for _ in range(n_extra)
+            DeformableAttention(self.channels, num_heads=heads, num_points=k, offset_scale=0.0)
+            for _ in range(n_extra)
         )
 
     def refine(self, x, pv, bi, cameras, index, ref):
@@ -128,8 +130,9 @@ class TemporalGPVR(RefinedGPVR):
     share of temporal points that some camera of t-1 saw in the last call (a diagnostic).
     """
 
-    def __init__(self, *args, depth_range: Sequence[float] = (4.0, 40.0), refine_sampling: bool = False,
-                 **kwargs) -> None:
+    def __init__(
+        self, *args, depth_range: Sequence[float] = (4.0, 40.0), refine_sampling: bool = False, **kwargs
+    ) -> None:
         super().__init__(*args, refine_sampling=refine_sampling, **kwargs)
         if self.sampler is None:
             raise ValueError("TemporalGPVR: the mean sampler has no attention to extend; use sampler=ray")
@@ -139,11 +142,15 @@ class TemporalGPVR(RefinedGPVR):
         k = self.sampler.num_points
         depths = [near * (far / near) ** (i / max(k - 1, 1)) for i in range(k)]
         self.depth_range = (near, far)
-        self.register_buffer("temporal_points", ray_points(self.rig.to(dtype=torch.float32), self.rays, depths),
-                             persistent=False)
+        self.register_buffer(
+            "temporal_points",
+            ray_points(self.rig.to(dtype=torch.float32), self.rays, depths),
+            persistent=False,
+        )
         self.prev_norm = nn.LayerNorm(self.channels)
-        self.prev_attention = DeformableAttention(self.channels, num_heads=self.attention.num_heads, num_points=k,
-                                                  offset_scale=0.0)
+        self.prev_attention = DeformableAttention(
+            self.channels, num_heads=self.attention.num_heads, num_points=k, offset_scale=0.0
+        )
         nn.init.zeros_(self.prev_attention.output_proj.weight)
         self._prev: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
         self.last_hit_fraction: float | None = None
@@ -152,11 +159,17 @@ class TemporalGPVR(RefinedGPVR):
         if prev is not None:
             prev_pv, prev_mask, prev_T_ego = prev
             if prev_pv.shape != pv.shape:
-                raise ValueError(f"TemporalGPVR: prev pv {tuple(prev_pv.shape)} must match pv {tuple(pv.shape)}")
+                raise ValueError(
+                    f"TemporalGPVR: prev pv {tuple(prev_pv.shape)} must match pv {tuple(pv.shape)}"
+                )
             if prev_mask.shape != pv.shape[:2] or prev_mask.dtype != torch.bool:
-                raise ValueError(f"TemporalGPVR: prev mask must be bool {tuple(pv.shape[:2])}, got {tuple(prev_mask.shape)}")
+                raise ValueError(
+                    f"TemporalGPVR: prev mask must be bool {tuple(pv.shape[:2])}, got {tuple(prev_mask.shape)}"
+                )
             if tuple(prev_T_ego.shape) != (pv.shape[0], 4, 4):
-                raise ValueError(f"TemporalGPVR: prev_T_ego must be ({pv.shape[0]}, 4, 4), got {tuple(prev_T_ego.shape)}")
+                raise ValueError(
+                    f"TemporalGPVR: prev_T_ego must be ({pv.shape[0]}, 4, 4), got {tuple(prev_T_ego.shape)}"
+                )
         self._prev = prev
         try:
             return super().forward(pv, view_mask, calibration)
@@ -179,13 +192,22 @@ class TemporalGPVR(RefinedGPVR):
         return super().extra_repr() + f", temporal=True, depth_range={self.depth_range}"
 
 
-def build_gpvr(rig: CameraRig, channels: int, feature_size: Sequence[int], *, temporal: bool = False,
-               refine_sampling: bool = False, depth_range: Sequence[float] = (4.0, 40.0), **kwargs) -> GPVR:
+def build_gpvr(
+    rig: CameraRig,
+    channels: int,
+    feature_size: Sequence[int],
+    *,
+    temporal: bool = False,
+    refine_sampling: bool = False,
+    depth_range: Sequence[float] = (4.0, 40.0),
+    **kwargs,
+) -> GPVR:
     """The G-PVR of the options: :class:`TemporalGPVR` (``temporal``), :class:`RefinedGPVR`
     (``refine_sampling``) or the plain :class:`~safemap_geo.models.gpvr.GPVR`."""
     if temporal:
-        return TemporalGPVR(rig, channels, feature_size, depth_range=depth_range, refine_sampling=refine_sampling,
-                            **kwargs)
+        return TemporalGPVR(
+            rig, channels, feature_size, depth_range=depth_range, refine_sampling=refine_sampling, **kwargs
+        )
     if refine_sampling:
         return RefinedGPVR(rig, channels, feature_size, refine_sampling=True, **kwargs)
     return GPVR(rig, channels, feature_size, **kwargs)

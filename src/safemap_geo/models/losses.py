@@ -19,7 +19,9 @@ from safemap_geo.models.matcher import HungarianMatcher
 __all__ = ["MapCriterion", "sigmoid_focal_loss"]
 
 
-def sigmoid_focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0) -> torch.Tensor:
+def sigmoid_focal_loss(
+    logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0
+) -> torch.Tensor:
     """Element-wise sigmoid focal loss (RetinaNet), same shape as ``logits``; ``targets`` in {0, 1}."""
     prob = logits.sigmoid()
     ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
@@ -62,14 +64,23 @@ class MapCriterion(nn.Module):
     ) -> None:
         super().__init__()
         self.num_classes = num_classes
-        self.weight_cls, self.weight_pts, self.weight_dir, self.weight_seg = weight_cls, weight_pts, weight_dir, weight_seg
+        self.weight_cls, self.weight_pts, self.weight_dir, self.weight_seg = (
+            weight_cls,
+            weight_pts,
+            weight_dir,
+            weight_seg,
+        )
         self.alpha, self.gamma = alpha, gamma
         self.matcher = matcher or HungarianMatcher(cost_class=2.0, cost_pts=5.0, alpha=alpha, gamma=gamma)
         self.grid = grid or BevGrid()
         self.seg_pos_weight = seg_pos_weight
 
     def layer_losses(
-        self, pred_logits: torch.Tensor, pred_points: torch.Tensor, targets: list[dict[str, torch.Tensor]], num_gt: float
+        self,
+        pred_logits: torch.Tensor,
+        pred_points: torch.Tensor,
+        targets: list[dict[str, torch.Tensor]],
+        num_gt: float,
     ) -> dict[str, torch.Tensor]:
         """Weighted ``loss_cls``, ``loss_pts``, ``loss_dir`` of one decoder layer.
 
@@ -80,7 +91,9 @@ class MapCriterion(nn.Module):
         b_idx = torch.cat([torch.full_like(q, b) for b, (q, _, _) in enumerate(indices)])
         q_idx = torch.cat([q for q, _, _ in indices])
         tgt_labels = torch.cat([t["labels"][g] for t, (_, g, _) in zip(targets, indices)])
-        tgt_points = torch.cat([t["perms"][g, s] for t, (_, g, s) in zip(targets, indices)]).to(pred_points.dtype)
+        tgt_points = torch.cat([t["perms"][g, s] for t, (_, g, s) in zip(targets, indices)]).to(
+            pred_points.dtype
+        )
 
         onehot = torch.zeros_like(pred_logits)
         onehot[b_idx, q_idx, tgt_labels] = 1.0
@@ -101,19 +114,27 @@ class MapCriterion(nn.Module):
     def forward(self, outputs: dict, targets: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
         """Args: outputs: the model's dict (``pred_logits``, ``pred_points``, ``aux_outputs``, ...); targets: B dicts."""
         if len(targets) != outputs["pred_logits"].shape[0]:
-            raise ValueError(f"MapCriterion: {len(targets)} targets for a batch of {outputs['pred_logits'].shape[0]}")
+            raise ValueError(
+                f"MapCriterion: {len(targets)} targets for a batch of {outputs['pred_logits'].shape[0]}"
+            )
         num_gt = max(float(sum(t["labels"].numel() for t in targets)), 1.0)
         losses = self.layer_losses(outputs["pred_logits"], outputs["pred_points"], targets, num_gt)
         for i, aux in enumerate(outputs.get("aux_outputs", [])):
-            for key, value in self.layer_losses(aux["pred_logits"], aux["pred_points"], targets, num_gt).items():
+            for key, value in self.layer_losses(
+                aux["pred_logits"], aux["pred_points"], targets, num_gt
+            ).items():
                 losses[f"d{i}.{key}"] = value
         if self.weight_seg > 0:
             if outputs.get("bev_seg") is None:
-                raise ValueError("MapCriterion: weight_seg > 0 but the model gives no 'bev_seg' (build it with bev_seg=True)")
+                raise ValueError(
+                    "MapCriterion: weight_seg > 0 but the model gives no 'bev_seg' (build it with bev_seg=True)"
+                )
             seg_logits = outputs["bev_seg"]
             seg_target = torch.stack([t["seg"] for t in targets]).to(seg_logits)
             if seg_target.shape != seg_logits.shape:
-                raise ValueError(f"MapCriterion: seg targets {tuple(seg_target.shape)} do not match bev_seg {tuple(seg_logits.shape)}")
+                raise ValueError(
+                    f"MapCriterion: seg targets {tuple(seg_target.shape)} do not match bev_seg {tuple(seg_logits.shape)}"
+                )
             pos_weight = seg_logits.new_tensor(self.seg_pos_weight)
             losses["loss_seg"] = self.weight_seg * F.binary_cross_entropy_with_logits(
                 seg_logits, seg_target, pos_weight=pos_weight

@@ -34,10 +34,13 @@ class PreviousFrame(NamedTuple):
     view_mask: torch.Tensor
     prev_T_ego: torch.Tensor
 
+
 _MEAN, _STD = 0.45, 0.25  # image normalisation constants (images in [0, 1])
 
 
-def validate_inputs(images: torch.Tensor, rig: CameraRig, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+def validate_inputs(
+    images: torch.Tensor, rig: CameraRig, view_mask: torch.Tensor | None = None
+) -> torch.Tensor:
     """Check a batch against the rig; return the view mask (B, N) bool on the images' device.
 
     Raises ValueError when ``images`` is not (B, N, 3, H, W) with ``N == len(rig)`` and ``(H, W) ==
@@ -149,20 +152,36 @@ class MapTRLite(nn.Module):
         check_rig_grid(rig, grid)
         if masking_style not in MASKING_STYLES:
             raise ValueError(f"masking_style must be one of {list(MASKING_STYLES)}, got {masking_style!r}")
-        if isinstance(temporal_frame, bool) or int(temporal_frame) != temporal_frame or int(temporal_frame) < 1:
+        if (
+            isinstance(temporal_frame, bool)
+            or int(temporal_frame) != temporal_frame
+            or int(temporal_frame) < 1
+        ):
             raise ValueError(f"temporal_frame must be an integer >= 1, got {temporal_frame!r}")
         self.rig, self.grid = rig, grid
         self.masking_style = masking_style
         self.temporal_frame = int(temporal_frame)
         self.num_classes, self.num_vec, self.num_pts = num_classes, num_vec, num_pts
         self.backbone = ResNetLite(backbone_widths, backbone_blocks, norm=norm)
-        self.neck = PVNeck(self.backbone.widths, self.backbone.strides, pv_channels, pv_stride, neck_levels, norm)
+        self.neck = PVNeck(
+            self.backbone.widths, self.backbone.strides, pv_channels, pv_stride, neck_levels, norm
+        )
         self.pv_stride = pv_stride
         self.bev_encoder = BEVEncoder(
             rig, grid, pv_channels, bev_channels, heights, stack_heights, bev_mid_channels, bev_blocks, norm
         )
         self.decoder = MapDecoder(
-            grid, num_classes, num_vec, num_pts, d_model, num_layers, num_heads, num_points, ffn_dim, bev_channels, dropout,
+            grid,
+            num_classes,
+            num_vec,
+            num_pts,
+            d_model,
+            num_layers,
+            num_heads,
+            num_points,
+            ffn_dim,
+            bev_channels,
+            dropout,
             inter_attention,
         )
         # a 1x1 head (MapTRv2 uses 3x3 + 1x1): the BEV U-Net already has the context, and a linear read-out
@@ -177,8 +196,9 @@ class MapTRLite(nn.Module):
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
         return validate_inputs(images, self.rig, view_mask)
 
-    def calibration(self, intrinsics: torch.Tensor | None, ego_T_cam: torch.Tensor | None,
-                    batch: int) -> BatchCalibration | None:
+    def calibration(
+        self, intrinsics: torch.Tensor | None, ego_T_cam: torch.Tensor | None, batch: int
+    ) -> BatchCalibration | None:
         """The batch's per-sample calibration (checked against the rig), or None when none is given."""
         return batch_calibration(self.rig, intrinsics, ego_T_cam, batch, self._calibrations)
 
@@ -196,13 +216,18 @@ class MapTRLite(nn.Module):
         pv = self.neck(self.backbone(x.contiguous(memory_format=torch.channels_last)))
         return pv.contiguous().reshape(b, n, *pv.shape[1:])
 
-    def pv_to_bev(self, pv: torch.Tensor, view_mask: torch.Tensor | None = None,
-                  calibration: BatchCalibration | None = None) -> torch.Tensor:
+    def pv_to_bev(
+        self,
+        pv: torch.Tensor,
+        view_mask: torch.Tensor | None = None,
+        calibration: BatchCalibration | None = None,
+    ) -> torch.Tensor:
         """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read."""
         return self.bev_encoder(pv, view_mask, calibration)
 
-    def frame_bev(self, pv: torch.Tensor, view_mask: torch.Tensor,
-                  calibration: BatchCalibration | None = None) -> torch.Tensor:
+    def frame_bev(
+        self, pv: torch.Tensor, view_mask: torch.Tensor, calibration: BatchCalibration | None = None
+    ) -> torch.Tensor:
         """Single-frame BEV (B, Cb, Hb, Wb) of pv (B, N, C, h, w) under ``masking_style``."""
         return self.pv_to_bev(pv, view_mask if self.masking_style == "informed" else None, calibration)
 
@@ -218,8 +243,10 @@ class MapTRLite(nn.Module):
         prev = check_temporal_inputs(prev, images)
         t = self.temporal_frame - 1
         if t >= prev.images.shape[1]:
-            raise ValueError(f"temporal_frame={self.temporal_frame} but the input has {prev.images.shape[1]} previous "
-                             "frames (data.sequence.frames)")
+            raise ValueError(
+                f"temporal_frame={self.temporal_frame} but the input has {prev.images.shape[1]} previous "
+                "frames (data.sequence.frames)"
+            )
         mask = prev.view_mask[:, t]
         with torch.no_grad():
             pv = self.extract_pv(prev.images[:, t], mask)
@@ -247,16 +274,27 @@ class MapTRLite(nn.Module):
             out["bev_seg"] = self.seg_head(bev)
         return out
 
-    def forward(self, images: torch.Tensor, view_mask: torch.Tensor | None = None,
-                intrinsics: torch.Tensor | None = None, ego_T_cam: torch.Tensor | None = None,
-                prev: TemporalInputs | None = None) -> dict:
+    def forward(
+        self,
+        images: torch.Tensor,
+        view_mask: torch.Tensor | None = None,
+        intrinsics: torch.Tensor | None = None,
+        ego_T_cam: torch.Tensor | None = None,
+        prev: TemporalInputs | None = None,
+    ) -> dict:
         view_mask = self.validate(images, view_mask)
         calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
-        return self.forward_pv(self.extract_pv(images, view_mask), view_mask, calibration,
-                               self.previous_frame(prev, images))
+        return self.forward_pv(
+            self.extract_pv(images, view_mask), view_mask, calibration, self.previous_frame(prev, images)
+        )
 
-    def forward_pv(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration: BatchCalibration | None = None,
-                   previous: PreviousFrame | None = None) -> dict:
+    def forward_pv(
+        self,
+        pv: torch.Tensor,
+        view_mask: torch.Tensor,
+        calibration: BatchCalibration | None = None,
+        previous: PreviousFrame | None = None,
+    ) -> dict:
         """The output dict from :meth:`extract_pv`'s features (B, N, C, h, w) and the (B, N) bool view mask
         (with the batch's :meth:`calibration` and :meth:`previous_frame`, when given).
 

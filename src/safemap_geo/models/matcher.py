@@ -9,7 +9,9 @@ from torch import nn
 __all__ = ["HungarianMatcher", "focal_class_cost", "ordered_points_cost"]
 
 
-def focal_class_cost(logits: torch.Tensor, labels: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0) -> torch.Tensor:
+def focal_class_cost(
+    logits: torch.Tensor, labels: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0
+) -> torch.Tensor:
     """Focal classification cost (Deformable DETR): (Q, K) for logits (Q, C) and GT labels (K,) long."""
     prob = logits.sigmoid()
     neg = (1 - alpha) * prob.pow(gamma) * -(1 - prob + 1e-8).log()
@@ -17,7 +19,9 @@ def focal_class_cost(logits: torch.Tensor, labels: torch.Tensor, alpha: float = 
     return (pos - neg)[:, labels]
 
 
-def ordered_points_cost(points: torch.Tensor, perms: torch.Tensor, perm_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def ordered_points_cost(
+    points: torch.Tensor, perms: torch.Tensor, perm_valid: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Ordered point L1 cost minimised over each GT's permutations.
 
     Args:
@@ -46,7 +50,9 @@ class HungarianMatcher(nn.Module):
     query ``query_idx[j]`` predicts GT ``gt_idx[j]`` read in permutation ``perm_idx[j]``.
     """
 
-    def __init__(self, cost_class: float = 2.0, cost_pts: float = 5.0, alpha: float = 0.25, gamma: float = 2.0) -> None:
+    def __init__(
+        self, cost_class: float = 2.0, cost_pts: float = 5.0, alpha: float = 0.25, gamma: float = 2.0
+    ) -> None:
         super().__init__()
         self.cost_class, self.cost_pts, self.alpha, self.gamma = cost_class, cost_pts, alpha, gamma
 
@@ -73,4 +79,6 @@ class HungarianMatcher(nn.Module):
         return out
 
     def extra_repr(self) -> str:
-        return f"cost_class={self.cost_class}, cost_pts={self.cost_pts}, alpha={self.alpha}, gamma={self.gamma}"
+        return (
+            f"cost_class={self.cost_class}, cost_pts={self.cost_pts}, alpha={self.alpha}, gamma={self.gamma}"
+        )

@@ -173,7 +173,9 @@ def build_panorama(pv: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
         (J, C, h, T) panoramas.
     """
     if not isinstance(pv, torch.Tensor) or pv.ndim != 5:
-        raise ValueError(f"build_panorama: pv must have shape (J, N, C, h, w), got {getattr(pv, 'shape', pv)}")
+        raise ValueError(
+            f"build_panorama: pv must have shape (J, N, C, h, w), got {getattr(pv, 'shape', pv)}"
+        )
     j, n, c, h, w = pv.shape
     if index.ndim != 2 or index.shape[0] != j:
         raise ValueError(f"build_panorama: index must have shape ({j}, T), got {tuple(index.shape)}")

@@ -52,8 +52,21 @@ from safemap_geo.utils.io import load_torch_file
 __all__ = ["SafeMap", "load_baseline_weights", "pv_feature_size"]
 
 _GPVR_KEYS = {
-    "enabled", "sampler", "num_points", "num_heads", "num_blocks", "mlp_ratio", "sigma", "sigma_deg",
-    "resample", "dropout", "seed", "rec_weight", "temporal", "refine_sampling", "depth_range",
+    "enabled",
+    "sampler",
+    "num_points",
+    "num_heads",
+    "num_blocks",
+    "mlp_ratio",
+    "sigma",
+    "sigma_deg",
+    "resample",
+    "dropout",
+    "seed",
+    "rec_weight",
+    "temporal",
+    "refine_sampling",
+    "depth_range",
 }
 _DBEVC_KEYS = {"enabled", "distance", "weight", "tau"}
 
@@ -134,7 +147,9 @@ class SafeMap(MapTRLite):
         if self.shared_pv != "auto":
             return bool(self.shared_pv)
         bn = nn.modules.batchnorm._BatchNorm
-        return not any(isinstance(m, bn) and m.training for part in (self.backbone, self.neck) for m in part.modules())
+        return not any(
+            isinstance(m, bn) and m.training for part in (self.backbone, self.neck) for m in part.modules()
+        )
 
     def reconstruct(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None):
         """G-PVR on ``pv`` (B, N, C, h, w) with ``view_mask`` (B, N) (and the batch's
@@ -152,8 +167,13 @@ class SafeMap(MapTRLite):
             return super().frame_bev(pv, view_mask, calibration)
         return self._student(pv, view_mask, calibration)[0]
 
-    def _student(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None,
-                 previous: PreviousFrame | None = None):
+    def _student(
+        self,
+        pv: torch.Tensor,
+        view_mask: torch.Tensor,
+        calibration=None,
+        previous: PreviousFrame | None = None,
+    ):
         """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None); ``previous`` feeds temporal G-PVR."""
         if self.gpvr is None:
             if self.masking_style == "naive":  # pv holds the black images' features (see _train_forward)
@@ -205,41 +225,62 @@ class SafeMap(MapTRLite):
         view_mask = self.validate(images, view_mask)
         if not self.training:
             calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
-            return self.forward_pv(self.extract_pv(images, view_mask), view_mask, calibration,
-                                   self.previous_frame(prev, images))
-        return self._train_forward(images, view_mask, teacher_images,
-                                   self.calibration(intrinsics, ego_T_cam, images.shape[0]), prev)
+            return self.forward_pv(
+                self.extract_pv(images, view_mask), view_mask, calibration, self.previous_frame(prev, images)
+            )
+        return self._train_forward(
+            images, view_mask, teacher_images, self.calibration(intrinsics, ego_T_cam, images.shape[0]), prev
+        )
 
-    def forward_pv(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None,
-                   previous: PreviousFrame | None = None) -> dict:
+    def forward_pv(
+        self,
+        pv: torch.Tensor,
+        view_mask: torch.Tensor,
+        calibration=None,
+        previous: PreviousFrame | None = None,
+    ) -> dict:
         """Inference from :meth:`extract_pv`'s features (see :meth:`MapTRLite.forward_pv`); G-PVR reconstructs
         the views marked False. With views missing, evaluation mode only (training needs the teacher's images)."""
         if self.gpvr is None or bool(view_mask.all()):
             return super().forward_pv(pv, view_mask, calibration, previous)
         if self.training:
-            raise RuntimeError("SafeMap.forward_pv with missing views is for evaluation mode (model.eval()); "
-                               "training uses forward (the teacher needs the images)")
+            raise RuntimeError(
+                "SafeMap.forward_pv with missing views is for evaluation mode (model.eval()); "
+                "training uses forward (the teacher needs the images)"
+            )
         bev, _ = self._student(pv, view_mask, calibration, previous)
         return self.decode(self.fuse_previous(bev, previous))
 
-    def _train_forward(self, images: torch.Tensor, view_mask: torch.Tensor, teacher_images: torch.Tensor | None,
-                       calibration=None, prev=None) -> dict:
+    def _train_forward(
+        self,
+        images: torch.Tensor,
+        view_mask: torch.Tensor,
+        teacher_images: torch.Tensor | None,
+        calibration=None,
+        prev=None,
+    ) -> dict:
         complete = images
         if teacher_images is not None:
             if not isinstance(teacher_images, torch.Tensor) or teacher_images.shape != images.shape:
                 shape = tuple(getattr(teacher_images, "shape", ()))
-                raise ValueError(f"teacher_images must have the shape of images {tuple(images.shape)}, got {shape}")
+                raise ValueError(
+                    f"teacher_images must have the shape of images {tuple(images.shape)}, got {shape}"
+                )
             self.validate(teacher_images, None)
             complete = teacher_images
         missing = ~view_mask
         distil = bool(complete[missing].any())
         if not distil and not self._warned_black:
-            warnings.warn("SafeMap: the teacher's images of the missing views are black; pass complete images "
-                          "(the view mask says what to drop) or teacher_images to train G-PVR and D-BEVC",
-                          stacklevel=3)
+            warnings.warn(
+                "SafeMap: the teacher's images of the missing views are black; pass complete images "
+                "(the view mask says what to drop) or teacher_images to train G-PVR and D-BEVC",
+                stacklevel=3,
+            )
             self._warned_black = True
-        need_teacher = distil and ((self.gpvr is not None and self.rec_weight > 0 and self.gpvr.sampler is not None)
-                                   or self.dbevc_enabled)
+        need_teacher = distil and (
+            (self.gpvr is not None and self.rec_weight > 0 and self.gpvr.sampler is not None)
+            or self.dbevc_enabled
+        )
         naive_lift = self.gpvr is None and self.masking_style == "naive"  # needs the black images' features
         if need_teacher and teacher_images is None and self._share_pv() and not naive_lift:
             pv_all = self.extract_pv(complete)
@@ -262,18 +303,25 @@ class SafeMap(MapTRLite):
             if self.dbevc_enabled:
                 sel = missing.any(dim=1).nonzero().flatten()
                 with torch.no_grad():
-                    teacher_bev = self.pv_to_bev(teacher_pv[sel], torch.ones_like(view_mask[sel]),
-                                                 None if calibration is None else calibration.subset(sel))
+                    teacher_bev = self.pv_to_bev(
+                        teacher_pv[sel],
+                        torch.ones_like(view_mask[sel]),
+                        None if calibration is None else calibration.subset(sel),
+                    )
                 aux["loss_cor"] = self.dbevc(bev[sel], teacher_bev)
         out["aux_losses"] = aux
         return out
 
     def extra_repr(self) -> str:
-        return (f"gpvr_enabled={self.gpvr_enabled}, rec_weight={self.rec_weight}, dbevc_enabled={self.dbevc_enabled}, "
-                f"shared_pv={self.shared_pv!r}")
+        return (
+            f"gpvr_enabled={self.gpvr_enabled}, rec_weight={self.rec_weight}, dbevc_enabled={self.dbevc_enabled}, "
+            f"shared_pv={self.shared_pv!r}"
+        )
 
 
-def load_baseline_weights(model: MapTRLite, ckpt_path: str | os.PathLike, prefix: str = "model.") -> dict[str, list[str]]:
+def load_baseline_weights(
+    model: MapTRLite, ckpt_path: str | os.PathLike, prefix: str = "model."
+) -> dict[str, list[str]]:
     """Initialise ``model`` (a SafeMap or MapTRLite) from a baseline checkpoint.
 
     Accepts a Lightning checkpoint (``{"state_dict": ...}`` with the network under ``prefix``, ``model.`` for
@@ -295,20 +343,26 @@ def load_baseline_weights(model: MapTRLite, ckpt_path: str | os.PathLike, prefix
     if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"init_from={path}: neither a Lightning checkpoint nor a state dict of tensors")
     if prefix and any(k.startswith(prefix) for k in state):
-        state = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+        state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
     own = model.state_dict()
     unexpected = sorted(k for k in state if k not in own)
     if unexpected:
-        raise ValueError(f"init_from={path}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}")
+        raise ValueError(
+            f"init_from={path}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
+        )
     missing = sorted(k for k in own if k not in state)
     base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal."))]
     if base_missing:
-        raise ValueError(f"init_from={path}: baseline keys missing from the checkpoint: {base_missing[:5]}"
-                         f"{' ...' if len(base_missing) > 5 else ''}")
+        raise ValueError(
+            f"init_from={path}: baseline keys missing from the checkpoint: {base_missing[:5]}"
+            f"{' ...' if len(base_missing) > 5 else ''}"
+        )
     bad = [k for k, v in state.items() if tuple(v.shape) != tuple(own[k].shape)]
     if bad:
         k = bad[0]
-        raise ValueError(f"init_from={path}: shape mismatch for {k}: checkpoint {tuple(state[k].shape)}, "
-                         f"model {tuple(own[k].shape)} (was the baseline built with other sizes?)")
+        raise ValueError(
+            f"init_from={path}: shape mismatch for {k}: checkpoint {tuple(state[k].shape)}, "
+            f"model {tuple(own[k].shape)} (was the baseline built with other sizes?)"
+        )
     model.load_state_dict(state, strict=False)
     return {"missing": missing, "loaded": sorted(state)}

@@ -43,7 +43,9 @@ SAMPLERS = ("mean", "uniform", "image", "ray")
 def _check_counts(num_queries: int, num_points: int) -> tuple[int, int]:
     q, k = int(num_queries), int(num_points)
     if q <= 0 or k <= 0:
-        raise ValueError(f"sampler: num_queries and num_points must be positive, got {num_queries}, {num_points}")
+        raise ValueError(
+            f"sampler: num_queries and num_points must be positive, got {num_queries}, {num_points}"
+        )
     return q, k
 
 
@@ -92,8 +94,9 @@ class ReferenceSampler(nn.Module):
             getattr(self, name).copy_(value)
         self.draws_changed()
 
-    def forward(self, layout: PanoramaLayout, height: int,
-                rig: CameraRig | None = None) -> torch.Tensor:  # pragma: no cover - abstract
+    def forward(
+        self, layout: PanoramaLayout, height: int, rig: CameraRig | None = None
+    ) -> torch.Tensor:  # pragma: no cover - abstract
         """Reference points (Q, K, 2); ``rig``: the sample's calibration (None: the construction rig)."""
         raise NotImplementedError
 
@@ -118,7 +121,10 @@ class ImageSampler(ReferenceSampler):
 
     def _draw(self) -> dict[str, torch.Tensor]:
         shape = (self.num_queries, self.num_points)
-        return {"z": torch.randn(shape, generator=self._generator), "u": torch.rand(shape, generator=self._generator)}
+        return {
+            "z": torch.randn(shape, generator=self._generator),
+            "u": torch.rand(shape, generator=self._generator),
+        }
 
     def forward(self, layout: PanoramaLayout, height: int, rig: CameraRig | None = None) -> torch.Tensor:
         """Reference points (Q, K, 2) normalised to the panorama of ``layout`` (in pixels: no calibration)."""
@@ -219,7 +225,10 @@ class RaySampler(ReferenceSampler):
 
     def _draw(self) -> dict[str, torch.Tensor]:
         shape = (len(self.rig), self.num_queries, self.num_points)
-        return {"z": torch.randn(shape, generator=self._generator), "u": torch.rand(shape, generator=self._generator)}
+        return {
+            "z": torch.randn(shape, generator=self._generator),
+            "u": torch.rand(shape, generator=self._generator),
+        }
 
     def draws_changed(self) -> None:
         super().draws_changed()
@@ -247,9 +256,13 @@ class RaySampler(ReferenceSampler):
     def _points(self, layout: PanoramaLayout, rig: CameraRig | None) -> torch.Tensor:
         geometry = self.rig if rig is None else rig.to(dtype=torch.float64)
         if len(geometry) != len(self.rig):
-            raise ValueError(f"RaySampler: calibration has {len(geometry)} cameras, the sampler {len(self.rig)}")
+            raise ValueError(
+                f"RaySampler: calibration has {len(geometry)} cameras, the sampler {len(self.rig)}"
+            )
         if not 0 <= layout.missing < len(self.rig) or any(not 0 <= c < len(self.rig) for c in layout.ring):
-            raise ValueError(f"RaySampler: layout cameras {layout.ring} do not belong to a rig of {len(self.rig)} cameras")
+            raise ValueError(
+                f"RaySampler: layout cameras {layout.ring} do not belong to a rig of {len(self.rig)} cameras"
+            )
         q, k = self.num_queries, self.num_points
         dirs = self.directions(layout.missing, rig).reshape(q * k, 3).cpu()
         hit = directions_to_pixels(dirs, geometry, cameras=list(layout.ring))

@@ -79,7 +79,11 @@ def permutation_set(pts: np.ndarray, closed: bool | None = None) -> np.ndarray:
 
 
 def rasterize_polylines(
-    polylines: Sequence[np.ndarray], labels: Sequence[int], grid: BevGrid, num_classes: int = 3, thickness: int = 1
+    polylines: Sequence[np.ndarray],
+    labels: Sequence[int],
+    grid: BevGrid,
+    num_classes: int = 3,
+    thickness: int = 1,
 ) -> np.ndarray:
     """Draw metric polylines into a per-class BEV mask (num_classes, Hb, Wb) float32 (1 on the lines).
 
@@ -95,7 +99,9 @@ def rasterize_polylines(
         rc = grid.metric_to_cell(torch.as_tensor(np.asarray(pts, dtype=np.float64))).numpy()
         xy = np.round(rc[:, ::-1] * 16.0).astype(np.int32)  # cv2 wants (x=col, y=row), 4 fractional bits
         layer = np.ascontiguousarray(out[label])
-        cv2.polylines(layer, [xy.reshape(-1, 1, 2)], False, 1, thickness=thickness, lineType=cv2.LINE_8, shift=4)
+        cv2.polylines(
+            layer, [xy.reshape(-1, 1, 2)], False, 1, thickness=thickness, lineType=cv2.LINE_8, shift=4
+        )
         out[label] = layer
     return out.astype(np.float32)
 
@@ -130,9 +136,13 @@ def build_targets(
     for b, (polys, labels) in enumerate(zip(gt_pts, gt_labels)):
         labels = torch.as_tensor(labels).long().reshape(-1)
         if len(polys) != labels.numel():
-            raise ValueError(f"build_targets: sample {b} has {len(polys)} polylines but {labels.numel()} labels")
+            raise ValueError(
+                f"build_targets: sample {b} has {len(polys)} polylines but {labels.numel()} labels"
+            )
         if labels.numel() and not bool(((labels >= 0) & (labels < num_classes)).all()):
-            raise ValueError(f"build_targets: sample {b} has labels outside [0, {num_classes}): {labels.tolist()}")
+            raise ValueError(
+                f"build_targets: sample {b} has labels outside [0, {num_classes}): {labels.tolist()}"
+            )
         polys = [_as_polyline(p, f"build_targets: sample {b} polyline {k}") for k, p in enumerate(polys)]
         sets = [permutation_set(resample_polyline(p, num_pts), closed=is_closed(p)) for p in polys]
         s_max = max([len(s) for s in sets], default=2)
@@ -144,11 +154,13 @@ def build_targets(
             valid[k, : len(s)] = True
         perms_n = grid.metric_to_normalized(torch.as_tensor(perms)).float()
         seg = rasterize_polylines(polys, labels.tolist(), grid, num_classes)
-        out.append({
-            "labels": labels.to(device),
-            "points": perms_n[:, 0].contiguous().to(device),
-            "perms": perms_n.to(device),
-            "perm_valid": torch.as_tensor(valid).to(device),
-            "seg": torch.from_numpy(seg).to(device),
-        })
+        out.append(
+            {
+                "labels": labels.to(device),
+                "points": perms_n[:, 0].contiguous().to(device),
+                "perms": perms_n.to(device),
+                "perm_valid": torch.as_tensor(valid).to(device),
+                "seg": torch.from_numpy(seg).to(device),
+            }
+        )
     return out

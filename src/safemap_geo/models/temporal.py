@@ -51,13 +51,22 @@ def check_temporal_inputs(prev: TemporalInputs, images: torch.Tensor) -> Tempora
         raise ValueError(f"prev must be a TemporalInputs, got {type(prev).__name__}")
     b, n = images.shape[:2]
     im, vm, pose = prev
-    if not isinstance(im, torch.Tensor) or im.ndim != 6 or im.shape[0] != b or tuple(im.shape[2:]) != tuple(images.shape[1:]):
-        raise ValueError(f"prev.images must be (B, T, N, 3, H, W) = ({b}, T, {', '.join(map(str, images.shape[1:]))}), "
-                         f"got {tuple(getattr(im, 'shape', ()))}")
+    if (
+        not isinstance(im, torch.Tensor)
+        or im.ndim != 6
+        or im.shape[0] != b
+        or tuple(im.shape[2:]) != tuple(images.shape[1:])
+    ):
+        raise ValueError(
+            f"prev.images must be (B, T, N, 3, H, W) = ({b}, T, {', '.join(map(str, images.shape[1:]))}), "
+            f"got {tuple(getattr(im, 'shape', ()))}"
+        )
     t = im.shape[1]
     if not isinstance(vm, torch.Tensor) or vm.dtype != torch.bool or tuple(vm.shape) != (b, t, n):
-        raise ValueError(f"prev.view_mask must be a bool tensor ({b}, {t}, {n}), got {getattr(vm, 'dtype', vm)} "
-                         f"{tuple(getattr(vm, 'shape', ()))}")
+        raise ValueError(
+            f"prev.view_mask must be a bool tensor ({b}, {t}, {n}), got {getattr(vm, 'dtype', vm)} "
+            f"{tuple(getattr(vm, 'shape', ()))}"
+        )
     if not isinstance(pose, torch.Tensor) or tuple(pose.shape) != (b, t, 4, 4):
         raise ValueError(f"prev.prev_T_ego must be ({b}, {t}, 4, 4), got {tuple(getattr(pose, 'shape', ()))}")
     if not bool(torch.isfinite(pose).all()):
@@ -68,7 +77,9 @@ def check_temporal_inputs(prev: TemporalInputs, images: torch.Tensor) -> Tempora
     return TemporalInputs(im.to(dev), vm.to(dev), pose.to(device=dev, dtype=images.dtype))
 
 
-def warp_bev(prev_bev: torch.Tensor, prev_T_ego: torch.Tensor, grid: BevGrid) -> tuple[torch.Tensor, torch.Tensor]:
+def warp_bev(
+    prev_bev: torch.Tensor, prev_T_ego: torch.Tensor, grid: BevGrid
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The previous BEV resampled on the current BEV cells.
 
     Args:
@@ -81,7 +92,9 @@ def warp_bev(prev_bev: torch.Tensor, prev_T_ego: torch.Tensor, grid: BevGrid) ->
         previous window (``warped`` is 0 elsewhere).
     """
     if prev_bev.ndim != 4 or tuple(prev_bev.shape[-2:]) != grid.shape:
-        raise ValueError(f"warp_bev: prev_bev must be (B, C, {grid.shape[0]}, {grid.shape[1]}), got {tuple(prev_bev.shape)}")
+        raise ValueError(
+            f"warp_bev: prev_bev must be (B, C, {grid.shape[0]}, {grid.shape[1]}), got {tuple(prev_bev.shape)}"
+        )
     b = prev_bev.shape[0]
     if tuple(prev_T_ego.shape) != (b, 4, 4):
         raise ValueError(f"warp_bev: prev_T_ego must be ({b}, 4, 4), got {tuple(prev_T_ego.shape)}")
@@ -117,6 +130,8 @@ class BEVTemporalFusion(nn.Module):
 
     def forward(self, bev: torch.Tensor, prev_bev: torch.Tensor, prev_T_ego: torch.Tensor) -> torch.Tensor:
         if prev_bev.shape != bev.shape:
-            raise ValueError(f"BEVTemporalFusion: prev_bev {tuple(prev_bev.shape)} must match bev {tuple(bev.shape)}")
+            raise ValueError(
+                f"BEVTemporalFusion: prev_bev {tuple(prev_bev.shape)} must match bev {tuple(bev.shape)}"
+            )
         warped, valid = warp_bev(prev_bev, prev_T_ego, self.grid)
         return bev + self.out(F.relu(self.mix(torch.cat([bev, warped, valid], 1))))

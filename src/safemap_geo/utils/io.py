@@ -35,7 +35,9 @@ __all__ = [
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", encoding: str | None = "utf-8") -> Iterator[IO[Any]]:
+def atomic_open(
+    path: str | os.PathLike, mode: str = "w", encoding: str | None = "utf-8"
+) -> Iterator[IO[Any]]:
     """Open a temporary file that replaces ``path`` when the ``with`` block exits without error.
 
     Args:
@@ -102,7 +104,9 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2)
     try:
         text = json.dumps(obj, indent=indent, allow_nan=False, sort_keys=False)
     except ValueError as e:
-        raise ValueError(f"atomic_write_json: {path}: object holds NaN or inf, which JSON cannot encode ({e})") from e
+        raise ValueError(
+            f"atomic_write_json: {path}: object holds NaN or inf, which JSON cannot encode ({e})"
+        ) from e
     return atomic_write_text(path, text + "\n")
 
 
@@ -155,12 +159,19 @@ def load_torch_file(path: str | os.PathLike, label: str = "ckpt_path") -> Any:
             raise UnsafeFileError(
                 f"{label}={path}: refused: the file holds pickled Python objects that are not plain data "
                 f"({_weights_only_reason(str(e))}); checkpoints are read with torch.load(weights_only=True), "
-                "see SECURITY.md") from None
-        reason = str(e).split("WeightsUnpickler error:")[-1].strip().splitlines()[0] if str(e).strip() else "empty"
+                "see SECURITY.md"
+            ) from None
+        reason = (
+            str(e).split("WeightsUnpickler error:")[-1].strip().splitlines()[0] if str(e).strip() else "empty"
+        )
         raise ValueError(f"{label}={path}: not a readable checkpoint (UnpicklingError: {reason})") from None
     except Exception as e:  # noqa: BLE001 - a truncated zip, garbage bytes: a corrupt file
         raise ValueError(f"{label}={path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
-def check_writable_dir(directory: str | os.PathLike, min_free_bytes: int = 0, what: str = "output directory") -> Path:
+
+
+def check_writable_dir(
+    directory: str | os.PathLike, min_free_bytes: int = 0, what: str = "output directory"
+) -> Path:
     """Create ``directory`` if needed and check that files can be written there (before long work starts).
 
     Writes and removes a probe file through :func:`atomic_write_bytes` and checks the free space.
@@ -178,8 +189,10 @@ def check_writable_dir(directory: str | os.PathLike, min_free_bytes: int = 0, wh
         raise ValueError(f"{what} {directory} is not writable ({e.strerror or e})") from None
     free = shutil.disk_usage(directory).free
     if free < int(min_free_bytes):
-        raise ValueError(f"{what} {directory}: only {free / 2**20:.1f} MiB free, need at least "
-                         f"{int(min_free_bytes) / 2**20:.1f} MiB")
+        raise ValueError(
+            f"{what} {directory}: only {free / 2**20:.1f} MiB free, need at least "
+            f"{int(min_free_bytes) / 2**20:.1f} MiB"
+        )
     return directory
 
 
@@ -193,7 +206,9 @@ class DirectoryLock:
         ValueError: another process holds the lock (its PID in the message).
     """
 
-    def __init__(self, directory: str | os.PathLike, name: str = ".lock", what: str = "run directory") -> None:
+    def __init__(
+        self, directory: str | os.PathLike, name: str = ".lock", what: str = "run directory"
+    ) -> None:
         self.path = Path(directory) / name
         self.what = what
         self._fd: int | None = None
@@ -208,8 +223,10 @@ class DirectoryLock:
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
             os.close(fd)
-            raise ValueError(f"{self.what} {self.path.parent} is in use by another process (pid {holder}); "
-                             "wait for it to finish or choose another directory") from None
+            raise ValueError(
+                f"{self.what} {self.path.parent} is in use by another process (pid {holder}); "
+                "wait for it to finish or choose another directory"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd

@@ -75,8 +75,13 @@ def get_rng_states() -> dict[str, object]:
     Only tensors and plain Python values, so the checkpoint loads with ``torch.load(weights_only=True)``.
     """
     kind, keys, pos, has_gauss, cached = np.random.get_state()
-    numpy_state = {"kind": str(kind), "keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)), "pos": int(pos),
-                   "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+    numpy_state = {
+        "kind": str(kind),
+        "keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)),
+        "pos": int(pos),
+        "has_gauss": int(has_gauss),
+        "cached_gaussian": float(cached),
+    }
     return {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
 
 
@@ -87,7 +92,9 @@ def set_rng_states(states: dict[str, object]) -> None:
     if "numpy" in states:
         st = states["numpy"]
         assert isinstance(st, dict)
-        keys = np.asarray(st["keys"].numpy() if isinstance(st["keys"], torch.Tensor) else st["keys"], dtype=np.uint32)
+        keys = np.asarray(
+            st["keys"].numpy() if isinstance(st["keys"], torch.Tensor) else st["keys"], dtype=np.uint32
+        )
         np.random.set_state((st["kind"], keys, st["pos"], st["has_gauss"], st["cached_gaussian"]))
     if "torch" in states:
         torch.set_rng_state(torch.as_tensor(states["torch"], dtype=torch.uint8))

@@ -68,7 +68,9 @@ def plot_bev_vectors(
         The axes.
     """
     inst = _as_list(pts)
-    lab = np.asarray(torch.as_tensor(labels).cpu() if isinstance(labels, torch.Tensor) else labels, dtype=np.int64)
+    lab = np.asarray(
+        torch.as_tensor(labels).cpu() if isinstance(labels, torch.Tensor) else labels, dtype=np.int64
+    )
     lab = lab.reshape(-1)
     if lab.shape[0] != len(inst):
         raise ValueError(f"labels has {lab.shape[0]} entries for {len(inst)} instances")
@@ -76,7 +78,9 @@ def plot_bev_vectors(
         raise ValueError(f"labels must be in [0, {len(colours) - 1}], got {sorted(set(lab.tolist()))}")
     sc = None
     if scores is not None:
-        sc = np.asarray(torch.as_tensor(scores).detach().cpu() if isinstance(scores, torch.Tensor) else scores, float)
+        sc = np.asarray(
+            torch.as_tensor(scores).detach().cpu() if isinstance(scores, torch.Tensor) else scores, float
+        )
         sc = sc.reshape(-1)
         if sc.shape[0] != len(inst):
             raise ValueError(f"scores has {sc.shape[0]} entries for {len(inst)} instances")
@@ -102,12 +106,16 @@ def plot_bev_vectors(
     if title:
         ax.set_title(title, fontsize=9)
     if legend:
-        handles = [Line2D([0], [0], color=colours[i], lw=2, label=class_names[i]) for i in range(len(class_names))]
+        handles = [
+            Line2D([0], [0], color=colours[i], lw=2, label=class_names[i]) for i in range(len(class_names))
+        ]
         ax.legend(handles=handles, loc="lower right", fontsize=6, framealpha=0.7)
     return ax
 
 
-def bev_comparison_figure(gt, pred, window=_WINDOW, score_threshold: float = 0.3, title: str = "", dpi: int = 100):
+def bev_comparison_figure(
+    gt, pred, window=_WINDOW, score_threshold: float = 0.3, title: str = "", dpi: int = 100
+):
     """A matplotlib Figure (no pyplot state): ground truth (left) and predictions above ``score_threshold``.
 
     Args:
@@ -125,8 +133,15 @@ def bev_comparison_figure(gt, pred, window=_WINDOW, score_threshold: float = 0.3
     FigureCanvasAgg(fig)
     ax_gt, ax_pred = fig.subplots(1, 2)
     plot_bev_vectors(gt["pts"], gt["labels"], ax=ax_gt, window=window, title="ground truth", legend=False)
-    plot_bev_vectors(pred["pts"], pred["labels"], ax=ax_pred, window=window, scores=pred["scores"],
-                     score_threshold=score_threshold, title=f"prediction (score >= {score_threshold:g})")
+    plot_bev_vectors(
+        pred["pts"],
+        pred["labels"],
+        ax=ax_pred,
+        window=window,
+        scores=pred["scores"],
+        score_threshold=score_threshold,
+        title=f"prediction (score >= {score_threshold:g})",
+    )
     if title:
         fig.suptitle(title, fontsize=9)
     return fig

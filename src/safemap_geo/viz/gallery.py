@@ -25,8 +25,13 @@ def _save(fig, path: str | Path | None, dpi: int):
     return fig
 
 
-def sample_gallery(samples: Sequence[Mapping], rig: CameraRig, path: str | Path | None = None, dpi: int = 100,
-                   window=((-30.0, 30.0), (-15.0, 15.0))):
+def sample_gallery(
+    samples: Sequence[Mapping],
+    rig: CameraRig,
+    path: str | Path | None = None,
+    dpi: int = 100,
+    window=((-30.0, 30.0), (-15.0, 15.0)),
+):
     """One row per sample: its camera mosaic and its BEV ground truth.
 
     Args:
@@ -88,8 +93,13 @@ def corruption_gallery(
     h, w = rig.image_size
     grid = mosaic_layout(rig)
     cell_w, cell_h = len(grid[0]) * w / 200.0, len(grid) * h / 200.0
-    fig, axes = plt.subplots(len(rows), len(sevs), figsize=(cell_w * len(sevs), (cell_h + 0.25) * len(rows)),
-                             dpi=dpi, squeeze=False)
+    fig, axes = plt.subplots(
+        len(rows),
+        len(sevs),
+        figsize=(cell_w * len(sevs), (cell_h + 0.25) * len(rows)),
+        dpi=dpi,
+        squeeze=False,
+    )
     for r, name in enumerate(rows):
         for c, sev in enumerate(sevs):
             ax = axes[r][c]

@@ -48,8 +48,9 @@ def _densify(line: np.ndarray, step: float) -> np.ndarray:
     return np.concatenate(out)
 
 
-def project_polylines(pts, rig: CameraRig, height: float = 0.0, step: float = 0.5,
-                      min_depth: float = 0.5) -> list[list[tuple[int, np.ndarray]]]:
+def project_polylines(
+    pts, rig: CameraRig, height: float = 0.0, step: float = 0.5, min_depth: float = 0.5
+) -> list[list[tuple[int, np.ndarray]]]:
     """Ego-frame map polylines on the plane ``z = height`` as seen by every camera.
 
     Each polyline is resampled every ``step`` metres, the points are projected (:func:`project_points`) and
@@ -88,11 +89,11 @@ def project_polylines(pts, rig: CameraRig, height: float = 0.0, step: float = 0.
     starts = np.cumsum([0, *sizes])
     for n in range(len(rig)):
         for k in range(len(lines)):
-            ok = valid[n, starts[k]:starts[k + 1]]
+            ok = valid[n, starts[k] : starts[k + 1]]
             edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
             for a, b in zip(edges[::2], edges[1::2]):
                 if b - a >= 2:
-                    runs[n].append((k, uv[n, starts[k] + a:starts[k] + b]))
+                    runs[n].append((k, uv[n, starts[k] + a : starts[k] + b]))
     return runs
 
 
@@ -145,7 +146,11 @@ def camera_mosaic(
     n, h, w, _ = arr.shape
     if n != len(rig):
         raise ValueError(f"images have {n} views but the rig has {len(rig)} cameras")
-    mask = np.ones(n, dtype=bool) if view_mask is None else np.asarray(torch.as_tensor(view_mask).cpu(), dtype=bool)
+    mask = (
+        np.ones(n, dtype=bool)
+        if view_mask is None
+        else np.asarray(torch.as_tensor(view_mask).cpu(), dtype=bool)
+    )
     if mask.shape != (n,):
         raise ValueError(f"view_mask must have shape ({n},), got {mask.shape}")
     grid = mosaic_layout(rig, layout)
@@ -168,26 +173,49 @@ def camera_mosaic(
                 continue
             y0, x0 = r * (h + gap), c * (w + gap)
             if titles:
-                ax.text(x0 + 4, y0 + 4, rig.names[i], color="white", fontsize=7, va="top", ha="left",
-                        bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0})
+                ax.text(
+                    x0 + 4,
+                    y0 + 4,
+                    rig.names[i],
+                    color="white",
+                    fontsize=7,
+                    va="top",
+                    ha="left",
+                    bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0},
+                )
             if not mask[i]:
-                ax.add_patch(Rectangle((x0 - 0.5, y0 - 0.5), w, h, fill=False, hatch="//", edgecolor="red", linewidth=1.5))
-                ax.text(x0 + w / 2, y0 + h / 2, "MISSING", color="red", fontsize=11, ha="center", va="center",
-                        fontweight="bold")
+                ax.add_patch(
+                    Rectangle(
+                        (x0 - 0.5, y0 - 0.5), w, h, fill=False, hatch="//", edgecolor="red", linewidth=1.5
+                    )
+                )
+                ax.text(
+                    x0 + w / 2,
+                    y0 + h / 2,
+                    "MISSING",
+                    color="red",
+                    fontsize=11,
+                    ha="center",
+                    va="center",
+                    fontweight="bold",
+                )
     if vectors is not None:
         _draw_vectors(ax, vectors, rig, grid, mask, (h, w), gap, linewidth)
     return ax
 
 
-def _draw_vectors(ax, vectors, rig: CameraRig, grid, mask: np.ndarray, size: tuple[int, int], gap: int,
-                  linewidth: float) -> None:
+def _draw_vectors(
+    ax, vectors, rig: CameraRig, grid, mask: np.ndarray, size: tuple[int, int], gap: int, linewidth: float
+) -> None:
     pts, labels = vectors
     pts = list(pts)
     lab = np.asarray(torch.as_tensor(labels).cpu(), dtype=np.int64).reshape(-1)
     if lab.shape[0] != len(pts):
         raise ValueError(f"vectors: {lab.shape[0]} labels for {len(pts)} instances")
     if lab.size and (lab.min() < 0 or lab.max() >= len(CLASS_COLOURS)):
-        raise ValueError(f"vectors: labels must be in [0, {len(CLASS_COLOURS) - 1}], got {sorted(set(lab.tolist()))}")
+        raise ValueError(
+            f"vectors: labels must be in [0, {len(CLASS_COLOURS) - 1}], got {sorted(set(lab.tolist()))}"
+        )
     h, w = size
     runs = project_polylines(pts, rig if rig.image_size == (h, w) else rig.resized(h, w))
     limits = ax.get_xlim(), ax.get_ylim()

@@ -39,8 +39,16 @@ def plot_panorama_points(
     ax.imshow(np.clip(panorama, 0, 1), extent=(0, 1, 1, 0), aspect="auto")
     for name, a, b in segments:
         ax.axvline(a, color="white", lw=0.8)
-        ax.text((a + b) / 2, 0.04, name.replace("CAM_", ""), color="white", ha="center", va="top", fontsize=7,
-                bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0})
+        ax.text(
+            (a + b) / 2,
+            0.04,
+            name.replace("CAM_", ""),
+            color="white",
+            ha="center",
+            va="top",
+            fontsize=7,
+            bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0},
+        )
     if centre is not None:
         ax.axvline(centre, color="yellow", lw=0.8, ls=":")
     for colour, (label, p) in zip(_COLOURS, points.items()):
