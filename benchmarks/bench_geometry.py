@@ -6,12 +6,15 @@ stride 16 (12 x 22), 100 x 50 BEV (0.6 m), one pillar height, batch 4. Prints ms
 - ``cached``: :func:`lift_to_bev` with its grid cache (steady state),
 - ``module``: :class:`BevLifter` (grid as a buffer, input checks on),
 - ``recompute``: :func:`lift_to_bev` with ``use_cache=False`` (projection every call),
-- ``dense reference``: :func:`lift_with_grid` on a precomputed dense grid (every camera sampled at every cell),
+- ``dense reference``: :func:`lift_with_grid` on a precomputed dense grid (every camera sampled at every
+  cell),
 - ``cached fwd+bwd``: the cached lift with a backward pass to the features (what training pays),
 
-and the ratio recompute / cached (from process CPU time, steadier than wall time on a shared machine). Exits non-zero when the cache is not faster (ratio < 1).
+and the ratio recompute / cached (from process CPU time, steadier than wall time on a shared machine). Exits
+non-zero when the cache is not faster (ratio < 1).
 
-    python benchmarks/bench_geometry.py [--quick] [--batch 4] [--channels 64] [--heights 0.0 ...] [--threads 1]
+    python benchmarks/bench_geometry.py [--quick] [--batch 4] [--channels 64] [--heights 0.0 ...]
+                                        [--threads 1]
 """
 
 from __future__ import annotations

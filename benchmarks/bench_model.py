@@ -1,12 +1,12 @@
 """Benchmark of MapTRLite training: forward + matching/loss + backward + AdamW step, samples per second.
 
 Default configuration (the project's training default, conf/train.yaml): nuScenes rig at 128 x 352 images,
-6 cameras, 50 x 25 BEV (1.2 m cells; ``--resolution 0.6`` for the 100 x 50 BEV of experiment=reference), 50 x 20
-queries, batch 4, random images and a few random GT
-polylines per sample (one closed ring). Prints the parameter count, the median and best time per step with samples/s,
-the process CPU time per step, and a per-stage breakdown of the forward pass; exits non-zero when the median
-training rate is below ``--target`` samples/s. On a shared machine the best step is the fairer number (other
-processes inflate the median; oversubscribed OpenMP threads inflate it a lot).
+6 cameras, 50 x 25 BEV (1.2 m cells; ``--resolution 0.6`` for the 100 x 50 BEV of experiment=reference), 50 x
+20 queries, batch 4, random images and a few random GT
+polylines per sample (one closed ring). Prints the parameter count, the median and best time per step with
+samples/s, the process CPU time per step, and a per-stage breakdown of the forward pass; exits non-zero when
+the median training rate is below ``--target`` samples/s. On a shared machine the best step is the fairer
+number (other processes inflate the median; oversubscribed OpenMP threads inflate it a lot).
 
     python benchmarks/bench_model.py [--quick] [--batch 4] [--image H W] [--resolution 1.2] [--threads N]
         [--model-args '{"bev_blocks": 0}']

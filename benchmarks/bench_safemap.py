@@ -1,16 +1,19 @@
 """Benchmark of SafeMap's inference cost against the MapTRLite baseline, in one process, same weights.
 
 Default configuration (the project's, conf/model/safemap.yaml over maptr_lite.yaml): nuScenes rig at
-128 x 352 images, 50 x 25 BEV (1.2 m, the training default), batch 1, eval mode under ``torch.inference_mode``. Conditions:
+128 x 352 images, 50 x 25 BEV (1.2 m, the training default), batch 1, eval mode under
+``torch.inference_mode``. Conditions:
 ``full`` (every view present) and ``missing`` (one view missing, cycling over the cameras). The four
 (model, condition) cases are timed round-robin, so drifting machine load hits them alike; each reported time
 is a median (minima are reported too), and the baseline is timed twice per round as an A/A control whose
-ratio shows the noise floor of the machine. Prints the latency ratios SafeMap / baseline (targets: <= 1.01 full, <= 1.03 one missing), the
-G-PVR time alone and the parameter overhead; exits 1 when ``--check`` is given and a target is missed.
+ratio shows the noise floor of the machine. Prints the latency ratios SafeMap / baseline (targets: <= 1.01
+full, <= 1.03 one missing), the G-PVR time alone and the parameter overhead; exits 1 when ``--check`` is given
+and a target is missed.
 
-    python benchmarks/bench_safemap.py [--quick] [--repeats 30] [--sampler image|ray|uniform|mean] [--gpvr num_blocks=1 ...]
-                                       [--image H W] [--resolution 1.2] [--batch 1] [--threads N] [--json PATH]
-                                       [--clock wall|cpu] [--check] [--ckpt runs/.../last.ckpt]
+    python benchmarks/bench_safemap.py [--quick] [--repeats 30] [--sampler image|ray|uniform|mean]
+                                       [--gpvr num_blocks=1 ...] [--image H W] [--resolution 1.2] [--batch 1]
+                                       [--threads N] [--json PATH] [--clock wall|cpu] [--check]
+                                       [--ckpt runs/.../last.ckpt]
 
 ``--ckpt`` times a trained SafeMap checkpoint (its rig, grid and G-PVR options) against a MapTRLite built with
 the same settings and weights: G-PVR's cost depends a little on the learnt sampling offsets (the inference

@@ -3,10 +3,10 @@
 Machines differ several-fold in speed and a shared machine's speed drifts from minute to minute, so a speed-up
 is only meaningful as a ratio measured side by side. This script checks the other revision out into a git
 worktree (``.cache/compare/<sha>``, made once and reused), starts one worker process per revision for each
-benchmark (the same interpreter; ``PYTHONPATH`` and the working directory point at that revision's tree, so each
-runs its own code and its own ``conf/``), sets both up (model build, warm-up, any compilation: not timed) and
-then times blocks in alternating order (A B, B A, ...) so both see the same machine. Per round it prints both
-times and the ratio (other / this: > 1 means this tree is faster), and the ratio of the process CPU times
+benchmark (the same interpreter; ``PYTHONPATH`` and the working directory point at that revision's tree, so
+each runs its own code and its own ``conf/``), sets both up (model build, warm-up, any compilation: not timed)
+and then times blocks in alternating order (A B, B A, ...) so both see the same machine. Per round it prints
+both times and the ratio (other / this: > 1 means this tree is faster), and the ratio of the process CPU times
 (steadier when other processes share the cores), finally the medians. Run the same revision against itself
 (``--against HEAD``) to see how far the machine's noise alone moves the ratio.
 
@@ -51,7 +51,8 @@ def _git(*args: str, cwd: Path) -> str:
 
 
 def checkout(rev: str, cache: Path, repo: Path = ROOT) -> Path:
-    """A worktree of ``rev`` of ``repo`` under ``cache`` (created once, detached, reused while its commit is the same)."""
+    """A worktree of ``rev`` of ``repo`` under ``cache`` (created once, detached, reused while its commit is
+    the same)."""
     sha = _git("rev-parse", "--verify", f"{rev}^{{commit}}", cwd=repo)
     tree = cache / sha[:12]
     if (tree / ".git").exists() and _git("rev-parse", "HEAD", cwd=tree) == sha:

@@ -1,11 +1,13 @@
-"""Worker of ``benchmarks/compare.py``: one benchmark of the tree it is started in (its ``src`` on PYTHONPATH).
+"""Worker of ``benchmarks/compare.py``: one benchmark of the tree it is started in (its ``src`` on
+PYTHONPATH).
 
     python benchmarks/compare_worker.py {train|render|eval} '<options json>'   # cwd: the tree's root
 
 Reads commands from stdin, one per line: ``setup`` (build and warm up, reply ``setup_s``), ``run`` (one timed
-block, reply ``seconds`` and ``cpu_seconds``, the process CPU time, per unit), ``quit``. Replies are single lines ``@@<json>`` on stdout; everything else the
-code prints goes to stderr. Only public APIs that every compared revision has are used: Hydra's compose API on
-``conf/`` with ``experiment=demo``, ``build_lit_module``, the data module, ``run_benchmark``.
+block, reply ``seconds`` and ``cpu_seconds``, the process CPU time, per unit), ``quit``. Replies are single
+lines ``@@<json>`` on stdout; everything else the code prints goes to stderr. Only public APIs that every
+compared revision has are used: Hydra's compose API on ``conf/`` with ``experiment=demo``,
+``build_lit_module``, the data module, ``run_benchmark``.
 """
 
 from __future__ import annotations
@@ -118,7 +120,8 @@ class RenderBench:
 
 
 class EvalBench:
-    """One model over the demo's 7 conditions on a fresh validation loader (rendering and scoring included)."""
+    """One model over the demo's 7 conditions on a fresh validation loader (rendering and scoring
+    included)."""
 
     def __init__(self, options: dict) -> None:
         self.scenes = int(options["eval_scenes"])

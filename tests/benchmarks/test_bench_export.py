@@ -1,4 +1,5 @@
-"""Smoke test of benchmarks/bench_export.py: it exports, runs and reports every ratio (no timing is asserted)."""
+"""Smoke test of benchmarks/bench_export.py: it exports, runs and reports every ratio (no timing is
+asserted)."""
 
 from __future__ import annotations
 

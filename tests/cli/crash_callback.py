@@ -47,7 +47,8 @@ class SigtermAtStep(pl.Callback):
 
 
 class NanLossAtStep(pl.Callback):
-    """Makes the point loss of optimiser step ``step + 1`` NaN (like a diverging batch), through a forward hook."""
+    """Makes the point loss of optimiser step ``step + 1`` NaN (like a diverging batch), through a forward
+    hook."""
 
     def __init__(self, step: int) -> None:
         self.step = int(step)

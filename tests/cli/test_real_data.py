@@ -1,4 +1,5 @@
-"""Real-data formats through the normal CLIs: safemap-export, then safemap-train and safemap-eval on the root."""
+"""Real-data formats through the normal CLIs: safemap-export, then safemap-train and safemap-eval on the
+root."""
 
 from __future__ import annotations
 

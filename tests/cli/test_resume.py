@@ -1,4 +1,5 @@
-"""Checkpoints that mean what they say: a true last.ckpt, and interrupted-and-resumed runs equal to uninterrupted ones.
+"""Checkpoints that mean what they say: a true last.ckpt, and interrupted-and-resumed runs equal to
+uninterrupted ones.
 
 The runs are tiny (conftest's overrides: 8 training samples, batch 2, so 4 batches an epoch). In-process runs
 use one torch thread, like the subprocess runs (OMP_NUM_THREADS=1), so every run computes the same floats.

@@ -108,7 +108,7 @@ def test_markers_make_a_rerun_skip_finished_stages(tmp_path, monkeypatch):
     assert started == ["e"]
 
 
-# ------------------------------------------------------------------ config-defined studies (conf/study/*.yaml)
+# ------------------------------------------------------------ config-defined studies (conf/study/*.yaml)
 def test_decisive_study_reads_its_arms_from_config():
     spec = study.load_study("decisive")
     stages = study.build_config_study(spec)

@@ -215,7 +215,8 @@ def test_resume_refuses_a_differently_configured_network(
 
 
 def test_robust_arms_differ_only_in_the_safemap_modules():
-    """The robust fine-tune comparison is fair: maskaug and SafeMap share data, schedule, steps, masking and start."""
+    """The robust fine-tune comparison is fair: maskaug and SafeMap share data, schedule, steps, masking and
+    start."""
     mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", "seed=1"]), resolve=False)
     safe = OmegaConf.to_container(_compose("train", ["experiment=robust_safemap", "seed=1"]), resolve=False)
     for key in ("data", "trainer", "optimizer", "scheduler", "module", "criterion", "grid", "seed"):
@@ -236,8 +237,9 @@ def test_robust_arms_differ_only_in_the_safemap_modules():
 
 
 def test_long_robust_arms_differ_only_in_the_safemap_modules():
-    """protocol=finetune_long: 3x the steps of the default protocol, and still a fair pair with the tuned SafeMap
-    arm (the G-PVR learning-rate group acts on G-PVR's parameters only, which the control does not have)."""
+    """protocol=finetune_long: 3x the steps of the default protocol, and still a fair pair with the tuned
+    SafeMap arm (the G-PVR learning-rate group acts on G-PVR's parameters only, which the control does not
+    have)."""
     long = ["protocol=finetune_long", "seed=1"]
     mask = OmegaConf.to_container(_compose("train", ["experiment=robust_maskaug", *long]), resolve=False)
     safe = OmegaConf.to_container(

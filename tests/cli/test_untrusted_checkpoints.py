@@ -1,4 +1,5 @@
-"""Checkpoints from someone else are data: crafted ones are refused before anything runs or any file changes."""
+"""Checkpoints from someone else are data: crafted ones are refused before anything runs or any file
+changes."""
 
 import copy
 import hashlib
@@ -25,7 +26,8 @@ class _Payload:
 
 @pytest.fixture()
 def sandbox(tmp_path):
-    """A folder with a file an attacker would like to change, and the names of files they would like to create."""
+    """A folder with a file an attacker would like to change, and the names of files they would like to
+    create."""
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
     return tmp_path

@@ -1,6 +1,6 @@
 """The reference corruptions for the parity tests: the ``imagecorruptions`` package (dev dependency, imported
-without its OpenCV dependency; two shims for what it expects of an older numpy / setuptools) and the low light of
-MapBench's generator code (RoboBEV's ``LowLight``), written out here from its published definition."""
+without its OpenCV dependency; two shims for what it expects of an older numpy / setuptools) and the low light
+of MapBench's generator code (RoboBEV's ``LowLight``), written out here from its published definition."""
 
 from __future__ import annotations
 

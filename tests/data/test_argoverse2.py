@@ -45,7 +45,8 @@ def test_round_trip(exported, tmp_path):
         torch.testing.assert_close(
             item["intrinsics"][others], rig.intrinsics.float()[others], atol=1e-3, rtol=0
         )
-        # portrait 72 x 96 (W x H) fitted into 64 x 48: scale 0.5, the right part padded; K takes the one scale
+        # portrait 72 x 96 (W x H) fitted into 64 x 48: scale 0.5, the right part padded; K takes the one
+        # scale
         kp = synth.rig.intrinsics[front].double().clone()
         kp[0, 2], kp[1, 2] = (SIZE[0] - 1) / 2, (SIZE[1] - 1) / 2
         torch.testing.assert_close(

@@ -88,7 +88,8 @@ def test_scaled_motion_blur_kernel_keeps_its_sum_and_shrinks():
     full = ops.motion_blur_kernel(20, 15, 30.0)
     small = ops.motion_blur_kernel(20, 15, 30.0, scale=(0.25, 0.25))
     assert np.isclose(small.sum(), 1.0) and small.shape[0] < full.shape[0]
-    # the trail points along the angle (down-right in image rows/columns for 30 deg), as the reference reads it
+    # the trail points along the angle (down-right in image rows/columns for 30 deg), as the reference reads
+    # it
     ys, xs = np.nonzero(full)
     c = full.shape[0] // 2
     assert (xs - c).mean() > 0 and (ys - c).mean() > 0

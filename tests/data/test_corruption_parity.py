@@ -1,6 +1,6 @@
 """Parity of the corruptions with the reference implementations (``imagecorruptions`` and MapBench's generator
-code): pixel-equal where the random stream can be shared, the same strength statistics where it cannot, and the
-same view-drop rates over many draws. Small images where the math allows; a few native-size checks."""
+code): pixel-equal where the random stream can be shared, the same strength statistics where it cannot, and
+the same view-drop rates over many draws. Small images where the math allows; a few native-size checks."""
 
 from __future__ import annotations
 
@@ -111,7 +111,8 @@ def _mean_strength(fn, n):
 
 
 def _close(got, ref, key, tol):
-    """|got - ref| within ``tol`` or 3 standard errors of the difference of the two means (fog varies much)."""
+    """|got - ref| within ``tol`` or 3 standard errors of the difference of the two means (fog varies
+    much)."""
     se = np.hypot(got[f"{key}_se"], ref[f"{key}_se"])
     return abs(got[key] - ref[key]) < max(tol, 3 * se)
 

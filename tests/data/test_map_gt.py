@@ -21,7 +21,8 @@ def _pose(x: float = 0.0, y: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
 
 
 def _straight() -> MapGeometry:
-    """A 10 m road along x, a centre divider and a lane divider from x = 10 on; a crossing stored in two halves."""
+    """A 10 m road along x, a centre divider and a lane divider from x = 10 on; a crossing stored in two
+    halves."""
     return MapGeometry(
         dividers=[LineString([(-100, 0), (100, 0)]), LineString([(10, 2), (50, 2)])],
         crossings=[box(10, -5, 14, 0), box(10, 0, 14, 5)],

@@ -91,7 +91,8 @@ def test_round_trip_calibration_images_and_gt(exported, tmp_path):
         got = item["images"].permute(0, 2, 3, 1).numpy() * 255.0
         assert item["images"].shape == (6, 3, *LOAD)
         assert np.abs(got - ref).mean() < 4.0
-        # GT: the shared rules on SynthRoad's own geometry (exactly, up to float32 and the map-frame round trip) ...
+        # GT: the shared rules on SynthRoad's own geometry (exactly, up to float32 and the map-frame round
+        # trip) ...
         scene = scene if scene is not None else synth.scene(i)
         # (the map stores lane and road dividers in two layers, so the order of dividers may differ)
         want_pts, want_labels = map_instances(scene_map_geometry(scene), np.eye(4))

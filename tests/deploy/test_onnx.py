@@ -155,7 +155,8 @@ def test_not_an_export(tmp_path):
 
 @pytest.mark.slow
 def test_dynamo_exporter_matches_eager(grid, samples, tmp_path):
-    """The default (torch.export based) exporter gives the same graph: SafeMap, views missing, two batch sizes."""
+    """The default (torch.export based) exporter gives the same graph: SafeMap, views missing, two batch
+    sizes."""
     model = _model("safemap", grid)
     runner = OnnxMapRunner(
         export_onnx(MapExportGraph(model, max_missing=2), tmp_path / "d.onnx", exporter="dynamo")

@@ -133,7 +133,8 @@ def test_sampling_grid_is_pixel_centre_normalised():
     rig = CameraRig.from_yaws(["F"], [0.0], (20, 40), hfov_deg=90.0, height=0.5)
     grid = BevGrid((0.5, 8.5), (-2, 2), 1.0)
     g, valid = bev_sampling_grid(rig, grid)
-    # the cell centre (x, y) = (2.0, 0.5) m on the ground, camera 0.5 m high: u = cx - f * 0.5 / 2; v = cy + f * 0.5 / 2
+    # the cell centre (x, y) = (2.0, 0.5) m on the ground, camera 0.5 m high: u = cx - f * 0.5 / 2; v = cy + f
+    # * 0.5 / 2
     row = int(grid.metric_to_cell(torch.tensor([2.0, 0.5]))[0].round())
     col = int(grid.metric_to_cell(torch.tensor([2.0, 0.5]))[1].round())
     f = float(rig.intrinsics[0, 0, 0])

@@ -36,7 +36,8 @@ def test_wedge_groups_now_and_with_the_previous_frame(rig):
     overlap = np.array([[15.0, 7.0], [15.0, 8.0]])
     assert point_visibility(overlap, rig)[:, rig.index("CAM_FRONT_LEFT")].all()
     assert wedge_groups([overlap], rig, front) == ["inside-covered"]
-    # the ego drove 20 m forward: 0.5 s earlier the line 9 m ahead was 29 m ahead, again only in the front camera
+    # the ego drove 20 m forward: 0.5 s earlier the line 9 m ahead was 29 m ahead, again only in the front
+    # camera
     pose = np.linalg.inv(pose_matrix(-20.0, 0.0, 0.0))
     near = _line(8.0, 10.0, 0.0)
     assert wedge_groups([near], rig, front, pose, prev_available=[i != front for i in range(6)]) == [

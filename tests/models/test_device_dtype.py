@@ -83,7 +83,8 @@ def test_float64_forward_backward(rig, grid, kind):
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
 def test_bfloat16_autocast_forward_backward(rig, grid, kind):
-    """What ``trainer=gpu`` (bf16-mixed) does: float32 weights, bfloat16 autocast, in training and inference."""
+    """What ``trainer=gpu`` (bf16-mixed) does: float32 weights, bfloat16 autocast, in training and
+    inference."""
     model = _model(kind, rig, grid).train()
     images, mask = _batch()
     with torch.autocast("cpu", dtype=torch.bfloat16):
@@ -117,9 +118,9 @@ def test_bfloat16_weights_forward_backward(rig, grid, kind):
 def test_meta_device_forward(rig, grid, kind):
     """Model and batch on ``meta``: any tensor made without its inputs' device fails here.
 
-    The eager ``forward`` checks its inputs (NaN / inf, a view per sample) and G-PVR picks panorama layouts from
-    the mask, which need values on the host; what runs on every device without them is the static inference
-    graph (backbone, lifting, G-PVR, decoder) and the eager stages that take no decision on values.
+    The eager ``forward`` checks its inputs (NaN / inf, a view per sample) and G-PVR picks panorama layouts
+    from the mask, which need values on the host; what runs on every device without them is the static
+    inference graph (backbone, lifting, G-PVR, decoder) and the eager stages that take no decision on values.
     """
     model = _model(kind, rig, grid).eval()
     graph = MapExportGraph(model).to("meta")  # the model moves with it

@@ -167,8 +167,8 @@ def test_mae_block_is_a_pre_norm_residual_self_attention_block():
 
 
 def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(rig):
-    """The per-layout cache (panorama index, reference points) never serves stale draws, and an entry made under
-    inference mode is never reused by a training forward (whose backward must save the index)."""
+    """The per-layout cache (panorama index, reference points) never serves stale draws, and an entry made
+    under inference mode is never reused by a training forward (whose backward must save the index)."""
     torch.manual_seed(0)
     g = GPVR(rig, C, (H, W), sampler="image", num_points=4, num_heads=2, num_blocks=1, resample=True)
     pv = torch.randn(2, len(rig), C, H, W)
@@ -193,9 +193,10 @@ def test_cached_static_inputs_follow_resampled_draws_and_survive_inference_mode(
 
 @pytest.mark.parametrize("sampler", ["image", "ray", "uniform"])
 def test_inference_plan_cache_matches_autograd_path_and_follows_parameter_updates(rig, sampler):
-    """Without autograd the query-only plan is cached (pixels read + sparse sampling operator): the result equals
-    the recomputed (autograd, grid_sample) one, and an optimiser step, a hand edit followed by ``clear_cache``
-    or a checkpoint load is seen by the next inference (each alone: tests/models/test_gpvr_cache.py)."""
+    """Without autograd the query-only plan is cached (pixels read + sparse sampling operator): the result
+    equals the recomputed (autograd, grid_sample) one, and an optimiser step, a hand edit followed by
+    ``clear_cache`` or a checkpoint load is seen by the next inference (each alone:
+    tests/models/test_gpvr_cache.py)."""
     torch.manual_seed(0)
     g = GPVR(rig, C, (H, W), sampler=sampler, num_points=4, num_heads=2, num_blocks=1).eval()
     pv = torch.randn(2, len(rig), C, H, W)

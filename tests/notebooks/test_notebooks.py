@@ -105,7 +105,8 @@ def test_notebook_is_stored_clean(path: Path):
 
 
 def _execute(path: Path, cwd: Path, kernel_specs: KernelSpecManager, parameters: dict | None = None):
-    """Run a notebook in a fresh kernel with ``cwd`` as its working directory; returns the executed notebook."""
+    """Run a notebook in a fresh kernel with ``cwd`` as its working directory; returns the executed
+    notebook."""
     nb = nbformat.read(path, as_version=4)
     if parameters:
         at = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", [])) + 1

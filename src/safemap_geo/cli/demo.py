@@ -1,4 +1,4 @@
-"""``make demo``: train the ``demo`` experiments on SynthRoad, evaluate their last checkpoints on the test split.
+"""``make demo``: train the demo experiments on SynthRoad, evaluate their last checkpoints on the test split.
 
 The plan is ``conf/demo.yaml``: the models in order, each an experiment of ``conf/experiment/`` (a model with
 ``init_from`` is fine-tuned from an earlier one), the evaluation conditions and the time budget; a model is
@@ -128,8 +128,8 @@ def planned_steps(experiment: str) -> int:
 
 
 def later_work(models: Sequence[dict], index: int, steps: Sequence[int], eval_cost: float) -> float:
-    """Steps of model ``index`` that cost as much as everything after its training: its evaluation and the later
-    models' trainings and evaluations (``steps``: each model's planned steps)."""
+    """Steps of model ``index`` that cost as much as everything after its training: its evaluation and the
+    later models' trainings and evaluations (``steps``: each model's planned steps)."""
     work = eval_cost * (len(models) - index)
     work += sum(n * float(m.get("step_cost", 1.0)) for m, n in zip(models[index + 1 :], steps[index + 1 :]))
     return work / float(models[index].get("step_cost", 1.0))
@@ -138,10 +138,11 @@ def later_work(models: Sequence[dict], index: int, steps: Sequence[int], eval_co
 def build_stages(
     spec: dict | None = None, out: str | None = None, steps: Sequence[int] | None = None
 ) -> list[Stage]:
-    """Train and evaluate each model of the demo plan (:func:`load_demo`); all rows go to ``<out>/report.json``.
+    """Train and evaluate each model of the demo plan (:func:`load_demo`); all rows go to
+    ``<out>/report.json``.
 
-    A model with ``init_from`` starts from ``<out>/<init_from>/checkpoints/last.ckpt``. ``steps`` (each model's
-    planned steps, for the time estimate) are read from the experiments' configs unless given.
+    A model with ``init_from`` starts from ``<out>/<init_from>/checkpoints/last.ckpt``. ``steps`` (each
+    model's planned steps, for the time estimate) are read from the experiments' configs unless given.
     """
     spec = spec if spec is not None else load_demo()
     out = out or spec.get("out", "runs/demo")

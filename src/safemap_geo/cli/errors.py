@@ -18,7 +18,8 @@ EXIT_USER_ERROR = 2
 
 
 def user_error_message(exc: BaseException) -> str | None:
-    """The message of the ``ValueError`` that ``exc`` is or wraps (its ``raise ... from`` chain), else None."""
+    """The message of the ``ValueError`` that ``exc`` is or wraps (its ``raise ... from`` chain), else
+    None."""
     seen: set[int] = set()
     e: BaseException | None = exc
     while e is not None and id(e) not in seen:

@@ -2,7 +2,7 @@
 
 Examples::
 
-    safemap-eval ckpt_path=runs/train/<run>                       # the run's best.ckpt (else last.ckpt), test split
+    safemap-eval ckpt_path=runs/train/<run>                       # best.ckpt (else last.ckpt), test split
     safemap-eval ckpt_path=runs/train/<run> split=val             # the validation split (what selection used)
     safemap-eval ckpt_path=runs/x/checkpoints/last.ckpt eval.conditions=[full,missing,random,corruption]
     safemap-eval ckpt_path=runs/demo/baseline hydra.run.dir=runs/demo   # add rows to runs/demo/report.json
@@ -12,10 +12,10 @@ checkpoint, after every saved ``_target_`` has been checked against the project'
 (:mod:`safemap_geo.lit.trusted`, SECURITY.md); ``data.*`` overrides are merged onto the saved data config.
 Paths saved in the checkpoint (``data.cache_dir``, ``model.init_from``) are not followed: give
 ``data.cache_dir=...`` to use a sample cache. Rows of ``report.json`` are
-``{"model", "condition", "mAP", "AP", "split", "checkpoint", "step"}`` (``checkpoint``: the file's stem, ``last``
-or ``best``); the default split is ``test``, on which nothing is selected (``best.ckpt`` and hyper-parameters
-are chosen on ``val``); one report holds one split; rows of other models already in the run directory's report are kept
-(``eval.append``), so one report compares a baseline and SafeMap.
+``{"model", "condition", "mAP", "AP", "split", "checkpoint", "step"}`` (``checkpoint``: the file's stem,
+``last`` or ``best``); the default split is ``test``, on which nothing is selected (``best.ckpt`` and
+hyper-parameters are chosen on ``val``); one report holds one split; rows of other models already in the run
+directory's report are kept (``eval.append``), so one report compares a baseline and SafeMap.
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ log = get_logger("safemap_geo.cli.evaluate")
 
 
 def resolve_eval_checkpoint(ckpt_path: Any) -> Path:
-    """A checkpoint file from ``ckpt_path``: a ``.ckpt`` file, or a run directory (best.ckpt, else last.ckpt)."""
+    """A checkpoint file from ``ckpt_path``: a ``.ckpt`` file, or a run directory (best.ckpt, else
+    last.ckpt)."""
     from safemap_geo.lit.checkpoint import find_checkpoint
 
     if ckpt_path is None or str(ckpt_path).strip() in ("", "???", "null", "None"):
@@ -49,9 +50,10 @@ def load_model(ckpt_path: Any, trusted_models: Any = ()) -> tuple[Any, DictConfi
     """``(model in eval mode, saved run config, checkpoint)`` from a ``safemap-train`` checkpoint.
 
     The checkpoint is data (SECURITY.md): it is read with ``weights_only=True``, and its saved ``model``,
-    ``rig``, ``grid`` and ``data`` sections are checked against :data:`safemap_geo.lit.trusted.TRUSTED_TARGETS`
-    (plus ``trusted_models``, model targets the user's own config trusts) before anything is built; path
-    arguments in them (``model.init_from``, ``data.cache_dir``) are dropped from the returned config.
+    ``rig``, ``grid`` and ``data`` sections are checked against
+    :data:`safemap_geo.lit.trusted.TRUSTED_TARGETS` (plus ``trusted_models``, model targets the user's own
+    config trusts) before anything is built; path arguments in them (``model.init_from``, ``data.cache_dir``)
+    are dropped from the returned config.
 
     Raises:
         UntrustedConfigError: (a ValueError) a saved target outside the registry; nothing was called.
@@ -237,7 +239,8 @@ def _tag(model_name: str, extra: dict[str, Any]) -> str:
 def _write_wedge_split(
     result: Any, rig: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]
 ) -> None:
-    """``eval.wedge_split=true``: AP by wedge group (:mod:`safemap_geo.lit.wedge`) into ``wedge_<model>[-s<seed>].json``."""
+    """``eval.wedge_split=true``: AP by wedge group (:mod:`safemap_geo.lit.wedge`) into
+    ``wedge_<model>[-s<seed>].json``."""
     from safemap_geo.lit.wedge import wedge_scores
     from safemap_geo.utils.io import atomic_write_json
 
@@ -266,8 +269,9 @@ def _write_reconstruction(
     extra: dict[str, Any],
     saved: DictConfig,
 ) -> None:
-    """``eval.reconstruction=true``: G-PVR's per-camera R^2 into ``reconstruction_<model_name>[-s<seed>].json``;
-    the zero point is the per-(camera, position, channel) mean of the training split's features."""
+    """``eval.reconstruction=true``: G-PVR's per-camera R^2 into
+    ``reconstruction_<model_name>[-s<seed>].json``; the zero point is the per-(camera, position, channel) mean
+    of the training split's features."""
     from safemap_geo.lit.reconstruction import feature_mean, reconstruction_quality
     from safemap_geo.utils.io import atomic_write_json
 

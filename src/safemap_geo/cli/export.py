@@ -1,4 +1,5 @@
-"""``safemap-export``: write SynthRoad in a real data set's on-disk format (Hydra config ``conf/export.yaml``).
+"""``safemap-export``: write SynthRoad in a real data set's on-disk format (Hydra config
+``conf/export.yaml``).
 
 Examples::
 

@@ -1,4 +1,5 @@
-"""``safemap-gen``: render a SynthRoad gallery and a MapBench corruption gallery (Hydra config ``conf/gen.yaml``).
+"""``safemap-gen``: render a SynthRoad gallery and a MapBench corruption gallery (Hydra config
+``conf/gen.yaml``).
 
 Examples::
 

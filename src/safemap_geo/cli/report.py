@@ -20,7 +20,8 @@ __all__ = ["main", "report"]
 
 
 def report(directory: str | Path, out: str | Path | None = None) -> Path:
-    """Gather the reports under ``directory`` into ``out`` (default ``directory``); returns the markdown path."""
+    """Gather the reports under ``directory`` into ``out`` (default ``directory``); returns the markdown
+    path."""
     from safemap_geo.lit.reporting import gather_directory
 
     directory = Path(directory)

@@ -3,25 +3,25 @@
 A study is a file ``conf/study/<name>.yaml`` (or any YAML path): a reference baseline, the arms (each a
 fine-tuning experiment plus the overrides that make the arm), seeds, steps, the evaluation split and the
 conditions. Every arm fine-tunes the same reference checkpoint; every run's ``last.ckpt`` (the same number of
-steps in every arm, no selection on validation) is evaluated into one ``<out>/report.json`` whose rows carry the
-training seed, so the summary is a mean ± std over seeds.
+steps in every arm, no selection on validation) is evaluated into one ``<out>/report.json`` whose rows carry
+the training seed, so the summary is a mean ± std over seeds.
 
 - ``robust`` (the default, ``make study``): view masking alone, SafeMap with the image-space and the ray-space
   sampler (two seeds), and the G-PVR-only / D-BEVC-only ablations (first seed);
-- ``decisive`` (docs/temporal.md): naive vs informed masking controls, SafeMap image vs ray, sequence arms with
-  BEV fusion and temporal ray G-PVR, with the AP split by wedge group.
+- ``decisive`` (docs/temporal.md): naive vs informed masking controls, SafeMap image vs ray, sequence arms
+  with BEV fusion and temporal ray G-PVR, with the AP split by wedge group.
 
 ::
 
-    python -m safemap_geo.cli.study --jobs 2         # two stages at a time, one thread each (faster on 2 cores)
+    python -m safemap_geo.cli.study --jobs 2         # two stages at once, one thread each (faster on 2 cores)
     python -m safemap_geo.cli.study --list           # print the commands only
     python -m safemap_geo.cli.study --seeds 0 --override trainer.max_steps=300
     python -m safemap_geo.cli.study --study decisive --list
-    python -m safemap_geo.cli.study --study decisive --smoke --out /tmp/smoke --seeds 0 --arms temporal-ray-gpvr
+    python -m safemap_geo.cli.study --study decisive --smoke --out /tmp/s --seeds 0 --arms temporal-ray-gpvr
 
-Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delete the folder to redo them), and
-training stages pass ``ckpt_path=last``: an interrupted training resumes. ``--smoke`` runs a study at toy size,
-a few steps per stage, to check the whole chain; ``--arms`` keeps some arms only.
+Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delete the folder to redo them),
+and training stages pass ``ckpt_path=last``: an interrupted training resumes. ``--smoke`` runs a study at toy
+size, a few steps per stage, to check the whole chain; ``--arms`` keeps some arms only.
 """
 
 from __future__ import annotations
@@ -124,14 +124,16 @@ def build_config_study(
     reference: str | None = None,
     eval_size: int | None = None,
 ) -> list[StudyStage]:
-    """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then every arm and seed.
+    """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then every arm and
+    seed.
 
-    Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first seed
-    at ``screen_steps`` (null: their experiment's steps). Sequence arms (``sequence: true``) train and evaluate with the spec's ``sequence``
-    override and its sequence conditions. The first seed of a deciding arm and the reference also get the
-    ``first_seed`` conditions (corruptions; dropped with ``smoke``). Every evaluation scores the run's last
-    checkpoint on ``split``, with the AP split by wedge group unless ``wedge_split: false``, into
-    ``<out>/report.json``. ``reference`` / ``eval_size`` replace the spec's reference run and evaluation size.
+    Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first
+    seed at ``screen_steps`` (null: their experiment's steps). Sequence arms (``sequence: true``) train and
+    evaluate with the spec's ``sequence`` override and its sequence conditions. The first seed of a deciding
+    arm and the reference also get the ``first_seed`` conditions (corruptions; dropped with ``smoke``). Every
+    evaluation scores the run's last checkpoint on ``split``, with the AP split by wedge group unless
+    ``wedge_split: false``, into ``<out>/report.json``. ``reference`` / ``eval_size`` replace the spec's
+    reference run and evaluation size.
     """
     out = out or spec.get("out", "runs/study")
     seeds = list(seeds if seeds is not None else spec.get("seeds", [0]))
@@ -254,9 +256,9 @@ def run_stages(
     stage whose file exists is skipped: a rerun of an interrupted study picks up where it stopped (delete the
     folder to redo everything).
 
-    With ``jobs > 1`` each stage gets ``OMP_NUM_THREADS = max(1, cpu_count // jobs)`` so that the stages do not
-    oversubscribe the cores (on 2 cores two one-thread jobs beat one two-thread job by about 40%). A failed
-    stage stops new stages from starting; the running ones finish.
+    With ``jobs > 1`` each stage gets ``OMP_NUM_THREADS = max(1, cpu_count // jobs)`` so that the stages do
+    not oversubscribe the cores (on 2 cores two one-thread jobs beat one two-thread job by about 40%). A
+    failed stage stops new stages from starting; the running ones finish.
     """
     if jobs < 1:
         raise ValueError(f"study: --jobs must be >= 1, got {jobs}")

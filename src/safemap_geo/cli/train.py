@@ -10,7 +10,8 @@ Examples::
 Before training: every config value is checked (``error: ...`` and exit status 2 on a bad one), the run
 directory must be writable with ``paths.min_free_mb`` free, and it is locked (a second training started in
 the same directory refuses). SIGTERM (SLURM, Kubernetes) ends the current batch, writes ``last.ckpt`` and
-exits with status 143; re-running the same command with ``ckpt_path=last`` resumes exactly (docs/reliability.md).
+exits with status 143; re-running the same command with ``ckpt_path=last`` resumes exactly
+(docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ def _is_launcher_process() -> bool:
 
 
 def train(cfg: DictConfig) -> dict[str, Any]:
-    """Fit the model of ``cfg``; returns ``{"metrics": {...}, "best_model_path", "last_model_path", "global_step"}``."""
+    """Fit the model of ``cfg``; returns
+    ``{"metrics": {...}, "best_model_path", "last_model_path", "global_step"}``."""
     from safemap_geo.lit.builders import check_config
     from safemap_geo.utils.io import DirectoryLock, check_writable_dir
 
@@ -162,15 +164,16 @@ def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
 
 
 def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
-    """``safemap-eval`` on ``ckpt_path`` into this run's directory, with ``cfg.eval_after`` over eval.yaml's defaults."""
+    """``safemap-eval`` on ``ckpt_path`` into this run's directory, with ``cfg.eval_after`` over eval.yaml's
+    defaults."""
     from safemap_geo.cli.evaluate import evaluate
 
     defaults = OmegaConf.load(config_dir() / "eval.yaml")["eval"]
     options = OmegaConf.merge(
         defaults, {k: v for k, v in cfg.eval_after.items() if k not in ("enabled", "split", "checkpoint")}
     )
-    # this run's own config names the sample cache and the model class (paths and targets saved in a checkpoint
-    # are not followed by safemap-eval, SECURITY.md)
+    # this run's own config names the sample cache and the model class (paths and targets saved in a
+    # checkpoint are not followed by safemap-eval, SECURITY.md)
     eval_cfg = OmegaConf.create(
         {
             "ckpt_path": ckpt_path,

@@ -1,4 +1,5 @@
-"""SynthRoad: procedural multi-camera driving scenes, rendering, vectorized HD-map GT, view masks and corruptions.
+"""SynthRoad: procedural multi-camera driving scenes, rendering, vectorized HD-map GT, view masks and
+corruptions.
 
 Public API: :class:`SynthRoad` (torch Dataset), :func:`collate_samples`, :class:`SynthRoadDataModule`, the
 helpers in :mod:`safemap_geo.data.vectors` and the corruptions in :mod:`safemap_geo.data.corruptions`.

@@ -2,12 +2,12 @@
 
 Layout (``root``; pyarrow is the ``[av2]`` extra)::
 
-    <root>/<split>/<log id>/calibration/intrinsics.feather           fx_px fy_px cx_px cy_px k1-3 width_px height_px
+    <root>/<split>/<log id>/calibration/intrinsics.feather           fx/fy/cx/cy_px k1-3 width/height_px
     <root>/<split>/<log id>/calibration/egovehicle_SE3_sensor.feather  qw qx qy qz tx_m ty_m tz_m per sensor
     <root>/<split>/<log id>/city_SE3_egovehicle.feather               timestamp_ns + pose
     <root>/<split>/<log id>/map/log_map_archive_*.json                lane segments, crossings, drivable areas
     <root>/<split>/<log id>/sensors/cameras/ring_*/<timestamp_ns>.jpg
-    <root>/<split>/<log id>/sensors/lidar/<timestamp_ns>.feather      (only the names are read: the sample clock)
+    <root>/<split>/<log id>/sensors/lidar/<timestamp_ns>.feather      (names only: the sample clock)
 
 A sample is a lidar sweep: each of the seven ring cameras contributes its image nearest in time, which must
 lie within 25 ms (else the sample is dropped and counted under ``no_image_within_25ms``). Each camera's

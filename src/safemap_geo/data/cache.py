@@ -1,10 +1,10 @@
 """On-disk sample cache: one ``.npz`` per sample, atomic writes, sha256 checksums, self-healing reads.
 
 Each entry holds the rendered images as uint8 (N, H, W, 3), the GT points concatenated with their offsets,
-the labels and a sha256 over all of them plus the entry's key. Writes go through :func:`safemap_geo.utils.io.atomic_open`
-(a temporary file in the same folder, then ``os.replace``), so a reader never sees a half-written entry. A read that fails (bad
-zip, truncated file, missing array, checksum mismatch) returns ``None`` after a warning and removes the
-entry, and the caller renders the sample again.
+the labels and a sha256 over all of them plus the entry's key. Writes go through
+:func:`safemap_geo.utils.io.atomic_open` (a temporary file in the same folder, then ``os.replace``), so a
+reader never sees a half-written entry. A read that fails (bad zip, truncated file, missing array, checksum
+mismatch) returns ``None`` after a warning and removes the entry, and the caller renders the sample again.
 
 The cache is bounded: with ``max_bytes`` set, a write that takes the folder over the bound removes the least
 recently used entries (reads refresh an entry's modification time) until it is under the bound again. Each
@@ -71,7 +71,8 @@ class SampleCache:
         return self.root / self.tag / f"{split}-{int(index):07d}.npz"
 
     def load(self, split: str, index: int) -> CachedSample | None:
-        """The cached ``(images, gt_pts, gt_labels)`` or ``None`` (missing or corrupt; corrupt entries are removed)."""
+        """The cached ``(images, gt_pts, gt_labels)`` or ``None`` (missing or corrupt; corrupt entries are
+        removed)."""
         path = self.path(split, index)
         if not path.exists():
             return None

@@ -76,7 +76,8 @@ def native_view(x: np.ndarray, size: tuple[int, int], iterations: int = 2) -> np
 
 
 def resize_area(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Pixel-area resize of (H, W[, C]) to ``size = (h, w)`` (the anti-aliased downsampling of a camera image)."""
+    """Pixel-area resize of (H, W[, C]) to ``size = (h, w)`` (the anti-aliased downsampling of a camera
+    image)."""
     h, w = size
     if x.shape[:2] == (h, w):
         return x
@@ -87,9 +88,9 @@ def resize_area(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 def area_samples(native: tuple[int, int], size: tuple[int, int]) -> float:
     """The effective number of native pixels one pixel of an area resize from ``native`` to ``size`` averages.
 
-    Per axis the mean over output pixels of ``(sum w)^2 / sum w^2`` over its overlap weights ``w`` (``H / h`` for
-    integer ratios, a little more otherwise); the product of the two axes: independent per-pixel noise keeps
-    ``1 / area_samples`` of its variance.
+    Per axis the mean over output pixels of ``(sum w)^2 / sum w^2`` over its overlap weights ``w`` (``H / h``
+    for integer ratios, a little more otherwise); the product of the two axes: independent per-pixel noise
+    keeps ``1 / area_samples`` of its variance.
     """
 
     def axis(n_in: int, n_out: int) -> float:
@@ -142,9 +143,9 @@ def low_light_averaged(
 ) -> np.ndarray:
     """:func:`low_light` as seen after averaging ``block`` native pixels into one (area downsampling).
 
-    Each output pixel is the mean of ``block`` independent native pixels of the same clean value, so it has the
-    mean of one noisy pixel and ``1 / block`` of its variance: the noise is drawn as a Gaussian with those two
-    moments (the noisy pixel modelled as ``N(y, y / c_poisson + c_gauss^2)`` censored to [0, 1], less the
+    Each output pixel is the mean of ``block`` independent native pixels of the same clean value, so it has
+    the mean of one noisy pixel and ``1 / block`` of its variance: the noise is drawn as a Gaussian with those
+    two moments (the noisy pixel modelled as ``N(y, y / c_poisson + c_gauss^2)`` censored to [0, 1], less the
     reference's two 8-bit truncations, half a level each).
 
     Args:
@@ -213,8 +214,8 @@ def fog(
 
     The fractal is the reference's: a map of the next power of two of the native image's longer side, its
     top-left ``native_size`` corner. For a smaller image the map is drawn at the smallest power of two that
-    keeps at least one map cell per pixel and the same corner is area-resized onto the image (the octaves finer
-    than a pixel, which downsampling would average away, are not drawn).
+    keeps at least one map cell per pixel and the same corner is area-resized onto the image (the octaves
+    finer than a pixel, which downsampling would average away, are not drawn).
 
     Args:
         x: (h, w, 3) float32 in [0, 1].
@@ -238,8 +239,8 @@ def fog(
 def motion_blur_offsets(radius: float, sigma: float, angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """The reference's motion trail: pixel offsets (k, 2) as (dy, dx) and weights (k,) summing to 1.
 
-    ``k = 2 radius + 1`` taps along ``angle_deg`` (image axes), weighted by a half Gaussian of ``sigma`` pixels
-    starting at the pixel itself; output pixel ``p`` takes ``sum_i w_i * x[p + offset_i]``.
+    ``k = 2 radius + 1`` taps along ``angle_deg`` (image axes), weighted by a half Gaussian of ``sigma``
+    pixels starting at the pixel itself; output pixel ``p`` takes ``sum_i w_i * x[p + offset_i]``.
     """
     width = int(2 * round(radius) + 1)
     if radius < 0 or sigma <= 0:
@@ -260,8 +261,8 @@ def motion_blur_kernel(
     """The correlation kernel (k, k) float32 (sum 1) of :func:`motion_blur_offsets`.
 
     With ``scale = (sy, sx)`` < 1 (an image resized by that factor from the native one) every tap lands at
-    ``offset * scale`` and is split bilinearly over its 4 neighbouring pixels: the trail the native blur leaves
-    after area downsampling.
+    ``offset * scale`` and is split bilinearly over its 4 neighbouring pixels: the trail the native blur
+    leaves after area downsampling.
     """
     offsets, taps = motion_blur_offsets(radius, sigma, angle_deg)
     pos = offsets * np.asarray(scale, dtype=np.float64)[None]
@@ -280,7 +281,8 @@ def motion_blur_kernel(
 def motion_blur(
     x: np.ndarray, radius: float, sigma: float, angle_deg: float, scale: tuple[float, float] = (1.0, 1.0)
 ) -> np.ndarray:
-    """Directional motion blur (see :func:`motion_blur_kernel`), replicated borders. ``x`` (H, W[, C]) float32."""
+    """Directional motion blur (see :func:`motion_blur_kernel`), replicated borders. ``x`` (H, W[, C])
+    float32."""
     k = motion_blur_kernel(radius, sigma, angle_deg, scale)
     return cv2.filter2D(x, -1, k, borderType=cv2.BORDER_REPLICATE)
 
@@ -347,7 +349,8 @@ def snow(
 
 
 def posterize(images: torch.Tensor, bits: int) -> torch.Tensor:
-    """Keep the ``bits`` most significant bits of each 8-bit channel (PIL's posterize). (..., H, W) in [0, 1]."""
+    """Keep the ``bits`` most significant bits of each 8-bit channel (PIL's posterize). (..., H, W) in [0,
+    1]."""
     if not 1 <= int(bits) <= 8:
         raise ValueError(f"posterize: bits must be in 1..8, got {bits}")
     q = torch.round(images.clamp(0.0, 1.0) * 255.0).to(torch.uint8)

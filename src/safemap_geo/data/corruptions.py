@@ -5,16 +5,17 @@ black (0) and False in the returned ``view_mask``. Everything is deterministic g
 random choices come from ``SeedSequence(seed, spawn_key=(corruption, severity, split, index))``.
 
 MapBench's corruptions are those of its toolkit's generator code (RoboBEV's nuScenes-C generator: the
-``imagecorruptions`` package at severities 2/4/5 for brightness, fog and motion blur, 1/2/3 for snow, and its own
-low light, colour quantisation, camera crash and frame lost). Where MapBench's printed table and that code
+``imagecorruptions`` package at severities 2/4/5 for brightness, fog and motion blur, 1/2/3 for snow, and its
+own low light, colour quantisation, camera crash and frame lost). Where MapBench's printed table and that code
 disagree, ``protocol`` picks one (``docs/eval.md``):
 
 ================  ===============================================  ==========================================
 corruption        ``mapbench_code`` (default) easy / moderate / hard  ``mapbench_table``
 ================  ===============================================  ==========================================
 brightness        HSV value + 0.2 / 0.4 / 0.5                       same
-low_light         scale 0.4 / 0.3 / 0.2, photons 120 / 50 / 30,      scale 0.5 / 0.4 / 0.3, photons 250 / 120 / 50,
-                  read noise 0.018 / 0.026 / 0.038                   read noise 0.012 / 0.018 / 0.026
+low_light         scale 0.4 / 0.3 / 0.2, photons 120 / 50 / 30,      scale 0.5 / 0.4 / 0.3,
+                  read noise 0.018 / 0.026 / 0.038                   photons 250 / 120 / 50,
+                                                                     read noise 0.012 / 0.018 / 0.026
 fog               (thickness, smoothness) (2.0, 2.0) / (2.5, 1.5) / (3.0, 1.4)   same
 snow              (0.1,0.3,3,0.5,10,4,0.8) / (0.2,0.3,2,0.5,12,4,0.7) / (0.55,0.3,4,0.9,12,8,0.7)  same
 motion_blur       (radius, sigma) (15, 5) / (15, 12) / (20, 15) native px, angle U[-45, 45] deg   same
@@ -24,8 +25,9 @@ camera_crash      2 / 4 / 5 draws with replacement (1.83 / 3.11 /   exactly 2 / 
 frame_lost        each view dropped per frame with probability 2/6 / 4/6 / 5/6   same
 ================  ===============================================  ==========================================
 
-Resolution: MapBench corrupts the camera's native image (1600 x 900 for nuScenes) and the model's pipeline then
-resizes it. ``native_size`` is that native ``(H, W)``; ``resolution`` says how a smaller image is corrupted:
+Resolution: MapBench corrupts the camera's native image (1600 x 900 for nuScenes) and the model's pipeline
+then resizes it. ``native_size`` is that native ``(H, W)``; ``resolution`` says how a smaller image is
+corrupted:
 
 - ``native``: brought to ``native_size`` (a view whose area-resize is the given one: nearest neighbour plus
   back-projection), corrupted with the reference's parameters, area-resized back.
@@ -247,7 +249,8 @@ def _per_view_numpy(images: torch.Tensor, fn) -> torch.Tensor:
 
 
 def _at_native(fn, native_size: tuple[int, int]):
-    """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and area-resized back."""
+    """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and area-resized
+    back."""
 
     def run(v: np.ndarray) -> np.ndarray:
         return ops.resize_area(fn(ops.native_view(v, native_size)), v.shape[:2])
@@ -395,9 +398,9 @@ def strength(clean: np.ndarray | torch.Tensor, corrupted: np.ndarray | torch.Ten
         clean, corrupted: one view (H, W, 3) numpy or (3, H, W) tensor, float in [0, 1], the same shape.
 
     Returns:
-        ``ssim`` (SSIM of the grey images, 11-px Gaussian window), ``mean_shift`` (mean(corrupted) - mean(clean))
-        and ``hf_energy`` (mean squared difference between the grey image and its Gaussian blur of sigma 1 px,
-        of the corrupted image, relative to the clean one's).
+        ``ssim`` (SSIM of the grey images, 11-px Gaussian window), ``mean_shift`` (mean(corrupted) -
+        mean(clean)) and ``hf_energy`` (mean squared difference between the grey image and its Gaussian blur
+        of sigma 1 px, of the corrupted image, relative to the clean one's).
     """
     import kornia
 

@@ -70,7 +70,8 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
 
 
 def worker_init(_worker_id: int) -> None:
-    """DataLoader worker setup: one OpenCV and one torch thread per worker (the workers are the parallelism)."""
+    """DataLoader worker setup: one OpenCV and one torch thread per worker (the workers are the
+    parallelism)."""
     import cv2
 
     cv2.setNumThreads(1)
@@ -229,7 +230,8 @@ class SynthRoadDataModule(SplitLoaders, LightningDataModule):
         image_size: ``(H, W)`` of the rendered images.
         rig: :class:`CameraRig`, preset name (``nuscenes``, ``argoverse2``) or ``None`` (nuScenes).
         cache_dir: optional on-disk cache (one sub-folder per configuration).
-        cache_max_gb: bound on the cache's size in GB (least recently used samples are removed); None: unbounded.
+        cache_max_gb: bound on the cache's size in GB (least recently used samples are removed); None:
+            unbounded.
         dataset_kwargs: extra keyword arguments of :class:`SynthRoad` (occluders, texture_strength, ...).
         shuffle: shuffle the training split.
         pin_memory, persistent_workers: DataLoader options.

@@ -96,7 +96,8 @@ class SynthRoad(Dataset):
     Items (``ds[i]``): ``images`` (N, 3, H, W) float32 in [0, 1]; ``intrinsics`` (N, 3, 3) float32 for the
     rendered size; ``ego_T_cam`` (N, 4, 4) float32; ``camera_names`` tuple of N; ``gt_pts`` list of K
     float32 arrays (P_k, 2) (metres, ego frame); ``gt_labels`` (K,) int64 (0 divider, 1 ped_crossing,
-    2 boundary); ``meta`` dict (``scene_seed``, ``seed``, ``split``, ``index``); the layout facts are ``ds.scene(i).info``.
+    2 boundary); ``meta`` dict (``scene_seed``, ``seed``, ``split``, ``index``); the layout facts are
+    ``ds.scene(i).info``.
     """
 
     classes: tuple[str, ...] = CLASSES
@@ -214,7 +215,8 @@ class SynthRoad(Dataset):
 
     # ------------------------------------------------------------------ samples
     def render_uint8(self, index: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray, Scene | None]:
-        """``(images (N, H, W, 3) uint8, gt_pts, gt_labels, scene)`` of one sample (scene None on a cache hit)."""
+        """``(images (N, H, W, 3) uint8, gt_pts, gt_labels, scene)`` of one sample (scene None on a cache
+        hit)."""
         i = self._check_index(index)
         if self.cache is not None:
             hit = self.cache.load(self.split, i)

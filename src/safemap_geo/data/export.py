@@ -47,7 +47,8 @@ _EMPTY_TABLES = ("category", "attribute", "visibility", "instance", "sample_anno
 
 
 def scene_map_geometry(scene) -> MapGeometry:
-    """A SynthRoad scene's map layers in its own ego frame (what both exporters write, moved to the map frame)."""
+    """A SynthRoad scene's map layers in its own ego frame (what both exporters write, moved to the map
+    frame)."""
     area = scene.road_area
     polys = (
         [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
@@ -185,8 +186,8 @@ def export_nuscenes(
 
     Args:
         out: the root to write (``<out>/<version>/``, ``<out>/samples/``, ``<out>/maps/expansion/``).
-        datasets: ``{"train": SynthRoad, "val": SynthRoad}`` (either may be missing), all of one rig of the six
-            nuScenes cameras.
+        datasets: ``{"train": SynthRoad, "val": SynthRoad}`` (either may be missing), all of one rig of the
+            six nuScenes cameras.
         version: ``v1.0-mini`` or ``v1.0-trainval`` (which official scene names are used).
         seed: seed of the scene poses in the map.
         jpeg_quality: OpenCV JPEG quality (1..100).

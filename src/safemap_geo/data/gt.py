@@ -37,7 +37,8 @@ def window_box(window) -> Polygon:
 
 
 def line_parts(geom) -> list[LineString]:
-    """The non-empty line pieces of a shapely geometry (a clipped line may come back as several or as points)."""
+    """The non-empty line pieces of a shapely geometry (a clipped line may come back as several or as
+    points)."""
     if geom.is_empty:
         return []
     if isinstance(geom, LineString):
@@ -52,7 +53,8 @@ def line_parts(geom) -> list[LineString]:
 
 
 def clip_polyline(pts: np.ndarray, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
-    """A polyline (P, 2) intersected with the window: the list of its pieces (Q, 2) at least ``min_length`` long."""
+    """A polyline (P, 2) intersected with the window: the list of its pieces (Q, 2) at least ``min_length``
+    long."""
     win = window if isinstance(window, Polygon) else window_box(window)
     line = LineString(np.asarray(pts, dtype=np.float64))
     return [np.asarray(p.coords) for p in line_parts(line.intersection(win)) if p.length >= min_length]

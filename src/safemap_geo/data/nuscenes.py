@@ -68,7 +68,8 @@ VERSIONS: tuple[str, ...] = ("v1.0-trainval", "v1.0-mini", "v1.0-test")
 
 @lru_cache(maxsize=1)
 def official_splits() -> dict[str, tuple[str, ...]]:
-    """The official scene lists: ``train`` (700), ``val`` (150), ``test`` (150), ``mini_train`` (8), ``mini_val`` (2)."""
+    """The official scene lists: ``train`` (700), ``val`` (150), ``test`` (150), ``mini_train`` (8),
+    ``mini_val`` (2)."""
     text = resources.files("safemap_geo.data").joinpath("resources/nuscenes_splits.json").read_text()
     return {k: tuple(v) for k, v in json.loads(text).items() if isinstance(v, list)}
 
@@ -186,7 +187,8 @@ def build_nuscenes_index(
     window=WINDOW,
     skip_missing: bool = False,
 ) -> dict:
-    """Scan a nuScenes root: one record per key frame of the split's scenes (see :mod:`safemap_geo.data.real`).
+    """Scan a nuScenes root: one record per key frame of the split's scenes (see
+    :mod:`safemap_geo.data.real`).
 
     Raises:
         ValueError: an unknown split or camera, a missing table or map expansion, a dangling token, a

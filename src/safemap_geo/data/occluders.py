@@ -23,8 +23,8 @@ _SHIFT = 4
 
 @dataclass(frozen=True, eq=False)
 class FaceSet:
-    """Quads of a scene: ``faces`` (F, 4, 3) ego metres, ``normals`` (F, 3), ``colours`` (F, 3) float shaded RGB,
-    ``obj`` (F,) object index, ``centres`` (O, 3) object centres, ``layer`` (O,) 0 = facade, 1 = other,
+    """Quads of a scene: ``faces`` (F, 4, 3) ego metres, ``normals`` (F, 3), ``colours`` (F, 3) float shaded
+    RGB, ``obj`` (F,) object index, ``centres`` (O, 3) object centres, ``layer`` (O,) 0 = facade, 1 = other,
     ``two_sided`` (F,) bool."""
 
     faces: np.ndarray
@@ -138,7 +138,8 @@ def scene_faces(scene: Scene, sun_azimuth: float = 0.8, sun_elevation: float = 0
 
 
 def clip_near(poly: np.ndarray, near: float) -> np.ndarray:
-    """Clip a convex polygon (V, 3) in camera coordinates to the half space ``z >= near``; (V', 3), maybe empty."""
+    """Clip a convex polygon (V, 3) in camera coordinates to the half space ``z >= near``; (V', 3), maybe
+    empty."""
     out = []
     n = len(poly)
     for i in range(n):

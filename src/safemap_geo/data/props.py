@@ -29,7 +29,8 @@ __all__ = [
 
 @dataclass(frozen=True, eq=False)
 class Prism:
-    """A vertical prism (box): convex footprint (4, 2) in the ego frame, ``z`` from ``z0`` to ``z1``, colour."""
+    """A vertical prism (box): convex footprint (4, 2) in the ego frame, ``z`` from ``z0`` to ``z1``,
+    colour."""
 
     footprint: np.ndarray
     z0: float
@@ -90,7 +91,8 @@ def line_parts(geom) -> list[LineString]:
 def rect_quad(
     centre: np.ndarray, t: np.ndarray, n: np.ndarray, along: tuple[float, float], across: tuple[float, float]
 ):
-    """Rectangle (4, 2), counter-clockwise, spanning ``along`` on tangent ``t`` and ``across`` on normal ``n``."""
+    """Rectangle (4, 2), counter-clockwise, spanning ``along`` on tangent ``t`` and ``across`` on normal
+    ``n``."""
     a = np.array([along[0], along[1], along[1], along[0]])[:, None]
     c = np.array([across[0], across[0], across[1], across[1]])[:, None]
     return np.asarray(centre, dtype=np.float64)[None] + a * np.asarray(t)[None] + c * np.asarray(n)[None]

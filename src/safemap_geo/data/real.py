@@ -8,9 +8,10 @@ the image file (relative to the root), its size, the camera matrix for that size
 key frame's ego frame, plus the GT instances.
 
 Images are decoded with OpenCV at a reduced size where the target allows (``IMREAD_REDUCED_COLOR_2/4/8``),
-resized to ``image_size`` (bilinear for the mild rest of the scaling) with the camera matrix scaled (:func:`~safemap_geo.geometry.scale_intrinsics`);
-an image whose aspect differs from the target's (Argoverse 2's portrait front camera) is scaled to fit and
-zero-padded at the bottom and right, so its camera matrix keeps one scale (MapTR pads the same way).
+resized to ``image_size`` (bilinear for the mild rest of the scaling) with the camera matrix scaled
+(:func:`~safemap_geo.geometry.scale_intrinsics`); an image whose aspect differs from the target's (Argoverse
+2's portrait front camera) is scaled to fit and zero-padded at the bottom and right, so its camera matrix
+keeps one scale (MapTR pads the same way).
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def matrix_quaternion(T: np.ndarray) -> list[float]:
 
 
 def check_jpeg(path: Path) -> str | None:
-    """None when ``path`` is a JPEG with start and end markers, else the problem (``missing`` / ``corrupt``)."""
+    """None when ``path`` is a JPEG with start and end markers, else the problem (``missing`` /
+    ``corrupt``)."""
     try:
         size = path.stat().st_size
         if size < 4:
@@ -99,8 +101,9 @@ def decode_image(
     """Decode a JPEG of ``width x height`` to RGB uint8 ``size`` (H, W); returns ``(image, sx, sy)``.
 
     OpenCV decodes at the largest reduction (8, 4, 2) that keeps both sides at least the target's, then
-    resizes (bilinear when the remaining factor is at least 1/2 on both axes, else ``INTER_AREA``). With ``pad`` the aspect is kept (:func:`fit_image`, zero padding bottom/right),
-    else the image is stretched to ``size``. ``(sx, sy)`` are the scales of the image content.
+    resizes (bilinear when the remaining factor is at least 1/2 on both axes, else ``INTER_AREA``). With
+    ``pad`` the aspect is kept (:func:`fit_image`, zero padding bottom/right), else the image is stretched to
+    ``size``. ``(sx, sy)`` are the scales of the image content.
 
     Raises:
         ValueError: the file is missing, cannot be decoded, or is not ``width x height``.

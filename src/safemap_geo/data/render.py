@@ -2,10 +2,11 @@
 
 Pipeline (all uint8, OpenCV):
 
-1. ground raster (``Hr x Wr``, ``resolution`` m/px) in the BEV layout of :class:`~safemap_geo.geometry.BevGrid`
-   (row 0 at ``x = +extent_x``, column 0 at ``y = +extent_y``): grass, sidewalk band, road surface, kerb
-   stones, repair patches, vehicle contact shadows, anti-aliased markings (a minimum width of
-   ``min_marking_px`` raster pixels keeps thin lines visible), then a process-wide noise texture;
+1. ground raster (``Hr x Wr``, ``resolution`` m/px) in the BEV layout of
+   :class:`~safemap_geo.geometry.BevGrid` (row 0 at ``x = +extent_x``, column 0 at ``y = +extent_y``): grass,
+   sidewalk band, road surface, kerb stones, repair patches, vehicle contact shadows, anti-aliased markings (a
+   minimum width of ``min_marking_px`` raster pixels keeps thin lines visible), then a process-wide noise
+   texture;
 2. per camera: ``cv2.warpPerspective`` of the raster by the ground-plane homography (raster cell ->
    pixel; z = 0 in the ego frame), blended with a sky gradient above the horizon and distance haze below it;
 3. 3D occluders (:mod:`safemap_geo.data.occluders`), then a per-sample exposure / gamma / white-balance curve
@@ -159,7 +160,8 @@ class SceneRenderer:
         self._first_ground_row = [int(np.argmax(g)) if g.any() else h for g in has_ground]
 
     def _haze_weights(self, density: float) -> tuple[np.ndarray, np.ndarray]:
-        """Blend weights (N * H, W, 3) uint8 (255 = 1) of the ground and of the sky/haze colour for a density."""
+        """Blend weights (N * H, W, 3) uint8 (255 = 1) of the ground and of the sky/haze colour for a
+        density."""
         lo, hi = _HAZE_RANGE
         level = int(np.clip(round((density - lo) / (hi - lo) * (_HAZE_LEVELS - 1)), 0, _HAZE_LEVELS - 1))
         if level not in self._haze_cache:
@@ -174,7 +176,8 @@ class SceneRenderer:
 
     # ------------------------------------------------------------------ ground raster
     def _to_px(self, xy: np.ndarray) -> np.ndarray:
-        """Ego (x, y) (..., 2) -> fixed-point raster pixel (col, row) int32 with ``_SHIFT`` fractional bits."""
+        """Ego (x, y) (..., 2) -> fixed-point raster pixel (col, row) int32 with ``_SHIFT`` fractional
+        bits."""
         ex, ey = self.extent
         col = (ey - xy[..., 1]) / self.resolution - 0.5
         row = (ex - xy[..., 0]) / self.resolution - 0.5

@@ -140,7 +140,8 @@ class Road:
         return self.xy + self.normals * np.asarray(lateral, dtype=np.float64).reshape(-1, 1)
 
     def at(self, s: float) -> tuple[np.ndarray, float, float, float]:
-        """Centre point (2,), heading, left width and right width at arc length ``s`` (linear interpolation)."""
+        """Centre point (2,), heading, left width and right width at arc length ``s`` (linear
+        interpolation)."""
         x = np.interp(s, self.s, self.xy[:, 0])
         y = np.interp(s, self.s, self.xy[:, 1])
         h = float(np.interp(s, self.s, self.heading))
@@ -194,7 +195,8 @@ def straight_road(
     centre_style: str = "solid",
     ds: float = 1.0,
 ) -> Road:
-    """A straight road through ``centre`` (2,) along ``heading``, sampled over ``s_range`` (m) every ``ds``."""
+    """A straight road through ``centre`` (2,) along ``heading``, sampled over ``s_range`` (m) every
+    ``ds``."""
     s = np.arange(s_range[0], s_range[1] + 0.5 * ds, ds)
     t = np.array([np.cos(heading), np.sin(heading)])
     xy = np.asarray(centre, dtype=np.float64)[None] + s[:, None] * t[None]

@@ -5,8 +5,8 @@ drive the layout, the appearance and the occluders, so switching occluders off (
 never changes the roads or the ground truth.
 
 Layout: a long main road (straights, arcs and clothoids from an integrated curvature profile; 1-4 lanes per
-direction, lane width 2.8-3.8 m; optional lane-count change with a taper), optionally a T- or X-junction with a
-straight crossing road (rounded kerbs), zebra crossings on the junction arms and optional mid-block
+direction, lane width 2.8-3.8 m; optional lane-count change with a taper), optionally a T- or X-junction with
+a straight crossing road (rounded kerbs), zebra crossings on the junction arms and optional mid-block
 crossings. The ego drives on a right-hand lane of the main road with lateral and heading jitter. Everything
 is returned in the ego frame (x forward, y left, z up, metres).
 """
@@ -66,7 +66,8 @@ class SceneConfig:
 
 @dataclass(frozen=True, eq=False)
 class Divider:
-    """A painted divider piece: ego-frame points (P, 2); style ``dashed``/``solid``/``double``; paint colour."""
+    """A painted divider piece: ego-frame points (P, 2); style ``dashed``/``solid``/``double``; paint
+    colour."""
 
     pts: np.ndarray
     style: str
@@ -144,7 +145,8 @@ def _main_road(rng: np.random.Generator, cfg: SceneConfig, s_ego: float, s_junct
 
 
 def _crop(road: Road, radius: float) -> Road:
-    """The contiguous part of a road (in the ego frame) around its sample nearest the origin, within ``radius``."""
+    """The contiguous part of a road (in the ego frame) around its sample nearest the origin, within
+    ``radius``."""
     d = np.linalg.norm(road.xy, axis=1)
     i = int(np.argmin(d))
     far = d > radius

@@ -6,14 +6,15 @@ world seen from poses ``k * dt`` seconds back along the lane (same lateral offse
 respect to the lane). Each previous frame is the scene expressed in that pose's frame
 (:func:`transform_scene`) and rendered by the same renderer.
 
-Items are :class:`~safemap_geo.data.dataset.SynthRoad` items (the current frame is bit-for-bit the single-frame
-item of the same index) plus
+Items are :class:`~safemap_geo.data.dataset.SynthRoad` items (the current frame is bit-for-bit the
+single-frame item of the same index) plus
 
 - ``prev_images`` (T, N, 3, H, W) float32 in [0, 1]: frame ``t-1`` first, then ``t-2``, ...;
 - ``prev_T_ego`` (T, 4, 4) float32: maps current-ego coordinates into each previous ego frame (``A_T_B``);
 - ``meta["speed"]`` (m/s) and ``meta["dt"]`` (s).
 
-Everything is deterministic per ``(seed, split, index)``: the speed comes from a child stream of the scene seed.
+Everything is deterministic per ``(seed, split, index)``: the speed comes from a child stream of the scene
+seed.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ _SPEED_KEY = 0x5350  # child stream of the scene seed that draws the ego speed
 
 
 def pose_matrix(x: float, y: float, yaw: float) -> np.ndarray:
-    """The 4x4 SE(3) matrix (float64) of a planar pose: rotation ``yaw`` (rad) about z, translation (x, y, 0)."""
+    """The 4x4 SE(3) matrix (float64) of a planar pose: rotation ``yaw`` (rad) about z, translation (x, y,
+    0)."""
     c, s = np.cos(yaw), np.sin(yaw)
     m = np.eye(4)
     m[:2, :2] = [[c, -s], [s, c]]
@@ -80,9 +82,9 @@ def _affine(geom, origin: np.ndarray, yaw: float):
 def transform_scene(scene: Scene, pose: tuple[float, float, float], resolution: float = 0.1) -> Scene:
     """``scene`` expressed in the frame of ``pose = (x, y, yaw)`` (a pose in the scene's frame).
 
-    Every ground and 3D element moves rigidly (``R(-yaw) (p - (x, y))``); the sun azimuth turns with the frame,
-    and the ground texture offset follows the translation in raster pixels of ``resolution`` m (the texture
-    is not rotated: the yaw between key frames is a few degrees).
+    Every ground and 3D element moves rigidly (``R(-yaw) (p - (x, y))``); the sun azimuth turns with the
+    frame, and the ground texture offset follows the translation in raster pixels of ``resolution`` m (the
+    texture is not rotated: the yaw between key frames is a few degrees).
     """
     o = np.array(pose[:2], dtype=np.float64)
     yaw = float(pose[2])
@@ -164,7 +166,8 @@ class SynthRoadSequence(SynthRoad):
         return float(np.random.default_rng(ss).uniform(*self.speed))
 
     def previous_poses(self, index: int, scene: Scene | None = None) -> list[tuple[float, float, float]]:
-        """Poses ``(x, y, yaw)`` of the previous ``frames`` key frames in the current ego frame (t-1 first)."""
+        """Poses ``(x, y, yaw)`` of the previous ``frames`` key frames in the current ego frame (t-1
+        first)."""
         scene = scene if scene is not None else self.scene(index)
         v = self.ego_speed(index)
         return lane_poses(scene, [v * self.dt * k for k in range(1, self.frames + 1)])

@@ -101,9 +101,9 @@ def permutation_set(pts: ArrayLike, closed: bool | None = None) -> ArrayLike:
         closed: treat as a closed ring; default :func:`is_closed`.
 
     Returns:
-        (S, num, 2): for a polyline S = 2 (as given, reversed); for a closed ring S = 2 (num - 1): every cyclic
-        shift of the ``num - 1`` distinct vertices, each re-closed, then the same shifts of the reversed ring.
-        Entry 0 is always ``pts`` itself.
+        (S, num, 2): for a polyline S = 2 (as given, reversed); for a closed ring S = 2 (num - 1): every
+        cyclic shift of the ``num - 1`` distinct vertices, each re-closed, then the same shifts of the
+        reversed ring. Entry 0 is always ``pts`` itself.
     """
     arr = _as_numpy(pts)
     if closed is None:

@@ -1,4 +1,5 @@
-"""An exportable inference graph of MapTRLite and SafeMap: static shapes, no sparse tensors, the mask an input.
+"""An exportable inference graph of MapTRLite and SafeMap: static shapes, no sparse tensors, the mask an
+input.
 
 The eager models are built for training speed on CPU: the pillar lifting is a sparse matrix product and
 G-PVR picks the missing cameras and their panorama layouts in Python from the view mask. Neither goes into
@@ -136,7 +137,8 @@ class DenseGPVR(nn.Module):
         like = gpvr.query
         h, w = gpvr.feature_size
         m = gpvr.attention.num_heads
-        # (missing camera, available set) layouts with 1 .. max_missing views missing, grouped by panorama width
+        # (missing camera, available set) layouts with 1 .. max_missing views missing, grouped by panorama
+        # width
         groups: dict[int, list[tuple[int, list[int], int]]] = {}
         for code in range(1, 2**n - 1):
             available = [i for i in range(n) if code >> i & 1]
@@ -177,7 +179,8 @@ class DenseGPVR(nn.Module):
         self.register_buffer("queries", queries.detach().clone())  # (N, Q, C)
 
     def _chosen(self, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(cameras (B, J), missing (B, J) bool): the J = max_missing lowest-index missing cameras per sample."""
+        """(cameras (B, J), missing (B, J) bool): the J = max_missing lowest-index missing cameras per
+        sample."""
         n = self.num_cameras
         rank = torch.arange(n, 0, -1, device=mask.device, dtype=torch.float32)
         score = (~mask).to(

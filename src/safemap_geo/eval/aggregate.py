@@ -58,7 +58,8 @@ def validate_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Check rows and return copies with float mAP / AP (extra keys kept).
 
     Raises:
-        ValueError: naming the row, for a missing model/condition/mAP, an unknown condition, or a non-fraction.
+        ValueError: naming the row, for a missing model/condition/mAP, an unknown condition, or a
+            non-fraction.
     """
     out = []
     for i, row in enumerate(rows):
@@ -163,8 +164,8 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         with fractions; an entry is ``None`` when its conditions are absent. ``corruption_mCE`` is measured
         against the model named ``baseline`` (over the corruptions and severities both have), when present.
         Keys of ``random`` are strings (JSON-safe). When a model's rows carry two or more ``seed`` values (the
-        training seed), each seed is summarised alone, its numbers are means over the seeds that have them, and
-        ``"seeds"`` / ``"std"`` (the standard deviation of each number over the seeds) are added.
+        training seed), each seed is summarised alone, its numbers are means over the seeds that have them,
+        and ``"seeds"`` / ``"std"`` (the standard deviation of each number over the seeds) are added.
     """
     rows = validate_rows(rows)
     agg = aggregate_rows(rows)
@@ -260,8 +261,8 @@ def load_report(path: str | Path) -> dict[str, Any]:
 
 
 def gather_reports(sweep_dir: str | Path, name: str = "report.json") -> list[dict[str, Any]]:
-    """Rows of every ``report.json`` under ``sweep_dir`` (recursively, sorted by path), each with ``"run"`` set
-    to the report's directory relative to ``sweep_dir`` (POSIX, ``"."`` for ``sweep_dir`` itself).
+    """Rows of every ``report.json`` under ``sweep_dir`` (recursively, sorted by path), each with ``"run"``
+    set to the report's directory relative to ``sweep_dir`` (POSIX, ``"."`` for ``sweep_dir`` itself).
 
     Write an aggregate of a sweep under another stem (or elsewhere), or a second gather will include it.
     """

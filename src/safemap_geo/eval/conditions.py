@@ -2,7 +2,8 @@
 
 - ``full``: every view available;
 - ``missing:<CAM>``: camera ``CAM`` missing in the current frame;
-- ``persistent:<CAM>``: camera ``CAM`` missing in every frame of an item (a camera that failed and stays failed);
+- ``persistent:<CAM>``: camera ``CAM`` missing in every frame of an item (a camera that failed and stays
+  failed);
 - ``random:<k>``: ``k`` views missing;
 - ``persistent-random:<k>``: ``k`` views missing in every frame;
 - ``corruption:<name>:<severity>``: a MapBench corruption at ``easy`` / ``moderate`` / ``hard``.

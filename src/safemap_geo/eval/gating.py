@@ -194,7 +194,8 @@ def close_pairs(
         gate: ``"fast"`` or ``"geos"``.
 
     Returns:
-        (ip, ig, score) of the pairs with Chamfer distance <= max_dist whose buffers intersect; score = -chamfer.
+        (ip, ig, score) of the pairs with Chamfer distance <= max_dist whose buffers intersect; score =
+        -chamfer.
     """
     (px, py), (gx, gy) = pred, gt
     limit = max_dist + SLACK

@@ -1,8 +1,9 @@
-"""Resampling of polylines to evenly spaced points by arc length, exactly as GEOS's ``LineString.interpolate``.
+"""Resampling of polylines to evenly spaced points by arc length, exactly as GEOS's
+``LineString.interpolate``.
 
 MapTR's Chamfer AP (:mod:`~safemap_geo.eval.chamfer_ap`) resamples every polyline, predicted or ground truth,
-to ``NUM_POINTS`` = 100 points at ``np.linspace(0, length, 100)``; this module does it for all lines at once in
-numpy (to float rounding identical to shapely).
+to ``NUM_POINTS`` = 100 points at ``np.linspace(0, length, 100)``; this module does it for all lines at once
+in numpy (to float rounding identical to shapely).
 
 Internally a set of N lines of P points is kept as two contiguous (N, P) coordinate planes ``x`` and ``y``:
 numpy's inner loops then run over points rather than over the 2 coordinates.
@@ -26,7 +27,8 @@ BLOCK_ELEMENTS = 1 << 18
 
 
 def _first_at_least(values: np.ndarray, step: np.ndarray, length: np.ndarray, num_points: int) -> np.ndarray:
-    """Rank of values in each row's distance grid ``g_j = j * step`` (j < num_points - 1), ``g_last = length``.
+    """Rank of values in each row's distance grid ``g_j = j * step`` (j < num_points - 1),
+    ``g_last = length``.
 
     Args:
         values: (M, K) non-negative values per row.

@@ -1,4 +1,5 @@
-"""Robustness metrics: MapBench / RoboBEV resilience rate (RR) and corruption error (CE), missing-view summaries.
+"""Robustness metrics: MapBench / RoboBEV resilience rate (RR) and corruption error (CE), missing-view
+summaries.
 
 Definitions (MapBench, NeurIPS 2024 D&B; RoboBEV), for corruption i at severity levels l = 1..L (L = 3:
 easy, moderate, hard), accuracy A_il (mAP) and the clean accuracy A_clean:
@@ -10,8 +11,9 @@ With one value per corruption (e.g. the mean over levels m_i), ``RR_i = m_i / A_
 
 Missing views: per-view mAP with view v missing, their mean, and ``mRR = mean_v mAP_v / mAP_full``.
 
-Conventions: accuracies are fractions in [0, 1] (CE needs them; RR does not care) and so are the returned rates
-(0.491 = 49.1 %). Each corruption maps to a sequence of per-level accuracies or to a single number (one level).
+Conventions: accuracies are fractions in [0, 1] (CE needs them; RR does not care) and so are the returned
+rates (0.491 = 49.1 %). Each corruption maps to a sequence of per-level accuracies or to a single number (one
+level).
 """
 
 from __future__ import annotations

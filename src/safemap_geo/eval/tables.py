@@ -60,7 +60,8 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def provenance(rows: Sequence[Mapping[str, Any]]) -> str:
-    """One line naming, per model, the split its rows were scored on and the checkpoint (``last``/``best``, step).
+    """One line naming, per model, the split its rows were scored on and the checkpoint (``last``/``best``,
+    step).
 
     Empty when the rows carry none of ``split`` / ``checkpoint`` / ``step`` (reports written before they did).
     """

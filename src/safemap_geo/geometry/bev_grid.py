@@ -89,7 +89,8 @@ class BevGrid:
         return (self.x_range[1] - self.x_range[0]) / hb, (self.y_range[1] - self.y_range[0]) / wb
 
     def extent(self) -> tuple[float, float, float, float]:
-        """``(left, right, bottom, top)`` for ``matplotlib.imshow`` of a raster in (y, x) axes: (y_max, y_min, x_min, x_max)."""
+        """``(left, right, bottom, top)`` for ``matplotlib.imshow`` of a raster in (y, x) axes: (y_max, y_min,
+        x_min, x_max)."""
         return self.y_range[1], self.y_range[0], self.x_range[0], self.x_range[1]
 
     def cell_centres(
@@ -117,7 +118,8 @@ class BevGrid:
         return torch.stack([x0 + xy_norm[..., 0] * (x1 - x0), y0 + xy_norm[..., 1] * (y1 - y0)], dim=-1)
 
     def metric_to_cell(self, xy: torch.Tensor) -> torch.Tensor:
-        """Metric ``(x, y)`` (..., 2) -> continuous cell ``(row, col)`` (..., 2); ``round`` gives the cell index."""
+        """Metric ``(x, y)`` (..., 2) -> continuous cell ``(row, col)`` (..., 2); ``round`` gives the cell
+        index."""
         _check_xy(xy, "xy")
         dx, dy = self.cell_size
         row = (self.x_range[1] - xy[..., 0]) / dx - 0.5
@@ -133,9 +135,11 @@ class BevGrid:
         return torch.stack([x, y], dim=-1)
 
     def normalized_to_grid_sample(self, xy_norm: torch.Tensor) -> torch.Tensor:
-        """Normalised ``(x_n, y_n)`` (..., 2) -> ``(gx, gy)`` (..., 2) for ``grid_sample(align_corners=False)``.
+        """Normalised ``(x_n, y_n)`` (..., 2) -> ``(gx, gy)`` (..., 2) for
+        ``grid_sample(align_corners=False)``.
 
-        On a (Hb, Wb) raster: ``gx = 1 - 2 y_n`` (columns run towards -y), ``gy = 1 - 2 x_n`` (rows towards -x).
+        On a (Hb, Wb) raster: ``gx = 1 - 2 y_n`` (columns run towards -y), ``gy = 1 - 2 x_n`` (rows towards
+        -x).
         """
         _check_xy(xy_norm, "xy_norm")
         return torch.stack([1.0 - 2.0 * xy_norm[..., 1], 1.0 - 2.0 * xy_norm[..., 0]], dim=-1)

@@ -1,4 +1,5 @@
-"""The one argument check for a camera rig and a BEV grid, shared by every function and module that takes them."""
+"""The one argument check for a camera rig and a BEV grid, shared by every function and module that takes
+them."""
 
 from __future__ import annotations
 

@@ -33,7 +33,8 @@ def _cell_to_ego(grid: BevGrid, like: torch.Tensor) -> torch.Tensor:
 
 
 def ground_homography(rig: CameraRig, grid: BevGrid) -> torch.Tensor:
-    """Homographies (N, 3, 3) from BEV cell ``(col, row, 1)`` to image pixel ``(u, v, 1)`` for the plane z = 0.
+    """Homographies (N, 3, 3) from BEV cell ``(col, row, 1)`` to image pixel ``(u, v, 1)`` for the plane z =
+    0.
 
     Differentiable in the calibration; in the rig's dtype and device.
 
@@ -51,7 +52,8 @@ def ground_homography(rig: CameraRig, grid: BevGrid) -> torch.Tensor:
 
 
 def ground_validity(rig: CameraRig, grid: BevGrid, min_depth: float = 1e-3) -> torch.Tensor:
-    """Which ground cell centres (z = 0) each camera sees: (N, Hb, Wb) bool (in front and inside the image)."""
+    """Which ground cell centres (z = 0) each camera sees: (N, Hb, Wb) bool (in front and inside the
+    image)."""
     hb, wb = grid.shape
     centres = grid.cell_centres(device=rig.intrinsics.device, dtype=rig.intrinsics.dtype).reshape(-1, 2)
     pts = torch.cat([centres, torch.zeros_like(centres[:, :1])], dim=-1)

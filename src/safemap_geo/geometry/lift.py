@@ -302,8 +302,8 @@ def lift_to_bev(
     """Lift per-camera feature maps to the BEV raster: masked mean over cameras and pillar heights.
 
     The sampling plan is cached (LRU, 16 entries) per (rig fingerprint, grid, feature size, heights,
-    min_depth, device, dtype), so a steady-state call is one ``grid_sample`` of the valid samples plus a sum. With
-    ``use_cache=False`` the projection is recomputed and stays differentiable in the rig's calibration;
+    min_depth, device, dtype), so a steady-state call is one ``grid_sample`` of the valid samples plus a sum.
+    With ``use_cache=False`` the projection is recomputed and stays differentiable in the rig's calibration;
     cached grids are constants. Always differentiable in ``features``.
 
     A view with ``view_mask`` False never contributes (its features are not read into the result). A sample
@@ -395,7 +395,8 @@ class BevLifter(nn.Module):
     def forward(
         self, features: torch.Tensor, view_mask: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Args: features (B, N, C, h, w); view_mask (B, N) bool or None. Returns (bev (B, C, Hb, Wb), coverage (B, Hb, Wb))."""
+        """Args: features (B, N, C, h, w); view_mask (B, N) bool or None. Returns (bev (B, C, Hb, Wb),
+        coverage (B, Hb, Wb))."""
         if self.check_inputs:
             _check_features(features, len(self.rig))
             _check_view_mask(view_mask, features.shape[0], features.shape[1])

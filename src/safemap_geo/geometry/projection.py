@@ -100,7 +100,8 @@ def project_points(points_ego: torch.Tensor, rig: CameraRig, min_depth: float = 
     Args:
         points_ego: ego-frame points (P, 3), or a batch (B, P, 3), metres.
         rig: the cameras (N of them).
-        min_depth: metres; points at camera depth ``<= min_depth`` are invalid (behind or on the camera plane).
+        min_depth: metres; points at camera depth ``<= min_depth`` are invalid (behind or on the camera
+            plane).
 
     Returns:
         :class:`Projection` ``(uv, depth, valid)``: (N, P, 2), (N, P), (N, P) for (P, 3) points, and

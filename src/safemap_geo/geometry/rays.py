@@ -104,7 +104,8 @@ def ray_angles(rays: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def angles_to_directions(azimuth_deg: torch.Tensor, elevation_deg: torch.Tensor) -> torch.Tensor:
-    """Unit ego-frame directions (..., 3) from azimuth and elevation (..., ) in degrees; inverse of :func:`ray_angles`."""
+    """Unit ego-frame directions (..., 3) from azimuth and elevation (..., ) in degrees; inverse of
+    :func:`ray_angles`."""
     az, el = torch.deg2rad(azimuth_deg), torch.deg2rad(elevation_deg)
     return torch.stack([torch.cos(el) * torch.cos(az), torch.cos(el) * torch.sin(az), torch.sin(el)], dim=-1)
 

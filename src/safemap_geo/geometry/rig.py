@@ -226,7 +226,8 @@ class CameraRig:
 
     @classmethod
     def argoverse2(cls, image_size: tuple[int, int] | None = None) -> CameraRig:
-        """The 7 Argoverse 2 ring cameras (approximate published layout), 1550 x 2048 (H x W) unless ``image_size``."""
+        """The 7 Argoverse 2 ring cameras (approximate published layout), 1550 x 2048 (H x W) unless
+        ``image_size``."""
         h, w = 1550, 2048
         names, Ks, Ts = [], [], []
         for name, (yaw, t, f) in _ARGOVERSE2_LAYOUT.items():
@@ -341,7 +342,8 @@ class CameraRig:
         return torch.where(az <= -180.0, az + 360.0, az)
 
     def fields_of_view(self) -> torch.Tensor:
-        """Horizontal and vertical fields of view (N, 2) in degrees (pinhole, principal point offsets included)."""
+        """Horizontal and vertical fields of view (N, 2) in degrees (pinhole, principal point offsets
+        included)."""
         h, w = self.image_size
         K = self.intrinsics
         fx, fy, cx, cy = K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2]

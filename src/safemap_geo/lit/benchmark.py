@@ -67,7 +67,8 @@ def _predict(
 
     ``batch`` gives the per-sample calibration and ``prev`` the previous frames. With ``pv`` (S, N, C, h, w),
     the features of the masked images (:func:`masked_features`) of S = k x B stacked samples (sample ``j``
-    is the batch's sample ``j % B``), the model runs from them (``model.forward_pv``) instead of from ``images``.
+    is the batch's sample ``j % B``), the model runs from them (``model.forward_pv``) instead of from
+    ``images``.
     """
     seen = mask.any(dim=1)
     out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(mask.shape[0])]
@@ -94,9 +95,9 @@ _VIEW_KINDS = ("full", "missing", "random")
 def _stacked(
     items: Sequence[tuple[str, torch.Tensor, torch.Tensor]], max_samples: int
 ) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor]]:
-    """Conditions' ``(name, pv (B, ...), mask (B, N))`` stacked into batches of at most ``max_samples`` samples,
-    those with every view available apart from those with views missing (SafeMap takes another path for
-    them)."""
+    """Conditions' ``(name, pv (B, ...), mask (B, N))`` stacked into batches of at most ``max_samples``
+    samples, those with every view available apart from those with views missing (SafeMap takes another path
+    for them)."""
     for complete in (True, False):
         group = [it for it in items if bool(it[2].all()) == complete]
         per = max(1, max_samples // max(1, group[0][1].shape[0])) if group else 1
@@ -157,7 +158,8 @@ def run_benchmark(
     Args:
         model: ``forward(images (B,N,3,H,W), view_mask (B,N) bool) -> dict`` with ``pred_logits`` (B,Q,C) and
             ``pred_points`` (B,Q,P,2) normalised; put in eval mode here.
-        dataloader: collated batches (``images`` (B,N,3,H,W), ``gt_pts``, ``gt_labels``, ``meta``), not shuffled.
+        dataloader: collated batches (``images`` (B,N,3,H,W), ``gt_pts``, ``gt_labels``, ``meta``), not
+            shuffled.
         conditions: parsed conditions (:func:`expand_conditions`).
         camera_names: the N camera names, in the images' view order.
         grid: the map window (normalised -> metres).

@@ -1,10 +1,10 @@
 """Time estimate of a run from its first steps: say early when a run will outlast its budget.
 
 A wall-clock limit that stops a run changes what it computes on a slower machine; this callback never stops
-anything. After ``warmup_steps`` training steps it measures the seconds per step (from step ``warmup_steps // 2``,
-past the first slow steps) and logs the estimated time of the rest of the run, and of ``later_steps`` more steps
-at the same rate (e.g. the later stages of a demo, in steps of this run's cost). With a ``budget_s`` it warns when
-the estimate exceeds the budget.
+anything. After ``warmup_steps`` training steps it measures the seconds per step (from step
+``warmup_steps // 2``, past the first slow steps) and logs the estimated time of the rest of the run, and of
+``later_steps`` more steps at the same rate (e.g. the later stages of a demo, in steps of this run's cost).
+With a ``budget_s`` it warns when the estimate exceeds the budget.
 """
 
 from __future__ import annotations

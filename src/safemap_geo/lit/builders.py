@@ -29,7 +29,8 @@ __all__ = [
 
 
 def tensorboard_logger(save_dir: str, name: str = "tensorboard", **kwargs: Any) -> pl.loggers.Logger | None:
-    """A ``TensorBoardLogger`` when ``tensorboard`` (or ``tensorboardX``) is installed, else None (skipped)."""
+    """A ``TensorBoardLogger`` when ``tensorboard`` (or ``tensorboardX``) is installed, else None
+    (skipped)."""
     if importlib.util.find_spec("tensorboard") is None and importlib.util.find_spec("tensorboardX") is None:
         return None
     from lightning.pytorch.loggers import TensorBoardLogger
@@ -203,7 +204,8 @@ def build_callbacks(cfg: DictConfig) -> list[pl.Callback]:
 
 
 def build_loggers(cfg: DictConfig) -> list[pl.loggers.Logger]:
-    """Instantiate every entry of ``cfg.logger``; factories returning None (TensorBoard missing) are skipped."""
+    """Instantiate every entry of ``cfg.logger``; factories returning None (TensorBoard missing) are
+    skipped."""
     return _instantiate_group(cfg.get("logger"), "logger")
 
 

@@ -1,10 +1,12 @@
-"""Checkpoints: atomic writes, true ``last.ckpt``, ``ckpt_path=last`` resolution and loading with clear errors.
+"""Checkpoints: atomic writes, true ``last.ckpt``, ``ckpt_path=last`` resolution and loading with clear
+errors.
 
 :class:`AtomicModelCheckpoint` is Lightning's ``ModelCheckpoint`` with two changes:
 
 - **Atomic writes.** Every write (``last.ckpt``, the best checkpoint) goes to a temporary file in the same
   directory that ``utils.io.atomic_replace`` then commits (fsync + ``os.replace``), so an interrupted run
-  never leaves a truncated checkpoint behind: a resume always finds either the previous complete checkpoint or the new one.
+  never leaves a truncated checkpoint behind: a resume always finds either the previous complete checkpoint or
+  the new one.
 - **``last.ckpt`` is the most recent save point.** Lightning 2.6 writes ``last.ckpt`` only at a step where a
   top-k checkpoint is written (when the monitored metric improves), which makes it a copy of the best one.
   Here ``last.ckpt`` is written after every validation, every ``every_n_train_steps`` optimiser steps, at

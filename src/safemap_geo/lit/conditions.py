@@ -72,8 +72,8 @@ def expand_conditions(
     """Expand groups and single conditions into a list of conditions, duplicates dropped, order kept.
 
     Args:
-        spec: e.g. ``["full", "missing"]`` or ``["full", "random:2", "corruption:fog:easy"]``; a single string is
-            one entry.
+        spec: e.g. ``["full", "missing"]`` or ``["full", "random:2", "corruption:fog:easy"]``; a single string
+            is one entry.
         camera_names: the rig's camera names (order of ``missing:`` rows).
     """
     if isinstance(spec, str):
@@ -119,7 +119,8 @@ def condition_inputs(
         seed: base seed of the ``random:`` combinations and the corruptions.
         split: data split name (passed to the corruptions: camera crash is fixed per split).
         corruption: keyword options of :func:`safemap_geo.data.corruptions.corrupt` (``protocol``,
-            ``native_size``: the cameras' native (H, W), ``resolution``); None: its defaults, images as native.
+            ``native_size``: the cameras' native (H, W), ``resolution``); None: its defaults, images as
+            native.
 
     Returns:
         ``(images (B, N, 3, H, W), view_mask (B, N) bool)``; missing views are zero. A corruption may leave a

@@ -27,7 +27,8 @@ def _image_size(image_size: Sequence[int] | None, key: str) -> tuple[int, int] |
 def camera_rig(
     preset: str = "nuscenes", image_size: Sequence[int] | None = None, cameras: Sequence[str] | None = None
 ) -> CameraRig:
-    """A preset rig (``nuscenes`` or ``argoverse2``) at ``image_size`` (H, W), optionally a subset of cameras."""
+    """A preset rig (``nuscenes`` or ``argoverse2``) at ``image_size`` (H, W), optionally a subset of
+    cameras."""
     if preset not in _PRESETS:
         raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
     rig = getattr(CameraRig, preset)(_image_size(image_size, "rig.image_size"))
@@ -37,7 +38,8 @@ def camera_rig(
 
 
 def native_image_size(preset: str = "nuscenes") -> tuple[int, int]:
-    """The ``(H, W)`` of a preset rig's native camera images (nuScenes 900 x 1600): where corruptions apply."""
+    """The ``(H, W)`` of a preset rig's native camera images (nuScenes 900 x 1600): where corruptions
+    apply."""
     if preset not in _PRESETS:
         raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
     return getattr(CameraRig, preset)().image_size

@@ -4,7 +4,8 @@
   sample top-k predictions in metres (MapTR's protocol: sigmoid over queries x classes, top-k, label = index
   mod C) through ``eval.decode_predictions``; the normalised -> metric conversion is ``BevGrid``'s.
 - :func:`ground_truth`: the batch's GT vectors as numpy.
-- :func:`score`: Chamfer AP of a list of samples (``eval.chamfer_ap.evaluate``) -> ``{"mAP", "AP": {class: ap}}``.
+- :func:`score`: Chamfer AP of a list of samples (``eval.chamfer_ap.evaluate``) ->
+  ``{"mAP", "AP": {class: ap}}``.
 - :func:`sample_keys`: stable per-sample identities (the dataset index) for seeding and de-duplication.
 """
 
@@ -79,7 +80,8 @@ def decode_outputs(
 
 
 def ground_truth(batch: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """B dicts ``pts`` (list of (P_k, 2) float arrays, metres) and ``labels`` (K,) int64 from a collated batch."""
+    """B dicts ``pts`` (list of (P_k, 2) float arrays, metres) and ``labels`` (K,) int64 from a collated
+    batch."""
     out = []
     for pts, labels in zip(batch["gt_pts"], batch["gt_labels"]):
         out.append(

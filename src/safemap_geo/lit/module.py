@@ -7,8 +7,8 @@ Chamfer AP of the whole validation set is logged as ``val/mAP`` and ``val/AP_<cl
 
 DDP: each rank decodes its shard of the validation set; at the epoch end the per-sample predictions and GT
 are all-gathered (``torch.distributed.all_gather_object``), duplicates that the distributed sampler pads in
-are dropped by sample index, and every rank scores the identical full set, so ``val/mAP`` is the single-process
-value and equal on every rank (the checkpoint callback monitors it on each).
+are dropped by sample index, and every rank scores the identical full set, so ``val/mAP`` is the
+single-process value and equal on every rank (the checkpoint callback monitors it on each).
 """
 
 from __future__ import annotations
@@ -71,8 +71,8 @@ class MapLitModule(pl.LightningModule):
         backbone_lr_mult: learning-rate multiplier of parameters under ``backbone_prefixes`` (MapTR: 0.1).
         backbone_prefixes: parameter-name prefixes (within ``model``) of the image backbone.
         lr_mults: more learning-rate groups, ``{prefix: multiplier}`` over parameter names within ``model``
-            (e.g. ``{"gpvr": 10.0}`` for freshly initialised G-PVR when fine-tuning a baseline); a name takes the
-            longest matching prefix, backbone prefixes included.
+            (e.g. ``{"gpvr": 10.0}`` for freshly initialised G-PVR when fine-tuning a baseline); a name takes
+            the longest matching prefix, backbone prefixes included.
         class_names: names of the classes, in label order (for the logged per-class APs).
         run_config: the resolved run configuration (plain containers), saved in every checkpoint under
             ``"run_config"`` so ``safemap-eval`` can rebuild the model.
@@ -159,8 +159,8 @@ class MapLitModule(pl.LightningModule):
     def _run(
         self, batch: Mapping[str, Any], images: torch.Tensor, view_mask: torch.Tensor, persistent: bool
     ) -> dict:
-        """The model's outputs with the batch's calibration; a sequence batch's previous frames go in as ``prev``
-        (their masks persistent or not)."""
+        """The model's outputs with the batch's calibration; a sequence batch's previous frames go in as
+        ``prev`` (their masks persistent or not)."""
         calibration = metrics.calibration_inputs(batch, self.device)
         prev = previous_inputs(batch, view_mask, persistent)
         if prev is None:

@@ -1,8 +1,9 @@
-"""How well G-PVR rebuilds a missing camera's perspective-view features (``safemap-eval eval.reconstruction=true``).
+"""How well G-PVR rebuilds a missing camera's perspective-view features
+(``safemap-eval eval.reconstruction=true``).
 
-For every camera ``m`` and every sample, ``m`` alone is marked missing; G-PVR's reconstruction of ``m`` and, as a
-reference, the mean of the five other views' feature maps (the paper's Mean-PVR) are compared with ``m``'s
-features from the complete images (what ``L_rec`` trains towards). The score is the coefficient of
+For every camera ``m`` and every sample, ``m`` alone is marked missing; G-PVR's reconstruction of ``m`` and,
+as a reference, the mean of the five other views' feature maps (the paper's Mean-PVR) are compared with
+``m``'s features from the complete images (what ``L_rec`` trains towards). The score is the coefficient of
 determination over the evaluated set,
 
     R^2 = 1 - sum (rec - target)^2 / sum (target - mean_c(target))^2,
@@ -10,7 +11,8 @@ determination over the evaluated set,
 with ``mean_c`` a reference that does not look at the input: by default (``reference``) the per-(camera,
 position, channel) mean of the training split's complete-view features (:func:`feature_mean`), which already
 knows what a camera typically sees where (sky at the top, road at the bottom), so 0 is what an input-blind
-prediction scores; without a reference, the per-channel mean of the target over the evaluated set (a lower bar:
+prediction scores; without a reference, the per-channel mean of the target over the evaluated set (a lower
+bar:
 it ignores the position). 1 is a perfect reconstruction, below 0 is worse than the reference.
 """
 
@@ -29,7 +31,8 @@ __all__ = ["feature_mean", "reconstruction_quality"]
 def feature_mean(
     model: Any, loader: Iterable[Mapping[str, Any]], max_batches: int | None = None
 ) -> torch.Tensor:
-    """The mean (N, C, h, w) float64 of the model's complete-view PV features over a loader (the training split).
+    """The mean (N, C, h, w) float64 of the model's complete-view PV features over a loader (the training
+    split).
 
     Raises:
         ValueError: the loader yields no batch.
@@ -54,8 +57,8 @@ def reconstruction_quality(
     max_batches: int | None = None,
     reference: torch.Tensor | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Per camera ``{"r2_gpvr", "r2_mean_of_views", "mse_gpvr", "cells", "zero_point"}``, plus ``"all"`` pooling
-    the cameras.
+    """Per camera ``{"r2_gpvr", "r2_mean_of_views", "mse_gpvr", "cells", "zero_point"}``, plus ``"all"``
+    pooling the cameras.
 
     Args:
         model: a SafeMap with G-PVR (``extract_pv`` and ``reconstruct``), in eval mode.

@@ -30,7 +30,8 @@ def merge_rows(
 
     Re-evaluating a model replaces its rows; rows of the same model trained with another ``seed`` are kept, so
     one report pools the seeds of a model (averaged, with their spread, by the summaries). A row without a
-    seed (older reports) is replaced by any new row of its model, and a new row without a seed replaces them all.
+    seed (older reports) is replaced by any new row of its model, and a new row without a seed replaces them
+    all.
     """
     new_seeds: dict[str, set] = {}
     for r in new:
@@ -45,8 +46,9 @@ def merge_rows(
 
 @contextlib.contextmanager
 def _report_lock(out_dir: Path):
-    """Exclusive lock on ``<out_dir>/.report.lock`` while a report is read, merged and rewritten, so evaluations
-    running in parallel into one folder (a joblib sweep) do not drop each other's rows. No-op without fcntl."""
+    """Exclusive lock on ``<out_dir>/.report.lock`` while a report is read, merged and rewritten, so
+    evaluations running in parallel into one folder (a joblib sweep) do not drop each other's rows. No-op
+    without fcntl."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows
@@ -104,7 +106,8 @@ def plot_samples(
 
 
 def _embed_pictures(out_dir: Path) -> None:
-    """Append a "BEV pictures" section to ``out_dir/report.md``: every ``bev_<model>_<condition>_<k>.png`` there."""
+    """Append a "BEV pictures" section to ``out_dir/report.md``: every ``bev_<model>_<condition>_<k>.png``
+    there."""
     from safemap_geo.utils.io import atomic_write_text
 
     md = out_dir / "report.md"
@@ -139,14 +142,16 @@ def write_eval_outputs(
     eval_cfg: Mapping[str, Any],
     extra: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write ``report.json`` / ``report.md`` / ``report.csv``, the plots and the BEV pictures into ``out_dir``.
+    """Write ``report.json`` / ``report.md`` / ``report.csv``, the plots and the BEV pictures into
+    ``out_dir``.
 
     Args:
         result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult`.
         model_name: the label of this model's rows.
         out_dir: the run directory.
         grid: the map window (picture limits).
-        eval_cfg: the ``eval`` config node (``append``, ``baseline_report``, ``num_vis``, ``vis_score_threshold``).
+        eval_cfg: the ``eval`` config node (``append``, ``baseline_report``, ``num_vis``,
+            ``vis_score_threshold``).
         extra: keys added to every row (e.g. ``split``, ``step``).
 
     Returns:

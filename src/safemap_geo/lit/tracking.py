@@ -1,8 +1,8 @@
 """Experiment tracking: BEV prediction-vs-GT pictures of validation in the loggers that take images.
 
 :class:`BevPictureLogger` (a Lightning callback, ``callbacks.bev_pictures``) draws, after every validation,
-the first ``num_samples`` validation samples (:func:`~safemap_geo.viz.bev.bev_comparison_figure`: ground truth left,
-predictions above ``score_threshold`` right) and hands each figure to every logger with an
+the first ``num_samples`` validation samples (:func:`~safemap_geo.viz.bev.bev_comparison_figure`: ground truth
+left, predictions above ``score_threshold`` right) and hands each figure to every logger with an
 ``experiment.add_figure`` (TensorBoard), tagged ``val/bev_<k>`` at the global step. Rank 0 only; loggers
 without images (CSV) are skipped.
 """

@@ -99,8 +99,8 @@ def previous_inputs(
     """The previous frames of a sequence batch as model inputs, or None for a batch of single frames.
 
     Args:
-        batch: a collated batch; sequences carry ``prev_images`` (B, T, N, 3, H, W), ``prev_T_ego`` (B, T, 4, 4)
-            and optionally ``prev_view_mask`` (B, T, N).
+        batch: a collated batch; sequences carry ``prev_images`` (B, T, N, 3, H, W), ``prev_T_ego`` (B, T, 4,
+            4) and optionally ``prev_view_mask`` (B, T, N).
         view_mask: (B, N) bool, the current frame's mask.
         persistent: the current frame's missing views are missing in every previous frame too.
 

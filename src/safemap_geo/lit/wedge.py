@@ -1,7 +1,7 @@
 """Where the gain comes from: Chamfer AP split by where a map element lies relative to a missing camera.
 
-For a condition with one missing camera ``m`` (``missing:<CAM>`` / ``persistent:<CAM>``), every GT instance and
-every prediction goes to one group by its points (ground plane, z = 0; occluders ignored):
+For a condition with one missing camera ``m`` (``missing:<CAM>`` / ``persistent:<CAM>``), every GT instance
+and every prediction goes to one group by its points (ground plane, z = 0; occluders ignored):
 
 - ``outside``: less than ``min_inside`` (default 0.3) of its points (20, by arc length) lie in ``m``'s ground
   wedge (the ground ``m`` would see); a long divider that runs through several wedges counts as inside each of
@@ -33,7 +33,8 @@ GROUPS = ("inside-covered", "inside-unseen", "outside")
 
 
 def point_visibility(xy: np.ndarray, rig: CameraRig, prev_T_ego: np.ndarray | None = None) -> np.ndarray:
-    """Which cameras see ground points ``xy`` (P, 2) (ego metres): (P, N) bool now, or (2, P, N) with a previous
+    """Which cameras see ground points ``xy`` (P, 2) (ego metres): (P, N) bool now, or (2, P, N) with a
+    previous
     frame (``prev_T_ego`` (4, 4): current ego -> previous ego), the previous frame's visibility second."""
     pts = torch.as_tensor(np.asarray(xy, dtype=np.float64)).reshape(-1, 2)
     ground = torch.cat([pts, torch.zeros(len(pts), 1, dtype=pts.dtype)], 1)
@@ -140,11 +141,12 @@ def split_by_wedge(
 def wedge_scores(
     result: Any, rig: CameraRig, class_names: Sequence[str] = metrics.CLASS_NAMES
 ) -> list[dict[str, Any]]:
-    """Rows ``{condition, group, mAP, AP, num_gt}`` for every one-missing-camera condition of a benchmark result
-    (``mAP`` None for a group without GT instances).
+    """Rows ``{condition, group, mAP, AP, num_gt}`` for every one-missing-camera condition of a benchmark
+    result (``mAP`` None for a group without GT instances).
 
     Args:
-        result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult` (``prev_T_ego`` per sample for sequences).
+        result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult` (``prev_T_ego`` per sample for
+            sequences).
         rig: the cameras.
     """
     rows = []

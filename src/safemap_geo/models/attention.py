@@ -120,9 +120,10 @@ def sampling_operator(
 class DeformableAttention(nn.Module):
     """Deformable attention of queries into one value raster (Deformable DETR, one level).
 
-    ``forward(query, reference, value, query_pos=None) -> (B, Q, embed_dim)``; no residual, no norm (the caller
-    adds them). Initialisation follows Deformable DETR: zero offset weights with the bias spreading each head's
-    points along its own direction (1, 2, ... pixels out), uniform attention weights, Xavier projections.
+    ``forward(query, reference, value, query_pos=None) -> (B, Q, embed_dim)``; no residual, no norm (the
+    caller adds them). Initialisation follows Deformable DETR: zero offset weights with the bias spreading
+    each head's points along its own direction (1, 2, ... pixels out), uniform attention weights, Xavier
+    projections.
 
     Args:
         embed_dim: query channels C (output channels too); divisible by ``num_heads``.

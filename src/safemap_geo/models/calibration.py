@@ -82,7 +82,8 @@ class BatchCalibration(NamedTuple):
 
     Attributes:
         keys: B fingerprints, one per sample.
-        rigs: fingerprint -> :class:`CameraRig` (the model's cameras and image size, the sample's calibration).
+        rigs: fingerprint -> :class:`CameraRig` (the model's cameras and image size, the sample's
+            calibration).
     """
 
     keys: tuple[str, ...]

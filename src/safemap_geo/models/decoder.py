@@ -76,8 +76,8 @@ class DecoupledSelfAttention(nn.Module):
 class MapDecoderLayer(nn.Module):
     """Decoupled self-attention, deformable cross-attention into the BEV, FFN; post-norm (DETR).
 
-    ``forward(x (B, V, P, C), pos (B | 1, V, P, C), ref_grid (B, V*P, 2) grid_sample coords, value (B, C, Hb, Wb))``; the
-    value raster is the BEV already projected to C channels (one projection shared by all layers).
+    ``forward(x, pos, ref_grid, value)`` with ``x`` (B, V, P, C), ``pos`` (B | 1, V, P, C), ``ref_grid``
+    (B, V*P, 2) grid_sample coords and ``value`` (B, C, Hb, Wb); the value raster is the BEV already projected to C channels (one projection shared by all layers).
     """
 
     def __init__(
@@ -104,7 +104,8 @@ class MapDecoderLayer(nn.Module):
     def forward(
         self, x: torch.Tensor, pos: torch.Tensor, ref_grid: torch.Tensor, value: torch.Tensor
     ) -> torch.Tensor:
-        """``x`` may have batch 1 (queries shared by every sample, as before the first layer); the result has B."""
+        """``x`` may have batch 1 (queries shared by every sample, as before the first layer); the result has
+        B."""
         bx, v, p, c = x.shape
         b = value.shape[0]
         x = self.self_attn(x, pos)
@@ -186,7 +187,8 @@ class MapDecoder(nn.Module):
         nn.init.zeros_(self.reference.bias)
 
     def queries(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(query (1, V, P, C), pos (1, V, P, C), ref (1, V, P, 2))`` before the first layer (shared by all samples)."""
+        """``(query (1, V, P, C), pos (1, V, P, C), ref (1, V, P, 2))`` before the first layer (shared by all
+        samples)."""
         emb = self.instance_embedding.weight[:, None] + self.pts_embedding.weight[None]  # (V, P, 2C)
         pos, query = emb[None].split(self.d_model, dim=-1)
         return query, pos, self.reference(pos).sigmoid()

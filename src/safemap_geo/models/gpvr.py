@@ -3,13 +3,13 @@
 For every (sample, missing camera ``m``) the available views' PV features are laid out as a panorama
 (:mod:`~safemap_geo.models.panorama`: ``m``'s two ring neighbours at the centre, the others outwards). A
 learnable query map of the missing view, ``Q = h * w`` tokens of ``C`` channels plus an MLP encoding of
-``m``'s viewing rays (unit ego-frame directions of its feature cells, :func:`~safemap_geo.geometry.pixel_rays`)
-and a camera embedding, attends to the panorama with deformable attention
-(:class:`~safemap_geo.models.attention.DeformableAttention`) whose reference points come from a sampler
-(:mod:`~safemap_geo.models.samplers`: ``image``, ``ray``, ``uniform``); MAE-style pre-norm transformer blocks
-refine the ``Q`` tokens, and a projection gives the reconstructed feature map (C, h, w) that takes ``m``'s slot.
-The ``mean`` variant (the paper's Mean-PVR baseline) fills the slot with the mean of the available views and
-has no parameters.
+``m``'s viewing rays (unit ego-frame directions of its feature cells,
+:func:`~safemap_geo.geometry.pixel_rays`) and a camera embedding, attends to the panorama with deformable
+attention (:class:`~safemap_geo.models.attention.DeformableAttention`) whose reference points come from a
+sampler (:mod:`~safemap_geo.models.samplers`: ``image``, ``ray``, ``uniform``); MAE-style pre-norm transformer
+blocks refine the ``Q`` tokens, and a projection gives the reconstructed feature map (C, h, w) that takes
+``m``'s slot. The ``mean`` variant (the paper's Mean-PVR baseline) fills the slot with the mean of the
+available views and has no parameters.
 
 Inference (eval mode, no autograd): the query map does not depend on the input, so its sampling plan
 (locations and weights of the deformable attention) is computed once per panorama layout and cached, and only
@@ -76,7 +76,8 @@ class Reconstruction(NamedTuple):
 def check_view_mask(
     view_mask: torch.Tensor | None, batch: int, num_views: int, device: torch.device
 ) -> torch.Tensor:
-    """Validate a view mask (B, N) bool (True = available); None -> all available. Every sample needs a view."""
+    """Validate a view mask (B, N) bool (True = available); None -> all available. Every sample needs a
+    view."""
     if view_mask is None:
         return torch.ones(batch, num_views, dtype=torch.bool, device=device)
     if not isinstance(view_mask, torch.Tensor) or view_mask.shape != (batch, num_views):
@@ -150,7 +151,8 @@ class GPVR(nn.Module):
         mlp_ratio: hidden width of the blocks' MLPs, times C.
         sigma: ``image`` sampler's standard deviation in feature columns.
         sigma_deg: ``ray`` sampler's azimuth standard deviation in degrees (None: half the missing hfov).
-        resample: redraw the reference points at every training forward (inference always uses the stored ones).
+        resample: redraw the reference points at every training forward (inference always uses the stored
+            ones).
         dropout: dropout of the transformer blocks.
         seed: seed of the reference-point draws.
     """
@@ -199,8 +201,8 @@ class GPVR(nn.Module):
         # generation _static_generation (see _static_inputs)
         self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
         self._static_generation: int | None = None
-        # eval mode without autograd: per layout combination, the query-only part (queries, the pixels read and
-        # the sampling operator), see _inference_plan; dropped on parameter changes (module docstring)
+        # eval mode without autograd: per layout combination, the query-only part (queries, the pixels read
+        # and the sampling operator), see _inference_plan; dropped on parameter changes (module docstring)
         self._plans: dict[tuple, tuple[torch.Tensor, ...]] = {}
         self.register_load_state_dict_post_hook(_clear_cache_after_load)
         self.sampler = build_sampler(
@@ -244,8 +246,8 @@ class GPVR(nn.Module):
         return state
 
     def train(self, mode: bool = True) -> GPVR:
-        """Set training mode (``eval()`` = ``train(False)``) and drop the cached inference plans: training, where
-        the parameters move, begins or ends here."""
+        """Set training mode (``eval()`` = ``train(False)``) and drop the cached inference plans: training,
+        where the parameters move, begins or ends here."""
         out = super().train(mode)
         self._plans.clear()
         return out
@@ -257,8 +259,8 @@ class GPVR(nn.Module):
         return int(missing), tuple(sorted(int(a) for a in available))
 
     def layout(self, missing: int, available: Sequence[int], rig: CameraRig | None = None) -> PanoramaLayout:
-        """The (cached) panorama layout for missing camera index ``missing`` and available indices, in the ring
-        order of ``rig`` (default: the construction rig)."""
+        """The (cached) panorama layout for missing camera index ``missing`` and available indices, in the
+        ring order of ``rig`` (default: the construction rig)."""
         rig = self.rig if rig is None else rig
         key = self.layout_key(missing, available)
         ring = rig.ring_order() if rig is not self.rig else None
@@ -388,9 +390,10 @@ class GPVR(nn.Module):
     ):
         """(cache key, panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
 
-        Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed once
-        per layout combination and kept while the sampler's draws stay the same (its ``generation``: a redraw or
-        a checkpoint load advances it and empties this cache, and with it the plans made from these points).
+        Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed
+        once per layout combination and kept while the sampler's draws stay the same (its ``generation``: a
+        redraw or a checkpoint load advances it and empties this cache, and with it the plans made from these
+        points).
         """
         rigs = [(None, None)] * len(layouts) if rigs is None else rigs
         if self._static_generation != self.sampler.generation:
@@ -453,8 +456,8 @@ class GPVR(nn.Module):
         input device and dtype, :meth:`_static_inputs`) and the parameters' device and dtype, until the
         parameters may change (module docstring); in training mode it is recomputed at every call. A
         reconstruction then gathers and projects only the pixels some sampling point reads (no panorama is
-        built) and applies the operator: the same result as the autograd path (to float rounding) at a fraction
-        of the cost.
+        built) and applies the operator: the same result as the autograd path (to float rounding) at a
+        fraction of the cost.
         """
         key = (static_key, self.query.device, self.query.dtype)
         hit = None if self.training else self._plans.get(key)
@@ -491,8 +494,8 @@ class GPVR(nn.Module):
         cameras: torch.Tensor,
         rigs: Sequence[tuple[str | None, CameraRig | None]],
     ) -> torch.Tensor:
-        """Reconstructions (J, C, h, w) of J missing cameras, job j from sample ``bi[j]`` of pv (B, N, C, h, w),
-        with J layouts (and their keys) of one panorama width and J calibrations."""
+        """Reconstructions (J, C, h, w) of J missing cameras, job j from sample ``bi[j]`` of pv (B, N, C, h,
+        w), with J layouts (and their keys) of one panorama width and J calibrations."""
         h, w = self.feature_size
         static_key, index, ref = self._static_inputs(keys, layouts, pv, rigs)
         rays = self._job_rays(cameras, rigs)
@@ -519,8 +522,8 @@ class GPVR(nn.Module):
         index: torch.Tensor,
         ref: torch.Tensor,
     ) -> torch.Tensor:
-        """The transformer blocks on the attended queries x (J, Q, C) of jobs (sample ``bi``, camera ``cameras``)
-        with panorama index (J, T) and reference points (J, Q, K, 2); a hook for the variants of
+        """The transformer blocks on the attended queries x (J, Q, C) of jobs (sample ``bi``, camera
+        ``cameras``) with panorama index (J, T) and reference points (J, Q, K, 2); a hook for the variants of
         :mod:`~safemap_geo.models.gpvr_variants`."""
         for block in self.blocks:
             x = block(x)
@@ -538,8 +541,8 @@ class GPVR(nn.Module):
 
         Returns:
             ``(query (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the query maps before the
-            attention, the P perspective-view pixels the deformable attention reads (job, rig camera, flat pixel
-            ``y * w + x``) and its sparse sampling operator (J * Q * M, M * P)
+            attention, the P perspective-view pixels the deformable attention reads (job, rig camera, flat
+            pixel ``y * w + x``) and its sparse sampling operator (J * Q * M, M * P)
             (:func:`~safemap_geo.models.attention.sampling_operator`).
         """
         if self.sampler is None:

@@ -42,8 +42,8 @@ __all__ = ["RefinedGPVR", "TemporalGPVR", "build_gpvr", "previous_frame_referenc
 
 
 def ray_points(rig: CameraRig, rays: torch.Tensor, depths: Sequence[float]) -> torch.Tensor:
-    """Ego-frame points (N, Q, K, 3) at ``depths`` (K,) metres along each camera's rays (N, Q, 3) from its centre;
-    points below the ground (z < 0) are moved back along the ray onto it."""
+    """Ego-frame points (N, Q, K, 3) at ``depths`` (K,) metres along each camera's rays (N, Q, 3) from its
+    centre; points below the ground (z < 0) are moved back along the ray onto it."""
     c = rig.centres.to(rays)[:, None, None, :]  # (N, 1, 1, 3)
     r = torch.as_tensor(list(depths), dtype=rays.dtype, device=rays.device)[None, None, :]
     dz = rays[..., 2:3]
@@ -65,8 +65,8 @@ def previous_frame_reference(
 
     Returns:
         ``(reference (J, Q, K, 2), hit (J, Q, K) bool)``: ``grid_sample`` coordinates on the previous frame's
-        cameras side by side (an ``(h, N * w)`` raster, camera ``n`` in columns ``[n w, (n + 1) w)``), from the
-        available camera that sees the point nearest to its image centre; points none sees get (-2, -2)
+        cameras side by side (an ``(h, N * w)`` raster, camera ``n`` in columns ``[n w, (n + 1) w)``), from
+        the available camera that sees the point nearest to its image centre; points none sees get (-2, -2)
         (outside the raster).
     """
     j, q, k, _ = points.shape
@@ -88,7 +88,8 @@ def previous_frame_reference(
 
 
 class RefinedGPVR(GPVR):
-    """G-PVR whose later blocks re-sample the panorama with offsets from the updated queries (module docstring).
+    """G-PVR whose later blocks re-sample the panorama with offsets from the updated queries (module
+    docstring).
 
     Args:
         refine_sampling: give every block after the first its own deformable attention (needs a sampler other

@@ -1,4 +1,5 @@
-"""MapTR's set-prediction losses: focal classification, ordered point L1, edge-direction cosine, on every layer.
+"""MapTR's set-prediction losses: focal classification, ordered point L1, edge-direction cosine, on every
+layer.
 
 Normalisation follows MapTR (mmdet ``avg_factor``): every term is summed over its elements (queries x
 classes, matched points x coordinates, matched edges) and divided by the number of GT instances in the batch
@@ -85,7 +86,8 @@ class MapCriterion(nn.Module):
         """Weighted ``loss_cls``, ``loss_pts``, ``loss_dir`` of one decoder layer.
 
         Args:
-            pred_logits: (B, Q, C). pred_points: (B, Q, P, 2) normalised. targets: B dicts. num_gt: normaliser.
+            pred_logits: (B, Q, C). pred_points: (B, Q, P, 2) normalised. targets: B dicts. num_gt:
+                normaliser.
         """
         indices = self.matcher(pred_logits, pred_points, targets)
         b_idx = torch.cat([torch.full_like(q, b) for b, (q, _, _) in enumerate(indices)])
@@ -112,7 +114,8 @@ class MapCriterion(nn.Module):
         }
 
     def forward(self, outputs: dict, targets: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
-        """Args: outputs: the model's dict (``pred_logits``, ``pred_points``, ``aux_outputs``, ...); targets: B dicts."""
+        """Args: outputs: the model's dict (``pred_logits``, ``pred_points``, ``aux_outputs``, ...); targets:
+        B dicts."""
         if len(targets) != outputs["pred_logits"].shape[0]:
             raise ValueError(
                 f"MapCriterion: {len(targets)} targets for a batch of {outputs['pred_logits'].shape[0]}"

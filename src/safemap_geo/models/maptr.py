@@ -100,8 +100,8 @@ class MapTRLite(nn.Module):
         bev_seg: add a BEV segmentation head (output ``bev_seg``, MapTRv2's auxiliary loss).
         norm: ``"bn"`` | ``"gn"`` in the CNNs.
         masking_style: how missing views are lifted: ``"informed"`` (only the available views are lifted and
-            the BEV encoder sees their coverage) or ``"naive"`` (the blacked-out image goes through the CNN and
-            is lifted like a real view: the BEV encoder is not told which view is missing).
+            the BEV encoder sees their coverage) or ``"naive"`` (the blacked-out image goes through the CNN
+            and is lifted like a real view: the BEV encoder is not told which view is missing).
         temporal_fusion: fuse the previous key frame's BEV, warped by the ego motion
             (:class:`~safemap_geo.models.temporal.BEVTemporalFusion`), when ``forward`` gets ``prev``.
         temporal_frame: which previous key frame the temporal modules read (1 = t-1, 4 = t-4 with
@@ -203,10 +203,11 @@ class MapTRLite(nn.Module):
         return batch_calibration(self.rig, intrinsics, ego_T_cam, batch, self._calibrations)
 
     def extract_pv(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Perspective-view features (B, N, pv_channels, H / pv_stride, W / pv_stride) of images (B, N, 3, H, W).
+        """Perspective-view features (B, N, pv_channels, H / pv_stride, W / pv_stride) of images (B, N, 3, H,
+        W).
 
-        No input checks (see :meth:`validate`). With ``view_mask`` (B, N) bool the images of views marked False
-        are zeroed first.
+        No input checks (see :meth:`validate`). With ``view_mask`` (B, N) bool the images of views marked
+        False are zeroed first.
         """
         b, n = images.shape[:2]
         if view_mask is not None:
@@ -253,7 +254,8 @@ class MapTRLite(nn.Module):
         return PreviousFrame(pv, mask, prev.prev_T_ego[:, t])
 
     def fuse_previous(self, bev: torch.Tensor, previous: PreviousFrame | None) -> torch.Tensor:
-        """BEV temporal fusion of ``bev`` with frame t-1 (identity without fusion or without a previous frame)."""
+        """BEV temporal fusion of ``bev`` with frame t-1 (identity without fusion or without a previous
+        frame)."""
         if self.temporal is None or previous is None:
             return bev
         with torch.no_grad():

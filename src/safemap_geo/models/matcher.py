@@ -1,4 +1,5 @@
-"""Hungarian matching of predicted map vectors to GT vectors with permutation-equivalent point costs (MapTR)."""
+"""Hungarian matching of predicted map vectors to GT vectors with permutation-equivalent point costs
+(MapTR)."""
 
 from __future__ import annotations
 

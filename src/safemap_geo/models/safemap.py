@@ -103,9 +103,9 @@ class SafeMap(MapTRLite):
     Args:
         rig, grid: as :class:`MapTRLite`.
         gpvr: G-PVR options: ``enabled`` (True), ``sampler`` (``image`` | ``ray`` | ``uniform`` | ``mean``),
-            ``num_points`` (8), ``num_heads`` (4), ``num_blocks`` (1), ``mlp_ratio`` (2), ``sigma`` (3, feature
-            columns), ``sigma_deg`` (None = half the missing hfov), ``resample`` (False), ``dropout`` (0),
-            ``seed`` (0), ``rec_weight`` (0.05, weight of L_rec).
+            ``num_points`` (8), ``num_heads`` (4), ``num_blocks`` (1), ``mlp_ratio`` (2), ``sigma`` (3,
+            feature columns), ``sigma_deg`` (None = half the missing hfov), ``resample`` (False), ``dropout``
+            (0), ``seed`` (0), ``rec_weight`` (0.05, weight of L_rec).
         dbevc: D-BEVC options: ``enabled`` (True), ``distance`` (``mse`` | ``l1`` | ``kl``), ``weight`` (5),
             ``tau`` (1, KL temperature).
         shared_pv: ``"auto"`` | True | False, one backbone pass for teacher and student (module docstring).
@@ -174,7 +174,8 @@ class SafeMap(MapTRLite):
         calibration=None,
         previous: PreviousFrame | None = None,
     ):
-        """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None); ``previous`` feeds temporal G-PVR."""
+        """(BEV of the incomplete views (B, Cb, Hb, Wb), Reconstruction or None); ``previous`` feeds temporal
+        G-PVR."""
         if self.gpvr is None:
             if self.masking_style == "naive":  # pv holds the black images' features (see _train_forward)
                 return self.pv_to_bev(pv, None, calibration), None
@@ -240,7 +241,8 @@ class SafeMap(MapTRLite):
         previous: PreviousFrame | None = None,
     ) -> dict:
         """Inference from :meth:`extract_pv`'s features (see :meth:`MapTRLite.forward_pv`); G-PVR reconstructs
-        the views marked False. With views missing, evaluation mode only (training needs the teacher's images)."""
+        the views marked False. With views missing, evaluation mode only (training needs the teacher's
+        images)."""
         if self.gpvr is None or bool(view_mask.all()):
             return super().forward_pv(pv, view_mask, calibration, previous)
         if self.training:

@@ -215,7 +215,8 @@ class RaySampler(ReferenceSampler):
         self._cache = LRUCache(512)  # (calibration, layout) -> reference points
 
     def _angles(self, rig: CameraRig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(axis azimuth (N,), azimuth sigma (N,), elevation range (N, 2))`` in degrees of a rig (float32)."""
+        """``(axis azimuth (N,), azimuth sigma (N,), elevation range (N, 2))`` in degrees of a rig
+        (float32)."""
         rig = rig.to(dtype=torch.float64)
         if self.sigma_deg is None:
             sigma = rig.fields_of_view()[:, 0] / 2

@@ -41,7 +41,8 @@ def is_closed(pts: np.ndarray, tol: float = CLOSED_TOL) -> bool:
 
 
 def resample_polyline(pts: np.ndarray, num: int = 20) -> np.ndarray:
-    """``num`` points (num, 2) spaced uniformly by arc length from the first to the last point of ``pts`` (P, 2).
+    """``num`` points (num, 2) spaced uniformly by arc length from the first to the last point of ``pts`` (P,
+    2).
 
     Both end points are kept (a closed ring stays closed). A zero-length polyline gives ``num`` copies of its
     first point.
@@ -61,8 +62,8 @@ def permutation_set(pts: np.ndarray, closed: bool | None = None) -> np.ndarray:
     """Every equivalent ordering (S, P, 2) of a resampled vector ``pts`` (P, 2).
 
     Polyline: ``[pts, pts[::-1]]`` (S = 2). Closed ring (``closed`` None: decided by :func:`is_closed`): the
-    ``P - 1`` cyclic shifts of ``pts[:-1]``, each re-closed, then the same for the reversed ring (S = 2 (P - 1)).
-    Permutation 0 is always ``pts`` itself.
+    ``P - 1`` cyclic shifts of ``pts[:-1]``, each re-closed, then the same for the reversed ring (S = 2 (P -
+    1)). Permutation 0 is always ``pts`` itself.
     """
     arr = np.asarray(pts)
     if closed is None:

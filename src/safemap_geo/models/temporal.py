@@ -88,8 +88,8 @@ def warp_bev(
         grid: the BEV raster of both.
 
     Returns:
-        ``(warped (B, C, Hb, Wb), valid (B, 1, Hb, Wb))``; ``valid`` is 1 where the cell's source lies inside the
-        previous window (``warped`` is 0 elsewhere).
+        ``(warped (B, C, Hb, Wb), valid (B, 1, Hb, Wb))``; ``valid`` is 1 where the cell's source lies inside
+        the previous window (``warped`` is 0 elsewhere).
     """
     if prev_bev.ndim != 4 or tuple(prev_bev.shape[-2:]) != grid.shape:
         raise ValueError(

@@ -11,7 +11,8 @@ _FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] %(message)s"
 
 
 def is_rank_zero() -> bool:
-    """Whether this process is global rank 0 (from the usual ``RANK`` / ``LOCAL_RANK`` / ``NODE_RANK`` variables)."""
+    """Whether this process is global rank 0 (from the usual ``RANK`` / ``LOCAL_RANK`` / ``NODE_RANK``
+    variables)."""
     for var in ("RANK", "SLURM_PROCID", "JSM_NAMESPACE_RANK"):
         if var in os.environ:
             return int(os.environ[var]) == 0

@@ -35,7 +35,8 @@ def sample_gallery(
     """One row per sample: its camera mosaic and its BEV ground truth.
 
     Args:
-        samples: dicts with ``images`` (N, 3, H, W), ``gt_pts``, ``gt_labels`` and optional ``view_mask``, ``meta``.
+        samples: dicts with ``images`` (N, 3, H, W), ``gt_pts``, ``gt_labels`` and optional ``view_mask``,
+            ``meta``.
         rig: the rig of the images.
         path: PNG to write (optional).
         dpi: resolution of the saved PNG.
