@@ -231,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"FAIL: APs differ by {worst:.2e} > {TOLERANCE:.0e}")
     if speedup < TARGET_SPEEDUP:
         print(
-            f"{'FAIL' if not args.quick else 'note'}: CPU-time speed-up {speedup:.1f}x < {TARGET_SPEEDUP:.0f}x"
+            f"{'FAIL' if not args.quick else 'note'}: CPU-time speed-up {speedup:.1f}x < "
+            f"{TARGET_SPEEDUP:.0f}x"
         )
         ok = ok and args.quick
     return 0 if ok else 1

@@ -111,8 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         "safemap_over_baseline_eager": med["eager_safemap"] / med["eager_baseline"],
     }
     print(
-        f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, {grid.shape[1]}x{grid.shape[0]} BEV, "
-        f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export {export_s:.0f} s)"
+        f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, "
+        f"{grid.shape[1]}x{grid.shape[0]} BEV, "
+        f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export "
+        f"{export_s:.0f} s)"
     )
     for k, v in med.items():
         print(f"  {k:18s} median {v:8.2f} ms")

@@ -98,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:26s} {rates[name]:7.1f} samples/s {n / min(ts):7.1f} samples/s")
     speedup = rates["loader (reduced decoding)"] / rates["full decode + resize"]
     print(
-        f"  reduced / full decoding (CPU): {speedup:.2f}x; target loader >= {TARGET:.0f} samples/s of process CPU "
+        f"  reduced / full decoding (CPU): {speedup:.2f}x; target loader >= {TARGET:.0f} samples/s of "
+        "process CPU "
         f"(one core; the wall rate drops with the machine's load)"
     )
     if rates["loader (reduced decoding)"] < TARGET:

@@ -110,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("forward (no grad) ms: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in stages.items()))
     print(
-        f"train step: {t_step * 1e3:.0f} ms median of {steps} -> {rate:.2f} samples/s (target {args.target}); "
+        f"train step: {t_step * 1e3:.0f} ms median of {steps} -> {rate:.2f} samples/s (target "
+        f"{args.target}); "
         f"best {t_best * 1e3:.0f} ms -> {args.batch / t_best:.2f} samples/s; "
         f"CPU time {statistics.median(cpu) * 1e3:.0f} ms per step"
     )

@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     total = size * blocks
     print(f"  wall: {total / wall:7.1f} samples/s ({1e3 * wall / total:.1f} ms/sample)")
     print(
-        f"  cpu:  {total / cpu:7.1f} samples/s ({1e3 * cpu / total:.1f} ms/sample), best of {blocks} blocks of"
+        f"  cpu:  {total / cpu:7.1f} samples/s ({1e3 * cpu / total:.1f} ms/sample), best of {blocks} "
+        "blocks of"
         f" {size}: {best:.1f} samples/s   target >= {TARGET:.0f}"
     )
     print("  stages (ms/sample, cpu): " + ", ".join(f"{k} {v * per:.1f}" for k, v in stages.items()))

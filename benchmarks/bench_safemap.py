@@ -208,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     for c in ("full", "missing"):
         print(
-            f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap {med[f'safemap/{c}'] * 1e3:7.1f} ms  "
+            f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap "
+            f"{med[f'safemap/{c}'] * 1e3:7.1f} ms  "
             f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; paired {result['ratio_paired'][c]:.3f}, "
             f"of minima {result['ratio_of_min'][c]:.3f})"
         )

@@ -170,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         " + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no", cwd=ROOT) else ""
     )
     print(
-        f"compare: this = {ROOT} ({head}{dirty}), other = {args.against} ({other}); ratio = other / this time "
+        f"compare: this = {ROOT} ({head}{dirty}), other = {args.against} ({other}); ratio = other / "
+        "this time "
         f"(> 1: this is faster); {rounds} interleaved rounds",
         flush=True,
     )

@@ -74,7 +74,10 @@ class TrainBench:
         self.i = 0
         for _ in range(3):  # warm-up (and compilation, where a revision compiles)
             self._step()
-        return f"batch {cfg.data.batch_size}, image {list(cfg.data.image_size)}, torch threads {torch.get_num_threads()}"
+        return (
+            f"batch {cfg.data.batch_size}, image {list(cfg.data.image_size)}, torch threads "
+            f"{torch.get_num_threads()}"
+        )
 
     def _step(self) -> None:
         import torch

@@ -236,7 +236,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         t0 = time.perf_counter()
         rc = subprocess.call(cmd)
         print(
-            f"=== {s.name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {time.perf_counter() - t0:.0f} s",
+            f"=== {s.name}: {'done' if rc == 0 else f'failed (exit {rc})'} in "
+            f"{time.perf_counter() - t0:.0f} s",
             flush=True,
         )
         if rc != 0:
@@ -280,7 +281,8 @@ def training_summary(out: str | Path, names: Sequence[str] | None = None) -> str
     is marked CUT SHORT."""
     names = list(names) if names is not None else [m["name"] for m in load_demo()["models"]]
     lines = [
-        "training steps (every stage runs a fixed number of steps; a shorter one is not the documented result):"
+        "training steps (every stage runs a fixed number of steps; a shorter one is not the documented "
+        "result):"
     ]
     for model_name in names:
         done, planned = trained_steps(Path(out) / model_name)

@@ -103,7 +103,8 @@ def load_study(name: str) -> dict:
         bad = set(arm) - _ARM_KEYS
         if bad:
             raise ValueError(
-                f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: {sorted(_ARM_KEYS)}"
+                f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: "
+                f"{sorted(_ARM_KEYS)}"
             )
         names.append(arm["name"])
     if len(set(names)) != len(names):
@@ -294,7 +295,8 @@ def run_stages(
                 continue
             del running[name]
             print(
-                f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {time.perf_counter() - t0:.0f} s",
+                f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in "
+                f"{time.perf_counter() - t0:.0f} s",
                 flush=True,
             )
             if rc == 0:

@@ -158,7 +158,8 @@ def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
     differ = [k for k in ("model", "rig", "grid") if k in saved and saved.get(k) != current.get(k)]
     if differ:
         raise ValueError(
-            f"ckpt_path={cfg.get('ckpt_path')}: {ckpt_path} was trained with a different {'/'.join(differ)} config; "
+            f"ckpt_path={cfg.get('ckpt_path')}: {ckpt_path} was trained with a different "
+            f"{'/'.join(differ)} config; "
             "resume only the same run (delete that run directory or pick another hydra.run.dir to start over)"
         )
 

@@ -47,7 +47,8 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
             )
         if tuple(it["images"].shape) != tuple(items[0]["images"].shape):
             raise ValueError(
-                f"collate_samples: item {k} has images {tuple(it['images'].shape)}, item 0 has {tuple(items[0]['images'].shape)}"
+                f"collate_samples: item {k} has images {tuple(it['images'].shape)}, item 0 has "
+                f"{tuple(items[0]['images'].shape)}"
             )
     n = len(names)
     masks = [

@@ -252,4 +252,7 @@ class SynthRoad(Dataset):
 
     def __repr__(self) -> str:
         h, w = self.image_size
-        return f"SynthRoad(split={self.split!r}, size={self.size}, seed={self.seed}, {len(self.rig)} cameras, {h}x{w})"
+        return (
+            f"SynthRoad(split={self.split!r}, size={self.size}, seed={self.seed}, {len(self.rig)} cameras, "
+            f"{h}x{w})"
+        )

@@ -206,7 +206,8 @@ def collate_sequence(items: Sequence[Mapping]) -> dict:
     for k, it in enumerate(items):
         if tuple(it["prev_images"].shape) != shape:
             raise ValueError(
-                f"collate_samples: item {k} has prev_images {tuple(it['prev_images'].shape)}, item 0 has {shape}"
+                f"collate_samples: item {k} has prev_images {tuple(it['prev_images'].shape)}, item 0 "
+                f"has {shape}"
             )
     t, n = shape[:2]
     masks = [

@@ -303,7 +303,8 @@ def load_samples(
         samples = _from_maptr_results(data["results"], names)
     else:
         raise ValueError(
-            f"{path}: expected a list of samples, {{'samples': [...]}} or MapTR's {{'results': {{token: ...}}}}"
+            f"{path}: expected a list of samples, {{'samples': [...]}} or MapTR's {{'results': {{token: "
+            "...}}"
         )
     out = []
     for i, sample in enumerate(samples):

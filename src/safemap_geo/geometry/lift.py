@@ -140,7 +140,8 @@ def _check_features(features: torch.Tensor, n: int) -> None:
         raise ValueError(f"features must have shape (B, N, C, h, w), got {tuple(features.shape)}")
     if features.shape[1] != n:
         raise ValueError(
-            f"features have {features.shape[1]} views but the rig has {n} cameras (shape {tuple(features.shape)})"
+            f"features have {features.shape[1]} views but the rig has {n} cameras (shape "
+            f"{tuple(features.shape)})"
         )
     if not features.is_floating_point():
         raise ValueError(f"features must be floating point, got {features.dtype}")

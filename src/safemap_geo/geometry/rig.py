@@ -183,7 +183,8 @@ class CameraRig:
                 raise ValueError(f"CameraRig: camera {name!r}: ego_T_cam contains NaN or inf")
             if k[0, 0] <= 0 or k[1, 1] <= 0:
                 raise ValueError(
-                    f"CameraRig: camera {name!r}: focal lengths must be positive, got fx={k[0, 0]:.4g}, fy={k[1, 1]:.4g}"
+                    f"CameraRig: camera {name!r}: focal lengths must be positive, got fx={k[0, 0]:.4g}, "
+                    f"fy={k[1, 1]:.4g}"
                 )
             if (
                 not torch.allclose(k[2], k.new_tensor([0.0, 0.0, 1.0]), atol=1e-6)

@@ -138,7 +138,8 @@ class AtomicModelCheckpoint(ModelCheckpoint):
         bad = nonfinite_parameters(trainer.lightning_module)
         if bad:
             raise FloatingPointError(
-                f"refusing to write {os.path.basename(str(filepath))} at step {trainer.global_step}: non-finite "
+                f"refusing to write {os.path.basename(str(filepath))} at step {trainer.global_step}: "
+                "non-finite "
                 f"weights in {', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}"
             )
         if not _is_local(filepath):

@@ -71,7 +71,8 @@ def decode_outputs(
     logits, points = outputs["pred_logits"], outputs["pred_points"]
     if logits.ndim != 3 or points.ndim != 4 or points.shape[-1] != 2 or points.shape[:2] != logits.shape[:2]:
         raise ValueError(
-            f"decode_outputs: need pred_logits (B, Q, C) and pred_points (B, Q, P, 2), got {tuple(logits.shape)} "
+            "decode_outputs: need pred_logits (B, Q, C) and pred_points (B, Q, P, 2), got "
+            f"{tuple(logits.shape)} "
             f"and {tuple(points.shape)}"
         )
     metric = grid.normalized_to_metric(points.detach().float()).cpu().numpy()

@@ -167,7 +167,8 @@ def write_eval_outputs(
         splits = {r.get("split") for r in existing + rows if r.get("split") is not None}
         if len(splits) > 1:
             raise ValueError(
-                f"{out_dir / 'report.json'} holds rows of split {sorted(str(s) for s in splits - {rows[0].get('split')})}"
+                f"{out_dir / 'report.json'} holds rows of split "
+                f"{sorted(str(s) for s in splits - {rows[0].get('split')})}"
                 f", these are split {rows[0].get('split')!r}: one report compares one split; write to "
                 "another directory (hydra.run.dir) or set eval.append=false"
             )

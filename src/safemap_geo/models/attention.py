@@ -211,7 +211,8 @@ class DeformableAttention(nn.Module):
             )
         if reference.ndim not in (3, 4) or reference.shape[0] not in (1, b):
             raise ValueError(
-                f"reference must have shape ({b} or 1, Q, 2) or ({b} or 1, Q, K, 2), got {tuple(reference.shape)}"
+                f"reference must have shape ({b} or 1, Q, 2) or ({b} or 1, Q, K, 2), got "
+                f"{tuple(reference.shape)}"
             )
         locations, weights = self.sampling_plan(query, reference, value.shape[-2:], query_pos)
         return self.attend(value, locations, weights)
@@ -304,4 +305,7 @@ class DeformableAttention(nn.Module):
         return self.output_proj(out.reshape(batch, -1, m * d))
 
     def extra_repr(self) -> str:
-        return f"embed_dim={self.embed_dim}, value_dim={self.value_dim}, heads={self.num_heads}, points={self.num_points}"
+        return (
+            f"embed_dim={self.embed_dim}, value_dim={self.value_dim}, heads={self.num_heads}, "
+            f"points={self.num_points}"
+        )

@@ -286,7 +286,10 @@ class SparseLifter(nn.Module):
         return bev.contiguous(), count.sum(1).reshape(b, hb, wb)
 
     def extra_repr(self) -> str:
-        return f"cameras={self.num_cameras}, bev={self.shape}, heights={self.num_heights}, pairs={self.num_pairs}, mode={self.mode!r}"
+        return (
+            f"cameras={self.num_cameras}, bev={self.shape}, heights={self.num_heights}, "
+            f"pairs={self.num_pairs}, mode={self.mode!r}"
+        )
 
 
 class BEVEncoder(nn.Module):

@@ -77,7 +77,8 @@ class MapDecoderLayer(nn.Module):
     """Decoupled self-attention, deformable cross-attention into the BEV, FFN; post-norm (DETR).
 
     ``forward(x, pos, ref_grid, value)`` with ``x`` (B, V, P, C), ``pos`` (B | 1, V, P, C), ``ref_grid``
-    (B, V*P, 2) grid_sample coords and ``value`` (B, C, Hb, Wb); the value raster is the BEV already projected to C channels (one projection shared by all layers).
+    (B, V*P, 2) grid_sample coords and ``value`` (B, C, Hb, Wb); the value raster is the BEV already projected
+    to C channels (one projection shared by all layers).
     """
 
     def __init__(

@@ -558,4 +558,7 @@ class GPVR(nn.Module):
 
     def extra_repr(self) -> str:
         h, w = self.feature_size
-        return f"sampler={self.sampler_name}, channels={self.channels}, feature_size=({h}, {w}), resample={self.resample}"
+        return (
+            f"sampler={self.sampler_name}, channels={self.channels}, feature_size=({h}, {w}), "
+            f"resample={self.resample}"
+        )

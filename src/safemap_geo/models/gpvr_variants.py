@@ -165,7 +165,8 @@ class TemporalGPVR(RefinedGPVR):
                 )
             if prev_mask.shape != pv.shape[:2] or prev_mask.dtype != torch.bool:
                 raise ValueError(
-                    f"TemporalGPVR: prev mask must be bool {tuple(pv.shape[:2])}, got {tuple(prev_mask.shape)}"
+                    f"TemporalGPVR: prev mask must be bool {tuple(pv.shape[:2])}, got "
+                    f"{tuple(prev_mask.shape)}"
                 )
             if tuple(prev_T_ego.shape) != (pv.shape[0], 4, 4):
                 raise ValueError(

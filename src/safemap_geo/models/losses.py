@@ -130,13 +130,15 @@ class MapCriterion(nn.Module):
         if self.weight_seg > 0:
             if outputs.get("bev_seg") is None:
                 raise ValueError(
-                    "MapCriterion: weight_seg > 0 but the model gives no 'bev_seg' (build it with bev_seg=True)"
+                    "MapCriterion: weight_seg > 0 but the model gives no 'bev_seg' (build it with "
+                    "bev_seg=True)"
                 )
             seg_logits = outputs["bev_seg"]
             seg_target = torch.stack([t["seg"] for t in targets]).to(seg_logits)
             if seg_target.shape != seg_logits.shape:
                 raise ValueError(
-                    f"MapCriterion: seg targets {tuple(seg_target.shape)} do not match bev_seg {tuple(seg_logits.shape)}"
+                    f"MapCriterion: seg targets {tuple(seg_target.shape)} do not match bev_seg "
+                    f"{tuple(seg_logits.shape)}"
                 )
             pos_weight = seg_logits.new_tensor(self.seg_pos_weight)
             losses["loss_seg"] = self.weight_seg * F.binary_cross_entropy_with_logits(

@@ -52,7 +52,8 @@ def validate_inputs(
         raise ValueError(f"images must be a torch.Tensor, got {type(images).__name__}")
     if images.ndim != 5 or images.shape[1] != n or images.shape[2] != 3 or tuple(images.shape[-2:]) != (h, w):
         raise ValueError(
-            f"images must be (B, N, 3, H, W) = (B, {n}, 3, {h}, {w}) for the rig {rig!r}, got {tuple(images.shape)}"
+            f"images must be (B, N, 3, H, W) = (B, {n}, 3, {h}, {w}) for the rig {rig!r}, got "
+            f"{tuple(images.shape)}"
         )
     if not images.is_floating_point():
         raise ValueError(f"images must be floating point in [0, 1], got {images.dtype}")

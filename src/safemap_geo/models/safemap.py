@@ -316,7 +316,8 @@ class SafeMap(MapTRLite):
 
     def extra_repr(self) -> str:
         return (
-            f"gpvr_enabled={self.gpvr_enabled}, rec_weight={self.rec_weight}, dbevc_enabled={self.dbevc_enabled}, "
+            f"gpvr_enabled={self.gpvr_enabled}, rec_weight={self.rec_weight}, "
+            f"dbevc_enabled={self.dbevc_enabled}, "
             f"shared_pv={self.shared_pv!r}"
         )
 
@@ -350,7 +351,8 @@ def load_baseline_weights(
     unexpected = sorted(k for k in state if k not in own)
     if unexpected:
         raise ValueError(
-            f"init_from={path}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
+            f"init_from={path}: keys not in the model: "
+            f"{unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
         )
     missing = sorted(k for k in own if k not in state)
     base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal."))]

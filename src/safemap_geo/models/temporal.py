@@ -93,7 +93,8 @@ def warp_bev(
     """
     if prev_bev.ndim != 4 or tuple(prev_bev.shape[-2:]) != grid.shape:
         raise ValueError(
-            f"warp_bev: prev_bev must be (B, C, {grid.shape[0]}, {grid.shape[1]}), got {tuple(prev_bev.shape)}"
+            f"warp_bev: prev_bev must be (B, C, {grid.shape[0]}, {grid.shape[1]}), got "
+            f"{tuple(prev_bev.shape)}"
         )
     b = prev_bev.shape[0]
     if tuple(prev_T_ego.shape) != (b, 4, 4):
