@@ -29,8 +29,8 @@ log = get_logger("safemap_geo.cli.export_onnx")
 
 
 def check_parity(model: Any, runner: Any, seed: int = 0, batch: int = 2) -> dict[str, float]:
-    """Max |onnxruntime - eager| of logits and points on random images, per number of missing views (0, 1,
-    2)."""
+    """Max |onnxruntime - eager| of logits and points on random images, per number of missing views
+    (0, 1, 2)."""
     import torch
 
     n = len(model.rig)

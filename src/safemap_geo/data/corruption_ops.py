@@ -349,8 +349,8 @@ def snow(
 
 
 def posterize(images: torch.Tensor, bits: int) -> torch.Tensor:
-    """Keep the ``bits`` most significant bits of each 8-bit channel (PIL's posterize). (..., H, W) in [0,
-    1]."""
+    """Keep the ``bits`` most significant bits of each 8-bit channel (PIL's posterize). (..., H, W) in
+    [0, 1]."""
     if not 1 <= int(bits) <= 8:
         raise ValueError(f"posterize: bits must be in 1..8, got {bits}")
     q = torch.round(images.clamp(0.0, 1.0) * 255.0).to(torch.uint8)

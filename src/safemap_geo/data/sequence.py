@@ -36,8 +36,8 @@ _SPEED_KEY = 0x5350  # child stream of the scene seed that draws the ego speed
 
 
 def pose_matrix(x: float, y: float, yaw: float) -> np.ndarray:
-    """The 4x4 SE(3) matrix (float64) of a planar pose: rotation ``yaw`` (rad) about z, translation (x, y,
-    0)."""
+    """The 4x4 SE(3) matrix (float64) of a planar pose: rotation ``yaw`` (rad) about z, translation
+    (x, y, 0)."""
     c, s = np.cos(yaw), np.sin(yaw)
     m = np.eye(4)
     m[:2, :2] = [[c, -s], [s, c]]

@@ -138,8 +138,8 @@ class BevGrid:
         """Normalised ``(x_n, y_n)`` (..., 2) -> ``(gx, gy)`` (..., 2) for
         ``grid_sample(align_corners=False)``.
 
-        On a (Hb, Wb) raster: ``gx = 1 - 2 y_n`` (columns run towards -y), ``gy = 1 - 2 x_n`` (rows towards
-        -x).
+        On a (Hb, Wb) raster: ``gx = 1 - 2 y_n`` (columns run towards -y), ``gy = 1 - 2 x_n``
+        (rows towards -x).
         """
         _check_xy(xy_norm, "xy_norm")
         return torch.stack([1.0 - 2.0 * xy_norm[..., 1], 1.0 - 2.0 * xy_norm[..., 0]], dim=-1)

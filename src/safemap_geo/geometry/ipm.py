@@ -33,8 +33,8 @@ def _cell_to_ego(grid: BevGrid, like: torch.Tensor) -> torch.Tensor:
 
 
 def ground_homography(rig: CameraRig, grid: BevGrid) -> torch.Tensor:
-    """Homographies (N, 3, 3) from BEV cell ``(col, row, 1)`` to image pixel ``(u, v, 1)`` for the plane z =
-    0.
+    """Homographies (N, 3, 3) from BEV cell ``(col, row, 1)`` to image pixel ``(u, v, 1)`` for the plane
+    z = 0.
 
     Differentiable in the calibration; in the rig's dtype and device.
 

@@ -172,8 +172,8 @@ class SparseLifter(nn.Module):
     def tap_matrices(
         self, h: int, w: int, device: torch.device, dtype: torch.dtype
     ) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Per height, the CSR tap matrix (Hb * Wb, N * h * w) and its transpose, for features of size (h,
-        w)."""
+        """Per height, the CSR tap matrix (Hb * Wb, N * h * w) and its transpose, for features of size
+        (h, w)."""
         key = (h, w, str(device), dtype)
         if key not in self._matrices:
             self._matrices[key] = self._build_matrices(
@@ -381,8 +381,8 @@ class BEVEncoder(nn.Module):
         return self.encode(*self.lift(pv, view_mask, calibration))
 
     def encode(self, bev: torch.Tensor, coverage: torch.Tensor) -> torch.Tensor:
-        """BEV features (B, Cb, Hb, Wb) from the lifted raster (B, mid, Hb, Wb) and its coverage (B, Hb,
-        Wb)."""
+        """BEV features (B, Cb, Hb, Wb) from the lifted raster (B, mid, Hb, Wb) and its coverage
+        (B, Hb, Wb)."""
         b = bev.shape[0]
         extra = torch.cat(
             [coverage[:, None] * self.inv_heights, self.coords.expand(b, -1, -1, -1).to(bev)], 1

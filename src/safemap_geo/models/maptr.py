@@ -204,8 +204,8 @@ class MapTRLite(nn.Module):
         return batch_calibration(self.rig, intrinsics, ego_T_cam, batch, self._calibrations)
 
     def extract_pv(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Perspective-view features (B, N, pv_channels, H / pv_stride, W / pv_stride) of images (B, N, 3, H,
-        W).
+        """Perspective-view features (B, N, pv_channels, H / pv_stride, W / pv_stride) of images
+        (B, N, 3, H, W).
 
         No input checks (see :meth:`validate`). With ``view_mask`` (B, N) bool the images of views marked
         False are zeroed first.

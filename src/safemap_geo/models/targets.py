@@ -41,8 +41,8 @@ def is_closed(pts: np.ndarray, tol: float = CLOSED_TOL) -> bool:
 
 
 def resample_polyline(pts: np.ndarray, num: int = 20) -> np.ndarray:
-    """``num`` points (num, 2) spaced uniformly by arc length from the first to the last point of ``pts`` (P,
-    2).
+    """``num`` points (num, 2) spaced uniformly by arc length from the first to the last point of ``pts``
+    (P, 2).
 
     Both end points are kept (a closed ring stays closed). A zero-length polyline gives ``num`` copies of its
     first point.
