@@ -47,6 +47,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.rays import pixel_rays
 from safemap_geo.geometry.rig import CameraRig
 from safemap_geo.models.attention import DeformableAttention, sampling_operator
@@ -174,8 +175,7 @@ class GPVR(nn.Module):
         seed: int = 0,
     ) -> None:
         super().__init__()
-        if not isinstance(rig, CameraRig):
-            raise ValueError(f"GPVR: rig must be a CameraRig, got {type(rig).__name__}")
+        check_rig_grid(rig, owner="GPVR")
         if sampler not in SAMPLERS:
             raise ValueError(f"GPVR: unknown sampler {sampler!r}; choose one of {list(SAMPLERS)}")
         try:

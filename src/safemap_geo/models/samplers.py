@@ -30,6 +30,7 @@ import math
 import torch
 from torch import nn
 
+from safemap_geo.geometry.checks import check_rig_grid
 from safemap_geo.geometry.rays import angles_to_directions, directions_to_pixels, ray_angles
 from safemap_geo.geometry.rig import CameraRig
 from safemap_geo.models.calibration import LRUCache, rig_fingerprint
@@ -201,8 +202,7 @@ class RaySampler(ReferenceSampler):
         seed: int = 0,
     ) -> None:
         super().__init__(num_queries, num_points, seed)
-        if not isinstance(rig, CameraRig):
-            raise ValueError(f"RaySampler: rig must be a CameraRig, got {type(rig).__name__}")
+        check_rig_grid(rig, owner="RaySampler")
         self.rig = rig.to(dtype=torch.float64)
         if sigma_deg is not None and not (math.isfinite(float(sigma_deg)) and float(sigma_deg) > 0):
             raise ValueError(f"RaySampler: sigma_deg must be positive and finite, got {sigma_deg}")
