@@ -4,26 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tiny_models import TINY
 
 from safemap_geo.deploy.graph import DenseGPVR, DenseLifter, MapExportGraph, csr_to_padded
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap
 
-TINY = dict(
-    num_vec=4,
-    num_pts=5,
-    pv_channels=16,
-    bev_channels=16,
-    bev_mid_channels=16,
-    d_model=16,
-    num_heads=2,
-    num_points=2,
-    ffn_dim=32,
-    num_layers=2,
-    backbone_widths=(8, 16, 16),
-    heights=(0.0, 0.5),
-)
 MASKS = {0: [], 1: [0], 2: [1, 4], 3: [0, 2, 3]}
 
 

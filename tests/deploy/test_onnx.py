@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import tiny_models
 import torch
 
 from safemap_geo.data.dataset import SynthRoad
@@ -16,20 +17,7 @@ from safemap_geo.models.safemap import SafeMap
 
 pytest.importorskip("onnxruntime", reason="the [export] extra (make install installs it)")
 
-TINY = dict(
-    num_vec=6,
-    num_pts=5,
-    pv_channels=16,
-    bev_channels=16,
-    bev_mid_channels=16,
-    d_model=16,
-    num_heads=2,
-    num_points=2,
-    ffn_dim=32,
-    num_layers=2,
-    backbone_widths=(8, 16, 16),
-    heights=(0.0, 0.5),
-)
+TINY = {**tiny_models.TINY, "num_vec": 6}
 SIZE = (32, 96)
 
 

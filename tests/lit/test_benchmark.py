@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from tiny_models import TINY
 
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit.benchmark import run_benchmark
@@ -105,26 +106,12 @@ def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images
     from safemap_geo.models import MapTRLite
     from safemap_geo.models.safemap import SafeMap
 
-    tiny = dict(
-        num_vec=4,
-        num_pts=5,
-        pv_channels=16,
-        bev_channels=16,
-        bev_mid_channels=16,
-        d_model=16,
-        num_heads=2,
-        num_points=2,
-        ffn_dim=32,
-        num_layers=2,
-        backbone_widths=(8, 16, 16),
-        heights=(0.0, 0.5),
-    )
     rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
     torch.manual_seed(0)
     model = (
-        MapTRLite(rig, grid, **tiny)
+        MapTRLite(rig, grid, **TINY)
         if kind == "maptr"
-        else SafeMap(rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **tiny)
+        else SafeMap(rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **TINY)
     )
     assert shares_features(model) and not shares_features(_ImagesOnly(model))
     g = torch.Generator().manual_seed(1)

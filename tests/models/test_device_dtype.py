@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tiny_models import TINY
 
 from safemap_geo.deploy.graph import MapExportGraph
 from safemap_geo.geometry import BevGrid, CameraRig
@@ -16,21 +17,6 @@ from safemap_geo.models.losses import MapCriterion
 from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap
 from safemap_geo.models.targets import build_targets
-
-TINY = dict(
-    num_vec=4,
-    num_pts=5,
-    pv_channels=16,
-    bev_channels=16,
-    bev_mid_channels=16,
-    d_model=16,
-    num_heads=2,
-    num_points=2,
-    ffn_dim=32,
-    num_layers=2,
-    backbone_widths=(8, 16, 16),
-    heights=(0.0, 0.5),
-)
 
 
 @pytest.fixture(scope="module")

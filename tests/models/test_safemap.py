@@ -12,26 +12,13 @@ from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
+from tiny_models import TINY
 
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap, load_baseline_weights, pv_feature_size
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
-TINY = dict(
-    num_vec=4,
-    num_pts=5,
-    pv_channels=16,
-    bev_channels=16,
-    bev_mid_channels=16,
-    d_model=16,
-    num_heads=2,
-    num_points=2,
-    ffn_dim=32,
-    num_layers=2,
-    backbone_widths=(8, 16, 16),
-    heights=(0.0, 0.5),
-)
 GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
 
 

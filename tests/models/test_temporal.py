@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tiny_models import TINY
 
 from safemap_geo.data.sequence import pose_matrix
 from safemap_geo.geometry import BevGrid, CameraRig
@@ -21,20 +22,6 @@ from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs, warp_bev
 
-TINY = dict(
-    num_vec=4,
-    num_pts=5,
-    pv_channels=16,
-    bev_channels=16,
-    bev_mid_channels=16,
-    d_model=16,
-    num_heads=2,
-    num_points=2,
-    ffn_dim=32,
-    num_layers=2,
-    backbone_widths=(8, 16, 16),
-    heights=(0.0, 0.5),
-)
 GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
 
 
