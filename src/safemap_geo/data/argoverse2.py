@@ -355,19 +355,19 @@ class Argoverse2DataModule(RealDataModule):
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        if root in (None, "", "???"):
-            raise ValueError(
-                "data.root is required: the Argoverse 2 sensor root (holding train/, val/, test/)"
-            )
-        self.root = str(root)
-        self.splits = {"train": str(train_split), "val": str(val_split), "test": str(test_split)}
+        splits = {"train": train_split, "val": val_split, "test": test_split}
+        self.set_source(
+            root,
+            "the Argoverse 2 sensor root (holding train/, val/, test/)",
+            splits,
+            image_size,
+            cameras,
+            cache_dir,
+            skip_missing,
+        )
         for s in self.splits.values():
             if s not in SPLITS:
                 raise ValueError(f"Argoverse 2: unknown split {s!r}; valid splits are {list(SPLITS)}")
-        self.image_size = tuple(int(v) for v in image_size)
-        self.cameras = tuple(str(c) for c in cameras)
-        self.cache_dir = None if cache_dir in (None, "") else str(cache_dir)
-        self.skip_missing = bool(skip_missing)
 
     def make_dataset(self, split: str, size: int | None) -> Argoverse2:
         return Argoverse2(

@@ -418,18 +418,19 @@ class NuScenesDataModule(RealDataModule):
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        if root in (None, "", "???"):
-            raise ValueError(
-                "data.root is required: the nuScenes root (holding v1.0-*/, samples/ and maps/expansion/)"
-            )
-        self.root, self.version = str(root), str(version)
-        self.splits = {"train": str(train_split), "val": str(val_split), "test": str(test_split)}
+        splits = {"train": train_split, "val": val_split, "test": test_split}
+        self.set_source(
+            root,
+            "the nuScenes root (holding v1.0-*/, samples/ and maps/expansion/)",
+            splits,
+            image_size,
+            cameras,
+            cache_dir,
+            skip_missing,
+        )
+        self.version = str(version)
         for s in self.splits.values():
             _split_scenes(s)
-        self.image_size = tuple(int(v) for v in image_size)
-        self.cameras = tuple(str(c) for c in cameras)
-        self.cache_dir = None if cache_dir in (None, "") else str(cache_dir)
-        self.skip_missing = bool(skip_missing)
 
     def make_dataset(self, split: str, size: int | None) -> NuScenes:
         return NuScenes(

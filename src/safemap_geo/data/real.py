@@ -299,6 +299,27 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         self.sizes = {"train": train_size, "val": val_size, "test": test_size}
         self.datasets: dict[str, RealDataset] = {}
 
+    def set_source(
+        self,
+        root: str,
+        layout: str,
+        splits: dict[str, str],
+        image_size: Sequence[int],
+        cameras: Sequence[str],
+        cache_dir: str | None,
+        skip_missing: bool,
+    ) -> None:
+        """Keep the data-set arguments every real data module has; ``root`` is required (``layout``: what it
+        holds, for the error)."""
+        if root in (None, "", "???"):
+            raise ValueError(f"data.root is required: {layout}")
+        self.root = str(root)
+        self.splits = {k: str(v) for k, v in splits.items()}
+        self.image_size = tuple(int(v) for v in image_size)
+        self.cameras = tuple(str(c) for c in cameras)
+        self.cache_dir = None if cache_dir in (None, "") else str(cache_dir)
+        self.skip_missing = bool(skip_missing)
+
     def make_dataset(self, split: str, size: int | None) -> RealDataset:  # pragma: no cover - abstract
         raise NotImplementedError
 
