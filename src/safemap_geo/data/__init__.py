@@ -10,8 +10,7 @@ Real data sets read from their own files: :mod:`safemap_geo.data.nuscenes`, :mod
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from safemap_geo.utils.lazy import lazy_exports
 
 # names load on first use, so that a user of the data sets alone (a notebook, a loader script) does not import
 # Lightning, which only the data modules need
@@ -31,11 +30,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'safemap_geo.data' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"safemap_geo.data.{_EXPORTS[name]}"), name)
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

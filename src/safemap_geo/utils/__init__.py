@@ -6,8 +6,7 @@ vector evaluator) that needs only the file writers does not import torch.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from safemap_geo.utils.lazy import lazy_exports
 
 _EXPORTS = {
     "UnsafeFileError": "io",
@@ -28,11 +27,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'safemap_geo.utils' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"safemap_geo.utils.{_EXPORTS[name]}"), name)
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
