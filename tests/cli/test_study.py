@@ -75,7 +75,13 @@ def test_run_stages_respects_dependencies_skips_and_failures(tmp_path, monkeypat
     ]
     assert study.run_stages(stages, jobs=2) == 0
     assert [c[0][-1] for c in started] == ["b", "c"]  # a skipped, c after b
-    assert started[0][1]["OMP_NUM_THREADS"] == str(max(1, (study.os.cpu_count() or 1) // 2))
+    cpus = study.os.cpu_count() or 1
+    assert started[0][1]["OMP_NUM_THREADS"] == str(cpus)  # b starts alone: every core
+    started.clear()
+    stages = [S(St("p", "m", ("p",))), S(St("q", "m", ("q",))), S(St("r", "m", ("r",)), after=("p", "q"))]
+    assert study.run_stages(stages, jobs=2) == 0
+    threads = [c[1]["OMP_NUM_THREADS"] for c in started]
+    assert threads == [str(max(1, cpus // 2))] * 2 + [str(cpus)]  # p and q share the cores; r runs alone
     started.clear()
     stages = [S(St("x", "m", ("fail",))), S(St("y", "m", ("y",)), after=("x",))]
     assert study.run_stages(stages, jobs=1) == 3

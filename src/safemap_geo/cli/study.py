@@ -258,14 +258,13 @@ def run_stages(
     folder to redo everything).
 
     With ``jobs > 1`` each stage gets ``OMP_NUM_THREADS = max(1, cpu_count // jobs)`` so that the stages do
-    not oversubscribe the cores (on 2 cores two one-thread jobs beat one two-thread job by about 40%). A
-    failed stage stops new stages from starting; the running ones finish.
+    not oversubscribe the cores (on 2 cores two one-thread jobs beat one two-thread job by about 40%), except
+    a stage that starts alone with nothing else ready (the reference baseline every arm waits for): it gets
+    every core. A failed stage stops new stages from starting; the running ones finish.
     """
     if jobs < 1:
         raise ValueError(f"study: --jobs must be >= 1, got {jobs}")
-    env = dict(os.environ)
-    if jobs > 1:
-        env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // jobs))
+    cpus = os.cpu_count() or 1
     pending = list(stages)
     running: dict[str, tuple[subprocess.Popen, float]] = {}
     done: set[str] = set()
@@ -283,6 +282,11 @@ def run_stages(
                 continue
             cmd = s.stage.command(extra)
             print(f"\n=== {s.name}: {shlex.join(cmd)}", flush=True)
+            env = dict(os.environ)
+            if jobs > 1:
+                alone = not running and not ready
+                threads = cpus if alone else max(1, cpus // jobs)
+                env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(threads)
             running[s.name] = (subprocess.Popen(cmd, env=env), time.perf_counter())
         if not running:
             if failed or pending:  # a failure, or stages waiting on one that failed
