@@ -43,6 +43,18 @@ arms:
   - {name: temporal-ray-gpvr-2s, experiment: robust_safemap_tuned,
      overrides: ["data.sequence={frames:4,dt:0.5,speed:[4.0,14.0]}", model.temporal_frame=4, model.gpvr.sampler=ray,
                  model.gpvr.temporal=true], decides: false, sequence: true}
+# the seed-paired comparisons of <out>/comparisons.md (a - b in mAP points; conditions: a kind or a list of
+# names; target: the difference the claim needs). `safemap-study --study decisive --summary` writes it from the
+# results so far.
+compare:
+  - {a: safemap-image, b: naive-maskaug, conditions: missing}
+  - {a: safemap-image, b: informed-maskaug, conditions: missing}
+  - {a: informed-maskaug, b: naive-maskaug, conditions: missing}
+  - {a: safemap-ray, b: safemap-image, conditions: missing}
+  - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_FRONT"], target: 3.0}
+  - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_BACK"], target: 3.0}
+  - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: persistent}
+  - {a: safemap-ray+bevfusion, b: informed-maskaug+bevfusion, conditions: persistent}
 # --smoke: appended to every stage (toy sizes, a few steps; the corruption group is dropped)
 smoke:
   train:

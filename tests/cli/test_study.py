@@ -180,6 +180,67 @@ def test_load_study_rejects_bad_files(tmp_path):
         study.load_study(str(bad))
 
 
+@pytest.mark.parametrize(
+    "entry, match",
+    [
+        ("{a: x}", "needs a and b"),
+        ("{a: x, b: y, colour: red}", "needs a and b"),
+        ("{a: x, b: nobody}", "unknown arms"),
+        ("{a: x, b: y, target: lots}", "number of mAP points"),
+    ],
+)
+def test_load_study_rejects_bad_comparisons(tmp_path, entry, match):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"arms: [{{name: x, experiment: e}}, {{name: y, experiment: e}}]\ncompare: [{entry}]\n")
+    with pytest.raises(ValueError, match=match):
+        study.load_study(str(bad))
+
+
+def test_decisive_comparisons_name_its_arms():
+    spec = study.load_study("decisive")
+    pairs = {(c["a"], c["b"]) for c in spec["compare"]}
+    assert {("safemap-image", "naive-maskaug"), ("safemap-image", "informed-maskaug")} <= pairs
+    assert ("temporal-ray-gpvr", "informed-maskaug+bevfusion") in pairs
+
+
+def test_summary_pairs_finished_seeds_and_writes_comparisons(tmp_path, capsys):
+    from safemap_geo.eval.report import write_json_atomic
+
+    rows = []
+    for model, base in (("safemap-image", 0.40), ("informed-maskaug", 0.38)):
+        for seed in (0, 1):
+            for cam in ("CAM_FRONT", "CAM_BACK"):
+                rows.append(
+                    {"model": model, "condition": f"missing:{cam}", "mAP": base + 0.01 * seed, "seed": seed}
+                )
+    rows.append(
+        {"model": "safemap-image", "condition": "missing:CAM_FRONT", "mAP": 0.9, "seed": 2}
+    )  # unfinished
+    write_json_atomic(tmp_path / "report.json", {"results": rows, "summary": {}})
+    write_json_atomic(
+        tmp_path / "wedge_safemap-image-s0.json",
+        {
+            "model": "safemap-image",
+            "seed": 0,
+            "rows": [
+                {"condition": "missing:CAM_FRONT", "group": "outside", "mAP": 0.5, "AP": {}, "num_gt": 3}
+            ],
+        },
+    )
+    args = ["--study", "decisive", "--out", str(tmp_path), "--summary"]
+    assert study.main(args) == 0
+    text = (tmp_path / "comparisons.md").read_text()
+    assert text.strip() in capsys.readouterr().out  # printed as written
+    line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
+    assert "+2.0 ± 0.0" in line and line.endswith("| 2 |")  # seeds 0 and 1 only
+    assert "| safemap-image | 50.0 | 1 |" in text  # the wedge table
+    (tmp_path / "wedge_broken.json").write_text("{")
+    assert study.main(args) == 2
+    assert "wedge_broken.json is not valid JSON" in capsys.readouterr().err
+    assert study.main(["--study", "decisive", "--out", str(tmp_path / "empty"), "--summary"]) == 2
+    assert "no evaluation has finished" in capsys.readouterr().err
+
+
 def test_study_list_of_a_config_study(capsys):
     assert study.main(["--study", "decisive", "--list", "--seeds", "5"]) == 0
     out = capsys.readouterr().out

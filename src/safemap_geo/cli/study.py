@@ -37,7 +37,15 @@ from dataclasses import dataclass, field
 
 from safemap_geo.cli.demo import Stage
 
-__all__ = ["DEFAULT_STUDY", "StudyStage", "build_config_study", "load_study", "main", "run_stages"]
+__all__ = [
+    "DEFAULT_STUDY",
+    "StudyStage",
+    "build_config_study",
+    "load_study",
+    "main",
+    "run_stages",
+    "summarize_study",
+]
 
 REFERENCE_RUN = "runs/reference/baseline"
 
@@ -57,6 +65,7 @@ class StudyStage:
 
 _STUDY_KEYS = {
     "out",
+    "compare",
     "reference",
     "split",
     "eval_size",
@@ -71,6 +80,7 @@ _STUDY_KEYS = {
 }
 DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
+_COMPARE_KEYS = {"a", "b", "conditions", "target"}
 
 
 def load_study(name: str) -> dict:
@@ -109,7 +119,67 @@ def load_study(name: str) -> dict:
         names.append(arm["name"])
     if len(set(names)) != len(names):
         raise ValueError(f"study {path}: duplicate arm names in {names}")
+    for c in spec.get("compare") or []:
+        if not isinstance(c, dict) or set(c) - _COMPARE_KEYS or not {"a", "b"} <= set(c):
+            raise ValueError(
+                f"study {path}: a comparison needs a and b (keys {sorted(_COMPARE_KEYS)}), got {c!r}"
+            )
+        unknown_arms = sorted({c["a"], c["b"]} - set(names) - {"baseline"})
+        if unknown_arms:
+            raise ValueError(f"study {path}: comparison {c!r} names unknown arms {unknown_arms}")
+        if c.get("target") is not None and not isinstance(c["target"], (int, float)):
+            raise ValueError(f"study {path}: comparison target must be a number of mAP points, got {c!r}")
     return spec
+
+
+def summarize_study(spec: dict, out: str) -> str:
+    """The study's seed-paired comparisons (``compare:``) and its AP by wedge group over seeds, from what
+    ``<out>`` holds so far (``report.json``, ``wedge_*.json``), written to ``<out>/comparisons.md``; returns
+    the text. A comparison counts the seeds both arms have finished, so a study still running gives a
+    partial summary that says how many seeds each line has."""
+    import glob
+    import json
+
+    from safemap_geo.eval.aggregate import load_report
+    from safemap_geo.eval.paired import (
+        comparisons_to_markdown,
+        paired_difference,
+        wedge_summary,
+        wedge_to_markdown,
+    )
+    from safemap_geo.utils.io import atomic_open
+
+    path = os.path.join(out, "report.json")
+    if not os.path.isfile(path):
+        raise ValueError(f"study: no {path} yet (no evaluation has finished)")
+    rows = load_report(path)["results"]
+    models = {r["model"] for r in rows}
+    lines, text = [], f"# Study summary ({out})\n\n"
+    for c in spec.get("compare") or []:
+        if {c["a"], c["b"]} <= models:
+            lines.append(
+                paired_difference(rows, c["a"], c["b"], c.get("conditions", "missing"), c.get("target"))
+            )
+    if lines:
+        text += "Paired by seed (mAP points; mean ± sample std of the per-seed differences):\n\n"
+        text += comparisons_to_markdown(lines)
+    docs = []
+    for f in sorted(glob.glob(os.path.join(out, "wedge_*.json"))):
+        try:
+            with open(f) as fh:
+                docs.append(json.load(fh))
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"study: {f} is not valid JSON ({exc})") from None
+    for kind in ("missing", "persistent"):
+        wedge = wedge_summary(docs, kind)
+        if wedge:
+            text += (
+                f"\nAP by wedge group under {kind}:<CAM> (mean over cameras, mAP %, ± std over seeds):\n\n"
+            )
+            text += wedge_to_markdown(wedge)
+    with atomic_open(os.path.join(out, "comparisons.md"), "w") as fh:
+        fh.write(text)
+    return text
 
 
 def _conditions(items) -> str:
@@ -342,6 +412,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
     parser.add_argument("--smoke", action="store_true", help="the study at toy size, a few steps per stage")
     parser.add_argument("--arms", nargs="+", default=None, help="run these arms only")
+    parser.add_argument(
+        "--summary",
+        action="store_true",
+        help="write <out>/comparisons.md from the results so far (paired by seed, wedge groups); run nothing",
+    )
     args = parser.parse_args(argv)
     try:
         spec = load_study(args.study)
@@ -358,6 +433,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.summary:
+        try:
+            print(summarize_study(spec, args.out))
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        return 0
     if args.list:
         for s in stages:
             print(
@@ -370,6 +452,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if rc == 0 and os.path.isfile(report):
         with open(report) as f:
             print(f"\n{report}:\n\n{f.read()}")
+        if spec.get("compare"):
+            print(summarize_study(spec, args.out))
     return rc
 
 

@@ -14,14 +14,21 @@ from typing import Any
 
 from .aggregate import SPREAD_KEYS, aggregate_rows, condition_order, row_models, validate_rows
 
-__all__ = ["format_metrics", "provenance", "rows_to_csv", "rows_to_markdown", "summary_to_markdown"]
+__all__ = [
+    "format_metrics",
+    "md_table",
+    "provenance",
+    "rows_to_csv",
+    "rows_to_markdown",
+    "summary_to_markdown",
+]
 
 
 def _pct(v: float | None, digits: int = 1) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100.0 * v:.{digits}f}"
 
 
-def _md_table(header: Sequence[str], body: Sequence[Sequence[str]], left: int = 1) -> str:
+def md_table(header: Sequence[str], body: Sequence[Sequence[str]], left: int = 1) -> str:
     """Markdown table; the first ``left`` columns are left-aligned, the others right-aligned."""
     lines = ["| " + " | ".join(header) + " |"]
     lines.append("|" + "|".join([":---"] * left + ["---:"] * (len(header) - left)) + "|")
@@ -45,7 +52,7 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
             return "-"
         return _pct(v["mAP"]) + (f" ± {_pct(v['std'])} ({v['n']})" if v["n"] > 1 else "")
 
-    pivot = _md_table(["condition", *models], [[c, *(cell(m, c) for m in models)] for c in conds])
+    pivot = md_table(["condition", *models], [[c, *(cell(m, c) for m in models)] for c in conds])
     classes = list(dict.fromkeys(c for r in rows for c in r["AP"]))
     body = []
     for m in models:
@@ -53,7 +60,7 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
             if (m, c) in agg:
                 v = agg[(m, c)]
                 body.append([m, c, _pct(v["mAP"]), *(_pct(v["AP"].get(k)) for k in classes)])
-    per_class = _md_table(["model", "condition", "mAP", *classes], body, left=2)
+    per_class = md_table(["model", "condition", "mAP", *classes], body, left=2)
     source = provenance(rows)
     source = f"{source}\n\n" if source else ""
     return f"### mAP (%)\n\n{source}{pivot}\n\n### AP per class (%)\n\n{per_class}\n"
@@ -103,7 +110,7 @@ def summary_to_markdown(summary: Mapping[str, Mapping[str, Any]]) -> str:
         [m, *(cell(s, k) for k in SPREAD_KEYS)] + ([str(len(s.get("seeds") or []) or 1)] if seeded else [])
         for m, s in summary.items()
     ]
-    return "### Robustness summary (%)\n\n" + _md_table(header + (["seeds"] if seeded else []), body) + "\n"
+    return "### Robustness summary (%)\n\n" + md_table(header + (["seeds"] if seeded else []), body) + "\n"
 
 
 def rows_to_csv(rows: Sequence[Mapping[str, Any]]) -> str:

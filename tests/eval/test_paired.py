@@ -1,0 +1,128 @@
+"""Seed-paired comparisons and the AP by wedge group over seeds (eval/paired.py)."""
+
+from __future__ import annotations
+
+import statistics
+
+import pytest
+
+from safemap_geo.eval.paired import (
+    comparisons_to_markdown,
+    paired_difference,
+    seed_means,
+    wedge_summary,
+    wedge_to_markdown,
+)
+
+CAMS = ("CAM_FRONT", "CAM_BACK")
+
+
+def _rows(model, seed, full, missing, persistent=None):
+    rows = [{"model": model, "condition": "full", "mAP": full, "seed": seed}]
+    rows += [
+        {"model": model, "condition": f"missing:{c}", "mAP": m, "seed": seed} for c, m in zip(CAMS, missing)
+    ]
+    for c, m in zip(CAMS, persistent or ()):
+        rows.append({"model": model, "condition": f"persistent:{c}", "mAP": m, "seed": seed})
+    return rows
+
+
+@pytest.fixture
+def rows():
+    out = []
+    out += _rows("a", 0, 0.50, (0.40, 0.30), (0.35, 0.20))
+    out += _rows("a", 1, 0.52, (0.44, 0.32), (0.37, 0.25))
+    out += _rows("a", 2, 0.51, (0.42, 0.36))
+    out += _rows("b", 0, 0.49, (0.38, 0.28), (0.30, 0.10))
+    out += _rows("b", 1, 0.50, (0.40, 0.30), (0.31, 0.15))
+    out += _rows("b", 3, 0.48, (0.30, 0.30))
+    return out
+
+
+def test_seed_means_average_the_conditions_and_drop_incomplete_seeds(rows):
+    assert seed_means(rows, "a", ["missing:CAM_FRONT", "missing:CAM_BACK"]) == pytest.approx(
+        {0: 0.35, 1: 0.38, 2: 0.39}
+    )
+    # seed 2 of "a" has no persistent rows: it is left out, not averaged over what it has
+    assert set(seed_means(rows, "a", ["persistent:CAM_FRONT", "persistent:CAM_BACK"])) == {0, 1}
+
+
+def test_paired_difference_pairs_by_seed(rows):
+    c = paired_difference(rows, "a", "b", "missing")
+    assert c["seeds"] == [0, 1]  # seeds both have
+    assert c["unpaired"] == [2, 3]
+    assert c["diffs"] == pytest.approx([2.0, 3.0])  # (35 - 33), (38 - 35) points
+    assert c["mean"] == pytest.approx(2.5)
+    assert c["std"] == pytest.approx(statistics.stdev([2.0, 3.0]))
+    assert c["a_mean"] == pytest.approx(36.5) and c["b_mean"] == pytest.approx(34.0)
+    assert c["met"] is None
+
+
+def test_paired_difference_with_named_conditions_and_a_target(rows):
+    front = paired_difference(rows, "a", "b", ["persistent:CAM_FRONT"], target=3.0)
+    assert front["diffs"] == pytest.approx([5.0, 6.0]) and front["met"] is True
+    back = paired_difference(rows, "a", "b", ["persistent:CAM_BACK"], target=12.0)
+    assert back["mean"] == pytest.approx(10.0) and back["met"] is False
+
+
+def test_paired_difference_one_seed_has_no_std_and_errors_name_the_problem(rows):
+    c = paired_difference([r for r in rows if r["seed"] == 0], "a", "b", "full")
+    assert c["diffs"] == pytest.approx([1.0]) and c["std"] is None
+    with pytest.raises(ValueError, match="no 'persistent' condition"):
+        paired_difference([r for r in rows if "persistent" not in r["condition"]], "a", "b", "persistent")
+    with pytest.raises(ValueError, match="conditions must be one of"):
+        paired_difference(rows, "a", "b", "missng")
+    none = paired_difference(rows, "a", "nobody", "missing")
+    assert none["seeds"] == [] and none["mean"] is None
+
+
+def test_comparisons_markdown_states_per_seed_values_and_the_target(rows):
+    text = comparisons_to_markdown(
+        [
+            paired_difference(rows, "a", "b", "missing"),
+            paired_difference(rows, "a", "b", ["persistent:CAM_FRONT"], 3.0),
+        ]
+    )
+    assert "| a − b | missing |" in text
+    assert "+2.5 ± 0.7" in text and "s0: +2.0, s1: +3.0" in text
+    assert "(target +3.0: met)" in text
+
+
+def _wedge(model, seed, values):
+    rows = []
+    for (cond, group), (m, n) in values.items():
+        rows.append({"condition": cond, "group": group, "mAP": m, "AP": {}, "num_gt": n})
+    return {"model": model, "seed": seed, "rows": rows}
+
+
+def test_wedge_summary_means_over_cameras_then_seeds():
+    docs = [
+        _wedge(
+            "a",
+            0,
+            {
+                ("missing:CAM_FRONT", "outside"): (0.6, 10),
+                ("missing:CAM_BACK", "outside"): (0.4, 20),
+                ("missing:CAM_FRONT", "inside-unseen"): (None, 0),
+                ("persistent:CAM_FRONT", "outside"): (0.9, 5),
+            },
+        ),
+        _wedge(
+            "a",
+            1,
+            {
+                ("missing:CAM_FRONT", "outside"): (0.7, 10),
+                ("missing:CAM_BACK", "outside"): (0.5, 20),
+                ("missing:CAM_BACK", "inside-unseen"): (0.2, 4),
+            },
+        ),
+    ]
+    got = {(w["model"], w["group"]): w for w in wedge_summary(docs)}
+    assert got[("a", "outside")]["mean"] == pytest.approx(55.0)  # seeds 50 and 60
+    assert got[("a", "outside")]["std"] == pytest.approx(statistics.stdev([50.0, 60.0]))
+    assert got[("a", "outside")]["num_gt"] == pytest.approx(15.0)
+    assert got[("a", "inside-unseen")]["seeds"] == 1  # seed 0 had no GT in that group
+    persistent = wedge_summary(docs, "persistent")
+    assert [(w["group"], w["mean"]) for w in persistent] == [("outside", pytest.approx(90.0))]
+    table = wedge_to_markdown(wedge_summary(docs))
+    assert "| a | 20.0 | 55.0 ± 7.1 | 2 |" in table
