@@ -9,7 +9,10 @@ the median training rate is below ``--target`` samples/s. On a shared machine th
 number (other processes inflate the median; oversubscribed OpenMP threads inflate it a lot).
 
     python benchmarks/bench_model.py [--quick] [--batch 4] [--image H W] [--resolution 1.2] [--threads N]
-        [--model-args '{"bev_blocks": 0}']
+        [--model-args '{"bev_blocks": 0}'] [--compile]
+
+``--compile`` times the same steps with the backbone, neck, BEV encoder and decoder under ``torch.compile``
+(inductor); the warm-up steps, which compile, are timed apart, and the forward breakdown is skipped.
 """
 
 from __future__ import annotations
@@ -45,6 +48,22 @@ def _random_gt(rng: np.random.Generator, batch: int) -> tuple[list[list[np.ndarr
     return gt_pts, gt_labels
 
 
+@torch.no_grad()
+def _forward_breakdown(model: MapTRLite, images: torch.Tensor) -> dict[str, float]:
+    """Seconds of each forward stage without autograd."""
+    stages = {}
+    t0 = time.perf_counter()
+    pv = model.extract_pv(images)
+    stages["extract_pv"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bev = model.pv_to_bev(pv)
+    stages["pv_to_bev"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    model.decode(bev)
+    stages["decode"] = time.perf_counter() - t0
+    return stages
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps")
@@ -55,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     parser.add_argument("--target", type=float, default=10.0, help="samples/s below which the exit code is 1")
     parser.add_argument("--model-args", default="{}", help="JSON dict of extra MapTRLite arguments")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the network's four parts")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -79,8 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         optim.step()
         return float(losses["loss"].detach())
 
+    if args.compile:
+        for name in ("backbone", "neck", "bev_encoder", "decoder"):
+            setattr(model, name, torch.compile(getattr(model, name)))
+    t0 = time.perf_counter()
     for _ in range(2):
         step()
+    warmup = time.perf_counter() - t0
     times, cpu = [], []
     for _ in range(steps):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -90,25 +115,18 @@ def main(argv: list[str] | None = None) -> int:
     t_step, t_best = statistics.median(times), min(times)
     rate = args.batch / t_step
 
-    # forward breakdown (no grad): where the time goes
-    with torch.no_grad():
-        stages = {}
-        t0 = time.perf_counter()
-        pv = model.extract_pv(images)
-        stages["extract_pv"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bev = model.pv_to_bev(pv)
-        stages["pv_to_bev"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        model.decode(bev)
-        stages["decode"] = time.perf_counter() - t0
+    # forward breakdown (no grad): where the time goes (skipped when compiled: it would compile again)
+    stages = {} if args.compile else _forward_breakdown(model, images)
 
     h, w = args.image
     print(
         f"MapTRLite: {n_params / 1e6:.2f} M parameters; {len(rig)} cameras {h}x{w}, BEV {grid.shape}, "
         f"queries {model.num_vec}x{model.num_pts}, batch {args.batch}, threads {torch.get_num_threads()}"
     )
-    print("forward (no grad) ms: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in stages.items()))
+    if args.compile:
+        print(f"torch.compile: the 2 warm-up steps (compilation included) took {warmup:.1f} s")
+    else:
+        print("forward (no grad) ms: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in stages.items()))
     print(
         f"train step: {t_step * 1e3:.0f} ms median of {steps} -> {rate:.2f} samples/s (target "
         f"{args.target}); "
