@@ -31,7 +31,8 @@ def test_default_study_covers_every_arm_and_seed():
         "eval.conditions=[full,missing,random,corruption]" in ev.stage.overrides
     )  # first seed: corruptions too
     assert "eval.conditions=[full,missing,random]" in by_name["evaluate safemap-image s1"].stage.overrides
-    assert by_name["train baseline"].skip_if == "runs/reference/baseline/checkpoints/last.ckpt"
+    # the reference is never skipped for having a last.ckpt (it may be cut short): it resumes to its steps
+    assert "ckpt_path=last" in by_name["train baseline"].stage.overrides
     # seed-major: the whole first-seed comparison comes before the second seed
     assert names.index("train safemap-ray s0") < names.index("train baseline+maskaug s1")
     # the ablations run at their experiment's steps (screen_steps: null), without the wedge split
@@ -65,15 +66,14 @@ def test_run_stages_respects_dependencies_skips_and_failures(tmp_path, monkeypat
 
     monkeypatch.setattr(subprocess, "Popen", fake_popen)
     monkeypatch.setattr(study.time, "sleep", lambda s: None)
-    done_file = tmp_path / "last.ckpt"
-    done_file.write_text("x")
+    (tmp_path / "a").write_text("")  # a's marker: a finished
     S, St = study.StudyStage, study.Stage
     stages = [
-        S(St("a", "m", ("a",)), skip_if=str(done_file)),
+        S(St("a", "m", ("a",))),
         S(St("b", "m", ("b",)), after=("a",)),
         S(St("c", "m", ("c",)), after=("b",)),
     ]
-    assert study.run_stages(stages, jobs=2) == 0
+    assert study.run_stages(stages, jobs=2, markers=tmp_path) == 0
     assert [c[0][-1] for c in started] == ["b", "c"]  # a skipped, c after b
     cpus = study.os.cpu_count() or 1
     assert started[0][1]["OMP_NUM_THREADS"] == str(cpus)  # b starts alone: every core
@@ -283,3 +283,26 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
         "train_baseline",
         "train_temporal-ray-gpvr_s0",
     ]
+
+
+def test_status_shows_done_in_progress_and_pending(tmp_path, capsys):
+    import torch
+
+    out = tmp_path / "study"
+    stages = study.build_config_study(
+        study.load_study("decisive"), str(out), seeds=[0], reference=str(tmp_path / "ref")
+    )
+    (tmp_path / "ref" / "checkpoints").mkdir(parents=True)
+    torch.save({"state_dict": {}, "global_step": 250}, tmp_path / "ref" / "checkpoints" / "last.ckpt")
+    (out / ".done").mkdir(parents=True)
+    (out / ".done" / "train_naive-maskaug_s0").write_text("")
+    text = study.study_status(stages, str(out))
+    lines = dict(reversed(line.strip().split("  ", 1)) for line in text.splitlines()[:-1])
+    assert lines["train baseline"] == "at step 250"  # a cut-short reference is in progress, not done
+    assert lines["train naive-maskaug s0"] == "done"
+    assert lines["evaluate naive-maskaug s0"] == "pending"
+    assert text.splitlines()[-1].startswith(f"1 of {len(stages)} stages done")
+    (tmp_path / "ref" / "checkpoints" / "last.ckpt").write_bytes(b"not a checkpoint")
+    assert "unreadable last.ckpt" in study.study_status(stages, str(out))
+    assert study.main(["--study", "decisive", "--out", str(out), "--seeds", "0", "--status"]) == 0
+    assert "train naive-maskaug s0" in capsys.readouterr().out

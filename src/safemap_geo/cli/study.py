@@ -20,7 +20,10 @@ the training seed, so the summary is a mean ± std over seeds.
     python -m safemap_geo.cli.study --study decisive --smoke --out /tmp/s --seeds 0 --arms temporal-ray-gpvr
 
 Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delete the folder to redo them),
-and training stages pass ``ckpt_path=last``: an interrupted training resumes. ``--smoke`` runs a study at toy
+and training stages pass ``ckpt_path=last``: an interrupted training resumes. The reference's training is a
+stage like the others: a reference that exists but has not reached its planned steps (a study interrupted
+while training it, or one trained elsewhere and cut short) is trained on to them, and one that has them
+resumes and stops at once; ``--status`` shows each stage's state. ``--smoke`` runs a study at toy
 size, a few steps per stage, to check the whole chain; ``--arms`` keeps some arms only.
 """
 
@@ -44,6 +47,7 @@ __all__ = [
     "load_study",
     "main",
     "run_stages",
+    "study_status",
     "summarize_study",
 ]
 
@@ -56,7 +60,6 @@ class StudyStage:
 
     stage: Stage
     after: tuple[str, ...] = field(default_factory=tuple)
-    skip_if: str | None = None  # a file whose presence means the stage's work is done (it is not run)
 
     @property
     def name(self) -> str:
@@ -182,6 +185,34 @@ def summarize_study(spec: dict, out: str) -> str:
     return text
 
 
+def study_status(stages: Sequence[StudyStage], out: str) -> str:
+    """One line per stage: ``done`` (its marker in ``<out>/.done``), ``at step N`` (a
+    training stage with a ``last.ckpt`` but no marker: an interrupted or running training) or ``pending``;
+    then the counts. Reads only markers and the checkpoints' step counters."""
+    from safemap_geo.lit.checkpoint import load_checkpoint
+
+    markers, lines, done = os.path.join(out, ".done"), [], 0
+    for s in stages:
+        marker = _marker(markers, s.name)
+        if marker and os.path.isfile(marker):
+            state, done = "done", done + 1
+        else:
+            state = "pending"
+            run = next(
+                (o.split("=", 1)[1] for o in s.stage.overrides if o.startswith("hydra.run.dir=")), None
+            )
+            last = (
+                os.path.join(run, "checkpoints", "last.ckpt") if run and s.name.startswith("train") else None
+            )
+            if last and os.path.isfile(last):
+                try:
+                    state = f"at step {int(load_checkpoint(last).get('global_step', 0))}"
+                except ValueError as exc:
+                    state = f"unreadable last.ckpt ({exc})"
+        lines.append(f"{state:>14s}  {s.name}")
+    return "\n".join(lines) + f"\n{done} of {len(stages)} stages done ({out})"
+
+
 def _conditions(items) -> str:
     return "eval.conditions=[" + ",".join(f'"{c}"' if ":" in str(c) else str(c) for c in items) + "]"
 
@@ -243,7 +274,6 @@ def build_config_study(
                 (f"experiment={ref_exp}", f"hydra.run.dir={ref_run}", "ckpt_path=last", *tiny_train),
                 takes_extra=False,
             ),
-            skip_if=last,
         ),
         StudyStage(
             Stage(
@@ -344,8 +374,8 @@ def run_stages(
         while ready and len(running) < jobs:
             s = ready.pop(0)
             pending.remove(s)
-            skip = next((f for f in (s.skip_if, _marker(markers, s.name)) if f and os.path.isfile(f)), None)
-            if skip:
+            skip = _marker(markers, s.name)
+            if skip and os.path.isfile(skip):
                 print(f"\n=== {s.name}: skipped ({skip} exists)", flush=True)
                 done.add(s.name)
                 ready = [r for r in pending if all(a in done for a in r.after)]
@@ -412,6 +442,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="print the stage commands and exit")
     parser.add_argument("--smoke", action="store_true", help="the study at toy size, a few steps per stage")
     parser.add_argument("--arms", nargs="+", default=None, help="run these arms only")
+    parser.add_argument("--status", action="store_true", help="print what is done, in progress and pending")
     parser.add_argument(
         "--summary",
         action="store_true",
@@ -433,6 +464,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.status:
+        print(study_status(stages, args.out))
+        return 0
     if args.summary:
         try:
             print(summarize_study(spec, args.out))
