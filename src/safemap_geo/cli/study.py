@@ -127,7 +127,7 @@ def load_study(name: str) -> dict:
             raise ValueError(
                 f"study {path}: a comparison needs a and b (keys {sorted(_COMPARE_KEYS)}), got {c!r}"
             )
-        unknown_arms = sorted({c["a"], c["b"]} - set(names) - {"baseline"})
+        unknown_arms = sorted({c["a"], c["b"]} - set(names))  # arms only: they share the seeds
         if unknown_arms:
             raise ValueError(f"study {path}: comparison {c!r} names unknown arms {unknown_arms}")
         if c.get("target") is not None and not isinstance(c["target"], (int, float)):
