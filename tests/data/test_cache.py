@@ -103,20 +103,27 @@ def test_entry_with_pickled_objects_is_never_unpickled(tmp_path):
     assert not marker.exists() and not path.exists()
 
 
-def test_a_bounded_cache_removes_the_least_recently_used_entries(tmp_path):
+def test_a_bounded_cache_removes_the_least_recently_used_entries(tmp_path, monkeypatch):
     import os
+
+    from safemap_geo.data.cache import LOW_WATER
 
     images = np.zeros((2, 8, 8, 3), np.uint8)
     probe = SampleCache(tmp_path / "probe", {"v": 1})
     size = probe.save("train", 0, images, [], np.zeros(0, np.int64)).stat().st_size
-    cache = SampleCache(tmp_path / "c", {"v": 1}, max_bytes=3 * size)
-    for i in range(3):
+    cache = SampleCache(tmp_path / "c", {"v": 1}, max_bytes=10 * size)
+    for i in range(10):
         cache.save("train", i, images, [], np.zeros(0, np.int64))
         os.utime(cache.path("train", i), (1000 + i, 1000 + i))
     assert cache.load("train", 0) is not None  # read: entry 0 becomes the most recently used
-    cache.save("train", 3, images, [], np.zeros(0, np.int64))  # over the bound: entry 1 is the oldest
-    assert [cache.path("train", i).exists() for i in range(4)] == [True, False, True, True]
-    assert sum(p.stat().st_size for p in (tmp_path / "c").rglob("*.npz")) <= 3 * size
+    scans = []
+    listing = cache._entries
+    monkeypatch.setattr(cache, "_entries", lambda: scans.append(1) or listing())
+    cache.save("train", 10, images, [], np.zeros(0, np.int64))  # over the bound: 1 and 2 are the oldest
+    assert [cache.path("train", i).exists() for i in range(11)] == [True, False, False] + [True] * 8
+    assert sum(p.stat().st_size for p in (tmp_path / "c").rglob("*.npz")) <= LOW_WATER * 10 * size
+    cache.save("train", 11, images, [], np.zeros(0, np.int64))  # back under the bound: no listing
+    assert len(scans) == 1 and cache.path("train", 11).exists()
     with pytest.raises(ValueError, match="max_bytes"):
         SampleCache(tmp_path, {"v": 1}, max_bytes=0)
 

@@ -7,7 +7,8 @@ reader never sees a half-written entry. A read that fails (bad zip, truncated fi
 mismatch) returns ``None`` after a warning and removes the entry, and the caller renders the sample again.
 
 The cache is bounded: with ``max_bytes`` set, a write that takes the folder over the bound removes the least
-recently used entries (reads refresh an entry's modification time) until it is under the bound again. Each
+recently used entries (reads refresh an entry's modification time) until it holds at most ``LOW_WATER`` of the
+bound, so the folder is listed once per tenth of the bound written rather than on every write. Each
 process keeps its own running total, so with several writers at once (data-loader workers) the folder may
 exceed the bound by about one entry per writer.
 """
@@ -25,7 +26,10 @@ import numpy as np
 
 from safemap_geo.utils.io import atomic_open
 
-__all__ = ["SampleCache", "CachedSample"]
+__all__ = ["LOW_WATER", "SampleCache", "CachedSample"]
+
+# share of max_bytes an eviction brings the folder down to
+LOW_WATER = 0.9
 
 CachedSample = tuple[np.ndarray, list[np.ndarray], np.ndarray]
 
@@ -128,7 +132,8 @@ class SampleCache:
         return out
 
     def _account(self, written: Path) -> None:
-        """Add ``written`` to the running total; over the bound, remove the least recently used entries."""
+        """Add ``written`` to the running total; over the bound, remove the least recently used entries down
+        to ``LOW_WATER`` of it."""
         if self._used is None:
             self._used = sum(size for _, size, _ in self._entries())
         else:
@@ -138,7 +143,7 @@ class SampleCache:
         entries = sorted(self._entries(), key=lambda e: e[0])
         self._used = sum(size for _, size, _ in entries)
         for _, size, p in entries:
-            if self._used <= self.max_bytes:
+            if self._used <= LOW_WATER * self.max_bytes:
                 break
             if p == written:
                 continue
