@@ -39,6 +39,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from safemap_geo.cli.demo import Stage
+from safemap_geo.cli.study_state import marker_path, study_status, summarize_study
 
 __all__ = [
     "DEFAULT_STUDY",
@@ -133,84 +134,6 @@ def load_study(name: str) -> dict:
         if c.get("target") is not None and not isinstance(c["target"], (int, float)):
             raise ValueError(f"study {path}: comparison target must be a number of mAP points, got {c!r}")
     return spec
-
-
-def summarize_study(spec: dict, out: str) -> str:
-    """The study's seed-paired comparisons (``compare:``) and its AP by wedge group over seeds, from what
-    ``<out>`` holds so far (``report.json``, ``wedge_*.json``), written to ``<out>/comparisons.md``; returns
-    the text. A comparison counts the seeds both arms have finished, so a study still running gives a
-    partial summary that says how many seeds each line has."""
-    import glob
-    import json
-
-    from safemap_geo.eval.aggregate import load_report
-    from safemap_geo.eval.paired import (
-        comparisons_to_markdown,
-        paired_difference,
-        wedge_summary,
-        wedge_to_markdown,
-    )
-    from safemap_geo.utils.io import atomic_open
-
-    path = os.path.join(out, "report.json")
-    if not os.path.isfile(path):
-        raise ValueError(f"study: no {path} yet (no evaluation has finished)")
-    rows = load_report(path)["results"]
-    models = {r["model"] for r in rows}
-    lines, text = [], f"# Study summary ({out})\n\n"
-    for c in spec.get("compare") or []:
-        if {c["a"], c["b"]} <= models:
-            lines.append(
-                paired_difference(rows, c["a"], c["b"], c.get("conditions", "missing"), c.get("target"))
-            )
-    if lines:
-        text += "Paired by seed (mAP points; mean ± sample std of the per-seed differences):\n\n"
-        text += comparisons_to_markdown(lines)
-    docs = []
-    for f in sorted(glob.glob(os.path.join(out, "wedge_*.json"))):
-        try:
-            with open(f) as fh:
-                docs.append(json.load(fh))
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"study: {f} is not valid JSON ({exc})") from None
-    for kind in ("missing", "persistent"):
-        wedge = wedge_summary(docs, kind)
-        if wedge:
-            text += (
-                f"\nAP by wedge group under {kind}:<CAM> (mean over cameras, mAP %, ± std over seeds):\n\n"
-            )
-            text += wedge_to_markdown(wedge)
-    with atomic_open(os.path.join(out, "comparisons.md"), "w") as fh:
-        fh.write(text)
-    return text
-
-
-def study_status(stages: Sequence[StudyStage], out: str) -> str:
-    """One line per stage: ``done`` (its marker in ``<out>/.done``), ``at step N`` (a
-    training stage with a ``last.ckpt`` but no marker: an interrupted or running training) or ``pending``;
-    then the counts. Reads only markers and the checkpoints' step counters."""
-    from safemap_geo.lit.checkpoint import load_checkpoint
-
-    markers, lines, done = os.path.join(out, ".done"), [], 0
-    for s in stages:
-        marker = _marker(markers, s.name)
-        if marker and os.path.isfile(marker):
-            state, done = "done", done + 1
-        else:
-            state = "pending"
-            run = next(
-                (o.split("=", 1)[1] for o in s.stage.overrides if o.startswith("hydra.run.dir=")), None
-            )
-            last = (
-                os.path.join(run, "checkpoints", "last.ckpt") if run and s.name.startswith("train") else None
-            )
-            if last and os.path.isfile(last):
-                try:
-                    state = f"at step {int(load_checkpoint(last).get('global_step', 0))}"
-                except ValueError as exc:
-                    state = f"unreadable last.ckpt ({exc})"
-        lines.append(f"{state:>14s}  {s.name}")
-    return "\n".join(lines) + f"\n{done} of {len(stages)} stages done ({out})"
 
 
 def _conditions(items) -> str:
@@ -374,7 +297,7 @@ def run_stages(
         while ready and len(running) < jobs:
             s = ready.pop(0)
             pending.remove(s)
-            skip = _marker(markers, s.name)
+            skip = marker_path(markers, s.name)
             if skip and os.path.isfile(skip):
                 print(f"\n=== {s.name}: skipped ({skip} exists)", flush=True)
                 done.add(s.name)
@@ -405,19 +328,13 @@ def run_stages(
             )
             if rc == 0:
                 done.add(name)
-                marker = _marker(markers, name)
+                marker = marker_path(markers, name)
                 if marker:
                     os.makedirs(os.path.dirname(marker), exist_ok=True)
                     open(marker, "w").close()
             elif not failed:
                 failed = rc
     return failed
-
-
-def _marker(markers: str | os.PathLike | None, name: str) -> str | None:
-    if markers is None:
-        return None
-    return os.path.join(os.fspath(markers), "".join(c if c.isalnum() or c in "-_+." else "_" for c in name))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
