@@ -5,8 +5,9 @@ seed by seed: for each seed both arms have, the mean mAP over a set of condition
 ``missing:<CAM>``, the mean one-missing mAP), and their difference; the comparison is the mean ± sample
 standard deviation of those differences. Only seeds both arms have count; the others are listed.
 
-Conditions are given as a kind (``"missing"``, ``"persistent"``, ``"random"``, ``"corruption"``: every
-condition of that kind the first arm has) or as a list of condition names (``["persistent:CAM_FRONT"]``).
+Conditions are given as a kind of :mod:`~safemap_geo.eval.conditions` (``"missing"``, ``"persistent"``,
+``"random"``, ...: every condition of that kind the first arm has) or as a list of condition names
+(``["persistent:CAM_FRONT"]``).
 
 Rows are :mod:`~safemap_geo.eval.aggregate` rows (``model``, ``condition``, ``mAP`` as a fraction, ``seed``);
 wedge documents are the ``wedge_<model>-s<seed>.json`` files of ``eval.wedge_split=true``.
@@ -18,6 +19,7 @@ import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from safemap_geo.eval.conditions import KINDS, parse_condition
 from safemap_geo.eval.tables import md_table
 
 __all__ = [
@@ -28,19 +30,19 @@ __all__ = [
     "wedge_to_markdown",
 ]
 
-KINDS = ("missing", "persistent", "random", "corruption")
+
+def _kind(condition: str) -> str:
+    return parse_condition(condition).kind
 
 
 def _conditions(rows: Sequence[Mapping[str, Any]], model: str, conditions: str | Sequence[str]) -> list[str]:
     if isinstance(conditions, str):
-        if conditions not in KINDS and conditions != "full":
+        if conditions not in KINDS:
             raise ValueError(
-                f"conditions must be one of {['full', *KINDS]} or a list of names, got {conditions!r}"
+                f"conditions must be one of {list(KINDS)} or a list of names, got {conditions!r}"
             )
-        if conditions == "full":
-            return ["full"]
         names = {r["condition"] for r in rows if r["model"] == model}
-        return sorted(c for c in names if c.split(":", 1)[0] == conditions)
+        return sorted(c for c in names if _kind(c) == conditions)
     return [str(c) for c in conditions]
 
 
@@ -108,7 +110,7 @@ def wedge_summary(docs: Sequence[Mapping[str, Any]], kind: str = "missing") -> l
     for doc in docs:
         groups: dict[str, list[tuple[float, int]]] = {}
         for r in doc.get("rows", []):
-            if r["condition"].split(":", 1)[0] == kind and r.get("mAP") is not None:
+            if _kind(r["condition"]) == kind and r.get("mAP") is not None:
                 groups.setdefault(r["group"], []).append((float(r["mAP"]), int(r["num_gt"])))
         for group, vals in groups.items():
             m = 100 * statistics.fmean(v for v, _ in vals)
