@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from safemap_geo.geometry import CameraRig, pixel_rays
-from safemap_geo.models.gpvr import GPVR, MAEBlock, check_view_mask
+from safemap_geo.models.gpvr import GPVR, MAEBlock
 
 C, H, W = 16, 2, 6
 
@@ -127,13 +127,12 @@ def test_short_training_run_reduces_the_reconstruction_loss(rig):
     assert last < 0.25 * first, (first, last)
 
 
-def test_check_view_mask_and_errors(rig):
+def test_view_mask_and_sampler_errors(rig):
+    gpvr = GPVR(rig, C, (H, W))
     with pytest.raises(ValueError, match="shape"):
-        check_view_mask(torch.ones(2, 5, dtype=torch.bool), 2, 6, torch.device("cpu"))
-    with pytest.raises(ValueError, match="bool"):
-        check_view_mask(torch.ones(2, 6), 2, 6, torch.device("cpu"))
+        gpvr(torch.zeros(2, 6, C, H, W), torch.ones(2, 5, dtype=torch.bool))
     with pytest.raises(ValueError, match="at least one available view"):
-        check_view_mask(torch.zeros(1, 6, dtype=torch.bool), 1, 6, torch.device("cpu"))
+        gpvr(torch.zeros(1, 6, C, H, W), torch.zeros(1, 6, dtype=torch.bool))
     with pytest.raises(ValueError, match="unknown sampler"):
         GPVR(rig, C, (H, W), sampler="gauss")
     with pytest.raises(ValueError, match="divisible"):

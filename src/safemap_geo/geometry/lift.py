@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from safemap_geo.geometry.bev_grid import BevGrid
-from safemap_geo.geometry.checks import check_rig_grid
+from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
 from safemap_geo.geometry.projection import project_points
 from safemap_geo.geometry.rig import CameraRig
 
@@ -147,16 +147,6 @@ def _check_features(features: torch.Tensor, n: int) -> None:
         raise ValueError(f"features must be floating point, got {features.dtype}")
     if not torch.isfinite(features).all():
         raise ValueError("features contain NaN or inf")
-
-
-def _check_view_mask(view_mask: torch.Tensor | None, b: int, n: int) -> None:
-    if view_mask is None:
-        return
-    if not isinstance(view_mask, torch.Tensor) or view_mask.dtype != torch.bool:
-        kind = view_mask.dtype if isinstance(view_mask, torch.Tensor) else type(view_mask).__name__
-        raise ValueError(f"view_mask must be a bool tensor of shape ({b}, {n}), got {kind}")
-    if view_mask.shape != (b, n):
-        raise ValueError(f"view_mask must have shape (B, N) = ({b}, {n}), got {tuple(view_mask.shape)}")
 
 
 def lift_with_grid(
@@ -326,7 +316,8 @@ def lift_to_bev(
     check_rig_grid(rig, grid)
     _check_features(features, len(rig))
     b, n, _, h, w = features.shape
-    _check_view_mask(view_mask, b, n)
+    if view_mask is not None:
+        check_view_mask(view_mask, b, n, need_view=False)
     hs = _check_heights(heights)
     if use_cache:
         plan = _cached_grid(rig, grid, h, w, hs, min_depth, features.device, features.dtype)
@@ -400,7 +391,8 @@ class BevLifter(nn.Module):
         coverage (B, Hb, Wb))."""
         if self.check_inputs:
             _check_features(features, len(self.rig))
-            _check_view_mask(view_mask, features.shape[0], features.shape[1])
+            if view_mask is not None:
+                check_view_mask(view_mask, features.shape[0], features.shape[1], need_view=False)
         if view_mask is not None:
             view_mask = view_mask.to(features.device)
         return lift_with_plan(features, self.plan, view_mask)

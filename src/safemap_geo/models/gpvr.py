@@ -47,7 +47,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from safemap_geo.geometry.checks import check_rig_grid
+from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
 from safemap_geo.geometry.rays import pixel_rays
 from safemap_geo.geometry.rig import CameraRig
 from safemap_geo.models.attention import DeformableAttention, sampling_operator
@@ -55,7 +55,7 @@ from safemap_geo.models.calibration import BatchCalibration, LRUCache, rig_finge
 from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_index, panorama_layout
 from safemap_geo.models.samplers import SAMPLERS, build_sampler
 
-__all__ = ["GPVR", "MAEBlock", "Reconstruction", "check_view_mask"]
+__all__ = ["GPVR", "MAEBlock", "Reconstruction"]
 
 
 class Reconstruction(NamedTuple):
@@ -72,23 +72,6 @@ class Reconstruction(NamedTuple):
     features: torch.Tensor
     batch: torch.Tensor
     camera: torch.Tensor
-
-
-def check_view_mask(
-    view_mask: torch.Tensor | None, batch: int, num_views: int, device: torch.device
-) -> torch.Tensor:
-    """Validate a view mask (B, N) bool (True = available); None -> all available. Every sample needs a
-    view."""
-    if view_mask is None:
-        return torch.ones(batch, num_views, dtype=torch.bool, device=device)
-    if not isinstance(view_mask, torch.Tensor) or view_mask.shape != (batch, num_views):
-        shape = tuple(view_mask.shape) if isinstance(view_mask, torch.Tensor) else type(view_mask).__name__
-        raise ValueError(f"view_mask must have shape ({batch}, {num_views}), got {shape}")
-    if view_mask.dtype != torch.bool:
-        raise ValueError(f"view_mask must be a bool tensor (True = available), got {view_mask.dtype}")
-    if not bool(view_mask.any(dim=1).all()):
-        raise ValueError("view_mask: every sample needs at least one available view")
-    return view_mask.to(device)
 
 
 class MAEBlock(nn.Module):

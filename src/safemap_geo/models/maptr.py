@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig
-from safemap_geo.geometry.checks import check_rig_grid
+from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
 from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
@@ -61,19 +61,7 @@ def validate_inputs(
     # when the sum is not finite, which finite values can also cause by overflowing
     if not bool(torch.isfinite(images.sum())) and not bool(torch.isfinite(images).all()):
         raise ValueError("images contain NaN or inf")
-    b = images.shape[0]
-    if view_mask is None:
-        return torch.ones(b, n, dtype=torch.bool, device=images.device)
-    if not isinstance(view_mask, torch.Tensor) or view_mask.dtype != torch.bool:
-        kind = view_mask.dtype if isinstance(view_mask, torch.Tensor) else type(view_mask).__name__
-        raise ValueError(f"view_mask must be a bool tensor of shape ({b}, {n}), got {kind}")
-    if tuple(view_mask.shape) != (b, n):
-        raise ValueError(f"view_mask must have shape (B, N) = ({b}, {n}), got {tuple(view_mask.shape)}")
-    view_mask = view_mask.to(images.device)
-    missing = (~view_mask.any(1)).nonzero().flatten().tolist()
-    if missing:
-        raise ValueError(f"all views missing in sample {missing[0]} (view_mask has no True entry)")
-    return view_mask
+    return check_view_mask(view_mask, images.shape[0], n, images.device)
 
 
 class MapTRLite(nn.Module):
