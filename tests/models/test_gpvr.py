@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from safemap_geo.geometry import CameraRig, pixel_rays
-from safemap_geo.models.gpvr import GPVR, MAEBlock
+from safemap_geo.models.attention import MAEBlock
+from safemap_geo.models.gpvr import GPVR
 
 C, H, W = 16, 2, 6
 

@@ -3,7 +3,8 @@
 Each query looks at ``num_points`` locations per head around a reference location of a value raster
 ``(B, Cv, H, W)`` and returns the attention-weighted sum of the bilinearly sampled values. Offsets and weights
 are predicted from the query (plus its positional embedding). Used by the map decoder (value = BEV features)
-and reusable on any raster, e.g. a panorama of perspective-view features for G-PVR.
+and reusable on any raster, e.g. a panorama of perspective-view features for G-PVR. :class:`MAEBlock` is the
+pre-norm transformer block that refines G-PVR's queries.
 
 Coordinates: reference locations are ``grid_sample`` coordinates ``(gx, gy)`` in [-1, 1] of the value raster,
 ``align_corners=False`` (``gx`` follows columns, ``gy`` rows; pixel ``u`` of a width-``W`` raster is
@@ -20,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["DeformableAttention", "deformable_sample", "sampling_operator", "softmax_last"]
+__all__ = ["DeformableAttention", "MAEBlock", "deformable_sample", "sampling_operator", "softmax_last"]
 
 
 def softmax_last(x: torch.Tensor) -> torch.Tensor:
@@ -309,3 +310,45 @@ class DeformableAttention(nn.Module):
             f"embed_dim={self.embed_dim}, value_dim={self.value_dim}, heads={self.num_heads}, "
             f"points={self.num_points}"
         )
+
+
+class MAEBlock(nn.Module):
+    """Pre-norm transformer block (MAE / ViT): ``x + SelfAttn(LN(x))``, then ``x + MLP(LN(x))``.
+
+    Multi-head self-attention through :func:`torch.nn.functional.scaled_dot_product_attention` (no mask),
+    GELU MLP of ``mlp_ratio * dim`` hidden units.
+
+    Args:
+        dim: C, token channels (divisible by ``num_heads``).
+        num_heads: heads.
+        mlp_ratio: hidden width of the MLP, times C.
+        dropout: dropout on the attention weights and after each residual branch (training only).
+
+    ``forward(x (B, L, C)) -> (B, L, C)``.
+    """
+
+    def __init__(self, dim: int, num_heads: int = 4, mlp_ratio: float = 2.0, dropout: float = 0.0) -> None:
+        super().__init__()
+        if dim % num_heads != 0:
+            raise ValueError(f"MAEBlock: dim ({dim}) must be divisible by num_heads ({num_heads})")
+        self.num_heads, self.dropout = int(num_heads), float(dropout)
+        self.norm1 = nn.LayerNorm(dim)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.norm2 = nn.LayerNorm(dim)
+        hidden = max(1, int(dim * mlp_ratio))
+        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, c = x.shape
+        qkv = (
+            self.qkv(self.norm1(x))
+            .reshape(b, n, 3, self.num_heads, c // self.num_heads)
+            .permute(2, 0, 3, 1, 4)
+        )
+        attn = F.scaled_dot_product_attention(
+            qkv[0], qkv[1], qkv[2], dropout_p=self.dropout if self.training else 0.0
+        )
+        x = x + self.drop(self.proj(attn.transpose(1, 2).reshape(b, n, c)))
+        return x + self.drop(self.mlp(self.norm2(x)))

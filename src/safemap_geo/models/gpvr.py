@@ -44,18 +44,17 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
 from safemap_geo.geometry.rays import pixel_rays
 from safemap_geo.geometry.rig import CameraRig
-from safemap_geo.models.attention import DeformableAttention, sampling_operator
+from safemap_geo.models.attention import DeformableAttention, MAEBlock, sampling_operator
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, rig_fingerprint
 from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_index, panorama_layout
 from safemap_geo.models.samplers import SAMPLERS, build_sampler
 
-__all__ = ["GPVR", "MAEBlock", "Reconstruction"]
+__all__ = ["GPVR", "Reconstruction"]
 
 
 class Reconstruction(NamedTuple):
@@ -72,48 +71,6 @@ class Reconstruction(NamedTuple):
     features: torch.Tensor
     batch: torch.Tensor
     camera: torch.Tensor
-
-
-class MAEBlock(nn.Module):
-    """Pre-norm transformer block (MAE / ViT): ``x + SelfAttn(LN(x))``, then ``x + MLP(LN(x))``.
-
-    Multi-head self-attention through :func:`torch.nn.functional.scaled_dot_product_attention` (no mask),
-    GELU MLP of ``mlp_ratio * dim`` hidden units.
-
-    Args:
-        dim: C, token channels (divisible by ``num_heads``).
-        num_heads: heads.
-        mlp_ratio: hidden width of the MLP, times C.
-        dropout: dropout on the attention weights and after each residual branch (training only).
-
-    ``forward(x (B, L, C)) -> (B, L, C)``.
-    """
-
-    def __init__(self, dim: int, num_heads: int = 4, mlp_ratio: float = 2.0, dropout: float = 0.0) -> None:
-        super().__init__()
-        if dim % num_heads != 0:
-            raise ValueError(f"MAEBlock: dim ({dim}) must be divisible by num_heads ({num_heads})")
-        self.num_heads, self.dropout = int(num_heads), float(dropout)
-        self.norm1 = nn.LayerNorm(dim)
-        self.qkv = nn.Linear(dim, 3 * dim)
-        self.proj = nn.Linear(dim, dim)
-        self.norm2 = nn.LayerNorm(dim)
-        hidden = max(1, int(dim * mlp_ratio))
-        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
-        self.drop = nn.Dropout(dropout)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b, n, c = x.shape
-        qkv = (
-            self.qkv(self.norm1(x))
-            .reshape(b, n, 3, self.num_heads, c // self.num_heads)
-            .permute(2, 0, 3, 1, 4)
-        )
-        attn = F.scaled_dot_product_attention(
-            qkv[0], qkv[1], qkv[2], dropout_p=self.dropout if self.training else 0.0
-        )
-        x = x + self.drop(self.proj(attn.transpose(1, 2).reshape(b, n, c)))
-        return x + self.drop(self.mlp(self.norm2(x)))
 
 
 def _clear_cache_after_load(module: GPVR, incompatible_keys) -> None:
