@@ -95,7 +95,7 @@ def _wedge(model, seed, values):
     return {"model": model, "seed": seed, "rows": rows}
 
 
-def test_wedge_summary_means_over_cameras_then_seeds():
+def test_wedge_summary_weights_cameras_by_their_gt_then_means_over_seeds():
     docs = [
         _wedge(
             "a",
@@ -118,11 +118,12 @@ def test_wedge_summary_means_over_cameras_then_seeds():
         ),
     ]
     got = {(w["model"], w["group"]): w for w in wedge_summary(docs)}
-    assert got[("a", "outside")]["mean"] == pytest.approx(55.0)  # seeds 50 and 60
-    assert got[("a", "outside")]["std"] == pytest.approx(statistics.stdev([50.0, 60.0]))
+    seeds = [(60 * 10 + 40 * 20) / 30, (70 * 10 + 50 * 20) / 30]  # cameras weighted by their GT
+    assert got[("a", "outside")]["mean"] == pytest.approx(statistics.fmean(seeds))
+    assert got[("a", "outside")]["std"] == pytest.approx(statistics.stdev(seeds))
     assert got[("a", "outside")]["num_gt"] == pytest.approx(15.0)
     assert got[("a", "inside-unseen")]["seeds"] == 1  # seed 0 had no GT in that group
     persistent = wedge_summary(docs, "persistent")
     assert [(w["group"], w["mean"]) for w in persistent] == [("outside", pytest.approx(90.0))]
     table = wedge_to_markdown(wedge_summary(docs))
-    assert "| a | 20.0 | 55.0 ± 7.1 | 2 |" in table
+    assert "| a | 20.0 | 51.7 ± 7.1 | 2 |" in table

@@ -66,7 +66,8 @@ def summarize_study(spec: dict, out: str) -> str:
         wedge = wedge_summary(docs, kind)
         if wedge:
             text += (
-                f"\nAP by wedge group under {kind}:<CAM> (mean over cameras, mAP %, ± std over seeds):\n\n"
+                f"\nAP by wedge group under {kind}:<CAM> (cameras weighted by their GT instances, mAP %, "
+                "± std over seeds):\n\n"
             )
             text += wedge_to_markdown(wedge)
     with atomic_open(os.path.join(out, "comparisons.md"), "w") as fh:

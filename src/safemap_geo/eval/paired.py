@@ -103,9 +103,11 @@ def paired_difference(
 
 
 def wedge_summary(docs: Sequence[Mapping[str, Any]], kind: str = "missing") -> list[dict[str, Any]]:
-    """Per (model, group): the mean over seeds of each seed's mean group mAP over its ``kind:<CAM>``
-    conditions (groups without GT in a condition are skipped), in points, with the sample std over seeds and
-    the mean number of GT instances per condition."""
+    """Per (model, group): the mean over seeds of each seed's group mAP over its ``kind:<CAM>`` conditions, in
+    points, with the sample std over seeds and the mean number of GT instances per condition.
+
+    A seed's value weights each condition by its GT instances in the group, so a camera whose wedge holds one
+    instance (an AP of 0 or 100) moves it by its share only; groups without GT in a condition are skipped."""
     per: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for doc in docs:
         groups: dict[str, list[tuple[float, int]]] = {}
@@ -113,7 +115,7 @@ def wedge_summary(docs: Sequence[Mapping[str, Any]], kind: str = "missing") -> l
             if _kind(r["condition"]) == kind and r.get("mAP") is not None:
                 groups.setdefault(r["group"], []).append((float(r["mAP"]), int(r["num_gt"])))
         for group, vals in groups.items():
-            m = 100 * statistics.fmean(v for v, _ in vals)
+            m = 100 * sum(v * n for v, n in vals) / sum(n for _, n in vals)
             per.setdefault((str(doc["model"]), group), []).append((m, statistics.fmean(n for _, n in vals)))
     out = []
     for (model, group), vals in per.items():
