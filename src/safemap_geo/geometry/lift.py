@@ -391,9 +391,9 @@ class BevLifter(nn.Module):
         coverage (B, Hb, Wb))."""
         if self.check_inputs:
             _check_features(features, len(self.rig))
-            if view_mask is not None:
-                check_view_mask(view_mask, features.shape[0], features.shape[1], need_view=False)
         if view_mask is not None:
+            if self.check_inputs:
+                check_view_mask(view_mask, features.shape[0], features.shape[1], need_view=False)
             view_mask = view_mask.to(features.device)
         return lift_with_plan(features, self.plan, view_mask)
 
