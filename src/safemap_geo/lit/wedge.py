@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from safemap_geo.eval.conditions import parse_condition
 from safemap_geo.geometry.projection import project_points
 from safemap_geo.geometry.rig import CameraRig
 from safemap_geo.lit import metrics
@@ -152,12 +153,11 @@ def wedge_scores(
     rows = []
     poses = getattr(result, "prev_T_ego", None) or None
     for cond, preds in result.predictions.items():
-        kind, _, cam = cond.partition(":")
-        if kind not in ("missing", "persistent"):
+        c = parse_condition(cond)
+        if c.kind not in ("missing", "persistent"):
             continue
-        split = split_by_wedge(
-            preds, result.ground_truths, rig, rig.index(cam), poses, persistent=kind == "persistent"
-        )
+        cam = rig.index(c.camera)
+        split = split_by_wedge(preds, result.ground_truths, rig, cam, poses, persistent=c.persistent)
         for group, (p, g) in split.items():
             num = int(sum(len(x["pts"]) for x in g))
             s = metrics.score(p, g, class_names) if num else {"mAP": None, "AP": {}}  # no GT in the group
