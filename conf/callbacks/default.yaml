@@ -16,7 +16,7 @@ lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step
 progress_bar:
-  _target_: lightning.pytorch.callbacks.TQDMProgressBar
+  _target_: safemap_geo.lit.tracking.ResumableProgressBar
   refresh_rate: 10
 # BEV prediction-vs-GT pictures of the first validation samples in TensorBoard (logger=default / tensorboard)
 bev_pictures:

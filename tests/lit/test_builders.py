@@ -14,6 +14,7 @@ from safemap_geo.lit.builders import (
     tensorboard_logger,
 )
 from safemap_geo.lit.checkpoint import AtomicModelCheckpoint
+from safemap_geo.lit.tracking import ResumableProgressBar
 from safemap_geo.utils.paths import config_dir
 
 
@@ -34,6 +35,7 @@ def test_callbacks_loggers_trainer():
     cfg = _cfg(["trainer.enable_progress_bar=false"])
     callbacks = build_callbacks(cfg)
     assert any(isinstance(c, AtomicModelCheckpoint) for c in callbacks)
+    assert any(isinstance(c, ResumableProgressBar) for c in callbacks)  # dropped by the trainer below
     loggers = build_loggers(cfg)
     assert [type(lg).__name__ for lg in loggers][0] == "CSVLogger"
     trainer = build_trainer(cfg, callbacks, loggers)

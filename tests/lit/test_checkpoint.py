@@ -150,3 +150,24 @@ def test_non_finite_weights_are_never_written(tmp_path):
         trainer.checkpoint_callback._save_checkpoint(trainer, str(last))
     assert last.read_bytes() == before
     assert not list(last.parent.glob("*.tmp"))
+
+
+def test_progress_bar_keeps_epoch_total_and_position_after_a_mid_epoch_resume(tmp_path):
+    from safemap_geo.lit.tracking import ResumableProgressBar
+
+    _fit(tmp_path, 3)  # 3 of the epoch's 8 batches
+    bar = ResumableProgressBar()
+    trainer = pl.Trainer(
+        max_steps=5,
+        accelerator="cpu",
+        logger=False,
+        enable_model_summary=False,
+        callbacks=[bar],
+        num_sanity_val_steps=0,
+    )
+    trainer.fit(_Tiny(), train_dataloaders=_loader(), ckpt_path=str(tmp_path / "checkpoints" / "last.ckpt"))
+    assert trainer.global_step == 5
+    tqdm = bar.train_progress_bar
+    # 5 steps of the 8-batch epoch were planned; 3 ran before the resume
+    assert (tqdm.total, tqdm.initial, tqdm.n) == (5, 3, 5)
+    assert tqdm.desc.startswith("Epoch 0")

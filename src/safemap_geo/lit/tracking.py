@@ -5,13 +5,37 @@ the first ``num_samples`` validation samples (:func:`~safemap_geo.viz.bev.bev_co
 left, predictions above ``score_threshold`` right) and hands each figure to every logger with an
 ``experiment.add_figure`` (TensorBoard), tagged ``val/bev_<k>`` at the global step. Rank 0 only; loggers
 without images (CSV) are skipped.
+
+:class:`ResumableProgressBar` (``callbacks.progress_bar``) is Lightning's TQDM bar, except that a run resumed
+part-way into an epoch shows that epoch, its length and the rate since the resume. Lightning skips
+``on_train_epoch_start`` on a mid-epoch restart, so the stock bar shows ``Training: n/?`` with a rate counted
+as if the restored batches had been run since the start.
 """
 
 from __future__ import annotations
 
-import lightning.pytorch as pl
+import math
 
-__all__ = ["BevPictureLogger"]
+import lightning.pytorch as pl
+from lightning.pytorch.callbacks import TQDMProgressBar
+
+__all__ = ["BevPictureLogger", "ResumableProgressBar"]
+
+
+class ResumableProgressBar(TQDMProgressBar):
+    """``TQDMProgressBar`` that keeps the epoch, the total and an honest rate after a mid-epoch resume."""
+
+    def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        super().on_train_start(trainer, pl_module)
+        if not trainer.fit_loop.restarted_mid_epoch:
+            return  # on_train_epoch_start sets the bar up
+        done = trainer.fit_loop.epoch_loop.batch_progress.current.processed  # batches run in this epoch
+        # what the bar would have shown from the epoch's start (total_train_batches: what is left of this run)
+        total = min(trainer.num_training_batches, done + self.total_train_batches)
+        bar = self.train_progress_bar
+        bar.reset(total=None if math.isinf(total) else total)
+        bar.initial = bar.n = done
+        bar.set_description(f"Epoch {trainer.current_epoch}")
 
 
 class BevPictureLogger(pl.Callback):
