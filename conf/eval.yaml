@@ -23,6 +23,9 @@ split: test
 data:
   # a real data set's root (data=nuscenes / data=av2 checkpoints): required, as saved paths are not followed
   root: null
+  # the dataset seed of the scenes scored: the same for every model, whatever seed it was trained with
+  # (SynthRoad draws each split's scenes from it); null keeps the checkpoint's, i.e. its training seed
+  seed: 42
   val_size: null
   test_size: null
   batch_size: null

@@ -30,6 +30,7 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
         assert 0.0 <= r["mAP"] <= 1.0
         assert set(r["AP"]) == {"divider", "ped_crossing", "boundary"}
         assert r["num_samples"] == 4 and r["step"] == 2
+        assert r["data_seed"] == 42  # eval.yaml's data.seed: the benchmark's scenes
         assert (r["split"], r["checkpoint"]) == (
             "test",
             "best",
@@ -69,8 +70,8 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     assert {r["num_samples"] for r in report["results"] if r["model"] == "other"} == {2}
     assert {r["checkpoint"] for r in report["results"] if r["model"] == "other"} == {"last"}
     assert (
-        "Scored on: tiny: split `test`, checkpoint `best` (step 2); other: split `test`, checkpoint `last`"
-        in (out / "report.md").read_text()
+        "Scored on: tiny: split `test` (data seed 42), checkpoint `best` (step 2); "
+        "other: split `test` (data seed 42), checkpoint `last`" in (out / "report.md").read_text()
     )
     assert report["summary"]["other"]["corruption_mCE"] is not None
 
@@ -177,3 +178,33 @@ def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_r
     assert set(ev.result.predictions) == {"full", "missing:CAM_BACK"} and len(ev.result.ground_truths) == 2
     assert [r["mAP"] for r in ev.result.rows] == [r["mAP"] for r in ev.report["results"]]
     assert (tmp_path / "report.json").is_file()
+
+
+def test_the_scenes_scored_do_not_follow_the_training_seed():
+    from omegaconf import OmegaConf
+
+    from safemap_geo.cli.evaluate import _eval_data_config
+
+    saved = OmegaConf.create(
+        {
+            "data": {
+                "_target_": "safemap_geo.data.SynthRoadDataModule",
+                "seed": 7,
+                "batch_size": 2,
+                "test_size": 100,
+            }
+        }
+    )
+
+    def cfg(**data):
+        return OmegaConf.create(
+            {"split": "test", "eval": {}, "data": {"seed": 42, "test_size": None, **data}}
+        )
+
+    assert _eval_data_config(saved, cfg()).seed == 42
+    assert _eval_data_config(saved, cfg(seed=None)).seed == 7  # null: the checkpoint's training seed
+    assert _eval_data_config(saved, cfg(test_size=5)).test_size == 5
+    del saved.data["seed"]  # a data module without a seed gets none
+    assert "seed" not in _eval_data_config(saved, cfg())
+    with pytest.raises(ValueError, match="split must be 'val' or 'test'"):
+        _eval_data_config(saved, OmegaConf.merge(cfg(), {"split": "train"}))

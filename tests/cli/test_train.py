@@ -184,12 +184,14 @@ def test_ablation_sweep_evaluates_each_run_and_gathers(tmp_path, run_cli, tiny_t
         "eval_after.conditions=[full,missing:CAM_FRONT]",
         "eval_after.num_vis=1",
         "model_name=abl",
+        "seed=3",
         "ablation=one_layer,two_layers",
         f"hydra.sweep.dir={sweep}",
     )
     for job in ("0", "1"):
         rows = json.loads((sweep / job / "report.json").read_text())["results"]
         assert [r["condition"] for r in rows] == ["full", "missing:CAM_FRONT"]
+        assert {(r["seed"], r["data_seed"]) for r in rows} == {(3, 42)}  # trained on seed 3, scored on 42
     proc = run_cli("safemap_geo.cli.report", str(sweep))
     assert "abl [ablation=one_layer]" in proc.stdout and "abl [ablation=two_layers]" in proc.stdout
 

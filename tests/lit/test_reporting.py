@@ -124,3 +124,20 @@ def test_report_names_split_and_checkpoint_and_refuses_mixing_splits(tmp_path):
             result, "b", tmp_path, grid, {"num_vis": 0}, extra={"split": "val", "checkpoint": "best"}
         )
     assert [r["model"] for r in json.loads((tmp_path / "report.json").read_text())["results"]] == ["a"]
+
+
+def test_report_names_the_scenes_and_refuses_mixing_data_seeds(tmp_path):
+    from types import SimpleNamespace
+
+    grid = BevGrid((-30, 30), (-15, 15), 1.2)
+    result = SimpleNamespace(
+        rows=[{"condition": "full", "mAP": 0.5, "AP": AP}], predictions={}, ground_truths=[], keys=[]
+    )
+    test = {"split": "test", "checkpoint": "last", "step": 9}
+    write_eval_outputs(result, "a", tmp_path, grid, {"num_vis": 0}, extra={**test, "data_seed": 42})
+    write_eval_outputs(result, "old", tmp_path, grid, {"num_vis": 0}, extra=test)  # a row from before the key
+    md = (tmp_path / "report.md").read_text()
+    assert "a: split `test` (data seed 42), checkpoint `last` (step 9)" in md
+    with pytest.raises(ValueError, match=r"data seed \[42\], these on data seed 0: one report compares"):
+        write_eval_outputs(result, "b", tmp_path, grid, {"num_vis": 0}, extra={**test, "data_seed": 0})
+    assert [r["model"] for r in json.loads((tmp_path / "report.json").read_text())["results"]] == ["a", "old"]

@@ -11,11 +11,13 @@ The model, rig, grid and data module are rebuilt from the run config that ``safe
 checkpoint, after every saved ``_target_`` has been checked against the project's registry
 (:mod:`safemap_geo.lit.trusted`, SECURITY.md); ``data.*`` overrides are merged onto the saved data config.
 Paths saved in the checkpoint (``data.cache_dir``, ``model.init_from``) are not followed: give
-``data.cache_dir=...`` to use a sample cache. Rows of ``report.json`` are
-``{"model", "condition", "mAP", "AP", "split", "checkpoint", "step"}`` (``checkpoint``: the file's stem,
-``last`` or ``best``); the default split is ``test``, on which nothing is selected (``best.ckpt`` and
-hyper-parameters are chosen on ``val``); one report holds one split; rows of other models already in the run
-directory's report are kept (``eval.append``), so one report compares a baseline and SafeMap.
+``data.cache_dir=...`` to use a sample cache. The scenes scored do not depend on the seed a model was
+trained with: ``data.seed`` (default 42) replaces it, so every model meets the same benchmark. Rows of
+``report.json`` are ``{"model", "condition", "mAP", "AP", "split", "checkpoint", "step", "data_seed"}``
+(``checkpoint``: the file's stem, ``last`` or ``best``; ``data_seed``: the scenes' seed); the default split
+is ``test``, on which nothing is selected (``best.ckpt`` and hyper-parameters are chosen on ``val``); one
+report holds one split of one scene seed; rows of other models already in the run directory's report are
+kept (``eval.append``), so one report compares a baseline and SafeMap.
 """
 
 from __future__ import annotations
@@ -98,16 +100,20 @@ def load_model(ckpt_path: Any, trusted_models: Any = ()) -> tuple[Any, DictConfi
     return model, saved, ckpt
 
 
-def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
-    from hydra.utils import instantiate
+def _eval_data_config(saved: DictConfig, cfg: DictConfig) -> DictConfig:
+    """The checkpoint's data config with eval.yaml's non-null ``data`` entries over it.
 
+    ``data.seed`` (default 42) replaces the training seed, so every model is scored on the same scenes
+    whatever seed it was trained with; a data module without a ``seed`` keeps none.
+    """
     from safemap_geo.lit.trusted import TRUSTED_TARGETS, TrustedTarget
 
     split = cfg.get("split", "val")
     if split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {split!r}")
     given = OmegaConf.to_container(cfg.get("data") or OmegaConf.create({}), resolve=True)
-    data_cfg = OmegaConf.merge(saved.data, {k: v for k, v in given.items() if v is not None})
+    given = {k: v for k, v in given.items() if v is not None and (k != "seed" or "seed" in saved.data)}
+    data_cfg = OmegaConf.merge(saved.data, given)
     if (
         "root" in TRUSTED_TARGETS.get(str(data_cfg.get("_target_")), TrustedTarget("data")).path_args
         and data_cfg.get("root") is None
@@ -123,6 +129,12 @@ def _eval_dataloader(saved: DictConfig, cfg: DictConfig) -> Any:
         data_cfg.num_workers = ev.num_workers
     if int(data_cfg.batch_size) < 1:
         raise ValueError(f"eval.batch_size / data.batch_size must be positive, got {data_cfg.batch_size}")
+    return data_cfg
+
+
+def _eval_dataloader(data_cfg: DictConfig, split: str) -> Any:
+    from hydra.utils import instantiate
+
     dm = instantiate(data_cfg)
     dm.setup("validate" if split == "val" else "test")
     return dm.val_dataloader() if split == "val" else dm.test_dataloader()
@@ -203,7 +215,8 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
     grid = instantiate(saved.grid)
     rig = instantiate(saved.rig)
     conditions = expand_conditions(list(cfg.eval.conditions), rig.names)
-    loader = _eval_dataloader(saved, cfg)
+    data_cfg = _eval_data_config(saved, cfg)
+    loader = _eval_dataloader(data_cfg, str(cfg.get("split", "val")))
     top_k = int(cfg.eval.get("top_k", saved.get("module", {}).get("top_k", 50)))
     result = run_benchmark(
         model,
@@ -220,6 +233,8 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
     # every row names what it was scored on: the split and the checkpoint (last = end of training, best =
     # selected on val/mAP, so only a test-split row of a best checkpoint is free of that selection)
     extra = {"split": str(cfg.split), "checkpoint": ckpt_file.stem, "step": int(ckpt.get("global_step", 0))}
+    if data_cfg.get("seed") is not None:  # the scenes scored (one benchmark: the same for every model)
+        extra["data_seed"] = int(data_cfg.seed)
     if saved.get("seed") is not None:  # the training seed: a report pools a model's seeds (mean ± std)
         extra["seed"] = int(saved.seed)
     if cfg.eval.get("reconstruction"):

@@ -169,9 +169,10 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
     defaults."""
     from safemap_geo.cli.evaluate import evaluate
 
-    defaults = OmegaConf.load(config_dir() / "eval.yaml")["eval"]
+    eval_yaml = OmegaConf.load(config_dir() / "eval.yaml")
     options = OmegaConf.merge(
-        defaults, {k: v for k, v in cfg.eval_after.items() if k not in ("enabled", "split", "checkpoint")}
+        eval_yaml.eval,
+        {k: v for k, v in cfg.eval_after.items() if k not in ("enabled", "split", "checkpoint")},
     )
     # this run's own config names the sample cache and the model class (paths and targets saved in a
     # checkpoint are not followed by safemap-eval, SECURITY.md)
@@ -182,6 +183,7 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:
             "seed": int(cfg.seed),
             "split": cfg.eval_after.get("split", "test"),
             "data": {
+                "seed": eval_yaml.data.seed,  # the benchmark's scenes, not this run's training seed
                 "cache_dir": OmegaConf.select(cfg, "data.cache_dir"),
                 "root": OmegaConf.select(cfg, "data.root", default=None),
             },

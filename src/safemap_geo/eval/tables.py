@@ -67,8 +67,8 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def provenance(rows: Sequence[Mapping[str, Any]]) -> str:
-    """One line naming, per model, the split its rows were scored on and the checkpoint (``last``/``best``,
-    step).
+    """One line naming, per model, the split its rows were scored on (and the scenes' data seed) and the
+    checkpoint (``last``/``best``, step).
 
     Empty when the rows carry none of ``split`` / ``checkpoint`` / ``step`` (reports written before they did).
     """
@@ -77,6 +77,8 @@ def provenance(rows: Sequence[Mapping[str, Any]]) -> str:
         if not any(k in r for k in ("split", "checkpoint", "step")):
             continue
         parts = [f"split `{r.get('split', '?')}`", f"checkpoint `{r.get('checkpoint', '?')}`"]
+        if "data_seed" in r:
+            parts[0] += f" (data seed {r['data_seed']})"
         if "step" in r:
             parts[-1] += f" (step {r['step']})"
         text = ", ".join(parts)

@@ -172,6 +172,14 @@ def write_eval_outputs(
                 f", these are split {rows[0].get('split')!r}: one report compares one split; write to "
                 "another directory (hydra.run.dir) or set eval.append=false"
             )
+        scenes = {r["data_seed"] for r in existing + rows if r.get("data_seed") is not None}
+        if len(scenes) > 1:
+            raise ValueError(
+                f"{out_dir / 'report.json'} holds rows scored on the scenes of data seed "
+                f"{sorted(scenes - {rows[0].get('data_seed')})}, these on data seed "
+                f"{rows[0].get('data_seed')}: one report compares models on the same scenes; evaluate with "
+                "that data.seed, write to another directory (hydra.run.dir) or set eval.append=false"
+            )
         all_rows = merge_rows(existing, rows)
         summary_rows = all_rows
         if eval_cfg.get("baseline_report"):
