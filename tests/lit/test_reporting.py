@@ -141,3 +141,19 @@ def test_report_names_the_scenes_and_refuses_mixing_data_seeds(tmp_path):
     with pytest.raises(ValueError, match=r"data seed \[42\], these on data seed 0: one report compares"):
         write_eval_outputs(result, "b", tmp_path, grid, {"num_vis": 0}, extra={**test, "data_seed": 0})
     assert [r["model"] for r in json.loads((tmp_path / "report.json").read_text())["results"]] == ["a", "old"]
+    # a model re-scored on other scenes replaces its own rows; a baseline report on other scenes is refused
+    alone = tmp_path / "alone"
+    write_eval_outputs(result, "a", alone, grid, {"num_vis": 0}, extra={**test, "data_seed": 42})
+    write_eval_outputs(result, "a", alone, grid, {"num_vis": 0}, extra={**test, "data_seed": 0})
+    assert [r["data_seed"] for r in json.loads((alone / "report.json").read_text())["results"]] == [0]
+    with pytest.raises(
+        ValueError, match=r"eval.baseline_report=.* has rows scored on the scenes of data seed"
+    ):
+        write_eval_outputs(
+            result,
+            "b",
+            tmp_path / "other",
+            grid,
+            {"num_vis": 0, "baseline_report": str(alone / "report.json")},
+            extra={**test, "data_seed": 42},
+        )

@@ -134,6 +134,20 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
+def _check_one_scene_set(
+    rows: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]], where: str
+) -> None:
+    """Refuse rows scored on the scenes of different data seeds (rows without ``data_seed`` go unchecked)."""
+    scenes = {r["data_seed"] for r in rows if r.get("data_seed") is not None}
+    mine = new[0].get("data_seed") if new else None
+    if len(scenes) > 1:
+        raise ValueError(
+            f"{where} rows scored on the scenes of data seed {sorted(scenes - {mine})}, these on data seed "
+            f"{mine}: one report compares models on the same scenes; evaluate with that data.seed, write to "
+            "another directory (hydra.run.dir) or set eval.append=false"
+        )
+
+
 def write_eval_outputs(
     result: Any,
     model_name: str,
@@ -172,18 +186,12 @@ def write_eval_outputs(
                 f", these are split {rows[0].get('split')!r}: one report compares one split; write to "
                 "another directory (hydra.run.dir) or set eval.append=false"
             )
-        scenes = {r["data_seed"] for r in existing + rows if r.get("data_seed") is not None}
-        if len(scenes) > 1:
-            raise ValueError(
-                f"{out_dir / 'report.json'} holds rows scored on the scenes of data seed "
-                f"{sorted(scenes - {rows[0].get('data_seed')})}, these on data seed "
-                f"{rows[0].get('data_seed')}: one report compares models on the same scenes; evaluate with "
-                "that data.seed, write to another directory (hydra.run.dir) or set eval.append=false"
-            )
-        all_rows = merge_rows(existing, rows)
+        all_rows = merge_rows(existing, rows)  # a model re-scored on other scenes replaces its old rows
+        _check_one_scene_set(all_rows, rows, f"{out_dir / 'report.json'} holds")
         summary_rows = all_rows
         if eval_cfg.get("baseline_report"):
             base = baseline_rows(eval_cfg["baseline_report"])
+            _check_one_scene_set(base + rows, rows, f"eval.baseline_report={eval_cfg['baseline_report']} has")
             summary_rows = [r for r in all_rows if r["model"] != ev.BASELINE] + base
         summary = ev.summarize(summary_rows)
         files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
