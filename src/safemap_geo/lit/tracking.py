@@ -14,10 +14,9 @@ as if the restored batches had been run since the start.
 
 from __future__ import annotations
 
-import math
-
 import lightning.pytorch as pl
 from lightning.pytorch.callbacks import TQDMProgressBar
+from lightning.pytorch.callbacks.progress.tqdm_progress import convert_inf
 
 __all__ = ["BevPictureLogger", "ResumableProgressBar"]
 
@@ -33,7 +32,7 @@ class ResumableProgressBar(TQDMProgressBar):
         # what the bar would have shown from the epoch's start (total_train_batches: what is left of this run)
         total = min(trainer.num_training_batches, done + self.total_train_batches)
         bar = self.train_progress_bar
-        bar.reset(total=None if math.isinf(total) else total)
+        bar.reset(total=convert_inf(total))
         bar.initial = bar.n = done
         bar.set_description(f"Epoch {trainer.current_epoch}")
 
