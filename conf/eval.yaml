@@ -72,3 +72,7 @@ eval:
   # seen by another camera (now or in the previous frame), inside and seen by none, outside
   # (lit/wedge.py) into wedge_<model_name>[-s<seed>].json
   wedge_split: false
+  # also write every condition's match record (each prediction's TP flags, each scene's GT counts) into
+  # matches_<model_name>[-s<seed>].npz: the scene bootstrap of safemap-study --summary rescores it on
+  # resampled scenes without running the model again (eval/bootstrap.py)
+  save_matches: false

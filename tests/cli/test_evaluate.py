@@ -170,6 +170,7 @@ def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_r
         "data.val_size=2",
         "eval.conditions=[full,missing:CAM_BACK]",
         "eval.num_vis=0",
+        "eval.save_matches=true",
     ]
     with hydra.initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         ev = evaluate_checkpoint(hydra.compose("eval", overrides=overrides))
@@ -178,6 +179,16 @@ def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_r
     assert set(ev.result.predictions) == {"full", "missing:CAM_BACK"} and len(ev.result.ground_truths) == 2
     assert [r["mAP"] for r in ev.result.rows] == [r["mAP"] for r in ev.report["results"]]
     assert (tmp_path / "report.json").is_file()
+    # eval.save_matches: the match records rescore each condition exactly, for the scene bootstrap
+    import numpy as np
+
+    from safemap_geo.eval.bootstrap import read_match_file, weighted_map
+
+    saved = read_match_file(tmp_path / "matches_tiny-s42.npz")  # the training seed
+    assert list(saved["records"]) == ["full", "missing:CAM_BACK"]
+    assert saved["keys"].tolist() == ev.result.keys and saved["meta"]["split"] == "val"
+    for row in ev.report["results"]:
+        assert weighted_map(saved["records"][row["condition"]], np.ones(2))[0] == pytest.approx(row["mAP"])
 
 
 def test_the_scenes_scored_do_not_follow_the_training_seed():

@@ -241,6 +241,44 @@ def test_summary_pairs_finished_seeds_and_writes_comparisons(tmp_path, capsys):
     assert "no evaluation has finished" in capsys.readouterr().err
 
 
+def test_summary_adds_the_scene_bootstrap_when_the_arms_saved_match_records(tmp_path):
+    import numpy as np
+    from vector_scenes import random_scene
+
+    from safemap_geo.cli.study_state import scene_interval, summarize_study
+    from safemap_geo.eval.bootstrap import write_match_file
+    from safemap_geo.eval.chamfer_ap import evaluate
+    from safemap_geo.eval.paired import paired_difference
+    from safemap_geo.eval.report import write_json_atomic
+
+    preds, gts = random_scene(5, num_samples=20)
+    rng = np.random.default_rng(0)
+    rows = []
+    for model in ("safemap-image", "informed-maskaug"):
+        for seed in (0, 1):
+            records = {}
+            for cam in ("CAM_FRONT", "CAM_BACK"):
+                noisy = [{**p, "scores": list(rng.permutation(p["scores"]))} for p in preds]
+                out = evaluate(preds if model == "safemap-image" else noisy, gts, return_matches=True)
+                records[f"missing:{cam}"] = out["matches"]
+                rows.append({"model": model, "condition": f"missing:{cam}", "mAP": out["mAP"], "seed": seed})
+            if (model, seed) != ("informed-maskaug", 1):
+                write_match_file(tmp_path / f"matches_{model}-s{seed}.npz", records, list(range(20)))
+    write_json_atomic(tmp_path / "report.json", {"results": rows, "summary": {}})
+    spec = study.load_study("decisive")
+    text = summarize_study(spec, str(tmp_path))
+    line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
+    assert "scenes, 95 %" not in text and line.endswith("| 2 |")  # seed 1 of one arm has no record yet
+    write_match_file(tmp_path / "matches_informed-maskaug-s1.npz", records, list(range(20)))
+    comparison = paired_difference(rows, "safemap-image", "informed-maskaug")
+    scene = scene_interval(str(tmp_path), comparison, replicates=100)
+    assert scene["diff"] == pytest.approx(comparison["mean"], abs=1e-9)  # the statistic of the report's rows
+    assert scene["lo"] <= comparison["mean"] <= scene["hi"] and scene["num_scenes"] == 20
+    text = summarize_study(spec, str(tmp_path))
+    line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
+    assert line.split("|")[6].strip().startswith("[")
+
+
 def test_study_list_of_a_config_study(capsys):
     assert study.main(["--study", "decisive", "--list", "--seeds", "5"]) == 0
     out = capsys.readouterr().out

@@ -243,6 +243,8 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
         )  # the same scenes, one loader
     if cfg.eval.get("wedge_split"):
         _write_wedge_split(result, rig, cfg, model_name, extra)
+    if cfg.eval.get("save_matches"):
+        _write_matches(result, cfg, model_name, extra)
     report = write_eval_outputs(result, model_name, Path(cfg.paths.output_dir), grid, cfg.eval, extra=extra)
     return Evaluation(report, result, str(model_name), rig, grid)
 
@@ -273,6 +275,20 @@ def _write_wedge_split(
         Path(cfg.paths.output_dir) / f"wedge_{_tag(model_name, extra)}.json",
         {"model": model_name, **extra, "rows": rows},
     )
+
+
+def _write_matches(result: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]) -> None:
+    """``eval.save_matches=true``: every condition's match record into ``matches_<model>[-s<seed>].npz``."""
+    from safemap_geo.eval.bootstrap import write_match_file
+    from safemap_geo.lit.metrics import match_records
+
+    path = write_match_file(
+        Path(cfg.paths.output_dir) / f"matches_{_tag(model_name, extra)}.npz",
+        match_records(result.predictions, result.ground_truths),
+        result.keys,
+        {"model": model_name, **extra},
+    )
+    log.info("match records of %d conditions: %s", len(result.predictions), path)
 
 
 def _write_reconstruction(

@@ -157,7 +157,8 @@ def build_config_study(
     evaluate with the spec's ``sequence`` override and its sequence conditions. The first seed of a deciding
     arm and the reference also get the ``first_seed`` conditions (corruptions; dropped with ``smoke``). Every
     evaluation scores the run's last checkpoint on ``split``, with the AP split by wedge group unless
-    ``wedge_split: false``, into ``<out>/report.json``. ``reference`` / ``eval_size`` replace the spec's
+    ``wedge_split: false``, into ``<out>/report.json``, and saves its match records for the summary's scene
+    bootstrap. ``reference`` / ``eval_size`` replace the spec's
     reference run and evaluation size.
     """
     out = out or spec.get("out", "runs/study")
@@ -186,6 +187,7 @@ def build_config_study(
         f"data.{split}_size={size}",
         "eval.num_vis=0",
         *wedge,
+        "eval.save_matches=true",  # the match records of the summary's scene bootstrap
         f"hydra.run.dir={out}",
     )
     last = f"{ref_run}/checkpoints/last.ckpt"

@@ -2,7 +2,8 @@
 comparisons of what has finished (``--summary``, ``<out>/comparisons.md``); the stage markers' file names.
 
 Reads only the markers in ``<out>/.done``, the training stages' ``last.ckpt`` step counters,
-``<out>/report.json`` and the ``wedge_*.json`` files; runs nothing.
+``<out>/report.json``, the ``wedge_*.json`` files and the ``matches_*.npz`` match records
+(``eval.save_matches``); runs nothing.
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from safemap_geo.cli.study import StudyStage
 
-__all__ = ["marker_path", "study_status", "summarize_study"]
+__all__ = ["marker_path", "scene_interval", "study_status", "summarize_study"]
+
+SCENE_REPLICATES = 1000
 
 
 def marker_path(markers: str | os.PathLike | None, name: str) -> str | None:
@@ -22,6 +25,39 @@ def marker_path(markers: str | os.PathLike | None, name: str) -> str | None:
     if markers is None:
         return None
     return os.path.join(os.fspath(markers), "".join(c if c.isalnum() or c in "-_+." else "_" for c in name))
+
+
+def scene_interval(
+    out: str, comparison: dict, replicates: int = SCENE_REPLICATES, cache: dict | None = None
+) -> dict | None:
+    """The paired scene bootstrap of a :func:`~safemap_geo.eval.paired.paired_difference` from the arms'
+    ``<out>/matches_<arm>-s<seed>.npz`` records, or None while a seed's record (or a condition) is missing.
+    ``cache`` (one dict for several calls) keeps the files read and each record's rescoring."""
+    from safemap_geo.eval.bootstrap import paired_scene_bootstrap, read_match_file
+    from safemap_geo.eval.conditions import parse_condition
+
+    cache = {} if cache is None else cache
+    files_read, memo = cache.setdefault("files", {}), cache.setdefault("memo", {})
+    a, b = [], []
+    for seed in comparison["seeds"]:
+        files = [os.path.join(out, f"matches_{comparison[x]}-s{seed}.npz") for x in ("a", "b")]
+        if not all(os.path.isfile(f) for f in files):
+            return None
+        for f in files:
+            if f not in files_read:
+                files_read[f] = read_match_file(f)["records"]
+        ra, rb = (files_read[f] for f in files)
+        want = comparison["conditions"]
+        names = (
+            sorted(n for n in ra if parse_condition(n).kind == want) if isinstance(want, str) else list(want)
+        )
+        if not names or any(n not in ra or n not in rb for n in names):
+            return None
+        a.append([ra[n] for n in names])
+        b.append([rb[n] for n in names])
+    if not a:
+        return None
+    return paired_scene_bootstrap(a, b, replicates=replicates, memo=memo)
 
 
 def summarize_study(spec: dict, out: str) -> str:
@@ -52,9 +88,19 @@ def summarize_study(spec: dict, out: str) -> str:
             lines.append(
                 paired_difference(rows, c["a"], c["b"], c.get("conditions", "missing"), c.get("target"))
             )
+    cache: dict = {}
+    for c in lines:
+        c["scene"] = scene_interval(out, c, cache=cache)
     if lines:
         text += "Paired by seed (mAP points; mean ± sample std of the per-seed differences):\n\n"
         text += comparisons_to_markdown(lines)
+        if any(c["scene"] for c in lines):
+            text += (
+                f"\nscenes, 95 %: the paired scene bootstrap of the seed-mean difference ({SCENE_REPLICATES} "
+                "draws of the test scenes with replacement, the same draws for both arms and every seed; "
+                "eval/bootstrap.py): how far the difference could move on other scenes. '-': an arm's match "
+                "records are missing.\n"
+            )
     docs = []
     for f in sorted(glob.glob(os.path.join(out, "wedge_*.json"))):
         try:

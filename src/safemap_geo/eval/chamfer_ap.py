@@ -189,6 +189,7 @@ def evaluate(
     num_points: int = NUM_POINTS,
     buffer_width: float = BUFFER_WIDTH,
     gate: str = "fast",
+    return_matches: bool = False,
 ) -> dict[str, Any]:
     """MapTR's Chamfer AP of a data set.
 
@@ -202,6 +203,10 @@ def evaluate(
         buffer_width: gating buffer width in metres (MapTR: 2).
         gate: ``"fast"`` (settle obviously overlapping buffers without GEOS) or ``"geos"`` (GEOS buffers for
             every pair that can match); both give MapTR's result.
+        return_matches: also return ``matches``, the match record that re-scores any reweighting of the
+            samples without matching again (:mod:`~safemap_geo.eval.bootstrap`): ``sample`` (N,) int64,
+            ``labels`` (N,) int64, ``scores`` (N,) float64 of every prediction in input order, ``tp`` (T, N)
+            bool per threshold, ``gt_counts`` (S, C) int64 GT instances per sample and class, ``thresholds``.
 
     Returns:
         dict with ``mAP`` (float), ``AP`` {class: float}, ``AP_thr`` {class: {threshold: float}}, ``mAP_thr``
@@ -249,6 +254,16 @@ def evaluate(
             float(np.mean([result["AP_thr"][n][t] for n in evaluated])) if evaluated else 0.0
         )
     result["mAP"] = float(np.mean([result["AP"][n] for n in evaluated])) if evaluated else 0.0
+    if return_matches:
+        gt_counts = np.bincount(gts.sample * len(names) + gts.labels, minlength=gts.num_samples * len(names))
+        result["matches"] = {
+            "sample": preds.sample.astype(np.int64),
+            "labels": preds.labels.astype(np.int64),
+            "scores": preds.scores.astype(np.float64),
+            "tp": np.stack(tp_by_thr) if tp_by_thr else np.zeros((0, len(preds)), dtype=bool),
+            "gt_counts": gt_counts.reshape(gts.num_samples, len(names)).astype(np.int64),
+            "thresholds": np.asarray(thr, dtype=np.float64),
+        }
     return result
 
 

@@ -140,24 +140,30 @@ def _pm(mean: float | None, std: float | None) -> str:
 
 
 def comparisons_to_markdown(comparisons: Sequence[Mapping[str, Any]]) -> str:
-    """Markdown table, one row per :func:`paired_difference` (points)."""
+    """Markdown table, one row per :func:`paired_difference` (points).
+
+    A comparison with a ``scene`` entry (:func:`~safemap_geo.eval.bootstrap.paired_scene_bootstrap`) also
+    shows the scene-bootstrap interval of its difference; the column appears once any comparison has one."""
+    scenes = any(c.get("scene") for c in comparisons)
     body = []
     for c in comparisons:
         cond = c["conditions"] if isinstance(c["conditions"], str) else ", ".join(c["conditions"])
         per_seed = ", ".join(f"s{s}: {d:+.1f}" for s, d in zip(c["seeds"], c["diffs"])) or "-"
         met = "" if c["met"] is None else f" (target {c['target']:+.1f}: {'met' if c['met'] else 'missed'})"
-        body.append(
-            [
-                f"{c['a']} − {c['b']}",
-                cond,
-                "-" if c["a_mean"] is None else f"{c['a_mean']:.1f}",
-                "-" if c["b_mean"] is None else f"{c['b_mean']:.1f}",
-                _pm(c["mean"], c["std"]) + met,
-                per_seed,
-                str(len(c["seeds"])),
-            ]
-        )
-    return md_table(["comparison", "conditions", "a", "b", "a − b", "per seed", "seeds"], body, left=2) + "\n"
+        line = [
+            f"{c['a']} − {c['b']}",
+            cond,
+            "-" if c["a_mean"] is None else f"{c['a_mean']:.1f}",
+            "-" if c["b_mean"] is None else f"{c['b_mean']:.1f}",
+            _pm(c["mean"], c["std"]) + met,
+        ]
+        if scenes:
+            sc = c.get("scene")
+            line.append("-" if not sc else f"[{sc['lo']:+.1f}, {sc['hi']:+.1f}]")
+        body.append([*line, per_seed, str(len(c["seeds"]))])
+    head = ["comparison", "conditions", "a", "b", "a − b"]
+    head += ["scenes, 95 %"] if scenes else []
+    return md_table([*head, "per seed", "seeds"], body, left=2) + "\n"
 
 
 def wedge_to_markdown(wedge: Sequence[Mapping[str, Any]]) -> str:

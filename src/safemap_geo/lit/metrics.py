@@ -6,6 +6,8 @@
 - :func:`ground_truth`: the batch's GT vectors as numpy.
 - :func:`score`: Chamfer AP of a list of samples (``eval.chamfer_ap.evaluate``) ->
   ``{"mAP", "AP": {class: ap}}``.
+- :func:`match_records`: every condition's match record (``evaluate(..., return_matches=True)``), for the
+  scene bootstrap (``eval.bootstrap``).
 - :func:`sample_keys`: stable per-sample identities (the dataset index) for seeding and de-duplication.
 """
 
@@ -19,7 +21,15 @@ import torch
 
 from safemap_geo.geometry.bev_grid import BevGrid
 
-__all__ = ["CLASS_NAMES", "calibration_inputs", "decode_outputs", "ground_truth", "sample_keys", "score"]
+__all__ = [
+    "CLASS_NAMES",
+    "calibration_inputs",
+    "decode_outputs",
+    "ground_truth",
+    "match_records",
+    "sample_keys",
+    "score",
+]
 
 CLASS_NAMES = ("divider", "ped_crossing", "boundary")
 
@@ -106,3 +116,23 @@ def score(
         raise ValueError(f"score: {len(predictions)} predictions for {len(ground_truths)} samples")
     result = evaluate(list(predictions), list(ground_truths), class_names=tuple(class_names))
     return {"mAP": float(result["mAP"]), "AP": {str(k): float(v) for k, v in result["AP"].items()}}
+
+
+def match_records(
+    predictions: Mapping[str, Sequence[Mapping[str, Any]]],
+    ground_truths: Sequence[Mapping[str, Any]],
+    class_names: Sequence[str] = CLASS_NAMES,
+) -> dict[str, dict[str, np.ndarray]]:
+    """Condition -> match record of its predictions against the shared GT (``evaluate``'s ``matches``)."""
+    from safemap_geo.eval.chamfer_ap import evaluate
+
+    out = {}
+    for name, preds in predictions.items():
+        if len(preds) != len(ground_truths):
+            raise ValueError(
+                f"match_records: {name} has {len(preds)} predictions for {len(ground_truths)} samples"
+            )
+        out[name] = evaluate(list(preds), list(ground_truths), tuple(class_names), return_matches=True)[
+            "matches"
+        ]
+    return out

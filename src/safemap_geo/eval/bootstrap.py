@@ -1,0 +1,302 @@
+"""Scene bootstrap of Chamfer AP: how much a score, or a difference between models, depends on the scenes.
+
+A benchmark scores a fixed, finite set of scenes, and a different draw of scenes gives a different mAP. The
+bootstrap estimates that sampling error by rescoring the data set with its scenes drawn again with
+replacement.
+
+MapTR's matching is per sample. Whether a prediction is a true positive at a threshold depends only on the
+predictions and GT of its own sample (:mod:`~safemap_geo.eval.chamfer_ap`, step 4). Drawing the scenes again
+therefore leaves every prediction's TP flags unchanged. A resampled data set's AP is the AP of the same ranked
+predictions, each counted as many times as its scene was drawn, with the GT counted the same way.
+:func:`weighted_map` computes it from the ``matches`` record of ``evaluate(..., return_matches=True)``. So
+one matching pass gives any number of replicates, each at the cost of weighted cumulative sums. With
+every weight 1 it reproduces ``evaluate``'s mAP exactly.
+
+**Paired.** Two models scored on the same scenes are resampled with the same draws
+(:func:`paired_scene_bootstrap`). The scene difficulty they share cancels, and the interval measures how much
+their *difference* would move on other scenes. Over several training seeds scored on one scene set, every
+replicate applies one draw to every seed. The interval is for the seed-mean difference on other scenes; the
+spread over seeds is a separate error.
+
+Conventions: mAP values are fractions; intervals are percentile intervals of the replicates.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safemap_geo.utils.io import atomic_write_bytes
+
+__all__ = [
+    "MATCH_KEYS",
+    "check_matches",
+    "paired_scene_bootstrap",
+    "read_match_file",
+    "scene_weights",
+    "weighted_map",
+    "write_match_file",
+]
+
+MATCH_KEYS = ("sample", "labels", "scores", "tp", "gt_counts")
+_CHUNK = 256  # replicates per block: bounds memory at about 256 x TPs-per-class float64
+
+
+def check_matches(matches: Mapping[str, Any], what: str = "matches") -> dict[str, np.ndarray]:
+    """Validate a match record and return its arrays (see ``chamfer_ap.evaluate(return_matches=True)``).
+
+    Raises:
+        ValueError: a key is missing or the shapes disagree (the message names ``what``).
+    """
+    missing = [k for k in MATCH_KEYS if k not in matches]
+    if missing:
+        raise ValueError(f"{what}: not a match record, missing {missing}")
+    m = {k: np.asarray(matches[k]) for k in MATCH_KEYS}
+    n = m["sample"].shape[0]
+    if m["tp"].ndim != 2 or m["tp"].shape[1] != n or m["labels"].shape != (n,) or m["scores"].shape != (n,):
+        raise ValueError(
+            f"{what}: need sample/labels/scores (N,) and tp (T, N); got {m['sample'].shape}, "
+            f"{m['labels'].shape}, {m['scores'].shape}, {m['tp'].shape}"
+        )
+    if m["gt_counts"].ndim != 2:
+        raise ValueError(f"{what}: gt_counts must be (samples, classes), got {m['gt_counts'].shape}")
+    s, c = m["gt_counts"].shape
+    if n and (
+        m["sample"].min() < 0 or m["sample"].max() >= s or m["labels"].min() < 0 or m["labels"].max() >= c
+    ):
+        raise ValueError(
+            f"{what}: a prediction's sample or label lies outside gt_counts {m['gt_counts'].shape}"
+        )
+    if not np.all(np.isfinite(m["scores"])):
+        raise ValueError(f"{what}: scores hold NaN or inf")
+    m["tp"] = m["tp"].astype(bool)
+    return m
+
+
+def scene_weights(num_samples: int, replicates: int, seed: int = 0) -> np.ndarray:
+    """(replicates, num_samples) int64: how often each scene is drawn in each replicate (each row sums to
+    ``num_samples``), from ``numpy.random.default_rng(seed)``."""
+    if num_samples < 1 or replicates < 1:
+        raise ValueError(
+            f"scene_weights: need num_samples >= 1 and replicates >= 1, got {num_samples}, {replicates}"
+        )
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(num_samples, np.full(num_samples, 1.0 / num_samples), size=replicates)
+
+
+def _weighted_ap(
+    tp_ranked: np.ndarray, samples: np.ndarray, w: np.ndarray, num_gts: np.ndarray
+) -> np.ndarray:
+    """VOC 'area' AP per row of sample weights.
+
+    Args:
+        tp_ranked: (D,) bool TP flags in descending confidence.
+        samples: (D,) the sample of each ranked prediction.
+        w: (B, S) sample weights.
+        num_gts: (B,) the weighted GT count.
+
+    Returns:
+        (B,) APs: ``chamfer_ap._ap_from_tp``'s arithmetic with counts replaced by weights. Recall changes only
+        at true positives, and precision only falls between them. So the area is the sum over TPs of
+        (weight / GT) x (the best precision at or after it), and only the TPs' running counts are needed.
+    """
+    eps = np.finfo(np.float32).eps
+    at = np.flatnonzero(tp_ranked)  # ranks of the TPs
+    if at.size == 0:
+        return np.zeros(w.shape[0])
+    step = w[:, samples[at]]  # (B, T) weight of each TP
+    tp_cum = np.cumsum(step, axis=1)
+    fp_w = w[:, samples[~tp_ranked]]  # (B, F) weight of each FP, in rank order
+    fp_cum = np.concatenate([np.zeros((w.shape[0], 1)), np.cumsum(fp_w, axis=1)], axis=1)
+    fp_cum = fp_cum[:, at - np.arange(at.size)]  # the FPs ranked before each TP
+    precision = tp_cum / np.maximum(tp_cum + fp_cum, eps)
+    envelope = np.flip(np.maximum.accumulate(np.flip(precision, axis=1), axis=1), axis=1)
+    return np.sum(step * envelope, axis=1) / np.maximum(num_gts, eps)
+
+
+def weighted_map(matches: Mapping[str, Any], weights: np.ndarray) -> np.ndarray:
+    """mAP of a data set whose samples count ``weights`` times each.
+
+    Args:
+        matches: a match record (``chamfer_ap.evaluate(..., return_matches=True)["matches"]``).
+        weights: (S,) or (B, S) non-negative sample weights (e.g. :func:`scene_weights`).
+
+    Returns:
+        (B,) mAP fractions (a float array of one for (S,) weights): per class the mean AP over thresholds, and
+        the mean over the classes with GT under the weights (0 when none has). Integer weights give the mAP of
+        the data set with each sample repeated that often. Each weight-1 row gives ``evaluate``'s mAP.
+    """
+    m = check_matches(matches)
+    w = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    if w.ndim != 2 or w.shape[1] != m["gt_counts"].shape[0]:
+        raise ValueError(
+            f"weighted_map: weights must be (S,) or (B, S) with S = {m['gt_counts'].shape[0]}, "
+            f"got {np.shape(weights)}"
+        )
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise ValueError("weighted_map: weights must be finite and non-negative")
+    order = np.argsort(-m["scores"], kind="stable")  # evaluate's ranking, ties by input order
+    num_classes = m["gt_counts"].shape[1]
+    num_gts = w @ m["gt_counts"].astype(np.float64)  # (B, C)
+    ap = np.zeros_like(num_gts)
+    for c in range(num_classes):
+        ranked = order[m["labels"][order] == c]
+        samples, tps = m["sample"][ranked], m["tp"][:, ranked]
+        for b0 in range(0, w.shape[0], _CHUNK):
+            wb, gb = w[b0 : b0 + _CHUNK], num_gts[b0 : b0 + _CHUNK, c]
+            aps = [_weighted_ap(t, samples, wb, gb) for t in tps]
+            ap[b0 : b0 + _CHUNK, c] = np.mean(aps, axis=0) if aps else 0.0
+    has_gt = num_gts > 0
+    count = has_gt.sum(axis=1)
+    return np.where(count > 0, (ap * has_gt).sum(axis=1) / np.maximum(count, 1), 0.0)
+
+
+def _scenes(records: Sequence[Mapping[str, Any]], what: str) -> np.ndarray:
+    ref = records[0]["gt_counts"]
+    for i, r in enumerate(records[1:], 1):
+        if r["gt_counts"].shape != ref.shape or not np.array_equal(r["gt_counts"], ref):
+            raise ValueError(
+                f"{what}: record {i} was not scored on the same scenes as record 0 (GT counts differ); a "
+                "paired bootstrap needs one scene set"
+            )
+    return ref
+
+
+def paired_scene_bootstrap(
+    a: Sequence[Sequence[Mapping[str, Any]]],
+    b: Sequence[Sequence[Mapping[str, Any]]],
+    replicates: int = 1000,
+    seed: int = 0,
+    level: float = 0.95,
+    memo: dict[tuple[int, int, int], np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """Scene bootstrap of ``mean_seeds(mean_conditions(mAP_a) - mean_conditions(mAP_b))``, in points.
+
+    Args:
+        a, b: one entry per paired seed, each a list of match records, one per condition. ``a[i]`` and
+            ``b[i]`` list the same conditions in the same order, and every record was scored on the same
+            scenes (same GT counts per sample and class).
+        replicates: bootstrap draws.
+        seed: seed of the draws.
+        level: central coverage of the interval.
+        memo: each record's replicate scores by ``(id(record), replicates, seed)``. Pass one dict to
+            several calls on records the caller keeps alive, and a record shared by two comparisons is
+            rescored once.
+
+    Returns:
+        ``{diff, std, lo, hi, level, replicates, num_scenes}``. ``diff`` is the statistic on the scenes
+        scored (every weight 1). ``std`` is the replicates' standard deviation. ``lo`` and ``hi`` bound the
+        percentile interval. All are in mAP points.
+
+    Raises:
+        ValueError: no pairs, unequal condition lists, records of different scenes, bad ``level``.
+    """
+    if not a or len(a) != len(b):
+        raise ValueError(
+            f"paired_scene_bootstrap: need as many entries for a as for b (>= 1), got {len(a)}, {len(b)}"
+        )
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"paired_scene_bootstrap: level must be in (0, 1), got {level}")
+    pairs = []
+    for i, (ra, rb) in enumerate(zip(a, b)):
+        if not ra or len(ra) != len(rb):
+            raise ValueError(f"paired_scene_bootstrap: pair {i} has {len(ra)} and {len(rb)} conditions")
+        pairs.append(([check_matches(r, f"a[{i}]") for r in ra], [check_matches(r, f"b[{i}]") for r in rb]))
+    counts = _scenes([r for pa, pb in pairs for r in (*pa, *pb)], "paired_scene_bootstrap")
+    s = counts.shape[0]
+    w = np.vstack([np.ones((1, s), dtype=np.int64), scene_weights(s, int(replicates), seed)])
+    memo = {} if memo is None else memo
+
+    def mean_scores(checked: Sequence[Mapping[str, Any]], given: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        out = []
+        for r, g in zip(checked, given):
+            key = (id(g), int(replicates), seed)
+            if key not in memo:
+                memo[key] = weighted_map(r, w)
+            out.append(memo[key])
+        return np.mean(out, axis=0)
+
+    stat = np.zeros(w.shape[0])
+    for (pa, pb), ga, gb in zip(pairs, a, b):
+        stat += mean_scores(pa, ga) - mean_scores(pb, gb)
+    stat *= 100.0 / len(pairs)
+    reps = stat[1:]
+    tail = 100 * (1 - level) / 2
+    lo, hi = np.percentile(reps, [tail, 100 - tail])
+    return {
+        "diff": float(stat[0]),
+        "std": float(np.std(reps, ddof=1)) if reps.size > 1 else 0.0,
+        "lo": float(lo),
+        "hi": float(hi),
+        "level": float(level),
+        "replicates": int(reps.size),
+        "num_scenes": int(s),
+    }
+
+
+# ------------------------------------------------------------------------------------------------ files
+
+
+def write_match_file(
+    path: str | Path,
+    records: Mapping[str, Mapping[str, Any]],
+    keys: Sequence[int],
+    meta: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write match records to an ``.npz`` file, atomically.
+
+    Args:
+        path: the ``.npz`` file.
+        records: condition name -> match record, every one on the same scenes.
+        keys: (S,) the scenes' dataset indices, in the records' sample order.
+        meta: JSON-able provenance (model, seed, data seed, split, checkpoint step).
+
+    Returns:
+        The path written.
+    """
+    if not records:
+        raise ValueError("write_match_file: no match records")
+    arrays: dict[str, np.ndarray] = {
+        "conditions": np.array(list(records), dtype=str),
+        "keys": np.asarray(keys, dtype=np.int64),
+        "meta": np.array(json.dumps(dict(meta or {}), sort_keys=True)),
+    }
+    for i, (name, rec) in enumerate(records.items()):
+        m = check_matches(rec, f"write_match_file: {name}")
+        if m["gt_counts"].shape[0] != arrays["keys"].shape[0]:
+            raise ValueError(
+                f"write_match_file: {name} has {m['gt_counts'].shape[0]} scenes for "
+                f"{arrays['keys'].shape[0]} keys"
+            )
+        arrays.update({f"c{i}_{k}": v for k, v in m.items()})
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def read_match_file(path: str | Path) -> dict[str, Any]:
+    """Read :func:`write_match_file`'s file: ``{records: {condition: record}, keys (S,), meta}``.
+
+    Raises:
+        ValueError: the file is missing, not a match file, or corrupt (the message names it).
+    """
+    if Path(path).is_file() and not zipfile.is_zipfile(path):
+        raise ValueError(f"{path}: not a readable match file (not an .npz archive)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = [str(c) for c in z["conditions"]]
+            records = {
+                name: check_matches({k: z[f"c{i}_{k}"] for k in MATCH_KEYS}, f"{path}: {name}")
+                for i, name in enumerate(names)
+            }
+            return {"records": records, "keys": z["keys"].copy(), "meta": json.loads(str(z["meta"]))}
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such match file") from None
+    except (KeyError, OSError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable match file ({type(exc).__name__}: {exc})") from None
