@@ -315,6 +315,10 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
     assert {r["split"] for r in report["results"]} == {"test"}
     wedge = json.loads((out / "wedge_temporal-ray-gpvr-s0.json").read_text())
     assert {r["group"] for r in wedge["rows"]} == {"inside-covered", "inside-unseen", "outside"}
+    from safemap_geo.eval.bootstrap import read_match_file
+
+    matches = read_match_file(out / "matches_temporal-ray-gpvr-s0.npz")  # the summary's scene bootstrap
+    assert {c for m, c in rows if m == "temporal-ray-gpvr"} == set(matches["records"])
     assert sorted(p.name for p in (out / ".done").iterdir()) == [
         "evaluate_baseline",
         "evaluate_temporal-ray-gpvr_s0",
