@@ -187,6 +187,7 @@ def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_r
     saved = read_match_file(tmp_path / "matches_tiny-s42.npz")  # the training seed
     assert list(saved["records"]) == ["full", "missing:CAM_BACK"]
     assert saved["keys"].tolist() == ev.result.keys and saved["meta"]["split"] == "val"
+    assert saved["scenes"].tolist() == [str(k) for k in ev.result.keys]  # SynthRoad: every sample a scene
     for row in ev.report["results"]:
         assert weighted_map(saved["records"][row["condition"]], np.ones(2))[0] == pytest.approx(row["mAP"])
 

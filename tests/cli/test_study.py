@@ -277,6 +277,15 @@ def test_summary_adds_the_scene_bootstrap_when_the_arms_saved_match_records(tmp_
     text = summarize_study(spec, str(tmp_path))
     line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
     assert line.split("|")[6].strip().startswith("[")
+    # records that do not reproduce report.json's rows, or of other scenes, are refused by name
+    shuffled = [{**p, "scores": list(rng.permutation(p["scores"]))} for p in preds]  # another model's output
+    stale = {c: evaluate(shuffled, gts, return_matches=True)["matches"] for c in records}
+    write_match_file(tmp_path / "matches_informed-maskaug-s1.npz", stale, list(range(20)))
+    with pytest.raises(ValueError, match="stale"):
+        summarize_study(spec, str(tmp_path))
+    write_match_file(tmp_path / "matches_informed-maskaug-s1.npz", records, list(range(1, 21)))
+    with pytest.raises(ValueError, match="matches_informed-maskaug-s1.npz was scored on other scenes"):
+        summarize_study(spec, str(tmp_path))
 
 
 def test_study_list_of_a_config_study(capsys):

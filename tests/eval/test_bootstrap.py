@@ -136,13 +136,71 @@ def test_match_file_round_trip_and_corrupt_files(tmp_path):
     back = read_match_file(path)
     assert list(back["records"]) == ["full", "missing:CAM_BACK"]
     assert back["keys"].tolist() == [10, 11, 12, 13, 14] and back["meta"] == {"model": "x", "seed": 0}
+    assert back["scenes"].tolist() == ["10", "11", "12", "13", "14"]  # default: every sample its own scene
+    scened = write_match_file(tmp_path / "s.npz", records, [1, 2, 3, 4, 5], scenes=["a", "a", "b", "b", "c"])
+    assert read_match_file(scened)["scenes"].tolist() == ["a", "a", "b", "b", "c"]
     for name, rec in records.items():
         assert weighted_map(back["records"][name], np.ones(5))[0] == weighted_map(rec, np.ones(5))[0]
     assert not list(tmp_path.glob(".m.npz.*"))  # written through a temporary file
     with pytest.raises(ValueError, match="keys"):
         write_match_file(tmp_path / "bad.npz", records, [1, 2, 3])
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3 : len(data) // 3 + 40] = b"x" * 40  # a zip whose compressed data is damaged
+    (tmp_path / "damaged.npz").write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="damaged.npz: not a readable match file"):
+        read_match_file(tmp_path / "damaged.npz")
     (tmp_path / "broken.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="broken.npz: not a readable match file"):
         read_match_file(tmp_path / "broken.npz")
     with pytest.raises(ValueError, match="no such match file"):
         read_match_file(tmp_path / "absent.npz")
+
+
+def test_a_score_tie_inside_a_sample_is_ranked_as_one_block_of_its_copies():
+    from vector_scenes import gt, line, pred
+
+    # one GT; a TP and a far FP tied at 0.5. Twice the sample: the weights rank TP, TP, FP, FP (AP 1), where
+    # evaluate on the repeated list interleaves the copies: TP, FP, TP, FP (the documented difference)
+    preds = [pred([line(0, 0, 10, 0), line(0, 20, 10, 20)], [0, 0], [0.5, 0.5])]
+    gts = [gt([line(0, 0, 10, 0)], [0])]
+    m = _matches(preds, gts)["matches"]
+    assert weighted_map(m, np.array([2]))[0] == pytest.approx(1.0)
+    assert evaluate(preds * 2, gts * 2)["mAP"] == pytest.approx(5 / 6)
+    assert weighted_map(m, np.array([1]))[0] == pytest.approx(evaluate(preds, gts)["mAP"])
+
+
+def test_scene_groups_are_drawn_together():
+    groups = ["a", "a", "b", "c", "c", "c"]
+    w = scene_weights(6, 200, seed=3, groups=groups)
+    assert np.all(w[:, 0] == w[:, 1]) and np.all(w[:, 3] == w[:, 4]) and np.all(w[:, 4] == w[:, 5])
+    assert np.all(w[:, [0, 2, 3]].sum(axis=1) == 3)  # three scenes drawn per replicate
+    assert np.array_equal(scene_weights(6, 50, seed=1), scene_weights(6, 50, seed=1, groups=np.arange(6)))
+    with pytest.raises(ValueError, match="groups must be"):
+        scene_weights(6, 5, groups=["a"])
+    preds, gts = random_scene(61, num_samples=6)
+    m = _matches(preds, gts)["matches"]
+    out = paired_scene_bootstrap([[m]], [[m]], replicates=20, groups=groups)
+    assert out["num_scenes"] == 3 and out["num_samples"] == 6
+
+
+def test_the_memo_is_never_fooled_by_a_reused_id():
+    preds, gts = random_scene(71, num_samples=8)
+    m = _matches(preds, gts)["matches"]
+    other = _matches([{**p, "scores": list(reversed(p["scores"]))} for p in preds], gts)["matches"]
+    expected = paired_scene_bootstrap([[m]], [[other]], replicates=30)
+    memo: dict = {}
+    for _ in range(20):  # fresh copies each time: CPython reuses the ids of the freed ones
+        assert paired_scene_bootstrap([[{**m}]], [[{**other}]], replicates=30, memo=memo) == expected
+
+
+def test_impossible_match_records_are_refused():
+    preds, gts = random_scene(81, num_samples=4)
+    m = _matches(preds, gts)["matches"]
+    with pytest.raises(ValueError, match="sample must be integers"):
+        check_matches({**m, "sample": m["sample"].astype(float)})
+    with pytest.raises(ValueError, match="non-negative"):
+        check_matches({**m, "gt_counts": -m["gt_counts"] - 1})
+    with pytest.raises(ValueError, match="more true positives than GT"):
+        check_matches({**m, "tp": np.ones_like(m["tp"]), "gt_counts": np.zeros_like(m["gt_counts"])})
+    with pytest.raises(ValueError, match="need sample"):
+        check_matches({**m, "sample": np.int64(0)})

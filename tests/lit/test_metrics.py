@@ -43,3 +43,11 @@ def test_perfect_predictions_score_one_and_keys():
     assert sample_keys({"gt_labels": [0, 1], "meta": [{}, {}]}, fallback_offset="x") == [("x", 0), ("x", 1)]
     with pytest.raises(ValueError, match="2 predictions for 1 samples"):
         score(preds * 2, gts)
+
+
+def test_sample_scenes_are_the_real_scene_or_the_sample_itself():
+    from safemap_geo.lit.metrics import sample_scenes
+
+    batch = {"meta": [{"index": 4, "scene": "scene-0061"}, {"index": 5, "scene": "scene-0061"}, {"index": 9}]}
+    assert sample_scenes(batch, [4, 5, 9]) == ["scene-0061", "scene-0061", "9"]
+    assert sample_scenes({}, [0, 1]) == ["0", "1"]

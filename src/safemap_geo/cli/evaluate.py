@@ -279,14 +279,15 @@ def _write_wedge_split(
 
 def _write_matches(result: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]) -> None:
     """``eval.save_matches=true``: every condition's match record into ``matches_<model>[-s<seed>].npz``."""
-    from safemap_geo.eval.bootstrap import write_match_file
+    from safemap_geo.eval.bootstrap import match_file_name, write_match_file
     from safemap_geo.lit.metrics import match_records
 
     path = write_match_file(
-        Path(cfg.paths.output_dir) / f"matches_{_tag(model_name, extra)}.npz",
+        Path(cfg.paths.output_dir) / match_file_name(model_name, extra.get("seed")),
         match_records(result.predictions, result.ground_truths),
         result.keys,
         {"model": model_name, **extra},
+        scenes=result.scenes,
     )
     log.info("match records of %d conditions: %s", len(result.predictions), path)
 

@@ -32,21 +32,37 @@ def scene_interval(
 ) -> dict | None:
     """The paired scene bootstrap of a :func:`~safemap_geo.eval.paired.paired_difference` from the arms'
     ``<out>/matches_<arm>-s<seed>.npz`` records, or None while a seed's record (or a condition) is missing.
-    ``cache`` (one dict for several calls) keeps the files read and each record's rescoring."""
-    from safemap_geo.eval.bootstrap import paired_scene_bootstrap, read_match_file
+    ``cache`` (one dict for several calls) keeps the files read and each record's rescoring.
+
+    Raises:
+        ValueError: the records were scored on other scenes (keys, scenes, split or data seed differ), or they
+            do not reproduce the comparison's difference from ``report.json`` (stale records).
+    """
+    from safemap_geo.eval.bootstrap import match_file_name, paired_scene_bootstrap, read_match_file
     from safemap_geo.eval.conditions import parse_condition
 
     cache = {} if cache is None else cache
     files_read, memo = cache.setdefault("files", {}), cache.setdefault("memo", {})
-    a, b = [], []
+    a, b, first = [], [], None
     for seed in comparison["seeds"]:
-        files = [os.path.join(out, f"matches_{comparison[x]}-s{seed}.npz") for x in ("a", "b")]
+        files = [os.path.join(out, match_file_name(comparison[x], seed)) for x in ("a", "b")]
         if not all(os.path.isfile(f) for f in files):
             return None
         for f in files:
             if f not in files_read:
-                files_read[f] = read_match_file(f)["records"]
-        ra, rb = (files_read[f] for f in files)
+                files_read[f] = read_match_file(f)
+            doc = files_read[f]
+            where = (
+                doc["keys"].tolist(),
+                doc["scenes"].tolist(),
+                *(doc["meta"].get(k) for k in ("split", "data_seed")),
+            )
+            first = first or (f, where)
+            if where != first[1]:
+                raise ValueError(
+                    f"study: {f} was scored on other scenes than {first[0]} (keys, split or data seed)"
+                )
+        ra, rb = (files_read[f]["records"] for f in files)
         want = comparison["conditions"]
         names = (
             sorted(n for n in ra if parse_condition(n).kind == want) if isinstance(want, str) else list(want)
@@ -57,7 +73,14 @@ def scene_interval(
         b.append([rb[n] for n in names])
     if not a:
         return None
-    return paired_scene_bootstrap(a, b, replicates=replicates, memo=memo)
+    result = paired_scene_bootstrap(a, b, replicates=replicates, groups=first[1][1], memo=memo)
+    if comparison.get("mean") is not None and abs(result["diff"] - comparison["mean"]) > 1e-6:
+        raise ValueError(
+            f"study: the match records of {comparison['a']} and {comparison['b']} give {result['diff']:+.4f} "
+            f"points, report.json {comparison['mean']:+.4f}: they are stale; evaluate again with "
+            "eval.save_matches=true"
+        )
+    return result
 
 
 def summarize_study(spec: dict, out: str) -> str:

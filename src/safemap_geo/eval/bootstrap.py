@@ -26,6 +26,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ from safemap_geo.utils.io import atomic_write_bytes
 __all__ = [
     "MATCH_KEYS",
     "check_matches",
+    "match_file_name",
     "paired_scene_bootstrap",
     "read_match_file",
     "scene_weights",
@@ -58,14 +60,21 @@ def check_matches(matches: Mapping[str, Any], what: str = "matches") -> dict[str
     if missing:
         raise ValueError(f"{what}: not a match record, missing {missing}")
     m = {k: np.asarray(matches[k]) for k in MATCH_KEYS}
-    n = m["sample"].shape[0]
-    if m["tp"].ndim != 2 or m["tp"].shape[1] != n or m["labels"].shape != (n,) or m["scores"].shape != (n,):
+    n = m["sample"].shape[0] if m["sample"].ndim == 1 else -1
+    if n < 0 or m["tp"].ndim != 2 or m["tp"].shape[1] != n or m["labels"].shape != (n,):
         raise ValueError(
             f"{what}: need sample/labels/scores (N,) and tp (T, N); got {m['sample'].shape}, "
             f"{m['labels'].shape}, {m['scores'].shape}, {m['tp'].shape}"
         )
-    if m["gt_counts"].ndim != 2:
-        raise ValueError(f"{what}: gt_counts must be (samples, classes), got {m['gt_counts'].shape}")
+    if m["scores"].shape != (n,):
+        raise ValueError(f"{what}: scores must be ({n},), got {m['scores'].shape}")
+    for key in ("sample", "labels", "gt_counts"):
+        if m[key].size and not np.issubdtype(m[key].dtype, np.integer):
+            raise ValueError(f"{what}: {key} must be integers, got {m[key].dtype}")
+    if m["gt_counts"].ndim != 2 or (m["gt_counts"].size and m["gt_counts"].min() < 0):
+        raise ValueError(
+            f"{what}: gt_counts must be non-negative (samples, classes), got {m['gt_counts'].shape}"
+        )
     s, c = m["gt_counts"].shape
     if n and (
         m["sample"].min() < 0 or m["sample"].max() >= s or m["labels"].min() < 0 or m["labels"].max() >= c
@@ -73,21 +82,46 @@ def check_matches(matches: Mapping[str, Any], what: str = "matches") -> dict[str
         raise ValueError(
             f"{what}: a prediction's sample or label lies outside gt_counts {m['gt_counts'].shape}"
         )
-    if not np.all(np.isfinite(m["scores"])):
+    if not np.all(np.isfinite(m["scores"].astype(np.float64))):
         raise ValueError(f"{what}: scores hold NaN or inf")
     m["tp"] = m["tp"].astype(bool)
+    group = m["sample"].astype(np.int64) * c + m["labels"]
+    for t in m["tp"]:  # a GT instance is matched at most once
+        if np.any(np.bincount(group[t], minlength=s * c) > m["gt_counts"].reshape(-1)):
+            raise ValueError(f"{what}: a sample and class has more true positives than GT instances")
     return m
 
 
-def scene_weights(num_samples: int, replicates: int, seed: int = 0) -> np.ndarray:
-    """(replicates, num_samples) int64: how often each scene is drawn in each replicate (each row sums to
-    ``num_samples``), from ``numpy.random.default_rng(seed)``."""
+def scene_weights(
+    num_samples: int, replicates: int, seed: int = 0, groups: Sequence[Any] | np.ndarray | None = None
+) -> np.ndarray:
+    """How often each sample is drawn in each replicate: the scenes are drawn with replacement.
+
+    Args:
+        num_samples: S.
+        replicates: B.
+        seed: seed of ``numpy.random.default_rng``.
+        groups: (S,) the scene of each sample (any labels), so that correlated samples (the key frames of
+            one nuScenes / AV2 scene) are drawn together; None: every sample is its own scene.
+
+    Returns:
+        (B, S) int64: in each row G scenes are drawn from the G scenes, and every sample counts as often as
+        its scene was drawn.
+    """
     if num_samples < 1 or replicates < 1:
         raise ValueError(
             f"scene_weights: need num_samples >= 1 and replicates >= 1, got {num_samples}, {replicates}"
         )
+    if groups is None:
+        inverse = np.arange(num_samples)
+    else:
+        labels = np.asarray(groups)
+        if labels.shape != (num_samples,):
+            raise ValueError(f"scene_weights: groups must be ({num_samples},), got {labels.shape}")
+        inverse = np.unique(labels, return_inverse=True)[1].reshape(-1)
+    g = int(inverse.max()) + 1
     rng = np.random.default_rng(seed)
-    return rng.multinomial(num_samples, np.full(num_samples, 1.0 / num_samples), size=replicates)
+    return rng.multinomial(g, np.full(g, 1.0 / g), size=replicates)[:, inverse]
 
 
 def _weighted_ap(
@@ -129,8 +163,11 @@ def weighted_map(matches: Mapping[str, Any], weights: np.ndarray) -> np.ndarray:
 
     Returns:
         (B,) mAP fractions (a float array of one for (S,) weights): per class the mean AP over thresholds, and
-        the mean over the classes with GT under the weights (0 when none has). Integer weights give the mAP of
-        the data set with each sample repeated that often. Each weight-1 row gives ``evaluate``'s mAP.
+        the mean over the classes with GT under the weights (0 when none has). Each weight-1 row gives
+        ``evaluate``'s mAP. Integer weights give the mAP of the data set with each sample repeated that often,
+        to rounding, when no two predictions of a sample tie in score. A tie inside a sample is ranked as
+        one block of its copies, where ``evaluate`` on a repeated list would interleave the copies (that
+        list's own AP depends on the order of tied predictions).
     """
     m = check_matches(matches)
     w = np.atleast_2d(np.asarray(weights, dtype=np.float64))
@@ -174,7 +211,8 @@ def paired_scene_bootstrap(
     replicates: int = 1000,
     seed: int = 0,
     level: float = 0.95,
-    memo: dict[tuple[int, int, int], np.ndarray] | None = None,
+    groups: Sequence[Any] | np.ndarray | None = None,
+    memo: dict | None = None,
 ) -> dict[str, Any]:
     """Scene bootstrap of ``mean_seeds(mean_conditions(mAP_a) - mean_conditions(mAP_b))``, in points.
 
@@ -185,14 +223,15 @@ def paired_scene_bootstrap(
         replicates: bootstrap draws.
         seed: seed of the draws.
         level: central coverage of the interval.
-        memo: each record's replicate scores by ``(id(record), replicates, seed)``. Pass one dict to
-            several calls on records the caller keeps alive, and a record shared by two comparisons is
-            rescored once.
+        groups: (S,) the scene of each sample, drawn together (:func:`scene_weights`); None: independent
+            samples (SynthRoad: every sample is its own scene).
+        memo: one dict for several calls: a record given again (the same object) is not rescored. It holds
+            the records, and a key counts only for the same ``replicates``, ``seed`` and ``groups``.
 
     Returns:
-        ``{diff, std, lo, hi, level, replicates, num_scenes}``. ``diff`` is the statistic on the scenes
-        scored (every weight 1). ``std`` is the replicates' standard deviation. ``lo`` and ``hi`` bound the
-        percentile interval. All are in mAP points.
+        ``{diff, std, lo, hi, level, replicates, num_samples, num_scenes}``. ``diff`` is the statistic on the
+        scenes scored (every weight 1). ``std`` is the replicates' standard deviation. ``lo`` and ``hi``
+        bound the percentile interval. All are in mAP points.
 
     Raises:
         ValueError: no pairs, unequal condition lists, records of different scenes, bad ``level``.
@@ -210,16 +249,17 @@ def paired_scene_bootstrap(
         pairs.append(([check_matches(r, f"a[{i}]") for r in ra], [check_matches(r, f"b[{i}]") for r in rb]))
     counts = _scenes([r for pa, pb in pairs for r in (*pa, *pb)], "paired_scene_bootstrap")
     s = counts.shape[0]
-    w = np.vstack([np.ones((1, s), dtype=np.int64), scene_weights(s, int(replicates), seed)])
+    w = np.vstack([np.ones((1, s), dtype=np.int64), scene_weights(s, int(replicates), seed, groups)])
     memo = {} if memo is None else memo
+    draws = (int(replicates), int(seed), None if groups is None else tuple(np.asarray(groups).tolist()))
 
     def mean_scores(checked: Sequence[Mapping[str, Any]], given: Sequence[Mapping[str, Any]]) -> np.ndarray:
         out = []
         for r, g in zip(checked, given):
-            key = (id(g), int(replicates), seed)
-            if key not in memo:
-                memo[key] = weighted_map(r, w)
-            out.append(memo[key])
+            hit = memo.get((id(g), draws))
+            if hit is None or hit[0] is not g:  # an id is reused once its object is gone: the object decides
+                hit = memo[(id(g), draws)] = (g, weighted_map(r, w))
+            out.append(hit[1])
         return np.mean(out, axis=0)
 
     stat = np.zeros(w.shape[0])
@@ -236,7 +276,8 @@ def paired_scene_bootstrap(
         "hi": float(hi),
         "level": float(level),
         "replicates": int(reps.size),
-        "num_scenes": int(s),
+        "num_samples": int(s),
+        "num_scenes": int(s if groups is None else np.unique(np.asarray(groups)).size),
     }
 
 
@@ -248,6 +289,7 @@ def write_match_file(
     records: Mapping[str, Mapping[str, Any]],
     keys: Sequence[int],
     meta: Mapping[str, Any] | None = None,
+    scenes: Sequence[Any] | None = None,
 ) -> Path:
     """Write match records to an ``.npz`` file, atomically.
 
@@ -256,6 +298,8 @@ def write_match_file(
         records: condition name -> match record, every one on the same scenes.
         keys: (S,) the scenes' dataset indices, in the records' sample order.
         meta: JSON-able provenance (model, seed, data seed, split, checkpoint step).
+        scenes: (S,) the scene of each sample (nuScenes / AV2 key frames share one), which the bootstrap
+            draws as a unit; None: every sample is its own scene.
 
     Returns:
         The path written.
@@ -267,6 +311,9 @@ def write_match_file(
         "keys": np.asarray(keys, dtype=np.int64),
         "meta": np.array(json.dumps(dict(meta or {}), sort_keys=True)),
     }
+    arrays["scenes"] = np.array([str(x) for x in (arrays["keys"] if scenes is None else scenes)], dtype=str)
+    if arrays["scenes"].shape != arrays["keys"].shape:
+        raise ValueError(f"write_match_file: {len(arrays['scenes'])} scenes for {len(arrays['keys'])} keys")
     for i, (name, rec) in enumerate(records.items()):
         m = check_matches(rec, f"write_match_file: {name}")
         if m["gt_counts"].shape[0] != arrays["keys"].shape[0]:
@@ -281,22 +328,39 @@ def write_match_file(
 
 
 def read_match_file(path: str | Path) -> dict[str, Any]:
-    """Read :func:`write_match_file`'s file: ``{records: {condition: record}, keys (S,), meta}``.
+    """Read :func:`write_match_file`'s file: ``{records: {condition: record}, keys (S,), scenes (S,), meta}``.
 
     Raises:
         ValueError: the file is missing, not a match file, or corrupt (the message names it).
     """
-    if Path(path).is_file() and not zipfile.is_zipfile(path):
+    if not Path(path).is_file():
+        raise ValueError(f"{path}: no such match file")
+    if not zipfile.is_zipfile(path):
         raise ValueError(f"{path}: not a readable match file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as z:
-            names = [str(c) for c in z["conditions"]]
-            records = {
-                name: check_matches({k: z[f"c{i}_{k}"] for k in MATCH_KEYS}, f"{path}: {name}")
-                for i, name in enumerate(names)
-            }
-            return {"records": records, "keys": z["keys"].copy(), "meta": json.loads(str(z["meta"]))}
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such match file") from None
-    except (KeyError, OSError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+            names = [str(c) for c in np.atleast_1d(z["conditions"])]
+            keys, scenes = z["keys"].copy(), z["scenes"].astype(str)
+            records = {}
+            for i, name in enumerate(names):
+                rec = check_matches({k: z[f"c{i}_{k}"] for k in MATCH_KEYS}, name)
+                if rec["gt_counts"].shape[0] != keys.shape[0] or scenes.shape != keys.shape:
+                    raise ValueError(f"{name}: {rec['gt_counts'].shape[0]} samples for {keys.shape[0]} keys")
+                records[name] = rec
+            return {"records": records, "keys": keys, "scenes": scenes, "meta": json.loads(str(z["meta"]))}
+    except (
+        KeyError,
+        OSError,
+        EOFError,
+        ValueError,
+        TypeError,
+        NotImplementedError,
+        zipfile.BadZipFile,
+        zlib.error,
+    ) as exc:
         raise ValueError(f"{path}: not a readable match file ({type(exc).__name__}: {exc})") from None
+
+
+def match_file_name(model: str, seed: int | None = None) -> str:
+    """``matches_<model>[-s<seed>].npz``: the file ``safemap-eval eval.save_matches=true`` writes."""
+    return f"matches_{model.replace('/', '_')}" + (f"-s{seed}" if seed is not None else "") + ".npz"

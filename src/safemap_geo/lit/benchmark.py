@@ -40,6 +40,7 @@ class BenchmarkResult:
         predictions: condition -> per-sample decoded predictions (``metrics.decode_outputs`` dicts).
         ground_truths: per-sample GT dicts (``metrics.ground_truth``).
         keys: per-sample indices.
+        scenes: per-sample scene (``meta["scene"]`` of real data, whose key frames share one; else the index).
         prev_T_ego: per-sample (4, 4) current ego -> previous key frame (sequences; empty for single frames).
     """
 
@@ -47,6 +48,7 @@ class BenchmarkResult:
     predictions: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     ground_truths: list[dict[str, Any]] = field(default_factory=list)
     keys: list[int] = field(default_factory=list)
+    scenes: list[str] = field(default_factory=list)
     prev_T_ego: list[Any] = field(default_factory=list)
 
 
@@ -198,6 +200,7 @@ def run_benchmark(
         keys = [k if isinstance(k, int) else position + i for i, k in enumerate(raw_keys)]
         position += b
         result.keys.extend(keys)
+        result.scenes.extend(metrics.sample_scenes(batch, keys))
         if "prev_T_ego" in batch:
             result.prev_T_ego.extend(torch.as_tensor(batch["prev_T_ego"])[:, 0].double().cpu().numpy())
         result.ground_truths.extend(metrics.ground_truth(batch))

@@ -9,6 +9,7 @@
 - :func:`match_records`: every condition's match record (``evaluate(..., return_matches=True)``), for the
   scene bootstrap (``eval.bootstrap``).
 - :func:`sample_keys`: stable per-sample identities (the dataset index) for seeding and de-duplication.
+- :func:`sample_scenes`: the scene of each sample (real data: ``meta["scene"]``), for the scene bootstrap.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ __all__ = [
     "ground_truth",
     "match_records",
     "sample_keys",
+    "sample_scenes",
     "score",
 ]
 
@@ -45,6 +47,16 @@ def sample_keys(batch: Mapping[str, Any], fallback_offset: Any = None) -> list[A
         else:
             keys.append((fallback_offset, i))
     return keys
+
+
+def sample_scenes(batch: Mapping[str, Any], keys: Sequence[Any]) -> list[str]:
+    """One scene label per sample: ``meta[i]["scene"]`` when the data set gives it (the key frames of one
+    nuScenes / AV2 scene share it), else the sample's key (every SynthRoad sample is its own scene)."""
+    metas = batch.get("meta") or [None] * len(keys)
+    return [
+        str(m["scene"]) if isinstance(m, Mapping) and m.get("scene") is not None else str(k)
+        for m, k in zip(metas, keys)
+    ]
 
 
 def calibration_inputs(
