@@ -109,3 +109,19 @@ def test_check_writable_dir(tmp_path):
         check_writable_dir(tmp_path / "file" / "sub")
     with pytest.raises(ValueError, match="MiB free, need at least"):
         check_writable_dir(tmp_path, min_free_bytes=2**62)
+
+
+def test_atomic_writes_get_the_umask_mode_or_keep_the_replaced_files(tmp_path):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        new = atomic_write_text(tmp_path / "new.md", "x")
+        assert new.stat().st_mode & 0o777 == 0o644  # as open() would create it, not mkstemp's 0600
+        private = tmp_path / "private.json"
+        private.write_text("{}")
+        private.chmod(0o600)
+        atomic_write_json(private, {"a": 1})
+        assert private.stat().st_mode & 0o777 == 0o600 and json.loads(private.read_text()) == {"a": 1}
+    finally:
+        os.umask(old)
