@@ -229,6 +229,7 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
         top_k=top_k,
         max_batches=cfg.eval.get("max_batches"),
         corruption=corruption_options(cfg.eval, saved),
+        keep_matches=bool(cfg.eval.get("save_matches")),
     )
     # every row names what it was scored on: the split and the checkpoint (last = end of training, best =
     # selected on val/mAP, so only a test-split row of a best checkpoint is free of that selection)
@@ -280,11 +281,10 @@ def _write_wedge_split(
 def _write_matches(result: Any, cfg: DictConfig, model_name: str, extra: dict[str, Any]) -> None:
     """``eval.save_matches=true``: every condition's match record into ``matches_<model>[-s<seed>].npz``."""
     from safemap_geo.eval.bootstrap import match_file_name, write_match_file
-    from safemap_geo.lit.metrics import match_records
 
     path = write_match_file(
         Path(cfg.paths.output_dir) / match_file_name(model_name, extra.get("seed")),
-        match_records(result.predictions, result.ground_truths),
+        result.matches,
         result.keys,
         {"model": model_name, **extra},
         scenes=result.scenes,

@@ -40,6 +40,7 @@ class BenchmarkResult:
         predictions: condition -> per-sample decoded predictions (``metrics.decode_outputs`` dicts).
         ground_truths: per-sample GT dicts (``metrics.ground_truth``).
         keys: per-sample indices.
+        matches: condition -> its match record (``keep_matches=True``; ``eval.bootstrap``), else empty.
         scenes: per-sample scene (``meta["scene"]`` of real data, whose key frames share one; else the index).
         prev_T_ego: per-sample (4, 4) current ego -> previous key frame (sequences; empty for single frames).
     """
@@ -49,6 +50,7 @@ class BenchmarkResult:
     ground_truths: list[dict[str, Any]] = field(default_factory=list)
     keys: list[int] = field(default_factory=list)
     scenes: list[str] = field(default_factory=list)
+    matches: dict[str, dict[str, Any]] = field(default_factory=dict)
     prev_T_ego: list[Any] = field(default_factory=list)
 
 
@@ -154,6 +156,7 @@ def run_benchmark(
     device: torch.device | str | None = None,
     corruption: Mapping[str, Any] | None = None,
     condition_batch: int = 32,
+    keep_matches: bool = False,
 ) -> BenchmarkResult:
     """Score ``model`` on every condition.
 
@@ -174,6 +177,7 @@ def run_benchmark(
         corruption: options of the corruptions (protocol, native_size, resolution), see ``condition_inputs``.
         condition_batch: samples per forward when the view-dropping conditions of a batch run stacked (from
             shared features): up to ``condition_batch // B`` conditions at once.
+        keep_matches: also keep every condition's match record from its scoring (``result.matches``).
     """
     if not conditions:
         raise ValueError("run_benchmark: no conditions")
@@ -237,7 +241,9 @@ def run_benchmark(
         raise ValueError("run_benchmark: the data loader gave no samples")
     for cond in conditions:
         name = str(cond)
-        scores = metrics.score(result.predictions[name], result.ground_truths, class_names)
+        scores = metrics.score(result.predictions[name], result.ground_truths, class_names, keep_matches)
+        if keep_matches:
+            result.matches[name] = scores["matches"]
         result.rows.append(
             {
                 "condition": name,

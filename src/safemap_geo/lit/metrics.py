@@ -5,9 +5,7 @@
   mod C) through ``eval.decode_predictions``; the normalised -> metric conversion is ``BevGrid``'s.
 - :func:`ground_truth`: the batch's GT vectors as numpy.
 - :func:`score`: Chamfer AP of a list of samples (``eval.chamfer_ap.evaluate``) ->
-  ``{"mAP", "AP": {class: ap}}``.
-- :func:`match_records`: every condition's match record (``evaluate(..., return_matches=True)``), for the
-  scene bootstrap (``eval.bootstrap``).
+  ``{"mAP", "AP": {class: ap}}``, and on request the match record of the scene bootstrap (``eval.bootstrap``).
 - :func:`sample_keys`: stable per-sample identities (the dataset index) for seeding and de-duplication.
 - :func:`sample_scenes`: the scene of each sample (real data: ``meta["scene"]``), for the scene bootstrap.
 """
@@ -27,7 +25,6 @@ __all__ = [
     "calibration_inputs",
     "decode_outputs",
     "ground_truth",
-    "match_records",
     "sample_keys",
     "sample_scenes",
     "score",
@@ -120,31 +117,18 @@ def score(
     predictions: Sequence[Mapping[str, Any]],
     ground_truths: Sequence[Mapping[str, Any]],
     class_names: Sequence[str] = CLASS_NAMES,
+    return_matches: bool = False,
 ) -> dict[str, Any]:
-    """Chamfer AP over a data set: ``{"mAP": float, "AP": {class_name: float}}``."""
+    """Chamfer AP over a data set: ``{"mAP": float, "AP": {class_name: float}}``, plus ``matches`` (the
+    match record of ``evaluate(..., return_matches=True)``) when asked."""
     from safemap_geo.eval.chamfer_ap import evaluate
 
     if len(predictions) != len(ground_truths):
         raise ValueError(f"score: {len(predictions)} predictions for {len(ground_truths)} samples")
-    result = evaluate(list(predictions), list(ground_truths), class_names=tuple(class_names))
-    return {"mAP": float(result["mAP"]), "AP": {str(k): float(v) for k, v in result["AP"].items()}}
-
-
-def match_records(
-    predictions: Mapping[str, Sequence[Mapping[str, Any]]],
-    ground_truths: Sequence[Mapping[str, Any]],
-    class_names: Sequence[str] = CLASS_NAMES,
-) -> dict[str, dict[str, np.ndarray]]:
-    """Condition -> match record of its predictions against the shared GT (``evaluate``'s ``matches``)."""
-    from safemap_geo.eval.chamfer_ap import evaluate
-
-    out = {}
-    for name, preds in predictions.items():
-        if len(preds) != len(ground_truths):
-            raise ValueError(
-                f"match_records: {name} has {len(preds)} predictions for {len(ground_truths)} samples"
-            )
-        out[name] = evaluate(list(preds), list(ground_truths), tuple(class_names), return_matches=True)[
-            "matches"
-        ]
+    result = evaluate(
+        list(predictions), list(ground_truths), class_names=tuple(class_names), return_matches=return_matches
+    )
+    out = {"mAP": float(result["mAP"]), "AP": {str(k): float(v) for k, v in result["AP"].items()}}
+    if return_matches:
+        out["matches"] = result["matches"]
     return out
