@@ -129,6 +129,11 @@ def test_decisive_study_reads_its_arms_from_config():
         assert (
             f"trainer.max_steps={spec['screen_steps']}" in by_name[f"train {arm} s{seeds[0]}"].stage.overrides
         )
+    # the first seed of every arm, deciding arms first, then the further seeds
+    names = [s.name for s in stages if s.name.startswith("train ") and s.name != "train baseline"]
+    first = [f"train {a} s{seeds[0]}" for a in deciding + screened]
+    assert names[: len(first)] == first
+    assert names[len(first) :] == [f"train {a} s{x}" for x in seeds[1:] for a in deciding]
     naive = by_name["train naive-maskaug s0"].stage.overrides
     assert "model.masking_style=naive" in naive and "experiment=robust_maskaug" in naive
     assert f"protocol={spec['protocol']}" in naive

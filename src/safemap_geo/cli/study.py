@@ -149,8 +149,8 @@ def build_config_study(
     reference: str | None = None,
     eval_size: int | None = None,
 ) -> list[StudyStage]:
-    """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then every arm and
-    seed.
+    """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then the first seed
+    of every arm (deciding arms first), then the further seeds of the deciding arms.
 
     Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first
     seed at ``screen_steps`` (null: their experiment's steps). Sequence arms (``sequence: true``) train and
@@ -215,8 +215,11 @@ def build_config_study(
             after=("train baseline",),
         ),
     ]
-    runs = [(a, x) for x in seeds for a in chosen if a.get("decides")]
+    # the first seed of every arm (deciding arms first) comes before the further seeds of the deciding arms,
+    # so a partial study has every arm's first-seed result
+    runs = [(a, seeds[0]) for a in chosen if a.get("decides")]
     runs += [(a, seeds[0]) for a in chosen if not a.get("decides")]
+    runs += [(a, x) for x in seeds[1:] for a in chosen if a.get("decides")]
     protocol = (f"protocol={spec['protocol']}",) if spec.get("protocol") else ()
     for arm, seed in runs:
         name, run = arm["name"], f"{out}/{arm['name']}-s{seed}"
