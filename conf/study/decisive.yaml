@@ -55,6 +55,8 @@ compare:
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_BACK"], target: 3.0}
   - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: persistent}
   - {a: safemap-ray+bevfusion, b: informed-maskaug+bevfusion, conditions: persistent}
+  # what the previous frame adds while it still has the missing camera (the current frames are the same scenes)
+  - {a: informed-maskaug+bevfusion, b: informed-maskaug, conditions: missing}
 # --smoke: appended to every stage (toy sizes, a few steps; the corruption group is dropped)
 smoke:
   train:
