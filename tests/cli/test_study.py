@@ -238,7 +238,7 @@ def test_summary_pairs_finished_seeds_and_writes_comparisons(tmp_path, capsys):
     assert text.strip() in capsys.readouterr().out  # printed as written
     line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
     assert "+2.0 ± 0.0" in line and line.endswith("| 2 |")  # seeds 0 and 1 only
-    assert "| safemap-image | 50.0 | 1 |" in text  # the wedge table
+    assert "| safemap-image | 50.0 (n 3) | 1 |" in text  # the wedge table
     (tmp_path / "wedge_broken.json").write_text("{")
     assert study.main(args) == 2
     assert "wedge_broken.json is not valid JSON" in capsys.readouterr().err

@@ -126,4 +126,4 @@ def test_wedge_summary_weights_cameras_by_their_gt_then_means_over_seeds():
     persistent = wedge_summary(docs, "persistent")
     assert [(w["group"], w["mean"]) for w in persistent] == [("outside", pytest.approx(90.0))]
     table = wedge_to_markdown(wedge_summary(docs))
-    assert "| a | 20.0 | 51.7 ± 7.1 | 2 |" in table
+    assert "| a | 20.0 (n 4) | 51.7 ± 7.1 (n 15) | 2 |" in table

@@ -136,7 +136,7 @@ def summarize_study(spec: dict, out: str) -> str:
         if wedge:
             text += (
                 f"\nAP by wedge group under {kind}:<CAM> (cameras weighted by their GT instances, mAP %, "
-                "± std over seeds):\n\n"
+                "± std over seeds; n: mean GT instances per condition):\n\n"
             )
             text += wedge_to_markdown(wedge)
     with atomic_open(os.path.join(out, "comparisons.md"), "w") as fh:

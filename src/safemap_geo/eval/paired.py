@@ -167,7 +167,8 @@ def comparisons_to_markdown(comparisons: Sequence[Mapping[str, Any]]) -> str:
 
 
 def wedge_to_markdown(wedge: Sequence[Mapping[str, Any]]) -> str:
-    """Markdown table of :func:`wedge_summary`: a row per model, a column per group (mean ± std, seeds)."""
+    """Markdown table of :func:`wedge_summary`: a row per model, a column per group (mean ± std over seeds,
+    then the mean GT instances per condition, ``n``, so a group of a few instances reads as such)."""
     groups = sorted({w["group"] for w in wedge})
     cell = {(w["model"], w["group"]): w for w in wedge}
     rows = []
@@ -176,7 +177,7 @@ def wedge_to_markdown(wedge: Sequence[Mapping[str, Any]]) -> str:
         for g in groups:
             w = cell.get((m, g))
             std = "" if w is None or w["std"] is None else f" ± {w['std']:.1f}"
-            line.append("-" if w is None else f"{w['mean']:.1f}{std}")
+            line.append("-" if w is None else f"{w['mean']:.1f}{std} (n {w['num_gt']:.0f})")
         line.append(str(max(cell[(m, g)]["seeds"] for g in groups if (m, g) in cell)))
         rows.append(line)
     return md_table(["model", *groups, "seeds"], rows) + "\n"
