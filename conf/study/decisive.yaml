@@ -1,6 +1,6 @@
 # The decisive SafeMap study (docs/temporal.md): where SafeMap's gain over view masking comes from.
 #   safemap-study --study decisive --list            # the commands
-#   safemap-study --study decisive --jobs 2          # run it (two one-thread jobs; resumable: markers in <out>/.done)
+#   safemap-study --study decisive --jobs 2          # run it (two stages at once; resumable: markers in <out>/.done)
 #   safemap-study --study decisive --smoke --out /tmp/smoke   # the whole chain at toy size (a few steps each)
 # Every arm fine-tunes the same reference baseline checkpoint with random view masking for the same steps; the
 # numbers are scored on the `split` below with each run's last checkpoint (no selection on validation).
@@ -9,6 +9,10 @@ reference:
   run: runs/reference/baseline
   experiment: reference
 split: test
+# torch threads per stage, fixed so that what a stage computes does not follow the machine (its cores,
+# --jobs, the stages beside it): every stage one, the reference's training two
+threads: 1
+reference_threads: 2
 eval_size: 200
 seeds: [0, 1, 2]
 # every arm's training protocol (conf/protocol/: 3600 steps); screened arms: fewer steps, the first seed only

@@ -1,13 +1,17 @@
 # The seeded SafeMap comparison (`make study`): every arm fine-tunes the reference baseline with the same random
 # view masking for the same steps; the arms differ in the SafeMap modules only.
 #   safemap-study --list                  # the commands
-#   safemap-study --jobs 2                # run it (two one-thread jobs; resumable: markers in <out>/.done)
+#   safemap-study --jobs 2                # run it (two stages at once; resumable: markers in <out>/.done)
 # Each run's last checkpoint is scored on the `split` below (no selection on validation).
 out: runs/robust
 reference:
   run: runs/reference/baseline
   experiment: reference
 split: test
+# torch threads per stage, fixed so that what a stage computes does not follow the machine (its cores,
+# --jobs, the stages beside it): every stage one, the reference's training two
+threads: 1
+reference_threads: 2
 eval_size: 200
 seeds: [0, 1]
 # null: the arms that do not decide (the module ablations) run the first seed at their experiment's steps

@@ -75,13 +75,24 @@ def test_run_stages_respects_dependencies_skips_and_failures(tmp_path, monkeypat
     ]
     assert study.run_stages(stages, jobs=2, markers=tmp_path) == 0
     assert [c[0][-1] for c in started] == ["b", "c"]  # a skipped, c after b
-    cpus = study.os.cpu_count() or 1
-    assert started[0][1]["OMP_NUM_THREADS"] == str(cpus)  # b starts alone: every core
     started.clear()
-    stages = [S(St("p", "m", ("p",))), S(St("q", "m", ("q",))), S(St("r", "m", ("r",)), after=("p", "q"))]
-    assert study.run_stages(stages, jobs=2) == 0
-    threads = [c[1]["OMP_NUM_THREADS"] for c in started]
-    assert threads == [str(max(1, cpus // 2))] * 2 + [str(cpus)]  # p and q share the cores; r runs alone
+    # every stage runs with its own thread count, whether it starts alone or beside another, whatever --jobs
+    stages = [
+        S(St("p", "m", ("p",)), threads=2),
+        S(St("q", "m", ("q",)), threads=1),
+        S(St("r", "m", ("r",)), after=("p", "q"), threads=1),
+    ]
+    for jobs in (1, 2, 3):
+        monkeypatch.setenv("OMP_NUM_THREADS", "7")
+        assert study.run_stages(stages, jobs=jobs) == 0
+        assert [(c[0][-1], c[1]["OMP_NUM_THREADS"], c[1]["MKL_NUM_THREADS"]) for c in started] == [
+            ("p", "2", "2"),
+            ("q", "1", "1"),
+            ("r", "1", "1"),
+        ]
+        started.clear()
+    assert study.run_stages([S(St("u", "m", ("u",)))], jobs=2) == 0
+    assert started[0][1]["OMP_NUM_THREADS"] == "7"  # no count of its own: the environment's
     started.clear()
     stages = [S(St("x", "m", ("fail",))), S(St("y", "m", ("y",)), after=("x",))]
     assert study.run_stages(stages, jobs=1) == 3
@@ -94,6 +105,9 @@ def test_list_prints_commands(capsys):
     assert study.main(["--list", "--seeds", "3"]) == 0
     out = capsys.readouterr().out
     assert "safemap_geo.cli.train experiment=robust_safemap model_name=safemap-image seed=3" in out
+    assert (
+        "\nOMP_NUM_THREADS=2 " in out and "OMP_NUM_THREADS=1 " in out
+    )  # the thread count is part of a stage
     assert study.main(["--seeds", "1", "1"]) == 2
 
 
@@ -146,6 +160,12 @@ def test_decisive_study_reads_its_arms_from_config():
     assert "ckpt_path=runs/decisive/temporal-ray-gpvr-s0/checkpoints/last.ckpt" in ev
     assert "corruption" not in " ".join(by_name["evaluate temporal-ray-gpvr s1"].stage.overrides)
     assert "persistent" not in " ".join(by_name["evaluate safemap-image s0"].stage.overrides)  # single frames
+    # fixed thread counts: the reference's training two, every other stage one, on any machine
+    assert (spec["reference_threads"], spec["threads"]) == (2, 1)
+    assert by_name["train baseline"].threads == 2
+    assert {s.threads for s in stages if s.name != "train baseline"} == {1}
+    plain = study.build_config_study({k: v for k, v in spec.items() if "threads" not in k})
+    assert {s.threads for s in plain} == {1}  # the default: one thread, the reference too
 
 
 def test_config_study_split_is_one_override_and_smoke_is_tiny(tmp_path):
@@ -183,6 +203,10 @@ def test_load_study_rejects_bad_files(tmp_path):
     bad.write_text("arm: []\n")
     with pytest.raises(ValueError, match="unknown keys"):
         study.load_study(str(bad))
+    for value in ("0", "1.5", "true", "two"):
+        bad.write_text(f"threads: {value}\narms: [{{name: a, experiment: e}}]\n")
+        with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+            study.load_study(str(bad))
 
 
 @pytest.mark.parametrize(

@@ -112,6 +112,9 @@ def test_trained_run_writes_best_and_last(trained_run):
     assert ckpt["run_config"]["model"]["_target_"] == "safemap_geo.models.MapTRLite"
     metrics = (trained_run / "csv" / "version_0" / "metrics.csv").read_text()
     assert "val/mAP" in metrics and "train/loss" in metrics
+    (start,) = json.loads((trained_run / "environment.json").read_text())  # the machine setting it ran on
+    assert start["start_step"] == 0 and start["torch"] == torch.__version__
+    assert start["cpu_capability"] and start["torch_threads"] >= 1
 
 
 def test_resume_after_crash_continues_from_checkpoint(tmp_path, run_cli, tiny_train_overrides):
@@ -136,6 +139,9 @@ def test_resume_after_crash_continues_from_checkpoint(tmp_path, run_cli, tiny_tr
     # the crashed run planned 100 steps; the resumed run's schedule spans its own 4
     assert ckpt["lr_schedulers"][0]["lr_lambdas"][0]["total_steps"] == 4
     assert "the checkpoint's schedule spans 100 steps, this run 4" in proc.stdout + proc.stderr
+    starts = json.loads((tmp_path / "environment.json").read_text())
+    assert [s["start_step"] for s in starts] == [0, 2]  # the fresh start, then the resume at step 2
+    assert "on another setting" not in proc.stdout + proc.stderr
     resumed = (tmp_path / "csv" / "version_1" / "metrics.csv").read_text().splitlines()
     steps = {int(line.split(",")[header_index(resumed[0], "step")]) for line in resumed[1:]}
     assert min(steps) >= 2

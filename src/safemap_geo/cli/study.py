@@ -13,7 +13,7 @@ the training seed, so the summary is a mean ± std over seeds.
 
 ::
 
-    python -m safemap_geo.cli.study --jobs 2         # two stages at once, one thread each (faster on 2 cores)
+    python -m safemap_geo.cli.study --jobs 2         # two stages at once (threads: the study file's)
     python -m safemap_geo.cli.study --list           # print the commands only
     python -m safemap_geo.cli.study --seeds 0 --override trainer.max_steps=300
     python -m safemap_geo.cli.study --study decisive --list
@@ -57,10 +57,12 @@ REFERENCE_RUN = "runs/reference/baseline"
 
 @dataclass(frozen=True)
 class StudyStage:
-    """A :class:`~safemap_geo.cli.demo.Stage` with the names of the stages it waits for."""
+    """A :class:`~safemap_geo.cli.demo.Stage` with the names of the stages it waits for and the torch thread
+    count it runs with (None: the environment's)."""
 
     stage: Stage
     after: tuple[str, ...] = field(default_factory=tuple)
+    threads: int | None = None
 
     @property
     def name(self) -> str:
@@ -81,6 +83,8 @@ _STUDY_KEYS = {
     "conditions",
     "arms",
     "smoke",
+    "threads",
+    "reference_threads",
 }
 DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
@@ -133,6 +137,12 @@ def load_study(name: str) -> dict:
             raise ValueError(f"study {path}: comparison {c!r} names unknown arms {unknown_arms}")
         if c.get("target") is not None and not isinstance(c["target"], (int, float)):
             raise ValueError(f"study {path}: comparison target must be a number of mAP points, got {c!r}")
+    for key in ("threads", "reference_threads"):
+        value = spec.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(
+                f"study {path}: {key} must be an integer >= 1 (torch threads per stage), got {value!r}"
+            )
     return spec
 
 
@@ -160,6 +170,11 @@ def build_config_study(
     ``wedge_split: false``, into ``<out>/report.json``, and saves its match records for the summary's scene
     bootstrap. ``reference`` / ``eval_size`` replace the spec's
     reference run and evaluation size.
+
+    Every stage runs with a fixed torch thread count, ``threads`` (default 1), the reference's training with
+    ``reference_threads`` (default ``threads``): a CPU kernel split over another number of threads sums in
+    another order, so the count is part of what a stage computes and must not follow the machine's cores or
+    which stages happen to run beside it.
     """
     out = out or spec.get("out", "runs/study")
     seeds = list(seeds if seeds is not None else spec.get("seeds", [0]))
@@ -177,6 +192,8 @@ def build_config_study(
     size = int(eval_size if eval_size is not None else spec.get("eval_size", 200))
     if size < 1:
         raise ValueError(f"study: the evaluation size must be >= 1, got {size}")
+    threads = int(spec.get("threads") or 1)
+    ref_threads = int(spec.get("reference_threads") or threads)
     conds = spec.get("conditions", {})
     first = [] if smoke else list(conds.get("first_seed", []))
     tiny_train = tuple(spec.get("smoke", {}).get("train", [])) if smoke else ()
@@ -199,6 +216,7 @@ def build_config_study(
                 (f"experiment={ref_exp}", f"hydra.run.dir={ref_run}", "ckpt_path=last", *tiny_train),
                 takes_extra=False,
             ),
+            threads=ref_threads,
         ),
         StudyStage(
             Stage(
@@ -213,6 +231,7 @@ def build_config_study(
                 ),
             ),
             after=("train baseline",),
+            threads=threads,
         ),
     ]
     # the first seed of every arm (deciding arms first) comes before the further seeds of the deciding arms,
@@ -249,6 +268,7 @@ def build_config_study(
                     takes_extra=True,
                 ),
                 after=("train baseline",),
+                threads=threads,
             )
         )
         cond = list(conds.get("sequence" if seq else "single", ["full", "missing"]))
@@ -268,6 +288,7 @@ def build_config_study(
                     ),
                 ),
                 after=(train,),
+                threads=threads,
             )
         )
     return stages
@@ -285,14 +306,13 @@ def run_stages(
     stage whose file exists is skipped: a rerun of an interrupted study picks up where it stopped (delete the
     folder to redo everything).
 
-    With ``jobs > 1`` each stage gets ``OMP_NUM_THREADS = max(1, cpu_count // jobs)`` so that the stages do
-    not oversubscribe the cores (on 2 cores two one-thread jobs beat one two-thread job by about 40%), except
-    a stage that starts alone with nothing else ready (the reference baseline every arm waits for): it gets
-    every core. A failed stage stops new stages from starting; the running ones finish.
+    Each stage with a ``threads`` count runs with ``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS`` set to it,
+    whatever ``jobs`` and the machine's cores: ``jobs`` decides how fast a study runs, never what it computes
+    (on 2 cores two one-thread jobs beat one two-thread job by about 40%). A failed stage stops new stages
+    from starting; the running ones finish.
     """
     if jobs < 1:
         raise ValueError(f"study: --jobs must be >= 1, got {jobs}")
-    cpus = os.cpu_count() or 1
     pending = list(stages)
     running: dict[str, tuple[subprocess.Popen, float]] = {}
     done: set[str] = set()
@@ -311,10 +331,8 @@ def run_stages(
             cmd = s.stage.command(extra)
             print(f"\n=== {s.name}: {shlex.join(cmd)}", flush=True)
             env = dict(os.environ)
-            if jobs > 1:
-                alone = not running and not ready
-                threads = cpus if alone else max(1, cpus // jobs)
-                env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(threads)
+            if s.threads is not None:
+                env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(s.threads)
             running[s.name] = (subprocess.Popen(cmd, env=env), time.perf_counter())
         if not running:
             if failed or pending:  # a failure, or stages waiting on one that failed
@@ -400,6 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for s in stages:
             print(
                 f"# {s.name}{' (after ' + ', '.join(s.after) + ')' if s.after else ''}\n"
+                f"{'' if s.threads is None else f'OMP_NUM_THREADS={s.threads} '}"
                 f"{shlex.join(s.stage.command(args.override))}"
             )
         return 0

@@ -11,7 +11,8 @@ Before training: every config value is checked (``error: ...`` and exit status 2
 directory must be writable with ``paths.min_free_mb`` free, and it is locked (a second training started in
 the same directory refuses). SIGTERM (SLURM, Kubernetes) ends the current batch, writes ``last.ckpt`` and
 exits with status 143; re-running the same command with ``ckpt_path=last`` resumes exactly
-(docs/reliability.md).
+(docs/reliability.md). Every start appends the machine setting it computes on (CPU instruction level, torch
+threads, versions) to ``<run dir>/environment.json`` and warns when a resume's differs.
 """
 
 from __future__ import annotations
@@ -74,11 +75,18 @@ def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
 
     seed_all(int(cfg.seed))
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), output_dir)
+    start_step = 0
     if cfg.get("ckpt_path") == "last" and ckpt_path is None:
         log.info("ckpt_path=last: no checkpoint in %s/checkpoints yet, starting a fresh run", output_dir)
     elif ckpt_path is not None:
-        check_resume_compatible(cfg, ckpt_path)
+        start_step = check_resume_compatible(cfg, ckpt_path)
         log.info("resuming from %s", ckpt_path)
+    if (
+        _is_launcher_process()
+        and cfg.get("train", True)
+        and not OmegaConf.select(cfg, "trainer.fast_dev_run")
+    ):
+        _record_environment(output_dir, start_step)
 
     datamodule = build_datamodule(cfg)
     module = build_lit_module(cfg)
@@ -138,9 +146,33 @@ def _train(cfg: DictConfig, output_dir: str) -> dict[str, Any]:
     return result
 
 
-def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
+def _record_environment(output_dir: str, start_step: int) -> None:
+    """Append this start's machine setting to ``<run>/environment.json``; warn when it differs from the
+    previous start's in what changes the floats (the resumed run then only approximates an uninterrupted
+    one)."""
+    from safemap_geo.utils.environment import record_start
+
+    entry, differences = record_start(output_dir, start_step)
+    log.info(
+        "computing on %s (%s, %d torch threads, torch %s)",
+        entry["cpu"],
+        entry["cpu_capability"],
+        entry["torch_threads"],
+        entry["torch"],
+    )
+    if differences:
+        log.warning(
+            "resumed at step %d on another setting than the previous start (%s): from here the run computes "
+            "other floats than an uninterrupted run would (docs/reliability.md)",
+            start_step,
+            "; ".join(differences),
+        )
+
+
+def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> int:
     """Refuse to resume a checkpoint whose network (``model``, ``rig``, ``grid``) was configured differently,
     or whose saved checkpoint-callback paths leave its checkpoint folder (``lit.trusted.vet_resume_state``).
+    Returns the checkpoint's global step.
 
     Raises:
         ValueError: naming the differing sections and how to start over (or the path that leaves the folder).
@@ -151,9 +183,10 @@ def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
 
     ckpt = load_checkpoint(ckpt_path)
     vet_resume_state(ckpt, str(ckpt_path))
+    step = int(ckpt.get("global_step", 0) or 0)
     saved = ckpt.get("run_config")
     if not isinstance(saved, dict):
-        return
+        return step
     current = run_config(cfg)
     differ = [k for k in ("model", "rig", "grid") if k in saved and saved.get(k) != current.get(k)]
     if differ:
@@ -162,6 +195,7 @@ def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> None:
             f"{'/'.join(differ)} config; "
             "resume only the same run (delete that run directory or pick another hydra.run.dir to start over)"
         )
+    return step
 
 
 def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""Small helpers shared by the training stack: seeding, atomic file writes, logging, paths.
+"""Small helpers shared by the training stack: seeding, atomic file writes, logging, paths, the machine
+setting a run computes on (``utils.environment``).
 
 This package imports nothing else of safemap_geo. Its names load on first use, so that a light user (the
 vector evaluator) that needs only the file writers does not import torch.

@@ -1,0 +1,95 @@
+"""What a run computes on: library versions, the CPU's vector instruction level, the torch thread count.
+
+Two runs of the same config and seed compute the same floats only where these agree: torch, MKL and oneDNN
+pick their kernels by the CPU's instruction level (``torch.backends.cpu.get_cpu_capability()``: AVX512,
+AVX2, ...), and a CPU kernel split over another number of threads sums in another order. Training records
+them per start in ``<run>/environment.json`` (:func:`record_start`), so a number can be traced to the
+machine that produced it and a resume on another setting is flagged (docs/reliability.md).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+from importlib import metadata
+from typing import Any
+
+__all__ = ["COMPUTE_KEYS", "ENVIRONMENT_FILE", "compute_differences", "environment_info", "record_start"]
+
+ENVIRONMENT_FILE = "environment.json"
+# the entries whose change changes the floats a run computes
+COMPUTE_KEYS = ("torch", "cpu_capability", "torch_threads", "cuda_device")
+_PACKAGES = ("torch", "kornia", "lightning", "numpy", "opencv-contrib-python-headless")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def environment_info() -> dict[str, Any]:
+    """``{python, <package versions>, cpu, logical_cpus, cpu_capability, torch_threads, cuda_device}`` of this
+    process now (``cuda_device`` None without a GPU)."""
+    import torch
+
+    info: dict[str, Any] = {"python": platform.python_version()}
+    info.update({p: _version(p) for p in _PACKAGES})
+    info["torch"] = torch.__version__  # the build actually imported (a local +cpu tag included)
+    info.update(
+        cpu=_cpu_model(),
+        logical_cpus=os.cpu_count(),
+        cpu_capability=torch.backends.cpu.get_cpu_capability(),
+        torch_threads=torch.get_num_threads(),
+        cuda_device=torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+    )
+    return info
+
+
+def compute_differences(before: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """``"key a -> b"`` for each :data:`COMPUTE_KEYS` entry that differs between two environments."""
+    return [f"{k} {before.get(k)} -> {now.get(k)}" for k in COMPUTE_KEYS if before.get(k) != now.get(k)]
+
+
+def record_start(run_dir: str | os.PathLike, step: int) -> tuple[dict[str, Any], list[str]]:
+    """Append this process's environment, with the global ``step`` the run starts (or resumes) at, to
+    ``<run_dir>/environment.json`` (a list, one entry per start, written atomically).
+
+    Returns the entry and :func:`compute_differences` from the previous start (empty for the first one). A
+    file that is not such a list is set aside as ``environment.json.unreadable`` and a new list begins.
+    """
+    from safemap_geo.utils.io import atomic_write_json
+
+    path = os.path.join(os.fspath(run_dir), ENVIRONMENT_FILE)
+    starts: list[dict[str, Any]] = []
+    if os.path.isfile(path):
+        try:
+            with open(path, encoding="utf-8") as fh:
+                starts = json.load(fh)
+            if not isinstance(starts, list) or not all(isinstance(s, dict) for s in starts):
+                raise ValueError("not a list of objects")
+        except ValueError:
+            os.replace(path, path + ".unreadable")
+            starts = []
+    entry = {
+        "start_step": int(step),
+        "time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        **environment_info(),
+    }
+    differences = compute_differences(starts[-1], entry) if starts else []
+    atomic_write_json(path, [*starts, entry])
+    return entry, differences
