@@ -21,13 +21,7 @@ def test_environment_info_names_what_changes_the_floats():
 
 
 def test_record_start_appends_one_entry_per_start_and_reports_differences(tmp_path, monkeypatch):
-    setting = {
-        "torch": "2.13.0",
-        "cpu_capability": "AVX2",
-        "torch_threads": 1,
-        "cuda_device": None,
-        "cpu": "x",
-    }
+    setting = dict(SETTING)
     monkeypatch.setattr(env, "environment_info", lambda: dict(setting))
     first, diff = env.record_start(tmp_path, 0)
     assert first["start_step"] == 0 and diff == []
@@ -53,13 +47,7 @@ def test_an_unreadable_record_is_set_aside_and_a_new_one_begins(tmp_path, text):
 
 
 def test_training_warns_when_a_resume_computes_on_another_setting(tmp_path, monkeypatch, caplog):
-    setting = {
-        "torch": "2.13.0",
-        "cpu_capability": "AVX2",
-        "torch_threads": 1,
-        "cuda_device": None,
-        "cpu": "x",
-    }
+    setting = dict(SETTING)
     monkeypatch.setattr(env, "environment_info", lambda: dict(setting))
     caplog.set_level(logging.INFO, logger="safemap_geo.cli.train")
     train_cli._record_environment(str(tmp_path), 0)
