@@ -72,7 +72,7 @@ def record_start(run_dir: str | os.PathLike, step: int) -> tuple[dict[str, Any],
     Returns the entry and :func:`compute_differences` from the previous start (empty for the first one). A
     file that is not such a list is set aside as ``environment.json.unreadable`` and a new list begins.
     """
-    from safemap_geo.utils.io import atomic_write_json
+    from safemap_geo.utils.io import atomic_replace, atomic_write_json
 
     path = os.path.join(os.fspath(run_dir), ENVIRONMENT_FILE)
     starts: list[dict[str, Any]] = []
@@ -83,7 +83,7 @@ def record_start(run_dir: str | os.PathLike, step: int) -> tuple[dict[str, Any],
             if not isinstance(starts, list) or not all(isinstance(s, dict) for s in starts):
                 raise ValueError("not a list of objects")
         except ValueError:
-            os.replace(path, path + ".unreadable")
+            atomic_replace(path, path + ".unreadable")
             starts = []
     entry = {
         "start_step": int(step),
