@@ -105,9 +105,8 @@ def test_list_prints_commands(capsys):
     assert study.main(["--list", "--seeds", "3"]) == 0
     out = capsys.readouterr().out
     assert "safemap_geo.cli.train experiment=robust_safemap model_name=safemap-image seed=3" in out
-    assert (
-        "\nOMP_NUM_THREADS=2 " in out and "OMP_NUM_THREADS=1 " in out
-    )  # the thread count is part of a stage
+    # the thread count is part of a stage
+    assert "\nOMP_NUM_THREADS=2 " in out and "OMP_NUM_THREADS=1 " in out
     assert study.main(["--seeds", "1", "1"]) == 2
 
 

@@ -21,7 +21,8 @@ __all__ = ["COMPUTE_KEYS", "ENVIRONMENT_FILE", "compute_differences", "environme
 ENVIRONMENT_FILE = "environment.json"
 # the entries whose change changes the floats a run computes
 COMPUTE_KEYS = ("torch", "cpu_capability", "torch_threads", "cuda_device")
-_PACKAGES = ("torch", "kornia", "lightning", "numpy", "opencv-contrib-python-headless")
+# looked up by distribution name (torch's version comes from the build actually imported)
+_PACKAGES = ("kornia", "lightning", "numpy", "opencv-contrib-python-headless")
 
 
 def _version(dist: str) -> str | None:
@@ -47,9 +48,8 @@ def environment_info() -> dict[str, Any]:
     process now (``cuda_device`` None without a GPU)."""
     import torch
 
-    info: dict[str, Any] = {"python": platform.python_version()}
+    info: dict[str, Any] = {"python": platform.python_version(), "torch": torch.__version__}
     info.update({p: _version(p) for p in _PACKAGES})
-    info["torch"] = torch.__version__  # the build actually imported (a local +cpu tag included)
     info.update(
         cpu=_cpu_model(),
         logical_cpus=os.cpu_count(),
