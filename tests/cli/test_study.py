@@ -127,6 +127,124 @@ def test_markers_make_a_rerun_skip_finished_stages(tmp_path, monkeypatch):
     assert started == ["e"]
 
 
+_SPIN = """
+import sys, time
+t = time.process_time()
+while time.process_time() - t < float(sys.argv[1]):
+    pass
+raise SystemExit(int(sys.argv[2]))
+"""
+_WAIT_FOR_SIGTERM = """
+import pathlib, signal, sys, time
+def stop(signum, frame):
+    pathlib.Path(sys.argv[1], "got-sigterm").write_text("")
+    raise SystemExit(143)
+signal.signal(signal.SIGTERM, stop)
+pathlib.Path(sys.argv[1], "ready").write_text("")
+time.sleep(60)
+raise SystemExit(0)
+"""
+
+
+def _stage_modules(tmp_path, monkeypatch):
+    (tmp_path / "spin.py").write_text(_SPIN)
+    (tmp_path / "wait_for_sigterm.py").write_text(_WAIT_FOR_SIGTERM)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.setattr(study.time, "sleep", __import__("time").sleep)
+
+
+def test_the_ledger_records_every_stage_process_with_its_cpu_time(tmp_path, monkeypatch):
+    import json
+
+    from safemap_geo.cli.study_state import COST_FILE, cost_summary
+
+    _stage_modules(tmp_path, monkeypatch)
+    S, St = study.StudyStage, study.Stage
+    stages = [
+        S(St("train a s0", "spin", ("0.3", "0")), threads=2),
+        S(St("evaluate a s0", "spin", ("0.2", "0")), after=("train a s0",), threads=1),
+        S(St("train b s0", "spin", ("0.1", "5")), threads=1),
+    ]
+    out = tmp_path / "out"
+    assert study.run_stages(stages, jobs=1, markers=out / ".done", ledger=out) == 5
+    records = json.loads((out / COST_FILE).read_text())
+    assert [(r["stage"], r["exit"], r["threads"]) for r in records] == [
+        ("train a s0", 0, 2),
+        ("evaluate a s0", 0, 1),
+        ("train b s0", 5, 1),  # a failed process is spent too
+    ]
+    for r, spun in zip(records, (0.3, 0.2, 0.1)):
+        assert spun <= r["cpu_s"] <= r["wall_s"] + 0.2  # its own CPU time, not the runner's or a sibling's
+    table = cost_summary(out)
+    row = next(x for x in table.splitlines() if x.startswith("| a |"))
+    train_h, eval_h = (float(v) for v in row.split("|")[2:4])
+    assert train_h == pytest.approx(2 * records[0]["wall_s"] / 3600, abs=0.006)  # wall time x threads
+    assert table.splitlines()[-1].endswith("| 3 |")
+    # a rerun appends: the ledger keeps what every attempt cost
+    (out / ".done" / "evaluate_a_s0").unlink()
+    assert study.run_stages(stages[:2], jobs=1, markers=out / ".done", ledger=out) == 0
+    assert [r["stage"] for r in json.loads((out / COST_FILE).read_text())][3:] == ["evaluate a s0"]
+    (out / COST_FILE).write_text("[{")
+    alone = [S(St("evaluate c s0", "spin", ("0.0", "0")))]
+    assert study.run_stages(alone, ledger=out) == 0  # a broken ledger is set aside, never blocks a run
+    assert (out / (COST_FILE + ".unreadable")).read_text() == "[{"
+    assert len(json.loads((out / COST_FILE).read_text())) == 1
+    (out / COST_FILE).write_text('[{"stage": "train a s0"}]')
+    with pytest.raises(ValueError, match="not a cost ledger"):
+        cost_summary(out)
+    assert cost_summary(tmp_path / "nowhere") == ""
+
+
+def test_sigterm_stops_the_running_stages_records_them_and_starts_nothing(tmp_path, monkeypatch):
+    import json
+    import os
+    import signal
+    import threading
+    import time
+
+    _stage_modules(tmp_path, monkeypatch)
+    S, St = study.StudyStage, study.Stage
+    stages = [
+        S(St("train a s0", "wait_for_sigterm", (str(tmp_path),)), threads=1),
+        S(St("evaluate a s0", "spin", ("0.0", "0")), after=("train a s0",)),
+    ]
+
+    def stop_when_ready():
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "ready").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGTERM)  # the runner only: it passes the signal on
+
+    before = signal.getsignal(signal.SIGTERM)
+    threading.Thread(target=stop_when_ready, daemon=True).start()
+    out = tmp_path / "out"
+    assert study.run_stages(stages, jobs=2, markers=out / ".done", ledger=out) == 143
+    assert (tmp_path / "got-sigterm").exists()
+    records = json.loads((out / "cost.json").read_text())
+    assert [(r["stage"], r["exit"]) for r in records] == [("train a s0", 143)]  # evaluate never started
+    assert not (out / ".done").exists()  # a stopped stage is not done: the same command resumes it
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_status_and_summary_say_what_the_study_has_cost(tmp_path, capsys):
+    from safemap_geo.cli.study_state import record_cost
+    from safemap_geo.eval.report import write_json_atomic
+
+    out = tmp_path / "out"
+    record_cost(out, "train baseline", 0.0, 3600.0, 7000.0, 2, 0)
+    record_cost(out, "train x s0", 0.0, 1800.0, 1700.0, 1, 143)
+    record_cost(out, "train x s0", 0.0, 1800.0, 1750.0, 1, 0)
+    record_cost(out, "evaluate x s1", 0.0, 360.0, 350.0, None, 0)
+    stages = study.build_config_study(study.load_study("decisive"), str(out), seeds=[0])
+    text = study.study_status(stages, str(out))
+    assert "| baseline | 2.00 | 0.00 | 1.94 | 1 |" in text
+    assert "| x | 1.00 | 0.10 | 1.06 | 3 |" in text  # both parts of the resumed training; eval: its CPU time
+    assert "| **total** | 3.00 | 0.10 | 3.00 | 4 |" in text
+    write_json_atomic(out / "report.json", {"results": [], "summary": {}})
+    assert study.main(["--study", "decisive", "--out", str(out), "--summary"]) == 0
+    assert "| **total** | 3.00 | 0.10 | 3.00 | 4 |" in (out / "comparisons.md").read_text()
+
+
 # ------------------------------------------------------------ config-defined studies (conf/study/*.yaml)
 def test_decisive_study_reads_its_arms_from_config():
     spec = study.load_study("decisive")
@@ -362,6 +480,11 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
         "train_baseline",
         "train_temporal-ray-gpvr_s0",
     ]
+    cost = json.loads((out / "cost.json").read_text())  # what every stage process spent
+    assert sorted(r["stage"] for r in cost) == sorted(
+        p.name.replace("_", " ") for p in (out / ".done").iterdir()
+    )
+    assert all(r["exit"] == 0 and r["cpu_s"] > 0 for r in cost)
 
 
 def test_status_shows_done_in_progress_and_pending(tmp_path, capsys):

@@ -23,7 +23,9 @@ Finished stages leave a marker in ``<out>/.done/``, so a rerun skips them (delet
 and training stages pass ``ckpt_path=last``: an interrupted training resumes. The reference's training is a
 stage like the others: a reference that exists but has not reached its planned steps (a study interrupted
 while training it, or one trained elsewhere and cut short) is trained on to them, and one that has them
-resumes and stops at once; ``--status`` shows each stage's state. ``--smoke`` runs a study at toy
+resumes and stops at once; ``--status`` shows each stage's state. SIGTERM stops the running stages (a
+training writes ``last.ckpt``) and starts nothing new. Every stage process that ends is recorded with its
+wall and CPU time in ``<out>/cost.json``; ``--status`` and ``--summary`` add up what the study has spent. ``--smoke`` runs a study at toy
 size, a few steps per stage, to check the whole chain; ``--arms`` keeps some arms only.
 """
 
@@ -31,15 +33,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shlex
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from safemap_geo.cli.demo import Stage
-from safemap_geo.cli.study_state import marker_path, study_status, summarize_study
+from safemap_geo.cli.study_state import marker_path, record_cost, study_status, summarize_study
+from safemap_geo.cli.train import EXIT_SIGTERM
 
 __all__ = [
     "DEFAULT_STUDY",
@@ -294,70 +300,107 @@ def build_config_study(
     return stages
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU seconds of this process's ended and reaped children (and theirs)."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def run_stages(
     stages: Sequence[StudyStage],
     extra: Sequence[str] = (),
     jobs: int = 1,
     markers: str | os.PathLike | None = None,
+    ledger: str | os.PathLike | None = None,
 ) -> int:
     """Run the stages, up to ``jobs`` at a time in dependency order; returns the first failing exit code.
 
     With ``markers`` (a folder) every stage that succeeds leaves an empty file named after it there, and a
     stage whose file exists is skipped: a rerun of an interrupted study picks up where it stopped (delete the
-    folder to redo everything).
+    folder to redo everything). With ``ledger`` (the study's output folder) every stage process that ends
+    is recorded in its ``cost.json`` (:func:`~safemap_geo.cli.study_state.record_cost`).
 
     Each stage with a ``threads`` count runs with ``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS`` set to it,
     whatever ``jobs`` and the machine's cores: ``jobs`` decides how fast a study runs, never what it computes
     (on 2 cores two one-thread jobs beat one two-thread job by about 40%). A failed stage stops new stages
-    from starting; the running ones finish.
+    from starting; the running ones finish. SIGTERM (to the runner, or to its process group) does the same:
+    the running stages get it (a training writes ``last.ckpt``), their ends are recorded, and the runner
+    returns 143 (128 + SIGTERM).
     """
     if jobs < 1:
         raise ValueError(f"study: --jobs must be >= 1, got {jobs}")
     pending = list(stages)
-    running: dict[str, tuple[subprocess.Popen, float]] = {}
+    running: dict[str, tuple[subprocess.Popen, float, float, int | None]] = {}
     done: set[str] = set()
     failed = 0
-    while pending or running:
-        ready = [s for s in pending if all(a in done for a in s.after)] if not failed else []
-        while ready and len(running) < jobs:
-            s = ready.pop(0)
-            pending.remove(s)
-            skip = marker_path(markers, s.name)
-            if skip and os.path.isfile(skip):
-                print(f"\n=== {s.name}: skipped ({skip} exists)", flush=True)
-                done.add(s.name)
-                ready = [r for r in pending if all(a in done for a in r.after)]
-                continue
-            cmd = s.stage.command(extra)
-            print(f"\n=== {s.name}: {shlex.join(cmd)}", flush=True)
-            env = dict(os.environ)
-            if s.threads is not None:
-                env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(s.threads)
-            running[s.name] = (subprocess.Popen(cmd, env=env), time.perf_counter())
-        if not running:
-            if failed or pending:  # a failure, or stages waiting on one that failed
-                return failed or 1
-            break
-        time.sleep(0.2)
-        for name, (proc, t0) in list(running.items()):
-            rc = proc.poll()
-            if rc is None:
-                continue
-            del running[name]
-            print(
-                f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in "
-                f"{time.perf_counter() - t0:.0f} s",
-                flush=True,
-            )
-            if rc == 0:
-                done.add(name)
-                marker = marker_path(markers, name)
-                if marker:
-                    os.makedirs(os.path.dirname(marker), exist_ok=True)
-                    open(marker, "w").close()
-            elif not failed:
-                failed = rc
-    return failed
+    stopping = False
+
+    def on_sigterm(signum, frame):
+        nonlocal stopping
+        if not stopping:
+            print("\n=== SIGTERM: stopping the running stages; run the same command to resume", flush=True)
+        stopping = True
+        for proc, *_ in running.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, on_sigterm) if main_thread else None
+    try:
+        while pending or running:
+            blocked = failed or stopping
+            ready = [s for s in pending if all(a in done for a in s.after)] if not blocked else []
+            while ready and len(running) < jobs:
+                s = ready.pop(0)
+                pending.remove(s)
+                skip = marker_path(markers, s.name)
+                if skip and os.path.isfile(skip):
+                    print(f"\n=== {s.name}: skipped ({skip} exists)", flush=True)
+                    done.add(s.name)
+                    ready = [r for r in pending if all(a in done for a in r.after)]
+                    continue
+                cmd = s.stage.command(extra)
+                print(f"\n=== {s.name}: {shlex.join(cmd)}", flush=True)
+                env = dict(os.environ)
+                if s.threads is not None:
+                    env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(s.threads)
+                running[s.name] = (
+                    subprocess.Popen(cmd, env=env),
+                    time.perf_counter(),
+                    time.time(),
+                    s.threads,
+                )
+            if not running:
+                if stopping:
+                    return EXIT_SIGTERM
+                if failed or pending:  # a failure, or stages waiting on one that failed
+                    return failed or 1
+                break
+            time.sleep(0.2)
+            for name, (proc, t0, started, threads) in list(running.items()):
+                cpu0 = _children_cpu_s()
+                rc = proc.poll()  # reaps the process when it has ended: the CPU counter then holds it
+                if rc is None:
+                    continue
+                del running[name]
+                wall = time.perf_counter() - t0
+                if ledger is not None:
+                    record_cost(ledger, name, started, wall, _children_cpu_s() - cpu0, threads, rc)
+                print(
+                    f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {wall:.0f} s", flush=True
+                )
+                if rc == 0:
+                    done.add(name)
+                    marker = marker_path(markers, name)
+                    if marker:
+                        os.makedirs(os.path.dirname(marker), exist_ok=True)
+                        open(marker, "w").close()
+                elif not failed and not stopping:
+                    failed = rc
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+    return EXIT_SIGTERM if stopping else failed
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -422,7 +465,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{shlex.join(s.stage.command(args.override))}"
             )
         return 0
-    rc = run_stages(stages, args.override, args.jobs, markers=os.path.join(args.out, ".done"))
+    rc = run_stages(
+        stages, args.override, args.jobs, markers=os.path.join(args.out, ".done"), ledger=args.out
+    )
     report = os.path.join(args.out, "report.md")
     if rc == 0 and os.path.isfile(report):
         with open(report) as f:

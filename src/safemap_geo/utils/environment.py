@@ -10,7 +10,6 @@ machine that produced it and a resume on another setting is flagged (docs/reliab
 from __future__ import annotations
 
 import datetime
-import json
 import os
 import platform
 from importlib import metadata
@@ -72,24 +71,13 @@ def record_start(run_dir: str | os.PathLike, step: int) -> tuple[dict[str, Any],
     Returns the entry and :func:`compute_differences` from the previous start (empty for the first one). A
     file that is not such a list is set aside as ``environment.json.unreadable`` and a new list begins.
     """
-    from safemap_geo.utils.io import atomic_replace, atomic_write_json
+    from safemap_geo.utils.io import append_json_record
 
-    path = os.path.join(os.fspath(run_dir), ENVIRONMENT_FILE)
-    starts: list[dict[str, Any]] = []
-    if os.path.isfile(path):
-        try:
-            with open(path, encoding="utf-8") as fh:
-                starts = json.load(fh)
-            if not isinstance(starts, list) or not all(isinstance(s, dict) for s in starts):
-                raise ValueError("not a list of objects")
-        except ValueError:
-            atomic_replace(path, path + ".unreadable")
-            starts = []
     entry = {
         "start_step": int(step),
         "time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         **environment_info(),
     }
+    starts = append_json_record(os.path.join(os.fspath(run_dir), ENVIRONMENT_FILE), entry)
     differences = compute_differences(starts[-1], entry) if starts else []
-    atomic_write_json(path, [*starts, entry])
     return entry, differences

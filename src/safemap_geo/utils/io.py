@@ -23,6 +23,7 @@ from typing import IO, Any
 __all__ = [
     "UnsafeFileError",
     "DirectoryLock",
+    "append_json_record",
     "atomic_open",
     "atomic_replace",
     "atomic_save_torch",
@@ -119,6 +120,29 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2)
             f"atomic_write_json: {path}: object holds NaN or inf, which JSON cannot encode ({e})"
         ) from e
     return atomic_write_text(path, text + "\n")
+
+
+def append_json_record(path: str | os.PathLike, entry: dict[str, Any]) -> list[dict[str, Any]]:
+    """Append ``entry`` to the JSON list of objects at ``path`` (a new list when there is no file) and write
+    the list atomically; returns the entries that were there before.
+
+    A file that is not such a list (cut short, edited, another format) is set aside as
+    ``<path>.unreadable`` and a new list begins, so a record is never lost to a bad file and never blocks the
+    run that appends to it. One process appends to a file at a time.
+    """
+    path = Path(path)
+    before: list[dict[str, Any]] = []
+    if path.is_file():
+        try:
+            with open(path, encoding="utf-8") as fh:
+                before = json.load(fh)
+            if not isinstance(before, list) or not all(isinstance(e, dict) for e in before):
+                raise ValueError("not a list of objects")
+        except ValueError:  # json.JSONDecodeError and UnicodeDecodeError are ValueErrors
+            atomic_replace(path, f"{path}.unreadable")
+            before = []
+    atomic_write_json(path, [*before, entry])
+    return before
 
 
 def atomic_save_torch(obj: Any, path: str | os.PathLike) -> Path:
