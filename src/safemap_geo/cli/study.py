@@ -25,8 +25,9 @@ stage like the others: a reference that exists but has not reached its planned s
 while training it, or one trained elsewhere and cut short) is trained on to them, and one that has them
 resumes and stops at once; ``--status`` shows each stage's state. SIGTERM stops the running stages (a
 training writes ``last.ckpt``) and starts nothing new. Every stage process that ends is recorded with its
-wall and CPU time in ``<out>/cost.json``; ``--status`` and ``--summary`` add up what the study has spent. ``--smoke`` runs a study at toy
-size, a few steps per stage, to check the whole chain; ``--arms`` keeps some arms only.
+wall and CPU time in ``<out>/cost.json``; ``--status`` and ``--summary`` add up what the study has spent.
+``--smoke`` runs a study at toy size, a few steps per stage, to check the whole chain; ``--arms`` keeps some
+arms only.
 """
 
 from __future__ import annotations
@@ -333,21 +334,28 @@ def run_stages(
     running: dict[str, tuple[subprocess.Popen, float, float, int | None]] = {}
     done: set[str] = set()
     failed = 0
-    stopping = False
+    stopping, signalled = False, set()
 
-    def on_sigterm(signum, frame):
+    def on_sigterm(signum, frame):  # only a flag: the loop below acts on it (printing here could re-enter)
         nonlocal stopping
-        if not stopping:
-            print("\n=== SIGTERM: stopping the running stages; run the same command to resume", flush=True)
         stopping = True
-        for proc, *_ in running.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
 
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, on_sigterm) if main_thread else None
     try:
         while pending or running:
+            if stopping:
+                if not signalled:
+                    print(
+                        "\n=== SIGTERM: stopping the running stages; run the same command to resume",
+                        flush=True,
+                    )
+                for name, (proc, *_) in running.items():
+                    # not reaped yet, so the pid is still this child's (os.kill, not send_signal, which
+                    # could reap it outside the CPU-time bracket below); a training writes last.ckpt
+                    if name not in signalled and proc.returncode is None:
+                        os.kill(proc.pid, signal.SIGTERM)
+                    signalled.add(name)
             blocked = failed or stopping
             ready = [s for s in pending if all(a in done for a in s.after)] if not blocked else []
             while ready and len(running) < jobs:
