@@ -243,6 +243,9 @@ def test_status_and_summary_say_what_the_study_has_cost(tmp_path, capsys):
     write_json_atomic(out / "report.json", {"results": [], "summary": {}})
     assert study.main(["--study", "decisive", "--out", str(out), "--summary"]) == 0
     assert "| **total** | 3.00 | 0.10 | 3.00 | 4 |" in (out / "comparisons.md").read_text()
+    (out / "cost.json").write_text('[{"stage": "train x s0"}]')
+    assert study.main(["--study", "decisive", "--out", str(out), "--status"]) == 2  # one line, no traceback
+    assert capsys.readouterr().err.startswith(f"error: study: {out / 'cost.json'} is not a cost ledger")
 
 
 # ------------------------------------------------------------ config-defined studies (conf/study/*.yaml)

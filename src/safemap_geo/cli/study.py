@@ -455,12 +455,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if args.status:
-        print(study_status(stages, args.out))
-        return 0
-    if args.summary:
+    if args.status or args.summary:
         try:
-            print(summarize_study(spec, args.out))
+            print(study_status(stages, args.out) if args.status else summarize_study(spec, args.out))
         except ValueError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
