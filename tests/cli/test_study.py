@@ -189,6 +189,8 @@ def test_the_ledger_records_every_stage_process_with_its_cpu_time(tmp_path, monk
     assert study.run_stages(alone, ledger=out) == 0  # a broken ledger is set aside, never blocks a run
     assert (out / (COST_FILE + ".unreadable")).read_text() == "[{"
     assert len(json.loads((out / COST_FILE).read_text())) == 1
+    (tmp_path / "file").write_text("")
+    assert study.run_stages(alone, ledger=tmp_path / "file" / "out") == 0  # an unwritable ledger: a line
     (out / COST_FILE).write_text('[{"stage": "train a s0"}]')
     with pytest.raises(ValueError, match="not a cost ledger"):
         cost_summary(out)

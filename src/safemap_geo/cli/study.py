@@ -393,7 +393,10 @@ def run_stages(
                 del running[name]
                 wall = time.perf_counter() - t0
                 if ledger is not None:
-                    record_cost(ledger, name, started, wall, _children_cpu_s() - cpu0, threads, rc)
+                    try:
+                        record_cost(ledger, name, started, wall, _children_cpu_s() - cpu0, threads, rc)
+                    except OSError as exc:  # a lost record must not stop the stages still running
+                        print(f"=== {name}: cost record not written ({exc})", flush=True)
                 print(
                     f"=== {name}: {'done' if rc == 0 else f'failed (exit {rc})'} in {wall:.0f} s", flush=True
                 )
