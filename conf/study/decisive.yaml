@@ -37,6 +37,11 @@ arms:
   - {name: safemap-ray, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: true}
   - {name: safemap-ray-4blocks, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.num_blocks=4, model.gpvr.refine_sampling=true], decides: false}
+  # what each screened arm is compared with: a deciding arm at the screened steps (a 1200-step fine-tune is
+  # another schedule, so it cannot be read against the 3600-step arms)
+  - {name: naive-maskaug-screen, experiment: robust_maskaug, overrides: [model.masking_style=naive], decides: false}
+  - {name: informed-maskaug-screen, experiment: robust_maskaug, overrides: [], decides: false}
+  - {name: safemap-ray-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: false}
   - {name: informed-maskaug+bevfusion, experiment: robust_maskaug, overrides: [model.temporal_fusion=true],
      decides: true, sequence: true}
   - {name: safemap-ray+bevfusion, experiment: robust_safemap_tuned,
@@ -47,6 +52,8 @@ arms:
   - {name: temporal-ray-gpvr-2s, experiment: robust_safemap_tuned,
      overrides: ["data.sequence={frames:4,dt:0.5,speed:[4.0,14.0]}", model.temporal_frame=4, model.gpvr.sampler=ray,
                  model.gpvr.temporal=true], decides: false, sequence: true}
+  - {name: temporal-ray-gpvr-screen, experiment: robust_safemap_tuned,
+     overrides: [model.gpvr.sampler=ray, model.gpvr.temporal=true], decides: false, sequence: true}
 # the seed-paired comparisons of <out>/comparisons.md (a - b in mAP points; conditions: a kind or a list of
 # names; target: the difference the claim needs). `safemap-study --study decisive --summary` writes it from the
 # results so far.
@@ -61,6 +68,12 @@ compare:
   - {a: safemap-ray+bevfusion, b: informed-maskaug+bevfusion, conditions: persistent}
   # what the previous frame adds while it still has the missing camera (the current frames are the same scenes)
   - {a: informed-maskaug+bevfusion, b: informed-maskaug, conditions: missing}
+  # the screens, each against its deciding arm at the same (screened) steps
+  - {a: naive-maskaug-noseg, b: naive-maskaug-screen, conditions: missing}
+  - {a: informed-maskaug-noseg, b: informed-maskaug-screen, conditions: missing}
+  - {a: informed-maskaug-noseg, b: naive-maskaug-noseg, conditions: missing}
+  - {a: safemap-ray-4blocks, b: safemap-ray-screen, conditions: missing}
+  - {a: temporal-ray-gpvr-2s, b: temporal-ray-gpvr-screen, conditions: persistent}
 # --smoke: appended to every stage (toy sizes, a few steps; the corruption group is dropped)
 smoke:
   train:

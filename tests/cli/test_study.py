@@ -352,6 +352,11 @@ def test_decisive_comparisons_name_its_arms():
     pairs = {(c["a"], c["b"]) for c in spec["compare"]}
     assert {("safemap-image", "naive-maskaug"), ("safemap-image", "informed-maskaug")} <= pairs
     assert ("temporal-ray-gpvr", "informed-maskaug+bevfusion") in pairs
+    # a screened arm (fewer steps) is compared only with another arm at the same steps
+    screened = {a["name"] for a in spec["arms"] if not a.get("decides")}
+    for a, b in pairs:
+        assert (a in screened) == (b in screened), (a, b)
+    assert screened <= {x for p in pairs for x in p}  # and every screen is read against something
 
 
 def test_summary_pairs_finished_seeds_and_writes_comparisons(tmp_path, capsys):
