@@ -33,14 +33,14 @@ arms:
   - {name: naive-maskaug-noseg, experiment: robust_maskaug,
      overrides: [model.masking_style=naive, criterion.weight_seg=0.0], decides: false}
   - {name: informed-maskaug-noseg, experiment: robust_maskaug, overrides: [criterion.weight_seg=0.0], decides: false}
+  # each screened arm is read against its deciding arm screened the same way (`<arm>-screen`): a 1200-step
+  # fine-tune is another schedule, not the first third of a 3600-step one
+  - {name: naive-maskaug-screen, experiment: robust_maskaug, overrides: [model.masking_style=naive], decides: false}
+  - {name: informed-maskaug-screen, experiment: robust_maskaug, overrides: [], decides: false}
   - {name: safemap-image, experiment: robust_safemap_tuned, overrides: [], decides: true}
   - {name: safemap-ray, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: true}
   - {name: safemap-ray-4blocks, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.num_blocks=4, model.gpvr.refine_sampling=true], decides: false}
-  # what each screened arm is compared with: a deciding arm at the screened steps (a 1200-step fine-tune is
-  # another schedule, so it cannot be read against the 3600-step arms)
-  - {name: naive-maskaug-screen, experiment: robust_maskaug, overrides: [model.masking_style=naive], decides: false}
-  - {name: informed-maskaug-screen, experiment: robust_maskaug, overrides: [], decides: false}
   - {name: safemap-ray-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: false}
   - {name: informed-maskaug+bevfusion, experiment: robust_maskaug, overrides: [model.temporal_fusion=true],
      decides: true, sequence: true}
