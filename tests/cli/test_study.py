@@ -150,7 +150,6 @@ def _stage_modules(tmp_path, monkeypatch):
     (tmp_path / "spin.py").write_text(_SPIN)
     (tmp_path / "wait_for_sigterm.py").write_text(_WAIT_FOR_SIGTERM)
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    monkeypatch.setattr(study.time, "sleep", __import__("time").sleep)
 
 
 def test_the_ledger_records_every_stage_process_with_its_cpu_time(tmp_path, monkeypatch):

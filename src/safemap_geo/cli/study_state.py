@@ -59,8 +59,7 @@ def record_cost(
 
     from safemap_geo.utils.io import append_json_record
 
-    os.makedirs(out, exist_ok=True)
-    append_json_record(
+    append_json_record(  # creates <out> when needed
         os.path.join(os.fspath(out), COST_FILE),
         {
             "stage": name,
