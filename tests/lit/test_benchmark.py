@@ -139,5 +139,111 @@ def test_masked_features_takes_the_blank_view_where_masked():
     mask = torch.tensor([[True, False, True], [True, True, True]])
     out = masked_features(complete, blank, mask)
     assert (out[0, 1] == 7).all() and (out[0, 0] == 1).all() and (out[1] == 1).all()
+    complete[1] = 2.0  # two conditions stacked: row j masks sample j % B
+    stacked = masked_features(complete, blank, torch.cat([mask, ~mask]))
+    assert stacked.shape == (4, 3, 4, 1, 1)
+    assert [float(stacked[j, v, 0, 0, 0]) for j in range(4) for v in range(3)] == [
+        *(1, 7, 1),
+        *(2, 2, 2),
+        *(7, 1, 7),
+        *(7, 7, 7),
+    ]
     with pytest.raises(ValueError, match="bool mask"):
         masked_features(complete, blank, mask.float())
+    with pytest.raises(ValueError, match=r"\(k x B, N\) bool mask"):
+        masked_features(complete, blank, mask[:1])
+
+
+class _ImagesOnlyWithPrevious(torch.nn.Module):
+    """A sequence model without ``forward_pv``: run_benchmark then feeds it the images of both frames."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, images, view_mask=None, prev=None):
+        return self.model(images, view_mask=view_mask, prev=prev)
+
+
+def _sequence_batch(prev_images_seed=2):
+    from safemap_geo.data.sequence import pose_matrix
+
+    g = torch.Generator().manual_seed(1)
+    images = torch.rand(2, 6, 3, 32, 96, generator=g)
+    prev_images = torch.rand(2, 1, 6, 3, 32, 96, generator=torch.Generator().manual_seed(prev_images_seed))
+    pose = torch.from_numpy(np.linalg.inv(pose_matrix(-4.0, 0.5, 0.05))).float()
+    return {
+        "images": images,
+        "prev_images": prev_images,
+        "prev_T_ego": pose[None, None].expand(2, 1, 4, 4).clone(),
+        "gt_pts": [[LINE], [LINE]],
+        "gt_labels": [torch.tensor([2])] * 2,
+        "meta": [{"index": 0}, {"index": 1}],
+    }
+
+
+@pytest.mark.parametrize("kind,condition_batch", [("fusion", 32), ("temporal-ray", 32), ("temporal-ray", 2)])
+def test_sequence_conditions_sharing_the_previous_frame_score_as_from_the_images(kind, condition_batch):
+    from safemap_geo.geometry import CameraRig
+    from safemap_geo.models import MapTRLite
+    from safemap_geo.models.safemap import SafeMap
+
+    rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
+    torch.manual_seed(0)
+    if kind == "fusion":
+        model = MapTRLite(rig, grid, temporal_fusion=True, **TINY)
+        starts_at_zero = [model.temporal.out.weight]
+    else:
+        gpvr = dict(num_points=4, num_heads=2, num_blocks=1, sampler="ray", temporal=True)
+        model = SafeMap(rig, grid, gpvr=gpvr, temporal_fusion=True, **TINY)
+        starts_at_zero = [model.temporal.out.weight, model.gpvr.prev_attention.output_proj.weight]
+    with torch.no_grad():  # the zero-initialised temporal layers: give the previous frame a say
+        for w in starts_at_zero:
+            w.normal_(0.0, 2.0)
+    extractions = []
+    extract = model.extract_pv
+    model.extract_pv = lambda images, view_mask=None: (
+        extractions.append(images.shape[:2]) or extract(images, view_mask)
+    )
+    conds = expand_conditions(
+        ["full", "missing", "persistent:CAM_FRONT", "persistent:CAM_BACK", "random:2", "persistent-random:1"]
+        + ["corruption:brightness:easy", "corruption:camera_crash:hard"],
+        rig.names,
+    )
+    loader = [_sequence_batch()]
+    shared = run_benchmark(model, loader, conds, rig.names, grid, top_k=5, condition_batch=condition_batch)
+    # the complete current frame, the blank view, the previous frame, one per corruption
+    assert len(extractions) == 5
+    direct = run_benchmark(_ImagesOnlyWithPrevious(model), loader, conds, rig.names, grid, top_k=5)
+    for name in map(str, conds):
+        for a, b in zip(shared.predictions[name], direct.predictions[name]):
+            np.testing.assert_allclose(np.asarray(a["scores"]), np.asarray(b["scores"]), rtol=1e-5, atol=1e-7)
+            np.testing.assert_allclose(np.asarray(a["pts"]), np.asarray(b["pts"]), atol=1e-4)
+    # the previous frame is read: other previous images change the persistent failure's predictions
+    other = run_benchmark(model, [_sequence_batch(prev_images_seed=3)], conds, rig.names, grid, top_k=5)
+    a, b = other.predictions["persistent:CAM_BACK"][0], shared.predictions["persistent:CAM_BACK"][0]
+    change = np.abs(np.asarray(a["scores"]) - np.asarray(b["scores"])).max()
+    assert change > 1e-6  # ~1e-5 here, against ~6e-9 between the shared and the direct path
+
+
+def test_a_single_frame_model_on_sequence_data_shares_its_features():
+    from safemap_geo.geometry import CameraRig
+    from safemap_geo.models import MapTRLite
+
+    rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
+    torch.manual_seed(0)
+    model = MapTRLite(rig, grid, **TINY)
+    extractions = []
+    extract = model.extract_pv
+    model.extract_pv = lambda images, view_mask=None: (
+        extractions.append(images.shape[:2]) or extract(images, view_mask)
+    )
+    conds = expand_conditions(["full", "missing", "persistent:CAM_BACK"], rig.names)
+    shared = run_benchmark(model, [_sequence_batch()], conds, rig.names, grid, top_k=5)
+    assert len(extractions) == 2  # the complete current frame and the blank view; the previous frame unread
+    direct = run_benchmark(
+        _ImagesOnlyWithPrevious(model), [_sequence_batch()], conds, rig.names, grid, top_k=5
+    )
+    for name in map(str, conds):
+        for a, b in zip(shared.predictions[name], direct.predictions[name]):
+            np.testing.assert_allclose(np.asarray(a["scores"]), np.asarray(b["scores"]), atol=1e-5)

@@ -282,6 +282,9 @@ def test_temporal_frame_selects_the_previous_key_frame(rig, grid):
     with torch.no_grad():
         expect = model.extract_pv(prev.images[:, 1], prev.view_mask[:, 1])
     torch.testing.assert_close(state.pv, expect)
+    torch.testing.assert_close(model.previous_view_mask(prev.view_mask), prev.view_mask[:, 1])
+    with pytest.raises(ValueError, match="temporal_frame=2 but the input has 1"):
+        model.previous_view_mask(prev.view_mask[:, :1])
     with pytest.raises(ValueError, match="temporal_frame=2 but the input has 1"):
         model.previous_frame(_prev(t=1), x)
     with pytest.raises(ValueError, match="temporal_frame"):

@@ -4,8 +4,11 @@ A pure function of the model, the loader and the conditions: every batch is load
 model under each condition (:func:`safemap_geo.lit.conditions.condition_inputs`), so all conditions see the
 same samples; ``random:`` combinations and corruptions are seeded by the sample index, so two models (a
 baseline and SafeMap) are benchmarked on identical inputs. The conditions that only drop views (full,
-missing, random) share one per-view feature extraction per batch when the model offers ``extract_pv`` and
-``forward_pv`` (MapTRLite, SafeMap), and run stacked: several conditions in one forward.
+missing, persistent, random) share one per-view feature extraction per batch when the model offers
+``extract_pv`` and ``forward_pv`` (MapTRLite, SafeMap), and run stacked: several conditions in one forward.
+On sequences, a model that reads the previous key frame (``previous_frame``) also extracts that frame's
+features once per batch; every condition, corruptions included (they act on the current frame only), reads
+them with its own views of that frame dropped.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
 from safemap_geo.lit.view_masking import previous_inputs
+from safemap_geo.models.maptr import PreviousFrame
 from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.memory import release_free_memory
@@ -66,13 +70,14 @@ def _predict(
     batch: Mapping[str, Any] | None = None,
     prev: TemporalInputs | None = None,
     pv: torch.Tensor | None = None,
+    previous: PreviousFrame | None = None,
 ) -> list[dict[str, Any]]:
     """Decoded predictions of a batch; a sample with no available view predicts nothing (all its GT missed).
 
     ``batch`` gives the per-sample calibration and ``prev`` the previous frames. With ``pv`` (S, N, C, h, w),
     the features of the masked images (:func:`masked_features`) of S = k x B stacked samples (sample ``j``
     is the batch's sample ``j % B``), the model runs from them (``model.forward_pv``) instead of from
-    ``images``.
+    ``images``, with ``previous`` (S samples) as its previous frame.
     """
     seen = mask.any(dim=1)
     out: list[dict[str, Any]] = [dict(_EMPTY) for _ in range(mask.shape[0])]
@@ -86,32 +91,43 @@ def _predict(
             rows = [i % len(batch["images"]) for i in idx] if batch is not None else idx
             given = metrics.calibration_inputs(batch, pv.device, rows) if batch is not None else {}
             calibration = model.calibration(given.get("intrinsics"), given.get("ego_T_cam"), len(rows))
-            outputs = model.forward_pv(pv[idx], mask[idx], calibration)
+            before = None if previous is None else PreviousFrame(*(t[idx] for t in previous))
+            outputs = model.forward_pv(pv[idx], mask[idx], calibration, before)
         for i, pred in zip(idx, metrics.decode_outputs(outputs, grid, top_k)):
             out[i] = pred
     return out
 
 
 # conditions that only drop views: their inputs are the complete images with some views zeroed
-_VIEW_KINDS = ("full", "missing", "random")
+_VIEW_KINDS = ("full", "missing", "persistent", "random", "persistent-random")
+
+# a view-dropping condition to run from shared features: (name, view mask (B, N), mask of the previous
+# frame the model reads (B, N), or None on single frames)
+_Pending = tuple[str, torch.Tensor, torch.Tensor | None]
 
 
 def _stacked(
-    items: Sequence[tuple[str, torch.Tensor, torch.Tensor]], max_samples: int
-) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor]]:
-    """Conditions' ``(name, pv (B, ...), mask (B, N))`` stacked into batches of at most ``max_samples``
-    samples, those with every view available apart from those with views missing (SafeMap takes another path
-    for them)."""
+    items: Sequence[_Pending],
+    max_samples: int,
+    features: tuple[torch.Tensor, torch.Tensor],
+    before: PreviousFrame | None = None,
+) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor, PreviousFrame | None]]:
+    """Conditions' inputs stacked into batches of at most ``max_samples`` samples, those with every view
+    available apart from those with views missing (SafeMap takes another path for them): ``(names, pv, mask,
+    previous frame)``. The features come from ``features`` (complete, blank) and ``before`` (the complete
+    previous frame), one stack at a time."""
     for complete in (True, False):
-        group = [it for it in items if bool(it[2].all()) == complete]
+        group = [it for it in items if bool(it[1].all()) == complete]
         per = max(1, max_samples // max(1, group[0][1].shape[0])) if group else 1
         for start in range(0, len(group), per):
             part = group[start : start + per]
-            yield (
-                [n for n, _, _ in part],
-                torch.cat([p for _, p, _ in part]),
-                torch.cat([m for _, _, m in part]),
-            )
+            mask = torch.cat([it[1] for it in part])
+            previous = None
+            if part[0][2] is not None:
+                seen = torch.cat([it[2] for it in part])
+                pose = before.prev_T_ego.repeat(len(part), 1, 1)
+                previous = PreviousFrame(masked_features(before.pv, features[1], seen), seen, pose)
+            yield [it[0] for it in part], masked_features(*features, mask), mask, previous
 
 
 def shares_features(model: nn.Module) -> bool:
@@ -121,23 +137,34 @@ def shares_features(model: nn.Module) -> bool:
 
 
 def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Per-view features of the images with the views marked False zeroed.
+    """Per-view features of the images with the views marked False zeroed, under one or several masks.
 
     Args:
         complete: (B, N, C, h, w) features of the complete images.
         blank: (1, 1, C, h, w) features of a zero image.
-        mask: (B, N) bool, True = the view is available.
+        mask: (k x B, N) bool, True = the view is available; row ``j`` masks ``complete``'s sample ``j % B``
+            (k conditions of the batch, stacked).
 
     Returns:
-        (B, N, C, h, w): ``complete`` where ``mask``, else ``blank`` (what extracting the masked images gives,
-        the backbone being per image in evaluation mode).
+        (k x B, N, C, h, w): ``complete`` where ``mask``, else ``blank`` (what extracting the masked images
+        gives, the backbone being per image in evaluation mode).
     """
-    if complete.ndim != 5 or tuple(mask.shape) != tuple(complete.shape[:2]) or mask.dtype != torch.bool:
+    b, n = complete.shape[:2] if complete.ndim == 5 else (0, 0)
+    if mask.ndim != 2 or mask.dtype != torch.bool or b == 0 or mask.shape[1] != n or mask.shape[0] % b:
         raise ValueError(
-            f"masked_features: need complete (B, N, C, h, w) and a (B, N) bool mask, got "
+            f"masked_features: need complete (B, N, C, h, w) and a (k x B, N) bool mask, got "
             f"{tuple(complete.shape)} and {tuple(mask.shape)} {mask.dtype}"
         )
-    return torch.where(mask[:, :, None, None, None], complete, blank.to(complete.dtype))
+    k = mask.shape[0] // b
+    out = torch.where(mask.reshape(k, b, n)[..., None, None, None], complete[None], blank.to(complete.dtype))
+    return out.reshape(k * b, *complete.shape[1:])
+
+
+def _reads_previous(model: nn.Module) -> bool:
+    """Whether the model reads the previous key frame and can take its features apart from its images."""
+    return bool(getattr(model, "uses_previous", False)) and callable(
+        getattr(model, "previous_view_mask", None)
+    )
 
 
 @torch.no_grad()
@@ -209,7 +236,8 @@ def run_benchmark(
             result.prev_T_ego.extend(torch.as_tensor(batch["prev_T_ego"])[:, 0].double().cpu().numpy())
         result.ground_truths.extend(metrics.ground_truth(batch))
         features = None  # (complete, blank): one feature extraction for every view-dropping condition
-        pending: list[tuple[str, torch.Tensor, torch.Tensor]] = []  # view conditions: (name, pv, mask)
+        before = None  # the previous frame of the complete previous images, extracted once (sequences)
+        pending: list[_Pending] = []
         for cond in conditions:
             imgs, mask = condition_inputs(
                 cond, images, camera_names, keys, seed=seed, split=split, corruption=corruption
@@ -218,20 +246,40 @@ def run_benchmark(
                 mask = mask & base_mask
                 imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
             prev = previous_inputs(batch, mask, persistent=cond.persistent)
-            if share and cond.kind in _VIEW_KINDS and prev is None:
-                if features is None:
-                    full = (
-                        images
-                        if base_mask is None
-                        else images * base_mask[:, :, None, None, None].to(images.dtype)
-                    )
-                    model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
-                    features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
-                pending.append((str(cond), masked_features(*features, mask), mask))
-            else:
+            if share and prev is not None and not _reads_previous(model):
+                prev = None  # a single-frame model on sequence data
+            if not share or (prev is None and cond.kind not in _VIEW_KINDS):
                 result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch, prev))
-        for names, pv, mask in _stacked(pending, max(condition_batch, b)):
-            preds = _predict(model, None, mask, grid, top_k, batch, pv=pv)
+                continue
+            if features is None:
+                full = (
+                    images
+                    if base_mask is None
+                    else images * base_mask[:, :, None, None, None].to(images.dtype)
+                )
+                model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
+                features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
+            seen = None  # the views of the previous frame this condition keeps
+            if prev is not None:
+                if before is None:
+                    everything = torch.ones(b, len(camera_names), dtype=torch.bool, device=images.device)
+                    before = model.previous_frame(
+                        previous_inputs(batch, everything, persistent=False), images
+                    )
+                seen = model.previous_view_mask(prev.view_mask)
+            if cond.kind in _VIEW_KINDS:
+                pending.append((str(cond), mask, seen))
+            else:  # a corruption of the current frame: its own features, the shared previous frame
+                model.validate(imgs)
+                previous = PreviousFrame(
+                    masked_features(before.pv, features[1], seen), seen, before.prev_T_ego
+                )
+                preds = _predict(
+                    model, None, mask, grid, top_k, batch, pv=model.extract_pv(imgs), previous=previous
+                )
+                result.predictions[str(cond)].extend(preds)
+        for names, pv, mask, previous in _stacked(pending, max(condition_batch, b), features, before):
+            preds = _predict(model, None, mask, grid, top_k, batch, pv=pv, previous=previous)
             for j, name in enumerate(names):
                 result.predictions[name].extend(preds[j * b : (j + 1) * b])
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption

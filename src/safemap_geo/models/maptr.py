@@ -231,16 +231,26 @@ class MapTRLite(nn.Module):
         if prev is None or not self.uses_previous:
             return None
         prev = check_temporal_inputs(prev, images)
-        t = self.temporal_frame - 1
-        if t >= prev.images.shape[1]:
-            raise ValueError(
-                f"temporal_frame={self.temporal_frame} but the input has {prev.images.shape[1]} previous "
-                "frames (data.sequence.frames)"
-            )
+        t = self._previous_index(prev.view_mask)
         mask = prev.view_mask[:, t]
         with torch.no_grad():
             pv = self.extract_pv(prev.images[:, t], mask)
         return PreviousFrame(pv, mask, prev.prev_T_ego[:, t])
+
+    def previous_view_mask(self, prev_view_mask: torch.Tensor) -> torch.Tensor:
+        """The (B, N) view mask of the previous key frame the temporal modules read, from all the previous
+        frames' masks (B, T, N) (``temporal_frame``)."""
+        return prev_view_mask[:, self._previous_index(prev_view_mask)]
+
+    def _previous_index(self, prev_view_mask: torch.Tensor) -> int:
+        t = self.temporal_frame - 1
+        if prev_view_mask.ndim != 3 or t >= prev_view_mask.shape[1]:
+            raise ValueError(
+                f"temporal_frame={self.temporal_frame} but the input has "
+                f"{prev_view_mask.shape[1] if prev_view_mask.ndim == 3 else 'no'} previous frames "
+                "(data.sequence.frames)"
+            )
+        return t
 
     def fuse_previous(self, bev: torch.Tensor, previous: PreviousFrame | None) -> torch.Tensor:
         """BEV temporal fusion of ``bev`` with frame t-1 (identity without fusion or without a previous
