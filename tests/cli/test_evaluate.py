@@ -74,6 +74,13 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
         "other: split `test` (data seed 42), checkpoint `last`" in (out / "report.md").read_text()
     )
     assert report["summary"]["other"]["corruption_mCE"] is not None
+    # each scoring records the machine it computed on beside the report
+    scorings = json.loads((out / "environment.json").read_text())
+    assert [(e["evaluation"], e["checkpoint"], e["split"]) for e in scorings] == [
+        ("tiny", "best", "test"),
+        ("other", "last", "test"),
+    ]
+    assert all(e["cpu_capability"] and e["torch_threads"] >= 1 for e in scorings)
 
 
 def test_eval_without_checkpoint_is_a_clear_error(run_cli):

@@ -58,3 +58,17 @@ def test_training_warns_when_a_resume_computes_on_another_setting(tmp_path, monk
     warnings = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(warnings) == 1
     assert "resumed at step 9" in warnings[0] and "torch_threads 1 -> 2" in warnings[0]
+
+
+def test_evaluations_record_their_machine_beside_the_trainings_without_hiding_them(tmp_path, monkeypatch):
+    setting = dict(SETTING)
+    monkeypatch.setattr(env, "environment_info", lambda: dict(setting))
+    env.record_start(tmp_path, 0)
+    setting.update(torch_threads=2)
+    scored = env.record_evaluation(tmp_path, {"evaluation": "safemap", "seed": 1, "step": 40})
+    assert scored["evaluation"] == "safemap" and scored["torch_threads"] == 2 and "time" in scored
+    setting.update(torch_threads=1)
+    _, diff = env.record_start(tmp_path, 40)
+    assert diff == []  # a resume is compared with the previous training start, not with the evaluation
+    entries = json.loads((tmp_path / env.ENVIRONMENT_FILE).read_text())
+    assert [e.get("start_step", e.get("evaluation")) for e in entries] == [0, "safemap", 40]

@@ -16,6 +16,7 @@ import yaml
 
 from safemap_geo.eval import report as ev
 from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.utils.environment import record_evaluation
 from safemap_geo.utils.logging import get_logger
 
 __all__ = ["baseline_rows", "gather_directory", "merge_rows", "plot_samples", "write_eval_outputs"]
@@ -157,7 +158,8 @@ def write_eval_outputs(
     extra: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write ``report.json`` / ``report.md`` / ``report.csv``, the plots and the BEV pictures into
-    ``out_dir``.
+    ``out_dir``, and append this scoring's machine (model name, ``extra``, the environment) to
+    ``out_dir/environment.json``.
 
     Args:
         result: a :class:`~safemap_geo.lit.benchmark.BenchmarkResult`.
@@ -195,6 +197,7 @@ def write_eval_outputs(
             summary_rows = [r for r in all_rows if r["model"] != ev.BASELINE] + base
         summary = ev.summarize(summary_rows)
         files = ev.write_report(all_rows, out_dir, summary=summary, plots=True)
+        record_evaluation(out_dir, {"evaluation": model_name, **(extra or {})})  # the machine of these rows
     num_vis = int(eval_cfg.get("num_vis", 0) or 0)
     if (
         num_vis > 0

@@ -3,8 +3,9 @@
 Two runs of the same config and seed compute the same floats only where these agree: torch, MKL and oneDNN
 pick their kernels by the CPU's instruction level (``torch.backends.cpu.get_cpu_capability()``: AVX512,
 AVX2, ...), and a CPU kernel split over another number of threads sums in another order. Training records
-them per start in ``<run>/environment.json`` (:func:`record_start`), so a number can be traced to the
-machine that produced it and a resume on another setting is flagged (docs/reliability.md).
+them per start in ``<run>/environment.json`` (:func:`record_start`) and an evaluation per scoring in its
+report's folder (:func:`record_evaluation`), so a number can be traced to the machine that produced it and a
+resume on another setting is flagged (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -15,7 +16,14 @@ import platform
 from importlib import metadata
 from typing import Any
 
-__all__ = ["COMPUTE_KEYS", "ENVIRONMENT_FILE", "compute_differences", "environment_info", "record_start"]
+__all__ = [
+    "COMPUTE_KEYS",
+    "ENVIRONMENT_FILE",
+    "compute_differences",
+    "environment_info",
+    "record_evaluation",
+    "record_start",
+]
 
 ENVIRONMENT_FILE = "environment.json"
 # the entries whose change changes the floats a run computes
@@ -71,13 +79,26 @@ def record_start(run_dir: str | os.PathLike, step: int) -> tuple[dict[str, Any],
     Returns the entry and :func:`compute_differences` from the previous start (empty for the first one). A
     file that is not such a list is set aside as ``environment.json.unreadable`` and a new list begins.
     """
-    from safemap_geo.utils.io import append_json_record
-
-    entry = {
-        "start_step": int(step),
-        "time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        **environment_info(),
-    }
-    starts = append_json_record(os.path.join(os.fspath(run_dir), ENVIRONMENT_FILE), entry)
+    entry = {"start_step": int(step), **_now()}
+    starts = [e for e in _append(run_dir, entry) if "start_step" in e]  # not the evaluations of that folder
     differences = compute_differences(starts[-1], entry) if starts else []
     return entry, differences
+
+
+def record_evaluation(out_dir: str | os.PathLike, scored: dict[str, Any]) -> dict[str, Any]:
+    """Append this process's environment, with what it scored (``scored``: e.g. ``evaluation`` (the model
+    name), ``seed``, ``checkpoint``, ``step``, ``split``), to ``<out_dir>/environment.json``, in the folder
+    of the report the scores go to; returns the entry."""
+    entry = {**scored, **_now()}
+    _append(out_dir, entry)
+    return entry
+
+
+def _now() -> dict[str, Any]:
+    return {"time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), **environment_info()}
+
+
+def _append(folder: str | os.PathLike, entry: dict[str, Any]) -> list[dict[str, Any]]:
+    from safemap_geo.utils.io import append_json_record
+
+    return append_json_record(os.path.join(os.fspath(folder), ENVIRONMENT_FILE), entry)
