@@ -63,13 +63,17 @@ eval:
   # SafeMap checkpoints only: switch G-PVR off at inference (missing views are left out of the lift, as the
   # baseline does) to measure what the reconstruction itself contributes; label the rows with model_name
   disable_gpvr: false
+  # sequence data only: what the model gets as its previous frames, to measure what it takes from them: keep,
+  # blank (every previous view missing) or shuffle (another scene's previous frame of the same batch, under
+  # this sample's ego motion); label the rows with model_name
+  previous_frame: keep
   # SafeMap checkpoints only: also score G-PVR's reconstruction of each camera against its complete-view
   # features (R^2; the mean of the other views as reference) into reconstruction_<model_name>[-s<seed>].json
   reconstruction: false
   # training batches for the R^2 zero point (the mean feature per camera, position and channel); null: all
   reconstruction_reference_batches: 25
   # AP split by GT instance for every missing:/persistent: condition: inside the missing camera's wedge and
-  # seen by another camera (now or in the previous frame), inside and seen by none, outside
+  # mostly seen by another camera (now or in the previous frame), inside and at most half seen, outside
   # (lit/wedge.py) into wedge_<model_name>[-s<seed>].json
   wedge_split: false
   # also write every condition's match record (each prediction's TP flags, each scene's GT counts) into

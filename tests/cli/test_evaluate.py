@@ -91,6 +91,19 @@ def test_eval_without_checkpoint_is_a_clear_error(run_cli):
     assert "ckpt_path is required" in proc.stderr
 
 
+def test_a_previous_frame_ablation_on_single_frames_is_a_one_line_error(trained_run, tmp_path, run_cli):
+    proc = run_cli(
+        "safemap_geo.cli.evaluate",
+        f"ckpt_path={trained_run}",
+        f"hydra.run.dir={tmp_path / 'eval'}",
+        "eval.conditions=[full]",
+        "eval.previous_frame=blank",
+        check=False,
+    )
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "eval.previous_frame=blank needs sequence data" in proc.stderr
+
+
 def test_checkpoint_errors(tmp_path):
     with pytest.raises(ValueError, match="ckpt_path is required"):
         resolve_eval_checkpoint(None)

@@ -247,3 +247,50 @@ def test_a_single_frame_model_on_sequence_data_shares_its_features():
     for name in map(str, conds):
         for a, b in zip(shared.predictions[name], direct.predictions[name]):
             np.testing.assert_allclose(np.asarray(a["scores"]), np.asarray(b["scores"]), atol=1e-5)
+
+
+def test_ablate_previous_blanks_or_shuffles_the_previous_frames():
+    from safemap_geo.lit.view_masking import ablate_previous
+
+    batch = _sequence_batch()
+    assert ablate_previous(batch, "keep") is batch
+    blank = ablate_previous(batch, "blank")
+    assert not blank["prev_images"].any() and not blank["prev_view_mask"].any()
+    assert blank["images"] is batch["images"] and blank["prev_T_ego"] is batch["prev_T_ego"]
+    shuffled = ablate_previous(batch, "shuffle")
+    assert torch.equal(shuffled["prev_images"][0], batch["prev_images"][1])
+    assert torch.equal(shuffled["prev_images"][1], batch["prev_images"][0])
+    assert shuffled["prev_view_mask"].all() and shuffled["prev_T_ego"] is batch["prev_T_ego"]
+    with pytest.raises(
+        ValueError, match=r"eval.previous_frame must be one of \['keep', 'blank', 'shuffle'\]"
+    ):
+        ablate_previous(batch, "zero")
+    with pytest.raises(ValueError, match="needs sequence data"):
+        ablate_previous(_loader(2, 2)[0], "blank")
+    one = {**batch, "prev_images": batch["prev_images"][:1]}
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        ablate_previous(one, "shuffle")
+
+
+def test_a_blanked_previous_frame_scores_as_a_sequence_without_any_previous_view():
+    from safemap_geo.geometry import CameraRig
+    from safemap_geo.models.safemap import SafeMap
+
+    rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
+    torch.manual_seed(0)
+    gpvr = dict(num_points=4, num_heads=2, num_blocks=1, sampler="ray", temporal=True)
+    model = SafeMap(rig, grid, gpvr=gpvr, **TINY)
+    with torch.no_grad():
+        model.gpvr.prev_attention.output_proj.weight.normal_(0.0, 2.0)
+    conds = expand_conditions(["persistent:CAM_BACK", "full"], rig.names)
+    batch = _sequence_batch()
+    empty = {**batch, "prev_images": torch.zeros_like(batch["prev_images"])}
+    empty["prev_view_mask"] = torch.zeros(2, 1, 6, dtype=torch.bool)
+    blank = run_benchmark(model, [batch], conds, rig.names, grid, top_k=5, previous_frame="blank")
+    direct = run_benchmark(model, [empty], conds, rig.names, grid, top_k=5)
+    kept = run_benchmark(model, [batch], conds, rig.names, grid, top_k=5)
+    a, b, c = (r.predictions["persistent:CAM_BACK"][0]["scores"] for r in (blank, direct, kept))
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+    assert np.abs(np.asarray(a) - np.asarray(c)).max() > 1e-6  # the previous frame was read when kept
+    with pytest.raises(ValueError, match="eval.previous_frame must be one of"):
+        run_benchmark(model, [batch], conds, rig.names, grid, previous_frame="none")

@@ -230,6 +230,7 @@ def evaluate_checkpoint(cfg: DictConfig) -> Evaluation:
         max_batches=cfg.eval.get("max_batches"),
         corruption=corruption_options(cfg.eval, saved),
         keep_matches=bool(cfg.eval.get("save_matches")),
+        previous_frame=str(cfg.eval.get("previous_frame", "keep")),
     )
     # every row names what it was scored on: the split and the checkpoint (last = end of training, best =
     # selected on val/mAP, so only a test-split row of a best checkpoint is free of that selection)

@@ -23,7 +23,7 @@ from torch import nn
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
-from safemap_geo.lit.view_masking import previous_inputs
+from safemap_geo.lit.view_masking import PREVIOUS_FRAME_MODES, ablate_previous, previous_inputs
 from safemap_geo.models.maptr import PreviousFrame
 from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
@@ -184,6 +184,7 @@ def run_benchmark(
     corruption: Mapping[str, Any] | None = None,
     condition_batch: int = 32,
     keep_matches: bool = False,
+    previous_frame: str = "keep",
 ) -> BenchmarkResult:
     """Score ``model`` on every condition.
 
@@ -205,6 +206,8 @@ def run_benchmark(
         condition_batch: samples per forward when the view-dropping conditions of a batch run stacked (from
             shared features): up to ``condition_batch // B`` conditions at once.
         keep_matches: also keep every condition's match record from its scoring (``result.matches``).
+        previous_frame: what sequence batches give as previous frames: ``keep``, ``blank`` or ``shuffle``
+            (:func:`~safemap_geo.lit.view_masking.ablate_previous`).
     """
     if not conditions:
         raise ValueError("run_benchmark: no conditions")
@@ -212,6 +215,10 @@ def run_benchmark(
         raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
     if int(condition_batch) < 1:
         raise ValueError(f"run_benchmark: condition_batch must be >= 1, got {condition_batch}")
+    if previous_frame not in PREVIOUS_FRAME_MODES:
+        raise ValueError(
+            f"eval.previous_frame must be one of {list(PREVIOUS_FRAME_MODES)}, got {previous_frame!r}"
+        )
     model.eval()
     if device is None:
         p = next(model.parameters(), None)
@@ -222,6 +229,7 @@ def run_benchmark(
     for bi, batch in enumerate(dataloader):
         if max_batches is not None and bi >= max_batches:
             break
+        batch = ablate_previous(batch, previous_frame)
         images = batch["images"].to(device)
         base_mask = batch.get("view_mask")
         if base_mask is not None:

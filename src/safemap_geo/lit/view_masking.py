@@ -22,7 +22,10 @@ import torch
 from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.seeding import make_generator
 
-__all__ = ["ViewMasking", "previous_inputs", "sample_view_mask"]
+__all__ = ["PREVIOUS_FRAME_MODES", "ViewMasking", "ablate_previous", "previous_inputs", "sample_view_mask"]
+
+# what an evaluation gives a temporal model as its previous frames (``eval.previous_frame``)
+PREVIOUS_FRAME_MODES = ("keep", "blank", "shuffle")
 
 
 def sample_view_mask(num_views: int, k: int, generator: torch.Generator) -> torch.Tensor:
@@ -125,3 +128,41 @@ def previous_inputs(
     images = images * mask[..., None, None, None].to(images.dtype)
     pose = torch.as_tensor(batch["prev_T_ego"]).to(device=device, dtype=images.dtype)
     return TemporalInputs(images, mask, pose)
+
+
+def ablate_previous(batch: Mapping[str, Any], mode: str) -> Mapping[str, Any]:
+    """The batch with its previous frames replaced, to measure what a temporal model takes from them.
+
+    Args:
+        batch: a collated sequence batch (``prev_images`` (B, T, N, 3, H, W), optionally ``prev_view_mask``).
+        mode: ``keep`` (the batch itself); ``blank`` (every view of every previous frame missing: zero
+            images, masks False); ``shuffle`` (sample ``i`` gets the previous images and view masks of sample
+            ``i - 1`` of the batch, cyclically: another scene's content under its own ``prev_T_ego``, so the
+            rig geometry is right and what it shows is wrong).
+
+    Raises:
+        ValueError: an unknown mode, a mode other than ``keep`` on a batch without previous frames, or
+            ``shuffle`` on a batch of one sample.
+    """
+    if mode not in PREVIOUS_FRAME_MODES:
+        raise ValueError(f"eval.previous_frame must be one of {list(PREVIOUS_FRAME_MODES)}, got {mode!r}")
+    if mode == "keep":
+        return batch
+    if "prev_images" not in batch:
+        raise ValueError(
+            f"eval.previous_frame={mode} needs sequence data with previous frames (data.sequence), and this "
+            "batch has none"
+        )
+    images = torch.as_tensor(batch["prev_images"])
+    b, t, n = images.shape[:3]
+    mask = batch.get("prev_view_mask")
+    mask = torch.ones(b, t, n, dtype=torch.bool) if mask is None else torch.as_tensor(mask, dtype=torch.bool)
+    if mode == "blank":
+        return {**batch, "prev_images": torch.zeros_like(images), "prev_view_mask": torch.zeros_like(mask)}
+    if b < 2:
+        raise ValueError("eval.previous_frame=shuffle needs batches of at least 2 samples (data.batch_size)")
+    return {
+        **batch,
+        "prev_images": torch.roll(images, 1, dims=0),
+        "prev_view_mask": torch.roll(mask, 1, dims=0),
+    }

@@ -9,7 +9,8 @@ and every prediction goes to one group by its points (ground plane, z = 0; occlu
 - ``inside-covered``: inside the wedge, and most of its in-wedge points seen by another camera now or, for
   sequences, by a camera available in the previous frame (``prev_T_ego``; under ``persistent:`` ``m`` is not
   available then, under ``missing:`` it is);
-- ``inside-unseen``: inside the wedge and seen by no available camera now or then.
+- ``inside-unseen``: inside the wedge, and at most half of its in-wedge points seen by an available camera
+  now or then (so it may be partly seen).
 
 Each group is scored as its own data set (its GT against the predictions assigned to the same group), like a
 distance-range AP in detection: so a prediction in the wrong region is a false positive of its own group.
