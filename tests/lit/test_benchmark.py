@@ -294,3 +294,23 @@ def test_a_blanked_previous_frame_scores_as_a_sequence_without_any_previous_view
     assert np.abs(np.asarray(a) - np.asarray(c)).max() > 1e-6  # the previous frame was read when kept
     with pytest.raises(ValueError, match="eval.previous_frame must be one of"):
         run_benchmark(model, [batch], conds, rig.names, grid, previous_frame="none")
+
+
+def test_the_result_keeps_the_pose_of_the_previous_frame_the_model_reads():
+    from safemap_geo.data.sequence import pose_matrix
+    from safemap_geo.geometry import CameraRig
+    from safemap_geo.models import MapTRLite
+
+    rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
+    torch.manual_seed(0)
+    batch = _sequence_batch()
+    batch["prev_images"] = torch.cat([batch["prev_images"]] * 2, dim=1)  # t-1 and t-2
+    poses = [np.linalg.inv(pose_matrix(-4.0 * t, 0.0, 0.0)) for t in (1, 2)]
+    batch["prev_T_ego"] = torch.from_numpy(np.stack(poses)).float()[None].expand(2, 2, 4, 4).clone()
+    conds = expand_conditions(["persistent:CAM_BACK"], rig.names)
+    for frame in (1, 2):
+        model = MapTRLite(rig, grid, temporal_fusion=True, temporal_frame=frame, **TINY)
+        result = run_benchmark(model, [batch], conds, rig.names, grid, top_k=5)
+        np.testing.assert_allclose(result.prev_T_ego[0], poses[frame - 1], atol=1e-6)
+    result = run_benchmark(MapTRLite(rig, grid, **TINY), [batch], conds, rig.names, grid, top_k=5)
+    np.testing.assert_allclose(result.prev_T_ego[1], poses[0], atol=1e-6)  # a single-frame model: t-1

@@ -46,7 +46,8 @@ class BenchmarkResult:
         keys: per-sample indices.
         matches: condition -> its match record (``keep_matches=True``; ``eval.bootstrap``), else empty.
         scenes: per-sample scene (``meta["scene"]`` of real data, whose key frames share one; else the index).
-        prev_T_ego: per-sample (4, 4) current ego -> previous key frame (sequences; empty for single frames).
+        prev_T_ego: per-sample (4, 4) current ego -> the previous key frame the model reads (its
+            ``temporal_frame``, else t-1; sequences; empty for single frames).
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -241,7 +242,9 @@ def run_benchmark(
         result.keys.extend(keys)
         result.scenes.extend(metrics.sample_scenes(batch, keys))
         if "prev_T_ego" in batch:
-            result.prev_T_ego.extend(torch.as_tensor(batch["prev_T_ego"])[:, 0].double().cpu().numpy())
+            poses = torch.as_tensor(batch["prev_T_ego"])
+            read = min(int(getattr(model, "temporal_frame", 1)), poses.shape[1]) - 1
+            result.prev_T_ego.extend(poses[:, read].double().cpu().numpy())
         result.ground_truths.extend(metrics.ground_truth(batch))
         features = None  # (complete, blank): one feature extraction for every view-dropping condition
         before = None  # the previous frame of the complete previous images, extracted once (sequences)

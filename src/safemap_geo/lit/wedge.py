@@ -7,7 +7,8 @@ and every prediction goes to one group by its points (ground plane, z = 0; occlu
   wedge (the ground ``m`` would see); a long divider that runs through several wedges counts as inside each of
   them once a third of it lies there;
 - ``inside-covered``: inside the wedge, and most of its in-wedge points seen by another camera now or, for
-  sequences, by a camera available in the previous frame (``prev_T_ego``; under ``persistent:`` ``m`` is not
+  sequences, by a camera available in the previous key frame the model reads (``prev_T_ego``: t-1, or the
+  model's ``temporal_frame``; under ``persistent:`` ``m`` is not
   available then, under ``missing:`` it is);
 - ``inside-unseen``: inside the wedge, and at most half of its in-wedge points seen by an available camera
   now or then (so it may be partly seen).
