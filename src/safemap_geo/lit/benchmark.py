@@ -23,7 +23,7 @@ from torch import nn
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
-from safemap_geo.lit.view_masking import PREVIOUS_FRAME_MODES, ablate_previous, previous_inputs
+from safemap_geo.lit.view_masking import ablate_previous, previous_inputs
 from safemap_geo.models.maptr import PreviousFrame
 from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
@@ -125,9 +125,7 @@ def _stacked(
             mask = torch.cat([it[1] for it in part])
             previous = None
             if part[0][2] is not None:
-                seen = torch.cat([it[2] for it in part])
-                pose = before.prev_T_ego.repeat(len(part), 1, 1)
-                previous = PreviousFrame(masked_features(before.pv, features[1], seen), seen, pose)
+                previous = _masked_previous(before, features[1], torch.cat([it[2] for it in part]))
             yield [it[0] for it in part], masked_features(*features, mask), mask, previous
 
 
@@ -159,6 +157,13 @@ def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Ten
     k = mask.shape[0] // b
     out = torch.where(mask.reshape(k, b, n)[..., None, None, None], complete[None], blank.to(complete.dtype))
     return out.reshape(k * b, *complete.shape[1:])
+
+
+def _masked_previous(before: PreviousFrame, blank: torch.Tensor, seen: torch.Tensor) -> PreviousFrame:
+    """The previous frame of k stacked conditions from the complete one (B samples): its views marked False
+    in ``seen`` (k x B, N) get the blank view (:func:`masked_features`), its pose is repeated k times."""
+    k = seen.shape[0] // before.pv.shape[0]
+    return PreviousFrame(masked_features(before.pv, blank, seen), seen, before.prev_T_ego.repeat(k, 1, 1))
 
 
 def _reads_previous(model: nn.Module) -> bool:
@@ -216,10 +221,6 @@ def run_benchmark(
         raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
     if int(condition_batch) < 1:
         raise ValueError(f"run_benchmark: condition_batch must be >= 1, got {condition_batch}")
-    if previous_frame not in PREVIOUS_FRAME_MODES:
-        raise ValueError(
-            f"eval.previous_frame must be one of {list(PREVIOUS_FRAME_MODES)}, got {previous_frame!r}"
-        )
     model.eval()
     if device is None:
         p = next(model.parameters(), None)
@@ -282,9 +283,7 @@ def run_benchmark(
                 pending.append((str(cond), mask, seen))
             else:  # a corruption of the current frame: its own features, the shared previous frame
                 model.validate(imgs)
-                previous = PreviousFrame(
-                    masked_features(before.pv, features[1], seen), seen, before.prev_T_ego
-                )
+                previous = _masked_previous(before, features[1], seen)
                 preds = _predict(
                     model, None, mask, grid, top_k, batch, pv=model.extract_pv(imgs), previous=previous
                 )
