@@ -88,7 +88,7 @@ def test_markdown_pivot(rows):
     md = rows_to_markdown(rows + [row("safemap", "full", 0.57, seed=1)])
     pivot = md.split("### AP per class")[0]
     assert "| condition | baseline | safemap |" in pivot
-    assert "| full | 50.0 | 56.0 ± 1.0 (2) |" in pivot
+    assert "| full | 50.0 | 56.0 ± 1.4 (2) |" in pivot  # 0.55, 0.57: sample std 1.4 points
     lines = [ln for ln in pivot.splitlines() if ln.startswith("| ")]
     order = [ln.split("|")[1].strip() for ln in lines[1:]]
     assert order[0] == "full" and order[1] == "missing:CAM_FRONT" and order[4] == "random:1"
@@ -200,17 +200,20 @@ def test_summarize_pools_seeds_with_their_spread():
     rows += [row("solo", "full", 0.5, seed=0), row("solo", f"missing:{CAMS[0]}", 0.4, seed=0)]
     s = summarize(rows)
     assert s["safemap"]["seeds"] == [0, 1]
-    assert s["safemap"]["full"] == pytest.approx(0.7) and s["safemap"]["std"]["full"] == pytest.approx(0.1)
+    # the sample standard deviation over seeds: for two seeds |a - b| / sqrt(2)
+    half = 2**-0.5
+    assert s["safemap"]["full"] == pytest.approx(0.7)
+    assert s["safemap"]["std"]["full"] == pytest.approx(0.2 * half)
     assert s["safemap"]["missing_mean"] == pytest.approx(0.55)
-    assert s["safemap"]["std"]["missing_mean"] == pytest.approx(0.05)
+    assert s["safemap"]["std"]["missing_mean"] == pytest.approx(0.1 * half)
     # missing mRR is summarised per seed: (0.5/0.6, 0.6/0.8) -> std of the two ratios
-    assert s["safemap"]["std"]["missing_mRR"] == pytest.approx(abs(0.5 / 0.6 - 0.75) / 2)
+    assert s["safemap"]["std"]["missing_mRR"] == pytest.approx(abs(0.5 / 0.6 - 0.75) * half)
     assert s["safemap"]["std"]["random_mean"] is None
     assert "seeds" not in s["solo"]
     from safemap_geo.eval.report import summary_to_markdown
 
     md = summary_to_markdown(s)
-    assert "| safemap | 70.0 ± 10.0 | 55.0 ± 5.0 |" in md and md.splitlines()[2].endswith("seeds |")
+    assert "| safemap | 70.0 ± 14.1 | 55.0 ± 7.1 |" in md and md.splitlines()[2].endswith("seeds |")
 
 
 def test_seed_ratios_use_each_seeds_own_full_view_map():
@@ -220,7 +223,7 @@ def test_seed_ratios_use_each_seeds_own_full_view_map():
     s = summarize(rows)["m"]
     assert s["full"] == pytest.approx(0.7)
     assert s["corruption_mRR"] == pytest.approx(0.5)  # 0.4 / 0.8, seed 0's own
-    assert s["std"]["corruption_mRR"] is None and s["std"]["full"] == pytest.approx(0.1)
+    assert s["std"]["corruption_mRR"] is None and s["std"]["full"] == pytest.approx(0.2 * 2**-0.5)
 
 
 def test_a_report_from_someone_else_is_data(tmp_path):

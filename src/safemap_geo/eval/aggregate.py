@@ -89,7 +89,8 @@ def validate_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 def aggregate_rows(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], dict[str, Any]]:
     """(model, condition) -> {"mAP": mean, "std": std, "n": count, "AP": {class: mean}}, first-seen order
-    (rows as :func:`validate_rows` returns them)."""
+    (rows as :func:`validate_rows` returns them); ``std`` is the sample standard deviation over the cell's
+    runs (0.0 for one run), as everywhere a spread over seeds is given."""
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for row in rows:
         groups.setdefault((row["model"], row["condition"]), []).append(row)
@@ -98,7 +99,8 @@ def aggregate_rows(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], d
         maps = np.array([r["mAP"] for r in group])
         classes = list(dict.fromkeys(c for r in group for c in r.get("AP", {})))
         ap = {c: float(np.mean([r["AP"][c] for r in group if c in r.get("AP", {})])) for c in classes}
-        out[key] = {"mAP": float(maps.mean()), "std": float(maps.std()), "n": len(group), "AP": ap}
+        std = float(maps.std(ddof=1)) if maps.size > 1 else 0.0
+        out[key] = {"mAP": float(maps.mean()), "std": std, "n": len(group), "AP": ap}
     return out
 
 
@@ -165,7 +167,7 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
         against the model named ``baseline`` (over the corruptions and severities both have), when present.
         Keys of ``random`` are strings (JSON-safe). When a model's rows carry two or more ``seed`` values (the
         training seed), each seed is summarised alone, its numbers are means over the seeds that have them,
-        and ``"seeds"`` / ``"std"`` (the standard deviation of each number over the seeds) are added.
+        and ``"seeds"`` / ``"std"`` (the sample standard deviation of each number over the seeds) are added.
     """
     rows = validate_rows(rows)
     agg = aggregate_rows(rows)
@@ -215,7 +217,7 @@ def _seed_spread(
 
     Each seed's rows are summarised on their own (the CE reference rows shared); every summary number becomes
     the mean over the seeds that have it (so a corruption mRR measured on one seed uses that seed's full-view
-    mAP) and ``std`` its population standard deviation over the seeds (None unless every seed has it).
+    mAP) and ``std`` its sample standard deviation over the seeds (None unless every seed has it).
     """
     seeds = sorted({r["seed"] for r in model_rows if r.get("seed") is not None}, key=str)
     if len(seeds) < 2:
@@ -229,7 +231,7 @@ def _seed_spread(
     std, means = {}, {}
     for key in SPREAD_KEYS:
         vals = [p[key] for p in per_seed if p.get(key) is not None]
-        std[key] = float(np.std(vals)) if len(vals) == len(per_seed) else None
+        std[key] = float(np.std(vals, ddof=1)) if len(vals) == len(per_seed) else None
         if vals:  # ratios (mRR, mCE) of a seed use that seed's own full-view mAP
             means[key] = float(np.mean(vals))
     return {"seeds": seeds, "std": std, **means}
