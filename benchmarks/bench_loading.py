@@ -1,7 +1,7 @@
 """Benchmark of real-format loading: nuScenes key frames at 128 x 352 from 1600 x 900 JPEGs, samples/s.
 
-A nuScenes root is exported from SynthRoad (``safemap_geo.data.export``, 1600 x 900 JPEGs, 6 cameras) into a
-temporary folder; the loader (:class:`~safemap_geo.data.nuscenes.NuScenes`, index built once) then reads
+A nuScenes root is exported from SynthRoad (``data.real.export_nuscenes``, 1600 x 900 JPEGs, 6 cameras) into a
+temporary folder; the loader (:class:`~safemap_geo.data.real.nuscenes.NuScenes`, index built once) then reads
 every sample ``--passes`` times in one process with one OpenCV thread (what one DataLoader worker does).
 Arms, interleaved per pass: the loader (OpenCV reduced decoding, ``IMREAD_REDUCED_COLOR_4`` here, then
 ``INTER_AREA``) and, for reference, full-size decoding + resize of the same files. Target: loader >= 30
@@ -23,8 +23,8 @@ from pathlib import Path
 import cv2
 
 from safemap_geo.data import SynthRoad
-from safemap_geo.data.export import export_nuscenes
-from safemap_geo.data.nuscenes import NuScenes
+from safemap_geo.data.real.export_nuscenes import export_nuscenes
+from safemap_geo.data.real.nuscenes import NuScenes
 
 TARGET = 30.0
 

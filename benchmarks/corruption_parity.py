@@ -1,7 +1,7 @@
 """Corruption strength vs the reference at the native camera size (not a timing).
 
 For each photometric corruption and severity: SSIM to clean, mean shift and relative high-frequency energy
-(``safemap_geo.data.corruptions.strength``) of (a) the reference (``imagecorruptions`` / MapBench's low light)
+(``data.corrupt.mapbench.strength``) of (a) the reference (``imagecorruptions`` / MapBench's low light)
 applied at the native size and area-resized, (b) ``corrupt(..., resolution="native")``, (c) the default
 ``corrupt(..., resolution="scaled")``; one draw each (seed 1) on the road-like test view of the parity tests.
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from safemap_geo.data.corruptions import SEVERITIES, corrupt, strength
+from safemap_geo.data.corrupt.mapbench import SEVERITIES, corrupt, strength
 
 
 def _reference():

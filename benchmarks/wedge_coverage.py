@@ -15,8 +15,8 @@ import collections
 
 import numpy as np
 
-from safemap_geo.data.gt import extract_gt
-from safemap_geo.data.sequence import SynthRoadSequence, pose_matrix
+from safemap_geo.data.synthroad.gt import extract_gt
+from safemap_geo.data.synthroad.sequence import SynthRoadSequence, pose_matrix
 from safemap_geo.lit.wedge import GROUPS, wedge_groups
 
 

@@ -17,7 +17,7 @@ ALLOWED = {
     "geometry": set(),
     "utils": set(),
     "eval": {"utils"},
-    "viz": {"geometry"},
+    "viz": {"geometry", "utils"},
     "data": {"geometry", "utils"},
     "models": {"geometry", "utils"},
     "deploy": {"models", "geometry", "utils"},
@@ -78,3 +78,88 @@ def test_one_atomic_writer():
                 if isinstance(base, ast.Name) and base.id in ("os", "tempfile"):
                     offenders.append(f"{p.relative_to(ROOT)}:{node.lineno} {base.id}.{node.attr}")
     assert not offenders, offenders
+
+
+#: data/ by source: the shared core imports no source; the readers of real data never import SynthRoad (only
+#: the exporters, which write SynthRoad in a real format, do)
+DATA_ALLOWED = {
+    "core": set(),
+    "corrupt": {"core"},
+    "synthroad": {"core"},
+    "real": {"core", "synthroad", "real"},
+}
+DATA_READERS = ("base", "nuscenes", "argoverse2")
+
+
+def _data_room(module: str) -> str:
+    parts = module.split(".")
+    return parts[2] if len(parts) > 3 and parts[2] in DATA_ALLOWED else "core"
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _project_imports(path: Path) -> set[str]:
+    """Every safemap_geo module ``path`` imports, at module level or inside a function."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}
+    return {n for n in out if n.startswith("safemap_geo.")}
+
+
+def _graph() -> dict[str, set[str]]:
+    modules = {_module_name(p): p for p in ROOT.rglob("*.py")}
+    return {m: {n for n in _project_imports(p) if n in modules and n != m} for m, p in modules.items()}
+
+
+def test_data_rooms_import_downwards():
+    bad = []
+    for m, deps in _graph().items():
+        if not m.startswith("safemap_geo.data."):
+            continue
+        room = _data_room(m)
+        for n in deps:
+            if n.startswith("safemap_geo.data.") and _data_room(n) not in DATA_ALLOWED[room] | {room}:
+                bad.append(f"{m} -> {n}")
+            if room == "real" and m.rsplit(".", 1)[-1] in DATA_READERS and _data_room(n) == "synthroad":
+                bad.append(f"{m} -> {n} (a real-data reader importing SynthRoad)")
+    assert not bad, bad
+
+
+def test_no_import_circle():
+    """No module reaches itself through the package's imports (function-level imports included)."""
+    graph = _graph()
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    circles = []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                circles.append(sorted(group))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    assert not circles, circles

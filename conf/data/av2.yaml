@@ -4,7 +4,7 @@
 # <root>/{train,val,test}/<log id>/{calibration/*.feather, city_SE3_egovehicle.feather, map/*.json, sensors/}.
 # 7 ring cameras; images keep their aspect (scaled to fit, zero-padded: the portrait front centre is padded).
 data:
-  _target_: safemap_geo.data.argoverse2.Argoverse2DataModule
+  _target_: safemap_geo.data.real.argoverse2.Argoverse2DataModule
   root: ???
   train_split: train
   val_split: val

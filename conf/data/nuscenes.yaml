@@ -2,7 +2,7 @@
 # <root>/v1.0-trainval|v1.0-mini/*.json, <root>/samples/CAM_*/, <root>/maps/expansion/<location>.json (v1.3+).
 # The sample index (calibration + map GT per key frame) is built once into <cache_dir>/index/ and reused.
 # v1.0-mini: data.version=v1.0-mini data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val
-_target_: safemap_geo.data.nuscenes.NuScenesDataModule
+_target_: safemap_geo.data.real.nuscenes.NuScenesDataModule
 root: ???
 version: v1.0-trainval
 train_split: train

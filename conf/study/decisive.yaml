@@ -18,7 +18,7 @@ seeds: [0, 1, 2]
 # every arm's training protocol (conf/protocol/: 3600 steps); screened arms: fewer steps, the first seed only
 protocol: finetune_long
 screen_steps: 1200
-# the override that turns a run into a sequence run (previous key frame 0.5 s back, data/sequence.py)
+# the override that turns a run into a sequence run (previous key frame 0.5 s back, data/synthroad/sequence.py)
 sequence: "data.sequence={frames:1,dt:0.5,speed:[4.0,14.0]}"
 conditions:
   single: [full, missing, random]

@@ -7,7 +7,7 @@ import pytest
 import tiny_models
 import torch
 
-from safemap_geo.data.dataset import SynthRoad
+from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.deploy.graph import MapExportGraph
 from safemap_geo.deploy.onnx import OnnxMapRunner, export_onnx
 from safemap_geo.geometry import BevGrid, CameraRig

@@ -166,7 +166,7 @@ class _ImagesOnlyWithPrevious(torch.nn.Module):
 
 
 def _sequence_batch(prev_images_seed=2):
-    from safemap_geo.data.sequence import pose_matrix
+    from safemap_geo.data.synthroad.sequence import pose_matrix
 
     g = torch.Generator().manual_seed(1)
     images = torch.rand(2, 6, 3, 32, 96, generator=g)
@@ -297,7 +297,7 @@ def test_a_blanked_previous_frame_scores_as_a_sequence_without_any_previous_view
 
 
 def test_the_result_keeps_the_pose_of_the_previous_frame_the_model_reads():
-    from safemap_geo.data.sequence import pose_matrix
+    from safemap_geo.data.synthroad.sequence import pose_matrix
     from safemap_geo.geometry import CameraRig
     from safemap_geo.models import MapTRLite
 

@@ -2,6 +2,7 @@ import pytest
 from hydra.utils import get_class, get_method
 
 from safemap_geo.lit.trusted import (
+    MOVED_TARGETS,
     TRUSTED_TARGETS,
     UntrustedConfigError,
     vet_resume_state,
@@ -48,6 +49,21 @@ def test_registry_names_the_project_classes():
     }
 
 
+def test_targets_of_earlier_releases_load_under_their_current_paths():
+    assert MOVED_TARGETS["safemap_geo.data.nuscenes.NuScenesDataModule"] == (
+        "safemap_geo.data.real.nuscenes.NuScenesDataModule"
+    )
+    for old, new in MOVED_TARGETS.items():
+        assert old not in TRUSTED_TARGETS and new in TRUSTED_TARGETS
+        assert get_class(new).__name__ == old.rsplit(".", 1)[1]
+    old_data = {**DATA, "_target_": "safemap_geo.data.datamodule.SynthRoadDataModule"}
+    vetted, dropped = vet_run_config(_run_config(data=old_data), "old.ckpt")
+    assert vetted["data"]["_target_"] == "safemap_geo.data.synthroad.datamodule.SynthRoadDataModule"
+    assert vetted["data"]["rig"] == RIG and dropped == ["data.cache_dir"]
+    with pytest.raises(UntrustedConfigError, match="safemap_geo.data.vectors.Nope"):
+        vet_section({"_target_": "safemap_geo.data.vectors.Nope"}, "data", "old.ckpt")
+
+
 def test_saved_config_of_the_project_passes_and_drops_its_paths():
     vetted, dropped = vet_run_config(_run_config(), "x.ckpt")
     assert vetted["model"] == MODEL and vetted["optimizer"]["_partial_"] is True  # never built: kept as data
@@ -56,7 +72,7 @@ def test_saved_config_of_the_project_passes_and_drops_its_paths():
     section, gone = vet_section(safemap, "model", "x.ckpt")
     assert "init_from" not in section and gone == ["init_from"]
     nuscenes = {
-        "_target_": "safemap_geo.data.nuscenes.NuScenesDataModule",
+        "_target_": "safemap_geo.data.real.nuscenes.NuScenesDataModule",
         "root": "/their/data",
         "cache_dir": "/c",
     }

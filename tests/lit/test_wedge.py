@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from safemap_geo.data.sequence import pose_matrix
+from safemap_geo.data.synthroad.sequence import pose_matrix
 from safemap_geo.geometry import CameraRig
 from safemap_geo.lit.benchmark import BenchmarkResult
 from safemap_geo.lit.wedge import GROUPS, point_visibility, split_by_wedge, wedge_groups, wedge_scores

@@ -7,7 +7,7 @@ import pytest
 import torch
 from tiny_models import TINY
 
-from safemap_geo.data.sequence import pose_matrix
+from safemap_geo.data.synthroad.sequence import pose_matrix
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.geometry.projection import project_points
 from safemap_geo.models.gpvr import GPVR

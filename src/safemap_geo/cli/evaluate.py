@@ -143,7 +143,7 @@ def _eval_dataloader(data_cfg: DictConfig, split: str) -> Any:
 def corruption_options(ev: DictConfig, saved: DictConfig) -> dict[str, Any]:
     """``corrupt`` options from ``eval.corruption`` (protocol, resolution, native_size; null native_size: the
     saved rig preset's native camera size, e.g. 900 x 1600 for nuScenes)."""
-    from safemap_geo.data.corruptions import DEFAULT_PROTOCOL, check_protocol
+    from safemap_geo.data.corrupt.mapbench import DEFAULT_PROTOCOL, check_protocol
     from safemap_geo.lit.factories import native_image_size
 
     opts = ev.get("corruption") or {}

@@ -47,7 +47,7 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     if not datasets:
         raise ValueError("nothing to export: train_size and val_size are both 0")
     if cfg.format == "av2":
-        from safemap_geo.data.export_av2 import export_av2
+        from safemap_geo.data.real.export_av2 import export_av2
 
         summary = export_av2(
             str(cfg.out),
@@ -62,7 +62,7 @@ def export(cfg: DictConfig) -> dict[str, Any]:
             ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items()),
         )
         return summary
-    from safemap_geo.data.export import export_nuscenes
+    from safemap_geo.data.real.export_nuscenes import export_nuscenes
 
     summary = export_nuscenes(
         str(cfg.out),

@@ -40,7 +40,7 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
     import matplotlib.pyplot as plt
 
     from safemap_geo.data import SynthRoad
-    from safemap_geo.data.corruptions import CORRUPTIONS, SEVERITIES, check_corruption, corrupt
+    from safemap_geo.data.corrupt.mapbench import CORRUPTIONS, SEVERITIES, check_corruption, corrupt
     from safemap_geo.viz import corruption_gallery, sample_gallery
 
     num, start = int(cfg.num_samples), int(cfg.start_index)

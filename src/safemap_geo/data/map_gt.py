@@ -14,8 +14,8 @@ y in [-15, 15] by default):
   (0.2 m) so the window edge itself is never a boundary; exteriors clockwise, holes counter-clockwise.
 
 Pieces shorter than ``min_length`` and crossings smaller than ``min_area`` are dropped (SynthRoad's rules,
-:mod:`~safemap_geo.data.gt`). Resampling and permutation sets are then the same as SynthRoad's
-(:mod:`~safemap_geo.data.vectors`, applied by the targets). ``docs/real_data.md`` explains how this
+:mod:`~safemap_geo.data.synthroad.gt`). Resampling and permutation sets are then the same as SynthRoad's
+(:mod:`~safemap_geo.models.targets`, applied by the targets). ``docs/real_data.md`` explains how this
 ego-frame GT differs from MapTR's lidar-frame GT.
 """
 
@@ -27,12 +27,77 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 from shapely import affinity
-from shapely.geometry import LinearRing, LineString, Polygon, box
+from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, box
 from shapely.strtree import STRtree
 
-from safemap_geo.data.gt import WINDOW, line_parts, polygon_rings, window_box
+from safemap_geo.geometry.bev_grid import WINDOW
+from safemap_geo.utils.conventions import CLASSES
 
-__all__ = ["MapGeometry", "map_instances", "pose_2d", "pose_matrix_2d", "merge_parallel_crossings"]
+__all__ = [
+    "CLASSES",
+    "WINDOW",
+    "MapGeometry",
+    "clip_polyline",
+    "line_parts",
+    "map_instances",
+    "merge_parallel_crossings",
+    "polygon_rings",
+    "pose_2d",
+    "pose_matrix_2d",
+    "window_box",
+]
+
+
+def window_box(window) -> Polygon:
+    """The map window ``((x_min, x_max), (y_min, y_max))`` (metres) as a shapely box, checked."""
+    (x0, x1), (y0, y1) = window
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"window must be ((x_min, x_max), (y_min, y_max)) with min < max, got {window!r}")
+    return box(x0, y0, x1, y1)
+
+
+def line_parts(geom) -> list[LineString]:
+    """The non-empty line pieces of a shapely geometry (a clipped line may come back as several or as
+    points)."""
+    if geom.is_empty:
+        return []
+    if isinstance(geom, LineString):
+        return [geom]
+    if isinstance(geom, MultiLineString):
+        merged = shapely.line_merge(geom)
+        return [merged] if isinstance(merged, LineString) else list(merged.geoms)
+    out = []
+    for g in getattr(geom, "geoms", []):
+        out += line_parts(g)
+    return out
+
+
+def clip_polyline(pts: np.ndarray, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
+    """A polyline (P, 2) intersected with the window: the list of its pieces (Q, 2) at least ``min_length``
+    long."""
+    win = window if isinstance(window, Polygon) else window_box(window)
+    line = LineString(np.asarray(pts, dtype=np.float64))
+    return [np.asarray(p.coords) for p in line_parts(line.intersection(win)) if p.length >= min_length]
+
+
+def polygon_rings(area, window=WINDOW, min_length: float = 1.0) -> list[np.ndarray]:
+    """The contour of a (multi)polygon inside the window as separate polylines (MapTR's boundary rule)."""
+    win = window_box(window)
+    polys = [area] if isinstance(area, Polygon) else list(getattr(area, "geoms", []))
+    out = []
+    for poly in polys:
+        if poly.is_empty:
+            continue
+        rings = [(poly.exterior, False)] + [(r, True) for r in poly.interiors]
+        for ring, interior in rings:
+            ring = LinearRing(ring)
+            coords = np.asarray(ring.coords)
+            if ring.is_ccw != interior:  # exterior clockwise, interiors counter-clockwise
+                coords = coords[::-1]
+            for part in line_parts(LineString(coords).intersection(win)):
+                if part.length >= min_length:
+                    out.append(np.asarray(part.coords))
+    return out
 
 
 @dataclass

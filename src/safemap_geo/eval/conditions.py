@@ -17,9 +17,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from safemap_geo.utils.conventions import SEVERITIES
+
 __all__ = ["KINDS", "SEVERITIES", "Condition", "parse_condition"]
 
-SEVERITIES: tuple[str, ...] = ("easy", "moderate", "hard")
 KINDS: tuple[str, ...] = ("full", "missing", "persistent", "random", "persistent-random", "corruption")
 _SYNTAX = (
     "'full', 'missing:<CAM>', 'persistent:<CAM>', 'random:<k>', 'persistent-random:<k>' or "

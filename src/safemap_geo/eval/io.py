@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from safemap_geo.utils.conventions import CLASSES
+
 __all__ = [
     "DEFAULT_CLASS_NAMES",
     "FORMAT",
@@ -43,7 +45,7 @@ __all__ = [
     "to_numpy",
 ]
 
-DEFAULT_CLASS_NAMES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
+DEFAULT_CLASS_NAMES = CLASSES
 FORMAT = "safemap-vectors/1"
 
 

@@ -23,7 +23,11 @@ from dataclasses import dataclass
 import torch
 from kornia.geometry import create_meshgrid
 
-__all__ = ["BevGrid"]
+__all__ = ["WINDOW", "BevGrid"]
+
+#: the map window ``((x_min, x_max), (y_min, y_max))`` in ego metres: 60 m x 30 m around the ego vehicle, the
+#: window of MapTR's nuScenes protocol and the default of every raster, GT extraction and plot
+WINDOW: tuple[tuple[float, float], tuple[float, float]] = ((-30.0, 30.0), (-15.0, 15.0))
 
 
 def _check_xy(xy: torch.Tensor, name: str) -> None:
@@ -44,8 +48,8 @@ class BevGrid:
             size is then ``cell_size`` (equal to ``resolution`` when it divides the extents).
     """
 
-    x_range: tuple[float, float] = (-30.0, 30.0)
-    y_range: tuple[float, float] = (-15.0, 15.0)
+    x_range: tuple[float, float] = WINDOW[0]
+    y_range: tuple[float, float] = WINDOW[1]
     resolution: float = 0.6
 
     def __post_init__(self) -> None:

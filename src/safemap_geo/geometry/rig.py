@@ -21,7 +21,10 @@ from dataclasses import dataclass
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix
 
-__all__ = ["CameraRig", "scale_intrinsics"]
+__all__ = ["RIG_PRESETS", "CameraRig", "scale_intrinsics"]
+
+#: the preset rigs, by name: :meth:`CameraRig.preset` builds one
+RIG_PRESETS: tuple[str, ...] = ("nuscenes", "argoverse2")
 
 # nuScenes calibrated_sensor records of one vehicle (scene-0061, v1.0-mini): rotation quaternion (w, x, y, z)
 # and translation (m) camera -> ego, camera matrix for 1600 x 900 images.
@@ -237,6 +240,17 @@ class CameraRig:
             Ts.append(_rigid(_camera_rotation_from_yaw(yaw), torch.tensor(t, dtype=torch.float64)))
         rig = cls(tuple(names), torch.stack(Ks), torch.stack(Ts), (h, w))
         return rig.resized(*image_size) if image_size is not None else rig
+
+    @classmethod
+    def preset(cls, name: str, image_size: tuple[int, int] | None = None) -> CameraRig:
+        """The preset rig ``name`` (one of :data:`RIG_PRESETS`) at ``image_size`` (H, W), else at full size.
+
+        Raises:
+            ValueError: ``name`` is not a preset.
+        """
+        if name not in RIG_PRESETS:
+            raise ValueError(f"unknown rig preset {name!r}; valid presets are {list(RIG_PRESETS)}")
+        return getattr(cls, name)(image_size)
 
     @classmethod
     def from_yaws(

@@ -118,7 +118,7 @@ def condition_inputs(
             sees the same inputs for the same sample.
         seed: base seed of the ``random:`` combinations and the corruptions.
         split: data split name (passed to the corruptions: camera crash is fixed per split).
-        corruption: keyword options of :func:`safemap_geo.data.corruptions.corrupt` (``protocol``,
+        corruption: keyword options of :func:`safemap_geo.data.corrupt.mapbench.corrupt` (``protocol``,
             ``native_size``: the cameras' native (H, W), ``resolution``); None: its defaults, images as
             native.
 
@@ -145,7 +145,7 @@ def condition_inputs(
             g = make_generator(seed, "random", condition.k, int(key))
             mask[i] = sample_view_mask(n, condition.k, g).to(mask.device)
     elif condition.kind == "corruption":
-        from safemap_geo.data.corruptions import corrupt
+        from safemap_geo.data.corrupt.mapbench import corrupt
 
         images, vm = corrupt(
             images,

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.geometry.bev_grid import WINDOW, BevGrid
 from safemap_geo.geometry.rig import CameraRig
 
 __all__ = ["bev_grid", "camera_rig", "native_image_size", "nuscenes_rig"]
-
-_PRESETS = ("nuscenes", "argoverse2")
 
 
 def _image_size(image_size: Sequence[int] | None, key: str) -> tuple[int, int] | None:
@@ -29,9 +27,7 @@ def camera_rig(
 ) -> CameraRig:
     """A preset rig (``nuscenes`` or ``argoverse2``) at ``image_size`` (H, W), optionally a subset of
     cameras."""
-    if preset not in _PRESETS:
-        raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
-    rig = getattr(CameraRig, preset)(_image_size(image_size, "rig.image_size"))
+    rig = CameraRig.preset(preset, _image_size(image_size, "rig.image_size"))
     if cameras is not None:
         rig = rig.subset([str(c) for c in cameras])
     return rig
@@ -40,9 +36,7 @@ def camera_rig(
 def native_image_size(preset: str = "nuscenes") -> tuple[int, int]:
     """The ``(H, W)`` of a preset rig's native camera images (nuScenes 900 x 1600): where corruptions
     apply."""
-    if preset not in _PRESETS:
-        raise ValueError(f"rig.preset must be one of {list(_PRESETS)}, got {preset!r}")
-    return getattr(CameraRig, preset)().image_size
+    return CameraRig.preset(preset).image_size
 
 
 def nuscenes_rig(image_size: Sequence[int] | None = None) -> CameraRig:
@@ -51,8 +45,8 @@ def nuscenes_rig(image_size: Sequence[int] | None = None) -> CameraRig:
 
 
 def bev_grid(
-    x_range: Sequence[float] = (-30.0, 30.0),
-    y_range: Sequence[float] = (-15.0, 15.0),
+    x_range: Sequence[float] = WINDOW[0],
+    y_range: Sequence[float] = WINDOW[1],
     resolution: float = 0.6,
 ) -> BevGrid:
     """A :class:`BevGrid` from plain lists (Hydra passes ListConfigs; the grid must stay hashable)."""

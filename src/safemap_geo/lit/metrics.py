@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from safemap_geo.geometry.bev_grid import BevGrid
+from safemap_geo.utils.conventions import CLASSES
 
 __all__ = [
     "CLASS_NAMES",
@@ -30,7 +31,7 @@ __all__ = [
     "score",
 ]
 
-CLASS_NAMES = ("divider", "ped_crossing", "boundary")
+CLASS_NAMES = CLASSES
 
 
 def sample_keys(batch: Mapping[str, Any], fallback_offset: Any = None) -> list[Any]:

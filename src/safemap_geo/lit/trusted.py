@@ -28,6 +28,7 @@ from typing import Any
 from safemap_geo.utils.io import UnsafeFileError
 
 __all__ = [
+    "MOVED_TARGETS",
     "NESTED_KINDS",
     "RUN_CONFIG_SECTIONS",
     "TRUSTED_TARGETS",
@@ -71,9 +72,22 @@ TRUSTED_TARGETS: Mapping[str, TrustedTarget] = MappingProxyType(
         "safemap_geo.lit.factories.camera_rig": TrustedTarget("rig"),
         "safemap_geo.lit.factories.bev_grid": TrustedTarget("grid"),
         "safemap_geo.data.SynthRoadDataModule": _SYNTHROAD,
-        "safemap_geo.data.datamodule.SynthRoadDataModule": _SYNTHROAD,
-        "safemap_geo.data.nuscenes.NuScenesDataModule": _REAL_DATA,
-        "safemap_geo.data.argoverse2.Argoverse2DataModule": _REAL_DATA,
+        "safemap_geo.data.synthroad.datamodule.SynthRoadDataModule": _SYNTHROAD,
+        "safemap_geo.data.real.nuscenes.NuScenesDataModule": _REAL_DATA,
+        "safemap_geo.data.real.argoverse2.Argoverse2DataModule": _REAL_DATA,
+    }
+)
+
+#: ``_target_`` strings of earlier releases -> the same class under its current path: a checkpoint saved
+#: before a class moved keeps loading (the saved string is rewritten before it is checked)
+MOVED_TARGETS: Mapping[str, str] = MappingProxyType(
+    {
+        f"{old}.{name}": f"{new}.{name}"
+        for old, new, name in (
+            ("safemap_geo.data.datamodule", "safemap_geo.data.synthroad.datamodule", "SynthRoadDataModule"),
+            ("safemap_geo.data.nuscenes", "safemap_geo.data.real.nuscenes", "NuScenesDataModule"),
+            ("safemap_geo.data.argoverse2", "safemap_geo.data.real.argoverse2", "Argoverse2DataModule"),
+        )
     }
 )
 
@@ -100,6 +114,19 @@ def _registry(trusted_models: Iterable[str]) -> dict[str, TrustedTarget]:
             raise ValueError(f"trusted_models: entries must be dotted class paths, got {target!r}")
         registry.setdefault(target, _MAPTR)
     return registry
+
+
+def _current_targets(value: Any) -> Any:
+    """``value`` with every ``_target_`` of :data:`MOVED_TARGETS` replaced by the class's current path."""
+    if isinstance(value, Mapping):
+        out = {k: _current_targets(v) for k, v in value.items()}
+        target = out.get("_target_")
+        if isinstance(target, str) and target in MOVED_TARGETS:
+            out["_target_"] = MOVED_TARGETS[target]
+        return out
+    if isinstance(value, list | tuple):
+        return type(value)(_current_targets(v) for v in value)
+    return value
 
 
 def _refuse(source: str, where: str, what: str) -> UntrustedConfigError:
@@ -178,13 +205,15 @@ def vet_section(
         trusted_models: more model targets the user's own config trusts (``trusted_models``).
 
     Returns:
-        ``(section without its path arguments, names of the dropped arguments)``.
+        ``(section without its path arguments, names of the dropped arguments)``; targets of
+        :data:`MOVED_TARGETS` come back under their current paths.
 
     Raises:
         UntrustedConfigError: a target (top-level or nested) outside the registry or of the wrong kind, a
             Hydra special key other than ``_target_`` (``_args_``, ``_partial_``, ...), or an interpolation.
     """
     registry = _registry(trusted_models)
+    node = _current_targets(node)
     entry = _vet_node(node, (kind,), str(source), where or kind, registry)
     dropped = [k for k in entry.path_args if k in node]
     return {k: v for k, v in node.items() if k not in entry.path_args}, dropped

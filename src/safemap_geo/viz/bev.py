@@ -14,11 +14,12 @@ import torch  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from safemap_geo.geometry.bev_grid import WINDOW  # noqa: E402
+from safemap_geo.utils.conventions import CLASSES as CLASS_NAMES  # noqa: E402
+
 __all__ = ["CLASS_NAMES", "CLASS_COLOURS", "plot_bev_vectors"]
 
-CLASS_NAMES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
 CLASS_COLOURS: tuple[str, ...] = ("orange", "tab:blue", "tab:green")
-_WINDOW = ((-30.0, 30.0), (-15.0, 15.0))
 
 
 def _as_list(pts) -> list[np.ndarray]:
@@ -41,7 +42,7 @@ def plot_bev_vectors(
     pts,
     labels,
     ax=None,
-    window=_WINDOW,
+    window=WINDOW,
     scores=None,
     score_threshold: float = 0.0,
     title: str | None = None,
@@ -114,7 +115,7 @@ def plot_bev_vectors(
 
 
 def bev_comparison_figure(
-    gt, pred, window=_WINDOW, score_threshold: float = 0.3, title: str = "", dpi: int = 100
+    gt, pred, window=WINDOW, score_threshold: float = 0.3, title: str = "", dpi: int = 100
 ):
     """A matplotlib Figure (no pyplot state): ground truth (left) and predictions above ``score_threshold``.
 

@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
 from safemap_geo.geometry import CameraRig  # noqa: E402
+from safemap_geo.geometry.bev_grid import WINDOW  # noqa: E402
 from safemap_geo.viz.bev import plot_bev_vectors  # noqa: E402
 from safemap_geo.viz.mosaic import camera_mosaic, mosaic_layout  # noqa: E402
 
@@ -30,7 +31,7 @@ def sample_gallery(
     rig: CameraRig,
     path: str | Path | None = None,
     dpi: int = 100,
-    window=((-30.0, 30.0), (-15.0, 15.0)),
+    window=WINDOW,
 ):
     """One row per sample: its camera mosaic and its BEV ground truth.
 

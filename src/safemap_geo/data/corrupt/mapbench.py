@@ -1,0 +1,427 @@
+"""View masks and the 8 MapBench camera corruptions at 3 severities.
+
+Images are ``(N, 3, H, W)`` (one sample) or ``(B, N, 3, H, W)`` float tensors in [0, 1]; dropped views are
+black (0) and False in the returned ``view_mask``. Everything is deterministic given ``seed``: a sample's
+random choices come from ``SeedSequence(seed, spawn_key=(corruption, severity, split, index))``.
+
+MapBench's corruptions are those of its toolkit's generator code (RoboBEV's nuScenes-C generator: the
+``imagecorruptions`` package at severities 2/4/5 for brightness, fog and motion blur, 1/2/3 for snow, and its
+own low light, colour quantisation, camera crash and frame lost). Where MapBench's printed table and that code
+disagree, ``protocol`` picks one (``docs/eval.md``):
+
+================  ===============================================  ==========================================
+corruption        ``mapbench_code`` (default) easy / moderate / hard  ``mapbench_table``
+================  ===============================================  ==========================================
+brightness        HSV value + 0.2 / 0.4 / 0.5                       same
+low_light         scale 0.4 / 0.3 / 0.2, photons 120 / 50 / 30,      scale 0.5 / 0.4 / 0.3,
+                  read noise 0.018 / 0.026 / 0.038                   photons 250 / 120 / 50,
+                                                                     read noise 0.012 / 0.018 / 0.026
+fog               (thickness, smoothness) (2.0, 2.0) / (2.5, 1.5) / (3.0, 1.4)   same
+snow              (0.1,0.3,3,0.5,10,4,0.8) / (0.2,0.3,2,0.5,12,4,0.7) / (0.55,0.3,4,0.9,12,8,0.7)  same
+motion_blur       (radius, sigma) (15, 5) / (15, 12) / (20, 15) native px, angle U[-45, 45] deg   same
+color_quant       4 / 3 / 2 bits                                    5 / 4 / 3 bits
+camera_crash      2 / 4 / 5 draws with replacement (1.83 / 3.11 /   exactly 2 / 4 / 5 distinct cameras
+                  3.59 distinct on average), fixed for the split
+frame_lost        each view dropped per frame with probability 2/6 / 4/6 / 5/6   same
+================  ===============================================  ==========================================
+
+Resolution: MapBench corrupts the camera's native image (1600 x 900 for nuScenes) and the model's pipeline
+then resizes it. ``native_size`` is that native ``(H, W)``; ``resolution`` says how a smaller image is
+corrupted:
+
+- ``native``: brought to ``native_size`` (a view whose area-resize is the given one: nearest neighbour plus
+  back-projection), corrupted with the reference's parameters, area-resized back.
+  Faithful, slow (about a second per view and corruption on one CPU core);
+- ``scaled`` (default): corrupted at its own size with every pixel-sized parameter and the noise scaled so the
+  result matches ``native`` (blur trails scaled, noise averaged over the native pixels of one pixel, fog's and
+  snow's layers made at the native scale); measured against ``native`` by the tests.
+
+``native_size=None`` means the images are native: the reference's parameters apply as they are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from safemap_geo.data.corrupt import ops
+from safemap_geo.utils.conventions import SEVERITIES
+
+__all__ = [
+    "CORRUPTIONS",
+    "SEVERITIES",
+    "PROTOCOLS",
+    "DEFAULT_PROTOCOL",
+    "RESOLUTIONS",
+    "PARAMETERS",
+    "parameters",
+    "check_protocol",
+    "drop_views",
+    "random_view_mask",
+    "camera_crash_views",
+    "frame_lost_mask",
+    "corrupt",
+    "check_corruption",
+    "strength",
+]
+
+CORRUPTIONS: tuple[str, ...] = (
+    "camera_crash",
+    "frame_lost",
+    "color_quant",
+    "motion_blur",
+    "brightness",
+    "low_light",
+    "fog",
+    "snow",
+)
+PROTOCOLS: tuple[str, ...] = ("mapbench_code", "mapbench_table")
+DEFAULT_PROTOCOL = "mapbench_code"
+RESOLUTIONS: tuple[str, ...] = ("scaled", "native")
+
+# The ``mapbench_code`` protocol (the default); ``_TABLE`` holds where ``mapbench_table`` differs.
+PARAMETERS: dict[str, dict[str, object]] = {
+    "brightness": {"easy": 0.2, "moderate": 0.4, "hard": 0.5},
+    "low_light": {"easy": (0.4, 120.0, 0.018), "moderate": (0.3, 50.0, 0.026), "hard": (0.2, 30.0, 0.038)},
+    "fog": {"easy": (2.0, 2.0), "moderate": (2.5, 1.5), "hard": (3.0, 1.4)},
+    "snow": {
+        "easy": (0.1, 0.3, 3, 0.5, 10, 4, 0.8),
+        "moderate": (0.2, 0.3, 2, 0.5, 12, 4, 0.7),
+        "hard": (0.55, 0.3, 4, 0.9, 12, 8, 0.7),
+    },
+    "motion_blur": {"easy": (15, 5), "moderate": (15, 12), "hard": (20, 15)},
+    "color_quant": {"easy": 4, "moderate": 3, "hard": 2},
+    "camera_crash": {"easy": 2, "moderate": 4, "hard": 5},
+    "frame_lost": {"easy": 2 / 6, "moderate": 4 / 6, "hard": 5 / 6},
+}
+_TABLE: dict[str, dict[str, object]] = {
+    "low_light": {"easy": (0.5, 250.0, 0.012), "moderate": (0.4, 120.0, 0.018), "hard": (0.3, 50.0, 0.026)},
+    "color_quant": {"easy": 5, "moderate": 4, "hard": 3},
+}
+
+
+def check_protocol(protocol: str) -> str:
+    """Validate a corruption protocol name; a :class:`ValueError` lists the valid ones."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown corruption protocol {protocol!r}; valid protocols are {list(PROTOCOLS)}")
+    return protocol
+
+
+def parameters(name: str, severity: str, protocol: str = DEFAULT_PROTOCOL) -> object:
+    """The parameters of corruption ``name`` at ``severity`` under ``protocol`` (see the module table)."""
+    check_corruption(name, severity)
+    check_protocol(protocol)
+    if protocol == "mapbench_table" and name in _TABLE:
+        return _TABLE[name][severity]
+    return PARAMETERS[name][severity]
+
+
+_SPLIT_KEYS = {"train": 1, "val": 2, "test": 3}
+
+
+def check_corruption(name: str, severity: str) -> tuple[str, str]:
+    """Validate a corruption name and severity; a :class:`ValueError` lists the valid ones."""
+    if name not in CORRUPTIONS:
+        raise ValueError(f"unknown corruption {name!r}; valid corruptions are {list(CORRUPTIONS)}")
+    if severity not in SEVERITIES:
+        raise ValueError(f"unknown severity {severity!r}; valid severities are {list(SEVERITIES)}")
+    return name, severity
+
+
+def _check_images(images: torch.Tensor) -> None:
+    if not isinstance(images, torch.Tensor):
+        raise ValueError(f"images must be a torch.Tensor, got {type(images).__name__}")
+    if images.ndim not in (4, 5) or images.shape[-3] != 3:
+        raise ValueError(f"images must have shape (N, 3, H, W) or (B, N, 3, H, W), got {tuple(images.shape)}")
+    if not images.is_floating_point():
+        raise ValueError(f"images must be a floating-point tensor in [0, 1], got {images.dtype}")
+    if not torch.isfinite(images).all():
+        raise ValueError("images contain NaN or inf")
+
+
+def _check_seed(seed: int, name: str = "seed") -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or int(seed) < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def drop_views(images: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+    """Black out the views marked False (missing); returns a new tensor.
+
+    Args:
+        images: (N, 3, H, W) or (B, N, 3, H, W).
+        view_mask: bool (N,) or (B, N) (a (N,) mask applies to every sample of a batch); True = available.
+    """
+    _check_images(images)
+    mask = torch.as_tensor(view_mask, device=images.device)
+    if mask.dtype != torch.bool:
+        raise ValueError(f"view_mask must be a bool tensor, got {mask.dtype}")
+    lead = tuple(images.shape[:-3])
+    if tuple(mask.shape) != lead and not (images.ndim == 5 and tuple(mask.shape) == lead[1:]):
+        raise ValueError(
+            f"view_mask must have shape {lead} for images {tuple(images.shape)}, got {tuple(mask.shape)}"
+        )
+    return images * mask.to(images.dtype)[..., None, None, None]
+
+
+def random_view_mask(
+    num_views: int, k: int, generator: np.random.Generator | torch.Generator | int | None = None
+) -> torch.Tensor:
+    """A view mask (N,) bool with exactly ``k`` views missing (False), chosen uniformly.
+
+    Args:
+        num_views: N >= 1.
+        k: number of missing views, 0 <= k <= N.
+        generator: a numpy ``Generator``, a ``torch.Generator``, an int seed, or None (seed 0).
+    """
+    if int(num_views) < 1:
+        raise ValueError(f"num_views must be >= 1, got {num_views}")
+    if not 0 <= int(k) <= int(num_views):
+        raise ValueError(f"k must be in [0, {num_views}], got {k}")
+    n, k = int(num_views), int(k)
+    if isinstance(generator, torch.Generator):
+        drop = torch.randperm(n, generator=generator)[:k]
+    else:
+        if generator is None or isinstance(generator, int | np.integer):
+            generator = np.random.default_rng(_check_seed(0 if generator is None else generator))
+        if not isinstance(generator, np.random.Generator):
+            raise ValueError(
+                f"generator must be a numpy Generator, torch.Generator or int, got {type(generator).__name__}"
+            )
+        drop = torch.as_tensor(generator.permutation(n)[:k], dtype=torch.long)
+    mask = torch.ones(n, dtype=torch.bool)
+    mask[drop] = False
+    return mask
+
+
+def camera_crash_views(
+    num_cameras: int, severity: str, seed: int = 0, protocol: str = DEFAULT_PROTOCOL
+) -> tuple[int, ...]:
+    """The cameras (sorted indices) that ``camera_crash`` drops for a whole split: fixed per (seed, severity).
+
+    ``mapbench_code``: 2 / 4 / 5 uniform draws with replacement (the distinct ones drop); ``mapbench_table``:
+    ``min(count, num_cameras)`` distinct cameras.
+    """
+    check_corruption("camera_crash", severity)
+    check_protocol(protocol)
+    if int(num_cameras) < 1:
+        raise ValueError(f"num_cameras must be >= 1, got {num_cameras}")
+    count = int(PARAMETERS["camera_crash"][severity])
+    ss = np.random.SeedSequence(
+        _check_seed(seed), spawn_key=(CORRUPTIONS.index("camera_crash"), SEVERITIES.index(severity))
+    )
+    rng = np.random.default_rng(ss)
+    if protocol == "mapbench_code":
+        drawn = rng.choice(int(num_cameras), size=count, replace=True)
+    else:
+        drawn = rng.choice(int(num_cameras), size=min(count, int(num_cameras)), replace=False)
+    return tuple(sorted({int(i) for i in drawn}))
+
+
+def _sample_rng(seed: int, name: str, severity: str, split: str, index: int) -> np.random.Generator:
+    if split not in _SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; valid splits are {list(_SPLIT_KEYS)}")
+    key = (
+        CORRUPTIONS.index(name),
+        SEVERITIES.index(severity),
+        _SPLIT_KEYS[split],
+        _check_seed(index, "index"),
+    )
+    return np.random.default_rng(np.random.SeedSequence(_check_seed(seed), spawn_key=key))
+
+
+def frame_lost_mask(
+    num_views: int, severity: str, seed: int = 0, index: int = 0, split: str = "test"
+) -> torch.Tensor:
+    """The ``frame_lost`` view mask (N,) of one sample: each view dropped with probability 2/6, 4/6 or 5/6."""
+    check_corruption("frame_lost", severity)
+    rng = _sample_rng(seed, "frame_lost", severity, split, index)
+    return torch.as_tensor(rng.random(int(num_views)) >= float(PARAMETERS["frame_lost"][severity]))
+
+
+def _per_view_numpy(images: torch.Tensor, fn) -> torch.Tensor:
+    """Apply ``fn(view (H, W, 3) float32 numpy) -> same`` to every view of (N, 3, H, W)."""
+    x = images.detach().to("cpu", torch.float32).clamp(0.0, 1.0).permute(0, 2, 3, 1).numpy()
+    out = np.stack([fn(np.ascontiguousarray(x[i])) for i in range(x.shape[0])])
+    return torch.from_numpy(out).permute(0, 3, 1, 2).to(device=images.device, dtype=images.dtype).contiguous()
+
+
+def _at_native(fn, native_size: tuple[int, int]):
+    """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and area-resized
+    back."""
+
+    def run(v: np.ndarray) -> np.ndarray:
+        return ops.resize_area(fn(ops.native_view(v, native_size)), v.shape[:2])
+
+    return run
+
+
+def _photometric(
+    name: str,
+    p: object,
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    native: tuple[int, int],
+    resolution: str,
+):
+    """The per-view function of a photometric corruption for views of ``size`` from a ``native`` camera."""
+    (h, w), (nh, nw) = size, native
+    scaled = resolution == "scaled" and (h, w) != (nh, nw)
+    if name == "low_light":
+        s, cp, cg = p
+        if scaled:
+            return lambda v: ops.low_light_averaged(v, s, cp, cg, rng, block=ops.area_samples(native, size))
+        fn = lambda v: ops.low_light(v, s, cp, cg, rng)  # noqa: E731
+    elif name == "fog":
+        t, sm = p
+        if scaled:
+            return lambda v: ops.fog(v, t, sm, rng, native_size=native)
+        fn = lambda v: ops.fog(v, t, sm, rng)  # noqa: E731
+    elif name == "snow":
+        if scaled:
+            return lambda v: ops.snow(v, p, rng, native_size=native)
+        fn = lambda v: ops.snow(v, p, rng)  # noqa: E731
+    else:  # motion_blur
+        r, sg = p
+        if scaled:
+            return lambda v: ops.motion_blur(v, r, sg, rng.uniform(-45.0, 45.0), scale=(h / nh, w / nw))
+        fn = lambda v: ops.motion_blur(v, r, sg, rng.uniform(-45.0, 45.0))  # noqa: E731
+    return fn if (h, w) == (nh, nw) else _at_native(fn, native)
+
+
+def _corrupt_one(
+    images: torch.Tensor,
+    name: str,
+    severity: str,
+    seed: int,
+    index: int,
+    split: str,
+    protocol: str,
+    native: tuple[int, int],
+    resolution: str,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    n, _, h, w = images.shape
+    mask = torch.ones(n, dtype=torch.bool)
+    p = parameters(name, severity, protocol)
+    rng = _sample_rng(seed, name, severity, split, index)
+    if name == "camera_crash":
+        mask[list(camera_crash_views(n, severity, seed, protocol))] = False
+        out = drop_views(images, mask.to(images.device))
+    elif name == "frame_lost":
+        mask = frame_lost_mask(n, severity, seed, index, split)
+        out = drop_views(images, mask.to(images.device))
+    elif name == "brightness":  # pointwise: the same at every resolution
+        out = ops.hsv_value_shift(images.clamp(0.0, 1.0), float(p))
+    elif name == "color_quant":  # pointwise
+        out = ops.posterize(images, int(p))
+    else:
+        out = _per_view_numpy(images, _photometric(name, p, rng, (h, w), native, resolution))
+    return out, mask.to(images.device)
+
+
+def _check_native(native_size: Sequence[int] | None, image_size: tuple[int, int]) -> tuple[int, int]:
+    if native_size is None:
+        return image_size
+    try:
+        nh, nw = (int(v) for v in native_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"native_size must be (H, W) or None, got {native_size!r}") from None
+    if nh < image_size[0] or nw < image_size[1]:
+        raise ValueError(
+            f"native_size {(nh, nw)} must be at least the image size {image_size}: corruptions "
+            "are applied at the camera's native resolution or scaled down from it"
+        )
+    return nh, nw
+
+
+def corrupt(
+    images: torch.Tensor,
+    name: str,
+    severity: str,
+    seed: int = 0,
+    index: int | Sequence[int] = 0,
+    split: str = "test",
+    *,
+    protocol: str = DEFAULT_PROTOCOL,
+    native_size: Sequence[int] | None = None,
+    resolution: str = "scaled",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Apply one MapBench corruption to one sample (or a batch).
+
+    Args:
+        images: (N, 3, H, W) or (B, N, 3, H, W) float in [0, 1].
+        name: one of :data:`CORRUPTIONS`.
+        severity: one of :data:`SEVERITIES`.
+        seed: corruption seed (>= 0). ``camera_crash`` depends on it alone (the same cameras for the split).
+        index: the sample's index in its split; for a batch an int (sample b gets ``index + b``) or B ints.
+        split: ``train``, ``val`` or ``test``.
+        protocol: one of :data:`PROTOCOLS` (see the module docstring).
+        native_size: the cameras' native ``(H, W)`` the images were resized from (None: they are native).
+        resolution: ``scaled`` or ``native`` (see the module docstring); no effect when the images are native.
+
+    Returns:
+        ``(images, view_mask)``: corrupted images, same shape, dtype and device (a new tensor), and the bool
+        view mask (N,) or (B, N), False for dropped (black) views.
+    """
+    check_corruption(name, severity)
+    check_protocol(protocol)
+    _check_images(images)
+    _check_seed(seed)
+    if resolution not in RESOLUTIONS:
+        raise ValueError(
+            f"unknown corruption resolution {resolution!r}; valid resolutions are {list(RESOLUTIONS)}"
+        )
+    native = _check_native(native_size, tuple(images.shape[-2:]))
+    args = (protocol, native, resolution)
+    if images.ndim == 4:
+        if not isinstance(index, int | np.integer):
+            raise ValueError(f"index must be an int for one sample, got {index!r}")
+        return _corrupt_one(images, name, severity, seed, _check_seed(index, "index"), split, *args)
+    b = images.shape[0]
+    indices = (
+        [int(index) + i for i in range(b)] if isinstance(index, int | np.integer) else [int(i) for i in index]
+    )
+    if len(indices) != b:
+        raise ValueError(f"index must give {b} indices for a batch of {b}, got {len(indices)}")
+    outs, masks = zip(
+        *(_corrupt_one(images[i], name, severity, seed, indices[i], split, *args) for i in range(b))
+    )
+    return torch.stack(outs), torch.stack(masks)
+
+
+def strength(clean: np.ndarray | torch.Tensor, corrupted: np.ndarray | torch.Tensor) -> dict[str, float]:
+    """How strongly an image was changed: the statistics the corruption parity is measured with.
+
+    Args:
+        clean, corrupted: one view (H, W, 3) numpy or (3, H, W) tensor, float in [0, 1], the same shape.
+
+    Returns:
+        ``ssim`` (SSIM of the grey images, 11-px Gaussian window), ``mean_shift`` (mean(corrupted) -
+        mean(clean)) and ``hf_energy`` (mean squared difference between the grey image and its Gaussian blur
+        of sigma 1 px, of the corrupted image, relative to the clean one's).
+    """
+    import kornia
+
+    def grey(x):
+        t = torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x, dtype=torch.float64)
+        if t.ndim != 3 or 3 not in (t.shape[0], t.shape[-1]):
+            raise ValueError(f"strength: images must be (H, W, 3) or (3, H, W), got {tuple(t.shape)}")
+        t = t.permute(2, 0, 1) if t.shape[-1] == 3 and t.shape[0] != 3 else t
+        return t.mean(dim=0, keepdim=True)[None]
+
+    a, b = grey(clean), grey(corrupted)
+    if a.shape != b.shape:
+        raise ValueError(f"strength: clean {tuple(a.shape)} and corrupted {tuple(b.shape)} differ in shape")
+
+    def hf(t):
+        return float(
+            ((t - kornia.filters.gaussian_blur2d(t, (7, 7), (1.0, 1.0), border_type="replicate")) ** 2).mean()
+        )
+
+    return {
+        "ssim": float(kornia.metrics.ssim(a, b, 11).mean()),
+        "mean_shift": float(b.mean() - a.mean()),
+        "hf_energy": hf(b) / max(hf(a), 1e-12),
+    }

@@ -1,0 +1,353 @@
+"""SynthRoad written in a real data set's on-disk format (what ``safemap-export`` runs).
+
+:func:`export_nuscenes` writes a nuScenes v1.0 root: the 13 tables of the version folder, one map expansion
+(v1.3, location ``synthroad``) built from the scenes' road geometry, and the six key-frame JPEGs per sample.
+Each SynthRoad sample becomes a key frame placed at its own pose in the map (scenes 400 m apart, seeded
+yaw), in scenes named after the official split lists (``mini_train`` / ``mini_val`` for ``v1.0-mini``,
+``train`` / ``val`` for ``v1.0-trainval``), so the official splits select them. As in nuScenes, every camera
+has its own ``sample_data`` ego pose (the vehicle moves a little between the key frame and each camera's
+exposure), and its ``calibrated_sensor`` is the camera relative to that pose; composing them
+(:mod:`~safemap_geo.data.real.nuscenes`) gives back SynthRoad's rig.
+
+Map layers: ``double`` dividers are ``road_divider`` lines, the others ``lane_divider`` lines; crossings are
+``ped_crossing`` polygons; the road area's polygons (holes kept) are ``road_segment`` polygons (and one
+``drivable_area``). The images are SynthRoad's renders at the data set's image size.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import cv2
+import numpy as np
+from shapely.geometry import LineString, MultiPolygon, Polygon
+
+from safemap_geo.data.map_gt import MapGeometry, pose_matrix_2d
+from safemap_geo.data.real.base import matrix_quaternion
+from safemap_geo.data.real.nuscenes import official_splits
+from safemap_geo.data.synthroad.dataset import SynthRoad
+from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
+
+__all__ = ["export_nuscenes", "scene_map_geometry", "LOCATION", "CAMERA_DELAY_US", "CAMERA_DRIFT_M"]
+
+LOCATION = "synthroad"
+CAMERA_DELAY_US = 8_000  # camera c is exposed c * 8 ms after the key frame
+CAMERA_DRIFT_M = 0.08  # ... when the vehicle has moved c * 8 cm forward and turned c * 0.1 degree
+_CAMERA_TURN_DEG = 0.1
+_T0_US = 1_533_000_000_000_000
+_SCENE_SPACING_M = 400.0
+_SPLIT_LISTS = {
+    "v1.0-mini": {"train": "mini_train", "val": "mini_val"},
+    "v1.0-trainval": {"train": "train", "val": "val"},
+}
+_EMPTY_TABLES = ("category", "attribute", "visibility", "instance", "sample_annotation")
+
+
+def scene_map_geometry(scene) -> MapGeometry:
+    """A SynthRoad scene's map layers in its own ego frame (what both exporters write, moved to the map
+    frame)."""
+    area = scene.road_area
+    polys = (
+        [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
+    )
+    return MapGeometry(
+        [LineString(d.pts) for d in scene.dividers], [Polygon(c) for c in scene.crossings], polys
+    )
+
+
+class _Tokens:
+    """Deterministic 32-hex tokens (the nuScenes token shape)."""
+
+    def __init__(self, salt: str) -> None:
+        self.salt, self.count = salt, 0
+
+    def __call__(self) -> str:
+        self.count += 1
+        return hashlib.md5(f"{self.salt}:{self.count}".encode()).hexdigest()
+
+
+def _pose_record(token: str, T: np.ndarray, timestamp: int) -> dict:
+    return {
+        "token": token,
+        "timestamp": int(timestamp),
+        "rotation": matrix_quaternion(T),
+        "translation": T[:3, 3].tolist(),
+    }
+
+
+class _MapWriter:
+    """Accumulates map-expansion nodes, lines, polygons and layers in the map frame."""
+
+    def __init__(self, token: _Tokens) -> None:
+        self.token = token
+        self.layers: dict[str, list] = {
+            k: []
+            for k in (
+                "node",
+                "line",
+                "polygon",
+                "lane_divider",
+                "road_divider",
+                "ped_crossing",
+                "road_segment",
+                "lane",
+                "drivable_area",
+                "walkway",
+                "stop_line",
+                "carpark_area",
+                "road_block",
+                "lane_connector",
+                "traffic_light",
+            )
+        }
+
+    def _nodes(self, pts: np.ndarray) -> list[str]:
+        tokens = []
+        for x, y in np.asarray(pts, dtype=np.float64):
+            t = self.token()
+            self.layers["node"].append({"token": t, "x": float(x), "y": float(y)})
+            tokens.append(t)
+        return tokens
+
+    def line(self, pts: np.ndarray) -> str:
+        t = self.token()
+        self.layers["line"].append({"token": t, "node_tokens": self._nodes(pts)})
+        return t
+
+    def polygon(self, poly: Polygon) -> str:
+        t = self.token()
+        ext = np.asarray(poly.exterior.coords)[:-1]
+        holes = [
+            {"token": self.token(), "node_tokens": self._nodes(np.asarray(r.coords)[:-1])}
+            for r in poly.interiors
+        ]
+        self.layers["polygon"].append({"token": t, "exterior_node_tokens": self._nodes(ext), "holes": holes})
+        return t
+
+    def add_scene(self, scene, city_T_ego: np.ndarray) -> None:
+        R, t = city_T_ego[:2, :2], city_T_ego[:2, 3]
+
+        def to_map(pts: np.ndarray) -> np.ndarray:
+            return np.asarray(pts, dtype=np.float64) @ R.T + t
+
+        for d in scene.dividers:
+            layer = "road_divider" if d.style == "double" else "lane_divider"
+            rec = {"token": self.token(), "line_token": self.line(to_map(d.pts))}
+            rec.update(
+                {"road_segment_token": ""} if layer == "road_divider" else {"lane_divider_segments": []}
+            )
+            self.layers[layer].append(rec)
+        for c in scene.crossings:
+            self.layers["ped_crossing"].append(
+                {
+                    "token": self.token(),
+                    "polygon_token": self.polygon(Polygon(to_map(c))),
+                    "road_segment_token": "",
+                }
+            )
+        area = scene.road_area
+        polys = (
+            [area]
+            if isinstance(area, Polygon)
+            else list(area.geoms)
+            if isinstance(area, MultiPolygon)
+            else []
+        )
+        drivable = {"token": self.token(), "polygon_tokens": []}
+        for p in polys:
+            moved = Polygon(
+                to_map(np.asarray(p.exterior.coords)), [to_map(np.asarray(r.coords)) for r in p.interiors]
+            )
+            ptok = self.polygon(moved)
+            drivable["polygon_tokens"].append(ptok)
+            self.layers["road_segment"].append(
+                {
+                    "token": self.token(),
+                    "polygon_token": ptok,
+                    "is_intersection": False,
+                    "drivable_area_token": drivable["token"],
+                }
+            )
+        self.layers["drivable_area"].append(drivable)
+
+
+def export_nuscenes(
+    out: str | Path,
+    datasets: Mapping[str, SynthRoad],
+    version: str = "v1.0-mini",
+    seed: int = 0,
+    jpeg_quality: int = 95,
+    overwrite: bool = False,
+) -> dict:
+    """Write SynthRoad splits as a nuScenes root at ``out`` (module docstring).
+
+    Args:
+        out: the root to write (``<out>/<version>/``, ``<out>/samples/``, ``<out>/maps/expansion/``).
+        datasets: ``{"train": SynthRoad, "val": SynthRoad}`` (either may be missing), all of one rig of the
+            six nuScenes cameras.
+        version: ``v1.0-mini`` or ``v1.0-trainval`` (which official scene names are used).
+        seed: seed of the scene poses in the map.
+        jpeg_quality: OpenCV JPEG quality (1..100).
+        overwrite: replace an existing ``<out>/<version>``.
+
+    Returns:
+        ``{"root", "version", "scenes": {split: [names]}, "samples": {split: count}}``.
+    """
+    from safemap_geo.data.real.nuscenes import CAMERAS
+
+    if version not in _SPLIT_LISTS:
+        raise ValueError(f"export: version must be one of {sorted(_SPLIT_LISTS)}, got {version!r}")
+    if not 1 <= int(jpeg_quality) <= 100:
+        raise ValueError(f"export: jpeg_quality must be in [1, 100], got {jpeg_quality}")
+    unknown = set(datasets) - set(_SPLIT_LISTS[version])
+    if unknown:
+        raise ValueError(
+            f"export: splits {sorted(unknown)} cannot be exported; use {sorted(_SPLIT_LISTS[version])}"
+        )
+    root = Path(out)
+    vdir = root / version
+    if vdir.exists() and any(vdir.iterdir()) and not overwrite:
+        raise ValueError(f"export: {vdir} exists and is not empty (pass overwrite=true to replace it)")
+    token = _Tokens(f"synthroad-{seed}")
+    rng = np.random.default_rng(seed)
+    tables: dict[str, list] = {
+        k: []
+        for k in (
+            "scene",
+            "sample",
+            "sample_data",
+            "calibrated_sensor",
+            "ego_pose",
+            "sensor",
+            "log",
+            "map",
+            *_EMPTY_TABLES,
+        )
+    }
+    maps = _MapWriter(token)
+    rig = None
+    sensors, calibs = {}, {}
+    summary: dict = {"root": str(root), "version": version, "scenes": {}, "samples": {}}
+    g = 0  # samples written so far (their place in the map and on the clock)
+    for split, ds in datasets.items():
+        if tuple(ds.rig.names) != CAMERAS:
+            raise ValueError(
+                f"export: the rig must have the nuScenes cameras {list(CAMERAS)}, got {list(ds.rig.names)}"
+            )
+        if rig is None:
+            rig = ds.rig
+            for c, name in enumerate(CAMERAS):
+                sensors[name] = token()
+                tables["sensor"].append({"token": sensors[name], "channel": name, "modality": "camera"})
+                # the camera relative to its own exposure-time ego pose E_c = E_key @ drift_c
+                drift = pose_matrix_2d(c * CAMERA_DRIFT_M, 0.0, math.radians(c * _CAMERA_TURN_DEG))
+                C = np.linalg.inv(drift) @ rig.ego_T_cam[c].double().numpy()
+                calibs[name] = (token(), drift)
+                tables["calibrated_sensor"].append(
+                    {
+                        "token": calibs[name][0],
+                        "sensor_token": sensors[name],
+                        "translation": C[:3, 3].tolist(),
+                        "rotation": matrix_quaternion(C),
+                        "camera_intrinsic": rig.intrinsics[c].double().numpy().tolist(),
+                    }
+                )
+        elif ds.rig.fingerprint() != rig.fingerprint():
+            raise ValueError("export: every split must use the same rig and image size")
+        names = official_splits()[_SPLIT_LISTS[version][split]]
+        n = len(ds)
+        per = max(1, math.ceil(n / len(names)))
+        summary["scenes"][split], summary["samples"][split] = [], n
+        for k in range(0, n, per):
+            name = names[k // per]
+            log_tok, scene_tok = token(), token()
+            tables["log"].append(
+                {
+                    "token": log_tok,
+                    "logfile": f"synthroad-{split}-{name}",
+                    "vehicle": "synthroad",
+                    "date_captured": "2026-12-16",
+                    "location": LOCATION,
+                }
+            )
+            idx = list(range(k, min(n, k + per)))
+            sample_toks = [token() for _ in idx]
+            for j, (i, stok) in enumerate(zip(idx, sample_toks)):
+                t_us = _T0_US + g * 500_000
+                city_T_ego = pose_matrix_2d(
+                    1000.0 + _SCENE_SPACING_M * g, 2000.0, float(rng.uniform(-math.pi, math.pi))
+                )
+                g += 1
+                images, _, _, scene = ds.render_uint8(i)
+                scene = scene if scene is not None else ds.scene(i)
+                maps.add_scene(scene, city_T_ego)
+                tables["sample"].append(
+                    {
+                        "token": stok,
+                        "timestamp": t_us,
+                        "scene_token": scene_tok,
+                        "prev": sample_toks[j - 1] if j > 0 else "",
+                        "next": sample_toks[j + 1] if j + 1 < len(idx) else "",
+                    }
+                )
+                for c, cam in enumerate(CAMERAS):
+                    ts = t_us + c * CAMERA_DELAY_US
+                    pose_tok = token()
+                    tables["ego_pose"].append(_pose_record(pose_tok, city_T_ego @ calibs[cam][1], ts))
+                    filename = f"samples/{cam}/n000-{LOCATION}-{name}__{cam}__{ts}.jpg"
+                    ok, buf = cv2.imencode(
+                        ".jpg",
+                        cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR),
+                        [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)],
+                    )
+                    if not ok:  # pragma: no cover - OpenCV failure
+                        raise ValueError(f"export: JPEG encoding failed for {filename}")
+                    atomic_write_bytes(root / filename, buf.tobytes())
+                    h, w = images[c].shape[:2]
+                    tables["sample_data"].append(
+                        {
+                            "token": token(),
+                            "sample_token": stok,
+                            "ego_pose_token": pose_tok,
+                            "calibrated_sensor_token": calibs[cam][0],
+                            "timestamp": ts,
+                            "fileformat": "jpg",
+                            "is_key_frame": True,
+                            "height": int(h),
+                            "width": int(w),
+                            "filename": filename,
+                            "prev": "",
+                            "next": "",
+                        }
+                    )
+            tables["scene"].append(
+                {
+                    "token": scene_tok,
+                    "log_token": log_tok,
+                    "nbr_samples": len(idx),
+                    "first_sample_token": sample_toks[0],
+                    "last_sample_token": sample_toks[-1],
+                    "name": name,
+                    "description": f"SynthRoad {split} samples {idx[0]}-{idx[-1]} (dataset seed {ds.seed})",
+                }
+            )
+            summary["scenes"][split].append(name)
+    tables["map"].append(
+        {
+            "token": token(),
+            "log_tokens": [r["token"] for r in tables["log"]],
+            "category": "semantic_prior",
+            "filename": f"maps/{LOCATION}.png",
+        }
+    )
+    for name, rows in tables.items():
+        atomic_write_json(vdir / f"{name}.json", rows, indent=None)
+    atomic_write_json(
+        root / "maps" / "expansion" / f"{LOCATION}.json",
+        {"version": "1.3", "canvas_edge": [1e5, 1e5], **maps.layers},
+        indent=None,
+    )
+    return summary

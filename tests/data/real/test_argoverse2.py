@@ -1,0 +1,97 @@
+"""Argoverse 2 round trip: SynthRoad exported as sensor logs (feather + map JSON + JPEGs), read back."""
+
+from __future__ import annotations
+
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("pyarrow")  # the [av2] extra (installed by `make install`)
+
+from safemap_geo.data import SynthRoad  # noqa: E402
+from safemap_geo.data.map_gt import map_instances  # noqa: E402
+from safemap_geo.data.real.argoverse2 import CAMERAS, Argoverse2, Argoverse2DataModule, load_av2_map  # noqa: E402
+from safemap_geo.data.real.export_av2 import export_av2  # noqa: E402
+from safemap_geo.data.real.export_nuscenes import scene_map_geometry  # noqa: E402
+from safemap_geo.geometry import scale_intrinsics  # noqa: E402
+
+SIZE = (72, 96)  # landscape cameras (H, W); the front centre is written 96 x 72 (portrait)
+LOAD = (48, 64)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("av2")
+    ds = SynthRoad("val", 2, seed=5, rig="argoverse2", image_size=SIZE)
+    summary = export_av2(root, {"val": ds}, seed=2)
+    return root, ds, summary
+
+
+def test_round_trip(exported, tmp_path):
+    root, synth, summary = exported
+    ds = Argoverse2(root, "val", image_size=LOAD, cache_dir=tmp_path)
+    # two logs, each with one sweep matched within 25 ms and one without images (dropped and counted)
+    assert len(ds) == 2 and ds.dropped == {"no_image_within_25ms": 2} and ds.cameras == CAMERAS
+    order = {log: i for i, log in enumerate(summary["logs"]["val"])}
+    rig = synth.rig.resized(*LOAD)  # the landscape cameras keep their aspect: one scale, no padding
+    front = CAMERAS.index("ring_front_center")
+    for item in (ds[0], ds[1]):
+        i = order[item["meta"]["scene"]]
+        torch.testing.assert_close(item["ego_T_cam"], rig.ego_T_cam.float(), atol=1e-4, rtol=0)
+        others = [c for c in range(7) if c != front]
+        torch.testing.assert_close(
+            item["intrinsics"][others], rig.intrinsics.float()[others], atol=1e-3, rtol=0
+        )
+        # portrait 72 x 96 (W x H) fitted into 64 x 48: scale 0.5, the right part padded; K takes the one
+        # scale
+        kp = synth.rig.intrinsics[front].double().clone()
+        kp[0, 2], kp[1, 2] = (SIZE[0] - 1) / 2, (SIZE[1] - 1) / 2
+        torch.testing.assert_close(
+            item["intrinsics"][front], scale_intrinsics(kp, 0.5, 0.5).float(), atol=1e-3, rtol=0
+        )
+        front_img = item["images"][front]
+        assert front_img[:, :, 36:].abs().max() == 0 and front_img[:, :, :36].mean() > 0.05
+        images, _, _, scene = synth.render_uint8(i)
+        got = item["images"].permute(0, 2, 3, 1).numpy() * 255.0
+        for c in others:
+            ref = cv2.resize(images[c], LOAD[::-1], interpolation=cv2.INTER_AREA)
+            assert np.abs(got[c] - ref).mean() < 4.0
+        scene = scene if scene is not None else synth.scene(i)
+        want_pts, want_labels = map_instances(scene_map_geometry(scene), np.eye(4))
+        assert sorted(item["gt_labels"].tolist()) == sorted(want_labels.tolist())
+        for p, lab in zip(item["gt_pts"], item["gt_labels"].tolist()):
+            same = [w for w, q in zip(want_pts, want_labels) if q == lab and w.shape == p.shape]
+            assert any(np.abs(w - p).max() < 2e-3 for w in same)
+
+
+def test_map_dividers_deduplicated_and_unpainted_dropped(exported):
+    root, synth, summary = exported
+    log = root / "val" / summary["logs"]["val"][0]
+    geometry = load_av2_map(log)
+    assert len(geometry.dividers) == len(synth.scene(0).dividers)  # each stored twice + two NONE boundaries
+
+
+def test_datamodule_and_errors(exported, tmp_path):
+    root, _, summary = exported
+    dm = Argoverse2DataModule(str(root), "val", "val", "val", image_size=LOAD, batch_size=2)
+    batch = next(iter(dm.val_dataloader()))
+    assert batch["images"].shape == (2, 7, 3, *LOAD)
+    with pytest.raises(ValueError, match="unknown split 'dev'"):
+        Argoverse2(root, "dev", image_size=LOAD)
+    with pytest.raises(ValueError, match="unknown camera 'ring_top'"):
+        Argoverse2(root, "val", image_size=LOAD, cameras=("ring_front_center", "ring_top"))
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    log = copy / "val" / summary["logs"]["val"][0]
+    img = next((log / "sensors" / "cameras" / "ring_side_left").glob("*.jpg"))
+    img.write_bytes(img.read_bytes()[:100])
+    with pytest.raises(ValueError, match=f"image {img} is corrupt"):
+        Argoverse2(copy, "val", image_size=LOAD)
+    ds = Argoverse2(copy, "val", image_size=LOAD, skip_missing=True)
+    assert len(ds) == 1 and ds.dropped == {"no_image_within_25ms": 2, "corrupt_image": 1}
+    next(log.glob("map/*.json")).unlink()
+    with pytest.raises(ValueError, match="no map/log_map_archive_"):
+        Argoverse2(copy, "val", image_size=LOAD)
