@@ -43,9 +43,10 @@ def _from_checkpoint(path: str) -> tuple[SafeMap, MapTRLite, dict]:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from safemap_geo.cli.evaluate import load_model
+    from safemap_geo.lit.evaluation import load_trained
 
-    safemap, saved, _ = load_model(path)
+    trained = load_trained(path)
+    safemap, saved = trained.model, trained.saved
     if not isinstance(safemap, SafeMap) or safemap.gpvr is None:
         raise SystemExit(f"--ckpt {path}: not a SafeMap checkpoint with G-PVR on")
     base_cfg = OmegaConf.to_container(saved.model, resolve=True)

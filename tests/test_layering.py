@@ -22,7 +22,8 @@ ALLOWED = {
     "models": {"geometry", "utils"},
     "deploy": {"models", "geometry", "utils"},
     "lit": {"data", "eval", "geometry", "models", "utils", "viz"},
-    "cli": {"data", "deploy", "eval", "geometry", "lit", "models", "utils", "viz"},
+    "study": {"eval", "lit", "utils"},
+    "cli": {"data", "deploy", "eval", "geometry", "lit", "models", "study", "utils", "viz"},
 }
 
 
@@ -101,21 +102,23 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _project_imports(path: Path) -> set[str]:
-    """Every safemap_geo module ``path`` imports, at module level or inside a function."""
+def _project_imports(path: Path, modules: set[str]) -> set[str]:
+    """Every safemap_geo module ``path`` imports, at module level or inside a function (``from pkg import
+    mod`` counts as importing ``pkg.mod``, not the package)."""
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module)
-            out |= {f"{node.module}.{a.name}" for a in node.names}
-    return {n for n in out if n.startswith("safemap_geo.")}
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                out.add(sub if sub in modules else node.module)
+    return {n for n in out if n in modules}
 
 
 def _graph() -> dict[str, set[str]]:
-    modules = {_module_name(p): p for p in ROOT.rglob("*.py")}
-    return {m: {n for n in _project_imports(p) if n in modules and n != m} for m, p in modules.items()}
+    paths = {_module_name(p): p for p in ROOT.rglob("*.py")}
+    return {m: _project_imports(p, set(paths)) - {m} for m, p in paths.items()}
 
 
 def test_data_rooms_import_downwards():

@@ -3,7 +3,8 @@ import sys
 
 import pytest
 
-from safemap_geo.cli import demo
+from safemap_geo.cli import demo as demo_cli
+from safemap_geo.study import demo
 
 
 def test_stages_train_then_evaluate_into_runs_demo():
@@ -42,7 +43,7 @@ def test_main_runs_stages_in_order_and_prints_the_table(tmp_path, monkeypatch, c
         return 0
 
     monkeypatch.setattr(subprocess, "call", fake_call)
-    assert demo.main(["--out", str(tmp_path), "--override", "data.train_size=8"]) == 0
+    assert demo_cli.main(["--out", str(tmp_path), "--override", "data.train_size=8"]) == 0
     assert [c[2] for c in calls] == ["safemap_geo.cli.train", "safemap_geo.cli.evaluate"] * 3 + [
         "safemap_geo.cli.gpvr_figure"
     ]
@@ -53,12 +54,12 @@ def test_main_runs_stages_in_order_and_prints_the_table(tmp_path, monkeypatch, c
 def test_main_stops_at_a_failing_stage(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(subprocess, "call", lambda cmd: calls.append(cmd) or 3)
-    assert demo.main(["--out", str(tmp_path)]) == 3
+    assert demo_cli.main(["--out", str(tmp_path)]) == 3
     assert len(calls) == 1
 
 
 def test_list_prints_commands(capsys):
-    assert demo.main(["--list"]) == 0
+    assert demo_cli.main(["--list"]) == 0
     out = capsys.readouterr().out
     assert "safemap_geo.cli.train experiment=demo" in out and "safemap_geo.cli.evaluate" in out
 
@@ -103,7 +104,7 @@ def test_demo_plan_is_read_from_config_and_checked(tmp_path):
         plan.write_text(text)
         with pytest.raises(ValueError, match=match):
             demo.load_demo(plan)
-    assert demo.main(["--plan", str(tmp_path / "none.yaml"), "--list"]) == 2
+    assert demo_cli.main(["--plan", str(tmp_path / "none.yaml"), "--list"]) == 2
 
 
 def test_training_summary_marks_a_run_that_stopped_early(tmp_path, monkeypatch):

@@ -3,7 +3,7 @@ import json
 import pytest
 import torch
 
-from safemap_geo.cli.evaluate import load_model, resolve_eval_checkpoint
+from safemap_geo.lit.evaluation import load_trained, resolve_eval_checkpoint
 
 CAMS = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT"]
 
@@ -112,14 +112,14 @@ def test_checkpoint_errors(tmp_path):
     bad = tmp_path / "bad.ckpt"
     bad.write_bytes(b"\x00garbage")
     with pytest.raises(ValueError, match="not a readable checkpoint"):
-        load_model(bad)
+        load_trained(bad)
     torch.save({"state_dict": {}}, tmp_path / "foreign.ckpt")
     with pytest.raises(ValueError, match="no saved run config"):
-        load_model(tmp_path / "foreign.ckpt")
+        load_trained(tmp_path / "foreign.ckpt")
 
 
-def test_load_model_rebuilds_the_trained_network(trained_run):
-    model, saved, ckpt = load_model(trained_run)
+def test_load_trained_rebuilds_the_trained_network(trained_run):
+    model, saved, ckpt = load_trained(trained_run)[1:4]
     assert not model.training
     assert saved.model_name == "tiny" and ckpt["global_step"] == 2
     assert type(model).__name__ == "MapTRLite" and model.num_vec == 10
@@ -180,7 +180,7 @@ def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction
 def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_run, tmp_path):
     import hydra
 
-    from safemap_geo.cli.evaluate import evaluate_checkpoint
+    from safemap_geo.lit.evaluation import evaluate_checkpoint
     from safemap_geo.utils.paths import config_dir
 
     overrides = [
@@ -215,7 +215,7 @@ def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_r
 def test_the_scenes_scored_do_not_follow_the_training_seed():
     from omegaconf import OmegaConf
 
-    from safemap_geo.cli.evaluate import _eval_data_config
+    from safemap_geo.lit.evaluation import check_split, eval_data_config
 
     saved = OmegaConf.create(
         {
@@ -233,10 +233,10 @@ def test_the_scenes_scored_do_not_follow_the_training_seed():
             {"split": "test", "eval": {}, "data": {"seed": 42, "test_size": None, **data}}
         )
 
-    assert _eval_data_config(saved, cfg()).seed == 42
-    assert _eval_data_config(saved, cfg(seed=None)).seed == 7  # null: the checkpoint's training seed
-    assert _eval_data_config(saved, cfg(test_size=5)).test_size == 5
+    assert eval_data_config(saved, cfg()).seed == 42
+    assert eval_data_config(saved, cfg(seed=None)).seed == 7  # null: the checkpoint's training seed
+    assert eval_data_config(saved, cfg(test_size=5)).test_size == 5
     del saved.data["seed"]  # a data module without a seed gets none
-    assert "seed" not in _eval_data_config(saved, cfg())
-    with pytest.raises(ValueError, match="split must be 'val' or 'test'"):
-        _eval_data_config(saved, OmegaConf.merge(cfg(), {"split": "train"}))
+    assert "seed" not in eval_data_config(saved, cfg())
+    with pytest.raises(ValueError, match=r"split must be one of \['test', 'val'\], got 'train'"):
+        check_split("train")

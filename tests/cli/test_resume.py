@@ -16,7 +16,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from safemap_geo.cli.train import EXIT_SIGTERM, train
+from safemap_geo.lit.training import EXIT_SIGTERM, train
 from safemap_geo.utils.io import DirectoryLock
 from safemap_geo.utils.paths import config_dir
 

@@ -5,6 +5,7 @@ import subprocess
 import pytest
 
 from safemap_geo.cli import study
+from safemap_geo.study import plan, runner, summary
 
 
 def _names(stages):
@@ -12,8 +13,8 @@ def _names(stages):
 
 
 def test_default_study_covers_every_arm_and_seed():
-    assert study.DEFAULT_STUDY == "robust"
-    stages = study.build_config_study(study.load_study("robust"), seeds=(0, 1))
+    assert plan.DEFAULT_STUDY == "robust"
+    stages = plan.build_config_study(plan.load_study("robust"), seeds=(0, 1))
     names = _names(stages)
     for arm in ("baseline+maskaug", "safemap-image", "safemap-ray"):
         for seed in (0, 1):
@@ -38,7 +39,7 @@ def test_default_study_covers_every_arm_and_seed():
     # the ablations run at their experiment's steps (screen_steps: null), without the wedge split
     assert not any(o.startswith("trainer.max_steps") for o in by_name["train gpvr-only s0"].stage.overrides)
     assert "eval.wedge_split=true" not in ev.stage.overrides
-    moved = study.build_config_study(study.load_study("robust"), reference="r/b", eval_size=7)
+    moved = plan.build_config_study(plan.load_study("robust"), reference="r/b", eval_size=7)
     assert "model.init_from=r/b/checkpoints/last.ckpt" in moved[2].stage.overrides
     assert "data.test_size=7" in moved[1].stage.overrides
 
@@ -46,7 +47,7 @@ def test_default_study_covers_every_arm_and_seed():
 @pytest.mark.parametrize("seeds", [(), (0, 0), (-1,)])
 def test_bad_seeds_are_rejected(seeds):
     with pytest.raises(ValueError, match="seed"):
-        study.build_config_study(study.load_study("robust"), seeds=seeds)
+        plan.build_config_study(plan.load_study("robust"), seeds=seeds)
 
 
 class _FakeProc:
@@ -65,15 +66,15 @@ def test_run_stages_respects_dependencies_skips_and_failures(tmp_path, monkeypat
         return _FakeProc(3 if "fail" in cmd else 0)
 
     monkeypatch.setattr(subprocess, "Popen", fake_popen)
-    monkeypatch.setattr(study.time, "sleep", lambda s: None)
+    monkeypatch.setattr(runner.time, "sleep", lambda s: None)
     (tmp_path / "a").write_text("")  # a's marker: a finished
-    S, St = study.StudyStage, study.Stage
+    S, St = runner.StudyStage, runner.Stage
     stages = [
         S(St("a", "m", ("a",))),
         S(St("b", "m", ("b",)), after=("a",)),
         S(St("c", "m", ("c",)), after=("b",)),
     ]
-    assert study.run_stages(stages, jobs=2, markers=tmp_path) == 0
+    assert runner.run_stages(stages, jobs=2, markers=tmp_path) == 0
     assert [c[0][-1] for c in started] == ["b", "c"]  # a skipped, c after b
     started.clear()
     # every stage runs with its own thread count, whether it starts alone or beside another, whatever --jobs
@@ -84,21 +85,21 @@ def test_run_stages_respects_dependencies_skips_and_failures(tmp_path, monkeypat
     ]
     for jobs in (1, 2, 3):
         monkeypatch.setenv("OMP_NUM_THREADS", "7")
-        assert study.run_stages(stages, jobs=jobs) == 0
+        assert runner.run_stages(stages, jobs=jobs) == 0
         assert [(c[0][-1], c[1]["OMP_NUM_THREADS"], c[1]["MKL_NUM_THREADS"]) for c in started] == [
             ("p", "2", "2"),
             ("q", "1", "1"),
             ("r", "1", "1"),
         ]
         started.clear()
-    assert study.run_stages([S(St("u", "m", ("u",)))], jobs=2) == 0
+    assert runner.run_stages([S(St("u", "m", ("u",)))], jobs=2) == 0
     assert started[0][1]["OMP_NUM_THREADS"] == "7"  # no count of its own: the environment's
     started.clear()
     stages = [S(St("x", "m", ("fail",))), S(St("y", "m", ("y",)), after=("x",))]
-    assert study.run_stages(stages, jobs=1) == 3
+    assert runner.run_stages(stages, jobs=1) == 3
     assert len(started) == 1  # y never starts after x failed
     with pytest.raises(ValueError, match="jobs"):
-        study.run_stages(stages, jobs=0)
+        runner.run_stages(stages, jobs=0)
 
 
 def test_list_prints_commands(capsys):
@@ -113,17 +114,17 @@ def test_list_prints_commands(capsys):
 def test_markers_make_a_rerun_skip_finished_stages(tmp_path, monkeypatch):
     started = []
     monkeypatch.setattr(subprocess, "Popen", lambda cmd, env=None: started.append(cmd[-1]) or _FakeProc(0))
-    monkeypatch.setattr(study.time, "sleep", lambda s: None)
-    S, St = study.StudyStage, study.Stage
+    monkeypatch.setattr(runner.time, "sleep", lambda s: None)
+    S, St = runner.StudyStage, runner.Stage
     stages = [S(St("train x s0", "m", ("t",))), S(St("evaluate x s0", "m", ("e",)), after=("train x s0",))]
-    assert study.run_stages(stages, markers=tmp_path / ".done") == 0
+    assert runner.run_stages(stages, markers=tmp_path / ".done") == 0
     assert started == ["t", "e"] and sorted(p.name for p in (tmp_path / ".done").iterdir()) == [
         "evaluate_x_s0",
         "train_x_s0",
     ]
     (tmp_path / ".done" / "evaluate_x_s0").unlink()
     started.clear()
-    assert study.run_stages(stages, markers=tmp_path / ".done") == 0
+    assert runner.run_stages(stages, markers=tmp_path / ".done") == 0
     assert started == ["e"]
 
 
@@ -155,17 +156,17 @@ def _stage_modules(tmp_path, monkeypatch):
 def test_the_ledger_records_every_stage_process_with_its_cpu_time(tmp_path, monkeypatch):
     import json
 
-    from safemap_geo.cli.study_state import COST_FILE, cost_summary
+    from safemap_geo.study.ledger import COST_FILE, cost_summary
 
     _stage_modules(tmp_path, monkeypatch)
-    S, St = study.StudyStage, study.Stage
+    S, St = runner.StudyStage, runner.Stage
     stages = [
         S(St("train a s0", "spin", ("0.3", "0")), threads=2),
         S(St("evaluate a s0", "spin", ("0.2", "0")), after=("train a s0",), threads=1),
         S(St("train b s0", "spin", ("0.1", "5")), threads=1),
     ]
     out = tmp_path / "out"
-    assert study.run_stages(stages, jobs=1, markers=out / ".done", ledger=out) == 5
+    assert runner.run_stages(stages, jobs=1, markers=out / ".done", ledger=out) == 5
     records = json.loads((out / COST_FILE).read_text())
     assert [(r["stage"], r["exit"], r["threads"]) for r in records] == [
         ("train a s0", 0, 2),
@@ -181,15 +182,15 @@ def test_the_ledger_records_every_stage_process_with_its_cpu_time(tmp_path, monk
     assert table.splitlines()[-1].endswith("| 3 |")
     # a rerun appends: the ledger keeps what every attempt cost
     (out / ".done" / "evaluate_a_s0").unlink()
-    assert study.run_stages(stages[:2], jobs=1, markers=out / ".done", ledger=out) == 0
+    assert runner.run_stages(stages[:2], jobs=1, markers=out / ".done", ledger=out) == 0
     assert [r["stage"] for r in json.loads((out / COST_FILE).read_text())][3:] == ["evaluate a s0"]
     (out / COST_FILE).write_text("[{")
     alone = [S(St("evaluate c s0", "spin", ("0.0", "0")))]
-    assert study.run_stages(alone, ledger=out) == 0  # a broken ledger is set aside, never blocks a run
+    assert runner.run_stages(alone, ledger=out) == 0  # a broken ledger is set aside, never blocks a run
     assert (out / (COST_FILE + ".unreadable")).read_text() == "[{"
     assert len(json.loads((out / COST_FILE).read_text())) == 1
     (tmp_path / "file").write_text("")
-    assert study.run_stages(alone, ledger=tmp_path / "file" / "out") == 0  # an unwritable ledger: a line
+    assert runner.run_stages(alone, ledger=tmp_path / "file" / "out") == 0  # an unwritable ledger: a line
     (out / COST_FILE).write_text('[{"stage": "train a s0"}]')
     with pytest.raises(ValueError, match="not a cost ledger"):
         cost_summary(out)
@@ -204,7 +205,7 @@ def test_sigterm_stops_the_running_stages_records_them_and_starts_nothing(tmp_pa
     import time
 
     _stage_modules(tmp_path, monkeypatch)
-    S, St = study.StudyStage, study.Stage
+    S, St = runner.StudyStage, runner.Stage
     stages = [
         S(St("train a s0", "wait_for_sigterm", (str(tmp_path),)), threads=1),
         S(St("evaluate a s0", "spin", ("0.0", "0")), after=("train a s0",)),
@@ -219,7 +220,7 @@ def test_sigterm_stops_the_running_stages_records_them_and_starts_nothing(tmp_pa
     before = signal.getsignal(signal.SIGTERM)
     threading.Thread(target=stop_when_ready, daemon=True).start()
     out = tmp_path / "out"
-    assert study.run_stages(stages, jobs=2, markers=out / ".done", ledger=out) == 143
+    assert runner.run_stages(stages, jobs=2, markers=out / ".done", ledger=out) == 143
     assert (tmp_path / "got-sigterm").exists()
     records = json.loads((out / "cost.json").read_text())
     assert [(r["stage"], r["exit"]) for r in records] == [("train a s0", 143)]  # evaluate never started
@@ -228,16 +229,16 @@ def test_sigterm_stops_the_running_stages_records_them_and_starts_nothing(tmp_pa
 
 
 def test_status_and_summary_say_what_the_study_has_cost(tmp_path, capsys):
-    from safemap_geo.cli.study_state import record_cost
     from safemap_geo.eval.report import write_json_atomic
+    from safemap_geo.study.ledger import record_cost
 
     out = tmp_path / "out"
     record_cost(out, "train baseline", 0.0, 3600.0, 7000.0, 2, 0)
     record_cost(out, "train x s0", 0.0, 1800.0, 1700.0, 1, 143)
     record_cost(out, "train x s0", 0.0, 1800.0, 1750.0, 1, 0)
     record_cost(out, "evaluate x s1", 0.0, 360.0, 350.0, None, 0)
-    stages = study.build_config_study(study.load_study("decisive"), str(out), seeds=[0])
-    text = study.study_status(stages, str(out))
+    stages = plan.build_config_study(plan.load_study("decisive"), str(out), seeds=[0])
+    text = summary.study_status(stages, str(out))
     assert "| baseline | 2.00 | 0.00 | 1.94 | 1 |" in text
     assert "| x | 1.00 | 0.10 | 1.06 | 3 |" in text  # both parts of the resumed training; eval: its CPU time
     assert "| **total** | 3.00 | 0.10 | 3.00 | 4 |" in text
@@ -251,8 +252,8 @@ def test_status_and_summary_say_what_the_study_has_cost(tmp_path, capsys):
 
 # ------------------------------------------------------------ config-defined studies (conf/study/*.yaml)
 def test_decisive_study_reads_its_arms_from_config():
-    spec = study.load_study("decisive")
-    stages = study.build_config_study(spec)
+    spec = plan.load_study("decisive")
+    stages = plan.build_config_study(spec)
     by_name = {s.name: s for s in stages}
     seeds = spec["seeds"]
     deciding = [a["name"] for a in spec["arms"] if a.get("decides")]
@@ -285,13 +286,13 @@ def test_decisive_study_reads_its_arms_from_config():
     assert (spec["reference_threads"], spec["threads"]) == (2, 1)
     assert by_name["train baseline"].threads == 2
     assert {s.threads for s in stages if s.name != "train baseline"} == {1}
-    plain = study.build_config_study({k: v for k, v in spec.items() if "threads" not in k})
+    plain = plan.build_config_study({k: v for k, v in spec.items() if "threads" not in k})
     assert {s.threads for s in plain} == {1}  # the default: one thread, the reference too
 
 
 def test_config_study_split_is_one_override_and_smoke_is_tiny(tmp_path):
-    spec = {**study.load_study("decisive"), "split": "val"}
-    stages = study.build_config_study(
+    spec = {**plan.load_study("decisive"), "split": "val"}
+    stages = plan.build_config_study(
         spec, out=str(tmp_path), seeds=[0], smoke=True, arms=["temporal-ray-gpvr"]
     )
     assert [s.name for s in stages] == [
@@ -308,26 +309,26 @@ def test_config_study_split_is_one_override_and_smoke_is_tiny(tmp_path):
     assert "split=val" in stages[3].stage.overrides and "data.val_size=200" in stages[3].stage.overrides
     assert "corruption" not in " ".join(stages[1].stage.overrides)
     with pytest.raises(ValueError, match="unknown arms"):
-        study.build_config_study(spec, arms=["nope"])
+        plan.build_config_study(spec, arms=["nope"])
 
 
 def test_load_study_rejects_bad_files(tmp_path):
     with pytest.raises(ValueError, match="known studies"):
-        study.load_study("no-such-study")
+        plan.load_study("no-such-study")
     bad = tmp_path / "bad.yaml"
     bad.write_text("arms: [{name: a}]\n")
     with pytest.raises(ValueError, match="name and an experiment"):
-        study.load_study(str(bad))
+        plan.load_study(str(bad))
     bad.write_text("arms: [{name: a, experiment: e}, {name: a, experiment: f}]\n")
     with pytest.raises(ValueError, match="duplicate arm"):
-        study.load_study(str(bad))
+        plan.load_study(str(bad))
     bad.write_text("arm: []\n")
     with pytest.raises(ValueError, match="unknown keys"):
-        study.load_study(str(bad))
+        plan.load_study(str(bad))
     for value in ("0", "1.5", "true", "two"):
         bad.write_text(f"threads: {value}\narms: [{{name: a, experiment: e}}]\n")
         with pytest.raises(ValueError, match="threads must be an integer >= 1"):
-            study.load_study(str(bad))
+            plan.load_study(str(bad))
 
 
 @pytest.mark.parametrize(
@@ -343,11 +344,11 @@ def test_load_study_rejects_bad_comparisons(tmp_path, entry, match):
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"arms: [{{name: x, experiment: e}}, {{name: y, experiment: e}}]\ncompare: [{entry}]\n")
     with pytest.raises(ValueError, match=match):
-        study.load_study(str(bad))
+        plan.load_study(str(bad))
 
 
 def test_decisive_comparisons_name_its_arms():
-    spec = study.load_study("decisive")
+    spec = plan.load_study("decisive")
     pairs = {(c["a"], c["b"]) for c in spec["compare"]}
     assert {("safemap-image", "naive-maskaug"), ("safemap-image", "informed-maskaug")} <= pairs
     assert ("temporal-ray-gpvr", "informed-maskaug+bevfusion") in pairs
@@ -400,11 +401,11 @@ def test_summary_adds_the_scene_bootstrap_when_the_arms_saved_match_records(tmp_
     import numpy as np
     from vector_scenes import random_scene
 
-    from safemap_geo.cli.study_state import scene_interval, summarize_study
     from safemap_geo.eval.bootstrap import write_match_file
     from safemap_geo.eval.chamfer_ap import evaluate
     from safemap_geo.eval.paired import paired_difference
     from safemap_geo.eval.report import write_json_atomic
+    from safemap_geo.study.summary import scene_interval, summarize_study
 
     preds, gts = random_scene(5, num_samples=20)
     rng = np.random.default_rng(0)
@@ -420,7 +421,7 @@ def test_summary_adds_the_scene_bootstrap_when_the_arms_saved_match_records(tmp_
             if (model, seed) != ("informed-maskaug", 1):
                 write_match_file(tmp_path / f"matches_{model}-s{seed}.npz", records, list(range(20)))
     write_json_atomic(tmp_path / "report.json", {"results": rows, "summary": {}})
-    spec = study.load_study("decisive")
+    spec = plan.load_study("decisive")
     text = summarize_study(spec, str(tmp_path))
     line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
     assert "scenes, 95 %" not in text and line.endswith("| 2 |")  # seed 1 of one arm has no record yet
@@ -500,20 +501,20 @@ def test_status_shows_done_in_progress_and_pending(tmp_path, capsys):
     import torch
 
     out = tmp_path / "study"
-    stages = study.build_config_study(
-        study.load_study("decisive"), str(out), seeds=[0], reference=str(tmp_path / "ref")
+    stages = plan.build_config_study(
+        plan.load_study("decisive"), str(out), seeds=[0], reference=str(tmp_path / "ref")
     )
     (tmp_path / "ref" / "checkpoints").mkdir(parents=True)
     torch.save({"state_dict": {}, "global_step": 250}, tmp_path / "ref" / "checkpoints" / "last.ckpt")
     (out / ".done").mkdir(parents=True)
     (out / ".done" / "train_naive-maskaug_s0").write_text("")
-    text = study.study_status(stages, str(out))
+    text = summary.study_status(stages, str(out))
     lines = dict(reversed(line.strip().split("  ", 1)) for line in text.splitlines()[:-1])
     assert lines["train baseline"] == "at step 250"  # a cut-short reference is in progress, not done
     assert lines["train naive-maskaug s0"] == "done"
     assert lines["evaluate naive-maskaug s0"] == "pending"
     assert text.splitlines()[-1].startswith(f"1 of {len(stages)} stages done")
     (tmp_path / "ref" / "checkpoints" / "last.ckpt").write_bytes(b"not a checkpoint")
-    assert "unreadable last.ckpt" in study.study_status(stages, str(out))
+    assert "unreadable last.ckpt" in summary.study_status(stages, str(out))
     assert study.main(["--study", "decisive", "--out", str(out), "--seeds", "0", "--status"]) == 0
     assert "train naive-maskaug s0" in capsys.readouterr().out

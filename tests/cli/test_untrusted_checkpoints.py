@@ -7,8 +7,8 @@ import hashlib
 import pytest
 import torch
 
-from safemap_geo.cli.evaluate import load_model
 from safemap_geo.lit.checkpoint import load_checkpoint
+from safemap_geo.lit.evaluation import load_trained
 from safemap_geo.utils.io import UnsafeFileError
 
 
@@ -86,7 +86,7 @@ def test_crafted_checkpoints_are_refused_and_change_nothing(trained_run, sandbox
         expected, match = UnsafeFileError, r"evil_.*\.ckpt: refused to build .*_target_: .*nothing was called"
     before[path.relative_to(sandbox).as_posix()] = _snapshot(sandbox)[path.name]
     with pytest.raises(expected, match=match):
-        load_model(path)
+        load_trained(path)
     assert _snapshot(sandbox) == before
     assert (sandbox / "victim.txt").read_text() == "precious" and not (sandbox / "copied.txt").exists()
 
@@ -97,7 +97,7 @@ def test_safemap_eval_touches_no_file_outside_its_run_dir(trained_run, sandbox, 
     edits = _edits(sandbox)
     crafted = {
         case: _craft(trained_run, sandbox / f"evil_{case}.ckpt", edits[case]) for case in ("nested_in_model",)
-    }  # the other crafts are refused by the same load_model (above)
+    }  # the other crafts are refused by the same load_trained (above)
 
     def paths_elsewhere(c):  # a legitimate model, but a sample cache outside the run dir
         c["data"]["cache_dir"] = str(sandbox / "their_cache")

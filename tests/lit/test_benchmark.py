@@ -102,8 +102,8 @@ class _ImagesOnly(torch.nn.Module):
 @pytest.mark.parametrize("kind,condition_batch", [("maptr", 32), ("safemap", 32), ("safemap", 2)])
 def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images(kind, condition_batch):
     from safemap_geo.geometry import CameraRig
-    from safemap_geo.lit.benchmark import shares_features
     from safemap_geo.models import MapTRLite
+    from safemap_geo.models.abilities import abilities_of
     from safemap_geo.models.safemap import SafeMap
 
     rig, grid = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
@@ -113,7 +113,7 @@ def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images
         if kind == "maptr"
         else SafeMap(rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **TINY)
     )
-    assert shares_features(model) and not shares_features(_ImagesOnly(model))
+    assert abilities_of(model).shared_features and not abilities_of(_ImagesOnly(model)).shared_features
     g = torch.Generator().manual_seed(1)
     loader = [
         {

@@ -85,7 +85,7 @@ def test_inputs_pass_the_corruption_options():
 def test_eval_corruption_options_default_to_the_rig_native_size():
     from omegaconf import OmegaConf
 
-    from safemap_geo.cli.evaluate import corruption_options
+    from safemap_geo.lit.evaluation import corruption_options
 
     saved = OmegaConf.create({"rig": {"preset": "nuscenes", "image_size": [128, 352]}})
     ev = OmegaConf.create(

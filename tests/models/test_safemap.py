@@ -10,13 +10,14 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from tiny_models import TINY
 
 from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.lit.builders import build_model
+from safemap_geo.lit.checkpoint import load_baseline_weights
 from safemap_geo.models.maptr import MapTRLite
-from safemap_geo.models.safemap import SafeMap, load_baseline_weights, pv_feature_size
+from safemap_geo.models.safemap import SafeMap, pv_feature_size
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
@@ -196,6 +197,18 @@ def test_bad_inputs_and_options(rig, grid):
 
 
 # ---------------------------------------------------------------------------------------------- checkpoints
+def _config(init_from):
+    """A run config whose model is the tiny SafeMap of these tests, fine-tuned from ``init_from``."""
+    rig_cfg = {
+        "_target_": "safemap_geo.lit.factories.camera_rig",
+        "preset": "nuscenes",
+        "image_size": [32, 96],
+    }
+    grid_cfg = {"_target_": "safemap_geo.lit.factories.bev_grid", "resolution": 3.0}
+    model = {"_target_": "safemap_geo.models.safemap.SafeMap", "rig": rig_cfg, "grid": grid_cfg}
+    return OmegaConf.create({"model": {**model, "gpvr": GPVR_TINY, "init_from": str(init_from), **TINY}})
+
+
 def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     torch.manual_seed(5)
     base = MapTRLite(rig, grid, **TINY)
@@ -209,8 +222,9 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
         assert torch.equal(model.state_dict()[k], v), k
     for k, v in model.gpvr.state_dict().items():
         assert torch.equal(gpvr_before[k], v)
-    # the same through the config key
-    via_cfg = SafeMap(rig, grid, gpvr=GPVR_TINY, init_from=str(path), **TINY)
+    # the same through the config key (model.init_from)
+    via_cfg = build_model(_config(path))
+    assert isinstance(via_cfg, SafeMap)
     assert torch.equal(via_cfg.backbone.stem[0][0].weight, base.backbone.stem[0][0].weight)
     # errors name the problem
     with pytest.raises(ValueError, match="no such checkpoint"):
@@ -232,7 +246,7 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     marker = tmp_path / "ran"
     torch.save({"state_dict": {}, "hook": _OpenOnLoad(marker)}, tmp_path / "evil.ckpt")
     with pytest.raises(ValueError, match=r"init_from=.*evil.ckpt: refused: .*pickled Python objects"):
-        SafeMap(rig, grid, gpvr=GPVR_TINY, init_from=str(tmp_path / "evil.ckpt"), **TINY)
+        build_model(_config(tmp_path / "evil.ckpt"))
     assert not marker.exists()
 
 
@@ -261,7 +275,7 @@ def _sweep_jobs(params) -> list[list[str]]:
 def test_safemap_configs_instantiate(hydra_conf):
     for name, sampler in (("safemap", "image"), ("safemap_ray", "ray")):
         cfg = hydra_conf([f"model={name}", "data.image_size=[32,96]", "grid.resolution=3.0"])
-        model = instantiate(cfg.model)
+        model = build_model(cfg)
         assert isinstance(model, SafeMap) and model.gpvr.sampler_name == sampler
         assert model.rec_weight == 0.05 and model.dbevc.weight == 5.0 and model.dbevc.distance == "mse"
         # the baseline's sizes are inherited from maptr_lite.yaml
@@ -293,7 +307,7 @@ def test_every_ablation_composes_and_sweeps(hydra_conf):
         for job in jobs:
             job_cfg = hydra_conf([f"ablation={name}", "data.image_size=[32,96]", "grid.resolution=3.0", *job])
             seen.append(tuple(OmegaConf.select(job_cfg, k) for k in values))
-            model = instantiate({**OmegaConf.to_container(job_cfg.model, resolve=True), **TINY})
+            model = build_model(OmegaConf.merge(job_cfg, {"model": TINY}))
             assert isinstance(model, SafeMap)
             assert model.gpvr_enabled == job_cfg.model.gpvr.enabled
             assert model.dbevc_enabled == job_cfg.model.dbevc.enabled

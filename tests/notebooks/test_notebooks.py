@@ -151,7 +151,7 @@ def test_notebook_04_evaluates_a_safemap_checkpoint_with_gpvr_on_and_off(
 ):
     import hydra
 
-    from safemap_geo.cli.train import train
+    from safemap_geo.lit.training import train
     from safemap_geo.utils.paths import config_dir
 
     run = tmp_path / "safemap-run"  # a tiny SafeMap, 2 steps, trained in this process (seconds)

@@ -4,7 +4,7 @@ import logging
 import pytest
 import torch
 
-from safemap_geo.cli import train as train_cli
+from safemap_geo.lit import training as train_cli
 from safemap_geo.utils import environment as env
 
 SETTING = {"torch": "2.13.0", "cpu_capability": "AVX2", "torch_threads": 1, "cuda_device": None, "cpu": "x"}
@@ -49,7 +49,7 @@ def test_an_unreadable_record_is_set_aside_and_a_new_one_begins(tmp_path, text):
 def test_training_warns_when_a_resume_computes_on_another_setting(tmp_path, monkeypatch, caplog):
     setting = dict(SETTING)
     monkeypatch.setattr(env, "environment_info", lambda: dict(setting))
-    caplog.set_level(logging.INFO, logger="safemap_geo.cli.train")
+    caplog.set_level(logging.INFO, logger="safemap_geo.lit.training")
     train_cli._record_environment(str(tmp_path), 0)
     train_cli._record_environment(str(tmp_path), 5)
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]

@@ -62,12 +62,12 @@ def export(cfg: DictConfig) -> Path:
         )
     if cfg.exporter not in ("dynamo", "torchscript"):
         raise ValueError(f"exporter must be dynamo or torchscript, got {cfg.exporter!r}")
-    from safemap_geo.cli.evaluate import load_model
     from safemap_geo.deploy import MapExportGraph
     from safemap_geo.deploy.onnx import OnnxMapRunner, export_onnx, require_export_extra
+    from safemap_geo.lit.evaluation import load_trained
 
     require_export_extra()
-    model, _, _ = load_model(cfg.ckpt_path)
+    model = load_trained(cfg.ckpt_path).model
     graph = MapExportGraph(model, max_missing=cfg.max_missing)
     path = export_onnx(graph, Path(str(cfg.out)), opset=int(cfg.opset), exporter=str(cfg.exporter))
     log.info("wrote %s (%s, %.1f MB)", path, graph.kind, path.stat().st_size / 1e6)

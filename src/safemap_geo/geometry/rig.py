@@ -243,11 +243,7 @@ class CameraRig:
 
     @classmethod
     def preset(cls, name: str, image_size: tuple[int, int] | None = None) -> CameraRig:
-        """The preset rig ``name`` (one of :data:`RIG_PRESETS`) at ``image_size`` (H, W), else at full size.
-
-        Raises:
-            ValueError: ``name`` is not a preset.
-        """
+        """The preset rig ``name`` (one of :data:`RIG_PRESETS`, else ValueError) at ``image_size`` (H, W)."""
         if name not in RIG_PRESETS:
             raise ValueError(f"unknown rig preset {name!r}; valid presets are {list(RIG_PRESETS)}")
         return getattr(cls, name)(image_size)

@@ -4,8 +4,9 @@ A pure function of the model, the loader and the conditions: every batch is load
 model under each condition (:func:`safemap_geo.lit.conditions.condition_inputs`), so all conditions see the
 same samples; ``random:`` combinations and corruptions are seeded by the sample index, so two models (a
 baseline and SafeMap) are benchmarked on identical inputs. The conditions that only drop views (full,
-missing, persistent, random) share one per-view feature extraction per batch when the model offers
-``extract_pv`` and ``forward_pv`` (MapTRLite, SafeMap), and run stacked: several conditions in one forward.
+missing, persistent, random) share one per-view feature extraction per batch when the model declares
+shared features (:class:`~safemap_geo.models.abilities.Abilities`: MapTRLite, SafeMap), and run stacked:
+several conditions in one forward.
 On sequences, a model that reads the previous key frame (``previous_frame``) also extracts that frame's
 features once per batch; every condition, corruptions included (they act on the current frame only), reads
 them with its own views of that frame dropped.
@@ -24,12 +25,13 @@ from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
 from safemap_geo.lit.view_masking import ablate_previous, previous_inputs
+from safemap_geo.models.abilities import Abilities, abilities_of
 from safemap_geo.models.maptr import PreviousFrame
 from safemap_geo.models.temporal import TemporalInputs
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.memory import release_free_memory
 
-__all__ = ["BenchmarkResult", "masked_features", "run_benchmark", "shares_features"]
+__all__ = ["BenchmarkResult", "masked_features", "run_benchmark"]
 
 log = get_logger(__name__)
 
@@ -129,12 +131,6 @@ def _stacked(
             yield [it[0] for it in part], masked_features(*features, mask), mask, previous
 
 
-def shares_features(model: nn.Module) -> bool:
-    """Whether the model can run from per-view features (``extract_pv`` + ``forward_pv``), so that the
-    conditions that only drop views share one feature extraction per batch."""
-    return callable(getattr(model, "extract_pv", None)) and callable(getattr(model, "forward_pv", None))
-
-
 def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-view features of the images with the views marked False zeroed, under one or several masks.
 
@@ -166,11 +162,131 @@ def _masked_previous(before: PreviousFrame, blank: torch.Tensor, seen: torch.Ten
     return PreviousFrame(masked_features(before.pv, blank, seen), seen, before.prev_T_ego.repeat(k, 1, 1))
 
 
-def _reads_previous(model: nn.Module) -> bool:
-    """Whether the model reads the previous key frame and can take its features apart from its images."""
-    return bool(getattr(model, "uses_previous", False)) and callable(
-        getattr(model, "previous_view_mask", None)
+@dataclass(frozen=True)
+class _Setting:
+    """What every batch of one benchmark shares."""
+
+    model: nn.Module
+    abilities: Abilities
+    camera_names: Sequence[str]
+    grid: BevGrid
+    top_k: int
+    seed: int
+    split: str
+    corruption: Mapping[str, Any] | None
+    condition_batch: int
+
+
+def _check_arguments(conditions: Sequence[Condition], max_batches: int | None, condition_batch: int) -> None:
+    if not conditions:
+        raise ValueError("run_benchmark: no conditions")
+    if max_batches is not None and max_batches < 1:
+        raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
+    if int(condition_batch) < 1:
+        raise ValueError(f"run_benchmark: condition_batch must be >= 1, got {condition_batch}")
+
+
+def _record_samples(
+    result: BenchmarkResult, batch: Mapping[str, Any], position: int, reads: int
+) -> list[int]:
+    """Add the batch's keys, scenes, previous poses (the frame the model reads) and GT to ``result``."""
+    raw_keys = metrics.sample_keys(batch)
+    keys = [k if isinstance(k, int) else position + i for i, k in enumerate(raw_keys)]
+    result.keys.extend(keys)
+    result.scenes.extend(metrics.sample_scenes(batch, keys))
+    if "prev_T_ego" in batch:
+        poses = torch.as_tensor(batch["prev_T_ego"])
+        result.prev_T_ego.extend(poses[:, min(max(reads, 1), poses.shape[1]) - 1].double().cpu().numpy())
+    result.ground_truths.extend(metrics.ground_truth(batch))
+    return keys
+
+
+def _masked(images: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    return images if mask is None else images * mask[:, :, None, None, None].to(images.dtype)
+
+
+class _SharedBatch:
+    """One batch's features, extracted once and shared by its conditions: the complete and blank views'
+    (``features``) and the complete previous frame's (``before``, sequences)."""
+
+    def __init__(self, run: _Setting, batch: Mapping[str, Any], images: torch.Tensor, base_mask) -> None:
+        self.run, self.batch, self.images, self.base_mask = run, batch, images, base_mask
+        self.features: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.before: PreviousFrame | None = None
+        self.pending: list[_Pending] = []
+
+    def extract(self) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.features is None:
+            full = _masked(self.images, self.base_mask)
+            self.run.model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
+            blank = torch.zeros_like(full[:1, :1])
+            self.features = (self.run.model.extract_pv(full), self.run.model.extract_pv(blank))
+        return self.features
+
+    def previous_seen(self, prev: TemporalInputs) -> torch.Tensor:
+        """The views of the previous frame a condition keeps; extracts the complete previous frame once."""
+        if self.before is None:
+            b, n = self.images.shape[0], len(self.run.camera_names)
+            everything = torch.ones(b, n, dtype=torch.bool, device=self.images.device)
+            complete = previous_inputs(self.batch, everything, persistent=False)
+            self.before = self.run.model.previous_frame(complete, self.images)
+        return self.run.model.previous_view_mask(prev.view_mask)
+
+
+def _score_condition_inputs(
+    run: _Setting, shared: _SharedBatch, cond: Condition, keys: list[int], result: BenchmarkResult
+) -> None:
+    """One condition of one batch: predicted now, or queued to run stacked from the shared features."""
+    model, batch, base_mask = run.model, shared.batch, shared.base_mask
+    imgs, mask = condition_inputs(
+        cond, shared.images, run.camera_names, keys, seed=run.seed, split=run.split, corruption=run.corruption
     )
+    if base_mask is not None:
+        mask, imgs = mask & base_mask, _masked(imgs, base_mask)
+    prev = previous_inputs(batch, mask, persistent=cond.persistent)
+    share = run.abilities.shared_features
+    if share and prev is not None and not run.abilities.previous_frame:
+        prev = None  # a single-frame model on sequence data
+    if not share or (prev is None and cond.kind not in _VIEW_KINDS):
+        result.predictions[str(cond)].extend(_predict(model, imgs, mask, run.grid, run.top_k, batch, prev))
+        return
+    features = shared.extract()
+    seen = None if prev is None else shared.previous_seen(prev)
+    if cond.kind in _VIEW_KINDS:
+        shared.pending.append((str(cond), mask, seen))
+        return
+    # a corruption of the current frame: its own features, the shared previous frame
+    model.validate(imgs)
+    previous = _masked_previous(shared.before, features[1], seen)
+    pv = model.extract_pv(imgs)
+    preds = _predict(model, None, mask, run.grid, run.top_k, batch, pv=pv, previous=previous)
+    result.predictions[str(cond)].extend(preds)
+
+
+def _run_pending(run: _Setting, shared: _SharedBatch, result: BenchmarkResult) -> None:
+    """The queued view-dropping conditions of a batch, several per forward from the shared features."""
+    if not shared.pending:
+        return
+    b = shared.images.shape[0]
+    stacks = _stacked(shared.pending, max(run.condition_batch, b), shared.features, shared.before)
+    for names, pv, mask, previous in stacks:
+        preds = _predict(run.model, None, mask, run.grid, run.top_k, shared.batch, pv=pv, previous=previous)
+        for j, name in enumerate(names):
+            result.predictions[name].extend(preds[j * b : (j + 1) * b])
+
+
+def _score(result: BenchmarkResult, conditions: Sequence[Condition], class_names, keep_matches: bool) -> None:
+    """Chamfer AP of every condition over all samples into ``result.rows`` (and its match record)."""
+    if not result.ground_truths:
+        raise ValueError("run_benchmark: the data loader gave no samples")
+    for cond in conditions:
+        name = str(cond)
+        scores = metrics.score(result.predictions[name], result.ground_truths, class_names, keep_matches)
+        if keep_matches:
+            result.matches[name] = scores["matches"]
+        n = len(result.ground_truths)
+        result.rows.append({"condition": name, "mAP": scores["mAP"], "AP": scores["AP"], "num_samples": n})
+        log.info("%-32s mAP %.4f", name, scores["mAP"])
 
 
 @torch.no_grad()
@@ -196,7 +312,8 @@ def run_benchmark(
 
     Args:
         model: ``forward(images (B,N,3,H,W), view_mask (B,N) bool) -> dict`` with ``pred_logits`` (B,Q,C) and
-            ``pred_points`` (B,Q,P,2) normalised; put in eval mode here.
+            ``pred_points`` (B,Q,P,2) normalised; put in eval mode here. What else it can do (shared
+            features, a previous frame) is what it declares (:mod:`~safemap_geo.models.abilities`).
         dataloader: collated batches (``images`` (B,N,3,H,W), ``gt_pts``, ``gt_labels``, ``meta``), not
             shuffled.
         conditions: parsed conditions (:func:`expand_conditions`).
@@ -215,18 +332,14 @@ def run_benchmark(
         previous_frame: what sequence batches give as previous frames: ``keep``, ``blank`` or ``shuffle``
             (:func:`~safemap_geo.lit.view_masking.ablate_previous`).
     """
-    if not conditions:
-        raise ValueError("run_benchmark: no conditions")
-    if max_batches is not None and max_batches < 1:
-        raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
-    if int(condition_batch) < 1:
-        raise ValueError(f"run_benchmark: condition_batch must be >= 1, got {condition_batch}")
+    _check_arguments(conditions, max_batches, condition_batch)
     model.eval()
     if device is None:
         p = next(model.parameters(), None)
         device = p.device if p is not None else torch.device("cpu")
+    abilities = abilities_of(model)
+    run = _Setting(model, abilities, camera_names, grid, top_k, seed, split, corruption, int(condition_batch))
     result = BenchmarkResult(predictions={str(c): [] for c in conditions})
-    share = shares_features(model) and callable(getattr(model, "validate", None))
     position = 0
     for bi, batch in enumerate(dataloader):
         if max_batches is not None and bi >= max_batches:
@@ -236,79 +349,14 @@ def run_benchmark(
         base_mask = batch.get("view_mask")
         if base_mask is not None:
             base_mask = torch.as_tensor(base_mask, dtype=torch.bool, device=device)
-        b = images.shape[0]
-        raw_keys = metrics.sample_keys(batch)
-        keys = [k if isinstance(k, int) else position + i for i, k in enumerate(raw_keys)]
-        position += b
-        result.keys.extend(keys)
-        result.scenes.extend(metrics.sample_scenes(batch, keys))
-        if "prev_T_ego" in batch:
-            poses = torch.as_tensor(batch["prev_T_ego"])
-            read = min(int(getattr(model, "temporal_frame", 1)), poses.shape[1]) - 1
-            result.prev_T_ego.extend(poses[:, read].double().cpu().numpy())
-        result.ground_truths.extend(metrics.ground_truth(batch))
-        features = None  # (complete, blank): one feature extraction for every view-dropping condition
-        before = None  # the previous frame of the complete previous images, extracted once (sequences)
-        pending: list[_Pending] = []
+        keys = _record_samples(result, batch, position, abilities.previous_frame)
+        position += images.shape[0]
+        shared = _SharedBatch(run, batch, images, base_mask)
         for cond in conditions:
-            imgs, mask = condition_inputs(
-                cond, images, camera_names, keys, seed=seed, split=split, corruption=corruption
-            )
-            if base_mask is not None:
-                mask = mask & base_mask
-                imgs = imgs * base_mask[:, :, None, None, None].to(imgs.dtype)
-            prev = previous_inputs(batch, mask, persistent=cond.persistent)
-            if share and prev is not None and not _reads_previous(model):
-                prev = None  # a single-frame model on sequence data
-            if not share or (prev is None and cond.kind not in _VIEW_KINDS):
-                result.predictions[str(cond)].extend(_predict(model, imgs, mask, grid, top_k, batch, prev))
-                continue
-            if features is None:
-                full = (
-                    images
-                    if base_mask is None
-                    else images * base_mask[:, :, None, None, None].to(images.dtype)
-                )
-                model.validate(full)  # shapes, NaN / inf (masks are checked per condition)
-                features = (model.extract_pv(full), model.extract_pv(torch.zeros_like(full[:1, :1])))
-            seen = None  # the views of the previous frame this condition keeps
-            if prev is not None:
-                if before is None:
-                    everything = torch.ones(b, len(camera_names), dtype=torch.bool, device=images.device)
-                    before = model.previous_frame(
-                        previous_inputs(batch, everything, persistent=False), images
-                    )
-                seen = model.previous_view_mask(prev.view_mask)
-            if cond.kind in _VIEW_KINDS:
-                pending.append((str(cond), mask, seen))
-            else:  # a corruption of the current frame: its own features, the shared previous frame
-                model.validate(imgs)
-                previous = _masked_previous(before, features[1], seen)
-                preds = _predict(
-                    model, None, mask, grid, top_k, batch, pv=model.extract_pv(imgs), previous=previous
-                )
-                result.predictions[str(cond)].extend(preds)
-        for names, pv, mask, previous in _stacked(pending, max(condition_batch, b), features, before):
-            preds = _predict(model, None, mask, grid, top_k, batch, pv=pv, previous=previous)
-            for j, name in enumerate(names):
-                result.predictions[name].extend(preds[j * b : (j + 1) * b])
+            _score_condition_inputs(run, shared, cond, keys, result)
+        _run_pending(run, shared, result)
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))
-    if not result.ground_truths:
-        raise ValueError("run_benchmark: the data loader gave no samples")
-    for cond in conditions:
-        name = str(cond)
-        scores = metrics.score(result.predictions[name], result.ground_truths, class_names, keep_matches)
-        if keep_matches:
-            result.matches[name] = scores["matches"]
-        result.rows.append(
-            {
-                "condition": name,
-                "mAP": scores["mAP"],
-                "AP": scores["AP"],
-                "num_samples": len(result.ground_truths),
-            }
-        )
-        log.info("%-32s mAP %.4f", name, scores["mAP"])
+    _score(result, conditions, class_names, keep_matches)
     return result

@@ -13,7 +13,9 @@ from typing import Any
 import lightning.pytorch as pl
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from torch import nn
 
+from safemap_geo.lit.checkpoint import load_baseline_weights
 from safemap_geo.lit.module import MapLitModule
 
 __all__ = [
@@ -148,10 +150,22 @@ def build_datamodule(cfg: DictConfig | Mapping[str, Any]) -> pl.LightningDataMod
     return instantiate(cfg["data"])
 
 
+def build_model(cfg: DictConfig) -> nn.Module:
+    """The network of ``cfg.model``; with ``model.init_from`` (a fine-tune) its weights start from that
+    baseline checkpoint (:func:`~safemap_geo.lit.checkpoint.load_baseline_weights`)."""
+    model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
+    assert isinstance(model_cfg, dict)
+    init_from = model_cfg.pop("init_from", None)
+    model = instantiate(model_cfg)
+    if init_from is not None and str(init_from).strip() not in ("", "null", "None"):
+        load_baseline_weights(model, init_from)
+    return model
+
+
 def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     """Model, criterion, optimiser and scheduler partials from ``cfg`` wrapped in a :class:`MapLitModule`."""
     grid = instantiate(cfg.grid)
-    model = instantiate(cfg.model)
+    model = build_model(cfg)
     criterion = instantiate(cfg.criterion)
     optimizer = instantiate(cfg.optimizer)
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None

@@ -40,6 +40,7 @@ __all__ = [
     "CHECKPOINT_NAMES",
     "AtomicModelCheckpoint",
     "find_checkpoint",
+    "load_baseline_weights",
     "load_checkpoint",
     "nonfinite_parameters",
     "resolve_ckpt_path",
@@ -256,3 +257,21 @@ def load_checkpoint(path: str | os.PathLike, label: str = "ckpt_path") -> dict[s
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
         raise ValueError(f"{label}={path}: not a Lightning checkpoint (no 'state_dict')")
     return ckpt
+
+
+def load_baseline_weights(model: torch.nn.Module, ckpt_path: str | os.PathLike) -> dict[str, list[str]]:
+    """Initialise ``model`` from a baseline checkpoint file (``model.init_from`` of a fine-tune).
+
+    The file is read as data (``weights_only=True``): a Lightning checkpoint (``{"state_dict": ...}``, the
+    network under ``model.``) or a plain state dict; the rules of what must match are
+    :func:`~safemap_geo.models.safemap.load_baseline_state`'s.
+
+    Raises:
+        ValueError: unreadable or unsafe file, or weights that do not fit (see ``load_baseline_state``).
+    """
+    from safemap_geo.models.safemap import load_baseline_state
+
+    path = os.fspath(ckpt_path)
+    ckpt = load_torch_file(path, label="init_from")
+    state = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
+    return load_baseline_state(model, state, source=f"init_from={path}")

@@ -38,9 +38,9 @@ GROUPS = ("full", "missing", "persistent", "random", "corruption")
 
 
 def _corruption_tables() -> tuple[tuple[str, ...], tuple[object, ...]]:
-    from safemap_geo.data import corruptions
+    from safemap_geo.data.corrupt import mapbench
 
-    return tuple(corruptions.CORRUPTIONS), tuple(corruptions.SEVERITIES)
+    return tuple(mapbench.CORRUPTIONS), tuple(mapbench.SEVERITIES)
 
 
 def parse_condition(

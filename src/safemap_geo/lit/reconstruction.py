@@ -22,8 +22,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import torch
+from torch import nn
 
 from safemap_geo.lit import metrics
+from safemap_geo.models.abilities import abilities_of
 
 __all__ = ["feature_mean", "reconstruction_quality"]
 
@@ -71,58 +73,69 @@ def reconstruction_quality(
     Raises:
         ValueError: the model has no G-PVR, or the loader yields no batch.
     """
-    if getattr(model, "gpvr", None) is None or getattr(model.gpvr, "sampler", None) is None:
+    if not abilities_of(model).reconstructs_views or model.gpvr.sampler is None:
         raise ValueError(
             "eval.reconstruction: needs a SafeMap checkpoint whose G-PVR attends (not gpvr.sampler=mean "
             "or gpvr.enabled=false)"
         )
-    n = len(names)
     stats: dict[int, dict[str, torch.Tensor | float]] = {}
-    batches = 0
     with torch.inference_mode():
-        for batch in loader:
-            if max_batches is not None and batches >= int(max_batches):
+        for bi, batch in enumerate(loader):
+            if max_batches is not None and bi >= int(max_batches):
                 break
-            images = batch["images"]
-            model.validate(images, None)
-            given = metrics.calibration_inputs(batch, images.device)
-            calibration = model.calibration(given.get("intrinsics"), given.get("ego_T_cam"), images.shape[0])
-            pv_model = model.extract_pv(images)  # (B, N, C, h, w), complete views
-            pv = pv_model.double()  # statistics in float64
-            if reference is not None and tuple(reference.shape) != tuple(pv.shape[1:]):
-                raise ValueError(
-                    f"reconstruction_quality: reference must be (N, C, h, w) = {tuple(pv.shape[1:])}, "
-                    f"got {tuple(reference.shape)}"
-                )
-            b = pv.shape[0]
-            for cam in range(n):
-                mask = torch.ones(b, n, dtype=torch.bool, device=pv.device)
-                mask[:, cam] = False
-                rec = model.reconstruct(pv_model, mask, calibration).features.double()  # (B, C, h, w)
-                target = pv[:, cam]
-                mean_views = (pv.sum(1) - target) / (n - 1)
-                s = stats.setdefault(
-                    cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0, "sst_ref": 0.0}
-                )
-                if reference is not None:
-                    s["sst_ref"] += float((target - reference[cam].to(target)).square().sum())
-                s["sum"] = s["sum"] + target.sum(dim=(0, 2, 3))
-                s["sumsq"] = s["sumsq"] + target.square().sum(dim=(0, 2, 3))
-                s["count"] += target.numel() / target.shape[1]
-                s["sse"] += float((rec - target).square().sum())
-                s["sse_mean"] += float((mean_views - target).square().sum())
-            batches += 1
+            _accumulate(model, batch, len(names), reference, stats)
     if not stats:
         raise ValueError("eval.reconstruction: the data loader yielded no batch")
+    return _summary(stats, names, reference is not None)
+
+
+def _accumulate(
+    model: nn.Module,
+    batch: dict,
+    n: int,
+    reference: torch.Tensor | None,
+    stats: dict[int, dict[str, torch.Tensor | float]],
+) -> None:
+    """Add one batch's sums (per camera, each reconstructed from the other N - 1 views) to ``stats``."""
+    images = batch["images"]
+    model.validate(images, None)
+    given = metrics.calibration_inputs(batch, images.device)
+    calibration = model.calibration(given.get("intrinsics"), given.get("ego_T_cam"), images.shape[0])
+    pv_model = model.extract_pv(images)  # (B, N, C, h, w), complete views
+    pv = pv_model.double()  # statistics in float64
+    if reference is not None and tuple(reference.shape) != tuple(pv.shape[1:]):
+        raise ValueError(
+            f"reconstruction_quality: reference must be (N, C, h, w) = {tuple(pv.shape[1:])}, "
+            f"got {tuple(reference.shape)}"
+        )
+    b = pv.shape[0]
+    for cam in range(n):
+        mask = torch.ones(b, n, dtype=torch.bool, device=pv.device)
+        mask[:, cam] = False
+        rec = model.reconstruct(pv_model, mask, calibration).features.double()  # (B, C, h, w)
+        target = pv[:, cam]
+        mean_views = (pv.sum(1) - target) / (n - 1)
+        s = stats.setdefault(
+            cam, {"sum": 0.0, "sumsq": 0.0, "count": 0.0, "sse": 0.0, "sse_mean": 0.0, "sst_ref": 0.0}
+        )
+        if reference is not None:
+            s["sst_ref"] += float((target - reference[cam].to(target)).square().sum())
+        s["sum"] = s["sum"] + target.sum(dim=(0, 2, 3))
+        s["sumsq"] = s["sumsq"] + target.square().sum(dim=(0, 2, 3))
+        s["count"] += target.numel() / target.shape[1]
+        s["sse"] += float((rec - target).square().sum())
+        s["sse_mean"] += float((mean_views - target).square().sum())
+
+
+def _summary(
+    stats: dict[int, dict[str, torch.Tensor | float]], names: Sequence[str], has_reference: bool
+) -> dict[str, dict[str, float]]:
+    """R^2 and MSE per camera and pooled (``all``) from the accumulated sums."""
     out: dict[str, dict[str, float]] = {}
     total = {"sse": 0.0, "sse_mean": 0.0, "sst": 0.0, "cells": 0.0}
-    zero = "per-channel mean" if reference is None else "training mean per camera, position and channel"
+    zero = "training mean per camera, position and channel" if has_reference else "per-channel mean"
     for cam, s in stats.items():
-        sst = (
-            s["sst_ref"]
-            if reference is not None
-            else float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
-        )
+        sst = s["sst_ref"] if has_reference else float((s["sumsq"] - s["sum"].square() / s["count"]).sum())
         cells = s["count"] * s["sum"].numel()
         out[names[cam]] = {
             "r2_gpvr": 1.0 - s["sse"] / sst,

@@ -16,6 +16,7 @@ from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
+from safemap_geo.models.abilities import Abilities
 from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
@@ -225,6 +226,13 @@ class MapTRLite(nn.Module):
     def uses_previous(self) -> bool:
         """Whether the model reads the previous frame (``prev`` of ``forward``)."""
         return self.temporal is not None
+
+    @property
+    def abilities(self) -> Abilities:
+        """Shared features always; the previous key frame it reads when it uses one."""
+        return Abilities(
+            shared_features=True, previous_frame=self.temporal_frame if self.uses_previous else 0
+        )
 
     def previous_frame(self, prev: TemporalInputs | None, images: torch.Tensor) -> PreviousFrame | None:
         """Frame t-1's PV features (no gradient) when the model uses it and ``prev`` is given, else None."""

@@ -34,9 +34,9 @@ masked images and the teacher, without gradient, on the complete ones (``False``
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import torch
@@ -44,12 +44,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.abilities import Abilities
 from safemap_geo.models.dbevc import DBEVC
 from safemap_geo.models.gpvr_variants import TemporalGPVR, build_gpvr
 from safemap_geo.models.maptr import MapTRLite, PreviousFrame
-from safemap_geo.utils.io import load_torch_file
 
-__all__ = ["SafeMap", "load_baseline_weights", "pv_feature_size"]
+__all__ = ["SafeMap", "load_baseline_state", "pv_feature_size"]
 
 _GPVR_KEYS = {
     "enabled",
@@ -109,7 +109,6 @@ class SafeMap(MapTRLite):
         dbevc: D-BEVC options: ``enabled`` (True), ``distance`` (``mse`` | ``l1`` | ``kl``), ``weight`` (5),
             ``tau`` (1, KL temperature).
         shared_pv: ``"auto"`` | True | False, one backbone pass for teacher and student (module docstring).
-        init_from: a baseline (MapTRLite) checkpoint to start from (:func:`load_baseline_weights`), or None.
         **kwargs: every other :class:`MapTRLite` argument.
     """
 
@@ -120,7 +119,6 @@ class SafeMap(MapTRLite):
         gpvr: Mapping[str, Any] | None = None,
         dbevc: Mapping[str, Any] | None = None,
         shared_pv: bool | str = "auto",
-        init_from: str | os.PathLike | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(rig, grid, **kwargs)
@@ -139,8 +137,6 @@ class SafeMap(MapTRLite):
         self.dbevc_enabled = bool(d.pop("enabled", True))
         self.dbevc = DBEVC(**d)
         self._warned_black = False
-        if init_from is not None and str(init_from).strip() not in ("", "null", "None"):
-            load_baseline_weights(self, init_from)
 
     # ------------------------------------------------------------------ helpers
     def _share_pv(self) -> bool:
@@ -157,6 +153,18 @@ class SafeMap(MapTRLite):
         if self.gpvr is None:
             raise ValueError("SafeMap.reconstruct: G-PVR is disabled (gpvr.enabled=false)")
         return self.gpvr(pv, view_mask, calibration)
+
+    @property
+    def abilities(self) -> Abilities:
+        """MapTRLite's, and whether G-PVR reconstructs missing views."""
+        return replace(super().abilities, reconstructs_views=self.gpvr is not None)
+
+    def disable_reconstruction(self) -> None:
+        """Run without G-PVR from now on: missing views are not rebuilt, the available views alone are lifted
+        (the masked mean over views); raises ValueError when there is no G-PVR to switch off."""
+        if self.gpvr is None:
+            raise ValueError("SafeMap.disable_reconstruction: this model has no G-PVR (gpvr.enabled=false)")
+        self.gpvr = None
 
     @property
     def uses_previous(self) -> bool:
@@ -322,50 +330,48 @@ class SafeMap(MapTRLite):
         )
 
 
-def load_baseline_weights(
-    model: MapTRLite, ckpt_path: str | os.PathLike, prefix: str = "model."
+def load_baseline_state(
+    model: MapTRLite, state: Mapping[str, torch.Tensor], source: str = "init_from", prefix: str = "model."
 ) -> dict[str, list[str]]:
-    """Initialise ``model`` (a SafeMap or MapTRLite) from a baseline checkpoint.
+    """Initialise ``model`` (a SafeMap or MapTRLite) from a baseline's state dict.
 
-    Accepts a Lightning checkpoint (``{"state_dict": ...}`` with the network under ``prefix``, ``model.`` for
-    ``MapLitModule``) or a plain state dict (with or without ``prefix``). Every MapTRLite parameter and buffer
-    must be present with its shape (strict for the base); parameters the checkpoint does not have are allowed
-    only under ``gpvr.`` and ``temporal.`` (BEV temporal fusion; they stay freshly initialised); a SafeMap
-    checkpoint's own ``gpvr.*`` entries are loaded too.
+    ``state`` holds the network's tensors, with or without ``prefix`` (``model.`` in a ``MapLitModule``'s
+    state dict). Every MapTRLite parameter and buffer must be present with its shape (strict for the base);
+    parameters ``state`` does not have are allowed only under ``gpvr.`` and ``temporal.`` (BEV temporal
+    fusion; they stay freshly initialised); a SafeMap's own ``gpvr.*`` entries are loaded too. Reading a
+    checkpoint file: :func:`safemap_geo.lit.checkpoint.load_baseline_weights`.
+
+    Args:
+        source: what ``state`` came from, named in the errors.
 
     Returns:
         ``{"missing": [...], "loaded": [...]}`` key lists.
 
     Raises:
-        ValueError: unreadable or unsafe file (pickled objects), a base key missing, unexpected keys, or a
-            shape mismatch.
+        ValueError: not a mapping of tensors, a base key missing, unexpected keys, or a shape mismatch.
     """
-    path = os.fspath(ckpt_path)
-    ckpt = load_torch_file(path, label="init_from")  # weights_only=True: tensors and plain containers only
-    state = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
     if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise ValueError(f"init_from={path}: neither a Lightning checkpoint nor a state dict of tensors")
+        raise ValueError(f"{source}: neither a Lightning checkpoint nor a state dict of tensors")
     if prefix and any(k.startswith(prefix) for k in state):
         state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
     own = model.state_dict()
     unexpected = sorted(k for k in state if k not in own)
     if unexpected:
         raise ValueError(
-            f"init_from={path}: keys not in the model: "
-            f"{unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
+            f"{source}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
         )
     missing = sorted(k for k in own if k not in state)
     base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal."))]
     if base_missing:
         raise ValueError(
-            f"init_from={path}: baseline keys missing from the checkpoint: {base_missing[:5]}"
+            f"{source}: baseline keys missing from the checkpoint: {base_missing[:5]}"
             f"{' ...' if len(base_missing) > 5 else ''}"
         )
     bad = [k for k, v in state.items() if tuple(v.shape) != tuple(own[k].shape)]
     if bad:
         k = bad[0]
         raise ValueError(
-            f"init_from={path}: shape mismatch for {k}: checkpoint {tuple(state[k].shape)}, "
+            f"{source}: shape mismatch for {k}: checkpoint {tuple(state[k].shape)}, "
             f"model {tuple(own[k].shape)} (was the baseline built with other sizes?)"
         )
     model.load_state_dict(state, strict=False)

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
-from safemap_geo.models.targets import is_closed
 from shapely.geometry import LinearRing, LineString, Polygon, box
 
 from safemap_geo.data.synthroad.gt import WINDOW, clip_polyline, extract_gt, polygon_rings
 from safemap_geo.data.synthroad.scene import generate_scene
+from safemap_geo.models.targets import is_closed
 
 
 def test_gt_inside_window_with_valid_classes_and_sizes():

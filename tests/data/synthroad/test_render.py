@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 import shapely
 import torch
-from safemap_geo.models.targets import resample_polyline
 from shapely.geometry import LineString, Polygon
 
 from safemap_geo.data import SynthRoad
@@ -12,6 +11,7 @@ from safemap_geo.data.synthroad.scene import SceneConfig, generate_scene
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.geometry.ipm import ground_homography
 from safemap_geo.geometry.projection import project_points
+from safemap_geo.models.targets import resample_polyline
 
 
 @pytest.fixture(scope="module")
