@@ -141,6 +141,30 @@ def _check_thresholds(thresholds: Sequence[float]) -> tuple[float, ...]:
     return thr
 
 
+def _check_options(gate: str, num_points: int, buffer_width: float) -> None:
+    if gate not in ("fast", "geos"):
+        raise ValueError(f"gate must be 'fast' or 'geos', got {gate!r}")
+    if num_points < 2 or not buffer_width > 0:
+        raise ValueError(f"need num_points >= 2 and buffer_width > 0, got {num_points}, {buffer_width}")
+
+
+def _pack_data_sets(
+    predictions: Sequence[Mapping[str, Any]], ground_truth: Sequence[Mapping[str, Any]], num_classes: int
+) -> tuple[InstanceSet, InstanceSet]:
+    """Both data sets validated and flattened (:func:`~safemap_geo.eval.io.pack_samples`), of one length."""
+    preds = pack_samples(predictions, num_classes, "predictions")
+    gts = pack_samples(ground_truth, num_classes, "ground_truth")
+    if preds.num_samples != gts.num_samples:
+        raise ValueError(f"{preds.num_samples} prediction samples but {gts.num_samples} ground-truth samples")
+    return preds, gts
+
+
+def _resampled(instances: InstanceSet, num_points: int) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """(x, y) planes (N, num_points) of the resampled polylines, and (N,) bool: the polyline has length."""
+    pts = resample_packed(instances.vertices, instances.counts, num_points)[:2]
+    return pts, has_length(*pts)
+
+
 def _score_all(
     preds: InstanceSet,
     gts: InstanceSet,
@@ -178,6 +202,56 @@ def _score_all(
         b, a = _best_gt(ip, g_idx[ig], score, p_idx.shape[0])
         best[p_idx], arg[p_idx] = b, a
     return best, arg
+
+
+def _ap_table(
+    preds: InstanceSet,
+    gts: InstanceSet,
+    order: np.ndarray,
+    tp_by_thr: Sequence[np.ndarray],
+    names: tuple[str, ...],
+    thr: tuple[float, ...],
+) -> dict[str, Any]:
+    """:func:`evaluate`'s result from the TP flags (N,) of every threshold, ``order`` the predictions in
+    descending confidence: AP per class and threshold, their means over thresholds and over the classes that
+    have GT, final recalls and instance counts."""
+    result: dict[str, Any] = {"mAP": 0.0, "AP": {}, "AP_thr": {}, "mAP_thr": {}, "recall": {}}
+    result.update(num_gts={}, num_preds={}, thresholds=list(thr), class_names=list(names))
+    for c, name in enumerate(names):
+        ranked = order[preds.labels[order] == c]
+        num_gts = int(np.count_nonzero(gts.labels == c))
+        aps, recalls = zip(*(_ap_from_tp(tp[ranked], num_gts) for tp in tp_by_thr))
+        result["AP_thr"][name] = dict(zip(thr, aps))
+        result["recall"][name] = dict(zip(thr, recalls))
+        result["AP"][name] = float(np.mean(aps))
+        result["num_gts"][name] = num_gts
+        result["num_preds"][name] = int(ranked.shape[0])
+    evaluated = [n for n in names if result["num_gts"][n] > 0]
+    for t in thr:
+        result["mAP_thr"][t] = (
+            float(np.mean([result["AP_thr"][n][t] for n in evaluated])) if evaluated else 0.0
+        )
+    result["mAP"] = float(np.mean([result["AP"][n] for n in evaluated])) if evaluated else 0.0
+    return result
+
+
+def _match_record(
+    preds: InstanceSet,
+    gts: InstanceSet,
+    tp_by_thr: Sequence[np.ndarray],
+    thr: tuple[float, ...],
+    num_classes: int,
+) -> dict[str, np.ndarray]:
+    """:func:`evaluate`'s ``matches``: the record that re-scores any reweighting of the samples."""
+    gt_counts = np.bincount(gts.sample * num_classes + gts.labels, minlength=gts.num_samples * num_classes)
+    return {
+        "sample": preds.sample.astype(np.int64),
+        "labels": preds.labels.astype(np.int64),
+        "scores": preds.scores.astype(np.float64),
+        "tp": np.stack(tp_by_thr) if tp_by_thr else np.zeros((0, len(preds)), dtype=bool),
+        "gt_counts": gt_counts.reshape(gts.num_samples, num_classes).astype(np.int64),
+        "thresholds": np.asarray(thr, dtype=np.float64),
+    }
 
 
 def evaluate(
@@ -219,51 +293,20 @@ def evaluate(
     """
     names = tuple(class_names)
     thr = _check_thresholds(thresholds)
-    if gate not in ("fast", "geos"):
-        raise ValueError(f"gate must be 'fast' or 'geos', got {gate!r}")
-    if num_points < 2 or not buffer_width > 0:
-        raise ValueError(f"need num_points >= 2 and buffer_width > 0, got {num_points}, {buffer_width}")
-    preds = pack_samples(predictions, len(names), "predictions")
-    gts = pack_samples(ground_truth, len(names), "ground_truth")
-    if preds.num_samples != gts.num_samples:
-        raise ValueError(f"{preds.num_samples} prediction samples but {gts.num_samples} ground-truth samples")
+    _check_options(gate, num_points, buffer_width)
+    preds, gts = _pack_data_sets(predictions, ground_truth, len(names))
 
-    pred_pts = resample_packed(preds.vertices, preds.counts, num_points)[:2]
-    gt_pts = resample_packed(gts.vertices, gts.counts, num_points)[:2]
-    pred_ok, gt_ok = has_length(*pred_pts), has_length(*gt_pts)
+    pred_pts, pred_ok = _resampled(preds, num_points)
+    gt_pts, gt_ok = _resampled(gts, num_points)
     best, arg = _score_all(
         preds, gts, pred_pts, gt_pts, pred_ok, gt_ok, len(names), max(thr), buffer_width, gate
     )
 
     order = np.argsort(-preds.scores, kind="stable")
-    result: dict[str, Any] = {"mAP": 0.0, "AP": {}, "AP_thr": {}, "mAP_thr": {}, "recall": {}}
-    result.update(num_gts={}, num_preds={}, thresholds=list(thr), class_names=list(names))
     tp_by_thr = [_true_positives(order, best, arg, t) for t in thr]
-    for c, name in enumerate(names):
-        ranked = order[preds.labels[order] == c]
-        num_gts = int(np.count_nonzero(gts.labels == c))
-        aps, recalls = zip(*(_ap_from_tp(tp[ranked], num_gts) for tp in tp_by_thr))
-        result["AP_thr"][name] = dict(zip(thr, aps))
-        result["recall"][name] = dict(zip(thr, recalls))
-        result["AP"][name] = float(np.mean(aps))
-        result["num_gts"][name] = num_gts
-        result["num_preds"][name] = int(ranked.shape[0])
-    evaluated = [n for n in names if result["num_gts"][n] > 0]
-    for t in thr:
-        result["mAP_thr"][t] = (
-            float(np.mean([result["AP_thr"][n][t] for n in evaluated])) if evaluated else 0.0
-        )
-    result["mAP"] = float(np.mean([result["AP"][n] for n in evaluated])) if evaluated else 0.0
+    result = _ap_table(preds, gts, order, tp_by_thr, names, thr)
     if return_matches:
-        gt_counts = np.bincount(gts.sample * len(names) + gts.labels, minlength=gts.num_samples * len(names))
-        result["matches"] = {
-            "sample": preds.sample.astype(np.int64),
-            "labels": preds.labels.astype(np.int64),
-            "scores": preds.scores.astype(np.float64),
-            "tp": np.stack(tp_by_thr) if tp_by_thr else np.zeros((0, len(preds)), dtype=bool),
-            "gt_counts": gt_counts.reshape(gts.num_samples, len(names)).astype(np.int64),
-            "thresholds": np.asarray(thr, dtype=np.float64),
-        }
+        result["matches"] = _match_record(preds, gts, tp_by_thr, thr, len(names))
     return result
 
 
