@@ -144,6 +144,72 @@ def _as_vector(values: Any, name: str, k: int, where: str, integer: bool) -> np.
     return arr
 
 
+def _check_sample(sample: Any, required: tuple[str, ...], where: str) -> None:
+    if not isinstance(sample, Mapping):
+        raise ValueError(f"{where}: expected a dict with keys {list(required)}, got {type(sample).__name__}")
+    missing = [key for key in required if key not in sample]
+    if missing:
+        raise ValueError(f"{where}: missing key(s) {missing} (has {sorted(map(str, sample))})")
+
+
+def _sample_labels(values: Any, k: int, num_classes: int, where: str) -> np.ndarray:
+    """(K,) int64 class indices of one sample's K polylines, each in ``[0, num_classes)``."""
+    lab = _as_vector(values, "labels", k, where, integer=True)
+    if k and (lab.min() < 0 or lab.max() >= num_classes):
+        bad = int(np.flatnonzero((lab < 0) | (lab >= num_classes))[0])
+        raise ValueError(
+            f"{where}: unknown label {lab[bad]} at instance {bad} (expected 0..{num_classes - 1})"
+        )
+    return lab
+
+
+def _kept(lines: list[np.ndarray], is_pred: bool, where: str) -> np.ndarray:
+    """(K,) bool, the polylines of one sample that are packed: a prediction with fewer than 2 points is
+    dropped (as MapTR does); every ground-truth polyline must have at least 2."""
+    num_pts = np.array([len(p) for p in lines], dtype=np.int64)
+    if is_pred:
+        return num_pts >= 2
+    if lines and num_pts.min() < 2:
+        bad = int(np.flatnonzero(num_pts < 2)[0])
+        raise ValueError(f"{where}: instance {bad} has {num_pts[bad]} point(s); a polyline needs >= 2")
+    return np.ones(len(lines), dtype=bool)
+
+
+def _pack_sample(
+    sample: Any, index: int, kind: str, num_classes: int
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray | None]:
+    """Sample ``index`` of a data set, validated: its M kept polylines (each (P_k, 2) float64, not yet
+    finite-checked), their (M,) instance indices in the sample, (M,) labels and (predictions) (M,) scores."""
+    is_pred = kind == "predictions"
+    where = _where(kind, index, sample)
+    _check_sample(sample, ("pts", "labels", "scores") if is_pred else ("pts", "labels"), where)
+    lines = _as_polylines(sample["pts"], where)
+    k = len(lines)
+    lab = _sample_labels(sample["labels"], k, num_classes, where)
+    sc = _as_vector(sample["scores"], "scores", k, where, integer=False) if is_pred else None
+    keep = _kept(lines, is_pred, where)
+    kept = [p for p, keep_p in zip(lines, keep) if keep_p]
+    return kept, np.flatnonzero(keep), lab[keep], None if sc is None else sc[keep]
+
+
+def _check_finite_vertices(
+    vertices: np.ndarray,
+    counts: np.ndarray,
+    sample_ids: list[np.ndarray],
+    instance_ids: list[np.ndarray],
+    kind: str,
+    samples: Sequence[Mapping[str, Any]],
+) -> None:
+    """Refuse a non-finite vertex of the packed (V, 2) ``vertices``, naming its sample and instance."""
+    if not np.isfinite(vertices).all():
+        v = int(np.flatnonzero(~np.isfinite(vertices).all(axis=1))[0])
+        line = int(np.searchsorted(np.cumsum(counts), v, side="right"))
+        s, k = int(np.concatenate(sample_ids)[line]), int(np.concatenate(instance_ids)[line])
+        raise ValueError(
+            f"{_where(kind, s, samples[s])}: instance {k} has a non-finite point {vertices[v].tolist()}"
+        )
+
+
 def pack_samples(
     samples: Sequence[Mapping[str, Any]],
     num_classes: int,
@@ -169,57 +235,22 @@ def pack_samples(
     is_pred = kind == "predictions"
     if isinstance(samples, Mapping) or isinstance(samples, str | bytes) or not isinstance(samples, Sequence):
         raise ValueError(f"{kind}: expected a sequence of per-sample dicts, got {type(samples).__name__}")
-    required = ("pts", "labels", "scores") if is_pred else ("pts", "labels")
     polylines: list[np.ndarray] = []
     sample_ids: list[np.ndarray] = []
     instance_ids: list[np.ndarray] = []
     labels: list[np.ndarray] = []
     scores: list[np.ndarray] = []
     for i, sample in enumerate(samples):
-        where = _where(kind, i, sample)
-        if not isinstance(sample, Mapping):
-            raise ValueError(
-                f"{where}: expected a dict with keys {list(required)}, got {type(sample).__name__}"
-            )
-        missing = [key for key in required if key not in sample]
-        if missing:
-            raise ValueError(f"{where}: missing key(s) {missing} (has {sorted(map(str, sample))})")
-        lines = _as_polylines(sample["pts"], where)
-        k = len(lines)
-        lab = _as_vector(sample["labels"], "labels", k, where, integer=True)
-        if k and (lab.min() < 0 or lab.max() >= num_classes):
-            bad = int(np.flatnonzero((lab < 0) | (lab >= num_classes))[0])
-            raise ValueError(
-                f"{where}: unknown label {lab[bad]} at instance {bad} (expected 0..{num_classes - 1})"
-            )
-        sc = _as_vector(sample["scores"], "scores", k, where, integer=False) if is_pred else None
-        num_pts = np.array([len(p) for p in lines], dtype=np.int64)
-        if is_pred:
-            keep = num_pts >= 2
-        else:
-            if k and num_pts.min() < 2:
-                bad = int(np.flatnonzero(num_pts < 2)[0])
-                raise ValueError(
-                    f"{where}: instance {bad} has {num_pts[bad]} point(s); a polyline needs >= 2"
-                )
-            keep = np.ones(k, dtype=bool)
-        for p, keep_p in zip(lines, keep):
-            if keep_p:
-                polylines.append(p)
-        instance_ids.append(np.flatnonzero(keep))
-        sample_ids.append(np.full(int(keep.sum()), i, dtype=np.int64))
-        labels.append(lab[keep])
+        lines, instances, lab, sc = _pack_sample(sample, i, kind, num_classes)
+        polylines.extend(lines)
+        instance_ids.append(instances)
+        sample_ids.append(np.full(len(instances), i, dtype=np.int64))
+        labels.append(lab)
         if sc is not None:
-            scores.append(sc[keep])
+            scores.append(sc)
     counts = np.array([len(p) for p in polylines], dtype=np.int64)
     vertices = np.concatenate(polylines) if polylines else np.zeros((0, 2))
-    if not np.isfinite(vertices).all():
-        v = int(np.flatnonzero(~np.isfinite(vertices).all(axis=1))[0])
-        line = int(np.searchsorted(np.cumsum(counts), v, side="right"))
-        s, k = int(np.concatenate(sample_ids)[line]), int(np.concatenate(instance_ids)[line])
-        raise ValueError(
-            f"{_where(kind, s, samples[s])}: instance {k} has a non-finite point {vertices[v].tolist()}"
-        )
+    _check_finite_vertices(vertices, counts, sample_ids, instance_ids, kind, samples)
     cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
     return InstanceSet(
         vertices=vertices,
