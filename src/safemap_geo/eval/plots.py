@@ -42,16 +42,27 @@ def _colours(n: int) -> list:
     return [cmap(i % 10) for i in range(n)]
 
 
-def plot_missing_views(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path | None:
-    """Bars of mAP (%) per missing view, one bar per model, each model's full-view mAP dashed."""
+def _models_with(
+    rows: Sequence[Mapping[str, Any]], kind: str
+) -> tuple[dict[tuple[str, str], dict[str, Any]], list[str]]:
+    """The validated rows averaged per (model, condition), and the models (first-seen order) that have a
+    condition of ``kind``."""
     rows = validate_rows(rows)
     agg = aggregate_rows(rows)
-    models = [m for m in row_models(rows) if means_by_kind(agg, m)["missing"]]
+    return agg, [m for m in row_models(rows) if means_by_kind(agg, m)[kind]]
+
+
+def _condition_args(agg: Mapping[tuple[str, str], Any], kind: str) -> list[str]:
+    """The arguments (view, corruption name) of the conditions of ``kind``, first-seen order."""
+    return list(dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == kind))
+
+
+def plot_missing_views(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path | None:
+    """Bars of mAP (%) per missing view, one bar per model, each model's full-view mAP dashed."""
+    agg, models = _models_with(rows, "missing")
     if not models:
         return None
-    views = list(
-        dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == "missing")
-    )
+    views = _condition_args(agg, "missing")
     fig = _figure(max(6.0, 1.1 * len(views) + 2), 4.0)
     ax = fig.add_subplot()
     width = 0.8 / len(models)
@@ -71,9 +82,7 @@ def plot_missing_views(rows: Sequence[Mapping[str, Any]], path: str | Path) -> P
 def plot_random_k(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path | None:
     """mAP (%) against the number of missing views: ``random:k`` (k = 0 from ``full``) per model, and the mean
     of the single missing views as a marker at k = 1."""
-    rows = validate_rows(rows)
-    agg = aggregate_rows(rows)
-    models = [m for m in row_models(rows) if means_by_kind(agg, m)["random"]]
+    agg, models = _models_with(rows, "random")
     if not models:
         return None
     fig = _figure(6.0, 4.0)
@@ -99,14 +108,10 @@ def plot_random_k(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path |
 
 def plot_corruptions(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path | None:
     """Heat map of mAP (%) per corruption x severity, one panel per model."""
-    rows = validate_rows(rows)
-    agg = aggregate_rows(rows)
-    models = [m for m in row_models(rows) if means_by_kind(agg, m)["corruption"]]
+    agg, models = _models_with(rows, "corruption")
     if not models:
         return None
-    names = list(
-        dict.fromkeys(parse_condition(c).arg for (_, c) in agg if parse_condition(c).kind == "corruption")
-    )
+    names = _condition_args(agg, "corruption")
     fig = _figure(2.6 * len(models) + 1.5, 0.45 * len(names) + 1.6)
     axes = fig.subplots(1, len(models), squeeze=False)[0]
     image = None
