@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -113,6 +113,71 @@ def to_hwc_uint8(images) -> np.ndarray:
     return arr
 
 
+def _view_mask(view_mask: Sequence[bool] | torch.Tensor | None, n: int) -> np.ndarray:
+    """(N,) bool, False = missing; None: every view present."""
+    mask = (
+        np.ones(n, dtype=bool)
+        if view_mask is None
+        else np.asarray(torch.as_tensor(view_mask).cpu(), dtype=bool)
+    )
+    if mask.shape != (n,):
+        raise ValueError(f"view_mask must have shape ({n},), got {mask.shape}")
+    return mask
+
+
+def _tiles(grid: list[list[int | None]], size: tuple[int, int], gap: int) -> Iterator[tuple[int, int, int]]:
+    """``(camera index, top y0, left x0)`` of every filled cell of a mosaic ``grid``
+    (:func:`mosaic_layout`) of (h, w) tiles ``gap`` pixels apart, row by row."""
+    h, w = size
+    for r, row in enumerate(grid):
+        for c, i in enumerate(row):
+            if i is not None:
+                yield i, r * (h + gap), c * (w + gap)
+
+
+def _canvas(arr: np.ndarray, mask: np.ndarray, grid: list[list[int | None]], gap: int) -> np.ndarray:
+    """The (rows * h + (rows - 1) * gap, cols * w + (cols - 1) * gap, 3) uint8 mosaic of the views
+    (N, h, w, 3) on white, a missing view's tile black."""
+    _, h, w, _ = arr.shape
+    rows, cols = len(grid), len(grid[0])
+    canvas = np.full((rows * h + (rows - 1) * gap, cols * w + (cols - 1) * gap, 3), 255, dtype=np.uint8)
+    for i, y0, x0 in _tiles(grid, (h, w), gap):
+        canvas[y0 : y0 + h, x0 : x0 + w] = arr[i] if mask[i] else 0
+    return canvas
+
+
+def _draw_title(ax, name: str, x0: int, y0: int) -> None:
+    """The camera's name in the top-left corner of its tile."""
+    ax.text(
+        x0 + 4,
+        y0 + 4,
+        name,
+        color="white",
+        fontsize=7,
+        va="top",
+        ha="left",
+        bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0},
+    )
+
+
+def _mark_missing(ax, x0: int, y0: int, size: tuple[int, int]) -> None:
+    """A missing view's tile hatched in red and labelled MISSING."""
+    h, w = size
+    ax.add_patch(
+        Rectangle((x0 - 0.5, y0 - 0.5), w, h, fill=False, hatch="//", edgecolor="red", linewidth=1.5)
+    )
+    ax.text(
+        x0 + w / 2,
+        y0 + h / 2,
+        "MISSING",
+        color="red",
+        fontsize=11,
+        ha="center",
+        va="center",
+        fontweight="bold",
+    )
+
+
 def camera_mosaic(
     images,
     rig: CameraRig,
@@ -146,59 +211,20 @@ def camera_mosaic(
     n, h, w, _ = arr.shape
     if n != len(rig):
         raise ValueError(f"images have {n} views but the rig has {len(rig)} cameras")
-    mask = (
-        np.ones(n, dtype=bool)
-        if view_mask is None
-        else np.asarray(torch.as_tensor(view_mask).cpu(), dtype=bool)
-    )
-    if mask.shape != (n,):
-        raise ValueError(f"view_mask must have shape ({n},), got {mask.shape}")
+    mask = _view_mask(view_mask, n)
     grid = mosaic_layout(rig, layout)
-    rows, cols = len(grid), len(grid[0])
-    canvas = np.full((rows * h + (rows - 1) * gap, cols * w + (cols - 1) * gap, 3), 255, dtype=np.uint8)
-    for r, row in enumerate(grid):
-        for c, i in enumerate(row):
-            if i is None:
-                continue
-            y0, x0 = r * (h + gap), c * (w + gap)
-            canvas[y0 : y0 + h, x0 : x0 + w] = arr[i] if mask[i] else 0
+    canvas = _canvas(arr, mask, grid, gap)
     if ax is None:
+        rows, cols = len(grid), len(grid[0])
         fig = plt.figure(figsize=(cols * w / 100 * 1.2, rows * h / 100 * 1.2), dpi=100)
         ax = fig.add_axes([0, 0, 1, 1])
     ax.imshow(canvas, interpolation="nearest")
     ax.set_axis_off()
-    for r, row in enumerate(grid):
-        for c, i in enumerate(row):
-            if i is None:
-                continue
-            y0, x0 = r * (h + gap), c * (w + gap)
-            if titles:
-                ax.text(
-                    x0 + 4,
-                    y0 + 4,
-                    rig.names[i],
-                    color="white",
-                    fontsize=7,
-                    va="top",
-                    ha="left",
-                    bbox={"facecolor": "black", "alpha": 0.5, "pad": 1, "linewidth": 0},
-                )
-            if not mask[i]:
-                ax.add_patch(
-                    Rectangle(
-                        (x0 - 0.5, y0 - 0.5), w, h, fill=False, hatch="//", edgecolor="red", linewidth=1.5
-                    )
-                )
-                ax.text(
-                    x0 + w / 2,
-                    y0 + h / 2,
-                    "MISSING",
-                    color="red",
-                    fontsize=11,
-                    ha="center",
-                    va="center",
-                    fontweight="bold",
-                )
+    for i, y0, x0 in _tiles(grid, (h, w), gap):
+        if titles:
+            _draw_title(ax, rig.names[i], x0, y0)
+        if not mask[i]:
+            _mark_missing(ax, x0, y0, (h, w))
     if vectors is not None:
         _draw_vectors(ax, vectors, rig, grid, mask, (h, w), gap, linewidth)
     return ax
@@ -219,12 +245,10 @@ def _draw_vectors(
     h, w = size
     runs = project_polylines(pts, rig if rig.image_size == (h, w) else rig.resized(h, w))
     limits = ax.get_xlim(), ax.get_ylim()
-    for r, row in enumerate(grid):
-        for c, i in enumerate(row):
-            if i is None or not mask[i]:
-                continue
-            y0, x0 = r * (h + gap), c * (w + gap)
-            for k, uv in runs[i]:
-                ax.plot(uv[:, 0] + x0, uv[:, 1] + y0, color=CLASS_COLOURS[lab[k]], linewidth=linewidth)
+    for i, y0, x0 in _tiles(grid, size, gap):
+        if not mask[i]:
+            continue
+        for k, uv in runs[i]:
+            ax.plot(uv[:, 0] + x0, uv[:, 1] + y0, color=CLASS_COLOURS[lab[k]], linewidth=linewidth)
     ax.set_xlim(*limits[0])
     ax.set_ylim(*limits[1])
