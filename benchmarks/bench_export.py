@@ -34,9 +34,15 @@ from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap
 
 TARGETS = {"ort_speedup_baseline": 1.5, "safemap_over_baseline_ort": 1.03}
+#: the target each reported ratio is checked against, as printed
+TARGET_TEXT = {
+    "ort_speedup_baseline": ">= 1.5",
+    "safemap_over_baseline_ort": "<= 1.03",
+    "safemap_m1_over_baseline_ort": "<= 1.03",
+}
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer rounds (10)")
     parser.add_argument("--repeats", type=int, default=30, help="timed rounds")
@@ -46,7 +52,110 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--exporter", default="torchscript", choices=("torchscript", "dynamo"))
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def _models(image: tuple[int, int], resolution: float) -> tuple[BevGrid, MapTRLite, SafeMap]:
+    """(grid, baseline, SafeMap on the baseline's weights), both in eval mode, on the nuScenes rig."""
+    rig = CameraRig.nuscenes(tuple(image)).to(dtype=torch.float32)
+    grid = BevGrid(resolution=resolution)
+    torch.manual_seed(0)
+    baseline = MapTRLite(rig, grid).eval()
+    safemap = SafeMap(rig, grid).eval()
+    safemap.load_state_dict(baseline.state_dict(), strict=False)
+    return grid, baseline, safemap
+
+
+def _median_ms(cases: dict, n: int, warmup: int, repeats: int) -> dict[str, float]:
+    """Median milliseconds of each case ``fn(view_mask)``, timed round-robin, the missing camera cycling."""
+
+    def mask_for(r: int) -> torch.Tensor:
+        m = torch.ones(1, n, dtype=torch.bool)
+        m[0, r % n] = False
+        return m
+
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    with torch.inference_mode():
+        for r in range(-warmup, repeats):
+            m = mask_for(r)
+            for name, fn in cases.items():
+                t = time.perf_counter()
+                fn(m)
+                if r >= 0:
+                    times[name].append(time.perf_counter() - t)
+    return {k: statistics.median(v) * 1e3 for k, v in times.items()}
+
+
+def _ratios(med: dict[str, float]) -> dict[str, float]:
+    """The reported ratios of the median times."""
+    return {
+        "ort_speedup_baseline": med["eager_baseline"] / med["ort_baseline"],
+        "ort_speedup_safemap": med["eager_safemap"] / med["ort_safemap"],
+        "safemap_over_baseline_ort": med["ort_safemap"] / med["ort_baseline"],
+        "safemap_m1_over_baseline_ort": med["ort_safemap_m1"] / med["ort_baseline"],
+        "safemap_over_baseline_eager": med["eager_safemap"] / med["eager_baseline"],
+    }
+
+
+def _checks(ratios: dict[str, float]) -> dict[str, bool]:
+    """Each target ratio: met or not."""
+    return {
+        "ort_speedup_baseline": ratios["ort_speedup_baseline"] >= TARGETS["ort_speedup_baseline"],
+        "safemap_over_baseline_ort": ratios["safemap_over_baseline_ort"]
+        <= TARGETS["safemap_over_baseline_ort"],
+        "safemap_m1_over_baseline_ort": ratios["safemap_m1_over_baseline_ort"]
+        <= TARGETS["safemap_over_baseline_ort"],
+    }
+
+
+def _print_report(
+    args: argparse.Namespace,
+    grid: BevGrid,
+    repeats: int,
+    export_s: float,
+    med: dict[str, float],
+    ratios: dict[str, float],
+    checks: dict[str, bool],
+) -> None:
+    print(
+        f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, "
+        f"{grid.shape[1]}x{grid.shape[0]} BEV, "
+        f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export "
+        f"{export_s:.0f} s)"
+    )
+    for k, v in med.items():
+        print(f"  {k:18s} median {v:8.2f} ms")
+    for k, v in ratios.items():
+        target = TARGET_TEXT.get(k)
+        verdict = "" if target is None else f"  (target {target}: {'met' if checks[k] else 'MISSED'})"
+        print(f"  {k:30s} {v:6.3f}{verdict}")
+
+
+def _write_json(
+    args: argparse.Namespace,
+    repeats: int,
+    med: dict[str, float],
+    ratios: dict[str, float],
+    checks: dict[str, bool],
+) -> None:
+    Path(args.json).write_text(
+        json.dumps(
+            {
+                "median_ms": med,
+                "ratios": ratios,
+                "checks": checks,
+                "repeats": repeats,
+                "image": list(args.image),
+                "resolution": args.resolution,
+                "exporter": args.exporter,
+            },
+            indent=2,
+        )
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse_args(argv)
     try:
         from safemap_geo.deploy import MapExportGraph
         from safemap_geo.deploy.onnx import OnnxMapRunner, export_onnx
@@ -55,13 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     repeats = 10 if args.quick else args.repeats
     torch.set_num_threads(1)
-    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
-    grid = BevGrid(resolution=args.resolution)
-    torch.manual_seed(0)
-    baseline = MapTRLite(rig, grid).eval()
-    safemap = SafeMap(rig, grid).eval()
-    safemap.load_state_dict(baseline.state_dict(), strict=False)
-    n = len(rig)
+    grid, baseline, safemap = _models(args.image, args.resolution)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         runners = {
@@ -79,13 +182,8 @@ def main(argv: list[str] | None = None) -> int:
             ),
         }
         export_s = time.perf_counter() - t0
+    n = len(baseline.rig)
     images = torch.rand(1, n, 3, *args.image, generator=torch.Generator().manual_seed(0))
-
-    def mask_for(r: int) -> torch.Tensor:
-        m = torch.ones(1, n, dtype=torch.bool)
-        m[0, r % n] = False
-        return m
-
     cases = {
         "eager_baseline": lambda m: baseline(images, m),
         "eager_safemap": lambda m: safemap(images, m),
@@ -93,61 +191,12 @@ def main(argv: list[str] | None = None) -> int:
         "ort_safemap": lambda m: runners["safemap"](images, m),
         "ort_safemap_m1": lambda m: runners["safemap_m1"](images, m),
     }
-    times: dict[str, list[float]] = {k: [] for k in cases}
-    with torch.inference_mode():
-        for r in range(-args.warmup, repeats):
-            m = mask_for(r)
-            for name, fn in cases.items():
-                t = time.perf_counter()
-                fn(m)
-                if r >= 0:
-                    times[name].append(time.perf_counter() - t)
-    med = {k: statistics.median(v) * 1e3 for k, v in times.items()}
-    ratios = {
-        "ort_speedup_baseline": med["eager_baseline"] / med["ort_baseline"],
-        "ort_speedup_safemap": med["eager_safemap"] / med["ort_safemap"],
-        "safemap_over_baseline_ort": med["ort_safemap"] / med["ort_baseline"],
-        "safemap_m1_over_baseline_ort": med["ort_safemap_m1"] / med["ort_baseline"],
-        "safemap_over_baseline_eager": med["eager_safemap"] / med["eager_baseline"],
-    }
-    print(
-        f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, "
-        f"{grid.shape[1]}x{grid.shape[0]} BEV, "
-        f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export "
-        f"{export_s:.0f} s)"
-    )
-    for k, v in med.items():
-        print(f"  {k:18s} median {v:8.2f} ms")
-    checks = {
-        "ort_speedup_baseline": ratios["ort_speedup_baseline"] >= TARGETS["ort_speedup_baseline"],
-        "safemap_over_baseline_ort": ratios["safemap_over_baseline_ort"]
-        <= TARGETS["safemap_over_baseline_ort"],
-        "safemap_m1_over_baseline_ort": ratios["safemap_m1_over_baseline_ort"]
-        <= TARGETS["safemap_over_baseline_ort"],
-    }
-    for k, v in ratios.items():
-        target = {
-            "ort_speedup_baseline": ">= 1.5",
-            "safemap_over_baseline_ort": "<= 1.03",
-            "safemap_m1_over_baseline_ort": "<= 1.03",
-        }.get(k)
-        verdict = "" if target is None else f"  (target {target}: {'met' if checks[k] else 'MISSED'})"
-        print(f"  {k:30s} {v:6.3f}{verdict}")
+    med = _median_ms(cases, n, args.warmup, repeats)
+    ratios = _ratios(med)
+    checks = _checks(ratios)
+    _print_report(args, grid, repeats, export_s, med, ratios, checks)
     if args.json:
-        Path(args.json).write_text(
-            json.dumps(
-                {
-                    "median_ms": med,
-                    "ratios": ratios,
-                    "checks": checks,
-                    "repeats": repeats,
-                    "image": list(args.image),
-                    "resolution": args.resolution,
-                    "exporter": args.exporter,
-                },
-                indent=2,
-            )
-        )
+        _write_json(args, repeats, med, ratios, checks)
     return 1 if args.check and not all(checks.values()) else 0
 
 
