@@ -58,7 +58,7 @@ def _from_checkpoint(path: str) -> tuple[SafeMap, MapTRLite, dict]:
     return safemap, baseline, opts
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats (8)")
     parser.add_argument("--repeats", type=int, default=None, help="timed rounds (default 30, 8 with --quick)")
@@ -95,47 +95,67 @@ def main(argv: list[str] | None = None) -> int:
         help="wall: time.perf_counter; cpu: process CPU time (with --threads 1 it is less "
         "sensitive to other processes on a shared machine)",
     )
-    args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    repeats = args.repeats or (8 if args.quick else 30)
-    clock = time.perf_counter if args.clock == "wall" else time.process_time
-    device = torch.device(args.device)
-    torch.manual_seed(0)
+    return parser
 
+
+def _gpvr_options(parser: argparse.ArgumentParser, sampler: str, items: list[str]) -> dict:
+    """G-PVR options: ``sampler`` and the ``--gpvr KEY=VALUE`` items, values read as Python literals."""
+    gpvr_opts = {"sampler": sampler}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            parser.error(f"--gpvr takes KEY=VALUE items, got {item!r}")
+        try:
+            gpvr_opts[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            gpvr_opts[key] = value
+    return gpvr_opts
+
+
+def _models(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, device: torch.device
+) -> tuple[SafeMap, MapTRLite, dict]:
+    """(SafeMap, MapTRLite with its weights but G-PVR's, G-PVR options), in eval mode on ``device``: from
+    ``--ckpt`` (``args.image`` becomes the checkpoint's) or built from the options."""
     if args.ckpt:
         safemap, baseline, gpvr_opts = _from_checkpoint(args.ckpt)
         safemap, baseline = safemap.to(device).eval(), baseline.to(device).eval()
-        rig, grid = safemap.rig, safemap.grid
-        args.image = tuple(rig.image_size)
-    else:
-        rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
-        grid = BevGrid(resolution=args.resolution)
-        gpvr_opts = {"sampler": args.sampler}
-        for item in args.gpvr:
-            key, sep, value = item.partition("=")
-            if not sep:
-                parser.error(f"--gpvr takes KEY=VALUE items, got {item!r}")
-            try:
-                gpvr_opts[key] = ast.literal_eval(value)
-            except (ValueError, SyntaxError):
-                gpvr_opts[key] = value
-        safemap = SafeMap(rig, grid, gpvr=gpvr_opts).to(device).eval()
-        baseline = MapTRLite(rig, grid).to(device).eval()
-        baseline.load_state_dict({k: v for k, v in safemap.state_dict().items() if not k.startswith("gpvr.")})
-    n_base = sum(p.numel() for p in baseline.parameters())
-    n_safe = sum(p.numel() for p in safemap.parameters())
+        args.image = tuple(safemap.rig.image_size)
+        return safemap, baseline, gpvr_opts
+    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
+    grid = BevGrid(resolution=args.resolution)
+    gpvr_opts = _gpvr_options(parser, args.sampler, args.gpvr)
+    safemap = SafeMap(rig, grid, gpvr=gpvr_opts).to(device).eval()
+    baseline = MapTRLite(rig, grid).to(device).eval()
+    baseline.load_state_dict({k: v for k, v in safemap.state_dict().items() if not k.startswith("gpvr.")})
+    return safemap, baseline, gpvr_opts
 
-    b, n = args.batch, len(rig)
-    images = torch.rand(b, n, 3, *args.image, device=device)
+
+def _view_masks(b: int, n: int, device: torch.device) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """(every view present (B, N), one (B, N) mask per camera with that camera missing)."""
     full = torch.ones(b, n, dtype=torch.bool, device=device)
     missing_masks = []
     for cam in range(n):
         m = full.clone()
         m[:, cam] = False
         missing_masks.append(m)
+    return full, missing_masks
 
-    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+
+def _time_rounds(
+    baseline: MapTRLite,
+    safemap: SafeMap,
+    images: torch.Tensor,
+    masks: tuple[torch.Tensor, list[torch.Tensor]],
+    warmup: int,
+    repeats: int,
+    clock,
+    sync,
+) -> tuple[dict[tuple[str, str], list[float]], list[float]]:
+    """Times of every (model, condition) case per round, round-robin (the order alternating each round, the
+    missing camera cycling), and of G-PVR alone on one missing view."""
+    full, missing_masks = masks
+    n = len(missing_masks)
     times: dict[tuple[str, str], list[float]] = {
         (m, c): [] for m in ("baseline", "safemap") for c in ("full", "missing")
     }
@@ -151,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             models[model_name](images, mask)
             sync()
 
-        for r in range(args.warmup):
+        for r in range(warmup):
             for key in times:
                 run(*key, r)
             safemap.gpvr(pv, missing_masks[r % n]) if safemap.gpvr is not None else None
@@ -166,33 +186,32 @@ def main(argv: list[str] | None = None) -> int:
                 safemap.gpvr(pv, missing_masks[r % n])
                 sync()
                 gpvr_times.append(clock() - t0)
+    return times, gpvr_times
 
+
+def _summary(
+    times: dict[tuple[str, str], list[float]],
+    gpvr_times: list[float],
+    config: dict,
+    n_base: int,
+    n_safe: int,
+) -> dict:
+    """The reported result: medians and minima (ms), their ratios, the A/A control and the parameters."""
     med = {f"{m}/{c}": statistics.median(v) for (m, c), v in times.items()}
     best = {f"{m}/{c}": min(v) for (m, c), v in times.items()}
-    ratios = {c: med[f"safemap/{c}"] / med[f"baseline/{c}"] for c in ("full", "missing")}
-    control = med["baseline_again/full"] / med["baseline/full"]
-    result = {
-        "config": {
-            "image": list(args.image),
-            "bev": list(grid.shape),
-            "batch": b,
-            "gpvr": gpvr_opts,
-            "repeats": repeats,
-            "threads": torch.get_num_threads(),
-            "device": str(device),
-            "clock": args.clock,
-        },
+    return {
+        "config": config,
         "median_ms": {k: v * 1e3 for k, v in med.items()},
         "min_ms": {k: v * 1e3 for k, v in best.items()},
         "gpvr_ms": statistics.median(gpvr_times) * 1e3 if gpvr_times else 0.0,
-        "ratio": ratios,
+        "ratio": {c: med[f"safemap/{c}"] / med[f"baseline/{c}"] for c in ("full", "missing")},
         "ratio_of_min": {c: best[f"safemap/{c}"] / best[f"baseline/{c}"] for c in ("full", "missing")},
         # the two models timed in the same round on the same view mask: the median of the per-round ratios
         "ratio_paired": {
             c: statistics.median(s / b for s, b in zip(times[("safemap", c)], times[("baseline", c)]))
             for c in ("full", "missing")
         },
-        "control_ratio": control,
+        "control_ratio": med["baseline_again/full"] / med["baseline/full"],
         "targets": TARGETS,
         "params": {
             "baseline": n_base,
@@ -201,29 +220,67 @@ def main(argv: list[str] | None = None) -> int:
             "overhead_pct": 100.0 * (n_safe - n_base) / n_base,
         },
     }
+
+
+def _print_report(result: dict, args: argparse.Namespace, cameras: int, bev: tuple[int, int]) -> None:
+    cfg, med, ratios = result["config"], result["median_ms"], result["ratio"]
     h, w = args.image
     print(
-        f"SafeMap vs MapTRLite: {n} cameras {h}x{w}, BEV {grid.shape}, batch {b}, sampler {args.sampler}, "
-        f"threads {torch.get_num_threads()}, {repeats} rounds, device {device}, {args.clock} clock"
+        f"SafeMap vs MapTRLite: {cameras} cameras {h}x{w}, BEV {bev}, batch {cfg['batch']}, "
+        f"sampler {args.sampler}, threads {torch.get_num_threads()}, {cfg['repeats']} rounds, "
+        f"device {cfg['device']}, {args.clock} clock"
     )
     for c in ("full", "missing"):
         print(
-            f"  {c:8s} baseline {med[f'baseline/{c}'] * 1e3:7.1f} ms  safemap "
-            f"{med[f'safemap/{c}'] * 1e3:7.1f} ms  "
+            f"  {c:8s} baseline {med[f'baseline/{c}']:7.1f} ms  safemap "
+            f"{med[f'safemap/{c}']:7.1f} ms  "
             f"ratio {ratios[c]:.3f} (target <= {TARGETS[c]}; paired {result['ratio_paired'][c]:.3f}, "
             f"of minima {result['ratio_of_min'][c]:.3f})"
         )
-    print(f"  noise floor (baseline / baseline, A/A): {control:.3f}")
+    print(f"  noise floor (baseline / baseline, A/A): {result['control_ratio']:.3f}")
     print(f"  G-PVR alone (one view): {result['gpvr_ms']:.2f} ms")
     p = result["params"]
     print(
         f"  parameters: baseline {p['baseline'] / 1e6:.3f} M, SafeMap {p['safemap'] / 1e6:.3f} M, "
         f"overhead {p['overhead'] / 1e3:.1f} k ({p['overhead_pct']:.1f}%)"
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    repeats = args.repeats or (8 if args.quick else 30)
+    clock = time.perf_counter if args.clock == "wall" else time.process_time
+    device = torch.device(args.device)
+    torch.manual_seed(0)
+
+    safemap, baseline, gpvr_opts = _models(parser, args, device)
+    n_base = sum(p.numel() for p in baseline.parameters())
+    n_safe = sum(p.numel() for p in safemap.parameters())
+    b, n = args.batch, len(safemap.rig)
+    images = torch.rand(b, n, 3, *args.image, device=device)
+    masks = _view_masks(b, n, device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    times, gpvr_times = _time_rounds(baseline, safemap, images, masks, args.warmup, repeats, clock, sync)
+
+    config = {
+        "image": list(args.image),
+        "bev": list(safemap.grid.shape),
+        "batch": b,
+        "gpvr": gpvr_opts,
+        "repeats": repeats,
+        "threads": torch.get_num_threads(),
+        "device": str(device),
+        "clock": args.clock,
+    }
+    result = _summary(times, gpvr_times, config, n_base, n_safe)
+    _print_report(result, args, n, safemap.grid.shape)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)
-    missed = [c for c in ("full", "missing") if ratios[c] > TARGETS[c]]
+    missed = [c for c in ("full", "missing") if result["ratio"][c] > TARGETS[c]]
     if missed:
         print("  target missed: " + ", ".join(missed))
     return 1 if (args.check and missed) else 0
