@@ -14,20 +14,9 @@ available views and has no parameters.
 Inference (eval mode, no autograd): the query map does not depend on the input, so its sampling plan
 (locations and weights of the deformable attention) is computed once per panorama layout and cached, and only
 the panorama columns that the plan reads are gathered and projected; the result is the training-mode
-computation's, to float rounding (tested).
-
-Caches and when they are dropped (explicitly; nothing is inferred from tensor internals):
-
-- the panorama index and reference points of each layout combination depend on the sampler's draws only:
-  they follow the sampler's :attr:`~safemap_geo.models.samplers.ReferenceSampler.generation`, which every
-  redraw and every checkpoint load advances;
-- the inference plans depend on the parameters: they are made and kept only in eval mode without autograd,
-  and dropped by :meth:`GPVR.train` / ``eval()`` (any mode switch), by ``load_state_dict`` (of the module or
-  of any model holding it), by every forward with autograd (an optimiser step may follow it) and by
-  :meth:`GPVR.clear_cache`. Plans are keyed by the device and dtype of the inputs and of the parameters, so
-  ``to()`` / ``half()`` never serve a plan of another placement. In training mode the plan is recomputed at
-  every call. Editing parameters or draws in place by hand in eval mode (outside ``load_state_dict`` and
-  outside an autograd step) needs a :meth:`GPVR.clear_cache` before the next inference.
+computation's, to float rounding (tested). The plans, the caches and when they are dropped:
+:mod:`~safemap_geo.models.gpvr_plan` (:class:`GPVR` takes its caches from
+:class:`~safemap_geo.models.gpvr_plan.PlanCacheMixin`).
 
 Per-sample calibration: with a :class:`~safemap_geo.models.calibration.BatchCalibration` each
 reconstruction uses its sample's rig for the panorama's ring order, the viewing rays of its queries and the
@@ -49,9 +38,16 @@ from torch import nn
 from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
 from safemap_geo.geometry.rays import pixel_rays
 from safemap_geo.geometry.rig import CameraRig
-from safemap_geo.models.attention import DeformableAttention, MAEBlock, sampling_operator
+from safemap_geo.models.attention import DeformableAttention, MAEBlock
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, rig_fingerprint
-from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_index, panorama_layout
+from safemap_geo.models.gpvr_plan import (
+    PlanCacheMixin,
+    in_job_order,
+    mean_of_views,
+    read_pixels,
+    width_groups,
+)
+from safemap_geo.models.panorama import PanoramaLayout, build_panorama, panorama_layout
 from safemap_geo.models.samplers import SAMPLERS, build_sampler
 
 __all__ = ["GPVR", "Reconstruction"]
@@ -73,12 +69,40 @@ class Reconstruction(NamedTuple):
     camera: torch.Tensor
 
 
-def _clear_cache_after_load(module: GPVR, incompatible_keys) -> None:
-    """``load_state_dict`` post hook: new parameters and draws, so no cached plan or reference point holds."""
-    module.clear_cache()
+def _check_options(
+    rig: CameraRig, channels: int, feature_size: Sequence[int], sampler: str, num_heads: int, num_blocks: int
+) -> tuple[int, int]:
+    """The ``(h, w)`` of ``feature_size``, once the options of a :class:`GPVR` are checked."""
+    check_rig_grid(rig, owner="GPVR")
+    if sampler not in SAMPLERS:
+        raise ValueError(f"GPVR: unknown sampler {sampler!r}; choose one of {list(SAMPLERS)}")
+    try:
+        h, w = (int(s) for s in feature_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"GPVR: feature_size must be (h, w), got {feature_size!r}") from None
+    if h <= 0 or w <= 0 or int(channels) <= 0:
+        raise ValueError(f"GPVR: channels and feature_size must be positive, got {channels}, ({h}, {w})")
+    if int(channels) % int(num_heads) != 0:
+        raise ValueError(f"GPVR: channels ({channels}) must be divisible by num_heads ({num_heads})")
+    if int(num_blocks) < 0:
+        raise ValueError(f"GPVR: num_blocks must be >= 0, got {num_blocks}")
+    if len(rig) < 2:
+        raise ValueError("GPVR: a rig of one camera has nothing to reconstruct from")
+    return h, w
 
 
-class GPVR(nn.Module):
+def _check_pv(pv: torch.Tensor, cameras: int, channels: int, feature_size: tuple[int, int]) -> None:
+    if not isinstance(pv, torch.Tensor) or pv.ndim != 5:
+        raise ValueError(f"GPVR: pv must have shape (B, N, C, h, w), got {getattr(pv, 'shape', pv)}")
+    _, n, c, h, w = pv.shape
+    if n != cameras or c != channels or (h, w) != feature_size:
+        raise ValueError(
+            f"GPVR: pv must have shape (B, {cameras}, {channels}, {feature_size[0]}, "
+            f"{feature_size[1]}), got {tuple(pv.shape)}"
+        )
+
+
+class GPVR(PlanCacheMixin, nn.Module):
     """Reconstruct the PV features of missing cameras from the available ones.
 
     Args:
@@ -115,21 +139,7 @@ class GPVR(nn.Module):
         seed: int = 0,
     ) -> None:
         super().__init__()
-        check_rig_grid(rig, owner="GPVR")
-        if sampler not in SAMPLERS:
-            raise ValueError(f"GPVR: unknown sampler {sampler!r}; choose one of {list(SAMPLERS)}")
-        try:
-            h, w = (int(s) for s in feature_size)
-        except (TypeError, ValueError):
-            raise ValueError(f"GPVR: feature_size must be (h, w), got {feature_size!r}") from None
-        if h <= 0 or w <= 0 or int(channels) <= 0:
-            raise ValueError(f"GPVR: channels and feature_size must be positive, got {channels}, ({h}, {w})")
-        if int(channels) % int(num_heads) != 0:
-            raise ValueError(f"GPVR: channels ({channels}) must be divisible by num_heads ({num_heads})")
-        if int(num_blocks) < 0:
-            raise ValueError(f"GPVR: num_blocks must be >= 0, got {num_blocks}")
-        if len(rig) < 2:
-            raise ValueError("GPVR: a rig of one camera has nothing to reconstruct from")
+        h, w = _check_options(rig, channels, feature_size, sampler, num_heads, num_blocks)
         self.rig = rig
         self.rig_key = rig_fingerprint(rig)
         self._rings = LRUCache(64)  # calibration fingerprint -> ring order of the cameras
@@ -137,14 +147,7 @@ class GPVR(nn.Module):
         self.channels, self.feature_size = int(channels), (h, w)
         self.sampler_name, self.resample = sampler, bool(resample)
         self._layouts: dict[tuple, PanoramaLayout] = {}
-        # per panorama-layout combination: (panorama index, reference points) of the sampler's draws of
-        # generation _static_generation (see _static_inputs)
-        self._static: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
-        self._static_generation: int | None = None
-        # eval mode without autograd: per layout combination, the query-only part (queries, the pixels read
-        # and the sampling operator), see _inference_plan; dropped on parameter changes (module docstring)
-        self._plans: dict[tuple, tuple[torch.Tensor, ...]] = {}
-        self.register_load_state_dict_post_hook(_clear_cache_after_load)
+        self._init_plan_caches()
         self.sampler = build_sampler(
             sampler, rig, h * w, num_points, sigma=sigma, sigma_deg=sigma_deg, seed=seed
         )
@@ -167,30 +170,6 @@ class GPVR(nn.Module):
         )
         self.norm_out = nn.LayerNorm(c)
         self.proj_out = nn.Linear(c, c)
-
-    # ------------------------------------------------------------------ caches
-    def clear_cache(self) -> None:
-        """Forget everything cached from the parameters and the sampler's draws (inference plans, reference
-        points); the next forward recomputes it. Called on mode switches and checkpoint loads; call it after
-        editing parameters or draws in place by hand."""
-        self._static.clear()
-        self._static_generation = None
-        self._plans.clear()
-        if self.sampler is not None:
-            self.sampler.draws_changed()
-
-    def __getstate__(self) -> dict:
-        state = dict(super().__getstate__())
-        state["_static"], state["_plans"] = {}, {}  # rebuilt on demand (sparse operators do not deep-copy)
-        state["_static_generation"] = None
-        return state
-
-    def train(self, mode: bool = True) -> GPVR:
-        """Set training mode (``eval()`` = ``train(False)``) and drop the cached inference plans: training,
-        where the parameters move, begins or ends here."""
-        out = super().train(mode)
-        self._plans.clear()
-        return out
 
     # ------------------------------------------------------------------ layouts
     @staticmethod
@@ -247,14 +226,8 @@ class GPVR(nn.Module):
         Returns:
             :class:`Reconstruction`; with no missing view ``pv`` is returned as is and ``features`` is empty.
         """
-        if not isinstance(pv, torch.Tensor) or pv.ndim != 5:
-            raise ValueError(f"GPVR: pv must have shape (B, N, C, h, w), got {getattr(pv, 'shape', pv)}")
+        _check_pv(pv, len(self.rig), self.channels, self.feature_size)
         b, n, c, h, w = pv.shape
-        if n != len(self.rig) or c != self.channels or (h, w) != self.feature_size:
-            raise ValueError(
-                f"GPVR: pv must have shape (B, {len(self.rig)}, {self.channels}, {self.feature_size[0]}, "
-                f"{self.feature_size[1]}), got {tuple(pv.shape)}"
-            )
         mask = check_view_mask(view_mask, b, n, pv.device)
         mask_cpu = mask.cpu()
         pairs = (~mask_cpu).nonzero(as_tuple=False).tolist()  # [(b, camera)], sample-major
@@ -265,7 +238,7 @@ class GPVR(nn.Module):
         bi = torch.tensor([p[0] for p in pairs], dtype=torch.long, device=pv.device)
         ci = torch.tensor([p[1] for p in pairs], dtype=torch.long, device=pv.device)
         if self.sampler is None:
-            feats = self._mean(pv, mask)[bi]
+            feats = mean_of_views(pv, mask)[bi]
         else:
             if torch.is_grad_enabled():  # an optimiser step may follow: the cached plans may go stale
                 self._plans.clear()
@@ -277,13 +250,6 @@ class GPVR(nn.Module):
         out = pv.clone()
         out[bi, ci] = feats.to(pv.dtype)
         return Reconstruction(out, feats, bi, ci)
-
-    @staticmethod
-    def _mean(pv: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Mean (B, C, h, w) of the available views (missing slots masked out, never read)."""
-        m = mask.to(pv.dtype)[:, :, None, None, None]
-        total = torch.where(m > 0, pv, torch.zeros_like(pv)).sum(1)
-        return total / m.sum(1).clamp(min=1.0)
 
     def _attend(
         self,
@@ -299,13 +265,11 @@ class GPVR(nn.Module):
         layouts = [self.layout(*key, rig=rig) for key, (_, rig) in zip(keys, rigs)]
         # a job's static key: its layout and, for another calibration than the rig's, that calibration
         keys = [key if fp is None else (*key, fp) for key, (fp, _) in zip(keys, rigs)]
-        if len({lay.total_width for lay in layouts}) == 1:  # the usual case: one panorama width, one batch
+        groups = width_groups([lay.total_width for lay in layouts])  # batch the jobs of one panorama width
+        if len(groups) == 1:  # the usual case: one panorama width, one batch
             return self._reconstruct(pv, bi, keys, layouts, ci, rigs)
-        groups: dict[int, list[int]] = {}
-        for j, lay in enumerate(layouts):  # batch the jobs that share a panorama width
-            groups.setdefault(lay.total_width, []).append(j)
-        parts, order = [], []
-        for js in groups.values():
+        parts = []
+        for js in groups:
             sel = torch.tensor(js, dtype=torch.long, device=pv.device)
             parts.append(
                 self._reconstruct(
@@ -317,42 +281,7 @@ class GPVR(nn.Module):
                     [rigs[j] for j in js],
                 )
             )
-            order.extend(js)
-        inverse = torch.argsort(torch.tensor(order, device=pv.device))
-        return torch.cat(parts)[inverse]
-
-    def _static_inputs(
-        self,
-        keys: Sequence[tuple],
-        layouts: Sequence[PanoramaLayout],
-        like: torch.Tensor,
-        rigs: Sequence[tuple[str | None, CameraRig | None]] | None = None,
-    ):
-        """(cache key, panorama index (J, T), reference points (J, Q, K, 2) in [-1, 1]) of J layouts, cached.
-
-        Both depend only on the layouts and the sampler's stored draws (no gradient), so they are computed
-        once per layout combination and kept while the sampler's draws stay the same (its ``generation``: a
-        redraw or a checkpoint load advances it and empties this cache, and with it the plans made from these
-        points).
-        """
-        rigs = [(None, None)] * len(layouts) if rigs is None else rigs
-        if self._static_generation != self.sampler.generation:
-            self._static.clear()
-            self._plans.clear()
-            self._static_generation = self.sampler.generation
-        key = (tuple(keys), like.device, like.dtype, torch.is_inference_mode_enabled())
-        hit = self._static.get(key)
-        if hit is None:
-            if len(self._static) > 256:  # bounded: many random combinations at evaluation
-                self._static.clear()
-            h = self.feature_size[0]
-            index = panorama_index(layouts).to(like.device)
-            # reduced precision (bf16-mixed autocast): the plan in float32, CPU has no bfloat16 sparse kernel
-            dtype = torch.float32 if like.dtype in (torch.bfloat16, torch.float16) else like.dtype
-            ref = torch.stack([self.sampler(lay, h, rig=rig) for lay, (_, rig) in zip(layouts, rigs)])
-            ref = ref.to(device=like.device, dtype=dtype)
-            hit = self._static[key] = (index, ref * 2.0 - 1.0)
-        return (key, *hit)
+        return in_job_order(parts, groups)
 
     def _job_rays(
         self, cameras: torch.Tensor, rigs: Sequence[tuple[str | None, CameraRig | None]]
@@ -377,54 +306,6 @@ class GPVR(nn.Module):
         query = self.query[None] + self.ray_encoding(rays.to(self.query.dtype))
         return query + self.camera_embedding(cameras)[:, None, :]
 
-    def _inference_plan(
-        self,
-        static_key: tuple,
-        cameras: torch.Tensor,
-        ref: torch.Tensor,
-        index: torch.Tensor,
-        rays: torch.Tensor,
-    ):
-        """Without autograd: the query-only part of J reconstructions from panoramas of index (J, T), cached.
-
-        Returns ``(queries (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the P perspective-view
-        pixels the deformable attention reads (job j's camera ``camera[p]``, flat pixel ``y * w + x``) and its
-        sampling operator over them (:func:`~safemap_geo.models.attention.sampling_operator`).
-
-        None of it depends on the input features: it is a function of the learnt query map, the cameras' rays
-        and the reference points only, so in eval mode it is cached per ``static_key`` (layout combination,
-        input device and dtype, :meth:`_static_inputs`) and the parameters' device and dtype, until the
-        parameters may change (module docstring); in training mode it is recomputed at every call. A
-        reconstruction then gathers and projects only the pixels some sampling point reads (no panorama is
-        built) and applies the operator: the same result as the autograd path (to float rounding) at a
-        fraction of the cost.
-        """
-        key = (static_key, self.query.device, self.query.dtype)
-        hit = None if self.training else self._plans.get(key)
-        if hit is not None:
-            return hit
-        h, w = self.feature_size
-        width = index.shape[1]
-        with torch.autocast(
-            ref.device.type, enabled=False
-        ):  # a constant: built in the reference points' dtype
-            query = self._queries(cameras, ref.dtype, rays)
-            locations, weights = self.attention.sampling_plan(self.norm_query(query), ref, (h, width))
-            pixels, operator = sampling_operator(
-                locations.to(ref.dtype), weights.to(ref.dtype), (h, width)
-            )  # (J, h, T) pixels
-        job, rest = pixels // (h * width), pixels % (h * width)
-        source = index[job, rest % width]  # camera * w + column of each panorama pixel
-        plan = (query, job, source // w, (rest // width) * w + source % w, operator)
-        if self.training:  # the parameters move between calls
-            return plan
-        if (
-            len(self._plans) > 32
-        ):  # bounded (an entry of J reconstructions holds ~0.3 MB x J): random masks rarely repeat
-            self._plans.clear()
-        self._plans[key] = plan
-        return plan
-
     def _reconstruct(
         self,
         pv: torch.Tensor,
@@ -447,7 +328,7 @@ class GPVR(nn.Module):
             x = query + self.attention.attend(build_panorama(pv[bi], index), locations, weights)
         else:
             query, job, camera, pixel, operator = self._inference_plan(static_key, cameras, ref, index, rays)
-            values = pv.reshape(-1, self.channels, h * w)[bi[job] * pv.shape[1] + camera, :, pixel]  # (P, C)
+            values = read_pixels(pv, bi, job, camera, pixel)  # (P, C)
             x = query + self.attention.attend_pixels(values, operator, len(cameras))
         x = self.refine(x, pv, bi, cameras, index, ref)
         x = self.proj_out(self.norm_out(x))  # (J, Q, C)
@@ -468,33 +349,6 @@ class GPVR(nn.Module):
         for block in self.blocks:
             x = block(x)
         return x
-
-    @torch.no_grad()
-    def layout_plans(self, missing: Sequence[int], available: Sequence[Sequence[int]], like: torch.Tensor):
-        """The inference-time plans of J reconstructions (what :meth:`forward` uses without autograd).
-
-        Args:
-            missing: J rig indices of the cameras to reconstruct.
-            available: J lists of the rig indices of the available cameras, all of one length (one panorama
-                width).
-            like: a tensor of the device and dtype of the PV features.
-
-        Returns:
-            ``(query (J, Q, C), job (P,), camera (P,), pixel (P,), operator)``: the query maps before the
-            attention, the P perspective-view pixels the deformable attention reads (job, rig camera, flat
-            pixel ``y * w + x``) and its sparse sampling operator (J * Q * M, M * P)
-            (:func:`~safemap_geo.models.attention.sampling_operator`).
-        """
-        if self.sampler is None:
-            raise ValueError("GPVR.layout_plans: the mean variant has no attention plan")
-        if len(missing) != len(available) or not missing or len({len(a) for a in available}) != 1:
-            raise ValueError(
-                "GPVR.layout_plans: need J >= 1 missing cameras and J available lists of one length"
-            )
-        keys = [self.layout_key(m, a) for m, a in zip(missing, available)]
-        static_key, index, ref = self._static_inputs(keys, [self.layout(*k) for k in keys], like)
-        cameras = torch.tensor([k[0] for k in keys], dtype=torch.long, device=like.device)
-        return self._inference_plan(static_key, cameras, ref, index, self.rays[cameras])
 
     def extra_repr(self) -> str:
         h, w = self.feature_size
