@@ -14,13 +14,19 @@ def test_seed_all_makes_torch_and_numpy_repeatable():
     assert np.array_equal(a[1], b[1])
 
 
-def test_derive_seed_is_stable_and_key_sensitive():
-    assert derive_seed(1, "a", 2) == derive_seed(1, "a", 2)
+def test_derive_seed_has_fixed_values():
+    # golden values: the derivation must not change between versions (it seeds benchmark conditions and the
+    # per-sample view drops, so a change would silently re-draw every evaluation)
+    assert derive_seed(0, "random", 1, 0) == 1060555800571429332
+    assert derive_seed(1, "a", 2) == 3834832543194190636
+
+
+def test_derive_seed_is_key_sensitive():
     assert derive_seed(1, "a", 2) != derive_seed(1, 2, "a")
     assert derive_seed(1, "a") != derive_seed(2, "a")
+    assert derive_seed(1, "a") != derive_seed(1, "a", 0)
+    assert derive_seed(0, "random", 1, 0) != derive_seed(0, "random", 1, 1)
     assert 0 <= derive_seed(123, 4) < 2**63
-    # a fixed value: the derivation must not change between versions (it seeds benchmark conditions)
-    assert derive_seed(0, "random", 1, 0) == derive_seed(0, "random", 1, 0)
 
 
 def test_make_generator_repeatable():
