@@ -1,7 +1,9 @@
-"""Shared test helpers: tiny run overrides and a runner for the console commands (in a subprocess).
+"""Shared test helpers: the nuScenes rig, BEV grid and tiny model the unit tests build; tiny run overrides
+and a runner for the console commands (in a subprocess).
 
-Everything here is small on purpose: 32 x 64 images, a 20 x 10 BEV, a ~70 k-parameter model, 8 training
-samples, so a CLI run takes seconds on 2 cores.
+Everything here is small on purpose. Unit tests: 32 x 96 images, a 20 x 10 BEV (3 m cells), a ~10 k-parameter
+model (tests/tiny_models.py). CLI runs: 32 x 64 images, a ~70 k-parameter model, 8 training samples, so a run
+takes seconds on 2 cores.
 """
 
 from __future__ import annotations
@@ -12,9 +14,61 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
+from tiny_models import GPVR_TINY, TINY
+
+from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.models.maptr import MapTRLite
+from safemap_geo.models.safemap import SafeMap
 
 REPO = Path(__file__).resolve().parents[1]
 
+
+# ---------------------------------------------------------------------------------------- unit-test objects
+@pytest.fixture(scope="module")
+def rig() -> CameraRig:
+    """The nuScenes rig at 32 x 96 pixels, float32 (the models' dtype)."""
+    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
+
+
+@pytest.fixture(scope="module")
+def rig_float64() -> CameraRig:
+    """The nuScenes rig at 32 x 96 pixels in its own float64 (geometry and calibration checks)."""
+    return CameraRig.nuscenes((32, 96))
+
+
+@pytest.fixture(scope="module")
+def rig_32x88() -> CameraRig:
+    """The nuScenes rig at 32 x 88 pixels, float32: a width that is not a multiple of 16 (11 PV columns at
+    stride 8)."""
+    return CameraRig.nuscenes((32, 88)).to(dtype=torch.float32)
+
+
+@pytest.fixture(scope="module")
+def grid() -> BevGrid:
+    """The default 60 m x 30 m map window in 3 m cells (20 x 10)."""
+    return BevGrid(resolution=3.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_model(rig, grid):
+    """Builds the tiny model on ``rig`` and ``grid``, seeded: ``tiny_model("baseline" | "safemap", seed=0,
+    gpvr=None, **overrides)``; ``gpvr`` updates :data:`tiny_models.GPVR_TINY`, ``overrides`` update
+    :data:`tiny_models.TINY` (or add model options)."""
+
+    def build(kind: str = "baseline", *, seed: int = 0, gpvr: dict | None = None, **overrides):
+        torch.manual_seed(seed)
+        options = {**TINY, **overrides}
+        if kind == "baseline":
+            return MapTRLite(rig, grid, **options)
+        if kind == "safemap":
+            return SafeMap(rig, grid, gpvr={**GPVR_TINY, **(gpvr or {})}, **options)
+        raise ValueError(f"tiny_model: kind must be 'baseline' or 'safemap', got {kind!r}")
+
+    return build
+
+
+# ------------------------------------------------------------------------------------------------ CLI runs
 # Overrides of conf/train.yaml that make a run tiny (also usable for safemap-eval's data.* overrides).
 TINY_TRAIN = (
     "data.image_size=[32,64]",

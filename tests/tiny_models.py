@@ -1,7 +1,8 @@
 """The tiny map model the model, deploy and benchmark tests build (about 10 k parameters, 32 x 96 images).
 
-``MapTRLite(rig, grid, **TINY)`` / ``SafeMap(rig, grid, **TINY)``; importable from every test module
-(``pythonpath = ["tests"]`` in pyproject.toml).
+``MapTRLite(rig, grid, **TINY)`` / ``SafeMap(rig, grid, gpvr=GPVR_TINY, **TINY)``, or the ``tiny_model``
+fixture of tests/conftest.py; importable from every test module (``pythonpath = ["tests"]`` in
+pyproject.toml).
 """
 
 TINY = dict(
@@ -18,3 +19,6 @@ TINY = dict(
     backbone_widths=(8, 16, 16),
     heights=(0.0, 0.5),
 )
+
+#: SafeMap's G-PVR at test size (one re-sampling block, the default)
+GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)

@@ -15,14 +15,14 @@ from safemap_geo.geometry.projection import project_points
 
 
 @pytest.fixture(scope="module")
-def rig():
+def rig_192x352():
     return CameraRig.nuscenes().resized(192, 352)
 
 
-def test_ground_homographies_match_geometry(rig):
-    renderer = SceneRenderer(rig)
+def test_ground_homographies_match_geometry(rig_192x352):
+    renderer = SceneRenderer(rig_192x352)
     ours = renderer.H
-    ref = ground_homography(rig, BevGrid((-60.0, 60.0), (-40.0, 40.0), 0.1)).numpy()
+    ref = ground_homography(rig_192x352, BevGrid((-60.0, 60.0), (-40.0, 40.0), 0.1)).numpy()
     ours_n = ours / ours[:, 2:3, 2:3]
     ref_n = ref / ref[:, 2:3, 2:3]
     np.testing.assert_allclose(ours_n, ref_n, rtol=1e-9, atol=1e-9)
@@ -30,7 +30,7 @@ def test_ground_homographies_match_geometry(rig):
     xy = np.array([8.0, 1.5])
     col, row = (40.0 - xy[1]) / 0.1 - 0.5, (60.0 - xy[0]) / 0.1 - 0.5
     uvw = ours[0] @ np.array([col, row, 1.0])
-    proj = project_points(torch.tensor([[xy[0], xy[1], 0.0]], dtype=torch.float64), rig)
+    proj = project_points(torch.tensor([[xy[0], xy[1], 0.0]], dtype=torch.float64), rig_192x352)
     np.testing.assert_allclose(uvw[:2] / uvw[2], proj.uv[0, 0].numpy(), atol=1e-6)
 
 
@@ -40,10 +40,10 @@ def test_ground_homographies_shape():
     assert ground_homographies(K, T, (10.0, 5.0), 0.5).shape == (2, 3, 3)
 
 
-def test_render_shapes_determinism_and_sizes(rig):
+def test_render_shapes_determinism_and_sizes(rig_192x352):
     scene = generate_scene(11)
-    a = SceneRenderer(rig).render(scene)
-    b = SceneRenderer(rig).render(scene)
+    a = SceneRenderer(rig_192x352).render(scene)
+    b = SceneRenderer(rig_192x352).render(scene)
     assert a.shape == (6, 192, 352, 3) and a.dtype == np.uint8
     np.testing.assert_array_equal(a, b)
     sky = a[:, :20].mean()
@@ -54,22 +54,22 @@ def test_render_shapes_determinism_and_sizes(rig):
     assert av2.shape == (7, 64, 96, 3)
 
 
-def test_renderer_bad_input(rig):
+def test_renderer_bad_input(rig_192x352):
     with pytest.raises(ValueError, match="rig"):
         SceneRenderer("nuscenes")
     with pytest.raises(ValueError, match="resolution"):
-        SceneRenderer(rig, resolution=0.0)
+        SceneRenderer(rig_192x352, resolution=0.0)
     with pytest.raises(ValueError, match="texture_strength"):
-        SceneRenderer(rig, texture_strength=float("nan"))
+        SceneRenderer(rig_192x352, texture_strength=float("nan"))
     low = CameraRig.from_yaws(["A"], [0.0], (32, 48), height=0.0)
     with pytest.raises(ValueError, match="above the ground"):
         SceneRenderer(low)
 
 
-def test_occluders_hide_some_ground(rig):
+def test_occluders_hide_some_ground(rig_192x352):
     seed = next(s for s in range(50) if len(generate_scene(s).vehicles) >= 3)
-    with_occ = SceneRenderer(rig).render(generate_scene(seed))
-    without = SceneRenderer(rig).render(generate_scene(seed, SceneConfig(occluders=False)))
+    with_occ = SceneRenderer(rig_192x352).render(generate_scene(seed))
+    without = SceneRenderer(rig_192x352).render(generate_scene(seed, SceneConfig(occluders=False)))
     changed = np.abs(with_occ.astype(int) - without.astype(int)).max(-1) > 40
     assert 0.005 < changed.mean() < 0.6  # occluders cover part of the pictures, not all of it
 
@@ -98,7 +98,7 @@ def _visible(points_xy, rig, max_depth=20.0):
     return proj.uv.numpy(), inside.numpy()
 
 
-def test_labels_are_where_the_pixels_are(rig):
+def test_labels_are_where_the_pixels_are(rig_192x352):
     """GT dividers and crossings project onto markedly brighter pixels than the asphalt around them."""
     ds = SynthRoad("val", 12, seed=3, occluders=False, sensor_noise=0.0)
     mark_means, asphalt_means, n_cross = [], [], 0

@@ -4,24 +4,10 @@ from __future__ import annotations
 
 import pytest
 import torch
-from tiny_models import TINY
 
 from safemap_geo.deploy.graph import DenseGPVR, DenseLifter, MapExportGraph, csr_to_padded
-from safemap_geo.geometry import BevGrid, CameraRig
-from safemap_geo.models.maptr import MapTRLite
-from safemap_geo.models.safemap import SafeMap
 
 MASKS = {0: [], 1: [0], 2: [1, 4], 3: [0, 2, 3]}
-
-
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def grid() -> BevGrid:
-    return BevGrid(resolution=3.0)
 
 
 def _perturbed(model):
@@ -52,8 +38,8 @@ def test_csr_to_padded_equals_the_product():
 
 
 @pytest.mark.parametrize("stack", [True, False])
-def test_dense_lifter_equals_the_sparse_lifter(rig, grid, stack):
-    model = _perturbed(MapTRLite(rig, grid, stack_heights=stack, **TINY))
+def test_dense_lifter_equals_the_sparse_lifter(tiny_model, stack):
+    model = _perturbed(tiny_model("baseline", stack_heights=stack))
     enc = model.bev_encoder
     pv = torch.randn(3, 6, 16, 2, 6)
     dense = DenseLifter(enc.lifter, (2, 6))
@@ -65,8 +51,8 @@ def test_dense_lifter_equals_the_sparse_lifter(rig, grid, stack):
 
 
 @pytest.mark.parametrize("sampler", ["image", "ray", "uniform", "mean"])
-def test_dense_gpvr_equals_eager_gpvr(rig, grid, sampler):
-    model = _perturbed(SafeMap(rig, grid, gpvr={"sampler": sampler, "num_points": 4, "num_heads": 2}, **TINY))
+def test_dense_gpvr_equals_eager_gpvr(tiny_model, sampler):
+    model = _perturbed(tiny_model("safemap", gpvr={"sampler": sampler}))
     dense = DenseGPVR(model.gpvr, max_missing=3)
     pv = torch.randn(3, 6, 16, 2, 6)
     with torch.no_grad():
@@ -80,10 +66,8 @@ def test_dense_gpvr_equals_eager_gpvr(rig, grid, sampler):
 
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
-def test_graph_equals_the_eager_model(rig, grid, kind):
-    cls = MapTRLite if kind == "baseline" else SafeMap
-    extra = {} if kind == "baseline" else {"gpvr": {"num_points": 4, "num_heads": 2}}
-    model = _perturbed(cls(rig, grid, **extra, **TINY))
+def test_graph_equals_the_eager_model(tiny_model, kind):
+    model = _perturbed(tiny_model(kind))
     graph = MapExportGraph(model)
     assert graph.kind == kind
     images = torch.rand(3, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0))
@@ -99,8 +83,8 @@ def test_graph_equals_the_eager_model(rig, grid, kind):
     assert not torch.allclose(outs[0][0], outs[2][0])  # the mask changes the outputs
 
 
-def test_graph_options_are_checked(rig, grid):
-    model = SafeMap(rig, grid, gpvr={"num_points": 4, "num_heads": 2}, **TINY)
+def test_graph_options_are_checked(tiny_model):
+    model = tiny_model("safemap")
     with pytest.raises(ValueError, match="max_missing"):
         MapExportGraph(model, max_missing=6)
     with pytest.raises(ValueError, match="MapTRLite or SafeMap"):

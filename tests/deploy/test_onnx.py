@@ -4,20 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import tiny_models
 import torch
 
 from safemap_geo.data.dataset import SynthRoad
 from safemap_geo.deploy.graph import MapExportGraph
 from safemap_geo.deploy.onnx import OnnxMapRunner, export_onnx
-from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.lit.metrics import decode_outputs, score
-from safemap_geo.models.maptr import MapTRLite
-from safemap_geo.models.safemap import SafeMap
 
 pytest.importorskip("onnxruntime", reason="the [export] extra (make install installs it)")
 
-TINY = {**tiny_models.TINY, "num_vec": 6}
 SIZE = (32, 96)
 
 
@@ -34,19 +29,8 @@ def samples() -> dict:
     }
 
 
-@pytest.fixture(scope="module")
-def grid() -> BevGrid:
-    return BevGrid(resolution=3.0)
-
-
-def _model(kind: str, grid: BevGrid):
-    rig = CameraRig.nuscenes(SIZE).to(dtype=torch.float32)
-    torch.manual_seed(0)
-    model = (
-        MapTRLite(rig, grid, **TINY)
-        if kind == "baseline"
-        else SafeMap(rig, grid, gpvr={"num_points": 4, "num_heads": 2}, **TINY)
-    )
+def _model(tiny_model, kind: str):
+    model = tiny_model(kind, num_vec=6)  # on the shared 32 x 96 rig: SIZE
     with torch.no_grad():  # non-trivial weights: zero-initialised offsets would hide layout errors
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.2)
@@ -54,8 +38,8 @@ def _model(kind: str, grid: BevGrid):
 
 
 @pytest.fixture(scope="module", params=["baseline", "safemap"])
-def exported(request, grid, tmp_path_factory):
-    model = _model(request.param, grid)
+def exported(request, tiny_model, tmp_path_factory):
+    model = _model(tiny_model, request.param)
     path = export_onnx(
         MapExportGraph(model),
         tmp_path_factory.mktemp("onnx") / f"{request.param}.onnx",
@@ -119,8 +103,8 @@ def test_runner_checks_inputs(exported, samples):
         runner(images, torch.ones(1, 6))
 
 
-def test_max_missing_graph_refuses_larger_masks(grid, samples, tmp_path):
-    model = _model("safemap", grid)
+def test_max_missing_graph_refuses_larger_masks(tiny_model, samples, tmp_path):
+    model = _model(tiny_model, "safemap")
     runner = OnnxMapRunner(
         export_onnx(MapExportGraph(model, max_missing=1), tmp_path / "m1.onnx", exporter="torchscript")
     )
@@ -142,10 +126,10 @@ def test_not_an_export(tmp_path):
 
 
 @pytest.mark.slow
-def test_dynamo_exporter_matches_eager(grid, samples, tmp_path):
+def test_dynamo_exporter_matches_eager(tiny_model, samples, tmp_path):
     """The default (torch.export based) exporter gives the same graph: SafeMap, views missing, two batch
     sizes."""
-    model = _model("safemap", grid)
+    model = _model(tiny_model, "safemap")
     runner = OnnxMapRunner(
         export_onnx(MapExportGraph(model, max_missing=2), tmp_path / "d.onnx", exporter="dynamo")
     )

@@ -40,11 +40,6 @@ def _batch(*rigs: CameraRig) -> tuple[torch.Tensor, torch.Tensor]:
     )
 
 
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96))
-
-
 def test_lru_cache_is_bounded_and_keeps_recent():
     cache = LRUCache(2)
     built = []
@@ -56,43 +51,43 @@ def test_lru_cache_is_bounded_and_keeps_recent():
         LRUCache(0)
 
 
-def test_fingerprints_equal_for_equal_calibrations(rig):
-    other = _perturbed(rig, 5.0, 1.1)
-    K, T = _batch(rig, other, rig)
+def test_fingerprints_equal_for_equal_calibrations(rig_float64):
+    other = _perturbed(rig_float64, 5.0, 1.1)
+    K, T = _batch(rig_float64, other, rig_float64)
     keys = calibration_fingerprints(K, T)
     assert keys[0] == keys[2] != keys[1]
-    assert keys[0] == rig_fingerprint(rig)
+    assert keys[0] == rig_fingerprint(rig_float64)
 
 
-def test_batch_calibration_errors(rig):
-    K, T = _batch(rig, rig)
-    assert batch_calibration(rig, None, None, 2) is None
+def test_batch_calibration_errors(rig_float64):
+    K, T = _batch(rig_float64, rig_float64)
+    assert batch_calibration(rig_float64, None, None, 2) is None
     with pytest.raises(ValueError, match="together"):
-        batch_calibration(rig, K, None, 2)
+        batch_calibration(rig_float64, K, None, 2)
     with pytest.raises(ValueError, match=r"intrinsics must have shape \(B, N, 3, 3\) = \(2, 6, 3, 3\)"):
-        batch_calibration(rig, K[:, :5], T, 2)
+        batch_calibration(rig_float64, K[:, :5], T, 2)
     bad = T.clone()
     bad[1, 0, 0, 0] = float("nan")
     with pytest.raises(ValueError, match="ego_T_cam must be finite"):
-        batch_calibration(rig, K, bad, 2)
+        batch_calibration(rig_float64, K, bad, 2)
     bad = T.clone()
     bad[1, 2, :3, :3] *= 2.0
     with pytest.raises(ValueError, match="CAM_FRONT_LEFT.*not orthonormal"):
-        batch_calibration(rig, K, bad, 2)
-    cal = batch_calibration(rig, K, T, 2)
-    assert cal.uniform() == rig_fingerprint(rig) and cal.groups() == [(cal.keys[0], [0, 1])]
+        batch_calibration(rig_float64, K, bad, 2)
+    cal = batch_calibration(rig_float64, K, T, 2)
+    assert cal.uniform() == rig_fingerprint(rig_float64) and cal.groups() == [(cal.keys[0], [0, 1])]
 
 
-def test_sparse_lifter_uses_each_samples_calibration(rig):
-    other = _perturbed(rig, 7.0, 0.8, lift=0.3)
-    lift_a = SparseLifter(rig, GRID, (0.0, 0.5), "mean")
+def test_sparse_lifter_uses_each_samples_calibration(rig_float64):
+    other = _perturbed(rig_float64, 7.0, 0.8, lift=0.3)
+    lift_a = SparseLifter(rig_float64, GRID, (0.0, 0.5), "mean")
     lift_b = SparseLifter(other, GRID, (0.0, 0.5), "mean")
     torch.manual_seed(0)
     feats = torch.randn(3, 6, 5, 4, 12)
     mask = torch.ones(3, 6, dtype=torch.bool)
     mask[1, 2] = False
-    K, T = _batch(other, rig, other)
-    cal = batch_calibration(rig, K, T, 3)
+    K, T = _batch(other, rig_float64, other)
+    cal = batch_calibration(rig_float64, K, T, 3)
     bev, cov = lift_a(feats, mask, cal)
     ref_b, cov_b = lift_b(feats, mask)
     ref_a, cov_a = lift_a(feats, mask)
@@ -101,18 +96,18 @@ def test_sparse_lifter_uses_each_samples_calibration(rig):
         torch.testing.assert_close(cov[i], c[i])
     assert not torch.allclose(ref_a[0], ref_b[0])  # the calibrations do lift differently
     # a uniform batch in the construction rig's calibration takes the buffers' path: same result, no new entry
-    K, T = _batch(rig, rig, rig)
+    K, T = _batch(rig_float64, rig_float64, rig_float64)
     before = len(lift_a._calibrated_pairs)
-    torch.testing.assert_close(lift_a(feats, mask, batch_calibration(rig, K, T, 3))[0], ref_a)
+    torch.testing.assert_close(lift_a(feats, mask, batch_calibration(rig_float64, K, T, 3))[0], ref_a)
     assert len(lift_a._calibrated_pairs) == before
 
 
-def test_lifter_calibration_cache_is_bounded(rig):
-    lifter = SparseLifter(rig, GRID, (0.0,), "mean", calibration_cache=3)
+def test_lifter_calibration_cache_is_bounded(rig_float64):
+    lifter = SparseLifter(rig_float64, GRID, (0.0,), "mean", calibration_cache=3)
     feats = torch.randn(1, 6, 2, 4, 12)
     for k in range(6):
-        K, T = _batch(_perturbed(rig, float(k + 1), 1.0))
-        lifter(feats, None, batch_calibration(rig, K, T, 1))
+        K, T = _batch(_perturbed(rig_float64, float(k + 1), 1.0))
+        lifter(feats, None, batch_calibration(rig_float64, K, T, 1))
     assert len(lifter._calibrated_pairs) == 3 and len(lifter._calibrated_matrices) == 3
 
 
@@ -137,13 +132,13 @@ def _tiny(cls, rig, **kw):
     ).eval()
 
 
-def test_maptr_per_sample_calibration_equals_a_model_built_for_it(rig):
-    other = _perturbed(rig, -6.0, 1.2)
-    model_a = _tiny(MapTRLite, rig)
+def test_maptr_per_sample_calibration_equals_a_model_built_for_it(rig_float64):
+    other = _perturbed(rig_float64, -6.0, 1.2)
+    model_a = _tiny(MapTRLite, rig_float64)
     model_b = _tiny(MapTRLite, other)
     model_b.load_state_dict(model_a.state_dict())
     images = torch.rand(3, 6, 3, 32, 96)
-    K, T = _batch(rig, other, other)
+    K, T = _batch(rig_float64, other, other)
     with torch.no_grad():
         mixed = model_a(images, intrinsics=K, ego_T_cam=T)["pred_points"]
         plain_a = model_a(images)["pred_points"]
@@ -157,9 +152,9 @@ def test_maptr_per_sample_calibration_equals_a_model_built_for_it(rig):
 
 
 @pytest.mark.parametrize("sampler", ["ray", "image"])
-def test_gpvr_uses_each_samples_calibration(rig, sampler):
-    rig32 = rig.to(dtype=torch.float32)
-    other = _perturbed(rig, 9.0, 0.9).to(dtype=torch.float32)
+def test_gpvr_uses_each_samples_calibration(rig_float64, sampler):
+    rig32 = rig_float64.to(dtype=torch.float32)
+    other = _perturbed(rig_float64, 9.0, 0.9).to(dtype=torch.float32)
     torch.manual_seed(0)
     g_a = GPVR(rig32, 16, (2, 6), sampler=sampler, num_points=4, num_heads=2).eval()
     g_b = GPVR(other, 16, (2, 6), sampler=sampler, num_points=4, num_heads=2).eval()
@@ -178,15 +173,15 @@ def test_gpvr_uses_each_samples_calibration(rig, sampler):
     assert not torch.allclose(ref_a[0], ref_b[0], atol=1e-4)
 
 
-def test_safemap_training_forward_with_calibration(rig):
-    other = _perturbed(rig, 4.0, 1.1)
+def test_safemap_training_forward_with_calibration(rig_float64):
+    other = _perturbed(rig_float64, 4.0, 1.1)
     model = _tiny(
-        SafeMap, rig, gpvr={"sampler": "ray", "num_points": 2, "num_heads": 2}, shared_pv=True
+        SafeMap, rig_float64, gpvr={"sampler": "ray", "num_points": 2, "num_heads": 2}, shared_pv=True
     ).train()
     images = torch.rand(2, 6, 3, 32, 96)
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[0, 1] = False
-    K, T = _batch(other, rig)
+    K, T = _batch(other, rig_float64)
     out = model(images, mask, intrinsics=K, ego_T_cam=T)
     loss = out["pred_points"].sum() + sum(out["aux_losses"].values())
     loss.backward()

@@ -9,31 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tiny_models import TINY
 
 from safemap_geo.deploy.graph import MapExportGraph
-from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.losses import MapCriterion
-from safemap_geo.models.maptr import MapTRLite
-from safemap_geo.models.safemap import SafeMap
 from safemap_geo.models.targets import build_targets
-
-
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def grid() -> BevGrid:
-    return BevGrid(resolution=3.0)
-
-
-def _model(kind, rig, grid):
-    torch.manual_seed(0)
-    if kind == "baseline":
-        return MapTRLite(rig, grid, **TINY)
-    return SafeMap(rig, grid, gpvr={"num_points": 4, "num_heads": 2}, **TINY)
 
 
 def _batch(dtype=torch.float32, device="cpu"):
@@ -55,8 +34,8 @@ def _loss(model, out, grid):
 
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
-def test_float64_forward_backward(rig, grid, kind):
-    model = _model(kind, rig, grid).double().train()
+def test_float64_forward_backward(tiny_model, grid, kind):
+    model = tiny_model(kind).double().train()
     images, mask = _batch(torch.float64)
     out = model(images, mask)
     assert out["pred_logits"].dtype == torch.float64 and out["bev"].dtype == torch.float64
@@ -68,10 +47,10 @@ def test_float64_forward_backward(rig, grid, kind):
 
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
-def test_bfloat16_autocast_forward_backward(rig, grid, kind):
+def test_bfloat16_autocast_forward_backward(tiny_model, grid, kind):
     """What ``trainer=gpu`` (bf16-mixed) does: float32 weights, bfloat16 autocast, in training and
     inference."""
-    model = _model(kind, rig, grid).train()
+    model = tiny_model(kind).train()
     images, mask = _batch()
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = model(images, mask)
@@ -89,8 +68,8 @@ def test_bfloat16_autocast_forward_backward(rig, grid, kind):
 
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
-def test_bfloat16_weights_forward_backward(rig, grid, kind):
-    model = _model(kind, rig, grid).to(torch.bfloat16).train()
+def test_bfloat16_weights_forward_backward(tiny_model, kind):
+    model = tiny_model(kind).to(torch.bfloat16).train()
     images, mask = _batch(torch.bfloat16)
     out = model(images, mask)
     assert out["pred_points"].dtype == torch.bfloat16
@@ -101,14 +80,14 @@ def test_bfloat16_weights_forward_backward(rig, grid, kind):
 
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
-def test_meta_device_forward(rig, grid, kind):
+def test_meta_device_forward(tiny_model, kind):
     """Model and batch on ``meta``: any tensor made without its inputs' device fails here.
 
     The eager ``forward`` checks its inputs (NaN / inf, a view per sample) and G-PVR picks panorama layouts
     from the mask, which need values on the host; what runs on every device without them is the static
     inference graph (backbone, lifting, G-PVR, decoder) and the eager stages that take no decision on values.
     """
-    model = _model(kind, rig, grid).eval()
+    model = tiny_model(kind).eval()
     graph = MapExportGraph(model).to("meta")  # the model moves with it
     images, mask = _batch(device="meta")
     logits, points = graph(images, mask)

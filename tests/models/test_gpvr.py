@@ -5,16 +5,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from safemap_geo.geometry import CameraRig, pixel_rays
+from safemap_geo.geometry import pixel_rays
 from safemap_geo.models.attention import MAEBlock
 from safemap_geo.models.gpvr import GPVR
 
 C, H, W = 16, 2, 6
-
-
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
 
 
 def _mask(b: int, n: int, missing: dict[int, list[int]]) -> torch.Tensor:

@@ -17,11 +17,6 @@ C, H, W = 16, 2, 6
 KWARGS = {"num_points": 4, "num_heads": 2, "num_blocks": 1}
 
 
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
-
-
 def _inputs(rig: CameraRig, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
     gen = torch.Generator().manual_seed(1)
     pv = torch.randn(2, len(rig), C, H, W, generator=gen, dtype=dtype)

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from safemap_geo.eval.chamfer_ap import decode_predictions, evaluate
-from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.geometry import BevGrid
 from safemap_geo.models import MapCriterion, MapTRLite, build_targets
 from safemap_geo.models.maptr import validate_inputs
 
-SIZE = (32, 88)
+SIZE = (32, 88)  # the rig_32x88 fixture's
 GRID = BevGrid(resolution=2.0)
 TINY = dict(
     num_vec=8,
@@ -30,11 +30,6 @@ TINY = dict(
 )
 
 
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes(SIZE).to(dtype=torch.float32)
-
-
 @pytest.fixture()
 def one_thread():
     """Tiny models run faster on one thread (and do not fight other processes for the cores)."""
@@ -49,8 +44,8 @@ def _model(rig, **kw) -> MapTRLite:
     return MapTRLite(rig, GRID, **{**TINY, **kw})
 
 
-def test_output_contract_and_backward(rig, one_thread):
-    model = _model(rig, num_layers=3, bev_seg=True)
+def test_output_contract_and_backward(rig_32x88, one_thread):
+    model = _model(rig_32x88, num_layers=3, bev_seg=True)
     images = torch.rand(2, 6, 3, *SIZE)
     out = model(images)
     assert out["pred_logits"].shape == (2, 8, 3)
@@ -74,11 +69,11 @@ def test_output_contract_and_backward(rig, one_thread):
     ):
         grad = dict(model.named_parameters())[name].grad
         assert grad is not None and grad.abs().sum() > 0, name
-    assert "bev_seg" not in _model(rig)(images)
+    assert "bev_seg" not in _model(rig_32x88)(images)
 
 
-def test_stages_compose_to_forward(rig, one_thread):
-    model = _model(rig).eval()
+def test_stages_compose_to_forward(rig_32x88, one_thread):
+    model = _model(rig_32x88).eval()
     images = torch.rand(1, 6, 3, *SIZE)
     mask = torch.tensor([[True, True, False, True, True, True]])
     with torch.no_grad():
@@ -90,8 +85,8 @@ def test_stages_compose_to_forward(rig, one_thread):
 
 
 @pytest.mark.parametrize("train", [True, False])
-def test_a_missing_view_never_leaks(rig, one_thread, train):
-    model = _model(rig).train(train)
+def test_a_missing_view_never_leaks(rig_32x88, one_thread, train):
+    model = _model(rig_32x88).train(train)
     images = torch.rand(2, 6, 3, *SIZE)
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[0, 3] = False
@@ -112,13 +107,13 @@ def test_a_missing_view_never_leaks(rig, one_thread, train):
         ((6, 3, *SIZE), r"got \(6, 3, 32, 88\)"),
     ],
 )
-def test_image_shape_errors_name_expected_and_actual(rig, shape, match):
+def test_image_shape_errors_name_expected_and_actual(rig_32x88, shape, match):
     with pytest.raises(ValueError, match=match):
-        _model(rig)(torch.zeros(shape))
+        _model(rig_32x88)(torch.zeros(shape))
 
 
-def test_non_finite_images_and_bad_view_masks_are_rejected(rig):
-    model = _model(rig)
+def test_non_finite_images_and_bad_view_masks_are_rejected(rig_32x88):
+    model = _model(rig_32x88)
     images = torch.rand(2, 6, 3, *SIZE)
     bad = images.clone()
     bad[1, 2, 0, 5, 5] = float("nan")
@@ -128,7 +123,7 @@ def test_non_finite_images_and_bad_view_masks_are_rejected(rig):
     with pytest.raises(ValueError, match="images contain NaN or inf"):
         model(bad)
     # finite values whose sum overflows float32 are accepted (the quick sum check falls back to the exact one)
-    assert validate_inputs(torch.full((1, 6, 3, *SIZE), 3e38), rig).all()
+    assert validate_inputs(torch.full((1, 6, 3, *SIZE), 3e38), rig_32x88).all()
     mask = torch.ones(2, 6, dtype=torch.bool)
     mask[1] = False
     with pytest.raises(ValueError, match="all views missing in sample 1"):
@@ -156,9 +151,9 @@ def _overfit_data(rng: np.random.Generator, n: int = 4):
     return gt_pts, gt_labels
 
 
-def test_overfits_four_samples(rig, one_thread):
+def test_overfits_four_samples(rig_32x88, one_thread):
     """4 random-image samples with 3 GT vectors each: Chamfer mAP >= 0.9 on them within 300 steps."""
-    model = _model(rig)
+    model = _model(rig_32x88)
     criterion = MapCriterion(grid=GRID)
     gt_pts, gt_labels = _overfit_data(np.random.default_rng(0))
     images = torch.rand(4, 6, 3, *SIZE, generator=torch.Generator().manual_seed(1))

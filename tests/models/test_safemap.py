@@ -14,27 +14,10 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from tiny_models import TINY
 
-from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap, load_baseline_weights, pv_feature_size
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
-GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
-
-
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def grid() -> BevGrid:
-    return BevGrid(resolution=3.0)
-
-
-def _model(rig, grid, seed=0, gpvr=None, dbevc=None, **kw) -> SafeMap:
-    torch.manual_seed(seed)
-    return SafeMap(rig, grid, gpvr={**GPVR_TINY, **(gpvr or {})}, dbevc=dbevc, **{**TINY, **kw})
 
 
 def _images(b=2, seed=0):
@@ -48,16 +31,16 @@ def _mask(b, missing):
     return m
 
 
-def _baseline_from(model: SafeMap, rig, grid) -> MapTRLite:
-    base = MapTRLite(rig, grid, **TINY)
+def _baseline_from(model: SafeMap, tiny_model) -> MapTRLite:
+    base = tiny_model("baseline")
     base.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("gpvr.")})
     return base
 
 
 # ---------------------------------------------------------------------------------------------- forward
-def test_full_views_is_exactly_the_baseline_path(rig, grid, monkeypatch):
-    model = _model(rig, grid).eval()
-    base = _baseline_from(model, rig, grid).eval()
+def test_full_views_is_exactly_the_baseline_path(tiny_model, monkeypatch):
+    model = tiny_model("safemap").eval()
+    base = _baseline_from(model, tiny_model).eval()
     monkeypatch.setattr(
         model.gpvr, "forward", lambda *a, **k: pytest.fail("G-PVR ran with every view present")
     )
@@ -72,8 +55,8 @@ def test_full_views_is_exactly_the_baseline_path(rig, grid, monkeypatch):
     assert model.pv_size == (2, 6) == pv_feature_size((32, 96), 16)
 
 
-def test_eval_with_missing_views_runs_gpvr(rig, grid):
-    model = _model(rig, grid).eval()
+def test_eval_with_missing_views_runs_gpvr(tiny_model):
+    model = tiny_model("safemap").eval()
     calls = []
     model.gpvr.register_forward_hook(lambda mod, inp, out: calls.append(out.camera.tolist()))
     x = _images()
@@ -87,15 +70,15 @@ def test_eval_with_missing_views_runs_gpvr(rig, grid):
         rec = model.reconstruct(model.extract_pv(x, mask), mask)
     assert rec.features.shape == (3, 16, 2, 6) and rec.camera.tolist() == [0, 3, 5]
     # G-PVR off: the baseline's masked path
-    off = _model(rig, grid, gpvr={"enabled": False}).eval()
-    base = _baseline_from(off, rig, grid).eval()
+    off = tiny_model("safemap", gpvr={"enabled": False}).eval()
+    base = _baseline_from(off, tiny_model).eval()
     with torch.no_grad():
         assert torch.equal(off(x, mask)["pred_logits"], base(x, mask)["pred_logits"])
 
 
 @pytest.mark.parametrize("norm", ["gn", "bn"])
-def test_training_losses_and_the_student_never_sees_missing_views(rig, grid, norm):
-    model = _model(rig, grid, norm=norm).train()
+def test_training_losses_and_the_student_never_sees_missing_views(tiny_model, norm):
+    model = tiny_model("safemap", norm=norm).train()
     assert model._share_pv() == (norm == "gn")  # BatchNorm in training mode mixes views: two passes
     x = _images(seed=1).requires_grad_(True)
     mask = _mask(2, {0: [0], 1: [4]})
@@ -122,9 +105,9 @@ def test_training_losses_and_the_student_never_sees_missing_views(rig, grid, nor
     assert not torch.equal(a["aux_losses"]["loss_rec"], b["aux_losses"]["loss_rec"])
 
 
-def test_teacher_runs_without_gradient(rig, grid):
+def test_teacher_runs_without_gradient(tiny_model):
     for shared in (True, False):
-        model = _model(rig, grid, norm="gn", shared_pv=shared).train()
+        model = tiny_model("safemap", norm="gn", shared_pv=shared).train()
         bev_calls: list[tuple[bool, bool]] = []
 
         def hook(mod, inp, out, calls=bev_calls):
@@ -136,38 +119,38 @@ def test_teacher_runs_without_gradient(rig, grid):
         assert bev_calls == [(True, True), (False, False)]
 
 
-def test_training_without_missing_views_has_zero_aux_losses(rig, grid):
-    model = _model(rig, grid).train()
+def test_training_without_missing_views_has_zero_aux_losses(tiny_model):
+    model = tiny_model("safemap").train()
     out = model(_images(), None)
     assert float(out["aux_losses"]["loss_rec"]) == 0.0 and float(out["aux_losses"]["loss_cor"]) == 0.0
 
 
-def test_module_flags_and_samplers(rig, grid):
+def test_module_flags_and_samplers(tiny_model):
     x, mask = _images(), _mask(2, {1: [1]})
-    off = _model(rig, grid, gpvr={"enabled": False}).train()
+    off = tiny_model("safemap", gpvr={"enabled": False}).train()
     aux = off(x, mask)["aux_losses"]
     assert off.gpvr is None and float(aux["loss_rec"]) == 0.0 and float(aux["loss_cor"].detach()) > 0
     with pytest.raises(ValueError, match="disabled"):
         off.reconstruct(torch.zeros(1, 6, 16, 2, 6), mask[:1])
-    no_cor = _model(rig, grid, dbevc={"enabled": False}).train()
+    no_cor = tiny_model("safemap", dbevc={"enabled": False}).train()
     aux = no_cor(x, mask)["aux_losses"]
     assert float(aux["loss_cor"]) == 0.0 and float(aux["loss_rec"].detach()) > 0
-    mean = _model(rig, grid, gpvr={"sampler": "mean"}).train()
+    mean = tiny_model("safemap", gpvr={"sampler": "mean"}).train()
     aux = mean(x, mask)["aux_losses"]
     assert float(aux["loss_rec"]) == 0.0 and float(aux["loss_cor"].detach()) > 0
-    kl = _model(rig, grid, dbevc={"distance": "kl", "weight": 2.0}).train()
+    kl = tiny_model("safemap", dbevc={"distance": "kl", "weight": 2.0}).train()
     assert float(kl(x, mask)["aux_losses"]["loss_cor"].detach()) > 0
     # weights scale the losses
-    a = _model(rig, grid, seed=3, norm="gn").train()
-    b = _model(rig, grid, seed=3, norm="gn", gpvr={"rec_weight": 0.1}, dbevc={"weight": 10.0}).train()
+    a = tiny_model("safemap", seed=3, norm="gn").train()
+    b = tiny_model("safemap", seed=3, norm="gn", gpvr={"rec_weight": 0.1}, dbevc={"weight": 10.0}).train()
     la, lb = a(x, mask)["aux_losses"], b(x, mask)["aux_losses"]
     assert torch.allclose(lb["loss_rec"], 2 * la["loss_rec"]) and torch.allclose(
         lb["loss_cor"], 2 * la["loss_cor"]
     )
 
 
-def test_teacher_images_and_black_teacher(rig, grid):
-    model = _model(rig, grid, norm="gn").train()
+def test_teacher_images_and_black_teacher(tiny_model):
+    model = tiny_model("safemap", norm="gn").train()
     x, mask = _images(), _mask(2, {0: [3]})
     dropped = x * mask[:, :, None, None, None]
     with pytest.warns(UserWarning, match="black"):
@@ -181,27 +164,26 @@ def test_teacher_images_and_black_teacher(rig, grid):
         model(dropped, mask, teacher_images=x[:1])
 
 
-def test_bad_inputs_and_options(rig, grid):
-    model = _model(rig, grid)
+def test_bad_inputs_and_options(tiny_model):
+    model = tiny_model("safemap")
     with pytest.raises(ValueError, match="view_mask"):
         model(_images(), torch.ones(2, 5, dtype=torch.bool))
     with pytest.raises(ValueError, match="all views missing"):
         model(_images(), torch.zeros(2, 6, dtype=torch.bool))
     with pytest.raises(ValueError, match="unknown gpvr keys"):
-        SafeMap(rig, grid, gpvr={"simga": 3}, **TINY)
+        tiny_model("safemap", gpvr={"simga": 3})
     with pytest.raises(ValueError, match="unknown dbevc keys"):
-        SafeMap(rig, grid, dbevc={"dist": "mse"}, **TINY)
+        tiny_model("safemap", dbevc={"dist": "mse"})
     with pytest.raises(ValueError, match="shared_pv"):
-        SafeMap(rig, grid, shared_pv="yes", **TINY)
+        tiny_model("safemap", shared_pv="yes")
 
 
 # ---------------------------------------------------------------------------------------------- checkpoints
-def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
-    torch.manual_seed(5)
-    base = MapTRLite(rig, grid, **TINY)
+def test_load_baseline_weights_from_a_lightning_checkpoint(tiny_model, tmp_path):
+    base = tiny_model("baseline", seed=5)
     path = tmp_path / "base.ckpt"
     torch.save({"state_dict": {f"model.{k}": v for k, v in base.state_dict().items()}, "epoch": 1}, path)
-    model = _model(rig, grid, seed=9)
+    model = tiny_model("safemap", seed=9)
     gpvr_before = {k: v.clone() for k, v in model.gpvr.state_dict().items()}
     info = load_baseline_weights(model, path)
     assert all(k.startswith("gpvr.") for k in info["missing"])
@@ -210,12 +192,12 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     for k, v in model.gpvr.state_dict().items():
         assert torch.equal(gpvr_before[k], v)
     # the same through the config key
-    via_cfg = SafeMap(rig, grid, gpvr=GPVR_TINY, init_from=str(path), **TINY)
+    via_cfg = tiny_model("safemap", init_from=str(path))
     assert torch.equal(via_cfg.backbone.stem[0][0].weight, base.backbone.stem[0][0].weight)
     # errors name the problem
     with pytest.raises(ValueError, match="no such checkpoint"):
         load_baseline_weights(model, tmp_path / "nope.ckpt")
-    other = MapTRLite(rig, grid, **{**TINY, "pv_channels": 8})
+    other = tiny_model("baseline", pv_channels=8)
     torch.save(
         {"state_dict": {f"model.{k}": v for k, v in other.state_dict().items()}}, tmp_path / "other.ckpt"
     )
@@ -232,7 +214,7 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     marker = tmp_path / "ran"
     torch.save({"state_dict": {}, "hook": _OpenOnLoad(marker)}, tmp_path / "evil.ckpt")
     with pytest.raises(ValueError, match=r"init_from=.*evil.ckpt: refused: .*pickled Python objects"):
-        SafeMap(rig, grid, gpvr=GPVR_TINY, init_from=str(tmp_path / "evil.ckpt"), **TINY)
+        tiny_model("safemap", init_from=str(tmp_path / "evil.ckpt"))
     assert not marker.exists()
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tiny_models import TINY
+from tiny_models import GPVR_TINY
 
 from safemap_geo.data.sequence import pose_matrix
-from safemap_geo.geometry import BevGrid, CameraRig
+from safemap_geo.geometry import BevGrid
 from safemap_geo.geometry.projection import project_points
 from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.gpvr_variants import (
@@ -19,20 +19,7 @@ from safemap_geo.models.gpvr_variants import (
     ray_points,
 )
 from safemap_geo.models.maptr import MapTRLite
-from safemap_geo.models.safemap import SafeMap
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs, warp_bev
-
-GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
-
-
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def grid() -> BevGrid:
-    return BevGrid(resolution=3.0)
 
 
 def _pose(x, y, yaw, b=1):
@@ -109,9 +96,8 @@ def test_check_temporal_inputs(rig):
 
 
 # ------------------------------------------------------------------ models with fusion
-def test_maptr_temporal_fusion_uses_the_previous_frame(rig, grid):
-    torch.manual_seed(0)
-    model = MapTRLite(rig, grid, temporal_fusion=True, **TINY).eval()
+def test_maptr_temporal_fusion_uses_the_previous_frame(tiny_model):
+    model = tiny_model("baseline", temporal_fusion=True).eval()
     x = torch.rand(2, 6, 3, 32, 96)
     with torch.no_grad():
         ref = model(x)
@@ -121,15 +107,14 @@ def test_maptr_temporal_fusion_uses_the_previous_frame(rig, grid):
         a, b = model(x, prev=_prev(seed=1)), model(x, prev=_prev(seed=2))
     assert not torch.allclose(a["bev"], b["bev"])
     # a model without fusion ignores prev
-    plain = MapTRLite(rig, grid, **TINY).eval()
+    plain = tiny_model("baseline").eval()
     with torch.no_grad():
         assert torch.equal(plain(x)["pred_logits"], plain(x, prev=_prev(seed=3))["pred_logits"])
 
 
-def test_naive_masking_lifts_the_black_image(rig, grid):
-    torch.manual_seed(0)
-    informed = MapTRLite(rig, grid, **TINY).eval()
-    naive = MapTRLite(rig, grid, masking_style="naive", **TINY).eval()
+def test_naive_masking_lifts_the_black_image(tiny_model):
+    informed = tiny_model("baseline").eval()
+    naive = tiny_model("baseline", masking_style="naive").eval()
     naive.load_state_dict(informed.state_dict())
     x = torch.rand(1, 6, 3, 32, 96)
     mask = torch.ones(1, 6, dtype=torch.bool)
@@ -142,19 +127,17 @@ def test_naive_masking_lifts_the_black_image(rig, grid):
         assert not torch.allclose(informed(x, mask)["bev"], informed(black)["bev"])
         torch.testing.assert_close(naive(x)["bev"], informed(x)["bev"])
     with pytest.raises(ValueError, match="masking_style"):
-        MapTRLite(rig, grid, masking_style="blind", **TINY)
+        tiny_model("baseline", masking_style="blind")
 
 
-def test_safemap_naive_maskaug_training_reads_black_features(rig, grid):
-    torch.manual_seed(0)
-    model = SafeMap(
-        rig,
-        grid,
+def test_safemap_naive_maskaug_training_reads_black_features(tiny_model):
+    model = tiny_model(
+        "safemap",
         gpvr={"enabled": False},
         dbevc={"enabled": True},
         masking_style="naive",
         shared_pv=True,
-        **{**TINY, "norm": "gn"},
+        norm="gn",
     ).train()
     x = torch.rand(1, 6, 3, 32, 96)
     mask = torch.ones(1, 6, dtype=torch.bool)
@@ -247,15 +230,9 @@ def test_temporal_gpvr_reads_the_previous_frame(rig):
     assert not torch.allclose(a, single)
 
 
-def test_safemap_temporal_gpvr_and_fusion_train(rig, grid):
-    torch.manual_seed(0)
-    model = SafeMap(
-        rig,
-        grid,
-        gpvr={**GPVR_TINY, "sampler": "ray", "temporal": True},
-        temporal_fusion=True,
-        shared_pv=True,
-        **{**TINY, "norm": "gn"},
+def test_safemap_temporal_gpvr_and_fusion_train(tiny_model):
+    model = tiny_model(
+        "safemap", gpvr={"sampler": "ray", "temporal": True}, temporal_fusion=True, shared_pv=True, norm="gn"
     ).train()
     x = torch.rand(2, 6, 3, 32, 96)
     mask = torch.ones(2, 6, dtype=torch.bool)
@@ -273,9 +250,8 @@ def test_safemap_temporal_gpvr_and_fusion_train(rig, grid):
         assert model(x, mask, prev=prev)["pred_logits"].shape == (2, 4, 3)
 
 
-def test_temporal_frame_selects_the_previous_key_frame(rig, grid):
-    torch.manual_seed(0)
-    model = MapTRLite(rig, grid, temporal_fusion=True, temporal_frame=2, **TINY).eval()
+def test_temporal_frame_selects_the_previous_key_frame(tiny_model):
+    model = tiny_model("baseline", temporal_fusion=True, temporal_frame=2).eval()
     x = torch.rand(2, 6, 3, 32, 96)
     prev = _prev(t=2)
     state = model.previous_frame(prev, x)
@@ -288,4 +264,4 @@ def test_temporal_frame_selects_the_previous_key_frame(rig, grid):
     with pytest.raises(ValueError, match="temporal_frame=2 but the input has 1"):
         model.previous_frame(_prev(t=1), x)
     with pytest.raises(ValueError, match="temporal_frame"):
-        MapTRLite(rig, grid, temporal_frame=0, **TINY)
+        tiny_model("baseline", temporal_frame=0)
