@@ -9,7 +9,7 @@ JOBS ?= 2
 # test worker processes (one torch thread each; files are spread over them whole)
 TEST_JOBS ?= 2
 
-.PHONY: install demo study test bench lint clean
+.PHONY: install demo study test test-fast bench lint clean
 
 install: $(STAMP)
 
@@ -35,8 +35,14 @@ demo: install
 study: install
 	$(BIN)/python -m safemap_geo.cli.study --jobs $(JOBS)
 
+# the full suite (what CI runs), with the 15 slowest tests listed
 test: install
-	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile --durations=15
+
+# the suite without the tests marked slow (training runs, notebooks, CLI end to end)
+test-fast: install
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile -m "not slow" \
+		--durations=15
 
 bench: install
 	$(BIN)/python benchmarks/run_all.py

@@ -8,6 +8,7 @@ from safemap_geo.cli.evaluate import load_model, resolve_eval_checkpoint
 CAMS = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT"]
 
 
+@pytest.mark.slow
 def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     out = tmp_path / "eval"
     run_cli(
@@ -83,6 +84,7 @@ def test_eval_writes_report_rows_and_pictures(trained_run, tmp_path, run_cli):
     assert all(e["cpu_capability"] and e["torch_threads"] >= 1 for e in scorings)
 
 
+@pytest.mark.slow
 def test_eval_without_checkpoint_is_a_clear_error(run_cli):
     proc = run_cli(
         "safemap_geo.cli.evaluate", "hydra.run.dir=/tmp/safemap-eval-should-not-exist", check=False
@@ -91,6 +93,7 @@ def test_eval_without_checkpoint_is_a_clear_error(run_cli):
     assert "ckpt_path is required" in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_previous_frame_ablation_on_single_frames_is_a_clear_error(trained_run, tmp_path, run_cli):
     proc = run_cli(
         "safemap_geo.cli.evaluate",
@@ -118,6 +121,7 @@ def test_checkpoint_errors(tmp_path):
         load_model(tmp_path / "foreign.ckpt")
 
 
+@pytest.mark.slow
 def test_load_model_rebuilds_the_trained_network(trained_run):
     model, saved, ckpt = load_model(trained_run)
     assert not model.training
@@ -125,6 +129,7 @@ def test_load_model_rebuilds_the_trained_network(trained_run):
     assert type(model).__name__ == "MapTRLite" and model.num_vec == 10
 
 
+@pytest.mark.slow
 def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction_off(
     trained_run, tmp_path, run_cli, tiny_train_overrides
 ):
@@ -177,6 +182,7 @@ def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction
     )
 
 
+@pytest.mark.slow
 def test_evaluate_checkpoint_returns_the_predictions_behind_the_report(trained_run, tmp_path):
     import hydra
 

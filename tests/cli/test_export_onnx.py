@@ -27,6 +27,7 @@ def test_export_a_trained_checkpoint(trained_run, run_cli, tmp_path):
     assert runner.kind == "baseline" and len(runner.cameras) == 6 and runner.image_size == (32, 64)
 
 
+@pytest.mark.slow
 def test_user_errors_are_one_line(run_cli, tmp_path):
     proc = run_cli(
         "safemap_geo.cli.export_onnx",

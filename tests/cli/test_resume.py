@@ -148,6 +148,7 @@ def test_sigterm_writes_last_exits_143_and_the_same_command_resumes(
     assert _max_abs_diff(straight("baseline"), _ckpt(tmp_path)["state_dict"]) == 0.0
 
 
+@pytest.mark.slow
 def test_nonfinite_loss_stops_naming_step_and_terms_and_keeps_finite_checkpoints(
     tmp_path, run_cli, tiny_train_overrides
 ):

@@ -91,6 +91,7 @@ def test_bad_values_raise_naming_the_key(override, match):
         check_config(_compose("train", [override]))
 
 
+@pytest.mark.slow
 def test_fast_dev_run_through_the_cli(tmp_path, run_cli, tiny_train_overrides):
     proc = run_cli(
         "safemap_geo.cli.train",
@@ -103,6 +104,7 @@ def test_fast_dev_run_through_the_cli(tmp_path, run_cli, tiny_train_overrides):
     assert (tmp_path / ".hydra" / "config.yaml").is_file()
 
 
+@pytest.mark.slow
 def test_trained_run_writes_best_and_last(trained_run):
     ckpts = trained_run / "checkpoints"
     assert sorted(p.name for p in ckpts.iterdir()) == ["best.ckpt", "last.ckpt"]
@@ -117,6 +119,7 @@ def test_trained_run_writes_best_and_last(trained_run):
     assert start["cpu_capability"] and start["torch_threads"] >= 1
 
 
+@pytest.mark.slow
 def test_resume_after_crash_continues_from_checkpoint(tmp_path, run_cli, tiny_train_overrides):
     run = [*tiny_train_overrides, "trainer.val_check_interval=2", f"hydra.run.dir={tmp_path}"]
     crash = ["+callbacks.crash._target_=crash_callback.CrashAfterStep", "+callbacks.crash.step=3"]
@@ -151,6 +154,7 @@ def header_index(header: str, name: str) -> int:
     return header.split(",").index(name)
 
 
+@pytest.mark.slow
 def test_ddp_cpu_smoke_run(tmp_path, run_cli, tiny_train_overrides):
     proc = run_cli(
         "safemap_geo.cli.train",
@@ -168,6 +172,7 @@ def test_ddp_cpu_smoke_run(tmp_path, run_cli, tiny_train_overrides):
     assert "val/mAP" in (tmp_path / "csv" / "version_0" / "metrics.csv").read_text()
 
 
+@pytest.mark.slow
 def test_ablation_sweep_evaluates_each_run_and_gathers(tmp_path, run_cli, tiny_train_overrides, monkeypatch):
     import shutil
 
@@ -202,6 +207,7 @@ def test_ablation_sweep_evaluates_each_run_and_gathers(tmp_path, run_cli, tiny_t
     assert "abl [ablation=one_layer]" in proc.stdout and "abl [ablation=two_layers]" in proc.stdout
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_differently_configured_network(
     trained_run, tmp_path, run_cli, tiny_train_overrides
 ):

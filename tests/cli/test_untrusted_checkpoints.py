@@ -75,6 +75,7 @@ def _edits(sb):
     "case",
     ["pickle", "copyfile", "io_open", "in_package_not_a_model", "nested_in_model", "nested_in_data", "grid"],
 )
+@pytest.mark.slow
 def test_crafted_checkpoints_are_refused_and_change_nothing(trained_run, sandbox, case):
     before = _snapshot(sandbox)
     path = sandbox / f"evil_{case}.ckpt"

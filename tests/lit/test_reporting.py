@@ -73,6 +73,7 @@ def test_merge_keeps_other_seeds_of_a_model():
     assert sorted((r["seed"], r["mAP"]) for r in merged) == [(0, 0.4), (1, 0.6)]
 
 
+@pytest.mark.slow
 def test_parallel_writers_into_one_report_keep_every_row(tmp_path):
     """Evaluations writing into one folder at once (a joblib sweep): the lock keeps every model's rows."""
     import multiprocessing as mp

@@ -151,6 +151,7 @@ def _overfit_data(rng: np.random.Generator, n: int = 4):
     return gt_pts, gt_labels
 
 
+@pytest.mark.slow
 def test_overfits_four_samples(rig_32x88, one_thread):
     """4 random-image samples with 3 GT vectors each: Chamfer mAP >= 0.9 on them within 300 steps."""
     model = _model(rig_32x88)

@@ -260,6 +260,7 @@ EXPECTED = {
 }
 
 
+@pytest.mark.slow
 def test_every_ablation_composes_and_sweeps(hydra_conf):
     files = sorted(p.stem for p in (CONF / "ablation").glob("*.yaml"))
     assert files == sorted([*EXPECTED, "base"])  # base: what the sweeps share, not a sweep itself
