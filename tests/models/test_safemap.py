@@ -11,31 +11,14 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
-from tiny_models import TINY
+from tiny_models import GPVR_TINY, TINY
 
-from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.lit.builders import build_model
 from safemap_geo.lit.checkpoint import load_baseline_weights
 from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap, pv_feature_size
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
-GPVR_TINY = dict(num_points=4, num_heads=2, num_blocks=1)
-
-
-@pytest.fixture(scope="module")
-def rig() -> CameraRig:
-    return CameraRig.nuscenes((32, 96)).to(dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def grid() -> BevGrid:
-    return BevGrid(resolution=3.0)
-
-
-def _model(rig, grid, seed=0, gpvr=None, dbevc=None, **kw) -> SafeMap:
-    torch.manual_seed(seed)
-    return SafeMap(rig, grid, gpvr={**GPVR_TINY, **(gpvr or {})}, dbevc=dbevc, **{**TINY, **kw})
 
 
 def _images(b=2, seed=0):
@@ -49,16 +32,16 @@ def _mask(b, missing):
     return m
 
 
-def _baseline_from(model: SafeMap, rig, grid) -> MapTRLite:
-    base = MapTRLite(rig, grid, **TINY)
+def _baseline_from(model: SafeMap, tiny_model) -> MapTRLite:
+    base = tiny_model("baseline")
     base.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("gpvr.")})
     return base
 
 
 # ---------------------------------------------------------------------------------------------- forward
-def test_full_views_is_exactly_the_baseline_path(rig, grid, monkeypatch):
-    model = _model(rig, grid).eval()
-    base = _baseline_from(model, rig, grid).eval()
+def test_full_views_is_exactly_the_baseline_path(tiny_model, monkeypatch):
+    model = tiny_model("safemap").eval()
+    base = _baseline_from(model, tiny_model).eval()
     monkeypatch.setattr(
         model.gpvr, "forward", lambda *a, **k: pytest.fail("G-PVR ran with every view present")
     )
@@ -73,8 +56,8 @@ def test_full_views_is_exactly_the_baseline_path(rig, grid, monkeypatch):
     assert model.pv_size == (2, 6) == pv_feature_size((32, 96), 16)
 
 
-def test_eval_with_missing_views_runs_gpvr(rig, grid):
-    model = _model(rig, grid).eval()
+def test_eval_with_missing_views_runs_gpvr(tiny_model):
+    model = tiny_model("safemap").eval()
     calls = []
     model.gpvr.register_forward_hook(lambda mod, inp, out: calls.append(out.camera.tolist()))
     x = _images()
@@ -88,15 +71,15 @@ def test_eval_with_missing_views_runs_gpvr(rig, grid):
         rec = model.reconstruct(model.extract_pv(x, mask), mask)
     assert rec.features.shape == (3, 16, 2, 6) and rec.camera.tolist() == [0, 3, 5]
     # G-PVR off: the baseline's masked path
-    off = _model(rig, grid, gpvr={"enabled": False}).eval()
-    base = _baseline_from(off, rig, grid).eval()
+    off = tiny_model("safemap", gpvr={"enabled": False}).eval()
+    base = _baseline_from(off, tiny_model).eval()
     with torch.no_grad():
         assert torch.equal(off(x, mask)["pred_logits"], base(x, mask)["pred_logits"])
 
 
 @pytest.mark.parametrize("norm", ["gn", "bn"])
-def test_training_losses_and_the_student_never_sees_missing_views(rig, grid, norm):
-    model = _model(rig, grid, norm=norm).train()
+def test_training_losses_and_the_student_never_sees_missing_views(tiny_model, norm):
+    model = tiny_model("safemap", norm=norm).train()
     assert model._share_pv() == (norm == "gn")  # BatchNorm in training mode mixes views: two passes
     x = _images(seed=1).requires_grad_(True)
     mask = _mask(2, {0: [0], 1: [4]})
@@ -123,9 +106,9 @@ def test_training_losses_and_the_student_never_sees_missing_views(rig, grid, nor
     assert not torch.equal(a["aux_losses"]["loss_rec"], b["aux_losses"]["loss_rec"])
 
 
-def test_teacher_runs_without_gradient(rig, grid):
+def test_teacher_runs_without_gradient(tiny_model):
     for shared in (True, False):
-        model = _model(rig, grid, norm="gn", shared_pv=shared).train()
+        model = tiny_model("safemap", norm="gn", shared_pv=shared).train()
         bev_calls: list[tuple[bool, bool]] = []
 
         def hook(mod, inp, out, calls=bev_calls):
@@ -137,38 +120,38 @@ def test_teacher_runs_without_gradient(rig, grid):
         assert bev_calls == [(True, True), (False, False)]
 
 
-def test_training_without_missing_views_has_zero_aux_losses(rig, grid):
-    model = _model(rig, grid).train()
+def test_training_without_missing_views_has_zero_aux_losses(tiny_model):
+    model = tiny_model("safemap").train()
     out = model(_images(), None)
     assert float(out["aux_losses"]["loss_rec"]) == 0.0 and float(out["aux_losses"]["loss_cor"]) == 0.0
 
 
-def test_module_flags_and_samplers(rig, grid):
+def test_module_flags_and_samplers(tiny_model):
     x, mask = _images(), _mask(2, {1: [1]})
-    off = _model(rig, grid, gpvr={"enabled": False}).train()
+    off = tiny_model("safemap", gpvr={"enabled": False}).train()
     aux = off(x, mask)["aux_losses"]
     assert off.gpvr is None and float(aux["loss_rec"]) == 0.0 and float(aux["loss_cor"].detach()) > 0
     with pytest.raises(ValueError, match="disabled"):
         off.reconstruct(torch.zeros(1, 6, 16, 2, 6), mask[:1])
-    no_cor = _model(rig, grid, dbevc={"enabled": False}).train()
+    no_cor = tiny_model("safemap", dbevc={"enabled": False}).train()
     aux = no_cor(x, mask)["aux_losses"]
     assert float(aux["loss_cor"]) == 0.0 and float(aux["loss_rec"].detach()) > 0
-    mean = _model(rig, grid, gpvr={"sampler": "mean"}).train()
+    mean = tiny_model("safemap", gpvr={"sampler": "mean"}).train()
     aux = mean(x, mask)["aux_losses"]
     assert float(aux["loss_rec"]) == 0.0 and float(aux["loss_cor"].detach()) > 0
-    kl = _model(rig, grid, dbevc={"distance": "kl", "weight": 2.0}).train()
+    kl = tiny_model("safemap", dbevc={"distance": "kl", "weight": 2.0}).train()
     assert float(kl(x, mask)["aux_losses"]["loss_cor"].detach()) > 0
     # weights scale the losses
-    a = _model(rig, grid, seed=3, norm="gn").train()
-    b = _model(rig, grid, seed=3, norm="gn", gpvr={"rec_weight": 0.1}, dbevc={"weight": 10.0}).train()
+    a = tiny_model("safemap", seed=3, norm="gn").train()
+    b = tiny_model("safemap", seed=3, norm="gn", gpvr={"rec_weight": 0.1}, dbevc={"weight": 10.0}).train()
     la, lb = a(x, mask)["aux_losses"], b(x, mask)["aux_losses"]
     assert torch.allclose(lb["loss_rec"], 2 * la["loss_rec"]) and torch.allclose(
         lb["loss_cor"], 2 * la["loss_cor"]
     )
 
 
-def test_teacher_images_and_black_teacher(rig, grid):
-    model = _model(rig, grid, norm="gn").train()
+def test_teacher_images_and_black_teacher(tiny_model):
+    model = tiny_model("safemap", norm="gn").train()
     x, mask = _images(), _mask(2, {0: [3]})
     dropped = x * mask[:, :, None, None, None]
     with pytest.warns(UserWarning, match="black"):
@@ -182,18 +165,18 @@ def test_teacher_images_and_black_teacher(rig, grid):
         model(dropped, mask, teacher_images=x[:1])
 
 
-def test_bad_inputs_and_options(rig, grid):
-    model = _model(rig, grid)
+def test_bad_inputs_and_options(tiny_model):
+    model = tiny_model("safemap")
     with pytest.raises(ValueError, match="view_mask"):
         model(_images(), torch.ones(2, 5, dtype=torch.bool))
     with pytest.raises(ValueError, match="all views missing"):
         model(_images(), torch.zeros(2, 6, dtype=torch.bool))
     with pytest.raises(ValueError, match="unknown gpvr keys"):
-        SafeMap(rig, grid, gpvr={"simga": 3}, **TINY)
+        tiny_model("safemap", gpvr={"simga": 3})
     with pytest.raises(ValueError, match="unknown dbevc keys"):
-        SafeMap(rig, grid, dbevc={"dist": "mse"}, **TINY)
+        tiny_model("safemap", dbevc={"dist": "mse"})
     with pytest.raises(ValueError, match="shared_pv"):
-        SafeMap(rig, grid, shared_pv="yes", **TINY)
+        tiny_model("safemap", shared_pv="yes")
 
 
 # ---------------------------------------------------------------------------------------------- checkpoints
@@ -209,12 +192,11 @@ def _config(init_from):
     return OmegaConf.create({"model": {**model, "gpvr": GPVR_TINY, "init_from": str(init_from), **TINY}})
 
 
-def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
-    torch.manual_seed(5)
-    base = MapTRLite(rig, grid, **TINY)
+def test_load_baseline_weights_from_a_lightning_checkpoint(tiny_model, tmp_path):
+    base = tiny_model("baseline", seed=5)
     path = tmp_path / "base.ckpt"
     torch.save({"state_dict": {f"model.{k}": v for k, v in base.state_dict().items()}, "epoch": 1}, path)
-    model = _model(rig, grid, seed=9)
+    model = tiny_model("safemap", seed=9)
     gpvr_before = {k: v.clone() for k, v in model.gpvr.state_dict().items()}
     info = load_baseline_weights(model, path)
     assert all(k.startswith("gpvr.") for k in info["missing"])
@@ -229,7 +211,7 @@ def test_load_baseline_weights_from_a_lightning_checkpoint(rig, grid, tmp_path):
     # errors name the problem
     with pytest.raises(ValueError, match="no such checkpoint"):
         load_baseline_weights(model, tmp_path / "nope.ckpt")
-    other = MapTRLite(rig, grid, **{**TINY, "pv_channels": 8})
+    other = tiny_model("baseline", pv_channels=8)
     torch.save(
         {"state_dict": {f"model.{k}": v for k, v in other.state_dict().items()}}, tmp_path / "other.ckpt"
     )
@@ -292,6 +274,7 @@ EXPECTED = {
 }
 
 
+@pytest.mark.slow
 def test_every_ablation_composes_and_sweeps(hydra_conf):
     files = sorted(p.stem for p in (CONF / "ablation").glob("*.yaml"))
     assert files == sorted([*EXPECTED, "base"])  # base: what the sweeps share, not a sweep itself
