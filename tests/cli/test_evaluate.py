@@ -246,3 +246,31 @@ def test_the_scenes_scored_do_not_follow_the_training_seed():
     assert "seed" not in eval_data_config(saved, cfg())
     with pytest.raises(ValueError, match=r"split must be one of \['test', 'val'\], got 'train'"):
         check_split("train")
+
+
+@pytest.mark.slow
+def test_a_checkpoint_saved_under_earlier_class_paths_loads_and_evaluates(trained_run, tmp_path):
+    """A run saved when the data module lived at ``safemap_geo.data.datamodule`` (and a fine-tune kept its
+    ``model.init_from``) evaluates as it did: the saved targets are rewritten to the current paths."""
+    import hydra
+
+    from safemap_geo.lit.evaluation import evaluate_checkpoint, load_trained
+    from safemap_geo.lit.trusted import MOVED_TARGETS
+    from safemap_geo.utils.paths import config_dir
+
+    ckpt = torch.load(trained_run / "checkpoints" / "last.ckpt", weights_only=False)
+    old = "safemap_geo.data.datamodule.SynthRoadDataModule"
+    ckpt["run_config"]["data"]["_target_"] = old
+    ckpt["run_config"]["model"]["init_from"] = str(tmp_path / "gone.ckpt")  # not followed, not an argument
+    path = tmp_path / "old.ckpt"
+    torch.save(ckpt, path)
+    trained = load_trained(path)
+    assert trained.saved.data._target_ == MOVED_TARGETS[old] and "init_from" not in trained.saved.model
+    overrides = [f"ckpt_path={path}", f"paths.output_dir={tmp_path / 'eval'}", "split=val", "data.val_size=2"]
+    overrides += ["eval.conditions=[full]", "eval.num_vis=0"]
+    with hydra.initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        ev = evaluate_checkpoint(hydra.compose("eval", overrides=overrides))
+        again = evaluate_checkpoint(
+            hydra.compose("eval", overrides=[f"ckpt_path={trained_run}", *overrides[1:]])
+        )
+    assert [r["mAP"] for r in ev.report["results"]] == [r["mAP"] for r in again.report["results"]]

@@ -25,61 +25,24 @@ from safemap_geo.utils.paths import config_dir
 __all__ = ["export", "main"]
 
 log = get_logger("safemap_geo.cli.export")
-FORMATS = ("nuscenes", "av2")
 
 
 def export(cfg: DictConfig) -> dict[str, Any]:
-    """Export the SynthRoad splits of ``cfg``; returns the exporter's summary."""
-    from safemap_geo.data import SynthRoad
+    """Export the SynthRoad splits of ``cfg`` (:func:`~safemap_geo.data.real.export.export_synthroad`);
+    returns the exporter's summary."""
+    from safemap_geo.data.real.export import export_synthroad
 
-    if cfg.get("out") in (None, "", "???"):
-        raise ValueError("out is required: safemap-export out=<root to write>")
-    if cfg.format not in FORMATS:
-        raise ValueError(f"format must be one of {list(FORMATS)}, got {cfg.format!r}")
-    size = tuple(int(v) for v in cfg.image_size)
-    datasets = {}
-    for split in ("train", "val"):
-        n = int(cfg.get(f"{split}_size") or 0)
-        if n < 0:
-            raise ValueError(f"{split}_size must be >= 0, got {n}")
-        if n:
-            datasets[split] = SynthRoad(split, n, seed=int(cfg.seed), rig=str(cfg.rig), image_size=size)
-    if not datasets:
-        raise ValueError("nothing to export: train_size and val_size are both 0")
+    keys = ("train_size", "val_size", "seed", "rig", "image_size", "version", "pose_seed", "jpeg_quality")
+    options = {k: cfg[k] for k in keys if k in cfg}
+    summary = export_synthroad(cfg.get("out"), cfg.format, overwrite=bool(cfg.get("overwrite")), **options)
     if cfg.format == "av2":
-        from safemap_geo.data.real.export_av2 import export_av2
-
-        summary = export_av2(
-            str(cfg.out),
-            datasets,
-            seed=int(cfg.pose_seed),
-            jpeg_quality=int(cfg.jpeg_quality),
-            overwrite=bool(cfg.overwrite),
-        )
-        log.info(
-            "wrote Argoverse 2 logs at %s: %s",
-            summary["root"],
-            ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items()),
-        )
-        return summary
-    from safemap_geo.data.real.export_nuscenes import export_nuscenes
-
-    summary = export_nuscenes(
-        str(cfg.out),
-        datasets,
-        version=str(cfg.version),
-        seed=int(cfg.pose_seed),
-        jpeg_quality=int(cfg.jpeg_quality),
-        overwrite=bool(cfg.overwrite),
-    )
-    log.info(
-        "wrote a nuScenes %s root at %s: %s",
-        summary["version"],
-        summary["root"],
-        ", ".join(
+        samples = ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items())
+        log.info("wrote Argoverse 2 logs at %s: %s", summary["root"], samples)
+    else:
+        samples = ", ".join(
             f"{k} {v} samples in {len(summary['scenes'][k])} scenes" for k, v in summary["samples"].items()
-        ),
-    )
+        )
+        log.info("wrote a nuScenes %s root at %s: %s", summary["version"], summary["root"], samples)
     return summary
 
 

@@ -2,8 +2,7 @@
 
     python -m safemap_geo.cli.gpvr_figure --missing CAM_FRONT --out runs/demo/gpvr_reference_points.png
 
-The samplers are the ones SafeMap builds (seeded, deterministic); the panorama is a rendered SynthRoad
-validation sample with every other camera available.
+The figure is :func:`safemap_geo.lit.gpvr_figure.reference_point_figure`.
 """
 
 from __future__ import annotations
@@ -12,73 +11,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-
-from safemap_geo.data import SynthRoad
-from safemap_geo.models.panorama import build_panorama, panorama_layout
-from safemap_geo.models.safemap import pv_feature_size
-from safemap_geo.models.samplers import ImageSampler, RaySampler
-from safemap_geo.viz.panorama import plot_panorama_points
-
-__all__ = ["main", "reference_point_figure"]
-
-
-def _segments(layout, names: Sequence[str]) -> list[tuple[str, float, float]]:
-    """(camera name, start, end) runs of the layout's columns as fractions of the panorama width."""
-    cam = layout.camera.tolist()
-    t, out, start = len(cam), [], 0
-    for i in range(1, t + 1):
-        if i == t or cam[i] != cam[start]:
-            out.append((names[cam[start]], start / t, i / t))
-            start = i
-    return out
-
-
-def reference_point_figure(
-    missing: str = "CAM_FRONT",
-    image_size=(128, 352),
-    stride: int = 16,
-    num_points: int = 8,
-    sigma: float = 3.0,
-    sigma_deg: float | None = None,
-    seed: int = 0,
-):
-    """The figure: one panorama, image sampler points (red) and ray sampler points (blue).
-
-    Args:
-        missing: the missing camera (nuScenes names).
-        image_size: (H, W) of the rendered images; PV features are (H / stride, W / stride).
-        num_points: reference points per query; sigma: image sampler std (feature columns);
-        sigma_deg: ray sampler azimuth std (deg; None = half the missing camera's hfov); seed: sampler seed.
-    """
-    ds = SynthRoad("val", 1, seed=seed, image_size=tuple(image_size))
-    rig, images = ds.rig, ds[0]["images"]
-    h, w = pv_feature_size(rig.image_size, stride)
-    m = rig.index(missing)
-    available = [n for n in rig.names if n != missing]
-    layout = panorama_layout(rig, missing, available, w)
-    layout_img = panorama_layout(rig, missing, available, rig.image_size[1])
-    pano = build_panorama(images[None], layout_img.flat_index()[None])[0].permute(1, 2, 0).numpy()
-    q = h * w
-    points = {
-        f"image (sigma = {sigma:g} columns)": ImageSampler(q, num_points, sigma=sigma, seed=seed)(
-            layout, h
-        ).numpy(),
-        "ray (sigma = " + ("hfov/2" if sigma_deg is None else f"{sigma_deg:g} deg") + ")": RaySampler(
-            rig, q, num_points, sigma_deg=sigma_deg, seed=seed
-        )(layout, h).numpy(),
-    }
-    fig, ax = plt.subplots(figsize=(12, 2.4))
-    plot_panorama_points(
-        pano,
-        _segments(layout, rig.names),
-        points,
-        centre=layout.centre / layout.total_width,
-        title=f"G-PVR reference points for missing {rig.names[m]}",
-        ax=ax,
-    )
-    fig.tight_layout()
-    return fig
+__all__ = ["main"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -88,6 +21,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--image-size", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
     args = parser.parse_args(argv)
     from safemap_geo.cli.errors import user_errors
+    from safemap_geo.lit.gpvr_figure import reference_point_figure
 
     with user_errors():
         fig = reference_point_figure(args.missing, tuple(args.image_size))

@@ -11,7 +11,7 @@ Resuming (``safemap-train ckpt_path=...``) restores Lightning's ``ModelCheckpoin
 Lightning may later delete (the checkpoint that drops out of the top-k) or report; :func:`vet_resume_state`
 refuses a checkpoint whose saved paths leave the checkpoint folder it names.
 
-Arguments that are file-system paths (``SafeMap.init_from``, ``SynthRoadDataModule.cache_dir``) are data
+Arguments that are file-system paths (a model's ``init_from``, ``SynthRoadDataModule.cache_dir``) are data
 too: they are dropped from the saved config, so they take the class default (none) unless the user's own
 config or command line gives them again. A new model or data-module class that ``safemap-eval`` should
 rebuild from a checkpoint is added to :data:`TRUSTED_TARGETS` (a user's own classes: ``trusted_models``).
@@ -57,8 +57,8 @@ class TrustedTarget:
     path_args: tuple[str, ...] = ()
 
 
-_MAPTR = TrustedTarget("model")
-_SAFEMAP = TrustedTarget("model", path_args=("init_from",))
+#: every model: ``init_from`` (the baseline a fine-tune starts from, read by lit.builders.build_model)
+_MODEL = TrustedTarget("model", path_args=("init_from",))
 _SYNTHROAD = TrustedTarget("data", path_args=("cache_dir",))
 _REAL_DATA = TrustedTarget("data", path_args=("root", "cache_dir"))
 
@@ -66,9 +66,9 @@ _REAL_DATA = TrustedTarget("data", path_args=("root", "cache_dir"))
 #: each under the names the shipped configs use and the defining module's name.
 TRUSTED_TARGETS: Mapping[str, TrustedTarget] = MappingProxyType(
     {
-        "safemap_geo.models.MapTRLite": _MAPTR,
-        "safemap_geo.models.maptr.MapTRLite": _MAPTR,
-        "safemap_geo.models.safemap.SafeMap": _SAFEMAP,
+        "safemap_geo.models.MapTRLite": _MODEL,
+        "safemap_geo.models.maptr.MapTRLite": _MODEL,
+        "safemap_geo.models.safemap.SafeMap": _MODEL,
         "safemap_geo.lit.factories.camera_rig": TrustedTarget("rig"),
         "safemap_geo.lit.factories.bev_grid": TrustedTarget("grid"),
         "safemap_geo.data.SynthRoadDataModule": _SYNTHROAD,
@@ -112,7 +112,7 @@ def _registry(trusted_models: Iterable[str]) -> dict[str, TrustedTarget]:
     for target in trusted_models:
         if not isinstance(target, str) or not target.strip():
             raise ValueError(f"trusted_models: entries must be dotted class paths, got {target!r}")
-        registry.setdefault(target, _MAPTR)
+        registry.setdefault(target, _MODEL)
     return registry
 
 
