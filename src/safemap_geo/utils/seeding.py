@@ -15,12 +15,13 @@ import random
 import numpy as np
 import torch
 
-__all__ = ["derive_seed", "get_rng_states", "make_generator", "seed_all", "set_rng_states"]
+__all__ = ["check_seed", "derive_seed", "get_rng_states", "make_generator", "seed_all", "set_rng_states"]
 
 _MAX_SEED = 2**63 - 1
 
 
-def _check_seed(seed: object, name: str = "seed") -> int:
+def check_seed(seed: object, name: str = "seed") -> int:
+    """``seed`` as an int; ValueError naming ``name`` unless it is an integer >= 0 (not a bool)."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
         raise ValueError(f"{name} must be an integer, got {seed!r}")
     seed = int(seed)
@@ -39,7 +40,7 @@ def seed_all(seed: int, workers: bool = True) -> int:
     Returns:
         The seed.
     """
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     from lightning.pytorch import seed_everything
 
     seed_everything(seed % 2**32, workers=workers, verbose=False)
@@ -56,14 +57,14 @@ def derive_seed(seed: int, *keys: object) -> int:
 
     ``derive_seed(s, a, b)`` differs from ``derive_seed(s, b, a)`` and from ``derive_seed(s, a)``.
     """
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     h = hashlib.sha1(repr((seed,) + tuple(keys)).encode())
     return int.from_bytes(h.digest()[:8], "little") & _MAX_SEED
 
 
 def make_generator(seed: int, *keys: object, device: torch.device | str | None = None) -> torch.Generator:
     """A ``torch.Generator`` seeded by :func:`derive_seed` (``seed`` itself when no keys are given)."""
-    value = derive_seed(seed, *keys) if keys else _check_seed(seed)
+    value = derive_seed(seed, *keys) if keys else check_seed(seed)
     g = torch.Generator(device=device if device is not None else "cpu")
     g.manual_seed(value)
     return g

@@ -47,7 +47,9 @@ import numpy as np
 import torch
 
 from safemap_geo.data.corrupt import ops
+from safemap_geo.data.corrupt.views import check_images, drop_views, random_view_mask
 from safemap_geo.utils.conventions import SEVERITIES
+from safemap_geo.utils.seeding import check_seed
 
 __all__ = [
     "CORRUPTIONS",
@@ -130,72 +132,6 @@ def check_corruption(name: str, severity: str) -> tuple[str, str]:
     return name, severity
 
 
-def _check_images(images: torch.Tensor) -> None:
-    if not isinstance(images, torch.Tensor):
-        raise ValueError(f"images must be a torch.Tensor, got {type(images).__name__}")
-    if images.ndim not in (4, 5) or images.shape[-3] != 3:
-        raise ValueError(f"images must have shape (N, 3, H, W) or (B, N, 3, H, W), got {tuple(images.shape)}")
-    if not images.is_floating_point():
-        raise ValueError(f"images must be a floating-point tensor in [0, 1], got {images.dtype}")
-    if not torch.isfinite(images).all():
-        raise ValueError("images contain NaN or inf")
-
-
-def _check_seed(seed: int, name: str = "seed") -> int:
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or int(seed) < 0:
-        raise ValueError(f"{name} must be an integer >= 0, got {seed!r}")
-    return int(seed)
-
-
-def drop_views(images: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
-    """Black out the views marked False (missing); returns a new tensor.
-
-    Args:
-        images: (N, 3, H, W) or (B, N, 3, H, W).
-        view_mask: bool (N,) or (B, N) (a (N,) mask applies to every sample of a batch); True = available.
-    """
-    _check_images(images)
-    mask = torch.as_tensor(view_mask, device=images.device)
-    if mask.dtype != torch.bool:
-        raise ValueError(f"view_mask must be a bool tensor, got {mask.dtype}")
-    lead = tuple(images.shape[:-3])
-    if tuple(mask.shape) != lead and not (images.ndim == 5 and tuple(mask.shape) == lead[1:]):
-        raise ValueError(
-            f"view_mask must have shape {lead} for images {tuple(images.shape)}, got {tuple(mask.shape)}"
-        )
-    return images * mask.to(images.dtype)[..., None, None, None]
-
-
-def random_view_mask(
-    num_views: int, k: int, generator: np.random.Generator | torch.Generator | int | None = None
-) -> torch.Tensor:
-    """A view mask (N,) bool with exactly ``k`` views missing (False), chosen uniformly.
-
-    Args:
-        num_views: N >= 1.
-        k: number of missing views, 0 <= k <= N.
-        generator: a numpy ``Generator``, a ``torch.Generator``, an int seed, or None (seed 0).
-    """
-    if int(num_views) < 1:
-        raise ValueError(f"num_views must be >= 1, got {num_views}")
-    if not 0 <= int(k) <= int(num_views):
-        raise ValueError(f"k must be in [0, {num_views}], got {k}")
-    n, k = int(num_views), int(k)
-    if isinstance(generator, torch.Generator):
-        drop = torch.randperm(n, generator=generator)[:k]
-    else:
-        if generator is None or isinstance(generator, int | np.integer):
-            generator = np.random.default_rng(_check_seed(0 if generator is None else generator))
-        if not isinstance(generator, np.random.Generator):
-            raise ValueError(
-                f"generator must be a numpy Generator, torch.Generator or int, got {type(generator).__name__}"
-            )
-        drop = torch.as_tensor(generator.permutation(n)[:k], dtype=torch.long)
-    mask = torch.ones(n, dtype=torch.bool)
-    mask[drop] = False
-    return mask
-
-
 def camera_crash_views(
     num_cameras: int, severity: str, seed: int = 0, protocol: str = DEFAULT_PROTOCOL
 ) -> tuple[int, ...]:
@@ -210,7 +146,7 @@ def camera_crash_views(
         raise ValueError(f"num_cameras must be >= 1, got {num_cameras}")
     count = int(PARAMETERS["camera_crash"][severity])
     ss = np.random.SeedSequence(
-        _check_seed(seed), spawn_key=(CORRUPTIONS.index("camera_crash"), SEVERITIES.index(severity))
+        check_seed(seed), spawn_key=(CORRUPTIONS.index("camera_crash"), SEVERITIES.index(severity))
     )
     rng = np.random.default_rng(ss)
     if protocol == "mapbench_code":
@@ -227,9 +163,9 @@ def _sample_rng(seed: int, name: str, severity: str, split: str, index: int) -> 
         CORRUPTIONS.index(name),
         SEVERITIES.index(severity),
         _SPLIT_KEYS[split],
-        _check_seed(index, "index"),
+        check_seed(index, "index"),
     )
-    return np.random.default_rng(np.random.SeedSequence(_check_seed(seed), spawn_key=key))
+    return np.random.default_rng(np.random.SeedSequence(check_seed(seed), spawn_key=key))
 
 
 def frame_lost_mask(
@@ -367,8 +303,8 @@ def corrupt(
     """
     check_corruption(name, severity)
     check_protocol(protocol)
-    _check_images(images)
-    _check_seed(seed)
+    check_images(images)
+    check_seed(seed)
     if resolution not in RESOLUTIONS:
         raise ValueError(
             f"unknown corruption resolution {resolution!r}; valid resolutions are {list(RESOLUTIONS)}"
@@ -378,7 +314,7 @@ def corrupt(
     if images.ndim == 4:
         if not isinstance(index, int | np.integer):
             raise ValueError(f"index must be an int for one sample, got {index!r}")
-        return _corrupt_one(images, name, severity, seed, _check_seed(index, "index"), split, *args)
+        return _corrupt_one(images, name, severity, seed, check_seed(index, "index"), split, *args)
     b = images.shape[0]
     indices = (
         [int(index) + i for i in range(b)] if isinstance(index, int | np.integer) else [int(i) for i in index]

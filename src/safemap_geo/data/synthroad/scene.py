@@ -193,6 +193,113 @@ def _zebra(road: Road, s: float, width: float, stripe: float, period: float):
     return rect, stripes
 
 
+def _place_ego(rng: np.random.Generator, cfg: SceneConfig, main: Road, s_ego: float) -> tuple[Road, int]:
+    """The main road in the ego frame (cropped to the scene) and the ego's lane: a right-hand lane that
+    exists all around the ego (never a tapering one), a small lateral offset and yaw."""
+    near = np.abs(main.s - s_ego) <= 40.0
+    n_lanes = max(1, int(np.floor(main.n_right[near].min() + 1e-6)))
+    lane = int(rng.integers(0, n_lanes))
+    lateral = -(lane + 0.5) * main.lane_width + float(np.clip(rng.normal(0.0, 0.25), -0.5, 0.5))
+    c_ego, h_ego, _, _ = main.at(s_ego)
+    p_ego = c_ego + lateral * np.array([-np.sin(h_ego), np.cos(h_ego)])
+    yaw_ego = h_ego + np.deg2rad(float(np.clip(rng.normal(0.0, 2.0), -5.0, 5.0)))
+    return _crop(main.transformed(p_ego, yaw_ego), radius=float(np.hypot(*cfg.extent)) + 40.0), lane
+
+
+def _junction(
+    rng: np.random.Generator, cfg: SceneConfig, main: Road, s_junction: float, corner_r: float, zebra_w: float
+) -> tuple[Road, list[tuple[Road, float]], dict]:
+    """The crossing road of a junction at ``s_junction`` on ``main`` (X, T-left or T-right), the crossings
+    planned on its arms ``(road, arc length)`` and its ``info`` entries."""
+    kind = "X" if rng.random() < cfg.p_cross else ("T-left" if rng.random() < 0.5 else "T-right")
+    c_j, h_j, wl_j, wr_j = main.at(s_junction)
+    delta = np.deg2rad(rng.uniform(-15.0, 15.0))
+    phi = h_j + np.pi / 2 + delta
+    wc = rng.uniform(*cfg.lane_width)
+    nc = 1 + choice_index(rng, (0.6, 0.4))
+    length = 150.0
+    s_range = {"X": (-length, length), "T-left": (0.0, length), "T-right": (-length, 0.0)}[kind]
+    style = ["double", "solid", "dashed"][choice_index(rng, (0.4, 0.3, 0.3))]
+    cross_road = _crop(
+        straight_road(c_j, phi, s_range, wc, nc, nc, style), float(np.hypot(*cfg.extent)) + 40.0
+    )
+    s_jc = -s_range[0]  # the junction's arc length on the crossing road
+    half_c = nc * wc
+    tan_d, cos_d = abs(np.tan(delta)), np.cos(delta)
+    specs: list[tuple[Road, float]] = []  # each crossing clears the rounded corner
+    d_main = half_c / cos_d + max(wl_j, wr_j) * tan_d + 0.6 * corner_r + zebra_w / 2 + 0.8
+    for sign in (-1.0, 1.0):
+        if rng.random() < cfg.p_zebra_arm:
+            specs.append((main, s_junction + sign * d_main))
+    for sign in {"X": (-1.0, 1.0), "T-left": (1.0,), "T-right": (-1.0,)}[kind]:
+        d_c = (wl_j if sign > 0 else wr_j) / cos_d + half_c * tan_d + 0.6 * corner_r + zebra_w / 2 + 0.8
+        if rng.random() < cfg.p_zebra_arm:
+            specs.append((cross_road, s_jc + sign * d_c))
+    return cross_road, specs, {"junction": kind, "cross_lanes": nc}
+
+
+def _road_area(roads: list[Road], cfg: SceneConfig, corner_r: float) -> tuple[Polygon, list]:
+    """The road area clipped to the scene region (junction corners rounded by a morphological closing) and
+    each road's clipped polygon."""
+    ex, ey = cfg.extent
+    region = box(-ex - 25.0, -ey - 25.0, ex + 25.0, ey + 25.0)
+    polys = []
+    for r in roads:  # fewer vertices on straight stretches make every later buffer cheaper
+        p = shapely.simplify(r.polygon(), 0.01, preserve_topology=False)
+        polys.append((p if p.is_valid else r.polygon()).intersection(region))
+    area = shapely.union_all(polys)
+    if len(roads) > 1:
+        area = area.buffer(corner_r, quad_segs=6).buffer(-corner_r, quad_segs=6)
+    if area.geom_type != "Polygon":
+        area = max(getattr(area, "geoms", [area]), key=lambda g: g.area)
+    return area, polys
+
+
+def _crossings(specs, main: Road, s_ego: float, width: float, stripe: float, period: float):
+    """``(outlines, stripes, outline polygons)`` of the planned crossings that fit on their road and are
+    not under the ego car."""
+    crossings, stripes, polygons = [], [], []
+    for road, s_z in specs:
+        if not (road.s[0] + 5.0 < s_z < road.s[-1] - 5.0):
+            continue
+        if road is main and abs(s_z - s_ego) < width / 2 + 5.0:
+            continue
+        rect, st = _zebra(road, s_z, width, stripe, period)
+        crossings.append(rect)
+        stripes += st
+        polygons.append(Polygon(rect))
+    return crossings, stripes, polygons
+
+
+def _dividers(app: np.random.Generator, cfg: SceneConfig, roads: list[Road], polys, zebras, corner_r: float):
+    """The painted dividers of every road, cut at the junction and around the crossings, with their paint."""
+    wv = int(app.integers(205, 246))
+    white = (wv, wv, wv - int(app.integers(0, 12)))
+    yellow = (int(app.integers(215, 245)), int(app.integers(180, 212)), int(app.integers(50, 110)))
+    centre_colour = yellow if app.random() < 0.6 else white
+    mark_w = app.uniform(0.2, 0.28)
+    dash = (app.uniform(2.0, 3.5), app.uniform(3.0, 6.0))
+    zebra_cut = [shapely.union_all([p.buffer(0.5) for p in zebras])] if zebras else []
+    # each road is cut where the other one runs (the junction)
+    others = [[polys[1 - i].buffer(corner_r + 1.0, quad_segs=4)] if len(roads) > 1 else [] for i in range(2)]
+    ex, ey = cfg.extent
+    scene_box = box(-ex - 5.0, -ey - 5.0, ex + 5.0, ey + 5.0)
+    dividers: list[Divider] = []
+    for road, cuts in zip(roads, others, strict=False):
+        cut = shapely.union_all(cuts + zebra_cut)
+        for line, kind in _divider_lines(road):
+            geom = line.intersection(scene_box)
+            if not cut.is_empty:
+                geom = geom.difference(cut)
+            for piece in line_parts(geom):
+                if piece.length < 1.0:
+                    continue
+                pts = np.asarray(piece.coords, dtype=np.float64)
+                style, colour = (road.centre_style, centre_colour) if kind == "centre" else ("dashed", white)
+                dividers.append(Divider(pts, style, colour, mark_w, dash, app.uniform(0, 9)))
+    return dividers
+
+
 def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
     """Generate the scene of ``scene_seed`` (an int >= 0). Deterministic; no global random state is used.
 
@@ -212,18 +319,7 @@ def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
     s_ego = 160.0
     has_junction = rng.random() < cfg.p_junction
     s_junction = s_ego + rng.uniform(-30.0, 45.0) if has_junction else None
-    main = _main_road(rng, cfg, s_ego, s_junction)
-
-    # ego pose on a right-hand lane
-    _, h0, _, wr0 = main.at(s_ego)
-    near = np.abs(main.s - s_ego) <= 40.0  # a lane that exists all around the ego (never a tapering one)
-    n_lanes = max(1, int(np.floor(main.n_right[near].min() + 1e-6)))
-    lane = int(rng.integers(0, n_lanes))
-    lateral = -(lane + 0.5) * main.lane_width + float(np.clip(rng.normal(0.0, 0.25), -0.5, 0.5))
-    c_ego, h_ego, _, _ = main.at(s_ego)
-    p_ego = c_ego + lateral * np.array([-np.sin(h_ego), np.cos(h_ego)])
-    yaw_ego = h_ego + np.deg2rad(float(np.clip(rng.normal(0.0, 2.0), -5.0, 5.0)))
-    main = _crop(main.transformed(p_ego, yaw_ego), radius=float(np.hypot(*cfg.extent)) + 40.0)
+    main, lane = _place_ego(rng, cfg, _main_road(rng, cfg, s_ego, s_junction), s_ego)
     roads = [main]
     info: dict = {"junction": "none", "lanes": (int(main.n_right[0]), int(main.n_left[0])), "ego_lane": lane}
 
@@ -231,102 +327,21 @@ def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
     zebra_w = rng.uniform(3.0, 5.0)
     stripe_w = rng.uniform(0.45, 0.6)
     stripe_p = stripe_w + rng.uniform(0.45, 0.7)
-    cut_main: list = []
-    cross_road = None
     zebra_specs: list[tuple[Road, float]] = []
     if has_junction:
-        kind = "X" if rng.random() < cfg.p_cross else ("T-left" if rng.random() < 0.5 else "T-right")
-        info["junction"] = kind
-        c_j, h_j, wl_j, wr_j = main.at(s_junction)
-        delta = np.deg2rad(rng.uniform(-15.0, 15.0))
-        phi = h_j + np.pi / 2 + delta
-        wc = rng.uniform(*cfg.lane_width)
-        nc = 1 + choice_index(rng, (0.6, 0.4))
-        length = 150.0
-        s_range = {"X": (-length, length), "T-left": (0.0, length), "T-right": (-length, 0.0)}[kind]
-        style = ["double", "solid", "dashed"][choice_index(rng, (0.4, 0.3, 0.3))]
-        cross_road = _crop(
-            straight_road(c_j, phi, s_range, wc, nc, nc, style), float(np.hypot(*cfg.extent)) + 40.0
-        )
+        cross_road, zebra_specs, junction_info = _junction(rng, cfg, main, s_junction, corner_r, zebra_w)
         roads.append(cross_road)
-        s_jc = -s_range[0]  # the junction's arc length on the crossing road
-        half_c = nc * wc
-        tan_d, cos_d = abs(np.tan(delta)), np.cos(delta)
-        d_main = half_c / cos_d + max(wl_j, wr_j) * tan_d + 0.6 * corner_r + zebra_w / 2 + 0.8
-        for sign in (-1.0, 1.0):
-            if rng.random() < cfg.p_zebra_arm:
-                zebra_specs.append((main, s_junction + sign * d_main))
-        arms = {"X": (-1.0, 1.0), "T-left": (1.0,), "T-right": (-1.0,)}[kind]
-        for sign in arms:
-            side_w = wl_j if sign > 0 else wr_j
-            d_c = side_w / cos_d + half_c * tan_d + 0.6 * corner_r + zebra_w / 2 + 0.8
-            if rng.random() < cfg.p_zebra_arm:
-                zebra_specs.append((cross_road, s_jc + sign * d_c))
-        info["cross_lanes"] = nc
+        info.update(junction_info)
     if rng.random() < cfg.p_midblock:
         s_mid = s_ego + rng.uniform(-20.0, 40.0)
         if abs(s_mid - s_ego) > 8.0 and (s_junction is None or abs(s_mid - s_junction) > 40.0):
             zebra_specs.append((main, s_mid))
             info["midblock"] = True
 
-    # road area (clipped to the scene region; rounded junction corners by a morphological closing)
-    ex, ey = cfg.extent
-    region = box(-ex - 25.0, -ey - 25.0, ex + 25.0, ey + 25.0)
-    polys = []
-    for r in roads:  # fewer vertices on straight stretches make every later buffer cheaper
-        p = shapely.simplify(r.polygon(), 0.01, preserve_topology=False)
-        polys.append((p if p.is_valid else r.polygon()).intersection(region))
-    area = shapely.union_all(polys)
-    if cross_road is not None:
-        area = area.buffer(corner_r, quad_segs=6).buffer(-corner_r, quad_segs=6)
-    if area.geom_type != "Polygon":
-        area = max(getattr(area, "geoms", [area]), key=lambda g: g.area)
-
-    # crossings
-    crossings, stripes, zebra_polys = [], [], []
-    for road, s_z in zebra_specs:
-        if not (road.s[0] + 5.0 < s_z < road.s[-1] - 5.0):
-            continue
-        if road is main and abs(s_z - s_ego) < zebra_w / 2 + 5.0:  # never under the ego car
-            continue
-        rect, st = _zebra(road, s_z, zebra_w, stripe_w, stripe_p)
-        crossings.append(rect)
-        stripes += st
-        zebra_polys.append(Polygon(rect))
-
-    # dividers, cut at junctions and crossings
+    area, polys = _road_area(roads, cfg, corner_r)
+    crossings, stripes, zebra_polys = _crossings(zebra_specs, main, s_ego, zebra_w, stripe_w, stripe_p)
     app = np.random.default_rng(app_ss)
-    wv = int(app.integers(205, 246))
-    white = (wv, wv, wv - int(app.integers(0, 12)))
-    yellow = (int(app.integers(215, 245)), int(app.integers(180, 212)), int(app.integers(50, 110)))
-    centre_colour = yellow if app.random() < 0.6 else white
-    mark_w = app.uniform(0.2, 0.28)
-    dash = (app.uniform(2.0, 3.5), app.uniform(3.0, 6.0))
-    zebra_cut = shapely.union_all([p.buffer(0.5) for p in zebra_polys]) if zebra_polys else None
-    if cross_road is not None:
-        cut_main.append(polys[1].buffer(corner_r + 1.0, quad_segs=4))
-    cut_cross = [polys[0].buffer(corner_r + 1.0, quad_segs=4)] if cross_road else []
-    dividers: list[Divider] = []
-    scene_box = box(-ex - 5.0, -ey - 5.0, ex + 5.0, ey + 5.0)
-    for road, cuts in ((main, cut_main), (cross_road, cut_cross)):
-        if road is None:
-            continue
-        cut = shapely.union_all(cuts + ([zebra_cut] if zebra_cut is not None else []))
-        for line, kind in _divider_lines(road):
-            geom = line.intersection(scene_box)
-            if not cut.is_empty:
-                geom = geom.difference(cut)
-            for piece in line_parts(geom):
-                if piece.length < 1.0:
-                    continue
-                pts = np.asarray(piece.coords, dtype=np.float64)
-                if kind == "centre":
-                    dividers.append(
-                        Divider(pts, road.centre_style, centre_colour, mark_w, dash, app.uniform(0, 9))
-                    )
-                else:
-                    dividers.append(Divider(pts, "dashed", white, mark_w, dash, app.uniform(0, 9)))
-
+    dividers = _dividers(app, cfg, roads, polys, zebra_polys, corner_r)
     sidewalk = 0.0 if app.random() < 0.2 else app.uniform(2.0, 5.0)
     appearance = sample_appearance(app, area)
     occ = np.random.default_rng(occ_ss)
