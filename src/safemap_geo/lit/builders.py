@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import inspect
 from collections.abc import Mapping
 from typing import Any
 
@@ -162,6 +163,12 @@ def build_model(cfg: DictConfig) -> nn.Module:
     return model
 
 
+def _module_options() -> set[str]:
+    """The ``module`` config keys: :class:`MapLitModule`'s options, less what the builder passes itself."""
+    params = inspect.signature(MapLitModule.__init__).parameters
+    return {name for name, p in params.items() if p.default is not p.empty} - {"scheduler", "run_config"}
+
+
 def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     """Model, criterion, optimiser and scheduler partials from ``cfg`` wrapped in a :class:`MapLitModule`."""
     grid = instantiate(cfg.grid)
@@ -171,16 +178,7 @@ def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None
     module_cfg = OmegaConf.to_container(cfg.get("module", {}), resolve=True)
     assert isinstance(module_cfg, dict)
-    known = {
-        "num_pts",
-        "top_k",
-        "view_masking",
-        "backbone_lr_mult",
-        "backbone_prefixes",
-        "lr_mults",
-        "class_names",
-        "nonfinite_loss",
-    }
+    known = _module_options()
     unknown = set(module_cfg) - known
     if unknown:
         raise ValueError(f"module: unknown keys {sorted(unknown)}; known: {sorted(known)}")
