@@ -3,15 +3,7 @@
 The plan is ``conf/demo.yaml``: the models in order, each an experiment of ``conf/experiment/`` (a model with
 ``init_from`` is fine-tuned from an earlier one), the evaluation conditions and the time budget; a model is
 added to the demo by adding a line there. Each stage is a console command run in a subprocess (the same code
-path as typing it)::
-
-    python -m safemap_geo.cli.demo                 # runs/demo/{report.json, report.md, *.png}
-    python -m safemap_geo.cli.demo --list          # print the commands only
-    python -m safemap_geo.cli.demo --out runs/d2 --override data.train_size=64 --override trainer.max_steps=5
-    python -m safemap_geo.cli.demo --plan my_demo.yaml
-
-Training stages pass ``ckpt_path=last``: an interrupted demo resumes, and a finished one is not trained
-again (delete the output folder to start over).
+path as typing it); ``python -m safemap_geo.cli.demo`` runs them (:mod:`safemap_geo.cli.demo`).
 
 Every stage runs a fixed number of steps, so the table is the same on a slow and a fast machine. After its
 first 20 steps each training stage logs how long it and the rest of the demo will take at the measured rate,
