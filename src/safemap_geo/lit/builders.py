@@ -228,11 +228,20 @@ def build_trainer(
 ) -> pl.Trainer:
     """Instantiate ``cfg.trainer`` with the callbacks and loggers (no loggers: logging off).
 
-    Progress-bar callbacks are dropped when ``trainer.enable_progress_bar`` is false.
+    Progress-bar callbacks are dropped when ``trainer.enable_progress_bar`` is false; with
+    ``trainer.enable_model_summary`` (Lightning's default) the summary is :class:`ParameterSummary`
+    unless a model-summary callback is given.
     """
-    from lightning.pytorch.callbacks import ProgressBar
+    from lightning.pytorch.callbacks import ModelSummary, ProgressBar
+
+    from safemap_geo.lit.summary import ParameterSummary
 
     callbacks = list(callbacks or [])
     if not cfg.trainer.get("enable_progress_bar", True):
         callbacks = [c for c in callbacks if not isinstance(c, ProgressBar)]
+    summaries = [c for c in callbacks if isinstance(c, ModelSummary)]
+    if not cfg.trainer.get("enable_model_summary", True):
+        callbacks = [c for c in callbacks if not isinstance(c, ModelSummary)]
+    elif not summaries:
+        callbacks.append(ParameterSummary())
     return instantiate(cfg.trainer, callbacks=callbacks, logger=loggers if loggers else False)

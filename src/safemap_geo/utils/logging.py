@@ -5,9 +5,21 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["get_logger", "is_rank_zero", "route_lightning_logs"]
+__all__ = [
+    "KNOWN_WARNINGS",
+    "LIGHTNING_CHATTER",
+    "get_logger",
+    "is_rank_zero",
+    "quiet_library_output",
+    "route_lightning_logs",
+]
 
 _FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] %(message)s"
+
+#: Lightning's lines that say nothing about the run: advertising tips, and a note that the summary is ours
+LIGHTNING_CHATTER: tuple[str, ...] = ("💡 Tip:", "Trainer already configured with model summary callbacks")
+#: deprecation warnings raised inside the installed libraries (nothing a user's code or config does)
+KNOWN_WARNINGS: tuple[str, ...] = (r"`isinstance\(treespec, LeafSpec\)` is deprecated",)
 
 
 def is_rank_zero() -> bool:
@@ -55,12 +67,39 @@ def get_logger(name: str = "safemap_geo") -> logging.Logger:
     return logger
 
 
+def _verbose() -> bool:
+    """Whether the run logs at DEBUG (``hydra.verbose=true``): then nothing is held back."""
+    return logging.getLogger().isEnabledFor(logging.DEBUG) or logging.getLogger("lightning").isEnabledFor(
+        logging.DEBUG
+    )
+
+
+class _ChatterFilter(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return _verbose() or not str(record.msg).startswith(LIGHTNING_CHATTER)
+
+
+def quiet_library_output() -> None:
+    """Hold back :data:`LIGHTNING_CHATTER` and the :data:`KNOWN_WARNINGS`, unless the run is verbose
+    (``hydra.verbose=true``, or the root logger at DEBUG when this is called)."""
+    lightning_info = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    if not any(isinstance(f, _ChatterFilter) for f in lightning_info.filters):
+        lightning_info.addFilter(_ChatterFilter())
+    if not _verbose():
+        import warnings
+
+        for message in KNOWN_WARNINGS:
+            warnings.filterwarnings("ignore", message=message)
+
+
 def route_lightning_logs() -> None:
     """Let Lightning's log records reach the root handlers only (Hydra's console and log file).
 
     Lightning adds its own console handler to ``lightning.pytorch`` / ``lightning.fabric``; under Hydra every
-    message would then print twice. Call after Hydra configured logging.
+    message would then print twice. Call after Hydra configured logging. Library chatter is held back
+    (:func:`quiet_library_output`).
     """
+    quiet_library_output()
     if not logging.getLogger().handlers:
         return
     import lightning.pytorch  # noqa: F401  (its import adds the handlers removed here)
