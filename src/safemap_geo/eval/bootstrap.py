@@ -136,7 +136,7 @@ def _weighted_ap(
         num_gts: (B,) the weighted GT count.
 
     Returns:
-        (B,) APs: ``chamfer_ap._ap_from_tp``'s arithmetic with counts replaced by weights. Recall changes only
+        (B,) APs: ``matching.ap_from_tp``'s arithmetic with counts replaced by weights. Recall changes only
         at true positives, and precision only falls between them. So the area is the sum over TPs of
         (weight / GT) x (the best precision at or after it), and only the TPs' running counts are needed.
     """

@@ -17,6 +17,11 @@ The protocol (MapTR, ``projects/mmdet3d_plugin/datasets/map_utils``), reproduced
    'area' AP (monotone precision envelope); a class's AP is the mean over thresholds; mAP is the mean over
    the classes that have GT.
 
+IoU AP (``metric="iou"``, MapTRv2's ``iou`` metric): steps 1, 4 and 5 as above, with a pair's score the IoU
+of its 1 m buffers (:mod:`~safemap_geo.eval.iou`), matched when >= the IoU threshold, over the thresholds
+0.50:0.05:0.95. Threshold sets by name: :mod:`~safemap_geo.eval.thresholds`; the matching and the AP:
+:mod:`~safemap_geo.eval.matching`.
+
 Conventions: points are (x, y) in metres in the ego frame; thresholds and widths in metres; APs are fractions
 in [0, 1]. Confidence ties are broken by input order (sample order, then order within the sample).
 
@@ -39,7 +44,10 @@ from scipy.special import expit
 
 from .gating import BUFFER_WIDTH, UNMATCHED_SCORE, close_pairs, pairs_by_group, score_matrix
 from .io import DEFAULT_CLASS_NAMES, InstanceSet, pack_samples, to_numpy
+from .iou import IOU_BUFFER, iou_pairs
+from .matching import ap_table, average_precision, best_gt, matched_gt, true_positives
 from .resample import NUM_POINTS, has_length, resample_packed, resample_polylines
+from .thresholds import THRESHOLD_SETS, check_metric, threshold_set
 
 __all__ = [
     "BUFFER_WIDTH",
@@ -54,91 +62,11 @@ __all__ = [
     "score_matrix",
 ]
 
-DEFAULT_THRESHOLDS: tuple[float, ...] = (0.5, 1.0, 1.5)
+DEFAULT_THRESHOLDS: tuple[float, ...] = THRESHOLD_SETS["maptr"]
 CHUNK_SAMPLES = 1024  # samples per scoring block, bounds memory on large data sets
 
 
-# ----------------------------------------------------------------------------------------------- matching
-
-
-def average_precision(recall: np.ndarray, precision: np.ndarray) -> float:
-    """VOC 'area' average precision (as mmdet's ``average_precision(mode='area')``).
-
-    Args:
-        recall: (D,) recall after each detection, in descending confidence.
-        precision: (D,) precision after each detection.
-
-    Returns:
-        The area under the monotone precision envelope: with ``mrec = [0, recall, 1]`` and
-        ``mpre = [0, precision, 0]``, ``sum((mrec[i+1] - mrec[i]) * envelope[i+1])`` over recall changes.
-    """
-    mrec = np.concatenate([[0.0], np.asarray(recall, dtype=np.float64), [1.0]])
-    mpre = np.concatenate([[0.0], np.asarray(precision, dtype=np.float64), [0.0]])
-    mpre = np.maximum.accumulate(mpre[::-1])[::-1]
-    i = np.flatnonzero(mrec[1:] != mrec[:-1])
-    return float(np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1]))
-
-
-def _ap_from_tp(tp_sorted: np.ndarray, num_gts: int) -> tuple[float, float]:
-    """(D,) bool TP flags in descending confidence -> (AP, final recall), with MapTR's float32 epsilon."""
-    eps = np.finfo(np.float32).eps
-    tp = np.cumsum(tp_sorted, dtype=np.float64)
-    fp = np.cumsum(~tp_sorted, dtype=np.float64)
-    recall = tp / max(num_gts, eps)
-    precision = tp / np.maximum(tp + fp, eps)
-    return average_precision(recall, precision), float(recall[-1]) if recall.size else 0.0
-
-
-def _best_gt(
-    ip: np.ndarray, ig: np.ndarray, score: np.ndarray, num_pred: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Row-wise max and argmax (first on ties) of a sparse score matrix.
-
-    Args:
-        ip, ig, score: (M,) entries; missing entries count as -inf.
-        num_pred: number of rows.
-
-    Returns:
-        best: (num_pred,) float64 max score per row (-inf for an empty row); arg: (num_pred,) int64 column.
-    """
-    best = np.full(num_pred, -np.inf)
-    arg = np.full(num_pred, -1, dtype=np.int64)
-    if ip.size:
-        order = np.lexsort((ig, -score, ip))
-        rows, first = np.unique(ip[order], return_index=True)
-        best[rows] = score[order][first]
-        arg[rows] = ig[order][first]
-    return best, arg
-
-
-def _true_positives(order: np.ndarray, best: np.ndarray, arg: np.ndarray, threshold: float) -> np.ndarray:
-    """Greedy matching of every sample at once.
-
-    Args:
-        order: (N,) predictions in descending confidence (stable).
-        best, arg: (N,) best score and best GT (global index) of each prediction.
-        threshold: Chamfer threshold in metres.
-
-    Returns:
-        (N,) bool TP flags (indexed like ``best``): a prediction is TP when its best score is >= -threshold
-        and no higher-ranked eligible prediction took the same GT -- MapTR's loop, since a prediction never
-        takes a second choice.
-    """
-    tp = np.zeros(best.shape[0], dtype=bool)
-    ranked = order[best[order] >= -threshold]
-    _, first = np.unique(arg[ranked], return_index=True)
-    tp[ranked[first]] = True
-    return tp
-
-
 # --------------------------------------------------------------------------------------------- evaluate
-
-
-def _check_thresholds(thresholds: Sequence[float]) -> tuple[float, ...]:
-    thr = tuple(float(t) for t in thresholds)
-    if not thr or any(not (0.0 < t < -UNMATCHED_SCORE) for t in thr):
-        raise ValueError(f"thresholds must be non-empty and in (0, 100) metres, got {thresholds}")
-    return thr
 
 
 def _check_options(gate: str, num_points: int, buffer_width: float) -> None:
@@ -165,23 +93,40 @@ def _resampled(instances: InstanceSet, num_points: int) -> tuple[tuple[np.ndarra
     return pts, has_length(*pts)
 
 
+def _pair_scores(
+    pred: tuple[np.ndarray, np.ndarray],
+    gt: tuple[np.ndarray, np.ndarray],
+    ip: np.ndarray,
+    ig: np.ndarray,
+    metric: str,
+    max_dist: float,
+    width: float,
+    gate: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ip, ig, score) of the candidate pairs that can match: -Chamfer distance of the gated pairs within
+    ``max_dist`` (``chamfer``), or the IoU of the buffers where it is > 0 (``iou``)."""
+    if metric == "iou":
+        return iou_pairs(pred, gt, ip, ig, width)
+    return close_pairs(pred, gt, ip, ig, max_dist, width, gate)
+
+
 def _score_all(
     preds: InstanceSet,
     gts: InstanceSet,
-    pred_pts: tuple[np.ndarray, np.ndarray],
-    gt_pts: tuple[np.ndarray, np.ndarray],
-    pred_ok: np.ndarray,
-    gt_ok: np.ndarray,
+    resampled: tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray],
     num_classes: int,
+    metric: str,
     max_dist: float,
     width: float,
     gate: str,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Best GT of every prediction, in blocks of samples.
+    """Best GT of every prediction, in blocks of samples; ``resampled`` = (pred planes, pred has length, GT
+    planes, GT has length) (:func:`_resampled`).
 
     Returns:
         best: (N_p,) best score (-inf when no GT can match it at any threshold); arg: (N_p,) global GT index.
     """
+    pred_pts, pred_ok, gt_pts, gt_ok = resampled
     best = np.full(len(preds), -np.inf)
     arg = np.full(len(preds), -1, dtype=np.int64)
     group_p = preds.sample * num_classes + preds.labels
@@ -198,41 +143,10 @@ def _score_all(
             continue
         pred = (pred_pts[0][p_idx], pred_pts[1][p_idx])
         gt = (gt_pts[0][g_idx], gt_pts[1][g_idx])
-        ip, ig, score = close_pairs(pred, gt, ip, ig, max_dist, width, gate)
-        b, a = _best_gt(ip, g_idx[ig], score, p_idx.shape[0])
+        ip, ig, score = _pair_scores(pred, gt, ip, ig, metric, max_dist, width, gate)
+        b, a = best_gt(ip, g_idx[ig], score, p_idx.shape[0])
         best[p_idx], arg[p_idx] = b, a
     return best, arg
-
-
-def _ap_table(
-    preds: InstanceSet,
-    gts: InstanceSet,
-    order: np.ndarray,
-    tp_by_thr: Sequence[np.ndarray],
-    names: tuple[str, ...],
-    thr: tuple[float, ...],
-) -> dict[str, Any]:
-    """:func:`evaluate`'s result from the TP flags (N,) of every threshold, ``order`` the predictions in
-    descending confidence: AP per class and threshold, their means over thresholds and over the classes that
-    have GT, final recalls and instance counts."""
-    result: dict[str, Any] = {"mAP": 0.0, "AP": {}, "AP_thr": {}, "mAP_thr": {}, "recall": {}}
-    result.update(num_gts={}, num_preds={}, thresholds=list(thr), class_names=list(names))
-    for c, name in enumerate(names):
-        ranked = order[preds.labels[order] == c]
-        num_gts = int(np.count_nonzero(gts.labels == c))
-        aps, recalls = zip(*(_ap_from_tp(tp[ranked], num_gts) for tp in tp_by_thr))
-        result["AP_thr"][name] = dict(zip(thr, aps))
-        result["recall"][name] = dict(zip(thr, recalls))
-        result["AP"][name] = float(np.mean(aps))
-        result["num_gts"][name] = num_gts
-        result["num_preds"][name] = int(ranked.shape[0])
-    evaluated = [n for n in names if result["num_gts"][n] > 0]
-    for t in thr:
-        result["mAP_thr"][t] = (
-            float(np.mean([result["AP_thr"][n][t] for n in evaluated])) if evaluated else 0.0
-        )
-    result["mAP"] = float(np.mean([result["AP"][n] for n in evaluated])) if evaluated else 0.0
-    return result
 
 
 def _match_record(
@@ -241,6 +155,7 @@ def _match_record(
     tp_by_thr: Sequence[np.ndarray],
     thr: tuple[float, ...],
     num_classes: int,
+    arg: np.ndarray,
 ) -> dict[str, np.ndarray]:
     """:func:`evaluate`'s ``matches``: the record that re-scores any reweighting of the samples."""
     gt_counts = np.bincount(gts.sample * num_classes + gts.labels, minlength=gts.num_samples * num_classes)
@@ -249,6 +164,7 @@ def _match_record(
         "labels": preds.labels.astype(np.int64),
         "scores": preds.scores.astype(np.float64),
         "tp": np.stack(tp_by_thr) if tp_by_thr else np.zeros((0, len(preds)), dtype=bool),
+        "gt_index": np.stack([matched_gt(tp, arg) for tp in tp_by_thr]).reshape(len(thr), len(preds)),
         "gt_counts": gt_counts.reshape(gts.num_samples, num_classes).astype(np.int64),
         "thresholds": np.asarray(thr, dtype=np.float64),
     }
@@ -258,55 +174,65 @@ def evaluate(
     predictions: Sequence[Mapping[str, Any]],
     ground_truth: Sequence[Mapping[str, Any]],
     class_names: Sequence[str] = DEFAULT_CLASS_NAMES,
-    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    thresholds: Sequence[float] | str | None = None,
     *,
+    metric: str = "chamfer",
     num_points: int = NUM_POINTS,
-    buffer_width: float = BUFFER_WIDTH,
+    buffer_width: float | None = None,
     gate: str = "fast",
     return_matches: bool = False,
 ) -> dict[str, Any]:
-    """MapTR's Chamfer AP of a data set.
+    """MapTR's Chamfer AP (or MapTRv2's IoU AP) of a data set.
 
     Args:
         predictions: one dict per sample: ``pts`` (K polylines (P_k, 2) in metres, or a (K, P, 2) array),
             ``labels`` (K,) int in ``[0, len(class_names))``, ``scores`` (K,) float.
         ground_truth: one dict per sample, same order: ``pts`` and ``labels``.
         class_names: class index -> name.
-        thresholds: Chamfer thresholds in metres, each in (0, 100).
+        thresholds: a set name (:data:`~safemap_geo.eval.thresholds.THRESHOLD_SETS`) or a list: Chamfer
+            thresholds in metres, each in (0, 100), or IoU thresholds in (0, 1]; None: the metric's default
+            set (``maptr`` = 0.5, 1.0, 1.5 m; ``iou`` = 0.50:0.05:0.95).
+        metric: ``chamfer`` (a pair's score is minus its Chamfer distance, gated by 2 m buffers) or ``iou``
+            (the IoU of its 1 m buffers, :mod:`~safemap_geo.eval.iou`); the matching is the same.
         num_points: resampling points per polyline (MapTR: 100).
-        buffer_width: gating buffer width in metres (MapTR: 2).
+        buffer_width: Chamfer gating buffer width in metres (MapTR: 2), or the IoU buffer (MapTR: 1); None:
+            the metric's.
         gate: ``"fast"`` (settle obviously overlapping buffers without GEOS) or ``"geos"`` (GEOS buffers for
-            every pair that can match); both give MapTR's result.
+            every pair that can match); both give MapTR's result (Chamfer only).
         return_matches: also return ``matches``, the match record that re-scores any reweighting of the
             samples without matching again (:mod:`~safemap_geo.eval.bootstrap`): ``sample`` (N,) int64,
             ``labels`` (N,) int64, ``scores`` (N,) float64 of every prediction in input order, ``tp`` (T, N)
-            bool per threshold, ``gt_counts`` (S, C) int64 GT instances per sample and class, ``thresholds``.
+            bool per threshold, ``gt_index`` (T, N) int64 the GT each TP matched (its index among all GT
+            instances, sample-major in input order; -1 for a false positive), ``gt_counts`` (S, C) int64 GT
+            instances per sample and class, ``thresholds``.
 
     Returns:
         dict with ``mAP`` (float), ``AP`` {class: float}, ``AP_thr`` {class: {threshold: float}}, ``mAP_thr``
         {threshold: float}, ``recall`` {class: {threshold: final recall}}, ``num_gts`` {class: int},
-        ``num_preds`` {class: int}, ``thresholds`` (list) and ``class_names`` (list). APs are fractions; a
-        class without GT has AP 0 and is left out of mAP (mAP is 0 when no class has GT).
+        ``num_preds`` {class: int}, ``thresholds`` (list), ``class_names`` (list), ``metric`` and
+        ``threshold_set`` (the set's name). APs are fractions; a class without GT has AP 0 and is left out of
+        mAP (mAP is 0 when no class has GT).
 
     Raises:
         ValueError: malformed input (the message names the sample), mismatched lengths, bad thresholds.
     """
     names = tuple(class_names)
-    thr = _check_thresholds(thresholds)
-    _check_options(gate, num_points, buffer_width)
+    metric = check_metric(metric)
+    set_name, thr = threshold_set(thresholds, metric)
+    width = (IOU_BUFFER if metric == "iou" else BUFFER_WIDTH) if buffer_width is None else buffer_width
+    _check_options(gate, num_points, width)
     preds, gts = _pack_data_sets(predictions, ground_truth, len(names))
 
-    pred_pts, pred_ok = _resampled(preds, num_points)
-    gt_pts, gt_ok = _resampled(gts, num_points)
-    best, arg = _score_all(
-        preds, gts, pred_pts, gt_pts, pred_ok, gt_ok, len(names), max(thr), buffer_width, gate
-    )
+    resampled = (*_resampled(preds, num_points), *_resampled(gts, num_points))
+    best, arg = _score_all(preds, gts, resampled, len(names), metric, max(thr), width, gate)
 
     order = np.argsort(-preds.scores, kind="stable")
-    tp_by_thr = [_true_positives(order, best, arg, t) for t in thr]
-    result = _ap_table(preds, gts, order, tp_by_thr, names, thr)
+    min_scores = thr if metric == "iou" else tuple(-t for t in thr)
+    tp_by_thr = [true_positives(order, best, arg, m) for m in min_scores]
+    result = ap_table(preds.labels, gts.labels, order, tp_by_thr, names, thr)
+    result.update(metric=metric, threshold_set=set_name)
     if return_matches:
-        result["matches"] = _match_record(preds, gts, tp_by_thr, thr, len(names))
+        result["matches"] = _match_record(preds, gts, tp_by_thr, thr, len(names), arg)
     return result
 
 

@@ -23,7 +23,10 @@ from shapely.geometry import LinearRing, Polygon
 from safemap_geo.data.map_gt import WINDOW, clip_polyline, polygon_rings, window_box
 from safemap_geo.data.synthroad.scene import Scene
 
-__all__ = ["extract_gt"]
+__all__ = ["LINK_OVERLAP", "LINK_TOLERANCE", "extract_gt", "link_instances"]
+
+LINK_TOLERANCE = 0.05  # metres: two frames' pieces of one map element lie on the same line up to rounding
+LINK_OVERLAP = 0.5  # metres of shared line that make two frames' pieces one instance
 
 
 def _crossing_rings(crossings: list[np.ndarray], window, min_area: float) -> list[np.ndarray]:
@@ -82,3 +85,51 @@ def extract_gt(
         pts.append(line)
         labels.append(2)
     return [p.astype(np.float32) for p in pts], np.asarray(labels, dtype=np.int64)
+
+
+def link_instances(
+    frames: list[tuple[list[np.ndarray], np.ndarray]], ref_T_frame: list[np.ndarray]
+) -> list[np.ndarray]:
+    """Instance ids of the GT of several frames of one scene, stable across the frames.
+
+    The frames' pieces are moved into the reference frame; frame 0's pieces get ids 0..K-1; a piece of a
+    later frame takes the id of the already labelled piece of its class that it shares the most line with
+    (at least ``LINK_OVERLAP`` m within ``LINK_TOLERANCE`` m), greedily by shared length and one piece per id
+    and frame, or else a new id. The same map element seen in several frames (a divider, a crossing's outline,
+    a stretch of road boundary) thus keeps its id while it stays in the window.
+
+    Args:
+        frames: per frame ``(pts, labels)`` as :func:`extract_gt` returns them (frame 0: the reference).
+        ref_T_frame: per frame the (4, 4) transform from its ego frame into the reference frame.
+
+    Returns:
+        per frame (K_f,) int64 ids.
+    """
+    if len(frames) != len(ref_T_frame):
+        raise ValueError(f"link_instances: {len(frames)} frames but {len(ref_T_frame)} poses")
+    known: list[
+        tuple[shapely.Geometry, int, int]
+    ] = []  # (tolerance buffer in the reference frame, label, id)
+    out: list[np.ndarray] = []
+    next_id = 0
+    for (pts, labels), t in zip(frames, ref_T_frame):
+        t = np.asarray(t, dtype=np.float64)
+        lines = [shapely.LineString(np.asarray(p, dtype=np.float64) @ t[:2, :2].T + t[:2, 3]) for p in pts]
+        ids = np.full(len(lines), -1, dtype=np.int64)
+        pairs = [
+            (line.intersection(buf).length, k, ident)
+            for k, line in enumerate(lines)
+            for buf, lab, ident in known
+            if lab == int(labels[k])
+        ]
+        taken: set[int] = set()
+        for shared, k, ident in sorted(pairs, key=lambda x: (-x[0], x[1], x[2])):
+            if shared >= LINK_OVERLAP and ids[k] < 0 and ident not in taken:
+                ids[k] = ident
+                taken.add(ident)
+        for k in np.flatnonzero(ids < 0):
+            ids[k], next_id = next_id, next_id + 1
+        known += [(line.buffer(LINK_TOLERANCE), int(lab), int(i)) for line, lab, i in zip(lines, labels, ids)]
+        next_id = max(next_id, int(ids.max(initial=-1)) + 1)
+        out.append(ids)
+    return out

@@ -11,7 +11,11 @@ single-frame item of the same index) plus
 
 - ``prev_images`` (T, N, 3, H, W) float32 in [0, 1]: frame ``t-1`` first, then ``t-2``, ...;
 - ``prev_T_ego`` (T, 4, 4) float32: maps current-ego coordinates into each previous ego frame (``A_T_B``);
-- ``meta["speed"]`` (m/s) and ``meta["dt"]`` (s).
+- ``meta["speed"]`` (m/s) and ``meta["dt"]`` (s);
+- ``meta["gt_ids"]`` (K,) int64: an instance id per GT instance of the current frame, and
+  ``meta["prev_gt"]``: per previous frame (t-1 first) ``{"pts", "labels", "ids"}``, that frame's GT in its own
+  ego frame with the same ids for the same map elements (:func:`~.gt.link_instances`), so map elements can be
+  followed through the sequence (C-mAP, :mod:`safemap_geo.eval.consistency`).
 
 Everything is deterministic per ``(seed, split, index)``: the speed comes from a child stream of the scene
 seed.
@@ -27,6 +31,7 @@ import shapely.affinity
 import torch
 
 from safemap_geo.data.synthroad.dataset import SynthRoad
+from safemap_geo.data.synthroad.gt import extract_gt, link_instances
 from safemap_geo.data.synthroad.roads import rigid_2d
 from safemap_geo.data.synthroad.scene import Scene
 
@@ -178,13 +183,23 @@ class SynthRoadSequence(SynthRoad):
         scene = self.scene(i)
         poses = self.previous_poses(i, scene)
         res = self.render_options["resolution"]
-        frames = [self.renderer.render(transform_scene(scene, p, res)) for p in poses]
+        scenes = [transform_scene(scene, p, res) for p in poses]
+        frames = [self.renderer.render(s) for s in scenes]
         imgs = torch.from_numpy(np.stack(frames)).permute(0, 1, 4, 2, 3).float().div_(255.0)
         prev_T_ego = np.stack([np.linalg.inv(pose_matrix(*p)) for p in poses]).astype(np.float32)
         item["prev_images"] = imgs.contiguous()
         item["prev_T_ego"] = torch.from_numpy(prev_T_ego)
-        item["meta"] = {**item["meta"], "speed": self.ego_speed(i), "dt": self.dt}
+        meta = {**item["meta"], "speed": self.ego_speed(i), "dt": self.dt}
+        item["meta"] = {**meta, **self._instance_ids(item, scenes, poses)}
         return item
+
+    def _instance_ids(self, item: dict, scenes: list[Scene], poses: list) -> dict:
+        """``gt_ids`` of the current frame and ``prev_gt`` (pts, labels, ids) of the previous frames."""
+        prev = [extract_gt(s, self.window) for s in scenes]
+        current = (item["gt_pts"], np.asarray(item["gt_labels"], dtype=np.int64))
+        ids = link_instances([current, *prev], [np.eye(4), *(pose_matrix(*p) for p in poses)])
+        prev_gt = [{"pts": g[0], "labels": g[1], "ids": k} for g, k in zip(prev, ids[1:])]
+        return {"gt_ids": ids[0], "prev_gt": prev_gt}
 
     def __repr__(self) -> str:
         return super().__repr__()[:-1] + f", {self.frames} previous frames every {self.dt:g} s)"
