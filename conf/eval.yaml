@@ -41,6 +41,21 @@ eval:
   conditions: [full, missing]
   # seed of the random:<k> combinations and of the corruptions (per sample index)
   seed: 0
+  # the metric of every row's mAP / AP: chamfer (MapTR's Chamfer AP) or iou (MapTRv2's IoU AP of 1 m
+  # buffers, with mAP@0.5 and mAP@0.75 in the row's metrics)
+  metric: chamfer
+  # the metric's threshold set, named in every row: null (chamfer: maptr = 0.5, 1.0, 1.5 m; iou:
+  # 0.50:0.05:0.95), maptr, strict (0.2, 0.5, 1.0 m, MapQR's mAP1), long_range (1.0, 1.5, 2.0 m) or a list
+  thresholds: null
+  # map range scored: null (the model's window), maptr (60 x 30 m) or long_range (100 x 50 m, StreamMapNet /
+  # MapTracker) or [[x_min, x_max], [y_min, y_max]]; SynthRoad's GT is extracted in it, GT and predictions
+  # are clipped to it
+  range: null
+  # further metrics in every row's `metrics`: iou, chamfer (with its default set) and cmap (sequence data:
+  # MapTracker's C-mAP of the full condition, every model's predictions tracked post hoc)
+  also: []
+  # C-mAP scores the predictions above this confidence (MapTracker: 0.4)
+  cmap_score_threshold: 0.4
   # MapBench corruptions: protocol mapbench_code (default: what MapBench's generator code does) or
   # mapbench_table (its printed table); resolution scaled (parameters scaled from the native camera size to the
   # rendered size) or native (corrupt at native_size, then resize; slow); native_size null: the rig preset's

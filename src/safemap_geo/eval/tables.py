@@ -16,7 +16,9 @@ from .aggregate import SPREAD_KEYS, aggregate_rows, condition_order, row_models,
 
 __all__ = [
     "format_metrics",
+    "further_metrics_markdown",
     "md_table",
+    "metric_label",
     "provenance",
     "rows_to_csv",
     "rows_to_markdown",
@@ -60,10 +62,55 @@ def rows_to_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
             if (m, c) in agg:
                 v = agg[(m, c)]
                 body.append([m, c, _pct(v["mAP"]), *(_pct(v["AP"].get(k)) for k in classes)])
-    per_class = md_table(["model", "condition", "mAP", *classes], body, left=2)
+    labels = {(r["model"], r["condition"]): metric_label(r) for r in reversed(rows)}
+    named = any(labels.values())
+    if named:  # every row names its metric, threshold set and range
+        body = [[*b[:2], labels[(b[0], b[1])] or "-", *b[2:]] for b in body]
+    head = ["model", "condition", *(["metric"] if named else []), "mAP", *classes]
+    per_class = md_table(head, body, left=3 if named else 2)
     source = provenance(rows)
     source = f"{source}\n\n" if source else ""
-    return f"### mAP (%)\n\n{source}{pivot}\n\n### AP per class (%)\n\n{per_class}\n"
+    sets = sorted({v for v in labels.values() if v})
+    scored = f"Scored with {'; '.join(sets)}.\n\n" if sets else ""
+    further = further_metrics_markdown(rows)
+    return f"### mAP (%)\n\n{source}{scored}{pivot}\n\n### AP per class (%)\n\n{per_class}\n" + (
+        f"\n{further}" if further else ""
+    )
+
+
+def metric_label(row: Mapping[str, Any]) -> str:
+    """``<metric> <threshold set> <range>`` of a row (e.g. ``chamfer maptr 60x30``), empty for rows that name
+    none (reports written before rows named them)."""
+    parts = [str(row[k]) for k in ("metric", "thresholds", "range") if row.get(k)]
+    return " ".join(parts)
+
+
+def further_metrics_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Markdown of the rows' further metrics (``metrics``: IoU AP, Chamfer AP, C-mAP), one line per row and
+    metric with its threshold set; empty when no row has any."""
+    lines = [(r, name, m) for r in rows for name, m in (r.get("metrics") or {}).items()]
+    if not lines:
+        return ""
+    classes = list(dict.fromkeys(c for _, _, m in lines for c in m.get("AP", {})))
+    body = [
+        [
+            str(r["model"]),
+            str(r["condition"]),
+            f"{name} {m.get('thresholds', '?')}" + (f" {r['range']}" if r.get("range") else ""),
+            _pct(m.get("mAP")),
+            *(_pct(m.get(k)) for k in ("mAP@0.5", "mAP@0.75", "mAP_same_predictions")),
+            *(_pct(m.get("AP", {}).get(c)) for c in classes),
+        ]
+        for r, name, m in lines
+    ]
+    head = ["model", "condition", "metric", "mAP", "mAP@0.5", "mAP@0.75", "mAP same preds", *classes]
+    note = (
+        "C-mAP (`cmap`): MapTracker's consistency-aware mAP of the predictions above its score threshold; "
+        "`mAP same preds` is their mAP without the consistency rule.\n\n"
+        if any(name == "cmap" for _, name, _ in lines)
+        else ""
+    )
+    return f"### Further metrics (%)\n\n{note}{md_table(head, body, left=3)}\n"
 
 
 def provenance(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -137,6 +184,7 @@ def format_metrics(result: Mapping[str, Any]) -> str:
     """Plain-text table of :func:`safemap_geo.eval.chamfer_ap.evaluate`'s result (APs in %)."""
     thr = list(result["thresholds"])
     header = ["class", "GT", "pred", *(f"AP@{t:g}" for t in thr), "AP"]
+    title = f"{result['metric']} AP, thresholds {result['threshold_set']}" if "metric" in result else ""
     body = []
     for name in result["class_names"]:
         aps = [result["AP_thr"][name][t] for t in thr]
@@ -153,4 +201,5 @@ def format_metrics(result: Mapping[str, Any]) -> str:
     widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
     fmt = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))  # noqa: E731
     rule = "-" * len(fmt(header))
-    return "\n".join([fmt(header), rule, *map(fmt, body[:-1]), rule, fmt(body[-1])])
+    table = [fmt(header), rule, *map(fmt, body[:-1]), rule, fmt(body[-1])]
+    return "\n".join([title, *table] if title else table)

@@ -24,6 +24,8 @@ from torch import nn
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit import metrics
 from safemap_geo.lit.conditions import Condition, condition_inputs
+from safemap_geo.lit.scoring import Scoring, range_label, score_rows
+from safemap_geo.lit.sequence_metrics import check_cmap, cmap_of, previous_predictions, records_of
 from safemap_geo.lit.view_masking import ablate_previous, previous_inputs
 from safemap_geo.models.abilities import Abilities, abilities_of
 from safemap_geo.models.maptr import PreviousFrame
@@ -50,6 +52,8 @@ class BenchmarkResult:
         scenes: per-sample scene (``meta["scene"]`` of real data, whose key frames share one; else the index).
         prev_T_ego: per-sample (4, 4) current ego -> the previous key frame the model reads (its
             ``temporal_frame``, else t-1; sequences; empty for single frames).
+        sequences: per-sample record of the previous frames' predictions and GT (C-mAP,
+            :mod:`~safemap_geo.lit.sequence_metrics`), else empty.
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -59,6 +63,7 @@ class BenchmarkResult:
     scenes: list[str] = field(default_factory=list)
     matches: dict[str, dict[str, Any]] = field(default_factory=dict)
     prev_T_ego: list[Any] = field(default_factory=list)
+    sequences: list[Any] = field(default_factory=list)
 
 
 _EMPTY = {"pts": [], "labels": [], "scores": []}
@@ -275,17 +280,31 @@ def _run_pending(run: _Setting, shared: _SharedBatch, result: BenchmarkResult) -
             result.predictions[name].extend(preds[j * b : (j + 1) * b])
 
 
-def _score(result: BenchmarkResult, conditions: Sequence[Condition], class_names, keep_matches: bool) -> None:
-    """Chamfer AP of every condition over all samples into ``result.rows`` (and its match record)."""
+def _score(
+    result: BenchmarkResult,
+    conditions: Sequence[Condition],
+    class_names,
+    keep_matches: bool,
+    scoring: Scoring,
+) -> None:
+    """Every condition scored over all samples into ``result.rows`` (and its match record); C-mAP of the
+    full condition when asked."""
     if not result.ground_truths:
         raise ValueError("run_benchmark: the data loader gave no samples")
     for cond in conditions:
         name = str(cond)
-        scores = metrics.score(result.predictions[name], result.ground_truths, class_names, keep_matches)
+        scores = score_rows(
+            result.predictions[name], result.ground_truths, class_names, scoring, keep_matches
+        )
         if keep_matches:
-            result.matches[name] = scores["matches"]
+            result.matches[name] = scores.pop("matches")
         n = len(result.ground_truths)
-        result.rows.append({"condition": name, "mAP": scores["mAP"], "AP": scores["AP"], "num_samples": n})
+        result.rows.append({"condition": name, **scores, "num_samples": n})
+        if name == "full" and "cmap" in scoring.also:
+            cmap = cmap_of(
+                result.sequences, result.predictions[name], result.ground_truths, class_names, scoring
+            )
+            result.rows[-1]["metrics"] = {**result.rows[-1].get("metrics", {}), "cmap": cmap}
         log.info("%-32s mAP %.4f", name, scores["mAP"])
 
 
@@ -307,6 +326,7 @@ def run_benchmark(
     condition_batch: int = 32,
     keep_matches: bool = False,
     previous_frame: str = "keep",
+    scoring: Scoring | None = None,
 ) -> BenchmarkResult:
     """Score ``model`` on every condition.
 
@@ -331,6 +351,8 @@ def run_benchmark(
         keep_matches: also keep every condition's match record from its scoring (``result.matches``).
         previous_frame: what sequence batches give as previous frames: ``keep``, ``blank`` or ``shuffle``
             (:func:`~safemap_geo.lit.view_masking.ablate_previous`).
+        scoring: the metric, threshold set, map range and further metrics
+            (:class:`~safemap_geo.lit.scoring.Scoring`; default: Chamfer AP, MapTR's thresholds).
     """
     _check_arguments(conditions, max_batches, condition_batch)
     model.eval()
@@ -340,6 +362,7 @@ def run_benchmark(
     abilities = abilities_of(model)
     run = _Setting(model, abilities, camera_names, grid, top_k, seed, split, corruption, int(condition_batch))
     result = BenchmarkResult(predictions={str(c): [] for c in conditions})
+    scoring = scoring or Scoring(window_label=range_label((grid.x_range, grid.y_range)))
     position = 0
     for bi, batch in enumerate(dataloader):
         if max_batches is not None and bi >= max_batches:
@@ -351,6 +374,9 @@ def run_benchmark(
             base_mask = torch.as_tensor(base_mask, dtype=torch.bool, device=device)
         keys = _record_samples(result, batch, position, abilities.previous_frame)
         position += images.shape[0]
+        if check_cmap(scoring.also, batch, conditions):
+            preds = previous_predictions(model, batch, grid, top_k, device, abilities.previous_frame)
+            result.sequences.extend(records_of(batch, preds))
         shared = _SharedBatch(run, batch, images, base_mask)
         for cond in conditions:
             _score_condition_inputs(run, shared, cond, keys, result)
@@ -358,5 +384,5 @@ def run_benchmark(
         release_free_memory()  # or heap fragmentation grows the process by ~0.7 MB per sample x corruption
         if (bi + 1) % 10 == 0:
             log.info("benchmark: %d samples x %d conditions", position, len(conditions))
-    _score(result, conditions, class_names, keep_matches)
+    _score(result, conditions, class_names, keep_matches, scoring)
     return result

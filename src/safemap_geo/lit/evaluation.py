@@ -11,8 +11,10 @@ saved ``_target_`` has been checked against the project's registry (:mod:`safema
 SECURITY.md); ``data.*`` of the evaluation config are merged onto the saved data config. Paths saved in the
 checkpoint (``data.cache_dir``, ``model.init_from``) are not followed. The scenes scored do not depend on the
 seed a model was trained with: ``data.seed`` (42 in ``eval.yaml``) replaces it, so every model meets the
-same benchmark. Rows of ``report.json`` are ``{"model", "condition", "mAP", "AP", "split", "checkpoint",
-"step", "data_seed"}`` (``checkpoint``: the file's stem, ``last`` or ``best``); rows of other models already
+same benchmark. ``eval.metric``, ``eval.thresholds``, ``eval.range`` and ``eval.also`` choose what is scored
+(:mod:`~safemap_geo.lit.scoring`). Rows of ``report.json`` are ``{"model", "condition", "mAP", "AP",
+"metric", "thresholds", "range", "split", "checkpoint", "step", "data_seed"}`` (and ``metrics``, the further
+metrics asked for) (``checkpoint``: the file's stem, ``last`` or ``best``); rows of other models already
 in the run directory's report are kept (``eval.append``).
 """
 
@@ -40,6 +42,7 @@ __all__ = [
     "evaluate_checkpoint",
     "load_trained",
     "resolve_eval_checkpoint",
+    "with_gt_window",
 ]
 
 log = get_logger(__name__)
@@ -188,6 +191,19 @@ def _without_reconstruction(trained: Trained, cfg: DictConfig) -> None:
     log.info("G-PVR switched off at inference (eval.disable_gpvr)")
 
 
+def with_gt_window(data_cfg: DictConfig, window: Any) -> DictConfig:
+    """The data config with its GT extracted in ``window`` (``eval.range``): SynthRoad's
+    ``dataset_kwargs.window``; other data modules keep their own window (their GT is then clipped to the
+    range, so a range beyond it scores the part they cover)."""
+    if not str(data_cfg.get("_target_", "")).endswith("SynthRoadDataModule"):
+        log.info(
+            "eval.range: %s extracts GT in its own window; GT is clipped to the range", data_cfg._target_
+        )
+        return data_cfg
+    extra = {"dataset_kwargs": {"window": [list(window[0]), list(window[1])]}}
+    return OmegaConf.merge(data_cfg, OmegaConf.create(extra))
+
+
 def _row_extra(trained: Trained, data_cfg: DictConfig, split: str) -> dict[str, Any]:
     """What every row names: the split, the checkpoint (``last``: the end of training; ``best``: selected
     on val/mAP), its step, the scenes' seed and the training seed (a report pools a model's seeds)."""
@@ -206,6 +222,7 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
     from safemap_geo.lit.conditions import expand_conditions
     from safemap_geo.lit.eval_outputs import write_extras
     from safemap_geo.lit.reporting import write_eval_outputs
+    from safemap_geo.lit.scoring import scoring_from_config
     from safemap_geo.utils.seeding import seed_all
 
     if trained is None and OmegaConf.is_missing(cfg, "ckpt_path"):
@@ -217,7 +234,10 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
     if cfg.eval.get("disable_gpvr"):
         _without_reconstruction(trained, cfg)
     conditions = expand_conditions(list(cfg.eval.conditions), trained.rig.names)
+    scoring = scoring_from_config(cfg.eval, (trained.grid.x_range, trained.grid.y_range))
     data_cfg = eval_data_config(trained.saved, cfg)
+    if scoring.window is not None:
+        data_cfg = with_gt_window(data_cfg, scoring.window)
     datamodule = instantiate(data_cfg)
     datamodule.setup("validate" if split == "val" else "test")
     loader = datamodule.val_dataloader() if split == "val" else datamodule.test_dataloader()
@@ -234,6 +254,7 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
         corruption=corruption_options(cfg.eval, trained.saved),
         keep_matches=bool(cfg.eval.get("save_matches")),
         previous_frame=str(cfg.eval.get("previous_frame", "keep")),
+        scoring=scoring,
     )
     extra = _row_extra(trained, data_cfg, split)
     write_extras(result, trained, datamodule, loader, cfg, model_name, extra)
