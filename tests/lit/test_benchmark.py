@@ -314,3 +314,44 @@ def test_the_result_keeps_the_pose_of_the_previous_frame_the_model_reads():
         np.testing.assert_allclose(result.prev_T_ego[0], poses[frame - 1], atol=1e-6)
     result = run_benchmark(MapTRLite(rig, grid, **TINY), [batch], conds, rig.names, grid, top_k=5)
     np.testing.assert_allclose(result.prev_T_ego[1], poses[0], atol=1e-6)  # a single-frame model: t-1
+
+
+def _sequence_loader(n=4, bs=2, frames=2):
+    """Static scenes seen from a still ego: every frame shows the same line with the same instance id."""
+    batches = []
+    for start, b in zip(range(0, n, bs), _loader(n, bs)):
+        k = len(b["gt_pts"])
+        b["prev_images"] = torch.rand(k, frames, 6, 3, 4, 8) + 0.1
+        b["prev_T_ego"] = torch.eye(4).repeat(k, frames, 1, 1)
+        prev_gt = [{"pts": [LINE], "labels": np.array([2]), "ids": np.array([0])} for _ in range(frames)]
+        b["meta"] = [{"index": start + i, "gt_ids": np.array([0]), "prev_gt": prev_gt} for i in range(k)]
+        batches.append(b)
+    return batches
+
+
+def test_rows_name_their_metric_and_carry_iou_and_cmap():
+    from safemap_geo.lit.scoring import Scoring
+
+    conds = expand_conditions(["full", "missing:CAM_FRONT"], CAMS)
+    scoring = Scoring(window_label="60x30", also=("iou", "cmap"))
+    result = run_benchmark(_Oracle(), _sequence_loader(), conds, CAMS, GRID, top_k=3, scoring=scoring)
+    by = {r["condition"]: r for r in result.rows}
+    for r in result.rows:
+        assert (r["metric"], r["thresholds"], r["range"]) == ("chamfer", "maptr", "60x30")
+        assert r["metrics"]["iou"]["thresholds"] == "iou"
+    assert by["full"]["metrics"]["iou"]["mAP"] == pytest.approx(1.0)
+    cmap = by["full"]["metrics"]["cmap"]
+    assert cmap["mAP"] == pytest.approx(1.0) and cmap["frames"] == 4 * 3
+    assert "cmap" not in by["missing:CAM_FRONT"]["metrics"]
+    # the default scoring gives the same mAP as before and names it
+    plain = run_benchmark(_Oracle(), _loader(), conds, CAMS, GRID, top_k=3)
+    assert [r["mAP"] for r in plain.rows] == [r["mAP"] for r in result.rows]
+    assert all("metrics" not in r and r["thresholds"] == "maptr" for r in plain.rows)
+
+
+def test_cmap_needs_sequence_ground_truth():
+    from safemap_geo.lit.scoring import Scoring
+
+    conds = expand_conditions(["full"], CAMS)
+    with pytest.raises(ValueError, match="needs sequence data"):
+        run_benchmark(_Oracle(), _loader(), conds, CAMS, GRID, scoring=Scoring(also=("cmap",)))

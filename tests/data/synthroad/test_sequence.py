@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import shapely
 import torch
 
 from safemap_geo.data import SynthRoad, SynthRoadDataModule, collate_samples
@@ -131,3 +132,48 @@ def test_bad_sequence_options(kwargs, match):
 def test_datamodule_rejects_unknown_sequence_key():
     with pytest.raises(ValueError, match="data.sequence: unknown keys"):
         SynthRoadDataModule(sequence={"frame": 2})
+
+
+def test_gt_instance_ids_follow_map_elements_through_the_frames(seq_items):
+    """Every frame's GT carries ids; a previous frame's piece with an id of the current frame lies on that
+    current piece (moved into the current frame), and the ids are unique within a frame."""
+    ds, items = seq_items
+    for it in items:
+        meta = it["meta"]
+        ids = np.asarray(meta["gt_ids"])
+        assert ids.shape == (len(it["gt_pts"]),) and len(set(ids.tolist())) == ids.size
+        current = {int(i): np.asarray(p, dtype=np.float64) for i, p in zip(ids, it["gt_pts"])}
+        assert len(meta["prev_gt"]) == 2
+        shared = 0
+        for g, to_prev in zip(meta["prev_gt"], it["prev_T_ego"].double().numpy()):
+            assert len(g["ids"]) == len(g["pts"]) == len(g["labels"])
+            assert len(set(g["ids"].tolist())) == len(g["ids"])
+            to_curr = np.linalg.inv(to_prev)
+            for i, p, lab in zip(g["ids"], g["pts"], g["labels"]):
+                if int(i) not in current:
+                    continue
+                shared += 1
+                k = list(ids).index(int(i))
+                assert int(it["gt_labels"][k]) == int(lab)
+                moved = np.asarray(p, dtype=np.float64) @ to_curr[:2, :2].T + to_curr[:2, 3]
+                line = shapely.LineString(current[int(i)])
+                near = shapely.distance(shapely.points(moved), line)
+                assert np.mean(near < 0.05) > 0.5  # the piece overlaps the current one
+        assert shared > 0
+
+
+def test_link_instances_by_hand():
+    from safemap_geo.data.synthroad.gt import link_instances
+
+    a = [np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0.0, 5.0], [10.0, 5.0]])]
+    shift = np.eye(4)
+    shift[0, 3] = 4.0  # the later frame's ego is 4 m behind: its points are 4 m ahead in the reference
+    b = [
+        np.array([[0.0, 5.0], [6.0, 5.0]]),
+        np.array([[-4.0, 0.0], [3.0, 0.0]]),
+        np.array([[0, 9.0], [5, 9.0]]),
+    ]
+    ids = link_instances([(a, np.array([0, 0])), (b, np.array([0, 2, 0]))], [np.eye(4), shift])
+    assert ids[0].tolist() == [0, 1]
+    # b[0] lies on a[1] (shifted: 4..10 at y 5); b[1] is a boundary (other class); b[2] is new
+    assert ids[1].tolist() == [1, 2, 3]
