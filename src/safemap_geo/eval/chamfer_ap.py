@@ -94,20 +94,17 @@ def _resampled(instances: InstanceSet, num_points: int) -> tuple[tuple[np.ndarra
 
 
 def _pair_scores(
-    pred: tuple[np.ndarray, np.ndarray],
-    gt: tuple[np.ndarray, np.ndarray],
-    ip: np.ndarray,
-    ig: np.ndarray,
-    metric: str,
-    max_dist: float,
-    width: float,
-    gate: str,
+    planes: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    pairs: tuple[np.ndarray, np.ndarray],
+    options: tuple[str, float, float, str],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ip, ig, score) of the candidate pairs that can match: -Chamfer distance of the gated pairs within
-    ``max_dist`` (``chamfer``), or the IoU of the buffers where it is > 0 (``iou``)."""
+    """(ip, ig, score) of the candidate ``pairs`` (ip, ig) of the (pred, GT) ``planes`` that can match, with
+    ``options`` = (metric, max_dist, width, gate): -Chamfer distance of the gated pairs within ``max_dist``
+    (``chamfer``), or the IoU of the buffers where it is > 0 (``iou``)."""
+    metric, max_dist, width, gate = options
     if metric == "iou":
-        return iou_pairs(pred, gt, ip, ig, width)
-    return close_pairs(pred, gt, ip, ig, max_dist, width, gate)
+        return iou_pairs(*planes, *pairs, width)
+    return close_pairs(*planes, *pairs, max_dist, width, gate)
 
 
 def _score_all(
@@ -143,7 +140,7 @@ def _score_all(
             continue
         pred = (pred_pts[0][p_idx], pred_pts[1][p_idx])
         gt = (gt_pts[0][g_idx], gt_pts[1][g_idx])
-        ip, ig, score = _pair_scores(pred, gt, ip, ig, metric, max_dist, width, gate)
+        ip, ig, score = _pair_scores((pred, gt), (ip, ig), (metric, max_dist, width, gate))
         b, a = best_gt(ip, g_idx[ig], score, p_idx.shape[0])
         best[p_idx], arg[p_idx] = b, a
     return best, arg
