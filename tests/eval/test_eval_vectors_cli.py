@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from safemap_geo.cli.eval_vectors import main
-from safemap_geo.eval.io import samples_to_json
 from safemap_geo.eval.report import load_report
+from safemap_geo.eval.vector_files import samples_to_json
 
 
 def _scene():
@@ -111,7 +111,7 @@ def test_console_module_runs(tmp_path, run_cli):
 
 
 def test_align_samples_by_token_and_position():
-    from safemap_geo.eval.io import align_samples
+    from safemap_geo.eval.vector_files import align_samples
 
     gts = [{"token": t, "pts": [], "labels": []} for t in ("a", "b", "c")]
     preds = [
@@ -129,7 +129,7 @@ def test_align_samples_by_token_and_position():
 
 
 def test_load_samples_round_trip(tmp_path):
-    from safemap_geo.eval.io import load_samples
+    from safemap_geo.eval.vector_files import load_samples
 
     preds, _ = _scene()
     path = _write(tmp_path, "p.json", samples_to_json(preds, class_names=("lane", "crossing", "edge")))

@@ -16,8 +16,9 @@ import sys
 from pathlib import Path
 
 from safemap_geo.eval.chamfer_ap import DEFAULT_THRESHOLDS, evaluate
-from safemap_geo.eval.io import align_samples, load_samples, pack_samples
+from safemap_geo.eval.io import pack_samples
 from safemap_geo.eval.report import format_metrics, parse_condition, summarize, write_json_atomic
+from safemap_geo.eval.vector_files import align_samples, load_samples
 
 
 def _parser() -> argparse.ArgumentParser:

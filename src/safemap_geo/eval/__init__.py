@@ -13,7 +13,7 @@ from .chamfer_ap import (
     score_matrix,
 )
 from .conditions import Condition, parse_condition
-from .io import DEFAULT_CLASS_NAMES, align_samples, load_samples, pack_samples, samples_to_json
+from .io import DEFAULT_CLASS_NAMES, pack_samples
 from .report import (
     format_metrics,
     gather_reports,
@@ -34,6 +34,7 @@ from .robustness import (
     resilience_rate,
     robustness_summary,
 )
+from .vector_files import align_samples, load_samples, samples_to_json
 
 __all__ = [
     "Condition",

@@ -100,7 +100,8 @@ def load_tables(root: Path, version: str) -> dict[str, dict[str, dict]]:
     return {name: {r["token"]: r for r in _read_json(vdir / f"{name}.json")} for name in TABLES}
 
 
-def _map_version(text: str) -> tuple[int, ...]:
+def map_version(text: str) -> tuple[int, ...]:
+    """A map expansion's version as integers (``"1.3"`` -> ``(1, 3)``); ``(0,)`` when it is not one."""
     try:
         return tuple(int(p) for p in str(text).split("."))
     except ValueError:
@@ -123,7 +124,7 @@ def load_map_expansion(root: Path, location: str) -> MapGeometry:
         )
     data = _read_json(path)
     version = str(data.get("version", "unknown"))
-    if _map_version(version) < MAP_VERSION:
+    if map_version(version) < MAP_VERSION:
         raise ValueError(f"nuScenes map expansion {path} has version {version}; v{need} or newer is required")
     nodes = {n["token"]: (float(n["x"]), float(n["y"])) for n in data.get("node", [])}
 

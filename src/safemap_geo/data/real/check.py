@@ -1,0 +1,133 @@
+"""What a data root lacks, before anything is read: the layout the nuScenes and Argoverse 2 readers expect
+(docs/datasets.md), checked file by file, each problem one line that names the path and what to do.
+
+Only the layout and small files are read (nuScenes' ``log`` / ``scene`` tables and each map expansion's
+version; AV2's directory tree), so a full root is checked in seconds.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["check_av2_root", "check_nuscenes_root"]
+
+
+def _json(path: Path, problems: list[str]):
+    """The JSON of ``path``, or None with a line in ``problems``."""
+    if not path.is_file():
+        problems.append(f"missing file {path}")
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        problems.append(f"{path} is not readable JSON ({type(e).__name__}); download it again")
+        return None
+
+
+def _nuscenes_maps(root: Path, logs: list, problems: list[str]) -> None:
+    from safemap_geo.data.real.nuscenes import MAP_VERSION, map_version
+
+    need = ".".join(map(str, MAP_VERSION))
+    for location in sorted({str(r.get("location")) for r in logs if isinstance(r, dict)}):
+        path = root / "maps" / "expansion" / f"{location}.json"
+        if not path.is_file():
+            problems.append(
+                f"missing map expansion {path}: download the map expansion v{need}+ from nuscenes.org and "
+                f"unzip it into {root / 'maps'}"
+            )
+            continue
+        data = _json(path, problems)
+        version = str(data.get("version", "unknown")) if isinstance(data, dict) else None
+        if version is not None and map_version(version) < MAP_VERSION:
+            problems.append(f"map expansion {path} has version {version}; v{need} or newer is required")
+
+
+def check_nuscenes_root(root: str | Path, version: str, splits: Sequence[str] = ()) -> list[str]:
+    """The problems of a nuScenes root for ``version`` and the scene lists ``splits`` (empty: all fine).
+
+    Checked: ``<root>/<version>/`` with every table the reader uses, ``samples/<camera>/`` for the six
+    cameras, ``maps/expansion/<location>.json`` (v1.3+) for every location of the ``log`` table, and that
+    the scenes of each split are in the ``scene`` table.
+    """
+    from safemap_geo.data.real.nuscenes import CAMERAS, TABLES, VERSIONS, official_splits
+
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        return [f"data.root {root} is not a directory"]
+    if version not in VERSIONS:
+        return [f"unknown version {version!r}; valid versions are {list(VERSIONS)}"]
+    problems: list[str] = []
+    tables = root / version
+    if not tables.is_dir():
+        present = sorted(p.name for p in root.glob("v1.0-*") if p.is_dir())
+        return [f"no {tables}/ (the tables of {version}); this root holds {present or 'no v1.0-* folder'}"]
+    for name in TABLES:
+        if not (tables / f"{name}.json").is_file():
+            problems.append(f"missing table {tables / f'{name}.json'}")
+    for camera in CAMERAS:
+        if not (root / "samples" / camera).is_dir():
+            problems.append(f"missing image folder {root / 'samples' / camera}/ (the key-frame images)")
+    logs = _json(tables / "log.json", []) or []
+    _nuscenes_maps(root, logs, problems)
+    scenes = {r.get("name") for r in (_json(tables / "scene.json", []) or []) if isinstance(r, dict)}
+    known = official_splits()
+    for split in splits:
+        if split not in known:
+            problems.append(f"unknown split {split!r}; valid splits are {sorted(known)}")
+            continue
+        absent = [s for s in known[split] if s not in scenes]
+        if scenes and absent:
+            problems.append(
+                f"split {split}: {len(absent)} of {len(known[split])} scenes are not in "
+                f"{tables / 'scene.json'} (first: {absent[0]}); is {version} the version of this split?"
+            )
+    return problems
+
+
+def _av2_log_problems(log: Path) -> list[str]:
+    from safemap_geo.data.real.argoverse2 import CAMERAS
+
+    needed = [
+        log / "calibration" / "intrinsics.feather",
+        log / "calibration" / "egovehicle_SE3_sensor.feather",
+        log / "city_SE3_egovehicle.feather",
+    ]
+    problems = [f"missing file {p}" for p in needed if not p.is_file()]
+    if not any((log / "map").glob("log_map_archive_*.json")):
+        problems.append(f"no {log / 'map'}/log_map_archive_*.json (the log's vector map)")
+    if not any((log / "sensors" / "lidar").glob("*.feather")):
+        problems.append(f"no sweeps in {log / 'sensors' / 'lidar'}/ (samples follow the lidar sweeps)")
+    for camera in CAMERAS:
+        if not any((log / "sensors" / "cameras" / camera).glob("*.jpg")):
+            problems.append(f"no images in {log / 'sensors' / 'cameras' / camera}/")
+    return problems
+
+
+def check_av2_root(root: str | Path, splits: Sequence[str] = ("train", "val")) -> list[str]:
+    """The problems of an Argoverse 2 sensor root for ``splits`` (empty: all fine).
+
+    Checked: ``<root>/<split>/<log id>/`` with the calibration, the poses, the map archive, lidar sweeps
+    and every ring camera's images.
+    """
+    from safemap_geo.data.real.argoverse2 import check_split
+
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        return [f"data.root {root} is not a directory"]
+    problems: list[str] = []
+    for split in splits:
+        try:
+            check_split(split)
+        except ValueError as e:
+            problems.append(str(e))
+            continue
+        folder = root / split
+        logs = sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+        if not logs:
+            problems.append(f"no logs in {folder}/ (data.root must hold {split}/<log id>/)")
+        for log in logs:
+            problems += _av2_log_problems(log)
+    return problems
