@@ -14,8 +14,10 @@ Files: :mod:`safemap_geo.eval.vector_files`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,7 @@ __all__ = [
     "DEFAULT_CLASS_NAMES",
     "FORMAT",
     "InstanceSet",
+    "jsonable",
     "pack_samples",
     "to_numpy",
 ]
@@ -250,3 +253,23 @@ def pack_samples(
 
 
 # ----------------------------------------------------------------------------------------------- JSON files
+
+
+def jsonable(x: Any) -> Any:
+    """Strict-JSON-safe copy: mappings (keys as str), sequences, arrays and tensors (as lists), numpy scalars,
+    paths (as str); non-finite floats -> None."""
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if hasattr(x, "__array__") and not isinstance(x, np.ndarray):
+        x = to_numpy(x)
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, Path):
+        return str(x)
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

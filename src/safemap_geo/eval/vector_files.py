@@ -13,16 +13,13 @@ A bare list of samples and MapTR's submission layout (``{"results": {token: {"ve
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from safemap_geo.eval.io import DEFAULT_CLASS_NAMES, FORMAT, jsonable
 
-from safemap_geo.eval.io import DEFAULT_CLASS_NAMES, FORMAT, to_numpy
-
-__all__ = ["align_samples", "jsonable", "load_samples", "samples_to_json"]
+__all__ = ["align_samples", "load_samples", "samples_to_json"]
 
 
 def _labels_from_json(labels: Any, class_names: Sequence[str], where: str) -> list[int]:
@@ -147,26 +144,6 @@ def align_samples(
         raise ValueError(f"prediction token(s) not in the ground truth: {sorted(map(str, unknown))[:5]}")
     empty = {"pts": [], "labels": [], "scores": []}
     return [by_token.get(t, {"token": t, **empty}) for t in gt_tokens]
-
-
-def jsonable(x: Any) -> Any:
-    """Strict-JSON-safe copy: mappings (keys as str), sequences, arrays and tensors (as lists), numpy scalars,
-    paths (as str); non-finite floats -> None."""
-    if isinstance(x, Mapping):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    if hasattr(x, "__array__") and not isinstance(x, np.ndarray):
-        x = to_numpy(x)
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, Path):
-        return str(x)
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def samples_to_json(
