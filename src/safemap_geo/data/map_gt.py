@@ -30,6 +30,7 @@ from shapely import affinity
 from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, box
 from shapely.strtree import STRtree
 
+from safemap_geo.data.map_cleanup import clean_dividers
 from safemap_geo.geometry.bev_grid import WINDOW
 from safemap_geo.utils.conventions import CLASSES
 
@@ -37,6 +38,9 @@ __all__ = [
     "CLASSES",
     "WINDOW",
     "MapGeometry",
+    "AV2_RULES",
+    "NUSCENES_RULES",
+    "GTRules",
     "clip_polyline",
     "line_parts",
     "map_instances",
@@ -56,19 +60,21 @@ def window_box(window) -> Polygon:
     return box(x0, y0, x1, y1)
 
 
-def line_parts(geom) -> list[LineString]:
+def line_parts(geom, merge: bool = True) -> list[LineString]:
     """The non-empty line pieces of a shapely geometry (a clipped line may come back as several or as
-    points)."""
+    points); with ``merge`` the pieces of a MultiLineString that touch end to end are merged first."""
     if geom.is_empty:
         return []
     if isinstance(geom, LineString):
         return [geom]
     if isinstance(geom, MultiLineString):
+        if not merge:
+            return list(geom.geoms)
         merged = shapely.line_merge(geom)
         return [merged] if isinstance(merged, LineString) else list(merged.geoms)
     out = []
     for g in getattr(geom, "geoms", []):
-        out += line_parts(g)
+        out += line_parts(g, merge)
     return out
 
 
@@ -127,11 +133,16 @@ class MapGeometry:
 
 def pose_2d(city_T_ego: np.ndarray) -> tuple[float, float, float]:
     """``(x, y, yaw)`` of a (4, 4) or (3, 3) ego pose in the map frame; yaw of the ego x axis, radians."""
+    T = _checked_pose(city_T_ego)
+    t = T[:2, -1]
+    return float(t[0]), float(t[1]), float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def _checked_pose(city_T_ego: np.ndarray) -> np.ndarray:
     T = np.asarray(city_T_ego, dtype=np.float64)
     if T.shape not in ((4, 4), (3, 3)) or not np.isfinite(T).all():
         raise ValueError(f"city_T_ego must be a finite (4, 4) or (3, 3) transform, got shape {T.shape}")
-    t = T[:2, -1]
-    return float(t[0]), float(t[1]), float(np.arctan2(T[1, 0], T[0, 0]))
+    return T
 
 
 def pose_matrix_2d(x: float, y: float, yaw: float) -> np.ndarray:
@@ -143,11 +154,46 @@ def pose_matrix_2d(x: float, y: float, yaw: float) -> np.ndarray:
     return T
 
 
-def _to_ego(geom, x: float, y: float, yaw: float):
-    """A map-frame geometry in the ego frame of the pose (x, y, yaw)."""
+@dataclass(frozen=True)
+class GTRules:
+    """What differs between the data sets' GT rules (``docs/real_data.md``).
+
+    Attributes:
+        full_pose: move the map into the ego frame with the full 3-D inverse of ``city_T_ego`` (Argoverse 2,
+            as StreamMapNet and MapTR; map points keep their z) instead of its x, y and yaw only (nuScenes,
+            as its devkit).
+        merge_crossings: merge near-parallel crossings whose boxes meet (nuScenes, StreamMapNet's rule);
+            Argoverse 2 keeps each crossing on its own, as StreamMapNet's AV2 extractor.
+        clean_dividers: the lane-graph divider clean-up of :mod:`~safemap_geo.data.map_cleanup` (Argoverse
+            2: repeated lines, lines on a road boundary, pieces meeting end to start).
+    """
+
+    full_pose: bool = False
+    merge_crossings: bool = True
+    clean_dividers: bool = False
+
+
+NUSCENES_RULES = GTRules()
+AV2_RULES = GTRules(full_pose=True, merge_crossings=False, clean_dividers=True)
+_QUERY_MARGIN_M = 5.0  # the window's map-frame footprint is widened by this for a tilted pose
+
+
+def _ego_mover(city_T_ego: np.ndarray, full_pose: bool):
+    """``(to_ego, footprint_params)``: a function taking map-frame geometry to the 2-D ego frame, and the
+    shapely affine parameters taking the ego window into the map frame (yaw-only)."""
+    T = _checked_pose(city_T_ego)
+    x, y, yaw = pose_2d(T)
     c, s = np.cos(yaw), np.sin(yaw)
-    # ego = R^T (p - t): [a, b, d, e, xoff, yoff] of shapely's 2D affine transform
-    return affinity.affine_transform(geom, [c, s, -s, c, -(c * x + s * y), s * x - c * y])
+    footprint = [c, -s, s, c, x, y]
+    if not full_pose:
+        # ego = R^T (p - t): [a, b, d, e, xoff, yoff] of shapely's 2D affine transform
+        params = [c, s, -s, c, -(c * x + s * y), s * x - c * y]
+        return (lambda g: affinity.affine_transform(g, params)), footprint
+    if T.shape != (4, 4):
+        raise ValueError("the full 3-D pose needs a (4, 4) city_T_ego")
+    M = np.linalg.inv(T)
+    params = [*M[:3, :3].ravel().tolist(), *M[:3, 3].tolist()]
+    return (lambda g: shapely.force_2d(affinity.affine_transform(g, params))), footprint
 
 
 def _long_axis(poly: Polygon) -> np.ndarray:
@@ -200,6 +246,34 @@ def _closed_ccw(poly: Polygon) -> np.ndarray:
     return coords
 
 
+def _dividers(geometry, to_ego, footprint, win) -> list[LineString]:
+    return [
+        piece
+        for line in geometry.near("dividers", footprint)
+        for piece in line_parts(to_ego(line).intersection(win))
+    ]
+
+
+def _crossings(geometry, to_ego, footprint, win, merge: bool) -> list[Polygon]:
+    crossings = [
+        q
+        for p in geometry.near("crossings", footprint)
+        for q in _polygons(shapely.make_valid(to_ego(p)).intersection(win))
+    ]
+    return merge_parallel_crossings(crossings) if merge else crossings
+
+
+def _boundaries(geometry, to_ego, footprint, window, shrink: float) -> list[np.ndarray]:
+    """Every boundary piece (no length limit): the outline of the drivable union cut by the shrunk window."""
+    drivable = [shapely.make_valid(to_ego(p)) for p in geometry.near("drivable", footprint)]
+    if not drivable:
+        return []
+    (x0, x1), (y0, y1) = window
+    area = shapely.union_all(drivable).intersection(window_box(window))
+    inner = ((x0 + shrink, x1 - shrink), (y0 + shrink, y1 - shrink))
+    return [line for poly in _polygons(area) for line in polygon_rings(poly, inner, 0.0)]
+
+
 def map_instances(
     geometry: MapGeometry,
     city_T_ego: np.ndarray,
@@ -207,50 +281,39 @@ def map_instances(
     shrink: float = 0.2,
     min_length: float = 1.0,
     min_area: float = 1.0,
+    rules: GTRules = NUSCENES_RULES,
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """The ego-frame GT instances of a map at an ego pose (module docstring).
 
     Args:
         geometry: the map in its own frame.
-        city_T_ego: (4, 4) or (3, 3) pose of the ego in the map frame (only x, y and yaw are used).
+        city_T_ego: (4, 4) or (3, 3) pose of the ego in the map frame (x, y and yaw only, unless
+            ``rules.full_pose``).
         window: ``((x_min, x_max), (y_min, y_max))`` metres in the ego frame.
         shrink: metres the window is shrunk by to cut boundaries.
-        min_length: pieces shorter than this (m) are dropped.
+        min_length: pieces shorter than this (m) are dropped (after the divider clean-up).
         min_area: crossings smaller than this (m^2) are dropped.
+        rules: the data set's rules (:class:`GTRules`; nuScenes' by default).
 
     Returns:
         ``pts``: list of K float32 arrays (P_k, 2), ego-frame metres (dividers, crossings, boundaries);
         ``labels``: (K,) int64.
     """
-    x, y, yaw = pose_2d(city_T_ego)
     win = window_box(window)
     (x0, x1), (y0, y1) = window
     if not 0 <= shrink < min(x1 - x0, y1 - y0) / 2:
         raise ValueError(f"shrink must be >= 0 and less than half the window, got {shrink}")
-    c, s = np.cos(yaw), np.sin(yaw)
-    footprint = affinity.affine_transform(win, [c, -s, s, c, x, y])  # the window in the map frame
-    pts: list[np.ndarray] = []
-    labels: list[int] = []
-    for line in geometry.near("dividers", footprint):
-        for piece in line_parts(_to_ego(line, x, y, yaw).intersection(win)):
-            if piece.length >= min_length:
-                pts.append(np.asarray(piece.coords))
-                labels.append(0)
-    crossings = [
-        q
-        for p in geometry.near("crossings", footprint)
-        for q in _polygons(shapely.make_valid(_to_ego(p, x, y, yaw)).intersection(win))
-    ]
-    for poly in merge_parallel_crossings(crossings):
-        if poly.area >= min_area:
-            pts.append(_closed_ccw(poly))
-            labels.append(1)
-    drivable = [shapely.make_valid(_to_ego(p, x, y, yaw)) for p in geometry.near("drivable", footprint)]
-    if drivable:
-        area = shapely.union_all(drivable).intersection(win)
-        inner = ((x0 + shrink, x1 - shrink), (y0 + shrink, y1 - shrink))
-        for poly in _polygons(area):
-            for line in polygon_rings(poly, inner, min_length):
-                pts.append(line)
-                labels.append(2)
-    return [np.asarray(p, dtype=np.float32) for p in pts], np.asarray(labels, dtype=np.int64)
+    to_ego, params = _ego_mover(city_T_ego, rules.full_pose)
+    footprint = affinity.affine_transform(win, params)  # the window in the map frame
+    if rules.full_pose:
+        footprint = footprint.buffer(_QUERY_MARGIN_M)
+    dividers = _dividers(geometry, to_ego, footprint, win)
+    boundaries = _boundaries(geometry, to_ego, footprint, window, shrink)
+    if rules.clean_dividers:
+        dividers = clean_dividers(dividers, [LineString(b) for b in boundaries])
+    polys = _crossings(geometry, to_ego, footprint, win, rules.merge_crossings)
+    out = [(np.asarray(d.coords)[:, :2], 0) for d in dividers if d.length >= min_length]
+    out += [(_closed_ccw(p), 1) for p in polys if p.area >= min_area]
+    out += [(b, 2) for b in boundaries if LineString(b).length >= min_length]
+    pts = [np.asarray(p, dtype=np.float32) for p, _ in out]
+    return pts, np.asarray([k for _, k in out], dtype=np.int64)

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from shapely.geometry import LineString, Point
 
 pytest.importorskip("pyarrow")  # the [av2] extra (installed by `make install`)
 
@@ -33,8 +34,8 @@ def exported(tmp_path_factory):
 def test_round_trip(exported, tmp_path):
     root, synth, summary = exported
     ds = Argoverse2(root, "val", image_size=LOAD, cache_dir=tmp_path)
-    # two logs, each with one sweep matched within 25 ms and one without images (dropped and counted)
-    assert len(ds) == 2 and ds.dropped == {"no_image_within_25ms": 2} and ds.cameras == CAMERAS
+    # two logs, each with one sweep matched within 25 ms and one after the last images (dropped and counted)
+    assert len(ds) == 2 and ds.dropped == {"outside_camera_time": 2} and ds.cameras == CAMERAS
     order = {log: i for i, log in enumerate(summary["logs"]["val"])}
     rig = synth.rig.resized(*LOAD)  # the landscape cameras keep their aspect: one scale, no padding
     front = CAMERAS.index("ring_front_center")
@@ -67,11 +68,28 @@ def test_round_trip(exported, tmp_path):
             assert any(np.abs(w - p).max() < 2e-3 for w in same)
 
 
-def test_map_dividers_deduplicated_and_unpainted_dropped(exported):
+def test_map_keeps_every_painted_boundary_and_drops_unpainted(exported):
+    """Each divider is exported in three consecutive pieces, each the painted boundary of two lanes (their
+    other boundaries unpainted): the map holds six painted lines per divider, each lying on it."""
     root, synth, summary = exported
     log = root / "val" / summary["logs"]["val"][0]
     geometry = load_av2_map(log)
-    assert len(geometry.dividers) == len(synth.scene(0).dividers)  # each stored twice + two NONE boundaries
+    dividers = [LineString(d.pts) for d in synth.scene(0).dividers]
+    assert len(geometry.dividers) == 6 * len(dividers)
+    city_T_ego = next(_log_pose(log))
+    for line in geometry.dividers:
+        ego = np.asarray(line.coords)[:, :2] @ city_T_ego[:2, :2] - city_T_ego[:2, 3] @ city_T_ego[:2, :2]
+        assert min(max(d.distance(Point(p)) for p in ego) for d in dividers) < 1e-6
+
+
+def _log_pose(log):
+    from safemap_geo.data.real.argoverse2 import read_feather
+    from safemap_geo.data.real.base import pose_matrix
+
+    cols = read_feather(log / "city_SE3_egovehicle.feather")
+    yield pose_matrix(
+        [cols[k][0] for k in ("qw", "qx", "qy", "qz")], [cols[k][0] for k in ("tx_m", "ty_m", "tz_m")]
+    )
 
 
 def test_datamodule_and_errors(exported, tmp_path):
@@ -91,7 +109,7 @@ def test_datamodule_and_errors(exported, tmp_path):
     with pytest.raises(ValueError, match=f"image {img} is corrupt"):
         Argoverse2(copy, "val", image_size=LOAD)
     ds = Argoverse2(copy, "val", image_size=LOAD, skip_missing=True)
-    assert len(ds) == 1 and ds.dropped == {"no_image_within_25ms": 2, "corrupt_image": 1}
+    assert len(ds) == 1 and ds.dropped == {"outside_camera_time": 2, "corrupt_image": 1}
     next(log.glob("map/*.json")).unlink()
     with pytest.raises(ValueError, match="no map/log_map_archive_"):
         Argoverse2(copy, "val", image_size=LOAD)

@@ -9,14 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from safemap_geo.data.real.base import (
-    check_jpeg,
-    decode_image,
-    fit_image,
-    load_or_build_index,
-    matrix_quaternion,
-    pose_matrix,
-)
+from safemap_geo.data.real.base import load_or_build_index, matrix_quaternion, pose_matrix
+from safemap_geo.data.real.images import check_jpeg, decode_image, fit_image
 from safemap_geo.geometry import CameraRig, scale_intrinsics
 
 
@@ -54,7 +48,7 @@ def test_fit_and_pad(jpeg):
     path, _ = jpeg
     assert fit_image(1550, 2048, (192, 256)) == pytest.approx((0.09375, 145, 192))
     img, sx, sy = decode_image(path, 160, 96, (48, 48), pad=True)  # 160 x 96 -> 48 x 29, padded below
-    assert sx == sy == pytest.approx(0.3) and img.shape == (48, 48, 3)
+    assert (sx, sy) == pytest.approx((48 / 160, 29 / 96)) and img.shape == (48, 48, 3)  # one scale a side
     assert img[29:].max() == 0 and img[:29].mean() > 20
 
 

@@ -10,34 +10,43 @@ Layout (``root``; pyarrow is the ``[av2]`` extra)::
     <root>/<split>/<log id>/sensors/lidar/<timestamp_ns>.feather      (names only: the sample clock)
 
 A sample is a lidar sweep: each of the seven ring cameras contributes its image nearest in time, which must
-lie within 25 ms (else the sample is dropped and counted under ``no_image_within_25ms``). Each camera's
-``ego_T_cam`` is composed through the ego pose at its own image time into the sweep's ego frame (poses are
-the ``city_SE3_egovehicle`` rows nearest in time). Images keep their aspect: each is scaled to fit
-``image_size`` and zero-padded bottom / right, so the portrait front camera (1550 x 2048) is padded and its
-camera matrix only takes the one scale. GT (:mod:`~safemap_geo.data.map_gt`): dividers = lane-segment
-boundaries painted as markings (mark type other than NONE / UNKNOWN), each shared boundary once; crossings =
-the polygon between each crossing's two edges; boundaries = the outline of the union of drivable areas.
+lie within 25 ms. A sweep before a camera's first image or after its last (the ends of a log, beyond 25 ms)
+is dropped and counted under ``outside_camera_time``, as StreamMapNet's converter discards unsynchronised
+sweeps; a sweep inside the cameras' time span without an image within 25 ms is a missing image (an error,
+or dropped under ``no_image_within_25ms`` with ``skip_missing``). Each camera's ``ego_T_cam`` is composed
+through the ego pose at its own image time into the sweep's ego frame (poses are the
+``city_SE3_egovehicle`` rows nearest in time). Images keep their aspect: each is scaled to fit
+``image_size`` and zero-padded bottom / right, its camera matrix scaled per axis
+(:mod:`~safemap_geo.data.real.images`).
+
+GT (:mod:`~safemap_geo.data.map_gt` with :data:`~safemap_geo.data.map_gt.AV2_RULES`, StreamMapNet's
+``AV2MapExtractor``): the map (points with z) is moved into the sweep's ego frame with the full 3-D pose;
+dividers = lane-segment boundaries painted as markings (mark type other than NONE / UNKNOWN, right then left
+boundary of each segment in map order), cleaned (:mod:`~safemap_geo.data.map_cleanup`); crossings = the
+polygon between each crossing's two edges; boundaries = the outline of the union of drivable areas.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import LineString, Polygon
 
-from safemap_geo.data.map_gt import WINDOW, MapGeometry, map_instances
+from safemap_geo.data.map_gt import AV2_RULES, WINDOW, map_instances
+from safemap_geo.data.real.av2_map import load_av2_map
 from safemap_geo.data.real.base import (
+    BadSample,
+    Drops,
     RealDataModule,
     RealDataset,
-    check_jpeg,
     load_or_build_index,
     pose_matrix,
     progress,
+    require_samples,
 )
+from safemap_geo.data.real.images import check_jpeg
 
 __all__ = [
     "CAMERAS",
@@ -59,8 +68,8 @@ CAMERAS: tuple[str, ...] = (
     "ring_rear_right",
 )
 MATCH_TOLERANCE_NS = 25_000_000
-NOT_PAINTED = ("NONE", "UNKNOWN")
 SPLITS = ("train", "val", "test")
+POSE_COLUMNS = ("qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
 
 
 def read_feather(path: Path) -> dict[str, np.ndarray]:
@@ -87,56 +96,7 @@ def _columns(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
 
 
 def _poses(cols: dict[str, np.ndarray], i: int) -> np.ndarray:
-    return pose_matrix(
-        [cols[k][i] for k in ("qw", "qx", "qy", "qz")], [cols[k][i] for k in ("tx_m", "ty_m", "tz_m")]
-    )
-
-
-def _xy(points: list[dict], what: str, path: Path) -> list[tuple[float, float]]:
-    try:
-        return [(float(p["x"]), float(p["y"])) for p in points]
-    except (KeyError, TypeError, ValueError):
-        raise ValueError(f"Argoverse 2 map {path}: {what} has points without x / y") from None
-
-
-def load_av2_map(log_dir: Path) -> MapGeometry:
-    """The log's map (``map/log_map_archive_*.json``) as :class:`MapGeometry` in the city frame."""
-    found = sorted((log_dir / "map").glob("log_map_archive_*.json"))
-    if not found:
-        raise ValueError(f"Argoverse 2: no map/log_map_archive_*.json in {log_dir}")
-    path = found[0]
-    try:
-        data = json.loads(path.read_text())
-    except ValueError as e:
-        raise ValueError(f"Argoverse 2 map {path} is not valid JSON ({e})") from None
-    dividers, seen = [], set()
-    for seg in data.get("lane_segments", {}).values():
-        for side in ("left", "right"):
-            if str(seg.get(f"{side}_lane_mark_type", "NONE")).upper() in NOT_PAINTED:
-                continue
-            pts = _xy(seg.get(f"{side}_lane_boundary", []), f"lane segment {seg.get('id')}", path)
-            if len(pts) < 2:
-                continue
-            key = tuple(np.round(np.asarray(pts), 2).ravel())
-            rkey = tuple(np.round(np.asarray(pts[::-1]), 2).ravel())
-            if key in seen or rkey in seen:  # a boundary shared by two lanes, stored once per lane
-                continue
-            seen.add(key)
-            dividers.append(LineString(pts))
-    crossings = []
-    for pc in data.get("pedestrian_crossings", {}).values():
-        e1 = _xy(pc.get("edge1", []), f"pedestrian crossing {pc.get('id')}", path)
-        e2 = _xy(pc.get("edge2", []), f"pedestrian crossing {pc.get('id')}", path)
-        if len(e1) >= 2 and len(e2) >= 2:
-            poly = Polygon(e1 + e2[::-1])
-            crossings.append(poly if poly.is_valid else poly.buffer(0))
-    drivable = []
-    for da in data.get("drivable_areas", {}).values():
-        pts = _xy(da.get("area_boundary", []), f"drivable area {da.get('id')}", path)
-        if len(pts) >= 3:
-            poly = Polygon(pts)
-            drivable.append(poly if poly.is_valid else poly.buffer(0))
-    return MapGeometry(dividers, [c for c in crossings if c.area > 0], [d for d in drivable if d.area > 0])
+    return pose_matrix([cols[k][i] for k in POSE_COLUMNS[:4]], [cols[k][i] for k in POSE_COLUMNS[4:]])
 
 
 def check_split(split: str) -> str:
@@ -171,6 +131,127 @@ def _nearest(sorted_stamps: np.ndarray, t: int) -> int:
     return i if sorted_stamps[i] - t < t - sorted_stamps[i - 1] else i - 1
 
 
+class _LogPoses:
+    """A log's ``city_SE3_egovehicle`` rows, looked up by the nearest time."""
+
+    def __init__(self, log_dir: Path) -> None:
+        path = log_dir / "city_SE3_egovehicle.feather"
+        self.cols = _columns(path, ("timestamp_ns", *POSE_COLUMNS))
+        self.order = np.argsort(self.cols["timestamp_ns"])
+        self.times = self.cols["timestamp_ns"][self.order].astype(np.int64)
+        if len(self.times) == 0:
+            raise ValueError(f"Argoverse 2: {path} has no poses")
+
+    def at(self, t: int) -> np.ndarray:
+        """The (4, 4) ``city_T_ego`` nearest in time to ``t`` (ns)."""
+        return _poses(self.cols, int(self.order[_nearest(self.times, t)]))
+
+
+def _calibration(log_dir: Path, cameras: Sequence[str]) -> dict[str, tuple[np.ndarray, int, int, np.ndarray]]:
+    """Per camera: ``(K (3, 3), width, height, ego_T_cam (4, 4))`` from the log's calibration feathers."""
+    cal = log_dir / "calibration"
+    intr = _columns(
+        cal / "intrinsics.feather",
+        ("sensor_name", "fx_px", "fy_px", "cx_px", "cy_px", "width_px", "height_px"),
+    )
+    ext = _columns(cal / "egovehicle_SE3_sensor.feather", ("sensor_name", *POSE_COLUMNS))
+    i_names, e_names = [str(n) for n in intr["sensor_name"]], [str(n) for n in ext["sensor_name"]]
+    unknown = [c for c in cameras if c not in i_names or c not in e_names]
+    if unknown:
+        raise ValueError(
+            f"Argoverse 2: unknown camera {unknown[0]!r}; {cal} calibrates "
+            f"{sorted(set(i_names) & set(e_names))}"
+        )
+    out = {}
+    for c in cameras:
+        i, j = i_names.index(c), e_names.index(c)
+        K = np.eye(3)
+        K[0, 0], K[0, 2], K[1, 1], K[1, 2] = (intr[k][i] for k in ("fx_px", "cx_px", "fy_px", "cy_px"))
+        out[c] = (K, int(intr["width_px"][i]), int(intr["height_px"][i]), _poses(ext, j))
+    return out
+
+
+def _sensor_stamps(log_dir: Path, cameras: Sequence[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(sweep times, {camera: image times})`` of a log (ns, ascending); BadSample when a folder is empty."""
+    sensors = log_dir / "sensors"
+    if not sensors.is_dir():
+        raise BadSample("no_sensors", f"Argoverse 2: log {log_dir} has no sensors/ folder")
+    sweeps = _stamps(sensors / "lidar", ".feather")
+    if len(sweeps) == 0:
+        raise BadSample("no_lidar_sweeps", f"Argoverse 2: log {log_dir}: no sweeps in {sensors / 'lidar'}")
+    images = {}
+    for c in cameras:
+        images[c] = _stamps(sensors / "cameras" / c, ".jpg")
+        if len(images[c]) == 0:
+            raise BadSample(
+                "no_camera_images", f"Argoverse 2: log {log_dir}: no images in {sensors / 'cameras' / c}"
+            )
+    return sweeps, images
+
+
+def _sweep_cameras(
+    root: Path, rel_log: str, t: int, calib: dict, images: dict, poses: _LogPoses
+) -> list[dict]:
+    """The camera records of the sweep at ``t``: image file, size, K and ``ego_T_cam`` in the sweep's ego
+    frame (through the ego pose at the image's time). Raises BadSample (module docstring)."""
+    key_T_city = np.linalg.inv(poses.at(t))
+    out = []
+    for c, (K, w, h, ego_T_cam) in calib.items():
+        stamps = images[c]
+        ts = int(stamps[_nearest(stamps, t)])
+        if abs(ts - t) > MATCH_TOLERANCE_NS:
+            outside = t < stamps[0] - MATCH_TOLERANCE_NS or t > stamps[-1] + MATCH_TOLERANCE_NS
+            if outside:
+                raise BadSample(
+                    "outside_camera_time",
+                    f"Argoverse 2: {rel_log} sweep {t}: outside the {c} images' time span",
+                )
+            raise BadSample(
+                "no_image_within_25ms", f"Argoverse 2: {rel_log} sweep {t}: no {c} image within 25 ms"
+            )
+        rel = f"{rel_log}/sensors/cameras/{c}/{ts}.jpg"
+        problem = check_jpeg(root / rel)
+        if problem is not None:
+            raise BadSample(
+                f"{problem}_image", f"Argoverse 2: {rel_log} sweep {t}: image {root / rel} is {problem}"
+            )
+        ego = key_T_city @ poses.at(ts) @ ego_T_cam
+        out.append({"file": rel, "width": w, "height": h, "K": K.tolist(), "ego_T_cam": ego.tolist()})
+    return out
+
+
+def _log_samples(root: Path, split: str, log_dir: Path, cameras: Sequence[str], window, drops: Drops) -> list:
+    """The sample records of one log (its bad sweeps, or the whole log, counted in ``drops``)."""
+    calib = _calibration(log_dir, cameras)
+    poses = _LogPoses(log_dir)
+    geometry = load_av2_map(log_dir)
+    try:
+        sweeps, images = _sensor_stamps(log_dir, cameras)
+    except BadSample as e:
+        drops.add(e)
+        return []
+    samples = []
+    rel_log = f"{split}/{log_dir.name}"
+    for t in sweeps.tolist():
+        try:
+            cams = _sweep_cameras(root, rel_log, t, calib, images, poses)
+        except BadSample as e:
+            drops.add(e, always=e.reason == "outside_camera_time")  # a log's ends: discarded as StreamMapNet
+            continue
+        gt_pts, gt_labels = map_instances(geometry, poses.at(t), window, rules=AV2_RULES)
+        samples.append(
+            {
+                "token": f"{log_dir.name}/{t}",
+                "scene": log_dir.name,
+                "timestamp": t,
+                "cameras": cams,
+                "gt_pts": [p.tolist() for p in gt_pts],
+                "gt_labels": gt_labels.tolist(),
+            }
+        )
+    return samples
+
+
 def build_av2_index(
     root: str | os.PathLike,
     split: str,
@@ -178,110 +259,23 @@ def build_av2_index(
     window=WINDOW,
     skip_missing: bool = False,
 ) -> dict:
-    """Scan the logs of a split: one record per lidar sweep with every camera within 25 ms."""
+    """Scan the logs of a split: one record per lidar sweep with every camera within 25 ms (module docstring).
+
+    Raises:
+        ValueError: an unknown split or camera; a missing or unreadable feather or map; a log without
+            sensors, sweeps or images of a camera, a missing image within 25 ms or a corrupt image (each
+            named; with ``skip_missing`` these drop the log or sweep and are counted); no samples at all.
+    """
     root = Path(root)
-    dropped: dict[str, int] = {}
+    logs = _log_dirs(root, split)
+    if not logs:
+        raise ValueError(f"Argoverse 2: {root / split} holds no log folders")
+    drops = Drops(skip_missing)
     samples: list[dict] = []
-
-    def drop(reason: str, message: str) -> None:
-        if not skip_missing:
-            raise ValueError(message)
-        dropped[reason] = dropped.get(reason, 0) + 1
-
-    for log_dir in progress(_log_dirs(root, split), f"Argoverse 2 {split}"):
-        cal = log_dir / "calibration"
-        intr = _columns(
-            cal / "intrinsics.feather",
-            ("sensor_name", "fx_px", "fy_px", "cx_px", "cy_px", "width_px", "height_px"),
-        )
-        ext = _columns(
-            cal / "egovehicle_SE3_sensor.feather",
-            ("sensor_name", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m"),
-        )
-        city = _columns(
-            log_dir / "city_SE3_egovehicle.feather",
-            ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m"),
-        )
-        i_names, e_names = [str(n) for n in intr["sensor_name"]], [str(n) for n in ext["sensor_name"]]
-        unknown = [c for c in cameras if c not in i_names or c not in e_names]
-        if unknown:
-            raise ValueError(
-                f"Argoverse 2: unknown camera {unknown[0]!r}; {cal} calibrates "
-                f"{sorted(set(i_names) & set(e_names))}"
-            )
-        order = np.argsort(city["timestamp_ns"])
-        pose_t = city["timestamp_ns"][order].astype(np.int64)
-        if len(pose_t) == 0:
-            raise ValueError(f"Argoverse 2: {log_dir / 'city_SE3_egovehicle.feather'} has no poses")
-        geometry = load_av2_map(log_dir)
-        cams = {}
-        for c in cameras:
-            i, j = i_names.index(c), e_names.index(c)
-            K = np.array(
-                [
-                    [intr["fx_px"][i], 0.0, intr["cx_px"][i]],
-                    [0.0, intr["fy_px"][i], intr["cy_px"][i]],
-                    [0.0, 0.0, 1.0],
-                ],
-                dtype=np.float64,
-            )
-            cams[c] = (
-                K,
-                int(intr["width_px"][i]),
-                int(intr["height_px"][i]),
-                _poses(ext, j),
-                _stamps(log_dir / "sensors" / "cameras" / c, ".jpg"),
-            )
-        for t in _stamps(log_dir / "sensors" / "lidar", ".feather").tolist():
-            city_T_key = _poses(city, int(order[_nearest(pose_t, t)]))
-            key_T_city = np.linalg.inv(city_T_key)
-            rec_cams, bad = [], None
-            for c in cameras:
-                K, w, h, ego_T_cam, stamps = cams[c]
-                k = _nearest(stamps, t) if len(stamps) else -1
-                if k < 0 or abs(int(stamps[k]) - t) > MATCH_TOLERANCE_NS:
-                    bad = (
-                        "no_image_within_25ms",
-                        f"Argoverse 2: log {log_dir.name} sweep {t}: no {c} image within 25 ms",
-                    )
-                    break
-                ts = int(stamps[k])
-                rel = f"{split}/{log_dir.name}/sensors/cameras/{c}/{ts}.jpg"
-                problem = check_jpeg(root / rel)
-                if problem is not None:
-                    bad = (
-                        f"{problem}_image",
-                        f"Argoverse 2: log {log_dir.name} sweep {t}: image {root / rel} is {problem}",
-                    )
-                    break
-                city_T_cam_ego = _poses(city, int(order[_nearest(pose_t, ts)]))
-                rec_cams.append(
-                    {
-                        "file": rel,
-                        "width": w,
-                        "height": h,
-                        "K": K.tolist(),
-                        "ego_T_cam": (key_T_city @ city_T_cam_ego @ ego_T_cam).tolist(),
-                    }
-                )
-            if bad is not None:
-                if bad[0] == "no_image_within_25ms":  # a sweep without a full set of images: always dropped
-                    dropped[bad[0]] = dropped.get(bad[0], 0) + 1
-                else:
-                    drop(*bad)
-                continue
-            gt_pts, gt_labels = map_instances(geometry, city_T_key, window)
-            samples.append(
-                {
-                    "token": f"{log_dir.name}/{t}",
-                    "scene": log_dir.name,
-                    "timestamp": t,
-                    "cameras": rec_cams,
-                    "gt_pts": [p.tolist() for p in gt_pts],
-                    "gt_labels": gt_labels.tolist(),
-                }
-            )
-    return {"format": "av2", "split": split, "cameras": list(cameras), "samples": samples, "dropped": dropped}
+    for log_dir in progress(logs, f"Argoverse 2 {split}"):
+        samples += _log_samples(root, split, log_dir, cameras, window, drops)
+    require_samples(samples, drops, f"Argoverse 2 {split} ({root / split})")
+    return {"format": "av2", "split": split, "cameras": list(cameras), "samples": samples, **drops.record()}
 
 
 def _sources(root: Path, split: str) -> list[Path]:

@@ -1,5 +1,5 @@
-"""What the real-data loaders (nuScenes, Argoverse 2) share: JPEG decoding, the cached sample index, the
-torch Dataset over index records and the Lightning data module.
+"""What the real-data loaders (nuScenes, Argoverse 2) share: poses, the cached sample index and how bad
+samples are dropped while it is built, the torch Dataset over index records and the Lightning data module.
 
 An *index* is built once per (root, split, cameras, window) by scanning the data set's tables or logs and
 computing each sample's ego-frame map GT; it is a JSON file written atomically into ``cache_dir`` and reused
@@ -7,11 +7,10 @@ while the scanned files keep their sizes and modification times. A record holds,
 the image file (relative to the root), its size, the camera matrix for that size and ``ego_T_cam`` in the
 key frame's ego frame, plus the GT instances.
 
-Images are decoded with OpenCV at a reduced size where the target allows (``IMREAD_REDUCED_COLOR_2/4/8``),
-resized to ``image_size`` (bilinear for the mild rest of the scaling) with the camera matrix scaled
-(:func:`~safemap_geo.geometry.scale_intrinsics`); an image whose aspect differs from the target's (Argoverse
-2's portrait front camera) is scaled to fit and zero-padded at the bottom and right, so its camera matrix
-keeps one scale (MapTR pads the same way).
+Bad data is never silent: a sample with a missing or corrupt file or a dangling token raises a
+ValueError naming the file or token, unless ``skip_missing``; then it is dropped, counted per reason in the
+index's ``dropped`` and logged once per reason when a data set opens the index (:class:`Drops`). An index
+with no samples is an error (:func:`require_samples`). Images: :mod:`~safemap_geo.data.real.images`.
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
@@ -32,23 +30,23 @@ from lightning.pytorch import LightningDataModule
 from torch.utils.data import Dataset
 
 from safemap_geo.data.batching import SplitLoaders
+from safemap_geo.data.real.images import decode_image, image_scales
 from safemap_geo.geometry import scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
 __all__ = [
+    "BadSample",
+    "Drops",
     "RealDataModule",
     "RealDataset",
-    "check_jpeg",
-    "decode_image",
-    "fit_image",
     "load_or_build_index",
     "matrix_quaternion",
     "pose_matrix",
+    "require_samples",
 ]
 
 log = logging.getLogger(__name__)
-INDEX_SCHEMA = 1
-_REDUCED = ((8, cv2.IMREAD_REDUCED_COLOR_8), (4, cv2.IMREAD_REDUCED_COLOR_4), (2, cv2.IMREAD_REDUCED_COLOR_2))
+INDEX_SCHEMA = 2  # bumped when the records or their GT rules change
 
 
 def pose_matrix(rotation: Sequence[float], translation: Sequence[float]) -> np.ndarray:
@@ -69,76 +67,53 @@ def matrix_quaternion(T: np.ndarray) -> list[float]:
     return [float(v) for v in q]
 
 
-def check_jpeg(path: Path) -> str | None:
-    """None when ``path`` is a JPEG with start and end markers, else the problem (``missing`` /
-    ``corrupt``)."""
-    try:
-        size = path.stat().st_size
-        if size < 4:
-            return "corrupt"
-        with open(path, "rb") as f:
-            head = f.read(2)
-            f.seek(-2, os.SEEK_END)
-            tail = f.read(2)
-    except FileNotFoundError:
-        return "missing"
-    except OSError:
-        return "corrupt"
-    return None if head == b"\xff\xd8" and tail == b"\xff\xd9" else "corrupt"
+class BadSample(Exception):
+    """A sample that cannot be read: ``reason`` (a short key, e.g. ``corrupt_image``) and the message."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
-def fit_image(width: int, height: int, size: tuple[int, int]) -> tuple[float, int, int]:
-    """``(scale, w, h)``: the one scale that fits a ``width x height`` image into ``size`` (H, W), and the
-    scaled size (the rest of the target is padding)."""
-    th, tw = size
-    s = min(tw / width, th / height)
-    return s, min(tw, round(width * s)), min(th, round(height * s))
+class Drops:
+    """The samples dropped while an index is built: counted per reason, with each reason's first message.
 
-
-def decode_image(
-    path: Path, width: int, height: int, size: tuple[int, int], pad: bool = False
-) -> tuple[np.ndarray, float, float]:
-    """Decode a JPEG of ``width x height`` to RGB uint8 ``size`` (H, W); returns ``(image, sx, sy)``.
-
-    OpenCV decodes at the largest reduction (8, 4, 2) that keeps both sides at least the target's, then
-    resizes (bilinear when the remaining factor is at least 1/2 on both axes, else ``INTER_AREA``). With
-    ``pad`` the aspect is kept (:func:`fit_image`, zero padding bottom/right), else the image is stretched to
-    ``size``. ``(sx, sy)`` are the scales of the image content.
-
-    Raises:
-        ValueError: the file is missing, cannot be decoded, or is not ``width x height``.
+    Args:
+        skip_missing: drop (and count) bad samples; else :meth:`add` raises.
     """
-    th, tw = size
-    if pad:
-        s, w, h = fit_image(width, height, size)
-        sx = sy = s
-    else:
-        w, h, sx, sy = tw, th, tw / width, th / height
-    flag, factor = cv2.IMREAD_COLOR, 1
-    for r, f in _REDUCED:
-        if width % r == 0 and height % r == 0 and width // r >= w and height // r >= h:
-            flag, factor = f, r
-            break
-    img = cv2.imread(str(path), flag) if path.is_file() else None
-    if img is None:
-        problem = "missing" if not path.is_file() else "not a decodable JPEG (corrupt file)"
-        raise ValueError(f"image {path}: {problem}")
-    if img.shape[:2] != (height // factor, width // factor):
-        raise ValueError(
-            f"image {path}: decoded size {img.shape[1] * factor}x{img.shape[0] * factor} (W x H), "
-            f"the index says {width}x{height}"
-        )
-    if img.shape[:2] != (h, w):
-        # after a reduced decode the rest of the scaling is mild: bilinear is ~4x cheaper than INTER_AREA and
-        # does not alias above a factor 1/2; a stronger reduction averages (INTER_AREA)
-        mild = w >= img.shape[1] / 2 and h >= img.shape[0] / 2
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR if mild else cv2.INTER_AREA)
-    img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    if (h, w) != (th, tw):
-        out = np.zeros((th, tw, 3), dtype=np.uint8)
-        out[:h, :w] = img
-        img = out
-    return img, sx, sy
+
+    def __init__(self, skip_missing: bool) -> None:
+        self.skip_missing = bool(skip_missing)
+        self.counts: dict[str, int] = {}
+        self.first: dict[str, str] = {}
+
+    def add(self, error: BadSample, always: bool = False) -> None:
+        """Count ``error``; without ``skip_missing`` (and unless ``always``) raise it as one ValueError line
+        instead, with the hint to set ``data.skip_missing=true``."""
+        if not (self.skip_missing or always):
+            raise ValueError(f"{error} (data.skip_missing=true drops such samples)") from None
+        self.counts[error.reason] = self.counts.get(error.reason, 0) + 1
+        self.first.setdefault(error.reason, str(error))
+
+    def record(self) -> dict[str, Any]:
+        """The index entries: ``dropped`` (reason -> count) and ``dropped_first`` (reason -> message)."""
+        return {"dropped": dict(self.counts), "dropped_first": dict(self.first)}
+
+
+def require_samples(samples: Sequence, drops: Drops, what: str) -> None:
+    """Raise a ValueError naming ``what`` (the source and split) when ``samples`` is empty."""
+    if samples:
+        return
+    if drops.counts:
+        raise ValueError(f"{what}: no samples; every one was dropped ({drops.counts}; first: {drops.first})")
+    raise ValueError(f"{what}: no samples")
+
+
+def log_drops(index: Mapping[str, Any], what: str) -> None:
+    """One warning per reason for the samples an index dropped."""
+    first = index.get("dropped_first", {})
+    for reason, count in sorted(index.get("dropped", {}).items()):
+        log.warning("%s: %d dropped (%s), e.g. %s", what, count, reason, first.get(reason, "-"))
 
 
 def _stamp(paths: Sequence[Path]) -> list:
@@ -227,6 +202,7 @@ class RealDataset(Dataset):
         self.image_size = (h, w)
         self.pad, self.skip_missing = bool(pad), bool(skip_missing)
         self.load_failures = 0
+        log_drops(index, f"{index.get('format', 'data')} {index.get('split', '')}".strip())
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -248,8 +224,7 @@ class RealDataset(Dataset):
                     raise
                 self.load_failures += 1
                 mask[i] = False
-                fit = fit_image(cam["width"], cam["height"], self.image_size)[0]
-                scales[:, i] = (fit, fit) if self.pad else (w / cam["width"], h / cam["height"])
+                scales[:, i] = image_scales(cam["width"], cam["height"], self.image_size, self.pad)[2:]
         sx, sy = torch.from_numpy(scales)
         Ks = scale_intrinsics(torch.tensor([c["K"] for c in rec["cameras"]], dtype=torch.float64), sx, sy)
         tensor = torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)

@@ -39,6 +39,9 @@ __all__ = ["export_av2"]
 
 _T0_NS = 315_969_000_000_000_000
 _CAMERA_DELAY_NS = 3_000_000
+_SWEEP_NS = 100_000_000  # lidar at 10 Hz
+_K_COLUMNS = {"fx_px": (0, 0), "fy_px": (1, 1), "cx_px": (0, 2), "cy_px": (1, 2)}
+_SEGMENTS_PER_LINE = 3
 _MARKS = {"double": "DOUBLE_SOLID_YELLOW", "solid": "SOLID_WHITE", "dashed": "DASHED_WHITE"}
 
 
@@ -71,25 +74,27 @@ def _points(pts: np.ndarray) -> list[dict]:
     return [{"x": float(x), "y": float(y), "z": 0.0} for x, y in pts]
 
 
-def _map_json(scene, city_T_ego: np.ndarray) -> dict:
-    R, t = city_T_ego[:2, :2], city_T_ego[:2, 3]
+def _segment_pieces(pts: np.ndarray, pieces: int = _SEGMENTS_PER_LINE) -> list[np.ndarray]:
+    """A polyline (P, 2) cut at the vertices nearest to equal arc lengths into consecutive pieces that share
+    their joint vertex (a long line stored across several lane segments, as in Argoverse 2)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    cuts = sorted(
+        {int(np.argmin(np.abs(s - s[-1] * k / pieces))) for k in range(1, pieces)} - {0, len(pts) - 1}
+    )
+    bounds = [0, *cuts, len(pts) - 1]
+    return [pts[i : j + 1] for i, j in zip(bounds[:-1], bounds[1:])]
 
-    def to_city(pts) -> np.ndarray:
-        return np.asarray(pts, dtype=np.float64) @ R.T + t
 
-    lanes, crossings, areas = {}, {}, {}
-    n = 0
-    for d in scene.dividers:
-        line = to_city(d.pts)
-        normal = R @ np.array([0.0, 3.0])
-        mark = _MARKS.get(d.style, "SOLID_WHITE")
-        for left, right, left_mark, right_mark in (
-            (line, line - normal, mark, "NONE"),
-            (line + normal, line, "NONE", mark),
-        ):
-            n += 1
-            lanes[str(n)] = {
-                "id": n,
+def _lane_pair(line: np.ndarray, offset: np.ndarray, mark: str, first_id: int) -> list[dict]:
+    """Two lane segments sharing ``line`` as a painted boundary: the left boundary of one and the right of
+    the other; their other boundaries (``line`` moved by ``offset``) unpainted."""
+    lanes = []
+    for k, (left, right, left_mark, right_mark) in enumerate(
+        ((line, line - offset, mark, "NONE"), (line + offset, line, "NONE", mark))
+    ):
+        lanes.append(
+            {
+                "id": first_id + k,
                 "is_intersection": False,
                 "lane_type": "VEHICLE",
                 "left_lane_boundary": _points(left),
@@ -101,6 +106,24 @@ def _map_json(scene, city_T_ego: np.ndarray) -> dict:
                 "left_neighbor_id": None,
                 "right_neighbor_id": None,
             }
+        )
+    return lanes
+
+
+def _map_json(scene, city_T_ego: np.ndarray) -> dict:
+    R, t = city_T_ego[:2, :2], city_T_ego[:2, 3]
+
+    def to_city(pts) -> np.ndarray:
+        return np.asarray(pts, dtype=np.float64) @ R.T + t
+
+    lanes, crossings, areas = {}, {}, {}
+    n = 0
+    offset = R @ np.array([0.0, 3.0])
+    for d in scene.dividers:
+        for piece in _segment_pieces(to_city(d.pts)):
+            for lane in _lane_pair(piece, offset, _MARKS.get(d.style, "SOLID_WHITE"), n + 1):
+                lanes[str(lane["id"])] = lane
+            n += 2
     for c in scene.crossings:
         n += 1
         ring = to_city(c)
@@ -125,6 +148,87 @@ def _portrait(rig: CameraRig) -> CameraRig:
     return CameraRig(("ring_front_center",), K, rig.ego_T_cam[i : i + 1].double(), (w, h))
 
 
+def _log_id(seed: int, split: str, i: int) -> str:
+    h = hashlib.md5(f"synthroad-av2-{seed}-{split}-{i}".encode()).hexdigest()
+    return f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}"
+
+
+def _write_sensors(d: Path, images: list[np.ndarray], stamps: list[int], t0: int, quality: int) -> None:
+    """The seven JPEGs at their stamps and the two lidar sweeps (the key one and one 100 ms later)."""
+    for c, cam in enumerate(CAMERAS):
+        ok, buf = cv2.imencode(
+            ".jpg", cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+        )
+        if not ok:  # pragma: no cover
+            raise ValueError(f"export: JPEG encoding failed for {d.name} {cam}")
+        atomic_write_bytes(d / "sensors" / "cameras" / cam / f"{stamps[c]}.jpg", buf.tobytes())
+    empty = {k: np.zeros(0, np.float32) for k in ("x", "y", "z")}
+    for t in (t0, t0 + _SWEEP_NS):
+        _write_feather(d / "sensors" / "lidar" / f"{t}.feather", empty)
+
+
+def _write_calibration(
+    d: Path, rig: CameraRig, sizes: list[tuple[int, int]], drifts: list[np.ndarray]
+) -> None:
+    """The intrinsics (the front centre camera portrait) and the extrinsics relative to each image's pose."""
+    front = rig.index("ring_front_center")
+    K = rig.intrinsics.double().numpy()
+    Kp = _portrait(rig).intrinsics[0].double().numpy()
+    Ks = [Kp if c == front else K[c] for c in range(len(CAMERAS))]
+    zeros = [0.0] * len(CAMERAS)
+    intrinsics = {
+        "sensor_name": list(CAMERAS),
+        **{k: [m[i, j] for m in Ks] for k, (i, j) in _K_COLUMNS.items()},
+        **{k: zeros for k in ("k1", "k2", "k3")},
+        "width_px": [s[0] for s in sizes],
+        "height_px": [s[1] for s in sizes],
+    }
+    _write_feather(d / "calibration" / "intrinsics.feather", intrinsics)
+    extr = [np.linalg.inv(drifts[c]) @ rig.ego_T_cam[c].double().numpy() for c in range(len(CAMERAS))]
+    _write_feather(
+        d / "calibration" / "egovehicle_SE3_sensor.feather",
+        {"sensor_name": list(CAMERAS), **_pose_columns(extr)},
+    )
+
+
+def _export_log(
+    d: Path, ds: SynthRoad, i: int, portrait: SceneRenderer, t0: int, yaw: float, place: int, quality: int
+) -> None:
+    """One SynthRoad sample as the log ``d`` at its city pose (module docstring)."""
+    log_id = d.name
+    city_T_ego = pose_matrix_2d(1000.0 + 400.0 * place, -3000.0, yaw)
+    images, _, _, scene = ds.render_uint8(i)
+    scene = scene if scene is not None else ds.scene(i)
+    images = list(images)
+    images[ds.rig.index("ring_front_center")] = portrait.render(scene)[0]
+    drifts = [pose_matrix_2d(0.03 * c, 0.0, math.radians(0.05 * c)) for c in range(len(CAMERAS))]
+    stamps = [t0 + c * _CAMERA_DELAY_NS for c in range(len(CAMERAS))]
+    _write_sensors(d, images, stamps, t0, quality)
+    _write_calibration(d, ds.rig, [(img.shape[1], img.shape[0]) for img in images], drifts)
+    times = [t0, *stamps[1:], t0 + _SWEEP_NS]
+    poses = [city_T_ego, *(city_T_ego @ drifts[c] for c in range(1, len(CAMERAS))), city_T_ego]
+    _write_feather(d / "city_SE3_egovehicle.feather", {"timestamp_ns": times, **_pose_columns(poses)})
+    atomic_write_json(
+        d / "map" / f"log_map_archive_{log_id}____SYNTHROAD_city_00000.json",
+        _map_json(scene, city_T_ego),
+        indent=None,
+    )
+
+
+def _check_split(root: Path, split: str, ds: SynthRoad, overwrite: bool) -> Path:
+    if split not in ("train", "val", "test"):
+        raise ValueError(f"export: split {split!r} cannot be exported; use train, val or test")
+    if tuple(ds.rig.names) != CAMERAS:
+        raise ValueError(
+            f"export: the rig must have the Argoverse 2 ring cameras {list(CAMERAS)}, got "
+            f"{list(ds.rig.names)} (use rig=argoverse2)"
+        )
+    sdir = root / split
+    if sdir.exists() and any(sdir.iterdir()) and not overwrite:
+        raise ValueError(f"export: {sdir} exists and is not empty (pass overwrite=true to replace it)")
+    return sdir
+
+
 def export_av2(
     out: str | Path,
     datasets: Mapping[str, SynthRoad],
@@ -144,83 +248,13 @@ def export_av2(
     summary: dict = {"root": str(root), "logs": {}, "samples": {}}
     g = 0
     for split, ds in datasets.items():
-        if split not in ("train", "val", "test"):
-            raise ValueError(f"export: split {split!r} cannot be exported; use train, val or test")
-        if tuple(ds.rig.names) != CAMERAS:
-            raise ValueError(
-                f"export: the rig must have the Argoverse 2 ring cameras {list(CAMERAS)}, got "
-                f"{list(ds.rig.names)} (use rig=argoverse2)"
-            )
-        sdir = root / split
-        if sdir.exists() and any(sdir.iterdir()) and not overwrite:
-            raise ValueError(f"export: {sdir} exists and is not empty (pass overwrite=true to replace it)")
+        sdir = _check_split(root, split, ds, overwrite)
         portrait = SceneRenderer(_portrait(ds.rig), **ds.render_options)
-        front = ds.rig.index("ring_front_center")
         summary["logs"][split], summary["samples"][split] = [], len(ds)
         for i in range(len(ds)):
-            h = hashlib.md5(f"synthroad-av2-{seed}-{split}-{i}".encode()).hexdigest()
-            log_id = f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}"
-            d = sdir / log_id
-            t0 = _T0_NS + g * 1_000_000_000
-            city_T_ego = pose_matrix_2d(1000.0 + 400.0 * g, -3000.0, float(rng.uniform(-math.pi, math.pi)))
+            log_id = _log_id(seed, split, i)
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            _export_log(sdir / log_id, ds, i, portrait, _T0_NS + g * 1_000_000_000, yaw, g, jpeg_quality)
             g += 1
-            images, _, _, scene = ds.render_uint8(i)
-            scene = scene if scene is not None else ds.scene(i)
-            images = list(images)
-            images[front] = portrait.render(scene)[0]
-            drifts = [pose_matrix_2d(0.03 * c, 0.0, math.radians(0.05 * c)) for c in range(len(CAMERAS))]
-            stamps = [t0 + c * _CAMERA_DELAY_NS for c in range(len(CAMERAS))]
-            for c, cam in enumerate(CAMERAS):
-                ok, buf = cv2.imencode(
-                    ".jpg",
-                    cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR),
-                    [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)],
-                )
-                if not ok:  # pragma: no cover
-                    raise ValueError(f"export: JPEG encoding failed for {log_id} {cam}")
-                atomic_write_bytes(d / "sensors" / "cameras" / cam / f"{stamps[c]}.jpg", buf.tobytes())
-            for t in (t0, t0 + 100_000_000):
-                _write_feather(
-                    d / "sensors" / "lidar" / f"{t}.feather",
-                    {
-                        "x": np.zeros(0, np.float32),
-                        "y": np.zeros(0, np.float32),
-                        "z": np.zeros(0, np.float32),
-                    },
-                )
-            K = ds.rig.intrinsics.double().numpy()
-            Kp = _portrait(ds.rig).intrinsics[0].double().numpy()
-            sizes = [(img.shape[1], img.shape[0]) for img in images]
-            Ks = [Kp if c == front else K[c] for c in range(len(CAMERAS))]
-            _write_feather(
-                d / "calibration" / "intrinsics.feather",
-                {
-                    "sensor_name": list(CAMERAS),
-                    "fx_px": [k[0, 0] for k in Ks],
-                    "fy_px": [k[1, 1] for k in Ks],
-                    "cx_px": [k[0, 2] for k in Ks],
-                    "cy_px": [k[1, 2] for k in Ks],
-                    "k1": [0.0] * 7,
-                    "k2": [0.0] * 7,
-                    "k3": [0.0] * 7,
-                    "width_px": [s[0] for s in sizes],
-                    "height_px": [s[1] for s in sizes],
-                },
-            )
-            extr = [
-                np.linalg.inv(drifts[c]) @ ds.rig.ego_T_cam[c].double().numpy() for c in range(len(CAMERAS))
-            ]
-            _write_feather(
-                d / "calibration" / "egovehicle_SE3_sensor.feather",
-                {"sensor_name": list(CAMERAS), **_pose_columns(extr)},
-            )
-            times = [t0, *stamps[1:], t0 + 100_000_000]
-            poses = [city_T_ego, *(city_T_ego @ drifts[c] for c in range(1, len(CAMERAS))), city_T_ego]
-            _write_feather(d / "city_SE3_egovehicle.feather", {"timestamp_ns": times, **_pose_columns(poses)})
-            atomic_write_json(
-                d / "map" / f"log_map_archive_{log_id}____SYNTHROAD_city_00000.json",
-                _map_json(scene, city_T_ego),
-                indent=None,
-            )
             summary["logs"][split].append(log_id)
     return summary

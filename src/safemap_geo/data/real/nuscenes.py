@@ -19,7 +19,6 @@ outline of road segments + lanes).
 from __future__ import annotations
 
 import json
-import logging
 import os
 from collections.abc import Sequence
 from functools import lru_cache
@@ -28,17 +27,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from shapely.geometry import LineString, Polygon
 
 from safemap_geo.data.map_gt import WINDOW, MapGeometry, map_instances
 from safemap_geo.data.real.base import (
+    BadSample,
+    Drops,
     RealDataModule,
     RealDataset,
-    check_jpeg,
     load_or_build_index,
     pose_matrix,
     progress,
+    require_samples,
 )
+from safemap_geo.data.real.images import check_jpeg
+from safemap_geo.data.real.nuscenes_map import MAP_VERSION, load_map_expansion, read_json
 
 __all__ = [
     "CAMERAS",
@@ -51,7 +53,6 @@ __all__ = [
     "pose_matrix",
 ]
 
-log = logging.getLogger(__name__)
 CAMERAS: tuple[str, ...] = (
     "CAM_FRONT",
     "CAM_FRONT_RIGHT",
@@ -61,7 +62,6 @@ CAMERAS: tuple[str, ...] = (
     "CAM_BACK_RIGHT",
 )
 TABLES: tuple[str, ...] = ("scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor", "log")
-MAP_VERSION: tuple[int, int] = (1, 3)
 VERSIONS: tuple[str, ...] = ("v1.0-trainval", "v1.0-mini", "v1.0-test")
 
 
@@ -71,16 +71,6 @@ def official_splits() -> dict[str, tuple[str, ...]]:
     ``mini_val`` (2)."""
     text = resources.files("safemap_geo.data").joinpath("resources/nuscenes_splits.json").read_text()
     return {k: tuple(v) for k, v in json.loads(text).items() if isinstance(v, list)}
-
-
-def _read_json(path: Path) -> Any:
-    if not path.is_file():
-        raise ValueError(f"nuScenes: missing file {path}")
-    try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except ValueError as e:
-        raise ValueError(f"nuScenes: {path} is not valid JSON ({e})") from None
 
 
 def _version_dir(root: Path, version: str) -> Path:
@@ -97,78 +87,7 @@ def _version_dir(root: Path, version: str) -> Path:
 def load_tables(root: Path, version: str) -> dict[str, dict[str, dict]]:
     """The tables this loader reads, each as ``token -> record``."""
     vdir = _version_dir(root, version)
-    return {name: {r["token"]: r for r in _read_json(vdir / f"{name}.json")} for name in TABLES}
-
-
-def _map_version(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(p) for p in str(text).split("."))
-    except ValueError:
-        return (0,)
-
-
-def load_map_expansion(root: Path, location: str) -> MapGeometry:
-    """The map expansion of ``location`` as :class:`MapGeometry` (dividers, crossings, road segments + lanes).
-
-    Raises:
-        ValueError: the file is missing (naming it and the version required), older than v1.3, or refers
-            to a token it does not define.
-    """
-    path = root / "maps" / "expansion" / f"{location}.json"
-    need = ".".join(map(str, MAP_VERSION))
-    if not path.is_file():
-        raise ValueError(
-            f"nuScenes map expansion missing: {path} (the map expansion v{need} or newer is a separate "
-            f"download from nuscenes.org; unzip it so that maps/expansion/{location}.json exists)"
-        )
-    data = _read_json(path)
-    version = str(data.get("version", "unknown"))
-    if _map_version(version) < MAP_VERSION:
-        raise ValueError(f"nuScenes map expansion {path} has version {version}; v{need} or newer is required")
-    nodes = {n["token"]: (float(n["x"]), float(n["y"])) for n in data.get("node", [])}
-
-    def pts(tokens: list[str], what: str) -> list[tuple[float, float]]:
-        missing = [t for t in tokens if t not in nodes]
-        if missing:
-            raise ValueError(
-                f"nuScenes map expansion {path}: {what} refers to unknown node token {missing[0]!r}"
-            )
-        return [nodes[t] for t in tokens]
-
-    lines = {r["token"]: r for r in data.get("line", [])}
-    polygons = {r["token"]: r for r in data.get("polygon", [])}
-
-    def line(token: str, layer: str) -> LineString:
-        if token not in lines:
-            raise ValueError(f"nuScenes map expansion {path}: {layer} refers to unknown line token {token!r}")
-        return LineString(pts(lines[token]["node_tokens"], f"line {token}"))
-
-    def polygon(token: str, layer: str) -> Polygon:
-        if token not in polygons:
-            raise ValueError(
-                f"nuScenes map expansion {path}: {layer} refers to unknown polygon token {token!r}"
-            )
-        rec = polygons[token]
-        holes = [pts(h["node_tokens"], f"polygon {token}") for h in rec.get("holes", [])]
-        return Polygon(pts(rec["exterior_node_tokens"], f"polygon {token}"), holes)
-
-    dividers = [
-        line(r["line_token"], layer)
-        for layer in ("lane_divider", "road_divider")
-        for r in data.get(layer, [])
-    ]
-    crossings = [polygon(r["polygon_token"], "ped_crossing") for r in data.get("ped_crossing", [])]
-    drivable = [
-        polygon(r["polygon_token"], layer)
-        for layer in ("road_segment", "lane")
-        for r in data.get(layer, [])
-        if r.get("polygon_token")
-    ]
-    return MapGeometry(
-        [g for g in dividers if g.length > 0],
-        [g for g in crossings if g.area > 0],
-        [g for g in drivable if g.area > 0],
-    )
+    return {name: {r["token"]: r for r in read_json(vdir / f"{name}.json")} for name in TABLES}
 
 
 def _split_scenes(split: str) -> tuple[str, ...]:
@@ -176,6 +95,53 @@ def _split_scenes(split: str) -> tuple[str, ...]:
     if split not in splits:
         raise ValueError(f"nuScenes: unknown split {split!r}; valid splits are {sorted(splits)}")
     return splits[split]
+
+
+def _check_cameras(tables: dict, cameras: Sequence[str], where: Path) -> None:
+    sensors = tables["sensor"]
+    known = sorted(r["channel"] for r in sensors.values() if r.get("modality") == "camera")
+    unknown = [c for c in cameras if c not in known]
+    if unknown:
+        raise ValueError(f"nuScenes: unknown camera {unknown[0]!r}; the cameras of {where} are {known}")
+
+
+def _key_frames(tables: dict) -> tuple[dict[str, dict[str, dict]], dict[str, str]]:
+    """``(sample token -> channel -> key-frame sample_data, sample token -> the first dangling token)``: a
+    key frame whose ``calibrated_sensor`` (or that row's ``sensor``) is not in the tables is named by the
+    second map."""
+    calib, sensors = tables["calibrated_sensor"], tables["sensor"]
+    frames: dict[str, dict[str, dict]] = {}
+    dangling: dict[str, str] = {}
+    for sd in tables["sample_data"].values():
+        if not sd.get("is_key_frame"):
+            continue
+        cs = calib.get(sd.get("calibrated_sensor_token"))
+        if cs is None or cs.get("sensor_token") not in sensors:
+            what = (
+                f"calibrated_sensor token {sd.get('calibrated_sensor_token')!r}"
+                if cs is None
+                else f"sensor token {cs.get('sensor_token')!r} (through calibrated_sensor {cs['token']})"
+            )
+            dangling.setdefault(sd["sample_token"], f"sample_data {sd['token']} refers to unknown {what}")
+            continue
+        frames.setdefault(sd["sample_token"], {})[sensors[cs["sensor_token"]]["channel"]] = sd
+    return frames, dangling
+
+
+def _scene_samples(tables: dict, scene: dict, drops: Drops) -> list[dict]:
+    """The sample rows of a scene in order (``first_sample_token`` then ``next``)."""
+    token = scene.get("first_sample_token") or ""
+    if not token:
+        drops.add(BadSample("empty_scene", f"nuScenes: scene {scene['name']} has no samples"))
+        return []
+    out = []
+    while token:
+        sample = tables["sample"].get(token)
+        if sample is None:
+            raise ValueError(f"nuScenes: scene {scene['name']} refers to unknown sample token {token!r}")
+        out.append(sample)
+        token = sample.get("next") or ""
+    return out
 
 
 def build_nuscenes_index(
@@ -191,35 +157,21 @@ def build_nuscenes_index(
 
     Raises:
         ValueError: an unknown split or camera, a missing table or map expansion, a dangling token, a
-            missing or corrupt image (each named); with ``skip_missing`` the last three drop the sample and
-            are counted in ``dropped`` instead.
+            missing or corrupt image, a scene without samples (each named), a root with none of the split's
+            scenes; with ``skip_missing`` images, ego-pose / calibration tokens and empty scenes drop the
+            sample (or scene) and are counted in ``dropped`` instead.
     """
     root = Path(root)
-    scenes = set(_split_scenes(split))
+    names = set(_split_scenes(split))
     tables = load_tables(root, version)
-    channels = {r["channel"]: tok for tok, r in tables["sensor"].items()}
-    unknown = [
-        c for c in cameras if c not in channels or tables["sensor"][channels[c]].get("modality") != "camera"
-    ]
-    if unknown:
-        known = sorted(c for c, t in channels.items() if tables["sensor"][t].get("modality") == "camera")
+    _check_cameras(tables, cameras, root / version)
+    frames, dangling = _key_frames(tables)
+    chosen = sorted((s for s in tables["scene"].values() if s["name"] in names), key=lambda s: s["name"])
+    if not chosen:
         raise ValueError(
-            f"nuScenes: unknown camera {unknown[0]!r}; the cameras of {root / version} are {known}"
+            f"nuScenes: {root / version} holds none of the {len(names)} scenes of split {split!r}"
         )
-    calib, poses = tables["calibrated_sensor"], tables["ego_pose"]
-    channel_of = {
-        tok: tables["sensor"][r["sensor_token"]]["channel"]
-        for tok, r in calib.items()
-        if r.get("sensor_token") in tables["sensor"]
-    }
-    key_frames: dict[str, dict[str, dict]] = {}  # sample token -> channel -> sample_data
-    for sd in tables["sample_data"].values():
-        if sd.get("is_key_frame") and sd.get("calibrated_sensor_token") in channel_of:
-            key_frames.setdefault(sd["sample_token"], {})[channel_of[sd["calibrated_sensor_token"]]] = sd
-    dropped: dict[str, int] = {}
-    samples: list[dict] = []
-    maps: dict[str, MapGeometry] = {}
-    chosen = sorted((s for s in tables["scene"].values() if s["name"] in scenes), key=lambda s: s["name"])
+    drops, samples, maps = Drops(skip_missing), [], {}
     for scene in progress(chosen, f"nuScenes {version} {split}"):
         logrec = tables["log"].get(scene["log_token"])
         if logrec is None:
@@ -229,47 +181,34 @@ def build_nuscenes_index(
         location = logrec["location"]
         if location not in maps:
             maps[location] = load_map_expansion(root, location)
-        token = scene["first_sample_token"]
-        while token:
-            sample = tables["sample"].get(token)
-            if sample is None:
-                raise ValueError(f"nuScenes: scene {scene['name']} refers to unknown sample token {token!r}")
+        for sample in _scene_samples(tables, scene, drops):
+            token = sample["token"]
             try:
-                samples.append(
-                    _record(
-                        root,
-                        sample,
-                        scene,
-                        key_frames.get(token, {}),
-                        cameras,
-                        calib,
-                        poses,
-                        maps[location],
-                        window,
-                    )
+                rec = _record(
+                    root, sample, scene, frames.get(token, {}), dangling.get(token), cameras, tables
                 )
-            except _BadSample as e:
-                if not skip_missing:
-                    raise ValueError(str(e)) from None
-                dropped[e.reason] = dropped.get(e.reason, 0) + 1
-                log.warning("nuScenes: sample %s dropped: %s", token, e)
-            token = sample.get("next") or ""
-    if dropped:
-        log.warning("nuScenes %s %s: %d samples dropped (%s)", version, split, sum(dropped.values()), dropped)
+                samples.append(_with_gt(rec, maps[location], window))
+            except BadSample as e:
+                drops.add(e)
+    require_samples(samples, drops, f"nuScenes {version} {split}")
     return {
         "format": "nuscenes",
         "version": version,
         "split": split,
         "cameras": list(cameras),
         "samples": samples,
-        "dropped": dropped,
+        **drops.record(),
     }
 
 
-class _BadSample(Exception):
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
+def _ego_pose(poses: dict, sd: dict) -> np.ndarray:
+    rec = poses.get(sd["ego_pose_token"])
+    if rec is None:
+        raise BadSample(
+            "dangling_token",
+            f"nuScenes: sample_data {sd['token']} refers to unknown ego_pose token {sd['ego_pose_token']!r}",
+        )
+    return pose_matrix(rec["rotation"], rec["translation"])
 
 
 def _record(
@@ -277,29 +216,20 @@ def _record(
     sample: dict,
     scene: dict,
     frames: dict[str, dict],
+    dangling: str | None,
     cameras: Sequence[str],
-    calib: dict,
-    poses: dict,
-    geometry: MapGeometry,
-    window,
+    tables: dict,
 ) -> dict:
-    def pose(sd: dict) -> np.ndarray:
-        rec = poses.get(sd["ego_pose_token"])
-        if rec is None:
-            raise _BadSample(
-                "dangling_token",
-                f"nuScenes: sample_data {sd['token']} refers to unknown ego_pose "
-                f"token {sd['ego_pose_token']!r}",
-            )
-        return pose_matrix(rec["rotation"], rec["translation"])
-
+    """A sample's record without GT (``city_T_key`` kept for it); BadSample when a file or token is bad."""
     missing = [c for c in cameras if c not in frames]
     if missing:
-        raise _BadSample(
+        if dangling is not None:
+            raise BadSample("dangling_token", f"nuScenes: sample {sample['token']}: {dangling}")
+        raise BadSample(
             "missing_camera", f"nuScenes: sample {sample['token']} has no key-frame {missing[0]} image"
         )
-    key_sd = frames.get("LIDAR_TOP", frames[cameras[0]])
-    city_T_key = pose(key_sd)
+    calib, poses = tables["calibrated_sensor"], tables["ego_pose"]
+    city_T_key = _ego_pose(poses, frames.get("LIDAR_TOP", frames[cameras[0]]))
     key_T_city = np.linalg.inv(city_T_key)
     cams = []
     for c in cameras:
@@ -307,11 +237,11 @@ def _record(
         path = root / sd["filename"]
         problem = check_jpeg(path)
         if problem is not None:
-            raise _BadSample(
+            raise BadSample(
                 f"{problem}_image", f"nuScenes: sample {sample['token']}: image {path} is {problem}"
             )
         cs = calib[sd["calibrated_sensor_token"]]
-        ego_T_cam = key_T_city @ pose(sd) @ pose_matrix(cs["rotation"], cs["translation"])
+        ego_T_cam = key_T_city @ _ego_pose(poses, sd) @ pose_matrix(cs["rotation"], cs["translation"])
         K = np.asarray(cs["camera_intrinsic"], dtype=np.float64)
         if K.shape != (3, 3) or not np.isfinite(K).all():
             raise ValueError(f"nuScenes: calibrated_sensor {cs['token']} has no 3x3 camera_intrinsic")
@@ -324,15 +254,19 @@ def _record(
                 "ego_T_cam": ego_T_cam.tolist(),
             }
         )
-    gt_pts, gt_labels = map_instances(geometry, city_T_key, window)
     return {
         "token": sample["token"],
         "scene": scene["name"],
         "timestamp": int(sample["timestamp"]),
         "cameras": cams,
-        "gt_pts": [p.tolist() for p in gt_pts],
-        "gt_labels": gt_labels.tolist(),
+        "city_T_key": city_T_key,
     }
+
+
+def _with_gt(rec: dict, geometry: MapGeometry, window) -> dict:
+    """The record with its GT (nuScenes' rules: yaw-only pose, merged crossings)."""
+    gt_pts, gt_labels = map_instances(geometry, rec.pop("city_T_key"), window)
+    return {**rec, "gt_pts": [p.tolist() for p in gt_pts], "gt_labels": gt_labels.tolist()}
 
 
 def _index_sources(root: Path, version: str) -> list[Path]:

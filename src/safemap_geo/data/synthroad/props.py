@@ -9,8 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString, MultiLineString, Polygon, box
+from shapely.geometry import Polygon, box
 
+from safemap_geo.data.map_gt import line_parts
 from safemap_geo.data.synthroad.roads import Road
 
 __all__ = [
@@ -23,7 +24,6 @@ __all__ = [
     "place_facades",
     "rect_quad",
     "choice_index",
-    "line_parts",
 ]
 
 
@@ -76,16 +76,6 @@ class Appearance:
 
 # ---------------------------------------------------------------------------------------------------------
 # helpers
-
-
-def line_parts(geom) -> list[LineString]:
-    if geom.is_empty:
-        return []
-    if isinstance(geom, LineString):
-        return [geom]
-    if isinstance(geom, MultiLineString):
-        return list(geom.geoms)
-    return [g for g in getattr(geom, "geoms", []) if isinstance(g, LineString)]
 
 
 def rect_quad(
@@ -257,7 +247,7 @@ def place_facades(rng: np.random.Generator, area, sidewalk: float) -> list[Wall]
     near = box(-55.0, -45.0, 55.0, 45.0)
     out = []
     for ring in rings:
-        for piece in line_parts(ring.intersection(near)):
+        for piece in line_parts(ring.intersection(near), merge=False):
             pos = rng.uniform(0.0, 10.0)
             while pos < piece.length - 4.0:
                 seg = rng.uniform(8.0, 25.0)

@@ -19,12 +19,12 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon, box
 
+from safemap_geo.data.map_gt import line_parts
 from safemap_geo.data.synthroad.props import (
     Appearance,
     Prism,
     Wall,
     choice_index,
-    line_parts,
     place_facades,
     place_poles,
     place_vehicles,
@@ -316,7 +316,7 @@ def generate_scene(scene_seed: int, cfg: SceneConfig | None = None) -> Scene:
             geom = line.intersection(scene_box)
             if not cut.is_empty:
                 geom = geom.difference(cut)
-            for piece in line_parts(geom):
+            for piece in line_parts(geom, merge=False):
                 if piece.length < 1.0:
                     continue
                 pts = np.asarray(piece.coords, dtype=np.float64)

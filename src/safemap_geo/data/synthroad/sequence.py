@@ -26,6 +26,7 @@ import numpy as np
 import shapely.affinity
 import torch
 
+from safemap_geo.data.map_gt import pose_matrix_2d as pose_matrix
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.data.synthroad.roads import rigid_2d
 from safemap_geo.data.synthroad.scene import Scene
@@ -33,16 +34,6 @@ from safemap_geo.data.synthroad.scene import Scene
 __all__ = ["SynthRoadSequence", "lane_poses", "pose_matrix", "transform_scene"]
 
 _SPEED_KEY = 0x5350  # child stream of the scene seed that draws the ego speed
-
-
-def pose_matrix(x: float, y: float, yaw: float) -> np.ndarray:
-    """The 4x4 SE(3) matrix (float64) of a planar pose: rotation ``yaw`` (rad) about z, translation
-    (x, y, 0)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    m = np.eye(4)
-    m[:2, :2] = [[c, -s], [s, c]]
-    m[:2, 3] = (x, y)
-    return m
 
 
 def lane_poses(scene: Scene, distances: Sequence[float]) -> list[tuple[float, float, float]]:
