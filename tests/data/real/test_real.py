@@ -84,3 +84,52 @@ def test_index_rebuilt_only_when_a_source_changes(tmp_path):
     src.write_text("[1]")
     assert load_or_build_index(tmp_path / "c", key, [src], build)["samples"] == [2]
     assert len(list((tmp_path / "c" / "index").glob("x-val-*.json"))) == 2
+
+
+def _blobs(width: int, height: int, centres, sigma: float) -> np.ndarray:
+    """A grey image (H, W, 3) uint8 with a Gaussian blob at each pixel centre ``(u, v)`` of ``centres``."""
+    u, v = np.meshgrid(np.arange(width), np.arange(height))
+    img = np.zeros((height, width))
+    for cu, cv in centres:
+        img += 250.0 * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * sigma**2))
+    return np.repeat(np.clip(img, 0, 255).round().astype(np.uint8)[..., None], 3, axis=-1)
+
+
+def _centroid(img: np.ndarray, u: float, v: float, r: int = 6) -> tuple[float, float]:
+    g = img[..., 0].astype(np.float64)
+    u0, v0 = int(round(u)), int(round(v))
+    patch = g[v0 - r : v0 + r + 1, u0 - r : u0 + r + 1]
+    vv, uu = np.mgrid[v0 - r : v0 + r + 1, u0 - r : u0 + r + 1]
+    return float((patch * uu).sum() / patch.sum()), float((patch * vv).sum() / patch.sum())
+
+
+@pytest.mark.parametrize(
+    "width, height, size", [(310, 410, (48, 64)), (412, 306, (60, 64)), (406, 300, (48, 80))]
+)
+def test_a_resized_and_padded_pattern_lands_where_k_says(tmp_path, width, height, size):
+    """Blobs drawn at known pixels of a portrait / landscape image, fitted into ``size`` and padded: the
+    camera matrix scaled by the returned per-axis scales maps each blob's ray onto where it lands."""
+    K = np.array([[0.8 * width, 0.0, (width - 1) / 2], [0.0, 0.8 * width, (height - 1) / 2], [0, 0, 1]])
+    rays = [(-0.35, -0.3), (0.35, 0.3), (0.35, -0.3), (-0.35, 0.3), (0.0, 0.0)]  # blobs far apart
+    centres = [(K[0, 0] * a + K[0, 2], K[1, 1] * b + K[1, 2]) for a, b in rays]
+    path = tmp_path / "pattern.jpg"
+    path.write_bytes(
+        cv2.imencode(
+            ".jpg",
+            _blobs(width, height, centres, 1.2 / fit_image(width, height, size)[0]),
+            [cv2.IMWRITE_JPEG_QUALITY, 100],
+        )[1].tobytes()
+    )
+    img, sx, sy = decode_image(path, width, height, size, pad=True)
+    w, h = fit_image(width, height, size)[1:]
+    assert (sx, sy) == (w / width, h / height) and img.shape[:2] == size
+    Kn = scale_intrinsics(torch.tensor(K), torch.tensor(sx), torch.tensor(sy)).numpy()
+    for a, b in rays:
+        want = (Kn[0, 0] * a + Kn[0, 2], Kn[1, 1] * b + Kn[1, 2])
+        got = _centroid(img, *want, r=6)  # 5 sigma: the blobs are 1.2 px wide (sigma) once fitted
+        assert np.abs(np.subtract(got, want)).max() < 0.01, (got, want)
+    exact = scale_intrinsics(torch.tensor(K), torch.tensor(w / width), torch.tensor(h / height)).numpy()
+    np.testing.assert_allclose(Kn, exact, rtol=1e-5)
+    one = fit_image(width, height, size)[0]  # the one fitting scale is not what the image holds
+    wrong = scale_intrinsics(torch.tensor(K), torch.tensor(one), torch.tensor(one)).numpy()
+    assert np.abs(wrong - exact).max() / exact[0, 0] > 1e-4
