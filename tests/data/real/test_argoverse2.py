@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import cv2
@@ -113,3 +114,58 @@ def test_datamodule_and_errors(exported, tmp_path):
     next(log.glob("map/*.json")).unlink()
     with pytest.raises(ValueError, match="no map/log_map_archive_"):
         Argoverse2(copy, "val", image_size=LOAD)
+
+
+@pytest.fixture()
+def copy(exported, tmp_path):
+    root, _, summary = exported
+    out = tmp_path / "copy"
+    shutil.copytree(root, out)
+    return out, [out / "val" / log for log in summary["logs"]["val"]]
+
+
+def test_a_missing_image_inside_the_log_is_named_or_skipped(copy, caplog):
+    root, logs = copy
+    for cam in CAMERAS:  # later images of every camera: the second sweep now lies inside their time span
+        folder = logs[0] / "sensors" / "cameras" / cam
+        first = next(folder.glob("*.jpg"))
+        shutil.copy(first, folder / f"{int(first.stem) + 200_000_000}.jpg")
+    with pytest.raises(
+        ValueError, match=rf"{logs[0].name} sweep \d+: no ring_front_center image within 25 ms"
+    ):
+        Argoverse2(root, "val", image_size=LOAD)
+    with caplog.at_level("WARNING"):
+        ds = Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+    assert len(ds) == 2 and ds.dropped == {"outside_camera_time": 1, "no_image_within_25ms": 1}
+    warned = [r.getMessage() for r in caplog.records if "dropped" in r.getMessage()]
+    assert len(warned) == 2 and any("no_image_within_25ms" in w for w in warned)  # once per reason
+
+
+def test_a_map_without_lanes_or_drivable_areas_is_an_error(copy):
+    root, logs = copy
+    path = next((logs[0] / "map").glob("*.json"))
+    data = json.loads(path.read_text())
+    for key, message in (
+        ("lane_segments", "has no lane_segments"),
+        ("drivable_areas", "drivable_areas is empty"),
+    ):
+        broken = {k: v for k, v in data.items() if k != key} if key == "lane_segments" else {**data, key: {}}
+        path.write_text(json.dumps(broken))
+        with pytest.raises(ValueError, match=f"{path.name} {message}|{path.name}: {message}"):
+            Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+
+
+def test_a_log_without_sensors_is_named_or_skipped_and_no_samples_is_an_error(copy):
+    root, logs = copy
+    shutil.rmtree(logs[0] / "sensors")
+    with pytest.raises(ValueError, match=f"log {logs[0]} has no sensors/ folder"):
+        Argoverse2(root, "val", image_size=LOAD)
+    ds = Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+    assert len(ds) == 1 and ds.dropped == {"no_sensors": 1, "outside_camera_time": 1}
+    shutil.rmtree(logs[1] / "sensors" / "cameras" / "ring_rear_left")
+    with pytest.raises(ValueError, match=r"Argoverse 2 val .*: no samples; every one was dropped"):
+        Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+    for log in logs:
+        shutil.rmtree(log)
+    with pytest.raises(ValueError, match="holds no log folders"):
+        Argoverse2(root, "val", image_size=LOAD)

@@ -214,3 +214,38 @@ def test_unknown_split_camera_and_version(exported):
         NuScenes(root, "mini_val", "v1.0-mini", image_size=LOAD, cameras=("CAM_FRONT", "CAM_TOP"))
     with pytest.raises(ValueError, match="v1.0-trainval is not a directory"):
         NuScenes(root, "val", "v1.0-trainval", image_size=LOAD)
+
+
+def _rewrite(root, table, change):
+    path = root / "v1.0-mini" / f"{table}.json"
+    rows = json.loads(path.read_text())
+    change(rows)
+    path.write_text(json.dumps(rows))
+    return rows
+
+
+def test_a_missing_calibrated_sensor_names_the_token(broken):
+    _rewrite(broken, "calibrated_sensor", lambda rows: rows.pop(0))
+    with pytest.raises(ValueError, match=r"sample_data \w+ refers to unknown calibrated_sensor token '\w+'"):
+        NuScenes(broken, "mini_val", "v1.0-mini", image_size=LOAD)
+    # every sample uses that camera calibration: all dropped, which is an error of its own
+    with pytest.raises(ValueError, match=r"no samples; every one was dropped \({'dangling_token': 3}"):
+        NuScenes(broken, "mini_val", "v1.0-mini", image_size=LOAD, skip_missing=True)
+
+
+def test_a_scene_without_samples_is_named_or_skipped(broken):
+    def empty(rows):
+        rows[0]["first_sample_token"] = ""
+
+    rows = _rewrite(broken, "scene", empty)
+    split = "mini_val" if rows[0]["name"] in official_splits()["mini_val"] else "mini_train"
+    with pytest.raises(ValueError, match=f"scene {rows[0]['name']} has no samples"):
+        NuScenes(broken, split, "v1.0-mini", image_size=LOAD)
+    ds = NuScenes(broken, split, "v1.0-mini", image_size=LOAD, skip_missing=True)
+    assert ds.dropped == {"empty_scene": 1}
+
+
+def test_a_root_without_the_splits_scenes_or_samples_is_an_error(broken):
+    _rewrite(broken, "scene", lambda rows: [r.update(name="scene-9999") for r in rows])
+    with pytest.raises(ValueError, match="holds none of the 2 scenes of split 'mini_val'"):
+        NuScenes(broken, "mini_val", "v1.0-mini", image_size=LOAD)
