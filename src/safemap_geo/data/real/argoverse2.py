@@ -35,17 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from safemap_geo.data.map_gt import AV2_RULES, WINDOW, map_instances
+from safemap_geo.data.real import base
 from safemap_geo.data.real.av2_map import load_av2_map
-from safemap_geo.data.real.base import (
-    BadSample,
-    Drops,
-    RealDataModule,
-    RealDataset,
-    load_or_build_index,
-    pose_matrix,
-    progress,
-    require_samples,
-)
 from safemap_geo.data.real.images import check_jpeg
 
 __all__ = [
@@ -96,7 +87,7 @@ def _columns(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
 
 
 def _poses(cols: dict[str, np.ndarray], i: int) -> np.ndarray:
-    return pose_matrix([cols[k][i] for k in POSE_COLUMNS[:4]], [cols[k][i] for k in POSE_COLUMNS[4:]])
+    return base.pose_matrix([cols[k][i] for k in POSE_COLUMNS[:4]], [cols[k][i] for k in POSE_COLUMNS[4:]])
 
 
 def check_split(split: str) -> str:
@@ -175,15 +166,17 @@ def _sensor_stamps(log_dir: Path, cameras: Sequence[str]) -> tuple[np.ndarray, d
     """``(sweep times, {camera: image times})`` of a log (ns, ascending); BadSample when a folder is empty."""
     sensors = log_dir / "sensors"
     if not sensors.is_dir():
-        raise BadSample("no_sensors", f"Argoverse 2: log {log_dir} has no sensors/ folder")
+        raise base.BadSample("no_sensors", f"Argoverse 2: log {log_dir} has no sensors/ folder")
     sweeps = _stamps(sensors / "lidar", ".feather")
     if len(sweeps) == 0:
-        raise BadSample("no_lidar_sweeps", f"Argoverse 2: log {log_dir}: no sweeps in {sensors / 'lidar'}")
+        raise base.BadSample(
+            "no_lidar_sweeps", f"Argoverse 2: log {log_dir}: no sweeps in {sensors / 'lidar'}"
+        )
     images = {}
     for c in cameras:
         images[c] = _stamps(sensors / "cameras" / c, ".jpg")
         if len(images[c]) == 0:
-            raise BadSample(
+            raise base.BadSample(
                 "no_camera_images", f"Argoverse 2: log {log_dir}: no images in {sensors / 'cameras' / c}"
             )
     return sweeps, images
@@ -202,17 +195,17 @@ def _sweep_cameras(
         if abs(ts - t) > MATCH_TOLERANCE_NS:
             outside = t < stamps[0] - MATCH_TOLERANCE_NS or t > stamps[-1] + MATCH_TOLERANCE_NS
             if outside:
-                raise BadSample(
+                raise base.BadSample(
                     "outside_camera_time",
                     f"Argoverse 2: {rel_log} sweep {t}: outside the {c} images' time span",
                 )
-            raise BadSample(
+            raise base.BadSample(
                 "no_image_within_25ms", f"Argoverse 2: {rel_log} sweep {t}: no {c} image within 25 ms"
             )
         rel = f"{rel_log}/sensors/cameras/{c}/{ts}.jpg"
         problem = check_jpeg(root / rel)
         if problem is not None:
-            raise BadSample(
+            raise base.BadSample(
                 f"{problem}_image", f"Argoverse 2: {rel_log} sweep {t}: image {root / rel} is {problem}"
             )
         ego = key_T_city @ poses.at(ts) @ ego_T_cam
@@ -220,14 +213,16 @@ def _sweep_cameras(
     return out
 
 
-def _log_samples(root: Path, split: str, log_dir: Path, cameras: Sequence[str], window, drops: Drops) -> list:
+def _log_samples(
+    root: Path, split: str, log_dir: Path, cameras: Sequence[str], window, drops: base.Drops
+) -> list:
     """The sample records of one log (its bad sweeps, or the whole log, counted in ``drops``)."""
     calib = _calibration(log_dir, cameras)
     poses = _LogPoses(log_dir)
     geometry = load_av2_map(log_dir)
     try:
         sweeps, images = _sensor_stamps(log_dir, cameras)
-    except BadSample as e:
+    except base.BadSample as e:
         drops.add(e)
         return []
     samples = []
@@ -235,7 +230,7 @@ def _log_samples(root: Path, split: str, log_dir: Path, cameras: Sequence[str], 
     for t in sweeps.tolist():
         try:
             cams = _sweep_cameras(root, rel_log, t, calib, images, poses)
-        except BadSample as e:
+        except base.BadSample as e:
             drops.add(e, always=e.reason == "outside_camera_time")  # a log's ends: discarded as StreamMapNet
             continue
         gt_pts, gt_labels = map_instances(geometry, poses.at(t), window, rules=AV2_RULES)
@@ -270,11 +265,11 @@ def build_av2_index(
     logs = _log_dirs(root, split)
     if not logs:
         raise ValueError(f"Argoverse 2: {root / split} holds no log folders")
-    drops = Drops(skip_missing)
+    drops = base.Drops(skip_missing)
     samples: list[dict] = []
-    for log_dir in progress(logs, f"Argoverse 2 {split}"):
+    for log_dir in base.progress(logs, f"Argoverse 2 {split}"):
         samples += _log_samples(root, split, log_dir, cameras, window, drops)
-    require_samples(samples, drops, f"Argoverse 2 {split} ({root / split})")
+    base.require_samples(samples, drops, f"Argoverse 2 {split} ({root / split})")
     return {"format": "av2", "split": split, "cameras": list(cameras), "samples": samples, **drops.record()}
 
 
@@ -290,7 +285,7 @@ def _sources(root: Path, split: str) -> list[Path]:
     return [p for p in out if p.is_file()]
 
 
-class Argoverse2(RealDataset):
+class Argoverse2(base.RealDataset):
     """The lidar-sweep samples of one split of an Argoverse 2 sensor root (module docstring).
 
     Args:
@@ -308,32 +303,25 @@ class Argoverse2(RealDataset):
         split: str,
         image_size: Sequence[int] = (192, 256),
         cameras: Sequence[str] = CAMERAS,
+        *,
+        window=WINDOW,
         cache_dir: str | os.PathLike | None = None,
         skip_missing: bool = False,
         size: int | None = None,
-        window=WINDOW,
     ) -> None:
         check_split(split)
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
-        key = {
-            "format": "av2",
-            "root": str(root.resolve()),
-            "split": split,
-            "cameras": list(cameras),
-            "window": [list(w) for w in window],
-            "skip_missing": bool(skip_missing),
-        }
-        index = load_or_build_index(
+        index = base.load_or_build_index(
             cache_dir,
-            key,
+            base.index_key("av2", root, split, cameras, window, skip_missing),
             _sources(root, split),
             lambda: build_av2_index(root, split, cameras, window, skip_missing),
         )
         super().__init__(root, index, image_size, pad=True, skip_missing=skip_missing, size=size)
 
 
-class Argoverse2DataModule(RealDataModule):
+class Argoverse2DataModule(base.RealDataModule):
     """Argoverse 2 splits as train / val / test loaders (``conf/data/av2.yaml``); options as
     :class:`~safemap_geo.data.real.base.RealDataModule`, the splits being the sensor root's folders."""
 

@@ -39,6 +39,7 @@ __all__ = [
     "Drops",
     "RealDataModule",
     "RealDataset",
+    "index_key",
     "load_or_build_index",
     "matrix_quaternion",
     "pose_matrix",
@@ -155,6 +156,22 @@ def load_or_build_index(
         atomic_write_json(path, index, indent=None)
         log.info("index of %d samples written to %s", len(index["samples"]), path)
     return index
+
+
+def index_key(
+    fmt: str, root: Path, split: str, cameras: Sequence[str], window, skip_missing: bool, **extra
+) -> dict:
+    """What identifies a source's index besides its files: format, root, split, cameras, GT window,
+    ``skip_missing`` and the source's own ``extra`` (nuScenes' version)."""
+    return {
+        "format": fmt,
+        "root": str(Path(root).resolve()),
+        **extra,
+        "split": split,
+        "cameras": list(cameras),
+        "window": [list(w) for w in window],
+        "skip_missing": bool(skip_missing),
+    }
 
 
 def progress(items: Sequence, desc: str):

@@ -25,11 +25,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 from shapely import ops
-from shapely.geometry import LineString, MultiPolygon, Polygon
+from shapely.geometry import LineString, Polygon
 
 from safemap_geo.data.map_gt import pose_matrix_2d
 from safemap_geo.data.real.argoverse2 import CAMERAS
 from safemap_geo.data.real.base import matrix_quaternion
+from safemap_geo.data.real.export_nuscenes import road_polygons
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.geometry import CameraRig
@@ -128,11 +129,7 @@ def _map_json(scene, city_T_ego: np.ndarray) -> dict:
         n += 1
         ring = to_city(c)
         crossings[str(n)] = {"id": n, "edge1": _points(ring[[0, 1]]), "edge2": _points(ring[[3, 2]])}
-    area = scene.road_area
-    polys = (
-        [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
-    )
-    for p in polys:
+    for p in road_polygons(scene):
         for q in _hole_free(p):
             n += 1
             areas[str(n)] = {"id": n, "area_boundary": _points(to_city(np.asarray(q.exterior.coords)[:-1]))}

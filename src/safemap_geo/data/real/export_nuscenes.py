@@ -31,7 +31,14 @@ from safemap_geo.data.real.nuscenes import official_splits
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
 
-__all__ = ["export_nuscenes", "scene_map_geometry", "LOCATION", "CAMERA_DELAY_US", "CAMERA_DRIFT_M"]
+__all__ = [
+    "export_nuscenes",
+    "road_polygons",
+    "scene_map_geometry",
+    "LOCATION",
+    "CAMERA_DELAY_US",
+    "CAMERA_DRIFT_M",
+]
 
 LOCATION = "synthroad"
 CAMERA_DELAY_US = 8_000  # camera c is exposed c * 8 ms after the key frame
@@ -43,18 +50,23 @@ _SPLIT_LISTS = {
     "v1.0-mini": {"train": "mini_train", "val": "mini_val"},
     "v1.0-trainval": {"train": "train", "val": "val"},
 }
+_WRITTEN_TABLES = ("scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor", "log", "map")
 _EMPTY_TABLES = ("category", "attribute", "visibility", "instance", "sample_annotation")
+
+
+def road_polygons(scene) -> list[Polygon]:
+    """The polygons of a SynthRoad scene's road area (ego frame)."""
+    area = scene.road_area
+    return [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
 
 
 def scene_map_geometry(scene) -> MapGeometry:
     """A SynthRoad scene's map layers in its own ego frame (what both exporters write, moved to the map
     frame)."""
-    area = scene.road_area
-    polys = (
-        [area] if isinstance(area, Polygon) else list(area.geoms) if isinstance(area, MultiPolygon) else []
-    )
     return MapGeometry(
-        [LineString(d.pts) for d in scene.dividers], [Polygon(c) for c in scene.crossings], polys
+        [LineString(d.pts) for d in scene.dividers],
+        [Polygon(c) for c in scene.crossings],
+        road_polygons(scene),
     )
 
 
@@ -148,16 +160,8 @@ class _MapWriter:
                     "road_segment_token": "",
                 }
             )
-        area = scene.road_area
-        polys = (
-            [area]
-            if isinstance(area, Polygon)
-            else list(area.geoms)
-            if isinstance(area, MultiPolygon)
-            else []
-        )
         drivable = {"token": self.token(), "polygon_tokens": []}
-        for p in polys:
+        for p in road_polygons(scene):
             moved = Polygon(
                 to_map(np.asarray(p.exterior.coords)), [to_map(np.asarray(r.coords)) for r in p.interiors]
             )
@@ -172,6 +176,146 @@ class _MapWriter:
                 }
             )
         self.layers["drivable_area"].append(drivable)
+
+
+def _check_request(
+    version: str, jpeg_quality: int, datasets: Mapping[str, SynthRoad], vdir: Path, overwrite: bool
+):
+    if version not in _SPLIT_LISTS:
+        raise ValueError(f"export: version must be one of {sorted(_SPLIT_LISTS)}, got {version!r}")
+    if not 1 <= int(jpeg_quality) <= 100:
+        raise ValueError(f"export: jpeg_quality must be in [1, 100], got {jpeg_quality}")
+    unknown = set(datasets) - set(_SPLIT_LISTS[version])
+    if unknown:
+        raise ValueError(
+            f"export: splits {sorted(unknown)} cannot be exported; use {sorted(_SPLIT_LISTS[version])}"
+        )
+    if vdir.exists() and any(vdir.iterdir()) and not overwrite:
+        raise ValueError(f"export: {vdir} exists and is not empty (pass overwrite=true to replace it)")
+
+
+def _rig_rows(rig, tables: dict[str, list], token: _Tokens) -> dict[str, tuple[str, np.ndarray]]:
+    """The ``sensor`` and ``calibrated_sensor`` rows of the rig; per camera ``(calibration token, drift)``:
+    the camera is stored relative to its own exposure-time ego pose ``E_c = E_key @ drift_c``."""
+    calibs = {}
+    for c, name in enumerate(rig.names):
+        sensor = token()
+        tables["sensor"].append({"token": sensor, "channel": name, "modality": "camera"})
+        drift = pose_matrix_2d(c * CAMERA_DRIFT_M, 0.0, math.radians(c * _CAMERA_TURN_DEG))
+        C = np.linalg.inv(drift) @ rig.ego_T_cam[c].double().numpy()
+        calibs[name] = (token(), drift)
+        tables["calibrated_sensor"].append(
+            {
+                "token": calibs[name][0],
+                "sensor_token": sensor,
+                "translation": C[:3, 3].tolist(),
+                "rotation": matrix_quaternion(C),
+                "camera_intrinsic": rig.intrinsics[c].double().numpy().tolist(),
+            }
+        )
+    return calibs
+
+
+def _camera_rows(root: Path, tables: dict, token: _Tokens, frame: dict, images, calibs: dict, quality: int):
+    """Each camera's JPEG, ``ego_pose`` and key-frame ``sample_data`` of one sample (``frame``: ``sample``,
+    ``t_us``, ``pose``, ``scene_name``)."""
+    for c, (cam, (calib, drift)) in enumerate(calibs.items()):
+        ts = frame["t_us"] + c * CAMERA_DELAY_US
+        pose_tok = token()
+        tables["ego_pose"].append(_pose_record(pose_tok, frame["pose"] @ drift, ts))
+        filename = f"samples/{cam}/n000-{LOCATION}-{frame['scene_name']}__{cam}__{ts}.jpg"
+        ok, buf = cv2.imencode(
+            ".jpg", cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+        )
+        if not ok:  # pragma: no cover - OpenCV failure
+            raise ValueError(f"export: JPEG encoding failed for {filename}")
+        atomic_write_bytes(root / filename, buf.tobytes())
+        h, w = images[c].shape[:2]
+        tables["sample_data"].append(
+            {
+                "token": token(),
+                "sample_token": frame["sample"],
+                "ego_pose_token": pose_tok,
+                "calibrated_sensor_token": calib,
+                "timestamp": ts,
+                "fileformat": "jpg",
+                "is_key_frame": True,
+                "height": int(h),
+                "width": int(w),
+                "filename": filename,
+                "prev": "",
+                "next": "",
+            }
+        )
+
+
+class _Writer:
+    """The tables, the map and the clock of one export (scenes 400 m apart in the map, 0.5 s apart)."""
+
+    def __init__(self, root: Path, seed: int, quality: int) -> None:
+        self.root, self.quality = root, int(quality)
+        self.token = _Tokens(f"synthroad-{seed}")
+        self.rng = np.random.default_rng(seed)
+        self.tables: dict[str, list] = {k: [] for k in (*_WRITTEN_TABLES, *_EMPTY_TABLES)}
+        self.maps = _MapWriter(self.token)
+        self.calibs: dict[str, tuple[str, np.ndarray]] = {}
+        self.placed = 0  # samples written so far (their place in the map and on the clock)
+
+    def scene(self, ds: SynthRoad, split: str, name: str, idx: list[int]) -> None:
+        """One scene (and its log) of the samples ``idx`` of ``ds``."""
+        log_tok, scene_tok = self.token(), self.token()
+        self.tables["log"].append(
+            {
+                "token": log_tok,
+                "logfile": f"synthroad-{split}-{name}",
+                "vehicle": "synthroad",
+                "date_captured": "2026-12-16",
+                "location": LOCATION,
+            }
+        )
+        tokens = [self.token() for _ in idx]
+        for j, (i, stok) in enumerate(zip(idx, tokens)):
+            t_us = _T0_US + self.placed * 500_000
+            yaw = float(self.rng.uniform(-math.pi, math.pi))
+            pose = pose_matrix_2d(1000.0 + _SCENE_SPACING_M * self.placed, 2000.0, yaw)
+            self.placed += 1
+            images, _, _, scene = ds.render_uint8(i)
+            self.maps.add_scene(scene if scene is not None else ds.scene(i), pose)
+            prev, nxt = tokens[j - 1] if j > 0 else "", tokens[j + 1] if j + 1 < len(idx) else ""
+            self.tables["sample"].append(
+                {"token": stok, "timestamp": t_us, "scene_token": scene_tok, "prev": prev, "next": nxt}
+            )
+            frame = {"sample": stok, "t_us": t_us, "pose": pose, "scene_name": name}
+            _camera_rows(self.root, self.tables, self.token, frame, images, self.calibs, self.quality)
+        self.tables["scene"].append(
+            {
+                "token": scene_tok,
+                "log_token": log_tok,
+                "nbr_samples": len(idx),
+                "first_sample_token": tokens[0],
+                "last_sample_token": tokens[-1],
+                "name": name,
+                "description": f"SynthRoad {split} samples {idx[0]}-{idx[-1]} (dataset seed {ds.seed})",
+            }
+        )
+
+    def write(self, vdir: Path) -> None:
+        """The tables under ``vdir`` and the map expansion, each file atomically."""
+        self.tables["map"].append(
+            {
+                "token": self.token(),
+                "log_tokens": [r["token"] for r in self.tables["log"]],
+                "category": "semantic_prior",
+                "filename": f"maps/{LOCATION}.png",
+            }
+        )
+        for name, rows in self.tables.items():
+            atomic_write_json(vdir / f"{name}.json", rows, indent=None)
+        atomic_write_json(
+            self.root / "maps" / "expansion" / f"{LOCATION}.json",
+            {"version": "1.3", "canvas_edge": [1e5, 1e5], **self.maps.layers},
+            indent=None,
+        )
 
 
 def export_nuscenes(
@@ -198,40 +342,12 @@ def export_nuscenes(
     """
     from safemap_geo.data.real.nuscenes import CAMERAS
 
-    if version not in _SPLIT_LISTS:
-        raise ValueError(f"export: version must be one of {sorted(_SPLIT_LISTS)}, got {version!r}")
-    if not 1 <= int(jpeg_quality) <= 100:
-        raise ValueError(f"export: jpeg_quality must be in [1, 100], got {jpeg_quality}")
-    unknown = set(datasets) - set(_SPLIT_LISTS[version])
-    if unknown:
-        raise ValueError(
-            f"export: splits {sorted(unknown)} cannot be exported; use {sorted(_SPLIT_LISTS[version])}"
-        )
     root = Path(out)
     vdir = root / version
-    if vdir.exists() and any(vdir.iterdir()) and not overwrite:
-        raise ValueError(f"export: {vdir} exists and is not empty (pass overwrite=true to replace it)")
-    token = _Tokens(f"synthroad-{seed}")
-    rng = np.random.default_rng(seed)
-    tables: dict[str, list] = {
-        k: []
-        for k in (
-            "scene",
-            "sample",
-            "sample_data",
-            "calibrated_sensor",
-            "ego_pose",
-            "sensor",
-            "log",
-            "map",
-            *_EMPTY_TABLES,
-        )
-    }
-    maps = _MapWriter(token)
+    _check_request(version, jpeg_quality, datasets, vdir, overwrite)
+    writer = _Writer(root, seed, jpeg_quality)
     rig = None
-    sensors, calibs = {}, {}
     summary: dict = {"root": str(root), "version": version, "scenes": {}, "samples": {}}
-    g = 0  # samples written so far (their place in the map and on the clock)
     for split, ds in datasets.items():
         if tuple(ds.rig.names) != CAMERAS:
             raise ValueError(
@@ -239,22 +355,7 @@ def export_nuscenes(
             )
         if rig is None:
             rig = ds.rig
-            for c, name in enumerate(CAMERAS):
-                sensors[name] = token()
-                tables["sensor"].append({"token": sensors[name], "channel": name, "modality": "camera"})
-                # the camera relative to its own exposure-time ego pose E_c = E_key @ drift_c
-                drift = pose_matrix_2d(c * CAMERA_DRIFT_M, 0.0, math.radians(c * _CAMERA_TURN_DEG))
-                C = np.linalg.inv(drift) @ rig.ego_T_cam[c].double().numpy()
-                calibs[name] = (token(), drift)
-                tables["calibrated_sensor"].append(
-                    {
-                        "token": calibs[name][0],
-                        "sensor_token": sensors[name],
-                        "translation": C[:3, 3].tolist(),
-                        "rotation": matrix_quaternion(C),
-                        "camera_intrinsic": rig.intrinsics[c].double().numpy().tolist(),
-                    }
-                )
+            writer.calibs = _rig_rows(rig, writer.tables, writer.token)
         elif ds.rig.fingerprint() != rig.fingerprint():
             raise ValueError("export: every split must use the same rig and image size")
         names = official_splits()[_SPLIT_LISTS[version][split]]
@@ -262,92 +363,7 @@ def export_nuscenes(
         per = max(1, math.ceil(n / len(names)))
         summary["scenes"][split], summary["samples"][split] = [], n
         for k in range(0, n, per):
-            name = names[k // per]
-            log_tok, scene_tok = token(), token()
-            tables["log"].append(
-                {
-                    "token": log_tok,
-                    "logfile": f"synthroad-{split}-{name}",
-                    "vehicle": "synthroad",
-                    "date_captured": "2026-12-16",
-                    "location": LOCATION,
-                }
-            )
-            idx = list(range(k, min(n, k + per)))
-            sample_toks = [token() for _ in idx]
-            for j, (i, stok) in enumerate(zip(idx, sample_toks)):
-                t_us = _T0_US + g * 500_000
-                city_T_ego = pose_matrix_2d(
-                    1000.0 + _SCENE_SPACING_M * g, 2000.0, float(rng.uniform(-math.pi, math.pi))
-                )
-                g += 1
-                images, _, _, scene = ds.render_uint8(i)
-                scene = scene if scene is not None else ds.scene(i)
-                maps.add_scene(scene, city_T_ego)
-                tables["sample"].append(
-                    {
-                        "token": stok,
-                        "timestamp": t_us,
-                        "scene_token": scene_tok,
-                        "prev": sample_toks[j - 1] if j > 0 else "",
-                        "next": sample_toks[j + 1] if j + 1 < len(idx) else "",
-                    }
-                )
-                for c, cam in enumerate(CAMERAS):
-                    ts = t_us + c * CAMERA_DELAY_US
-                    pose_tok = token()
-                    tables["ego_pose"].append(_pose_record(pose_tok, city_T_ego @ calibs[cam][1], ts))
-                    filename = f"samples/{cam}/n000-{LOCATION}-{name}__{cam}__{ts}.jpg"
-                    ok, buf = cv2.imencode(
-                        ".jpg",
-                        cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR),
-                        [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)],
-                    )
-                    if not ok:  # pragma: no cover - OpenCV failure
-                        raise ValueError(f"export: JPEG encoding failed for {filename}")
-                    atomic_write_bytes(root / filename, buf.tobytes())
-                    h, w = images[c].shape[:2]
-                    tables["sample_data"].append(
-                        {
-                            "token": token(),
-                            "sample_token": stok,
-                            "ego_pose_token": pose_tok,
-                            "calibrated_sensor_token": calibs[cam][0],
-                            "timestamp": ts,
-                            "fileformat": "jpg",
-                            "is_key_frame": True,
-                            "height": int(h),
-                            "width": int(w),
-                            "filename": filename,
-                            "prev": "",
-                            "next": "",
-                        }
-                    )
-            tables["scene"].append(
-                {
-                    "token": scene_tok,
-                    "log_token": log_tok,
-                    "nbr_samples": len(idx),
-                    "first_sample_token": sample_toks[0],
-                    "last_sample_token": sample_toks[-1],
-                    "name": name,
-                    "description": f"SynthRoad {split} samples {idx[0]}-{idx[-1]} (dataset seed {ds.seed})",
-                }
-            )
-            summary["scenes"][split].append(name)
-    tables["map"].append(
-        {
-            "token": token(),
-            "log_tokens": [r["token"] for r in tables["log"]],
-            "category": "semantic_prior",
-            "filename": f"maps/{LOCATION}.png",
-        }
-    )
-    for name, rows in tables.items():
-        atomic_write_json(vdir / f"{name}.json", rows, indent=None)
-    atomic_write_json(
-        root / "maps" / "expansion" / f"{LOCATION}.json",
-        {"version": "1.3", "canvas_edge": [1e5, 1e5], **maps.layers},
-        indent=None,
-    )
+            writer.scene(ds, split, names[k // per], list(range(k, min(n, k + per))))
+            summary["scenes"][split].append(names[k // per])
+    writer.write(vdir)
     return summary

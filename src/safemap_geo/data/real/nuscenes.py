@@ -34,6 +34,7 @@ from safemap_geo.data.real.base import (
     Drops,
     RealDataModule,
     RealDataset,
+    index_key,
     load_or_build_index,
     pose_matrix,
     progress,
@@ -312,18 +313,9 @@ class NuScenes(RealDataset):
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
         _split_scenes(split)
-        key = {
-            "format": "nuscenes",
-            "root": str(root.resolve()),
-            "version": version,
-            "split": split,
-            "cameras": list(cameras),
-            "window": [list(w) for w in window],
-            "skip_missing": bool(skip_missing),
-        }
         index = load_or_build_index(
             cache_dir,
-            key,
+            index_key("nuscenes", root, split, cameras, window, skip_missing, version=version),
             _index_sources(root, version),
             lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing),
         )
