@@ -70,13 +70,14 @@ def test_round_trip(exported, tmp_path):
 
 
 def test_map_keeps_every_painted_boundary_and_drops_unpainted(exported):
-    """Each divider is exported in three consecutive pieces, each the painted boundary of two lanes (their
-    other boundaries unpainted): the map holds six painted lines per divider, each lying on it."""
+    """Each divider is exported in up to three consecutive pieces, each the painted boundary of two lanes
+    (their other boundaries unpainted): the map holds two painted lines per piece, each lying on a divider."""
     root, synth, summary = exported
     log = root / "val" / summary["logs"]["val"][0]
     geometry = load_av2_map(log)
     dividers = [LineString(d.pts) for d in synth.scene(0).dividers]
-    assert len(geometry.dividers) == 6 * len(dividers)
+    n = len(geometry.dividers)
+    assert n % 2 == 0 and 2 * len(dividers) < n <= 6 * len(dividers)
     city_T_ego = next(_log_pose(log))
     for line in geometry.dividers:
         ego = np.asarray(line.coords)[:, :2] @ city_T_ego[:2, :2] - city_T_ego[:2, 3] @ city_T_ego[:2, :2]
@@ -169,3 +170,59 @@ def test_a_log_without_sensors_is_named_or_skipped_and_no_samples_is_an_error(co
         shutil.rmtree(log)
     with pytest.raises(ValueError, match="holds no log folders"):
         Argoverse2(root, "val", image_size=LOAD)
+
+
+def _tilt_city(log, W):
+    """Move a log's whole city by the tilted transform ``W`` (4, 4): every pose and every map point."""
+    import pyarrow as pa
+    import pyarrow.feather as feather
+
+    from safemap_geo.data.real.argoverse2 import read_feather
+    from safemap_geo.data.real.base import matrix_quaternion, pose_matrix
+
+    path = log / "city_SE3_egovehicle.feather"
+    cols = read_feather(path)
+    q, t = ("qw", "qx", "qy", "qz"), ("tx_m", "ty_m", "tz_m")
+    Ts = [W @ pose_matrix([cols[k][i] for k in q], [cols[k][i] for k in t]) for i in range(len(cols["tx_m"]))]
+    new = {"timestamp_ns": cols["timestamp_ns"]}
+    new.update({k: [matrix_quaternion(T)[j] for T in Ts] for j, k in enumerate(q)})
+    new.update({k: [float(T[j, 3]) for T in Ts] for j, k in enumerate(t)})
+    path.unlink()
+    feather.write_feather(pa.table(new), str(path))
+    m = next((log / "map").glob("*.json"))
+    data = json.loads(m.read_text())
+    points = [
+        p
+        for seg in data["lane_segments"].values()
+        for side in ("left", "right")
+        for p in seg[f"{side}_lane_boundary"]
+    ]
+    points += [p for pc in data["pedestrian_crossings"].values() for e in ("edge1", "edge2") for p in pc[e]]
+    points += [p for da in data["drivable_areas"].values() for p in da["area_boundary"]]
+    for p in points:
+        p["x"], p["y"], p["z"] = (float(v) for v in (W @ [p["x"], p["y"], p.get("z", 0.0), 1.0])[:3])
+    m.write_text(json.dumps(data))
+
+
+def test_a_tilted_city_gives_the_same_gt_and_cameras(copy, exported):
+    """Argoverse 2 poses tilt: with the whole city turned, tilted by about 3 degrees and lifted, the sweep's
+    GT and ego_T_cam (the full 3-D pose) are what they were, so each GT point still projects into its
+    pixel."""
+    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+
+    root, logs = copy
+    W = np.eye(4)
+    W[:3, :3] = axis_angle_to_rotation_matrix(torch.tensor([[0.04, -0.028, 0.3]], dtype=torch.float64))[
+        0
+    ].numpy()
+    W[:3, 3] = [3.0, -2.0, 15.0]
+    for log in logs:
+        _tilt_city(log, W)
+    tilted = Argoverse2(root, "val", image_size=LOAD)
+    plain = Argoverse2(exported[0], "val", image_size=LOAD)
+    for a, b in zip(tilted.samples, plain.samples):
+        assert a["gt_labels"] == b["gt_labels"]
+        for p, q in zip(a["gt_pts"], b["gt_pts"]):
+            assert np.abs(np.asarray(p) - np.asarray(q)).max() < 1e-4
+        for ca, cb in zip(a["cameras"], b["cameras"]):
+            assert np.abs(np.asarray(ca["ego_T_cam"]) - np.asarray(cb["ego_T_cam"])).max() < 1e-9

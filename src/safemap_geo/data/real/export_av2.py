@@ -34,6 +34,7 @@ from safemap_geo.data.real.export_nuscenes import road_polygons
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.geometry import CameraRig
+from safemap_geo.geometry.bev_grid import WINDOW
 from safemap_geo.utils.io import atomic_open, atomic_write_bytes, atomic_write_json
 
 __all__ = ["export_av2"]
@@ -43,6 +44,8 @@ _CAMERA_DELAY_NS = 3_000_000
 _SWEEP_NS = 100_000_000  # lidar at 10 Hz
 _K_COLUMNS = {"fx_px": (0, 0), "fy_px": (1, 1), "cx_px": (0, 2), "cy_px": (1, 2)}
 _SEGMENTS_PER_LINE = 3
+_CUT_MARGIN_M = 5.0
+_CUT_GAP_M = 3.0
 _MARKS = {"double": "DOUBLE_SOLID_YELLOW", "solid": "SOLID_WHITE", "dashed": "DASHED_WHITE"}
 
 
@@ -76,12 +79,25 @@ def _points(pts: np.ndarray) -> list[dict]:
 
 
 def _segment_pieces(pts: np.ndarray, pieces: int = _SEGMENTS_PER_LINE) -> list[np.ndarray]:
-    """A polyline (P, 2) cut at the vertices nearest to equal arc lengths into consecutive pieces that share
-    their joint vertex (a long line stored across several lane segments, as in Argoverse 2)."""
+    """An ego-frame polyline (P, 2) cut at vertices into up to ``pieces`` consecutive pieces sharing their
+    joint vertex (a long line stored across several lane segments, as in Argoverse 2).
+
+    The cuts lie :data:`_CUT_MARGIN_M` inside the default GT window and at least :data:`_CUT_GAP_M` (arc) from
+    the line's ends and from each other, so no piece is cut short by the window: the repeated-line rule would
+    drop a line that touches a shorter piece kept before it (:mod:`~safemap_geo.data.map_cleanup`).
+    """
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    cuts = sorted(
-        {int(np.argmin(np.abs(s - s[-1] * k / pieces))) for k in range(1, pieces)} - {0, len(pts) - 1}
-    )
+    (x0, x1), (y0, y1) = WINDOW
+    m = _CUT_MARGIN_M
+    inside = (pts[:, 0] > x0 + m) & (pts[:, 0] < x1 - m) & (pts[:, 1] > y0 + m) & (pts[:, 1] < y1 - m)
+    ok = np.flatnonzero(inside & (s >= _CUT_GAP_M) & (s <= s[-1] - _CUT_GAP_M))
+    cuts: list[int] = []
+    if len(ok):
+        lo, hi = s[ok[0]], s[ok[-1]]
+        for k in range(1, pieces):
+            i = int(ok[np.argmin(np.abs(s[ok] - (lo + (hi - lo) * k / pieces)))])
+            if not cuts or s[i] - s[cuts[-1]] >= _CUT_GAP_M:
+                cuts.append(i)
     bounds = [0, *cuts, len(pts) - 1]
     return [pts[i : j + 1] for i, j in zip(bounds[:-1], bounds[1:])]
 
@@ -121,7 +137,7 @@ def _map_json(scene, city_T_ego: np.ndarray) -> dict:
     n = 0
     offset = R @ np.array([0.0, 3.0])
     for d in scene.dividers:
-        for piece in _segment_pieces(to_city(d.pts)):
+        for piece in (to_city(p) for p in _segment_pieces(np.asarray(d.pts, dtype=np.float64))):
             for lane in _lane_pair(piece, offset, _MARKS.get(d.style, "SOLID_WHITE"), n + 1):
                 lanes[str(lane["id"])] = lane
             n += 2
