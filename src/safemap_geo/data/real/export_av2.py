@@ -9,10 +9,10 @@ without images (the loader drops and counts it). As in a real log, each image ha
 vehicle drifts a few centimetres between the sweep and the exposure) and the camera extrinsics are relative
 to that pose.
 
-Map: each divider is stored as the painted boundary of two lane segments (once as a left and once as a
-right boundary, the segments' other boundaries unpainted, ``NONE``), so the loader's de-duplication is
-exercised; crossings as their two long edges; the road area as hole-free drivable areas (a polygon with a
-hole is cut through the hole).
+Map: each divider is cut into up to three consecutive pieces, each stored as the painted boundary of two lane
+segments (once as a left and once as a right boundary, the segments' other boundaries unpainted, ``NONE``),
+so the loader's divider clean-up (repeated lines, pieces joined) is exercised; crossings as their two long
+edges; the road area as hole-free drivable areas (a polygon with a hole is cut through the hole).
 """
 
 from __future__ import annotations
