@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import cv2
 import numpy as np
 import pytest
 import torch
+from shapely.geometry import LineString, Point
 
 pytest.importorskip("pyarrow")  # the [av2] extra (installed by `make install`)
 
@@ -33,8 +35,8 @@ def exported(tmp_path_factory):
 def test_round_trip(exported, tmp_path):
     root, synth, summary = exported
     ds = Argoverse2(root, "val", image_size=LOAD, cache_dir=tmp_path)
-    # two logs, each with one sweep matched within 25 ms and one without images (dropped and counted)
-    assert len(ds) == 2 and ds.dropped == {"no_image_within_25ms": 2} and ds.cameras == CAMERAS
+    # two logs, each with one sweep matched within 25 ms and one after the last images (dropped and counted)
+    assert len(ds) == 2 and ds.dropped == {"outside_camera_time": 2} and ds.cameras == CAMERAS
     order = {log: i for i, log in enumerate(summary["logs"]["val"])}
     rig = synth.rig.resized(*LOAD)  # the landscape cameras keep their aspect: one scale, no padding
     front = CAMERAS.index("ring_front_center")
@@ -67,11 +69,29 @@ def test_round_trip(exported, tmp_path):
             assert any(np.abs(w - p).max() < 2e-3 for w in same)
 
 
-def test_map_dividers_deduplicated_and_unpainted_dropped(exported):
+def test_map_keeps_every_painted_boundary_and_drops_unpainted(exported):
+    """Each divider is exported in up to three consecutive pieces, each the painted boundary of two lanes
+    (their other boundaries unpainted): the map holds two painted lines per piece, each lying on a divider."""
     root, synth, summary = exported
     log = root / "val" / summary["logs"]["val"][0]
     geometry = load_av2_map(log)
-    assert len(geometry.dividers) == len(synth.scene(0).dividers)  # each stored twice + two NONE boundaries
+    dividers = [LineString(d.pts) for d in synth.scene(0).dividers]
+    n = len(geometry.dividers)
+    assert n % 2 == 0 and 2 * len(dividers) < n <= 6 * len(dividers)
+    city_T_ego = next(_log_pose(log))
+    for line in geometry.dividers:
+        ego = np.asarray(line.coords)[:, :2] @ city_T_ego[:2, :2] - city_T_ego[:2, 3] @ city_T_ego[:2, :2]
+        assert min(max(d.distance(Point(p)) for p in ego) for d in dividers) < 1e-6
+
+
+def _log_pose(log):
+    from safemap_geo.data.real.argoverse2 import read_feather
+    from safemap_geo.data.real.base import pose_matrix
+
+    cols = read_feather(log / "city_SE3_egovehicle.feather")
+    yield pose_matrix(
+        [cols[k][0] for k in ("qw", "qx", "qy", "qz")], [cols[k][0] for k in ("tx_m", "ty_m", "tz_m")]
+    )
 
 
 def test_datamodule_and_errors(exported, tmp_path):
@@ -91,7 +111,118 @@ def test_datamodule_and_errors(exported, tmp_path):
     with pytest.raises(ValueError, match=f"image {img} is corrupt"):
         Argoverse2(copy, "val", image_size=LOAD)
     ds = Argoverse2(copy, "val", image_size=LOAD, skip_missing=True)
-    assert len(ds) == 1 and ds.dropped == {"no_image_within_25ms": 2, "corrupt_image": 1}
+    assert len(ds) == 1 and ds.dropped == {"outside_camera_time": 2, "corrupt_image": 1}
     next(log.glob("map/*.json")).unlink()
     with pytest.raises(ValueError, match="no map/log_map_archive_"):
         Argoverse2(copy, "val", image_size=LOAD)
+
+
+@pytest.fixture()
+def copy(exported, tmp_path):
+    root, _, summary = exported
+    out = tmp_path / "copy"
+    shutil.copytree(root, out)
+    return out, [out / "val" / log for log in summary["logs"]["val"]]
+
+
+def test_a_missing_image_inside_the_log_is_named_or_skipped(copy, caplog):
+    root, logs = copy
+    for cam in CAMERAS:  # later images of every camera: the second sweep now lies inside their time span
+        folder = logs[0] / "sensors" / "cameras" / cam
+        first = next(folder.glob("*.jpg"))
+        shutil.copy(first, folder / f"{int(first.stem) + 200_000_000}.jpg")
+    with pytest.raises(
+        ValueError, match=rf"{logs[0].name} sweep \d+: no ring_front_center image within 25 ms"
+    ):
+        Argoverse2(root, "val", image_size=LOAD)
+    with caplog.at_level("WARNING"):
+        ds = Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+    assert len(ds) == 2 and ds.dropped == {"outside_camera_time": 1, "no_image_within_25ms": 1}
+    warned = [r.getMessage() for r in caplog.records if "dropped" in r.getMessage()]
+    assert len(warned) == 2 and any("no_image_within_25ms" in w for w in warned)  # once per reason
+
+
+def test_a_map_without_lanes_or_drivable_areas_is_an_error(copy):
+    root, logs = copy
+    path = next((logs[0] / "map").glob("*.json"))
+    data = json.loads(path.read_text())
+    for key, message in (
+        ("lane_segments", "has no lane_segments"),
+        ("drivable_areas", "drivable_areas is empty"),
+    ):
+        broken = {k: v for k, v in data.items() if k != key} if key == "lane_segments" else {**data, key: {}}
+        path.write_text(json.dumps(broken))
+        with pytest.raises(ValueError, match=f"{path.name} {message}|{path.name}: {message}"):
+            Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+
+
+def test_a_log_without_sensors_is_named_or_skipped_and_no_samples_is_an_error(copy):
+    root, logs = copy
+    shutil.rmtree(logs[0] / "sensors")
+    with pytest.raises(ValueError, match=f"log {logs[0]} has no sensors/ folder"):
+        Argoverse2(root, "val", image_size=LOAD)
+    ds = Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+    assert len(ds) == 1 and ds.dropped == {"no_sensors": 1, "outside_camera_time": 1}
+    shutil.rmtree(logs[1] / "sensors" / "cameras" / "ring_rear_left")
+    with pytest.raises(ValueError, match=r"Argoverse 2 val .*: no samples; every one was dropped"):
+        Argoverse2(root, "val", image_size=LOAD, skip_missing=True)
+    for log in logs:
+        shutil.rmtree(log)
+    with pytest.raises(ValueError, match="holds no log folders"):
+        Argoverse2(root, "val", image_size=LOAD)
+
+
+def _tilt_city(log, W):
+    """Move a log's whole city by the tilted transform ``W`` (4, 4): every pose and every map point."""
+    import pyarrow as pa
+    import pyarrow.feather as feather
+
+    from safemap_geo.data.real.argoverse2 import read_feather
+    from safemap_geo.data.real.base import matrix_quaternion, pose_matrix
+
+    path = log / "city_SE3_egovehicle.feather"
+    cols = read_feather(path)
+    q, t = ("qw", "qx", "qy", "qz"), ("tx_m", "ty_m", "tz_m")
+    Ts = [W @ pose_matrix([cols[k][i] for k in q], [cols[k][i] for k in t]) for i in range(len(cols["tx_m"]))]
+    new = {"timestamp_ns": cols["timestamp_ns"]}
+    new.update({k: [matrix_quaternion(T)[j] for T in Ts] for j, k in enumerate(q)})
+    new.update({k: [float(T[j, 3]) for T in Ts] for j, k in enumerate(t)})
+    path.unlink()
+    feather.write_feather(pa.table(new), str(path))
+    m = next((log / "map").glob("*.json"))
+    data = json.loads(m.read_text())
+    points = [
+        p
+        for seg in data["lane_segments"].values()
+        for side in ("left", "right")
+        for p in seg[f"{side}_lane_boundary"]
+    ]
+    points += [p for pc in data["pedestrian_crossings"].values() for e in ("edge1", "edge2") for p in pc[e]]
+    points += [p for da in data["drivable_areas"].values() for p in da["area_boundary"]]
+    for p in points:
+        p["x"], p["y"], p["z"] = (float(v) for v in (W @ [p["x"], p["y"], p.get("z", 0.0), 1.0])[:3])
+    m.write_text(json.dumps(data))
+
+
+def test_a_tilted_city_gives_the_same_gt_and_cameras(copy, exported):
+    """Argoverse 2 poses tilt: with the whole city turned, tilted by about 3 degrees and lifted, the sweep's
+    GT and ego_T_cam (the full 3-D pose) are what they were, so each GT point still projects into its
+    pixel."""
+    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+
+    root, logs = copy
+    W = np.eye(4)
+    W[:3, :3] = axis_angle_to_rotation_matrix(torch.tensor([[0.04, -0.028, 0.3]], dtype=torch.float64))[
+        0
+    ].numpy()
+    W[:3, 3] = [3.0, -2.0, 15.0]
+    for log in logs:
+        _tilt_city(log, W)
+    tilted = Argoverse2(root, "val", image_size=LOAD)
+    plain = Argoverse2(exported[0], "val", image_size=LOAD)
+    for a, b in zip(tilted.samples, plain.samples):
+        assert a["gt_labels"] == b["gt_labels"]
+        for p, q in zip(a["gt_pts"], b["gt_pts"]):
+            assert np.abs(np.asarray(p) - np.asarray(q)).max() < 1e-4
+        for ca, cb in zip(a["cameras"], b["cameras"]):
+            assert np.abs(np.asarray(ca["ego_T_cam"]) - np.asarray(cb["ego_T_cam"])).max() < 1e-9

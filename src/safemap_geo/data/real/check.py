@@ -28,7 +28,7 @@ def _json(path: Path, problems: list[str]):
 
 
 def _nuscenes_maps(root: Path, logs: list, problems: list[str]) -> None:
-    from safemap_geo.data.real.nuscenes import MAP_VERSION, map_version
+    from safemap_geo.data.real.nuscenes_map import MAP_VERSION, map_version
 
     need = ".".join(map(str, MAP_VERSION))
     for location in sorted({str(r.get("location")) for r in logs if isinstance(r, dict)}):
