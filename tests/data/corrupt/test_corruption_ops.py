@@ -1,8 +1,10 @@
+import cv2
 import numpy as np
 import pytest
 import torch
 
 from safemap_geo.data.corrupt import ops
+from safemap_geo.data.corrupt.ops import _blur_at
 
 
 def test_plasma_fractal_range_determinism_and_smoothness():
@@ -65,23 +67,57 @@ def test_low_light_noise_statistics():
     assert 0.02 < float(y[1:].std()) < 0.08  # sqrt(0.5 / 250 + 0.012^2) = 0.045
 
 
-def test_area_samples():
-    assert ops.area_samples((128, 192), (32, 48)) == 16.0
-    assert (
-        31.9 < 900 * 1600 / (128 * 352) < ops.area_samples((900, 1600), (128, 352)) < 40
-    )  # fractional overlaps
+@pytest.mark.parametrize(
+    "n_in,n_out", [(900, 128), (1600, 352), (96, 32), (70, 32), (48, 32), (20, 50), (7, 7)]
+)
+def test_bilinear_taps_are_opencvs(n_in, n_out):
+    a = np.random.default_rng(0).random((n_in, 4)).astype(np.float32)
+    i0, i1, f = ops.bilinear_taps(n_in, n_out)
+    assert i0.shape == i1.shape == f.shape == (n_out,) and (0 <= f).all() and (f < 1).all()
+    mine = (1 - f)[:, None] * a[i0] + f[:, None] * a[i1]
+    ref = cv2.resize(a, (4, n_out), interpolation=cv2.INTER_LINEAR)
+    np.testing.assert_allclose(mine, ref, atol=2e-7)
+    with pytest.raises(ValueError, match="sizes"):
+        ops.bilinear_taps(0, 3)
 
 
-def test_low_light_averaged_moments():
-    x = np.full((64, 64, 3), 0.8, np.float32)
-    x[0, 0] = 0.0
-    x[0, 1] = 1.0
-    one = ops.low_light(x, 0.5, 50.0, 0.02, np.random.default_rng(0))[2:]
-    avg = ops.low_light_averaged(x, 0.5, 50.0, 0.02, np.random.default_rng(0), block=16.0)[2:]
-    assert abs(float(avg.mean()) - float(one.mean())) < 0.003
-    assert abs(float(avg.std()) * 4 / float(one.std()) - 1) < 0.1
-    with pytest.raises(ValueError, match="block"):
-        ops.low_light_averaged(x, 0.5, 50.0, 0.02, np.random.default_rng(0), block=0.5)
+def test_bilinear_mix_of_the_native_taps_is_the_loader_resize():
+    native = np.random.default_rng(1).random((61, 97, 3)).astype(np.float32)
+    (r0, r1, _), (c0, c1, _) = ops.bilinear_taps(61, 17), ops.bilinear_taps(97, 29)
+    taps = np.stack([np.stack([native[r][:, c] for c in (c0, c1)]) for r in (r0, r1)])
+    np.testing.assert_allclose(
+        ops.bilinear_mix(taps, (61, 97), (17, 29)), ops.resize_bilinear(native, (17, 29)), atol=1e-6
+    )
+    with pytest.raises(ValueError, match="taps must be"):
+        ops.bilinear_mix(taps[0], (61, 97), (17, 29))
+
+
+@pytest.mark.parametrize("angle", [-135.0, -100.0, -45.0, 20.0])
+def test_blur_at_reads_the_motion_blur_at_the_taps(angle):
+    rng = np.random.default_rng(2)
+    layer = (rng.random((60, 80)) > 0.8).astype(np.float32)
+    rows, cols = rng.integers(0, 60, (2, 7)), rng.integers(0, 80, (2, 9))  # the border rows/columns included
+    rows[0, 0], cols[1, 0] = 0, 79
+    full = ops.motion_blur(layer, 12, 8, angle)
+    got = _blur_at(layer, rows, cols, 12, 8, angle)
+    for k in range(2):
+        np.testing.assert_allclose(got[k], full[rows[k]][:, cols[k]], atol=1e-6)
+
+
+def test_low_light_bilinear_is_the_native_low_light_resized():
+    """Four independent native pixels mixed with the bilinear weights: at a 4x ratio every weight is 1/2, so
+    the mean is one noisy pixel's and the standard deviation half of it, as the native image resized."""
+    x = np.full((32, 48, 3), 0.8, np.float32)
+    x[0, 0], x[0, 1] = 0.0, 1.0
+    params = (0.5, 50.0, 0.02)
+    one = ops.low_light(x, *params, np.random.default_rng(0))[2:]
+    mixed = ops.low_light_bilinear(x, *params, np.random.default_rng(0), (128, 192))[2:]
+    native = ops.low_light(ops.native_view(x, (128, 192)), *params, np.random.default_rng(1))
+    resized = ops.resize_bilinear(native, (32, 48))[2:]
+    for ref in (one, resized):
+        assert abs(float(mixed.mean()) - float(ref.mean())) < 0.003
+    assert abs(float(mixed.std()) * 2 / float(one.std()) - 1) < 0.05
+    assert abs(float(mixed.std()) / float(resized.std()) - 1) < 0.05
 
 
 def test_scaled_motion_blur_kernel_keeps_its_sum_and_shrinks():
@@ -97,7 +133,14 @@ def test_scaled_motion_blur_kernel_keeps_its_sum_and_shrinks():
 
 def test_native_view_resizes_back():
     x = np.random.default_rng(0).random((16, 24, 3)).astype(np.float32)
-    np.testing.assert_allclose(ops.resize_area(ops.native_view(x, (64, 96)), (16, 24)), x, atol=1e-6)
+    for native in ((64, 96), (37, 53)):  # ratios of 2 and more: the upsampling alone is exact
+        np.testing.assert_allclose(ops.resize_bilinear(ops.native_view(x, native), (16, 24)), x, atol=1e-6)
+        np.testing.assert_array_equal(ops.native_view(x, native, iterations=0), ops.resize_nearest(x, native))
+    err = np.abs(ops.resize_bilinear(ops.native_view(x, (24, 36)), (16, 24)) - x).mean()
+    assert (
+        err
+        < 0.5 * np.abs(ops.resize_bilinear(ops.native_view(x, (24, 36), iterations=0), (16, 24)) - x).mean()
+    )
 
 
 @pytest.mark.parametrize("shape,zoom", [((225, 400), 4), ((300, 534), 3), ((23, 17), 2), ((11, 9), 2.5)])

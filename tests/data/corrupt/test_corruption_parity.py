@@ -169,21 +169,58 @@ def test_scaled_matches_the_reference_at_native_size(name, monkeypatch):
         assert abs(got["hf_energy"] / ref["hf_energy"] - 1) < 0.3, (sev, got, ref)
 
 
+def test_scaled_snow_is_the_native_snow_resized():
+    """The same flakes (one random stream): made at the native taps = made on the native view and resized."""
+    small = R.scene(36, 60)
+    for sev in SEVERITIES:
+        a = corrupt(_t(small), "snow", sev, seed=4, native_size=(144, 240))[0]
+        b = corrupt(_t(small), "snow", sev, seed=4, native_size=(144, 240), resolution="native")[0]
+        diff = (a - b).abs()
+        assert float(diff.max()) <= 1.5 / 255 and float((diff > 1e-5).float().mean()) < 0.01  # 8-bit ties
+
+
+def test_color_quant_scaled_is_the_reference_at_native_size():
+    """Posterized at the native size and resized by the loader: each pixel's taps lie in its own block of the
+    native view, so the pointwise posterize of the view is exact."""
+    small = R.scene(36, 60)
+    for sev, level in zip(SEVERITIES, R.LEVELS["color_quant"]):
+        ref = R.at_native("color_quant", small, (144, 240), level)
+        ours = _np(corrupt(_t(small), "color_quant", sev, native_size=(144, 240))[0])
+        np.testing.assert_allclose(ours, ref, atol=1e-6)
+
+
+# draws averaged per corruption at 900 x 1600 -> 128 x 352 (fog's random map varies most between draws)
+_DRAWS = {"brightness": 1, "color_quant": 1, "low_light": 1, "snow": 1, "motion_blur": 2, "fog": 6}
+
+
 @pytest.mark.slow
-def test_snow_and_motion_blur_at_nuscenes_size():
-    """At the real sizes: 1600 x 900 native, a 128 x 352 model input (ratios 7.03 x 4.55), hard severity."""
-    small, native = R.scene(128, 352), (900, 1600)
-    np.random.seed(0)
-    for name, level in (("snow", 3), ("motion_blur", 5)):
-        ref = strength(small, R.at_native(name, small, native, level))
+@pytest.mark.parametrize("name", list(_DRAWS))
+def test_every_corruption_at_nuscenes_size_within_0_05_ssim(name, monkeypatch):
+    """MapBench's pipeline on a 900 x 1600 image (the road-like view rendered at that size, its texture
+    included) against the scaled corruption of its loader resize to 128 x 352: SSIM to the clean view within
+    0.05 at every severity (fog: or 3 standard errors of the difference of the means)."""
+    native, size = (900, 1600), (128, 352)
+    native_img = R.scene(*native)
+    clean = R.loader_resize(native_img, size)
+    n = _DRAWS[name]
+    for sev, level in zip(SEVERITIES, R.LEVELS[name]):
+
+        def ref_draw(k, sev=sev, level=level):
+            np.random.seed(k)
+            if name == "motion_blur":  # the same blur direction as ours draws for sample k
+                angle = _sample_rng(0, name, sev, "test", k).uniform(-45.0, 45.0)
+                monkeypatch.setattr(np.random, "uniform", lambda *a, **kw: angle)
+            return strength(clean, R.from_native(name, native_img, size, level))
+
+        ref = _mean_strength(ref_draw, n)
         got = _mean_strength(
-            lambda k, name=name: strength(
-                small, _np(corrupt(_t(small), name, "hard", index=k, native_size=native)[0])
+            lambda k, sev=sev: strength(
+                clean, _np(corrupt(_t(clean), name, sev, index=k, native_size=native)[0])
             ),
-            2,
+            n,
         )
-        assert abs(got["ssim"] - ref["ssim"]) < 0.05, (name, got, ref)
-        assert abs(got["mean_shift"] - ref["mean_shift"]) < 0.02, (name, got, ref)
+        assert _close(got, ref, "ssim", 0.05), (name, sev, got, ref)
+        assert _close(got, ref, "mean_shift", 0.02), (name, sev, got, ref)
 
 
 def test_camera_crash_draws_like_the_reference():

@@ -133,13 +133,14 @@ def test_native_resolution_equals_scaled_for_pointwise_and_identity_round_trip(i
         a, _ = corrupt(images, name, "hard", native_size=(96, 144), resolution="native")
         b, _ = corrupt(images, name, "hard", native_size=(96, 144))
         torch.testing.assert_close(a, b)
-    # the native view resizes back to the input, at integer and non-integer ratios
-    from safemap_geo.data.corrupt.ops import native_view, resize_area
+    # the native view resizes back to the input as the loader resizes, at integer and non-integer ratios
+    from safemap_geo.data.corrupt.ops import native_view, resize_bilinear
 
     x = images[0].permute(1, 2, 0).numpy().copy()
-    np.testing.assert_allclose(resize_area(native_view(x, (96, 144)), (32, 48)), x, atol=1e-6)
-    err = np.abs(resize_area(native_view(x, (70, 101)), (32, 48)) - x).mean()
-    assert err < 0.25 * np.abs(resize_area(native_view(x, (70, 101), iterations=0), (32, 48)) - x).mean()
+    for native in ((96, 144), (70, 101)):
+        np.testing.assert_allclose(resize_bilinear(native_view(x, native), (32, 48)), x, atol=1e-6)
+    err = np.abs(resize_bilinear(native_view(x, (48, 72)), (32, 48)) - x).mean()
+    assert err < 0.5 * np.abs(resize_bilinear(native_view(x, (48, 72), iterations=0), (32, 48)) - x).mean()
 
 
 def test_bad_protocol_resolution_and_native_size(images):

@@ -25,16 +25,19 @@ camera_crash      2 / 4 / 5 draws with replacement (1.83 / 3.11 /   exactly 2 / 
 frame_lost        each view dropped per frame with probability 2/6 / 4/6 / 5/6   same
 ================  ===============================================  ==========================================
 
-Resolution: MapBench corrupts the camera's native image (1600 x 900 for nuScenes) and the model's pipeline
-then resizes it. ``native_size`` is that native ``(H, W)``; ``resolution`` says how a smaller image is
-corrupted:
+Resolution: MapBench corrupts the camera's native image (1600 x 900 for nuScenes) and the model's loader then
+resizes it bilinearly (``mmcv.imresize``: OpenCV ``INTER_LINEAR``, 2 x 2 taps, no anti-aliasing).
+``native_size`` is that native ``(H, W)``; ``resolution`` says how a smaller image is corrupted:
 
-- ``native``: brought to ``native_size`` (a view whose area-resize is the given one: nearest neighbour plus
-  back-projection), corrupted with the reference's parameters, area-resized back.
-  Faithful, slow (about a second per view and corruption on one CPU core);
-- ``scaled`` (default): corrupted at its own size with every pixel-sized parameter and the noise scaled so the
-  result matches ``native`` (blur trails scaled, noise averaged over the native pixels of one pixel, fog's and
-  snow's layers made at the native scale); measured against ``native`` by the tests.
+- ``native``: brought to ``native_size`` (:func:`ops.native_view`: the view whose bilinear resize is the given
+  one), corrupted with the reference's parameters, resized back bilinearly as the loader does. Faithful, slow
+  (about a second per view and corruption on one CPU core);
+- ``scaled`` (default): corrupted at its own size as the loader would see the native corruption. Snow's flakes
+  and low light's noise are made at the native scale only at the 2 x 2 native taps of each pixel and mixed
+  with the bilinear weights (the native image under the taps being the view's pixel); colour quantisation and
+  brightness are pointwise, which under the taps of one pixel is exact; the motion blur trail is scaled and
+  fog's map made at the native scale (smooth, so the resize keeps them); measured against the reference by
+  the tests.
 
 ``native_size=None`` means the images are native: the reference's parameters apply as they are.
 """
@@ -186,11 +189,11 @@ def _per_view_numpy(images: torch.Tensor, fn) -> torch.Tensor:
 
 
 def _at_native(fn, native_size: tuple[int, int]):
-    """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and area-resized
-    back."""
+    """``fn`` applied on the view brought to ``native_size`` (:func:`ops.native_view`) and resized back as the
+    loader does (:func:`ops.resize_bilinear`)."""
 
     def run(v: np.ndarray) -> np.ndarray:
-        return ops.resize_area(fn(ops.native_view(v, native_size)), v.shape[:2])
+        return ops.resize_bilinear(fn(ops.native_view(v, native_size)), v.shape[:2])
 
     return run
 
@@ -209,7 +212,7 @@ def _photometric(
     if name == "low_light":
         s, cp, cg = p
         if scaled:
-            return lambda v: ops.low_light_averaged(v, s, cp, cg, rng, block=ops.area_samples(native, size))
+            return lambda v: ops.low_light_bilinear(v, s, cp, cg, rng, native)
         fn = lambda v: ops.low_light(v, s, cp, cg, rng)  # noqa: E731
     elif name == "fog":
         t, sm = p

@@ -5,10 +5,14 @@ choice comes from a ``numpy.random.Generator`` passed in, so results are determi
 formulas follow the public definitions used by MapBench / RoboBEV (which build on the ``imagecorruptions``
 package); the implementations are this project's own.
 
-Two resolutions (see ``docs/eval.md``): the ``*_native`` forms and :func:`fog` / :func:`motion_blur` with
-``scale=(1, 1)`` work on the camera's native image as the reference does; the ``scale`` / ``block`` arguments
-give the same measured strength on an image already resized by ``scale = (h / H, w / W)`` from the native
-``(H, W)``, as if the corruption had been applied at ``(H, W)`` and the result area-resized to ``(h, w)``.
+Two resolutions (see ``docs/eval.md``): the plain forms work on the camera's native image as the reference
+does. MapBench's loader then resizes the corrupted native ``(H, W)`` image to the model's ``(h, w)`` with
+OpenCV's bilinear ``INTER_LINEAR`` (``mmcv.imresize``'s default): each output pixel mixes the 2 x 2 native
+pixels around its centre (:func:`bilinear_taps`), with no anti-aliasing. The ``native_size`` forms of
+:func:`snow` and :func:`low_light_bilinear` give that result on a view already at ``(h, w)``: the native image
+under the four taps is the view's pixel (the view has no finer detail; :func:`native_view`), so only the
+native-scale flakes / noise at the taps are made. :func:`fog` and :func:`motion_blur` with ``scale`` model the
+resize of a smooth fog map and of a blur trail.
 """
 
 from __future__ import annotations
@@ -17,14 +21,23 @@ import math
 
 import cv2
 import numpy as np
-import scipy.special
 import torch
+
+from safemap_geo.data.corrupt.resize import (
+    bilinear_mix,
+    bilinear_taps,
+    native_view,
+    resize_area,
+    resize_bilinear,
+    resize_nearest,
+)
 
 __all__ = [
     "hsv_value_shift",
     "low_light",
-    "low_light_averaged",
-    "area_samples",
+    "low_light_bilinear",
+    "bilinear_taps",
+    "bilinear_mix",
     "plasma_fractal",
     "fog",
     "motion_blur_offsets",
@@ -35,6 +48,7 @@ __all__ = [
     "posterize",
     "resize_nearest",
     "resize_area",
+    "resize_bilinear",
     "native_view",
 ]
 
@@ -53,57 +67,6 @@ def hsv_value_shift(images: torch.Tensor, delta: float) -> torch.Tensor:
     v_new = (v + delta).clamp(0.0, 1.0)
     scale = v_new / v.clamp_min(1e-12)
     return torch.where(v > 0, images * scale, v_new.expand_as(images)).clamp(0.0, 1.0)
-
-
-def resize_nearest(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Nearest-neighbour resize of (H, W[, C]) to ``size = (h, w)`` (upsampling to the native grid)."""
-    h, w = size
-    return x if x.shape[:2] == (h, w) else cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST_EXACT)
-
-
-def native_view(x: np.ndarray, size: tuple[int, int], iterations: int = 2) -> np.ndarray:
-    """A view at the larger ``size = (H, W)`` whose area-resize back to ``x.shape[:2]`` is ``x``.
-
-    Nearest-neighbour upsampling (pixel-centre aligned), then ``iterations`` back-projection steps (the
-    upsampled residual ``x - area(u)`` added to ``u``): exact for integer ratios, and for 128 x 352 from
-    900 x 1600 a mean error of 5e-5 after two steps (larger only beside edges where the exact native values
-    would leave [0, 1]). It stands in for the camera's native image when only the resized one exists.
-    """
-    u = resize_nearest(x, size)
-    for _ in range(iterations):
-        u = np.clip(u + resize_nearest(x - resize_area(u, x.shape[:2]), size), 0.0, 1.0)
-    return u.astype(x.dtype, copy=False)
-
-
-def resize_area(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Pixel-area resize of (H, W[, C]) to ``size = (h, w)`` (the anti-aliased downsampling of a camera
-    image)."""
-    h, w = size
-    if x.shape[:2] == (h, w):
-        return x
-    down = h <= x.shape[0] and w <= x.shape[1]
-    return cv2.resize(x, (w, h), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
-
-
-def area_samples(native: tuple[int, int], size: tuple[int, int]) -> float:
-    """The effective number of native pixels one pixel of an area resize from ``native`` to ``size`` averages.
-
-    Per axis the mean over output pixels of ``(sum w)^2 / sum w^2`` over its overlap weights ``w`` (``H / h``
-    for integer ratios, a little more otherwise); the product of the two axes: independent per-pixel noise
-    keeps ``1 / area_samples`` of its variance.
-    """
-
-    def axis(n_in: int, n_out: int) -> float:
-        r = n_in / n_out
-        total = 0.0
-        for j in range(n_out):
-            a, b = j * r, (j + 1) * r
-            cells = np.arange(math.floor(a), math.ceil(b))
-            w = np.minimum(cells + 1, b) - np.maximum(cells, a)
-            total += w.sum() ** 2 / (w**2).sum()
-        return total / n_out
-
-    return axis(int(native[0]), int(size[0])) * axis(int(native[1]), int(size[1]))
 
 
 def _imadjust_gamma2(x: np.ndarray, scale: float) -> np.ndarray:
@@ -133,40 +96,30 @@ def low_light(
     return _floor8(q).astype(np.float32)
 
 
-def low_light_averaged(
+def low_light_bilinear(
     x: np.ndarray,
     scale: float,
     c_poisson: float,
     c_gauss: float,
     rng: np.random.Generator,
-    block: float = 1.0,
+    native: tuple[int, int],
 ) -> np.ndarray:
-    """:func:`low_light` as seen after averaging ``block`` native pixels into one (area downsampling).
+    """:func:`low_light` at the native size ``native = (H, W)``, then the loader's bilinear resize to the
+    view.
 
-    Each output pixel is the mean of ``block`` independent native pixels of the same clean value, so it has
-    the mean of one noisy pixel and ``1 / block`` of its variance: the noise is drawn as a Gaussian with those
-    two moments (the noisy pixel modelled as ``N(y, y / c_poisson + c_gauss^2)`` censored to [0, 1], less the
-    reference's two 8-bit truncations, half a level each).
+    Under each output pixel the loader mixes four native pixels (:func:`bilinear_mix`) whose clean value is
+    the view's pixel; their noise is independent. So the result is four independent draws of :func:`low_light`
+    at the view's size mixed with the bilinear weights: the same distribution as corrupting the native image
+    and resizing it (its mean is one noisy pixel's, its variance ``(wy_0^2 + wy_1^2)(wx_0^2 + wx_1^2)`` of
+    it, 4 / 9 on average), at four times the cost of the view's size.
 
     Args:
         x: (h, w, 3) float32 in [0, 1].
-        block: the number of native pixels an output pixel averages (>= 1), e.g. :func:`area_samples`.
+        native: the native ``(H, W)``, at least twice the view's size on both axes for the taps to be distinct
+            native pixels (900 x 1600 -> 128 x 352 is 7.03 x 4.55).
     """
-    if block < 1.0:
-        raise ValueError(f"low_light_averaged: block must be >= 1, got {block}")
-    y = _imadjust_gamma2(x.astype(np.float64), scale)
-    sigma = np.sqrt(np.maximum(y, 0.0) / c_poisson + c_gauss**2)
-    a, b = -y / sigma, (1.0 - y) / sigma
-    pa, pb = scipy.special.ndtr(a), scipy.special.ndtr(b)
-    da, db = np.exp(-0.5 * a * a) / math.sqrt(2 * math.pi), np.exp(-0.5 * b * b) / math.sqrt(2 * math.pi)
-    inside = pb - pa
-    mean = (1.0 - pb) + y * inside + sigma * (da - db)
-    second = (
-        (1.0 - pb) + (y * y + sigma**2) * inside + 2 * y * sigma * (da - db) + sigma**2 * (a * da - b * db)
-    )
-    var = np.maximum(second - mean**2, 0.0) + 2.0 / (12.0 * 255.0**2)
-    out = mean - 0.5 / 255.0 + np.sqrt(var / block) * rng.standard_normal(y.shape)
-    return np.clip(out, 0.0, 1.0).astype(np.float32)
+    taps = np.stack([low_light(x, scale, c_poisson, c_gauss, rng) for _ in range(4)])
+    return bilinear_mix(taps.reshape(2, 2, *x.shape), native, x.shape[:2])
 
 
 def plasma_fractal(size: int, decay: float, rng: np.random.Generator) -> np.ndarray:
@@ -299,11 +252,44 @@ def linear_zoom(a: np.ndarray, zoom: float) -> np.ndarray:
         m = int(round(n * zoom))
         pos = np.arange(m) * ((n - 1) / (m - 1)) if m > 1 else np.zeros(1)
         i0 = np.clip(np.floor(pos).astype(int), 0, max(n - 2, 0))
-        return i0, np.minimum(i0 + 1, n - 1), pos - i0
+        return i0, np.minimum(i0 + 1, n - 1), (pos - i0).astype(a.dtype)
 
     (r0, r1, fr), (c0, c1, fc) = axis(a.shape[0]), axis(a.shape[1])
     rows = a[r0] * (1.0 - fr)[:, None] + a[r1] * fr[:, None]
     return rows[:, c0] * (1.0 - fc)[None] + rows[:, c1] * fc[None]
+
+
+def _snow_flakes(
+    params: tuple[float, ...], native: tuple[int, int], rng: np.random.Generator
+) -> tuple[np.ndarray, float]:
+    """The reference's thresholded flake layer at the native size, before its blur: (H', W') float32 (the zoom
+    may add a row or column beyond ``native``), and the blur angle in degrees."""
+    mean, std, zoom, thresh = params[:4]
+    ch, cw = int(math.ceil(native[0] / zoom)), int(math.ceil(native[1] / zoom))
+    layer = linear_zoom((mean + std * rng.standard_normal((ch, cw))).astype(np.float32), zoom)
+    layer[layer < thresh] = 0.0
+    return np.clip(layer, 0.0, 1.0, out=layer), float(rng.uniform(-135.0, -45.0))
+
+
+def _blur_at(
+    layer: np.ndarray, rows: np.ndarray, cols: np.ndarray, radius: float, sigma: float, angle: float
+) -> np.ndarray:
+    """:func:`motion_blur` of a 2-D ``layer`` read only at ``rows x cols``: (..., R) and (..., C) int arrays
+    with the same leading shape give (..., R, C), equal to ``motion_blur(layer, ...)[rows][:, cols]``."""
+    offsets, weights = motion_blur_offsets(radius, sigma, angle)
+    lh, lw = layer.shape
+    flat = np.ascontiguousarray(layer).ravel()
+    out = np.zeros((*rows.shape, cols.shape[-1]), dtype=layer.dtype)
+    for (dy, dx), wt in zip(offsets.astype(np.int64), weights):
+        r = (np.clip(rows + dy, 0, lh - 1) * lw).astype(np.int32)[..., :, None]
+        c = np.clip(cols + dx, 0, lw - 1).astype(np.int32)[..., None, :]
+        out += layer.dtype.type(wt) * flat.take(r + c)
+    return out
+
+
+def _whiten(x: np.ndarray, blend: float) -> np.ndarray:
+    grey = cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)[..., None]
+    return blend * x + (1.0 - blend) * np.maximum(x, grey * 1.5 + 0.5)
 
 
 def snow(
@@ -319,33 +305,33 @@ def snow(
     [-135, -45] deg and rounded to 8 bits (then cropped to the image); the image is whitened
     (``blend x + (1 - blend) max(x, 1.5 grey + 0.5)``) and the layer and its 180-degree rotation are added.
 
-    With ``native_size`` (H, W) larger than the image, the flakes are made as at the native resolution (noise,
-    zoom and threshold there), the thresholded layer is area-resized to the image and blurred with the native
-    trail scaled to the image (:func:`motion_blur_kernel`); only the final clip is taken at the image's size.
+    With ``native_size`` (H, W) larger than the image: snow on the native image, then the loader's bilinear
+    resize. The thresholded layer is made at the native size; the blurred, rounded flakes (and their rotation)
+    are computed only at the 2 x 2 native taps of each pixel (:func:`bilinear_taps`), added to the whitened
+    view's pixel (the native image there, :func:`native_view`), clipped per tap and mixed
+    (:func:`bilinear_mix`).
 
     Args:
         x: (h, w, 3) float32 in [0, 1].
         params: ``(mean, std, zoom, threshold, blur radius, blur sigma, blend)``.
         native_size: the native ``(H, W)`` that ``x`` was resized from (None: ``x`` is native).
     """
-    mean, std, zoom, thresh, radius, sigma, blend = params
+    radius, sigma, blend = params[4:]
     h, w = x.shape[:2]
     nh, nw = (h, w) if native_size is None else (int(native_size[0]), int(native_size[1]))
-    ch, cw = int(math.ceil(nh / zoom)), int(math.ceil(nw / zoom))
-    crop = mean + std * rng.standard_normal((ch, cw))
-    layer = linear_zoom(crop, zoom)
-    layer[layer < thresh] = 0.0
-    layer = np.clip(layer, 0.0, 1.0).astype(np.float32)
-    angle = rng.uniform(-135.0, -45.0)
+    layer, angle = _snow_flakes(params, (nh, nw), rng)
+    base = _whiten(x, blend)
     if (nh, nw) == (h, w):
         layer = (np.round(motion_blur(layer, radius, sigma, angle) * 255.0) / 255.0)[:h, :w]
-    else:  # the native 8-bit rounding averages out in the downsampling
-        layer = resize_area(np.ascontiguousarray(layer[:nh, :nw]), (h, w))
-        layer = motion_blur(layer, radius, sigma, angle, scale=(h / nh, w / nw))
-    grey = cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)[..., None]
-    base = blend * x + (1.0 - blend) * np.maximum(x, grey * 1.5 + 0.5)
-    flakes = layer + layer[::-1, ::-1]
-    return np.clip(base + flakes[..., None], 0.0, 1.0).astype(np.float32)
+        return np.clip(base + (layer + layer[::-1, ::-1])[..., None], 0.0, 1.0).astype(np.float32)
+    (r0, r1, _), (c0, c1, _) = bilinear_taps(nh, h), bilinear_taps(nw, w)
+    rows, cols = np.stack([r0, r1]), np.stack([c0, c1])  # (2, h), (2, w): tap a of row i is rows[a, i]
+    both_r = np.stack([rows.ravel(), nh - 1 - rows.ravel()])  # the taps and their 180-degree mirror images
+    both_c = np.stack([cols.ravel(), nw - 1 - cols.ravel()])
+    blurred = np.round(_blur_at(layer, both_r, both_c, radius, sigma, angle) * 255.0) / 255.0
+    flakes = (blurred[0] + blurred[1]).reshape(2, h, 2, w).transpose(0, 2, 1, 3)  # (2, 2, h, w)
+    taps = np.clip(base[None, None] + flakes[..., None], 0.0, 1.0)
+    return bilinear_mix(taps, (nh, nw), (h, w))
 
 
 def posterize(images: torch.Tensor, bits: int) -> torch.Tensor:
