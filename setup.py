@@ -9,7 +9,8 @@ in an installed package, and ``conf/`` itself in a source checkout.
 from setuptools import find_packages, setup
 
 setup(
-    packages=[*find_packages("src"), "safemap_geo.conf"],
+    # hydra_plugins.safemap_geo_defaults: the Hydra plugin that registers the code's config defaults
+    packages=[*find_packages("src"), "hydra_plugins.safemap_geo_defaults", "safemap_geo.conf"],
     package_dir={"": "src", "safemap_geo.conf": "conf"},
     package_data={"safemap_geo": ["py.typed", "data/resources/*.json"], "safemap_geo.conf": ["*.yaml", "**/*.yaml"]},
     include_package_data=False,

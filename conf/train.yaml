@@ -5,8 +5,15 @@
 #   safemap-train ckpt_path=last hydra.run.dir=runs/x   # resume the run in runs/x
 #   safemap-train -m hparams_search=lr_wd          # a sweep (basic sweeper)
 #   safemap-train -m ablation=a,b hydra/launcher=joblib   # ablations in parallel
+# Each block states only what differs from the code: the code's defaults come first (the `code` nodes, read
+# from the signatures: lit/config_defaults.py), then this file, then the groups.
 defaults:
+  - /code/bev_grid@grid
+  - /code/lit_module@module
+  - /code/map_criterion@criterion
+  - /code/warmup_cosine@scheduler
   - _self_
+  - rig: nuscenes
   - data: synthroad
   - model: maptr_lite
   - trainer: cpu
@@ -42,45 +49,26 @@ eval_after:
   conditions: [full, missing]
   num_vis: 2
 
-# the camera rig at the rendered image size and the BEV window, shared by data and model
-rig:
-  _target_: safemap_geo.lit.factories.camera_rig
-  preset: nuscenes
-  image_size: ${data.image_size}
+# the BEV window shared by data, model and criterion (the camera rig is the `rig` group): the map window and
+# 1.2 m cells (50 x 25 BEV, what trains at >= 10 samples/s on 2 CPU cores), lit/factories.bev_grid's defaults
 grid:
   _target_: safemap_geo.lit.factories.bev_grid
-  x_range: [-30.0, 30.0]
-  y_range: [-15.0, 15.0]
-  # 1.2 m cells (50 x 25 BEV): what trains at >= 10 samples/s on 2 CPU cores
-  resolution: 1.2
 
-# MapLitModule options (the model and the criterion are built from `model` and `criterion`)
+# MapLitModule options (lit/module.py; the model and the criterion are built from `model` and `criterion`):
+# num_pts, top_k, backbone_lr_mult (1: the backbone trains from scratch here; MapTR uses 0.1 for an
+# ImageNet-pretrained backbone), backbone_prefixes, lr_mults (more learning-rate groups {parameter-name prefix:
+# multiplier}, e.g. module.lr_mults={gpvr:10.0}; the longest prefix wins), nonfinite_loss (a NaN/inf training
+# loss: error = stop, naming the step and the loss terms | skip = no optimiser step for that batch, counted in
+# train/nonfinite_skipped), view_masking (random view masking in training: per sample, with probability prob,
+# k random views are dropped; persistent: in sequences the dropped views stay dropped in the item's previous
+# frames)
 module:
-  num_pts: 20
-  top_k: 50
-  # 1.0: the backbone trains from scratch here (MapTR uses 0.1 for an ImageNet-pretrained backbone)
-  backbone_lr_mult: 1.0
-  backbone_prefixes: [backbone]
-  # more learning-rate groups {parameter-name prefix: multiplier}, e.g. module.lr_mults={gpvr:10.0} (longest prefix wins)
-  lr_mults: null
-  # a NaN/inf training loss: error (stop, naming the step and the loss terms) | skip (no optimiser step for
-  # that batch; counted in train/nonfinite_skipped)
-  nonfinite_loss: error
-  # random view masking in training: per sample, with probability prob, k random views are dropped
   view_masking:
-    prob: 0.0
-    k: 1
     seed: ${seed}
-    # sequences: the dropped views stay dropped in the item's previous frames (a camera that fails stays failed)
-    persistent: true
 
+# MapCriterion (models/losses.py): the loss weights keep the code's defaults
 criterion:
   _target_: safemap_geo.models.MapCriterion
-  num_classes: 3
-  weight_cls: 2.0
-  weight_pts: 5.0
-  weight_dir: 0.005
-  weight_seg: 0.0
   grid: ${grid}
 
 optimizer:
@@ -94,6 +82,4 @@ optimizer:
 scheduler:
   _target_: safemap_geo.lit.schedules.warmup_cosine
   _partial_: true
-  warmup_steps: 500
   warmup_ratio: 0.333
-  min_lr_ratio: 0.001

@@ -2,18 +2,15 @@
 # Azimuth standard deviation (degrees) of the ray sampler; null = half the missing camera's hfov (default).
 #   safemap-train -m experiment=demo ablation=ray_sigma [hydra/launcher=joblib_cpu]
 defaults:
-  - override /model: safemap_ray
+  - base
 
 model_name: safemap_ray-sigma-${model.gpvr.sigma_deg}
-module:
-  view_masking:
-    prob: 0.5
-    k: 1
+# the ray sampler (what model/safemap_ray.yaml selects)
+model:
+  gpvr:
+    sampler: ray
 
 hydra:
-  mode: MULTIRUN
-  sweep:
-    subdir: ${hydra.job.num}_${model_name}
   sweeper:
     params:
       model.gpvr.sigma_deg: 10,20,null

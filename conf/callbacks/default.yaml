@@ -1,3 +1,7 @@
+defaults:
+  - /code/bev_picture_logger@bev_pictures
+  - _self_
+
 model_checkpoint:
   _target_: safemap_geo.lit.checkpoint.AtomicModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
@@ -18,7 +22,7 @@ lr_monitor:
 progress_bar:
   _target_: safemap_geo.lit.tracking.ResumableProgressBar
   refresh_rate: 10
-# BEV prediction-vs-GT pictures of the first validation samples in TensorBoard (logger=default / tensorboard)
+# BEV prediction-vs-GT pictures of the first validation samples in TensorBoard (logger=default / tensorboard);
+# num_samples and score_threshold keep the code's defaults
 bev_pictures:
   _target_: safemap_geo.lit.tracking.BevPictureLogger
-  num_samples: 2

@@ -4,7 +4,7 @@
 #   safemap-train experiment=demo_safemap                         # image-space sampler
 #   safemap-train experiment=demo_safemap model.gpvr.sampler=ray model_name=safemap-ray
 defaults:
-  - demo
+  - /recipe: demo
   # the training protocol (conf/protocol/): what it starts from, steps, masking; `protocol=...` swaps it
   - /protocol: demo_finetune
   - override /model: safemap

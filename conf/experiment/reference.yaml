@@ -1,15 +1,13 @@
 # @package _global_
-# The reference baseline: the demo's settings on 20000 training scenes for 5500 steps (about 45 minutes of
+# The reference baseline: the demo recipe on 20000 training scenes for 5500 steps (about 45 minutes of
 # training on 2 CPU cores), the start of every robust fine-tune (protocol=finetune).
 #   safemap-train experiment=reference
 defaults:
-  - demo
+  - /recipe: demo
+  - override /data: synthroad_20k
 
 task_name: reference
 tags: [reference]
-
-data:
-  train_size: 20000
 
 trainer:
   max_steps: 5500

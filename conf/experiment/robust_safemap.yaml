@@ -4,12 +4,14 @@
 #   safemap-train experiment=robust_safemap seed=0 [protocol=finetune_long]
 #   safemap-train experiment=robust_safemap seed=0 model.gpvr.sampler=ray model_name=safemap-ray
 defaults:
-  - demo
+  - /recipe: demo
   # the training protocol (conf/protocol/): what it starts from, steps, masking; `protocol=...` swaps it
   - /protocol: finetune
+  - override /data: synthroad_20k
   - override /model: safemap
 
 model_name: safemap-image
 model:
   gpvr:
+    # G-PVR's reference-point draws follow the run's seed
     seed: ${seed}

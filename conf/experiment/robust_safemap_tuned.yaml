@@ -4,14 +4,16 @@
 # (the paper's 0.05 leaves R^2 < 0: no reconstruction). Pair it with robust_maskaug under the same protocol.
 #   safemap-train experiment=robust_safemap_tuned protocol=finetune_long seed=0 [model.gpvr.sampler=ray]
 defaults:
-  - demo
+  - /recipe: demo
   # the training protocol (conf/protocol/): what it starts from, steps, masking; `protocol=...` swaps it
   - /protocol: finetune
+  - override /data: synthroad_20k
   - override /model: safemap
 
 model_name: safemap-image-tuned
 model:
   gpvr:
+    # G-PVR's reference-point draws follow the run's seed
     seed: ${seed}
     rec_weight: 5.0
 module:

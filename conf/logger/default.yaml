@@ -1,4 +1,9 @@
 # CSV always; TensorBoard when the tensorboard package is installed (skipped otherwise)
+defaults:
+  # its name (tensorboard) is the code default of lit/builders.tensorboard_logger
+  - /code/tensorboard_logger@tensorboard
+  - _self_
+
 csv:
   _target_: lightning.pytorch.loggers.CSVLogger
   save_dir: ${paths.output_dir}
@@ -6,4 +11,3 @@ csv:
 tensorboard:
   _target_: safemap_geo.lit.builders.tensorboard_logger
   save_dir: ${paths.output_dir}
-  name: tensorboard

@@ -4,7 +4,7 @@ This package imports nothing else of safemap_geo.
 """
 
 from safemap_geo.geometry.bev_grid import BevGrid
-from safemap_geo.geometry.checks import check_rig_grid, check_view_mask
+from safemap_geo.geometry.checks import check_image_size, check_rig_grid, check_view_mask
 from safemap_geo.geometry.ipm import ground_homography, ground_validity, ipm_warp
 from safemap_geo.geometry.lift import (
     BevLifter,
@@ -27,6 +27,7 @@ from safemap_geo.geometry.rays import (
 from safemap_geo.geometry.rig import CameraRig, scale_intrinsics
 
 __all__ = [
+    "check_image_size",
     "check_rig_grid",
     "check_view_mask",
     "BevGrid",

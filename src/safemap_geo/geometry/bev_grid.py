@@ -23,11 +23,15 @@ from dataclasses import dataclass
 import torch
 from kornia.geometry import create_meshgrid
 
-__all__ = ["WINDOW", "BevGrid"]
+__all__ = ["DEFAULT_RESOLUTION", "WINDOW", "BevGrid"]
 
 #: the map window ``((x_min, x_max), (y_min, y_max))`` in ego metres: 60 m x 30 m around the ego vehicle, the
 #: window of MapTR's nuScenes protocol and the default of every raster, GT extraction and plot
 WINDOW: tuple[tuple[float, float], tuple[float, float]] = ((-30.0, 30.0), (-15.0, 15.0))
+
+#: the default BEV cell size in metres: 1.2 m cells, a 50 x 25 raster over :data:`WINDOW` (what trains at
+#: >= 10 samples/s on 2 CPU cores)
+DEFAULT_RESOLUTION = 1.2
 
 
 def _check_xy(xy: torch.Tensor, name: str) -> None:
@@ -50,7 +54,7 @@ class BevGrid:
 
     x_range: tuple[float, float] = WINDOW[0]
     y_range: tuple[float, float] = WINDOW[1]
-    resolution: float = 0.6
+    resolution: float = DEFAULT_RESOLUTION
 
     def __post_init__(self) -> None:
         for field in ("x_range", "y_range"):

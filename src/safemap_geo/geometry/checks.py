@@ -1,5 +1,5 @@
-"""The argument checks shared by every function and module that takes a camera rig, a BEV grid or a view
-mask."""
+"""The argument checks shared by every function and module that takes a camera rig, a BEV grid, a view mask
+or an image size."""
 
 from __future__ import annotations
 
@@ -10,9 +10,40 @@ import torch
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.geometry.rig import CameraRig
 
-__all__ = ["check_rig_grid", "check_view_mask"]
+__all__ = ["MIN_IMAGE_SIDE", "check_image_size", "check_rig_grid", "check_view_mask"]
 
 _NOT_GIVEN: Any = object()
+
+#: the smallest image side a run is configured with: what the renderer and the data readers produce (the
+#: model takes any size, every stride-2 stage rounding up)
+MIN_IMAGE_SIDE = 8
+
+
+def check_image_size(image_size: Any, key: str = "image_size") -> tuple[int, int] | None:
+    """``(H, W)`` of an image size given as two whole numbers >= :data:`MIN_IMAGE_SIDE`; None stays None.
+
+    The one rule of every configured image size (``data.image_size``, ``rig.image_size``, the data sets').
+
+    Args:
+        image_size: a sequence of two whole numbers (ints, or floats / strings holding one), or None.
+        key: the name of the value, used in the error.
+
+    Raises:
+        ValueError: ``<key> must be [H, W], two whole numbers, got ...`` or ``<key> must be at least ...``.
+    """
+    if image_size is None:
+        return None
+    try:
+        values = list(image_size)
+        h, w = (int(v) for v in values)
+        whole = not any(isinstance(v, bool) or float(v) != int(v) for v in values)
+    except (TypeError, ValueError):
+        whole = False
+    if not whole:
+        raise ValueError(f"{key} must be [H, W], two whole numbers, got {image_size!r}")
+    if min(h, w) < MIN_IMAGE_SIDE:
+        raise ValueError(f"{key} must be at least [{MIN_IMAGE_SIDE}, {MIN_IMAGE_SIDE}], got [{h}, {w}]")
+    return h, w
 
 
 def check_rig_grid(rig: Any = _NOT_GIVEN, grid: Any = _NOT_GIVEN, owner: str | None = None) -> None:

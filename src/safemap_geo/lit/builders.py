@@ -15,10 +15,13 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
+from safemap_geo.geometry import check_image_size
 from safemap_geo.lit.checkpoint import load_baseline_weights
 from safemap_geo.lit.module import MapLitModule
+from safemap_geo.utils.defaults import signature_defaults
 
 __all__ = [
+    "MODEL_BUILD_KEYS",
     "build_callbacks",
     "build_datamodule",
     "build_lit_module",
@@ -56,9 +59,7 @@ def check_config(cfg: DictConfig) -> None:
         _positive_int(cfg, key)
     _positive_int(cfg, "data.num_workers", allow_zero=True)
     _positive_int(cfg, "data.test_size", allow_zero=True)
-    size = OmegaConf.select(cfg, "data.image_size")
-    if size is not None and (len(size) != 2 or any((not isinstance(s, int)) or s < 1 for s in size)):
-        raise ValueError(f"data.image_size must be [H, W] with positive integers, got {list(size)}")
+    check_image_size(OmegaConf.select(cfg, "data.image_size"), "data.image_size")
     seed = OmegaConf.select(cfg, "seed")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -150,12 +151,17 @@ def build_datamodule(cfg: DictConfig | Mapping[str, Any]) -> pl.LightningDataMod
     return instantiate(cfg["data"])
 
 
+#: keys of the model config that :func:`build_model` reads itself (no arguments of the model's ``_target_``)
+MODEL_BUILD_KEYS = ("init_from",)
+
+
 def build_model(cfg: DictConfig) -> nn.Module:
     """The network of ``cfg.model``; with ``model.init_from`` (a fine-tune) its weights start from that
     baseline checkpoint (:func:`~safemap_geo.lit.checkpoint.load_baseline_weights`)."""
     model_cfg = OmegaConf.to_container(cfg.model, resolve=True)
     assert isinstance(model_cfg, dict)
-    init_from = model_cfg.pop("init_from", None)
+    build = {key: model_cfg.pop(key, None) for key in MODEL_BUILD_KEYS}
+    init_from = build["init_from"]
     model = instantiate(model_cfg)
     if init_from is not None and str(init_from).strip() not in ("", "null", "None"):
         load_baseline_weights(model, init_from)
@@ -171,16 +177,8 @@ def build_lit_module(cfg: DictConfig, save_config: bool = True) -> MapLitModule:
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") is not None else None
     module_cfg = OmegaConf.to_container(cfg.get("module", {}), resolve=True)
     assert isinstance(module_cfg, dict)
-    known = {
-        "num_pts",
-        "top_k",
-        "view_masking",
-        "backbone_lr_mult",
-        "backbone_prefixes",
-        "lr_mults",
-        "class_names",
-        "nonfinite_loss",
-    }
+    # every keyword argument of MapLitModule but the ones built here
+    known = set(signature_defaults(MapLitModule)) - {"run_config"}
     unknown = set(module_cfg) - known
     if unknown:
         raise ValueError(f"module: unknown keys {sorted(unknown)}; known: {sorted(known)}")

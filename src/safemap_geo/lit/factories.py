@@ -4,22 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from safemap_geo.geometry.bev_grid import WINDOW, BevGrid
+from safemap_geo.geometry.bev_grid import DEFAULT_RESOLUTION, WINDOW, BevGrid
+from safemap_geo.geometry.checks import check_image_size
 from safemap_geo.geometry.rig import CameraRig
 
 __all__ = ["bev_grid", "camera_rig", "native_image_size", "nuscenes_rig"]
-
-
-def _image_size(image_size: Sequence[int] | None, key: str) -> tuple[int, int] | None:
-    if image_size is None:
-        return None
-    try:
-        h, w = (int(s) for s in image_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"{key} must be [H, W], got {image_size!r}") from None
-    if h <= 0 or w <= 0:
-        raise ValueError(f"{key} must be positive, got [{h}, {w}]")
-    return h, w
 
 
 def camera_rig(
@@ -27,7 +16,7 @@ def camera_rig(
 ) -> CameraRig:
     """A preset rig (``nuscenes`` or ``argoverse2``) at ``image_size`` (H, W), optionally a subset of
     cameras."""
-    rig = CameraRig.preset(preset, _image_size(image_size, "rig.image_size"))
+    rig = CameraRig.preset(preset, check_image_size(image_size, "rig.image_size"))
     if cameras is not None:
         rig = rig.subset([str(c) for c in cameras])
     return rig
@@ -47,7 +36,7 @@ def nuscenes_rig(image_size: Sequence[int] | None = None) -> CameraRig:
 def bev_grid(
     x_range: Sequence[float] = WINDOW[0],
     y_range: Sequence[float] = WINDOW[1],
-    resolution: float = 0.6,
+    resolution: float = DEFAULT_RESOLUTION,
 ) -> BevGrid:
     """A :class:`BevGrid` from plain lists (Hydra passes ListConfigs; the grid must stay hashable)."""
     return BevGrid(tuple(float(v) for v in x_range), tuple(float(v) for v in y_range), float(resolution))

@@ -68,7 +68,8 @@ class MapLitModule(pl.LightningModule):
         num_pts: P points per vector in the targets.
         top_k: predictions kept per sample at validation (MapTR: 50).
         view_masking: ``{prob, k, seed}`` of training-time random view masking (None: off).
-        backbone_lr_mult: learning-rate multiplier of parameters under ``backbone_prefixes`` (MapTR: 0.1).
+        backbone_lr_mult: learning-rate multiplier of parameters under ``backbone_prefixes`` (1: the backbone
+            trains from scratch here; MapTR uses 0.1 for an ImageNet-pretrained backbone).
         backbone_prefixes: parameter-name prefixes (within ``model``) of the image backbone.
         lr_mults: more learning-rate groups, ``{prefix: multiplier}`` over parameter names within ``model``
             (e.g. ``{"gpvr": 10.0}`` for freshly initialised G-PVR when fine-tuning a baseline); a name takes
@@ -91,7 +92,7 @@ class MapLitModule(pl.LightningModule):
         num_pts: int = 20,
         top_k: int = 50,
         view_masking: Mapping[str, Any] | ViewMasking | None = None,
-        backbone_lr_mult: float = 0.1,
+        backbone_lr_mult: float = 1.0,
         backbone_prefixes: Sequence[str] = ("backbone",),
         lr_mults: Mapping[str, float] | None = None,
         class_names: Sequence[str] = metrics.CLASS_NAMES,

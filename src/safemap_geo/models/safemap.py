@@ -46,29 +46,29 @@ from torch import nn
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.abilities import Abilities
 from safemap_geo.models.dbevc import DBEVC
+from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.gpvr_variants import TemporalGPVR, build_gpvr
 from safemap_geo.models.maptr import MapTRLite, PreviousFrame
+from safemap_geo.utils.defaults import signature_defaults
 
-__all__ = ["SafeMap", "load_baseline_state", "pv_feature_size"]
+__all__ = ["SafeMap", "dbevc_defaults", "gpvr_defaults", "load_baseline_state", "pv_feature_size"]
 
-_GPVR_KEYS = {
-    "enabled",
-    "sampler",
-    "num_points",
-    "num_heads",
-    "num_blocks",
-    "mlp_ratio",
-    "sigma",
-    "sigma_deg",
-    "resample",
-    "dropout",
-    "seed",
-    "rec_weight",
-    "temporal",
-    "refine_sampling",
-    "depth_range",
-}
-_DBEVC_KEYS = {"enabled", "distance", "weight", "tau"}
+#: SafeMap's own ``gpvr`` / ``dbevc`` options; the others are the arguments of build_gpvr / GPVR and DBEVC
+_GPVR_OWN: dict[str, Any] = {"enabled": True, "rec_weight": 0.05}
+_DBEVC_OWN: dict[str, Any] = {"enabled": True}
+
+
+def gpvr_defaults() -> dict[str, Any]:
+    """Every ``gpvr`` option of :class:`SafeMap` with its default: ``enabled``, ``rec_weight`` (the weight of
+    L_rec) and the keyword arguments of :func:`~safemap_geo.models.gpvr_variants.build_gpvr` and
+    :class:`~safemap_geo.models.gpvr.GPVR`, read from their signatures."""
+    return {**_GPVR_OWN, **signature_defaults(build_gpvr), **signature_defaults(GPVR)}
+
+
+def dbevc_defaults() -> dict[str, Any]:
+    """Every ``dbevc`` option of :class:`SafeMap` with its default: ``enabled`` and the arguments of
+    :class:`~safemap_geo.models.dbevc.DBEVC`, read from its signature."""
+    return {**_DBEVC_OWN, **signature_defaults(DBEVC)}
 
 
 def pv_feature_size(image_size: tuple[int, int], stride: int) -> tuple[int, int]:
@@ -102,12 +102,13 @@ class SafeMap(MapTRLite):
 
     Args:
         rig, grid: as :class:`MapTRLite`.
-        gpvr: G-PVR options: ``enabled`` (True), ``sampler`` (``image`` | ``ray`` | ``uniform`` | ``mean``),
-            ``num_points`` (8), ``num_heads`` (4), ``num_blocks`` (1), ``mlp_ratio`` (2), ``sigma`` (3,
-            feature columns), ``sigma_deg`` (None = half the missing hfov), ``resample`` (False), ``dropout``
-            (0), ``seed`` (0), ``rec_weight`` (0.05, weight of L_rec).
-        dbevc: D-BEVC options: ``enabled`` (True), ``distance`` (``mse`` | ``l1`` | ``kl``), ``weight`` (5),
-            ``tau`` (1, KL temperature).
+        gpvr: G-PVR options, each defaulting as in :func:`gpvr_defaults`: ``enabled``, ``rec_weight`` (weight
+            of L_rec) and the arguments of :func:`~safemap_geo.models.gpvr_variants.build_gpvr` and
+            :class:`~safemap_geo.models.gpvr.GPVR` (``sampler``: ``image`` | ``ray`` | ``uniform`` | ``mean``;
+            ``sigma`` in feature columns; ``sigma_deg`` None = half the missing hfov; ``temporal``, ...).
+        dbevc: D-BEVC options, each defaulting as in :func:`dbevc_defaults`: ``enabled`` and the arguments of
+            :class:`~safemap_geo.models.dbevc.DBEVC` (``distance``: ``mse`` | ``l1`` | ``kl``; ``weight``;
+            ``tau``, the KL temperature).
         shared_pv: ``"auto"`` | True | False, one backbone pass for teacher and student (module docstring).
         **kwargs: every other :class:`MapTRLite` argument.
     """
@@ -122,19 +123,19 @@ class SafeMap(MapTRLite):
         **kwargs: Any,
     ) -> None:
         super().__init__(rig, grid, **kwargs)
-        g = _options(gpvr, _GPVR_KEYS, "gpvr")
-        d = _options(dbevc, _DBEVC_KEYS, "dbevc")
+        g = {**_GPVR_OWN, **_options(gpvr, set(gpvr_defaults()), "gpvr")}
+        d = {**_DBEVC_OWN, **_options(dbevc, set(dbevc_defaults()), "dbevc")}
         if shared_pv not in ("auto", True, False):
             raise ValueError(f"SafeMap: shared_pv must be 'auto', true or false, got {shared_pv!r}")
         self.shared_pv = shared_pv
-        self.gpvr_enabled = bool(g.pop("enabled", True))
-        self.rec_weight = float(g.pop("rec_weight", 0.05))
+        self.gpvr_enabled = bool(g.pop("enabled"))
+        self.rec_weight = float(g.pop("rec_weight"))
         if not self.rec_weight >= 0:
             raise ValueError(f"SafeMap: gpvr.rec_weight must be >= 0, got {self.rec_weight}")
         self.pv_size = pv_feature_size(rig.image_size, self.pv_stride)
         pv_channels = self.neck.out[0].out_channels
         self.gpvr = build_gpvr(rig, pv_channels, self.pv_size, **g) if self.gpvr_enabled else None
-        self.dbevc_enabled = bool(d.pop("enabled", True))
+        self.dbevc_enabled = bool(d.pop("enabled"))
         self.dbevc = DBEVC(**d)
         self._warned_black = False
 

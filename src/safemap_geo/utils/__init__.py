@@ -23,6 +23,7 @@ _EXPORTS = {
     "derive_seed": "seeding",
     "make_generator": "seeding",
     "seed_all": "seeding",
+    "signature_defaults": "defaults",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -32,7 +32,7 @@ from lightning.pytorch import LightningDataModule
 from torch.utils.data import Dataset
 
 from safemap_geo.data.batching import SplitLoaders
-from safemap_geo.geometry import scale_intrinsics
+from safemap_geo.geometry import check_image_size, scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
 __all__ = [
@@ -221,10 +221,7 @@ class RealDataset(Dataset):
         self.cameras = tuple(index["cameras"])
         self.samples = list(index["samples"])[: None if size is None else int(size)]
         self.dropped = dict(index.get("dropped", {}))
-        h, w = (int(v) for v in image_size)
-        if h < 8 or w < 8:
-            raise ValueError(f"image_size must be at least (8, 8), got ({h}, {w})")
-        self.image_size = (h, w)
+        self.image_size = check_image_size(image_size)
         self.pad, self.skip_missing = bool(pad), bool(skip_missing)
         self.load_failures = 0
 

@@ -20,12 +20,13 @@ from safemap_geo.data.map_gt import CLASSES, WINDOW
 from safemap_geo.data.synthroad.gt import extract_gt
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.data.synthroad.scene import Scene, SceneConfig, generate_scene
-from safemap_geo.geometry import CameraRig
+from safemap_geo.geometry import CameraRig, check_image_size
 
 __all__ = ["SynthRoad", "SPLITS", "DEFAULT_IMAGE_SIZE", "RENDERER_VERSION", "scene_seed", "resolve_rig"]
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
-DEFAULT_IMAGE_SIZE: tuple[int, int] = (192, 352)
+#: the rendered image size (H, W) when none is given: 128 x 352, what the configs train on
+DEFAULT_IMAGE_SIZE: tuple[int, int] = (128, 352)
 RENDERER_VERSION = "synthroad-1"
 _SPLIT_KEYS = {"train": 0x5452, "val": 0x5641, "test": 0x5445}
 
@@ -46,23 +47,11 @@ def scene_seed(seed: int, split: str, index: int) -> int:
     return (int(a) << 32) | int(b)
 
 
-def _image_size(image_size) -> tuple[int, int] | None:
-    if image_size is None:
-        return None
-    try:
-        h, w = (int(v) for v in image_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"image_size must be (H, W), got {image_size!r}") from None
-    if h < 8 or w < 8:
-        raise ValueError(f"image_size must be at least (8, 8), got ({h}, {w})")
-    return h, w
-
-
 def resolve_rig(rig: CameraRig | str | None, image_size=None) -> CameraRig:
     """The rig at the rendered size: a :class:`CameraRig`, a preset name (``nuscenes``, ``argoverse2``) or
     ``None`` (nuScenes), resized to ``image_size`` (default: the rig's own size for a given rig, else
-    (192, 352))."""
-    size = _image_size(image_size)
+    :data:`DEFAULT_IMAGE_SIZE`)."""
+    size = check_image_size(image_size)
     if rig is None:
         rig = "nuscenes"
     if isinstance(rig, str):
