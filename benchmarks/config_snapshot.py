@@ -1,10 +1,10 @@
 """Every run config the project composes, resolved, with the code defaults filled in, as one JSON file.
 
 What it composes: ``conf/train.yaml`` with each experiment of ``conf/experiment/``, with each ablation (on
-``experiment=demo``) and with the plain group choices; every stage of the demo (``conf/demo.yaml`` through
-``safemap_geo.study.demo.build_stages``) and of every study (``conf/study/*.yaml`` through
-``safemap_geo.study.plan.build_config_study``, also ``--smoke``), each with ``conf/train.yaml`` or
-``conf/eval.yaml``.
+``experiment=demo`` and ``experiment=demo_safemap``) and with the plain group choices; every stage of the
+demo (``conf/demo.yaml`` through ``safemap_geo.study.demo.build_stages``) and of every study
+(``conf/study/*.yaml`` through ``safemap_geo.study.plan.build_config_study``, also ``--smoke``), each with
+``conf/train.yaml`` or ``conf/eval.yaml``.
 
 A key a config leaves out takes its callable's default, so the filled configs compare what each object is
 built with: every mapping with a ``_target_`` of the package gets its callable's signature defaults (through
@@ -130,6 +130,8 @@ def compose_one(name: str, overrides: list[str]) -> dict:
         body.paths.output_dir = "<hydra output dir>"
     plain = OmegaConf.to_container(body, resolve=True)
     snapshot = {"config": fill_defaults(plain)}
+    # the order of the callbacks and loggers is the order they are built and called in
+    snapshot["order"] = {k: list(plain.get(k) or {}) for k in ("callbacks", "logger")}
     snapshot["hydra"] = {k: hydra.get(k) for k in HYDRA_KEYS}
     if isinstance(snapshot["hydra"]["launcher"], dict):
         snapshot["hydra"]["launcher"] = snapshot["hydra"]["launcher"].get("_target_")
@@ -157,8 +159,10 @@ def runs() -> dict[str, tuple[str, list[str]]]:
     for path in sorted((conf / "experiment").glob("*.yaml")):
         out[f"experiment={path.stem}"] = ("train", [f"experiment={path.stem}"])
     for path in sorted((conf / "ablation").glob("*.yaml")):
-        if path.stem != "base":
-            out[f"ablation={path.stem}"] = ("train", ["experiment=demo", f"ablation={path.stem}"])
+        for experiment in ("demo", "demo_safemap"):
+            if path.stem != "base":
+                ov = [f"experiment={experiment}", f"ablation={path.stem}"]
+                out[f"ablation={path.stem} experiment={experiment}"] = ("train", ov)
     for stage in build_stages(load_demo()):
         if stage.module.endswith(("train", "evaluate")):
             out[f"demo: {stage.name}"] = (

@@ -1,6 +1,6 @@
 defaults:
-  - /code/bev_picture_logger@bev_pictures
   - _self_
+  - /code/bev_picture_logger@bev_pictures
 
 model_checkpoint:
   _target_: safemap_geo.lit.checkpoint.AtomicModelCheckpoint

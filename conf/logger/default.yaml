@@ -1,8 +1,8 @@
 # CSV always; TensorBoard when the tensorboard package is installed (skipped otherwise)
 defaults:
   # its name (tensorboard) is the code default of lit/builders.tensorboard_logger
-  - /code/tensorboard_logger@tensorboard
   - _self_
+  - /code/tensorboard_logger@tensorboard
 
 csv:
   _target_: lightning.pytorch.loggers.CSVLogger

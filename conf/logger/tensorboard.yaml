@@ -2,8 +2,8 @@
 # logger=default logs CSV and TensorBoard together.
 defaults:
   # its name (tensorboard) is the code default of lit/builders.tensorboard_logger
-  - /code/tensorboard_logger@tensorboard
   - _self_
+  - /code/tensorboard_logger@tensorboard
 
 tensorboard:
   _target_: safemap_geo.lit.builders.tensorboard_logger

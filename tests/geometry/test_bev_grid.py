@@ -13,18 +13,18 @@ from safemap_geo.geometry import BevGrid
 
 def test_default_layout():
     grid = BevGrid()
-    assert grid.shape == (100, 50) and grid.cell_size == pytest.approx((0.6, 0.6))
+    assert grid.shape == (50, 25) and grid.cell_size == pytest.approx((1.2, 1.2))
     c = grid.cell_centres(dtype=torch.float64)
-    assert c.shape == (100, 50, 2)
+    assert c.shape == (50, 25, 2)
     # row 0 is the front edge (x = +30), column 0 the left edge (y = +15)
-    assert torch.allclose(c[0, 0], torch.tensor([29.7, 14.7], dtype=torch.float64))
-    assert torch.allclose(c[-1, -1], torch.tensor([-29.7, -14.7], dtype=torch.float64))
+    assert torch.allclose(c[0, 0], torch.tensor([29.4, 14.4], dtype=torch.float64))
+    assert torch.allclose(c[-1, -1], torch.tensor([-29.4, -14.4], dtype=torch.float64))
     assert (c[1:, :, 0] < c[:-1, :, 0]).all() and (c[:, 1:, 1] < c[:, :-1, 1]).all()
 
 
 def test_hashable_frozen_equal():
-    a, b = BevGrid(), BevGrid((-30, 30), (-15, 15), 0.6)
-    assert a == b and hash(a) == hash(b) and len({a, b, BevGrid(resolution=1.2)}) == 2
+    a, b = BevGrid(), BevGrid((-30, 30), (-15, 15), 1.2)
+    assert a == b and hash(a) == hash(b) and len({a, b, BevGrid(resolution=0.6)}) == 2
     with pytest.raises(dataclasses.FrozenInstanceError):
         a.resolution = 1.0  # type: ignore[misc]
 

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from safemap_geo.geometry import BevGrid, check_rig_grid, check_view_mask
+from safemap_geo.geometry import BevGrid, check_image_size, check_rig_grid, check_view_mask
 from safemap_geo.geometry.rig import CameraRig
 
 
@@ -31,3 +31,13 @@ def test_check_view_mask_returns_the_mask_and_names_each_problem():
     with pytest.raises(ValueError, match="all views missing in sample 1: every sample needs at least one"):
         check_view_mask(mask, 2, 3)
     assert not check_view_mask(mask, 2, 3, need_view=False)[1].any()  # a lift may see no camera
+
+
+def test_check_image_size_is_two_whole_numbers_of_at_least_8():
+    assert check_image_size([128, 352]) == (128, 352) and check_image_size((8.0, 9)) == (8, 9)
+    assert check_image_size(None) is None
+    for bad in ([128], [1, 2, 3], "ab", 5, [8.5, 16], [True, 16]):
+        with pytest.raises(ValueError, match=r"^data.image_size must be \[H, W\], two whole numbers"):
+            check_image_size(bad, "data.image_size")
+    with pytest.raises(ValueError, match=r"^rig.image_size must be at least \[8, 8\], got \[4, 64\]$"):
+        check_image_size([4, 64], "rig.image_size")

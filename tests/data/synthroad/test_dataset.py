@@ -27,9 +27,9 @@ def test_item_contract():
     assert ds.rig.image_size == SMALL and len(ds) == 3
 
 
-def test_default_size_is_nuscenes_352x192():
+def test_default_size_is_nuscenes_352x128():
     ds = SynthRoad("val", 1)
-    assert ds.image_size == (192, 352) and len(ds.rig) == 6
+    assert ds.image_size == (128, 352) and len(ds.rig) == 6
 
 
 def test_deterministic_per_seed_split_index():
