@@ -15,7 +15,7 @@ from safemap_geo.models.targets import (
     resample_polyline,
 )
 
-GRID = BevGrid()
+GRID = BevGrid(resolution=0.6)  # 100 x 50 cells: the shapes below
 SQUARE = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0], [0.0, 0.0]])
 
 
