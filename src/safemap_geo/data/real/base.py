@@ -31,7 +31,7 @@ from torch.utils.data import Dataset
 
 from safemap_geo.data.batching import SplitLoaders
 from safemap_geo.data.real.images import decode_image, image_scales
-from safemap_geo.geometry import scale_intrinsics
+from safemap_geo.geometry import check_image_size, scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
 __all__ = [
@@ -213,10 +213,7 @@ class RealDataset(Dataset):
         self.cameras = tuple(index["cameras"])
         self.samples = list(index["samples"])[: None if size is None else int(size)]
         self.dropped = dict(index.get("dropped", {}))
-        h, w = (int(v) for v in image_size)
-        if h < 8 or w < 8:
-            raise ValueError(f"image_size must be at least (8, 8), got ({h}, {w})")
-        self.image_size = (h, w)
+        self.image_size = check_image_size(image_size)
         self.pad, self.skip_missing = bool(pad), bool(skip_missing)
         self.load_failures = 0
         log_drops(index, f"{index.get('format', 'data')} {index.get('split', '')}".strip())
