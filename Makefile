@@ -20,7 +20,9 @@ $(STAMP): pyproject.toml setup.py
 	$(BIN)/pip install --quiet $(TORCH_PIN)
 	# the optional extras the tests exercise (real-data readers, ONNX export, cluster launchers and sweepers,
 	# TensorBoard)
-	$(BIN)/pip install --quiet -e '.[dev,av2,export,cluster,tracking]'
+	# compat editable mode: src/ on sys.path, so Hydra discovers the package's plugin (hydra_plugins/) that
+	# registers the code's config defaults
+	$(BIN)/pip install --quiet -e '.[dev,av2,export,cluster,tracking]' --config-settings editable_mode=compat
 	# the corruption parity tests' reference, without its opencv-python requirement (the project's OpenCV gives cv2)
 	$(BIN)/pip install --quiet --no-deps $(IMAGECORRUPTIONS_PIN)
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
