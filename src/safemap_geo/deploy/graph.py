@@ -7,8 +7,9 @@ an ONNX graph. :class:`MapExportGraph` computes the same function with dense, sh
 the view mask is a graph input (any camera may be missing in any sample, without a re-export):
 
 - lifting (:class:`DenseLifter`): every BEV cell's bilinear taps (the rows of the lifter's sparse tap
-  matrices) as a padded gather index and weight table, ``(Z, Hb * Wb, R)`` for ``R`` taps at most per cell;
-  the missing views are zeroed and the per-cell count of available samples is ``mask @ visible``, as in
+  matrices) as a padded table of pixel rows and weights, ``(Hb * Wb, Z, R)`` for ``R`` taps at most per
+  cell and height, read by one gather of channels-last feature rows; the missing views are zeroed and the
+  per-cell count of available samples is ``mask @ visible``, as in
   :class:`~safemap_geo.models.bev_encoder.SparseLifter`;
 - G-PVR (:class:`DenseGPVR`): the inference plan of every (missing camera, available set) layout
   (:meth:`~safemap_geo.models.gpvr.GPVR.layout_plan`, query-only, so it is a constant of the trained model)
@@ -68,11 +69,17 @@ def csr_to_padded(matrix: torch.Tensor, width: int | None = None) -> tuple[torch
 
 
 class DenseLifter(nn.Module):
-    """:class:`~safemap_geo.models.bev_encoder.SparseLifter` (modes ``sum`` and ``mean``) as padded gathers.
+    """:class:`~safemap_geo.models.bev_encoder.SparseLifter` (modes ``sum`` and ``mean``) as one row gather.
 
     Args:
         lifter: the lifter to copy (its tap matrices for features of ``feature_size``).
         feature_size: ``(h, w)`` of the perspective-view features.
+
+    The taps of every (BEV cell, height) are a padded table ``pixel`` (Hb * Wb, Z, R) of flat pixel indices
+    ``n * h * w + row * w + col`` and their bilinear ``weight``, padding pixel 0 with weight 0. The features
+    are laid out channels-last, one row of C values per (pixel, height), so the whole lift is one ``Gather``
+    of contiguous rows (B, Hb * Wb * Z * R, C), one weighting and one sum: gathering single values along the
+    last axis instead costs about ten times as much in onnxruntime.
 
     ``forward(features (B, N, Z, C, h, w) | (B, N, C, h, w), mask (B, N) float) -> (bev (B, C, Hb, Wb),
     coverage (B, Hb, Wb))``, equal to the sparse lifter's to float rounding.
@@ -87,29 +94,38 @@ class DenseLifter(nn.Module):
         mats = lifter.tap_matrices(h, w, ref.device, ref.dtype)
         width = max(int((m.crow_indices()[1:] - m.crow_indices()[:-1]).max()) for m, _ in mats)
         tables = [csr_to_padded(m, width) for m, _ in mats]
-        self.register_buffer("index", torch.stack([t[0] for t in tables]))  # (Z, Hb*Wb, R)
-        self.register_buffer("weight", torch.stack([t[1] for t in tables]))
+        self.register_buffer("pixel", torch.stack([t[0] for t in tables], 1))  # (Hb*Wb, Z, R)
+        self.register_buffer("weight", torch.stack([t[1] for t in tables], 1))
         self.register_buffer("visible", lifter.visible.clone())  # (N, Z * Hb * Wb)
         self.mode, self.shape, self.num_heights = lifter.mode, lifter.shape, lifter.num_heights
+
+    def rows(self, per_height: bool) -> torch.Tensor:
+        """(Hb * Wb * Z * R,) row of each tap in the channels-last features: ``pixel * Z + z`` for per-height
+        features (rows (N, h, w, Z)), else ``pixel`` (rows (N, h, w))."""
+        if not per_height:
+            return self.pixel.reshape(-1)
+        z = self.num_heights
+        heights = torch.arange(z, device=self.pixel.device)[None, :, None]
+        return (self.pixel * z + heights).reshape(-1)
 
     def forward(self, features: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z, (hb, wb) = self.num_heights, self.shape
         per_height = features.ndim == 6
         b, n = features.shape[:2]
-        c, h, w = features.shape[-3:]
+        c = features.shape[-3]
+        cells, _, taps = self.pixel.shape
         features = features * mask.reshape(b, n, *([1] * (features.ndim - 2)))
-        count = (mask @ self.visible.to(features.dtype)).reshape(b, z, hb * wb)
-        cells, taps = self.index.shape[1:]
-        total = features.new_zeros(b, c, hb * wb)
-        for zi in range(z):
-            f = features[:, :, zi] if per_height else features
-            cols = f.permute(0, 2, 1, 3, 4).reshape(b, c, n * h * w)
-            sampled = cols.index_select(2, self.index[zi].reshape(-1)).reshape(b, c, cells, taps)
-            part = (sampled * self.weight[zi].to(f.dtype)).sum(-1)  # (B, C, Hb*Wb)
-            total = total + (part if self.mode == "mean" else part / count[:, zi, None].clamp(min=1.0))
-        if self.mode == "mean":
-            total = total / count.sum(1)[:, None].clamp(min=1.0)
-        return total.reshape(b, c, hb, wb), count.sum(1).reshape(b, hb, wb)
+        order = (0, 1, 4, 5, 2, 3) if per_height else (0, 1, 3, 4, 2)
+        values = features.permute(*order).reshape(b, -1, c)  # (B, N * h * w [* Z], C)
+        sampled = values.index_select(1, self.rows(per_height)).reshape(b, cells, z * taps, c)
+        count = (mask @ self.visible.to(features.dtype)).reshape(b, z, cells)
+        if self.mode == "sum":  # the mean over the cameras of each height, summed over the heights
+            scale = 1.0 / count.clamp(min=1.0).transpose(1, 2)  # (B, Hb*Wb, Z)
+        else:  # the mean over every (camera, height) sample
+            scale = (1.0 / count.sum(1).clamp(min=1.0))[:, :, None].expand(b, cells, z)
+        wts = (self.weight.to(features.dtype)[None] * scale[..., None]).reshape(b, cells, 1, z * taps)
+        total = (wts @ sampled).reshape(b, cells, c)  # a (1, Z*R) @ (Z*R, C) product per cell
+        return total.transpose(1, 2).reshape(b, c, hb, wb), count.sum(1).reshape(b, hb, wb)
 
 
 class DenseGPVR(nn.Module):
