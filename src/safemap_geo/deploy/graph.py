@@ -36,7 +36,15 @@ from safemap_geo.models.bev_encoder import SparseLifter
 from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.maptr import MapTRLite
 
-__all__ = ["INPUT_NAMES", "OUTPUT_NAMES", "DenseGPVR", "DenseLifter", "MapExportGraph", "csr_to_padded"]
+__all__ = [
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
+    "DenseGPVR",
+    "DenseLifter",
+    "MapExportGraph",
+    "available_pv",
+    "csr_to_padded",
+]
 
 INPUT_NAMES = ("images", "view_mask")
 OUTPUT_NAMES = ("pred_logits", "pred_points")
@@ -66,6 +74,33 @@ def csr_to_padded(matrix: torch.Tensor, width: int | None = None) -> tuple[torch
     index[rows, slot] = col
     weight[rows, slot] = val
     return index, weight
+
+
+def available_pv(model: MapTRLite, images: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+    """The model's PV features with the CNN run on the available views only.
+
+    Args:
+        model: the map model (its ``extract_pv``).
+        images: (B, N, 3, H, W).
+        view_mask: (B, N) bool, True = available.
+
+    Returns:
+        (B, N, C, h, w): the available views' features, zeros in the missing slots (which the eager models
+        never read: the lifter zeroes them, G-PVR replaces them). The K = ``view_mask.sum()`` available views
+        of the batch are gathered into one CNN batch of dynamic size, so a missing camera costs no
+        convolutions, and the features are put back in place by a gather from ``[zeros; features]``.
+    """
+    b, n = images.shape[:2]
+    flat = view_mask.reshape(b * n)
+    keep = torch.nonzero(flat).reshape(-1)  # (K,)
+    if torch.compiler.is_exporting():  # torch.export: K >= 1 (a sample has a view), so the CNN is not empty
+        torch.sym_constrain_range_for_size(keep.shape[0], min=1)
+    views = images.reshape(b * n, *images.shape[2:]).index_select(0, keep)
+    feats = model.extract_pv(views[None])[0]  # (K, C, h, w)
+    taken = flat.long()
+    source = torch.cumsum(taken, 0) * taken  # slot -> row of [zeros; feats]
+    padded = torch.cat([torch.zeros_like(feats[:1]), feats])
+    return padded.index_select(0, source).reshape(b, n, *feats.shape[1:])
 
 
 class DenseLifter(nn.Module):
@@ -283,7 +318,7 @@ class MapExportGraph(nn.Module):
 
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
-        pv = model.extract_pv(images, view_mask)
+        pv = available_pv(model, images, view_mask)
         lift_mask = view_mask
         if (
             self.gpvr is not None
