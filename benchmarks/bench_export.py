@@ -5,8 +5,9 @@ Default configuration (the project's, conf/model/maptr_lite.yaml and safemap.yam
 ``intra_op_num_threads=1``), the same weights for both models (SafeMap's base is the baseline's). Both
 models are exported in this process (:mod:`safemap_geo.deploy`); SafeMap twice, as the default graph that
 serves any mask (``max_missing = N - 1``) and as a graph for at most one missing view (``max_missing=1``).
-Every case is timed once per round, round-robin, with the missing camera cycling over the rig, so drifting
-load hits all alike; reported times are medians over rounds. Prints the ratios
+Every case is timed once per round, round-robin, with the missing camera cycling over the rig (every view
+present with ``--all-views``), so drifting load hits all alike; reported times are medians over rounds
+(:func:`safemap_geo.deploy.timing.interleaved_median_ms`). Prints the ratios
 
 - eager / onnxruntime for the baseline (target >= 1.5),
 - SafeMap / baseline in onnxruntime with one view missing (target <= 1.03), for both SafeMap graphs,
@@ -14,14 +15,13 @@ load hits all alike; reported times are medians over rounds. Prints the ratios
 and exits 1 when ``--check`` is given and a target is missed.
 
     python benchmarks/bench_export.py [--quick] [--repeats 30] [--image H W] [--resolution 1.2]
-                                      [--exporter torchscript|dynamo] [--json PATH] [--check]
+                                      [--exporter torchscript|dynamo] [--all-views] [--json PATH] [--check]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import tempfile
 import time
@@ -50,6 +50,7 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
     parser.add_argument("--resolution", type=float, default=1.2, help="BEV cell size in metres")
     parser.add_argument("--exporter", default="torchscript", choices=("torchscript", "dynamo"))
+    parser.add_argument("--all-views", action="store_true", help="time with every view present")
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
     return parser.parse_args(argv)
@@ -64,26 +65,6 @@ def _models(image: tuple[int, int], resolution: float) -> tuple[BevGrid, MapTRLi
     safemap = SafeMap(rig, grid).eval()
     safemap.load_state_dict(baseline.state_dict(), strict=False)
     return grid, baseline, safemap
-
-
-def _median_ms(cases: dict, n: int, warmup: int, repeats: int) -> dict[str, float]:
-    """Median milliseconds of each case ``fn(view_mask)``, timed round-robin, the missing camera cycling."""
-
-    def mask_for(r: int) -> torch.Tensor:
-        m = torch.ones(1, n, dtype=torch.bool)
-        m[0, r % n] = False
-        return m
-
-    times: dict[str, list[float]] = {k: [] for k in cases}
-    with torch.inference_mode():
-        for r in range(-warmup, repeats):
-            m = mask_for(r)
-            for name, fn in cases.items():
-                t = time.perf_counter()
-                fn(m)
-                if r >= 0:
-                    times[name].append(time.perf_counter() - t)
-    return {k: statistics.median(v) * 1e3 for k, v in times.items()}
 
 
 def _ratios(med: dict[str, float]) -> dict[str, float]:
@@ -120,7 +101,8 @@ def _print_report(
     print(
         f"ONNX export vs eager PyTorch: {args.image[0]}x{args.image[1]} images, "
         f"{grid.shape[1]}x{grid.shape[0]} BEV, "
-        f"batch 1, 1 thread, one view missing, {repeats} rounds ({args.exporter} exporter, export "
+        f"batch 1, 1 thread, {'all views' if args.all_views else 'one view missing'}, {repeats} rounds "
+        f"({args.exporter} exporter, export "
         f"{export_s:.0f} s)"
     )
     for k, v in med.items():
@@ -148,6 +130,7 @@ def _write_json(
                 "image": list(args.image),
                 "resolution": args.resolution,
                 "exporter": args.exporter,
+                "all_views": args.all_views,
             },
             indent=2,
         )
@@ -159,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from safemap_geo.deploy import MapExportGraph
         from safemap_geo.deploy.onnx import OnnxMapRunner, export_onnx
+        from safemap_geo.deploy.timing import interleaved_median_ms
     except ImportError as e:  # pragma: no cover - the [export] extra
         print(f"bench_export: {e}; pip install 'safemap-geo[export]'", file=sys.stderr)
         return 1
@@ -191,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         "ort_safemap": lambda m: runners["safemap"](images, m),
         "ort_safemap_m1": lambda m: runners["safemap_m1"](images, m),
     }
-    med = _median_ms(cases, n, args.warmup, repeats)
+    med = interleaved_median_ms(cases, n, args.warmup, repeats, missing=not args.all_views)
     ratios = _ratios(med)
     checks = _checks(ratios)
     _print_report(args, grid, repeats, export_s, med, ratios, checks)

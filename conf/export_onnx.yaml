@@ -26,3 +26,9 @@ opset: 18
 check: true
 tol: 1.0e-4
 seed: 0
+# after export: eager PyTorch and onnxruntime timed side by side on this machine (batch 1, one view missing,
+# interleaved rounds, medians); the ratio eager / onnxruntime is logged and written to <out>.speed.json
+speed:
+  enabled: true
+  threads: 1
+  repeats: 20

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 pytest.importorskip("onnxruntime", reason="the [export] extra (make install installs it)")
@@ -20,6 +22,10 @@ def test_export_a_trained_checkpoint(trained_run, run_cli, tmp_path):
     assert out.is_file()
     log = proc.stdout + proc.stderr
     assert "onnxruntime vs eager" in log and "2 view(s)" in log
+    speed = json.loads(out.with_suffix(".speed.json").read_text())
+    assert speed["eager_ms"] > 0 and speed["ort_ms"] > 0 and speed["ort_threads"] == 1
+    assert speed["ratio"] == pytest.approx(speed["eager_ms"] / speed["ort_ms"])
+    assert f"{speed['ratio']:.2f}x" in log
 
     from safemap_geo.deploy.onnx import OnnxMapRunner
 

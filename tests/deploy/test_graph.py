@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from safemap_geo.deploy.graph import DenseGPVR, DenseLifter, MapExportGraph, csr_to_padded
+from safemap_geo.deploy.graph import DenseGPVR, DenseLifter, MapExportGraph, available_pv, csr_to_padded
 
 MASKS = {0: [], 1: [0], 2: [1, 4], 3: [0, 2, 3]}
 
@@ -35,6 +35,22 @@ def test_csr_to_padded_equals_the_product():
     assert torch.equal((weight * x[index]).sum(-1), dense @ x)
     with pytest.raises(ValueError, match="more than width"):
         csr_to_padded(dense.to_sparse_csr(), width=1)
+
+
+def test_available_pv_runs_the_cnn_on_the_available_views_only(tiny_model):
+    model = _perturbed(tiny_model("baseline"))
+    images = torch.rand(3, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0))
+    mask = _mask(3, [0, 2, 3])
+    mask[1, 1:] = False  # a sample with one view
+    calls = []
+    hook = model.backbone.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    with torch.no_grad():
+        pv = available_pv(model, images, mask)
+        hook.remove()
+        full = model.extract_pv(images)
+    assert calls == [int(mask.sum())]  # one CNN batch of the available views
+    assert torch.allclose(pv[mask], full[mask], atol=1e-5)
+    assert not pv[~mask].any() and full[~mask].abs().sum() > 0  # missing slots zero, not a zero image's
 
 
 @pytest.mark.parametrize("stack", [True, False])

@@ -101,6 +101,9 @@ def test_runner_checks_inputs(exported, samples):
         runner(images, torch.zeros(1, 6, dtype=torch.bool))
     with pytest.raises(ValueError, match="bool"):
         runner(images, torch.ones(1, 6))
+    assert runner.threads == 1
+    with pytest.raises(ValueError, match="threads must be >= 1"):
+        OnnxMapRunner("unused.onnx", threads=0)
 
 
 def test_max_missing_graph_refuses_larger_masks(tiny_model, samples, tmp_path):

@@ -8,7 +8,10 @@ Examples::
 The model is rebuilt from the run config saved in the checkpoint (as ``safemap-eval`` does), turned into the
 static-shape inference graph of :mod:`safemap_geo.deploy.graph` (the view mask a graph input, G-PVR included)
 and exported with :func:`safemap_geo.deploy.onnx.export_onnx`. With ``check=true`` onnxruntime and eager
-PyTorch are compared on random images with 0, 1 and 2 views missing; the command fails above ``tol``.
+PyTorch are compared on random images with 0, 1 and 2 views missing; the command fails above ``tol``. With
+``speed.enabled=true`` both are then timed side by side on this machine (batch 1, one view missing,
+``speed.threads`` threads each, interleaved rounds) and the ratio eager / onnxruntime is logged and written
+to ``<out>.speed.json``.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from safemap_geo.utils.logging import get_logger
 from safemap_geo.utils.paths import config_dir
 
-__all__ = ["check_parity", "export", "main"]
+__all__ = ["check_parity", "export", "main", "report_speed"]
 
 log = get_logger("safemap_geo.cli.export_onnx")
 
@@ -82,7 +85,30 @@ def export(cfg: DictConfig) -> Path:
             raise ValueError(
                 f"onnxruntime differs from eager PyTorch by {worst:.3g} > tol={cfg.tol} ({path})"
             )
+    if cfg.speed.enabled:
+        report_speed(model, path, int(cfg.speed.threads), int(cfg.speed.repeats))
     return path
+
+
+def report_speed(model: Any, path: Path, threads: int, repeats: int) -> Path:
+    """Time eager PyTorch against onnxruntime on this machine (``threads`` each, batch 1, one view missing),
+    log the ratio and write it next to the model as ``<out>.speed.json``; returns that path."""
+    import torch
+
+    from safemap_geo.deploy.onnx import OnnxMapRunner
+    from safemap_geo.deploy.timing import compare_speed
+    from safemap_geo.utils.io import atomic_write_json
+
+    if threads < 1 or repeats < 1:
+        raise ValueError(f"speed.threads and speed.repeats must be >= 1, got {threads} and {repeats}")
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        report = compare_speed(model, OnnxMapRunner(path, threads=threads), repeats=repeats)
+    finally:
+        torch.set_num_threads(before)
+    log.info("%s", report.line())
+    return atomic_write_json(path.with_suffix(".speed.json"), report.as_dict())
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="export_onnx")

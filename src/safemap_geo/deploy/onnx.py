@@ -25,7 +25,7 @@ import torch
 from safemap_geo.deploy.graph import INPUT_NAMES, OUTPUT_NAMES, MapExportGraph
 from safemap_geo.utils.io import atomic_open
 
-__all__ = ["OnnxMapRunner", "export_onnx", "require_export_extra"]
+__all__ = ["OnnxMapRunner", "export_onnx", "require_export_extra", "session_options"]
 
 OPSET = 18
 
@@ -109,12 +109,36 @@ def export_onnx(
     return path
 
 
+def session_options(threads: int | None = None) -> Any:
+    """onnxruntime session options for the map graph, as chosen by measurement (docs/results).
+
+    Every graph optimisation (``ORT_ENABLE_ALL``: its NCHWc convolution layout is 14 % faster than
+    ``ORT_ENABLE_EXTENDED``), sequential execution (the graph is one chain: ``ORT_PARALLEL`` with two
+    inter-op threads was twice as slow), the memory pattern and arena on (turning them off changed nothing
+    measurable); ``threads`` intra-op threads (None: onnxruntime's default, every physical core).
+
+    Args:
+        threads: intra-op threads, >= 1, or None.
+    """
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.enable_mem_pattern = True
+    options.enable_cpu_mem_arena = True
+    options.inter_op_num_threads = 1
+    if threads is not None:
+        options.intra_op_num_threads = int(threads)
+    return options
+
+
 class OnnxMapRunner:
     """An exported map model in onnxruntime, with the eager model's input checks.
 
     Args:
         path: the ``.onnx`` file of :func:`export_onnx`.
-        threads: intra-op threads (None: onnxruntime's default).
+        threads: intra-op threads (None: onnxruntime's default); see :func:`session_options`.
         providers: onnxruntime execution providers (default CPU).
 
     ``runner(images (B, N, 3, H, W) float, view_mask (B, N) bool | None) -> (pred_logits, pred_points)`` as
@@ -127,16 +151,15 @@ class OnnxMapRunner:
         require_export_extra()
         import onnxruntime as ort
 
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f"threads must be >= 1 or None, got {threads}")
+        self.threads = None if threads is None else int(threads)
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"{path}: no such ONNX model file")
-        options = ort.SessionOptions()
-        if threads is not None:
-            options.intra_op_num_threads = int(threads)
-            options.inter_op_num_threads = 1
         try:
             self.session = ort.InferenceSession(
-                str(path), options, providers=providers or ["CPUExecutionProvider"]
+                str(path), session_options(self.threads), providers=providers or ["CPUExecutionProvider"]
             )
         except Exception as e:  # noqa: BLE001 - onnxruntime raises its own types for unreadable files
             raise ValueError(f"{path}: not a loadable ONNX model ({type(e).__name__}: {e})") from None
