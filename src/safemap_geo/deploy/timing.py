@@ -12,9 +12,9 @@ mask of round ``r`` has camera ``r mod N`` missing (or no view missing), so ever
 from __future__ import annotations
 
 import statistics
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
+from time import perf_counter
 from typing import Any
 
 import torch
@@ -55,10 +55,10 @@ def interleaved_median_ms(
         for r in range(-warmup, repeats):
             mask = cycling_mask(r, num_cameras, missing)
             for name, fn in cases.items():
-                start = time.perf_counter()
+                start = perf_counter()
                 fn(mask)
                 if r >= 0:
-                    times[name].append(time.perf_counter() - start)
+                    times[name].append(perf_counter() - start)
     return {k: statistics.median(v) * 1e3 for k, v in times.items()}
 
 
