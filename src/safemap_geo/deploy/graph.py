@@ -258,11 +258,13 @@ class DenseGPVR(nn.Module):
         values = pv.permute(0, 1, 3, 4, 2).reshape(b, n * h * w, c)
         if g.attention.value_proj is not None:
             values = g.attention.value_proj(values)
-        values = values.reshape(b, n * h * w, heads, d).permute(0, 2, 1, 3).reshape(b, heads * n * h * w, d)
+        per_sample = heads * n * h * w  # rows (head, camera, pixel) of d values, sample after sample
+        values = values.reshape(b, n * h * w, heads, d).permute(0, 2, 1, 3).reshape(b * per_sample, d)
         q, r = idx.shape[2], idx.shape[4]
-        flat = idx.reshape(b, j * q * heads * r, 1).expand(b, j * q * heads * r, d)
-        sampled = torch.gather(values, 1, flat).reshape(b, j, q, heads, r, d)
-        attended = (sampled * wts[..., None]).sum(4).reshape(b, j, q, c)
+        start = torch.arange(b, device=pv.device)[:, None] * per_sample
+        flat = (idx.reshape(b, -1) + start).reshape(-1)  # one gather of contiguous d-rows for the batch
+        sampled = values.index_select(0, flat).reshape(b, j, q, heads, r, d)
+        attended = (wts[..., None, :] @ sampled).reshape(b, j, q, c)  # (1, R) @ (R, d) per (query, head)
         x = self.queries.to(pv.dtype)[cams] + g.attention.output_proj(attended)  # (B, J, Q, C)
         x = x.reshape(b * j, q, c)
         for block in g.blocks:
