@@ -2,11 +2,12 @@
 
 Default configuration (the project's, conf/model/maptr_lite.yaml and safemap.yaml): nuScenes rig at
 128 x 352 images, 50 x 25 BEV (1.2 m), batch 1, one thread (``torch.set_num_threads(1)``, onnxruntime
-``intra_op_num_threads=1``), the same weights for both models (SafeMap's base is the baseline's). Both
-models are exported in this process (:mod:`safemap_geo.deploy`); SafeMap twice, as the default graph that
-serves any mask (``max_missing = N - 1``) and as a graph for at most one missing view (``max_missing=1``).
-Every case is timed once per round, round-robin, with the missing camera cycling over the rig (every view
-present with ``--all-views``), so drifting load hits all alike; reported times are medians over rounds
+``intra_op_num_threads=1``, the session specialised to batch 1: ``OnnxMapRunner(batch=1)``), the same
+weights for both models (SafeMap's base is the baseline's). Both models are exported in this process
+(:mod:`safemap_geo.deploy`); SafeMap twice, as the default graph that serves any mask
+(``max_missing = N - 1``) and as a graph for at most one missing view (``max_missing=1``). Every case is
+timed once per round, round-robin, with the missing camera cycling over the rig (every view present with
+``--all-views``), so drifting load hits all alike; reported times are medians over rounds
 (:func:`safemap_geo.deploy.timing.interleaved_median_ms`). Prints the ratios
 
 - eager / onnxruntime for the baseline (target >= 1.5),
@@ -151,19 +152,15 @@ def main(argv: list[str] | None = None) -> int:
     grid, baseline, safemap = _models(args.image, args.resolution)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
+        exporter = args.exporter
+        graphs = {
+            "baseline": MapExportGraph(baseline),
+            "safemap": MapExportGraph(safemap),
+            "safemap_m1": MapExportGraph(safemap, max_missing=1),
+        }
         runners = {
-            "baseline": OnnxMapRunner(
-                export_onnx(MapExportGraph(baseline), Path(tmp) / "b.onnx", exporter=args.exporter), threads=1
-            ),
-            "safemap": OnnxMapRunner(
-                export_onnx(MapExportGraph(safemap), Path(tmp) / "s.onnx", exporter=args.exporter), threads=1
-            ),
-            "safemap_m1": OnnxMapRunner(
-                export_onnx(
-                    MapExportGraph(safemap, max_missing=1), Path(tmp) / "s1.onnx", exporter=args.exporter
-                ),
-                threads=1,
-            ),
+            k: OnnxMapRunner(export_onnx(g, Path(tmp) / f"{k}.onnx", exporter=exporter), threads=1, batch=1)
+            for k, g in graphs.items()
         }
         export_s = time.perf_counter() - t0
     n = len(baseline.rig)

@@ -90,6 +90,18 @@ def test_dynamic_batch_axis(exported, samples):
         assert logits.shape[0] == b and np.abs(eager["pred_points"].numpy() - points).max() <= 1e-4
 
 
+def test_runner_for_one_batch_size(exported, samples):
+    _, _, runner = exported
+    fixed = OnnxMapRunner(runner.path, threads=1, batch=2)
+    images, mask = samples["images"][:2], _mask(2, [1])
+    for a, b in zip(runner(images, mask), fixed(images, mask)):
+        assert np.abs(a - b).max() <= 1e-5
+    with pytest.raises(ValueError, match="serves batch 2"):
+        fixed(samples["images"][:1])
+    with pytest.raises(ValueError, match="batch must be >= 1"):
+        OnnxMapRunner(runner.path, batch=0)
+
+
 def test_runner_checks_inputs(exported, samples):
     _, _, runner = exported
     images = samples["images"][:1]
@@ -143,3 +155,5 @@ def test_dynamo_exporter_matches_eager(tiny_model, samples, tmp_path):
         logits, points = runner(images, mask)
         assert np.abs(eager["pred_logits"].numpy() - logits).max() <= 1e-4
         assert np.abs(eager["pred_points"].numpy() - points).max() <= 1e-4
+    fixed = OnnxMapRunner(runner.path, batch=3)  # the dynamo export names its batch axis as well
+    assert np.abs(fixed(images, mask)[1] - points).max() <= 1e-5

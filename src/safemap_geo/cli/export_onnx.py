@@ -104,7 +104,7 @@ def report_speed(model: Any, path: Path, threads: int, repeats: int) -> Path:
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        report = compare_speed(model, OnnxMapRunner(path, threads=threads), repeats=repeats)
+        report = compare_speed(model, OnnxMapRunner(path, threads=threads, batch=1), repeats=repeats)
     finally:
         torch.set_num_threads(before)
     log.info("%s", report.line())

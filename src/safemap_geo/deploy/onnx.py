@@ -25,9 +25,11 @@ import torch
 from safemap_geo.deploy.graph import INPUT_NAMES, OUTPUT_NAMES, MapExportGraph
 from safemap_geo.utils.io import atomic_open
 
-__all__ = ["OnnxMapRunner", "export_onnx", "require_export_extra", "session_options"]
+__all__ = ["BATCH_AXIS", "OnnxMapRunner", "export_onnx", "require_export_extra", "session_options"]
 
 OPSET = 18
+#: the name of the exported graphs' dynamic batch axis (both exporters)
+BATCH_AXIS = "batch"
 
 
 def require_export_extra() -> None:
@@ -71,7 +73,7 @@ def export_onnx(
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
         if exporter == "dynamo":
-            batch = torch.export.Dim("batch", min=1, max=1024)
+            batch = torch.export.Dim(BATCH_AXIS, min=1, max=1024)
             program = torch.onnx.export(
                 graph,
                 inputs,
@@ -87,7 +89,7 @@ def export_onnx(
                 graph,
                 inputs,
                 buffer,
-                dynamic_axes={k: {0: "batch"} for k in (*INPUT_NAMES, *OUTPUT_NAMES)},
+                dynamic_axes={k: {0: BATCH_AXIS} for k in (*INPUT_NAMES, *OUTPUT_NAMES)},
                 dynamo=False,
                 **names,
             )
@@ -109,16 +111,21 @@ def export_onnx(
     return path
 
 
-def session_options(threads: int | None = None) -> Any:
-    """onnxruntime session options for the map graph, as chosen by measurement (docs/results).
+def session_options(threads: int | None = None, batch: int | None = None) -> Any:
+    """onnxruntime session options for the map graph, as chosen by measurement
+    (docs/results/2026-12-23_onnxruntime.md, ``benchmarks/profile_onnx.py``).
 
-    Every graph optimisation (``ORT_ENABLE_ALL``: its NCHWc convolution layout is 14 % faster than
-    ``ORT_ENABLE_EXTENDED``), sequential execution (the graph is one chain: ``ORT_PARALLEL`` with two
-    inter-op threads was twice as slow), the memory pattern and arena on (turning them off changed nothing
-    measurable); ``threads`` intra-op threads (None: onnxruntime's default, every physical core).
+    Every graph optimisation (``ORT_ENABLE_ALL``, with its NCHWc convolution layout: ``EXTENDED`` and
+    ``BASIC`` were 1.13x slower), sequential execution (the graph is one chain: ``ORT_PARALLEL`` with two
+    inter-op threads was 1.8x slower), the memory pattern and arena on (off: no measurable change);
+    ``threads`` intra-op threads (None: onnxruntime's default, every physical core; on a loaded 2-core
+    machine two threads were 1.5x slower than one). With
+    ``batch`` the graph's batch axis is fixed to that size when the session is built, so onnxruntime folds
+    the graph's shape computations into constants.
 
     Args:
         threads: intra-op threads, >= 1, or None.
+        batch: the batch size the session serves, or None (any).
     """
     import onnxruntime as ort
 
@@ -130,6 +137,8 @@ def session_options(threads: int | None = None) -> Any:
     options.inter_op_num_threads = 1
     if threads is not None:
         options.intra_op_num_threads = int(threads)
+    if batch is not None:
+        options.add_free_dimension_override_by_name(BATCH_AXIS, int(batch))
     return options
 
 
@@ -140,26 +149,38 @@ class OnnxMapRunner:
         path: the ``.onnx`` file of :func:`export_onnx`.
         threads: intra-op threads (None: onnxruntime's default); see :func:`session_options`.
         providers: onnxruntime execution providers (default CPU).
+        batch: serve this batch size only, with the graph specialised to it (see :func:`session_options`);
+            None: any batch size.
 
     ``runner(images (B, N, 3, H, W) float, view_mask (B, N) bool | None) -> (pred_logits, pred_points)`` as
     numpy arrays; tensors or arrays in.
     """
 
     def __init__(
-        self, path: str | os.PathLike, threads: int | None = None, providers: list[str] | None = None
+        self,
+        path: str | os.PathLike,
+        threads: int | None = None,
+        providers: list[str] | None = None,
+        batch: int | None = None,
     ) -> None:
         require_export_extra()
         import onnxruntime as ort
 
         if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be >= 1 or None, got {threads}")
+        if batch is not None and int(batch) < 1:
+            raise ValueError(f"batch must be >= 1 or None, got {batch}")
         self.threads = None if threads is None else int(threads)
+        self.batch = None if batch is None else int(batch)
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"{path}: no such ONNX model file")
+        self.path = path
         try:
             self.session = ort.InferenceSession(
-                str(path), session_options(self.threads), providers=providers or ["CPUExecutionProvider"]
+                str(path),
+                session_options(self.threads, self.batch),
+                providers=providers or ["CPUExecutionProvider"],
             )
         except Exception as e:  # noqa: BLE001 - onnxruntime raises its own types for unreadable files
             raise ValueError(f"{path}: not a loadable ONNX model ({type(e).__name__}: {e})") from None
@@ -183,6 +204,8 @@ class OnnxMapRunner:
         if not np.isfinite(x).all():
             raise ValueError("images contain NaN or inf")
         b = x.shape[0]
+        if self.batch is not None and b != self.batch:
+            raise ValueError(f"this runner serves batch {self.batch} (batch=None serves any), got {b}")
         if view_mask is None:
             m = np.ones((b, n), dtype=bool)
         else:
