@@ -81,9 +81,11 @@ def test_dense_gpvr_equals_eager_gpvr(tiny_model, sampler):
                 assert not torch.allclose(out[0, missing[0]], pv[0, missing[0]])
 
 
-@pytest.mark.parametrize("kind", ["baseline", "safemap"])
+@pytest.mark.parametrize("kind", ["baseline", "safemap", "naive"])
 def test_graph_equals_the_eager_model(tiny_model, kind):
-    model = _perturbed(tiny_model(kind))
+    naive = kind == "naive"  # the black images' features lifted like real views
+    model = _perturbed(tiny_model("baseline", masking_style="naive") if naive else tiny_model(kind))
+    kind = "baseline" if naive else kind
     graph = MapExportGraph(model)
     assert graph.kind == kind
     images = torch.rand(3, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0))

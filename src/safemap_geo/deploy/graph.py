@@ -320,11 +320,13 @@ class MapExportGraph(nn.Module):
 
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
-        pv = available_pv(model, images, view_mask)
-        lift_mask = view_mask
-        if (
-            self.gpvr is not None
-        ):  # the missing slots reconstructed, then lifted as if every view were present
+        if self.gpvr is None and model.masking_style == "naive":  # black images lifted like real views
+            pv = model.extract_pv(images, view_mask)
+            lift_mask = torch.ones_like(view_mask)
+        else:
+            pv = available_pv(model, images, view_mask)
+            lift_mask = view_mask
+        if self.gpvr is not None:  # the missing slots reconstructed, lifted as if every view were present
             pv = self.gpvr(pv, view_mask)
             lift_mask = torch.ones_like(view_mask)
         enc = model.bev_encoder
