@@ -7,8 +7,9 @@ an ONNX graph. :class:`MapExportGraph` computes the same function with dense, sh
 the view mask is a graph input (any camera may be missing in any sample, without a re-export):
 
 - lifting (:class:`DenseLifter`): every BEV cell's bilinear taps (the rows of the lifter's sparse tap
-  matrices) as a padded gather index and weight table, ``(Z, Hb * Wb, R)`` for ``R`` taps at most per cell;
-  the missing views are zeroed and the per-cell count of available samples is ``mask @ visible``, as in
+  matrices) as a padded table of pixel rows and weights, ``(Hb * Wb, Z, R)`` for ``R`` taps at most per
+  cell and height, read by one gather of channels-last feature rows; the missing views are zeroed and the
+  per-cell count of available samples is ``mask @ visible``, as in
   :class:`~safemap_geo.models.bev_encoder.SparseLifter`;
 - G-PVR (:class:`DenseGPVR`): the inference plan of every (missing camera, available set) layout
   (:meth:`~safemap_geo.models.gpvr.GPVR.layout_plan`, query-only, so it is a constant of the trained model)
@@ -35,7 +36,15 @@ from safemap_geo.models.bev_encoder import SparseLifter
 from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.maptr import MapTRLite
 
-__all__ = ["INPUT_NAMES", "OUTPUT_NAMES", "DenseGPVR", "DenseLifter", "MapExportGraph", "csr_to_padded"]
+__all__ = [
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
+    "DenseGPVR",
+    "DenseLifter",
+    "MapExportGraph",
+    "available_pv",
+    "csr_to_padded",
+]
 
 INPUT_NAMES = ("images", "view_mask")
 OUTPUT_NAMES = ("pred_logits", "pred_points")
@@ -67,12 +76,45 @@ def csr_to_padded(matrix: torch.Tensor, width: int | None = None) -> tuple[torch
     return index, weight
 
 
+def available_pv(model: MapTRLite, images: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+    """The model's PV features with the CNN run on the available views only.
+
+    Args:
+        model: the map model (its ``extract_pv``).
+        images: (B, N, 3, H, W).
+        view_mask: (B, N) bool, True = available.
+
+    Returns:
+        (B, N, C, h, w): the available views' features, zeros in the missing slots (which the eager models
+        never read: the lifter zeroes them, G-PVR replaces them). The K = ``view_mask.sum()`` available views
+        of the batch are gathered into one CNN batch of dynamic size, so a missing camera costs no
+        convolutions, and the features are put back in place by a gather from ``[zeros; features]``.
+    """
+    b, n = images.shape[:2]
+    flat = view_mask.reshape(b * n)
+    keep = torch.nonzero(flat).reshape(-1)  # (K,)
+    if torch.compiler.is_exporting():  # torch.export: K >= 1 (a sample has a view), so the CNN is not empty
+        torch.sym_constrain_range_for_size(keep.shape[0], min=1)
+    views = images.reshape(b * n, *images.shape[2:]).index_select(0, keep)
+    feats = model.extract_pv(views[None])[0]  # (K, C, h, w)
+    taken = flat.long()
+    source = torch.cumsum(taken, 0) * taken  # slot -> row of [zeros; feats]
+    padded = torch.cat([torch.zeros_like(feats[:1]), feats])
+    return padded.index_select(0, source).reshape(b, n, *feats.shape[1:])
+
+
 class DenseLifter(nn.Module):
-    """:class:`~safemap_geo.models.bev_encoder.SparseLifter` (modes ``sum`` and ``mean``) as padded gathers.
+    """:class:`~safemap_geo.models.bev_encoder.SparseLifter` (modes ``sum`` and ``mean``) as one row gather.
 
     Args:
         lifter: the lifter to copy (its tap matrices for features of ``feature_size``).
         feature_size: ``(h, w)`` of the perspective-view features.
+
+    The taps of every (BEV cell, height) are a padded table ``pixel`` (Hb * Wb, Z, R) of flat pixel indices
+    ``n * h * w + row * w + col`` and their bilinear ``weight``, padding pixel 0 with weight 0. The features
+    are laid out channels-last, one row of C values per (pixel, height), so the whole lift is one ``Gather``
+    of contiguous rows (B, Hb * Wb * Z * R, C), one weighting and one sum: gathering single values along the
+    last axis instead costs about ten times as much in onnxruntime.
 
     ``forward(features (B, N, Z, C, h, w) | (B, N, C, h, w), mask (B, N) float) -> (bev (B, C, Hb, Wb),
     coverage (B, Hb, Wb))``, equal to the sparse lifter's to float rounding.
@@ -87,29 +129,38 @@ class DenseLifter(nn.Module):
         mats = lifter.tap_matrices(h, w, ref.device, ref.dtype)
         width = max(int((m.crow_indices()[1:] - m.crow_indices()[:-1]).max()) for m, _ in mats)
         tables = [csr_to_padded(m, width) for m, _ in mats]
-        self.register_buffer("index", torch.stack([t[0] for t in tables]))  # (Z, Hb*Wb, R)
-        self.register_buffer("weight", torch.stack([t[1] for t in tables]))
+        self.register_buffer("pixel", torch.stack([t[0] for t in tables], 1))  # (Hb*Wb, Z, R)
+        self.register_buffer("weight", torch.stack([t[1] for t in tables], 1))
         self.register_buffer("visible", lifter.visible.clone())  # (N, Z * Hb * Wb)
         self.mode, self.shape, self.num_heights = lifter.mode, lifter.shape, lifter.num_heights
+
+    def rows(self, per_height: bool) -> torch.Tensor:
+        """(Hb * Wb * Z * R,) row of each tap in the channels-last features: ``pixel * Z + z`` for per-height
+        features (rows (N, h, w, Z)), else ``pixel`` (rows (N, h, w))."""
+        if not per_height:
+            return self.pixel.reshape(-1)
+        z = self.num_heights
+        heights = torch.arange(z, device=self.pixel.device)[None, :, None]
+        return (self.pixel * z + heights).reshape(-1)
 
     def forward(self, features: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z, (hb, wb) = self.num_heights, self.shape
         per_height = features.ndim == 6
         b, n = features.shape[:2]
-        c, h, w = features.shape[-3:]
+        c = features.shape[-3]
+        cells, _, taps = self.pixel.shape
         features = features * mask.reshape(b, n, *([1] * (features.ndim - 2)))
-        count = (mask @ self.visible.to(features.dtype)).reshape(b, z, hb * wb)
-        cells, taps = self.index.shape[1:]
-        total = features.new_zeros(b, c, hb * wb)
-        for zi in range(z):
-            f = features[:, :, zi] if per_height else features
-            cols = f.permute(0, 2, 1, 3, 4).reshape(b, c, n * h * w)
-            sampled = cols.index_select(2, self.index[zi].reshape(-1)).reshape(b, c, cells, taps)
-            part = (sampled * self.weight[zi].to(f.dtype)).sum(-1)  # (B, C, Hb*Wb)
-            total = total + (part if self.mode == "mean" else part / count[:, zi, None].clamp(min=1.0))
-        if self.mode == "mean":
-            total = total / count.sum(1)[:, None].clamp(min=1.0)
-        return total.reshape(b, c, hb, wb), count.sum(1).reshape(b, hb, wb)
+        order = (0, 1, 4, 5, 2, 3) if per_height else (0, 1, 3, 4, 2)
+        values = features.permute(*order).reshape(b, -1, c)  # (B, N * h * w [* Z], C)
+        sampled = values.index_select(1, self.rows(per_height)).reshape(b, cells, z * taps, c)
+        count = (mask @ self.visible.to(features.dtype)).reshape(b, z, cells)
+        if self.mode == "sum":  # the mean over the cameras of each height, summed over the heights
+            scale = 1.0 / count.clamp(min=1.0).transpose(1, 2)  # (B, Hb*Wb, Z)
+        else:  # the mean over every (camera, height) sample
+            scale = (1.0 / count.sum(1).clamp(min=1.0))[:, :, None].expand(b, cells, z)
+        wts = (self.weight.to(features.dtype)[None] * scale[..., None]).reshape(b, cells, 1, z * taps)
+        total = (wts @ sampled).reshape(b, cells, c)  # a (1, Z*R) @ (Z*R, C) product per cell
+        return total.transpose(1, 2).reshape(b, c, hb, wb), count.sum(1).reshape(b, hb, wb)
 
 
 class DenseGPVR(nn.Module):
@@ -207,11 +258,13 @@ class DenseGPVR(nn.Module):
         values = pv.permute(0, 1, 3, 4, 2).reshape(b, n * h * w, c)
         if g.attention.value_proj is not None:
             values = g.attention.value_proj(values)
-        values = values.reshape(b, n * h * w, heads, d).permute(0, 2, 1, 3).reshape(b, heads * n * h * w, d)
+        per_sample = heads * n * h * w  # rows (head, camera, pixel) of d values, sample after sample
+        values = values.reshape(b, n * h * w, heads, d).permute(0, 2, 1, 3).reshape(b * per_sample, d)
         q, r = idx.shape[2], idx.shape[4]
-        flat = idx.reshape(b, j * q * heads * r, 1).expand(b, j * q * heads * r, d)
-        sampled = torch.gather(values, 1, flat).reshape(b, j, q, heads, r, d)
-        attended = (sampled * wts[..., None]).sum(4).reshape(b, j, q, c)
+        start = torch.arange(b, device=pv.device)[:, None] * per_sample
+        flat = (idx.reshape(b, -1) + start).reshape(-1)  # one gather of contiguous d-rows for the batch
+        sampled = values.index_select(0, flat).reshape(b, j, q, heads, r, d)
+        attended = (wts[..., None, :] @ sampled).reshape(b, j, q, c)  # (1, R) @ (R, d) per (query, head)
         x = self.queries.to(pv.dtype)[cams] + g.attention.output_proj(attended)  # (B, J, Q, C)
         x = x.reshape(b * j, q, c)
         for block in g.blocks:
@@ -267,11 +320,13 @@ class MapExportGraph(nn.Module):
 
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
-        pv = model.extract_pv(images, view_mask)
-        lift_mask = view_mask
-        if (
-            self.gpvr is not None
-        ):  # the missing slots reconstructed, then lifted as if every view were present
+        if self.gpvr is None and model.masking_style == "naive":  # black images lifted like real views
+            pv = model.extract_pv(images, view_mask)
+            lift_mask = torch.ones_like(view_mask)
+        else:
+            pv = available_pv(model, images, view_mask)
+            lift_mask = view_mask
+        if self.gpvr is not None:  # the missing slots reconstructed, lifted as if every view were present
             pv = self.gpvr(pv, view_mask)
             lift_mask = torch.ones_like(view_mask)
         enc = model.bev_encoder
