@@ -166,3 +166,32 @@ def test_no_import_circle():
         if v not in index:
             visit(v)
     assert not circles, circles
+
+
+MAX_MODULE_LINES = 400
+MAX_FUNCTION_LINES = 80
+
+
+def _too_long(path: Path) -> list[str]:
+    text = path.read_text()
+    out = [f"{path.name}: {text.count(chr(10))} lines"] if text.count("\n") > MAX_MODULE_LINES else []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            n = node.end_lineno - node.lineno + 1
+            if n > MAX_FUNCTION_LINES:
+                out.append(f"{path.name}:{node.lineno} {node.name}: {n} lines")
+    return out
+
+
+def test_modules_and_functions_stay_small():
+    """No module of the package or the benchmarks over 400 lines, no function over 80."""
+    files = [*ROOT.rglob("*.py"), *(ROOT.parents[1] / "benchmarks").glob("*.py")]
+    long = [line for p in sorted(files) for line in _too_long(p)]
+    assert not long, long
+
+
+def test_the_size_check_can_fail(tmp_path):
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    path = tmp_path / "long.py"
+    path.write_text(f"def f():\n{body}\n")
+    assert _too_long(path) == [f"long.py:1 f: {MAX_FUNCTION_LINES + 1} lines"]
