@@ -16,6 +16,9 @@ format: nuscenes
 out: ???
 # nuscenes only: v1.0-mini (scenes named after mini_train / mini_val) or v1.0-trainval (train / val)
 version: v1.0-mini
+# official: scene / log names from the official lists; disjoint: from the geographically disjoint train / val
+# lists (read back with data.split_scheme=disjoint)
+split_scheme: official
 train_size: 8
 val_size: 2
 # SynthRoad dataset seed (the scenes) and the seed of their poses in the map

@@ -4,6 +4,8 @@
 # 7 ring cameras; images keep their aspect (scaled to fit, zero-padded: the portrait front centre is padded).
 # It selects the Argoverse 2 rig (rig/argoverse2.yaml: the model's cameras, and the default calibration; each
 # batch brings its own). Other options keep the code's defaults (the `code/argoverse2` node), as data=nuscenes.
+# split_scheme: official (the train/ val/ test/ folders) or disjoint (StreamMapNet's geographically disjoint
+# train / val log lists, data/resources/av2_splits_disjoint.json, each log found in any of the three folders).
 defaults:
   - /code/argoverse2@_here_
   - override /rig@_global_.rig: argoverse2

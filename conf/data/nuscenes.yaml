@@ -4,7 +4,9 @@
 # v1.0-mini: data.version=v1.0-mini data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val
 # Other options keep the code's defaults (the `code/nuscenes` node, data/real/): version, the splits,
 # batch_size, skip_missing (drop and count samples with a missing / corrupt image or a dangling token instead
-# of stopping), train_size / val_size / test_size (the first N samples of a split; null: all).
+# of stopping), train_size / val_size / test_size (the first N samples of a split; null: all), split_scheme:
+# official (the devkit's scene lists) or disjoint (StreamMapNet's geographically disjoint train / val scenes,
+# data/resources/nuscenes_splits_disjoint.json): data.split_scheme=disjoint.
 defaults:
   - /code/nuscenes@_here_
   - _self_

@@ -6,6 +6,7 @@ Takes the training overrides that choose the data::
     safemap-check-data data=nuscenes data.root=/data/nuscenes data.version=v1.0-mini \
         data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val
     safemap-check-data data=av2 data.root=/data/av2/sensor
+    safemap-check-data data=av2 data.root=/data/av2/sensor data.split_scheme=disjoint
 
 Exit status 0 when the root has everything the run's splits need, 1 when something is missing (each
 problem printed), 2 for a usage error. The layout: docs/datasets.md.
@@ -22,14 +23,16 @@ __all__ = ["main"]
 def _problems(data) -> list[str] | None:
     """The layout problems of the data config's root; None when the data needs no root (SynthRoad)."""
     from safemap_geo.data.real.check import check_av2_root, check_nuscenes_root
+    from safemap_geo.data.real.splits import check_split_scheme
 
     target = str(data.get("_target_", ""))
     splits = [str(data[k]) for k in ("train_split", "val_split", "test_split") if data.get(k) is not None]
     splits = list(dict.fromkeys(splits))
     if target.endswith("NuScenesDataModule"):
-        return check_nuscenes_root(data.root, str(data.version), splits)
+        scheme = check_split_scheme(str(data.split_scheme))
+        return check_nuscenes_root(data.root, str(data.version), splits, scheme)
     if target.endswith("Argoverse2DataModule"):
-        return check_av2_root(data.root, splits)
+        return check_av2_root(data.root, splits, check_split_scheme(str(data.split_scheme)))
     return None
 
 

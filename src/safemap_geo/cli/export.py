@@ -33,6 +33,7 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     from safemap_geo.data.real.export import export_synthroad
 
     keys = ("train_size", "val_size", "seed", "rig", "image_size", "version", "pose_seed", "jpeg_quality")
+    keys += ("split_scheme",)
     options = {k: cfg[k] for k in keys if k in cfg}
     summary = export_synthroad(cfg.get("out"), cfg.format, overwrite=bool(cfg.get("overwrite")), **options)
     if cfg.format == "av2":

@@ -9,6 +9,11 @@ Layout (``root``; pyarrow is the ``[av2]`` extra)::
     <root>/<split>/<log id>/sensors/cameras/ring_*/<timestamp_ns>.jpg
     <root>/<split>/<log id>/sensors/lidar/<timestamp_ns>.feather      (names only: the sample clock)
 
+Splits: ``split_scheme="official"`` reads the logs of the split's folder; ``"disjoint"`` the logs of
+StreamMapNet's geographically disjoint ``train`` / ``val`` lists (``resources/av2_splits_disjoint.json``),
+each found in whichever of ``train/``, ``val/``, ``test/`` holds it (a listed log absent from the root is
+counted under ``log_not_in_root`` and logged once). Image paths name the log's own folder.
+
 A sample is a lidar sweep: each of the seven ring cameras contributes its image nearest in time, which must
 lie within 25 ms. A sweep before a camera's first image or after its last (the ends of a log, beyond 25 ms)
 is dropped and counted under ``outside_camera_time``, as StreamMapNet's converter discards unsynchronised
@@ -38,6 +43,7 @@ from safemap_geo.data.map_gt import AV2_RULES, WINDOW, map_instances
 from safemap_geo.data.real import base
 from safemap_geo.data.real.av2_map import load_av2_map
 from safemap_geo.data.real.images import check_jpeg
+from safemap_geo.data.real.splits import check_split_scheme, find_logs, split_lists
 
 __all__ = [
     "CAMERAS",
@@ -90,18 +96,36 @@ def _poses(cols: dict[str, np.ndarray], i: int) -> np.ndarray:
     return base.pose_matrix([cols[k][i] for k in POSE_COLUMNS[:4]], [cols[k][i] for k in POSE_COLUMNS[4:]])
 
 
-def check_split(split: str) -> str:
-    """``split`` if it is a split folder of the root (``train``, ``val``, ``test``); else ValueError."""
-    if split not in SPLITS:
-        raise ValueError(f"Argoverse 2: unknown split {split!r}; valid splits are {list(SPLITS)}")
+def check_split(split: str, split_scheme: str = "official") -> str:
+    """``split`` if it is a split of ``split_scheme``: a folder of the root (``train``, ``val``, ``test``)
+    for ``official``, a list (``train``, ``val``) for ``disjoint``; else ValueError."""
+    valid = list(
+        SPLITS if check_split_scheme(split_scheme) == "official" else split_lists("av2", split_scheme)
+    )
+    if split not in valid:
+        raise ValueError(
+            f"Argoverse 2: unknown split {split!r} for split_scheme {split_scheme!r}; "
+            f"valid splits are {valid}"
+        )
     return split
 
 
-def _log_dirs(root: Path, split: str) -> list[Path]:
-    d = root / check_split(split)
+def _log_dirs(root: Path, split: str, split_scheme: str = "official") -> tuple[list[Path], list[str]]:
+    """``(the split's log folders sorted by log id, the listed log ids absent from the root)``."""
+    check_split(split, split_scheme)
+    if split_scheme != "official":
+        ids = split_lists("av2", split_scheme)[split]
+        found, missing = find_logs(root, ids, SPLITS)
+        if not found:
+            raise ValueError(
+                f"Argoverse 2: {root} holds none of the {len(ids)} logs of split {split!r} ({split_scheme} "
+                f"scheme) in its {'/, '.join(SPLITS)}/ folders"
+            )
+        return sorted(found, key=lambda p: p.name), missing
+    d = root / split
     if not d.is_dir():
         raise ValueError(f"Argoverse 2: {d} is not a directory (data.root must hold {split}/<log id>/)")
-    return sorted(p for p in d.iterdir() if p.is_dir())
+    return sorted(p for p in d.iterdir() if p.is_dir()), []
 
 
 def _stamps(folder: Path, suffix: str) -> np.ndarray:
@@ -213,9 +237,7 @@ def _sweep_cameras(
     return out
 
 
-def _log_samples(
-    root: Path, split: str, log_dir: Path, cameras: Sequence[str], window, drops: base.Drops
-) -> list:
+def _log_samples(root: Path, log_dir: Path, cameras: Sequence[str], window, drops: base.Drops) -> list:
     """The sample records of one log (its bad sweeps, or the whole log, counted in ``drops``)."""
     calib = _calibration(log_dir, cameras)
     poses = _LogPoses(log_dir)
@@ -226,7 +248,7 @@ def _log_samples(
         drops.add(e)
         return []
     samples = []
-    rel_log = f"{split}/{log_dir.name}"
+    rel_log = f"{log_dir.parent.name}/{log_dir.name}"
     for t in sweeps.tolist():
         try:
             cams = _sweep_cameras(root, rel_log, t, calib, images, poses)
@@ -253,8 +275,10 @@ def build_av2_index(
     cameras: Sequence[str] = CAMERAS,
     window=WINDOW,
     skip_missing: bool = False,
+    split_scheme: str = "official",
 ) -> dict:
-    """Scan the logs of a split: one record per lidar sweep with every camera within 25 ms (module docstring).
+    """Scan the logs of a split (of ``split_scheme``): one record per lidar sweep with every camera within
+    25 ms (module docstring).
 
     Raises:
         ValueError: an unknown split or camera; a missing or unreadable feather or map; a log without
@@ -262,20 +286,25 @@ def build_av2_index(
             named; with ``skip_missing`` these drop the log or sweep and are counted); no samples at all.
     """
     root = Path(root)
-    logs = _log_dirs(root, split)
+    logs, missing = _log_dirs(root, split, split_scheme)
     if not logs:
         raise ValueError(f"Argoverse 2: {root / split} holds no log folders")
     drops = base.Drops(skip_missing)
+    for log_id in missing:
+        where = f"{root}/{{{','.join(SPLITS)}}}/{log_id}"
+        drops.add(
+            base.BadSample("log_not_in_root", f"Argoverse 2: listed log {where} is absent"), always=True
+        )
     samples: list[dict] = []
     for log_dir in base.progress(logs, f"Argoverse 2 {split}"):
-        samples += _log_samples(root, split, log_dir, cameras, window, drops)
-    base.require_samples(samples, drops, f"Argoverse 2 {split} ({root / split})")
+        samples += _log_samples(root, log_dir, cameras, window, drops)
+    base.require_samples(samples, drops, f"Argoverse 2 {split} ({root / split}, {split_scheme} scheme)")
     return {"format": "av2", "split": split, "cameras": list(cameras), "samples": samples, **drops.record()}
 
 
-def _sources(root: Path, split: str) -> list[Path]:
+def _sources(root: Path, split: str, split_scheme: str) -> list[Path]:
     out = []
-    for d in _log_dirs(root, split):
+    for d in _log_dirs(root, split, split_scheme)[0]:
         out += [
             d / "city_SE3_egovehicle.feather",
             d / "calibration" / "intrinsics.feather",
@@ -290,9 +319,10 @@ class Argoverse2(base.RealDataset):
 
     Args:
         root: the root holding ``train/``, ``val/``, ``test/`` log folders.
-        split: ``train``, ``val`` or ``test``.
+        split: ``train``, ``val`` or ``test`` (``train`` or ``val`` for ``split_scheme="disjoint"``).
         image_size: (H, W); every image is scaled to fit and padded.
-        cameras, cache_dir, skip_missing, size, window: as :class:`~safemap_geo.data.real.nuscenes.NuScenes`.
+        cameras, cache_dir, skip_missing, size, window, split_scheme: as
+            :class:`~safemap_geo.data.real.nuscenes.NuScenes`.
     """
 
     check_split = staticmethod(check_split)
@@ -308,22 +338,24 @@ class Argoverse2(base.RealDataset):
         cache_dir: str | os.PathLike | None = None,
         skip_missing: bool = False,
         size: int | None = None,
+        split_scheme: str = "official",
     ) -> None:
-        check_split(split)
+        check_split(split, split_scheme)
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
         index = base.load_or_build_index(
             cache_dir,
-            base.index_key("av2", root, split, cameras, window, skip_missing),
-            _sources(root, split),
-            lambda: build_av2_index(root, split, cameras, window, skip_missing),
+            base.index_key("av2", root, split, cameras, window, skip_missing, split_scheme),
+            _sources(root, split, split_scheme),
+            lambda: build_av2_index(root, split, cameras, window, skip_missing, split_scheme),
         )
         super().__init__(root, index, image_size, pad=True, skip_missing=skip_missing, size=size)
 
 
 class Argoverse2DataModule(base.RealDataModule):
     """Argoverse 2 splits as train / val / test loaders (``conf/data/av2.yaml``); options as
-    :class:`~safemap_geo.data.real.base.RealDataModule`, the splits being the sensor root's folders."""
+    :class:`~safemap_geo.data.real.base.RealDataModule`, the splits being the sensor root's folders
+    (``split_scheme="official"``) or StreamMapNet's disjoint log lists (``"disjoint"``)."""
 
     dataset_class = Argoverse2
     layout = "the Argoverse 2 sensor root (holding train/, val/, test/)"

@@ -31,6 +31,7 @@ from torch.utils.data import Dataset
 
 from safemap_geo.data.batching import SplitLoaders
 from safemap_geo.data.real.images import decode_image, image_scales
+from safemap_geo.data.real.splits import check_split_scheme
 from safemap_geo.geometry import check_image_size, scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
 
@@ -159,11 +160,19 @@ def load_or_build_index(
 
 
 def index_key(
-    fmt: str, root: Path, split: str, cameras: Sequence[str], window, skip_missing: bool, **extra
+    fmt: str,
+    root: Path,
+    split: str,
+    cameras: Sequence[str],
+    window,
+    skip_missing: bool,
+    split_scheme: str = "official",
+    **extra,
 ) -> dict:
     """What identifies a source's index besides its files: format, root, split, cameras, GT window,
-    ``skip_missing`` and the source's own ``extra`` (nuScenes' version)."""
-    return {
+    ``skip_missing``, the split scheme and the source's own ``extra`` (nuScenes' version). The scheme is
+    part of the key only when it is not ``official``, so indexes of the official splits keep their keys."""
+    key = {
         "format": fmt,
         "root": str(Path(root).resolve()),
         **extra,
@@ -172,6 +181,9 @@ def index_key(
         "window": [list(w) for w in window],
         "skip_missing": bool(skip_missing),
     }
+    if check_split_scheme(split_scheme) != "official":
+        key["split_scheme"] = split_scheme
+    return key
 
 
 def progress(items: Sequence, desc: str):
@@ -264,6 +276,8 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         root: the data set's root (required).
         train_split, val_split, test_split: the source's split names (nuScenes test has no map labels, so
             ``test`` reads ``val``).
+        split_scheme: ``official`` (the data set's own splits) or ``disjoint`` (geographically disjoint
+            ``train`` / ``val``, :mod:`~safemap_geo.data.real.splits`).
         image_size: (H, W) of the images; None: the source's default.
         cameras: camera names in rig order; None: the source's cameras.
         cache_dir: where the sample index is kept (None: rebuilt for every data set).
@@ -274,7 +288,8 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         **source: the source's own data-set arguments.
     """
 
-    #: the source's data set: ``dataset_class(root, split, ..., **source)``, with ``check_split(name)``
+    #: the source's data set: ``dataset_class(root, split, ..., **source)``, with
+    #: ``check_split(name, scheme)``
     dataset_class: type[RealDataset]
     #: what the root holds, for the error when it is missing
     layout: str
@@ -285,6 +300,7 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         train_split: str = "train",
         val_split: str = "val",
         test_split: str = "val",
+        split_scheme: str = "official",
         image_size: Sequence[int] | None = None,
         cameras: Sequence[str] | None = None,
         cache_dir: str | None = None,
@@ -309,12 +325,13 @@ class RealDataModule(SplitLoaders, LightningDataModule):
             raise ValueError(f"num_workers must be >= 0, got {num_workers}")
         self.root = str(root)
         self.splits = {"train": str(train_split), "val": str(val_split), "test": str(test_split)}
+        scheme = check_split_scheme(str(split_scheme))
         for name in self.splits.values():
-            self.dataset_class.check_split(name)
+            self.dataset_class.check_split(name, scheme)
         options = {"image_size": image_size, "cameras": cameras}
         self.dataset_kwargs = {k: tuple(v) for k, v in options.items() if v is not None}
         self.dataset_kwargs.update(source, cache_dir=None if cache_dir in (None, "") else str(cache_dir))
-        self.dataset_kwargs["skip_missing"] = bool(skip_missing)
+        self.dataset_kwargs.update(skip_missing=bool(skip_missing), split_scheme=scheme)
         self.batch_size, self.num_workers, self.seed = int(batch_size), int(num_workers), int(seed)
         self.shuffle, self.pin_memory = bool(shuffle), bool(pin_memory)
         self.persistent_workers = bool(persistent_workers) and self.num_workers > 0

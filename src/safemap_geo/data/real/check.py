@@ -45,14 +45,17 @@ def _nuscenes_maps(root: Path, logs: list, problems: list[str]) -> None:
             problems.append(f"map expansion {path} has version {version}; v{need} or newer is required")
 
 
-def check_nuscenes_root(root: str | Path, version: str, splits: Sequence[str] = ()) -> list[str]:
-    """The problems of a nuScenes root for ``version`` and the scene lists ``splits`` (empty: all fine).
+def check_nuscenes_root(
+    root: str | Path, version: str, splits: Sequence[str] = (), split_scheme: str = "official"
+) -> list[str]:
+    """The problems of a nuScenes root for ``version`` and the scene lists ``splits`` of ``split_scheme``
+    (empty: all fine).
 
     Checked: ``<root>/<version>/`` with every table the reader uses, ``samples/<camera>/`` for the six
     cameras, ``maps/expansion/<location>.json`` (v1.3+) for every location of the ``log`` table, and that
     the scenes of each split are in the ``scene`` table.
     """
-    from safemap_geo.data.real.nuscenes import CAMERAS, TABLES, VERSIONS, official_splits
+    from safemap_geo.data.real.nuscenes import CAMERAS, TABLES, VERSIONS, scheme_splits
 
     root = Path(root).expanduser()
     if not root.is_dir():
@@ -73,15 +76,17 @@ def check_nuscenes_root(root: str | Path, version: str, splits: Sequence[str] = 
     logs = _json(tables / "log.json", []) or []
     _nuscenes_maps(root, logs, problems)
     scenes = {r.get("name") for r in (_json(tables / "scene.json", []) or []) if isinstance(r, dict)}
-    known = official_splits()
+    known = scheme_splits(split_scheme)
     for split in splits:
         if split not in known:
-            problems.append(f"unknown split {split!r}; valid splits are {sorted(known)}")
+            problems.append(
+                f"unknown split {split!r} for split_scheme {split_scheme!r}; valid splits are {sorted(known)}"
+            )
             continue
         absent = [s for s in known[split] if s not in scenes]
         if scenes and absent:
             problems.append(
-                f"split {split}: {len(absent)} of {len(known[split])} scenes are not in "
+                f"split {split} ({split_scheme}): {len(absent)} of {len(known[split])} scenes are not in "
                 f"{tables / 'scene.json'} (first: {absent[0]}); is {version} the version of this split?"
             )
     return problems
@@ -106,10 +111,34 @@ def _av2_log_problems(log: Path) -> list[str]:
     return problems
 
 
-def check_av2_root(root: str | Path, splits: Sequence[str] = ("train", "val")) -> list[str]:
-    """The problems of an Argoverse 2 sensor root for ``splits`` (empty: all fine).
+def _av2_split_logs(root: Path, split: str, split_scheme: str, problems: list[str]) -> list[Path]:
+    """The log folders of a split (a line in ``problems`` for listed logs absent from the root)."""
+    from safemap_geo.data.real.argoverse2 import SPLITS
+    from safemap_geo.data.real.splits import find_logs, split_lists
 
-    Checked: ``<root>/<split>/<log id>/`` with the calibration, the poses, the map archive, lidar sweeps
+    if split_scheme == "official":
+        folder = root / split
+        logs = sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+        if not logs:
+            problems.append(f"no logs in {folder}/ (data.root must hold {split}/<log id>/)")
+        return logs
+    ids = split_lists("av2", split_scheme)[split]
+    logs, missing = find_logs(root, ids, SPLITS)
+    if missing:
+        problems.append(
+            f"split {split} ({split_scheme}): {len(missing)} of {len(ids)} listed logs are in none of "
+            f"{root}/{{{','.join(SPLITS)}}}/ (first: {missing[0]})"
+        )
+    return logs
+
+
+def check_av2_root(
+    root: str | Path, splits: Sequence[str] = ("train", "val"), split_scheme: str = "official"
+) -> list[str]:
+    """The problems of an Argoverse 2 sensor root for ``splits`` of ``split_scheme`` (empty: all fine).
+
+    Checked: the split's logs (``<root>/<split>/<log id>/``, or for ``disjoint`` each listed log id in any
+    of ``train/``, ``val/``, ``test/``), each with the calibration, the poses, the map archive, lidar sweeps
     and every ring camera's images.
     """
     from safemap_geo.data.real.argoverse2 import check_split
@@ -120,14 +149,10 @@ def check_av2_root(root: str | Path, splits: Sequence[str] = ("train", "val")) -
     problems: list[str] = []
     for split in splits:
         try:
-            check_split(split)
+            check_split(split, split_scheme)
         except ValueError as e:
             problems.append(str(e))
             continue
-        folder = root / split
-        logs = sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
-        if not logs:
-            problems.append(f"no logs in {folder}/ (data.root must hold {split}/<log id>/)")
-        for log in logs:
+        for log in _av2_split_logs(root, split, split_scheme, problems):
             problems += _av2_log_problems(log)
     return problems

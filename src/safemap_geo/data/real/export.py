@@ -24,14 +24,17 @@ def export_synthroad(
     pose_seed: int = 0,
     jpeg_quality: int = 95,
     overwrite: bool = False,
+    split_scheme: str = "official",
 ) -> dict[str, Any]:
     """Render SynthRoad's ``train`` / ``val`` splits (``seed``, ``rig`` at ``image_size``) and write them at
-    ``out`` as a nuScenes root (``fmt="nuscenes"``, ``version``) or Argoverse 2 sensor logs (``"av2"``);
-    returns the exporter's summary (``root``, ``samples`` per split, ...).
+    ``out`` as a nuScenes root (``fmt="nuscenes"``, ``version``) or Argoverse 2 sensor logs (``"av2"``),
+    the scenes / logs named from the lists of ``split_scheme`` (``official`` or ``disjoint``); returns the
+    exporter's summary (``root``, ``samples`` per split, ...).
 
     Raises:
         ValueError: no ``out``, an unknown format, a negative size, or nothing to export.
     """
+    from safemap_geo.data.real.splits import check_split_scheme
     from safemap_geo.data.synthroad.dataset import SynthRoad
 
     if out in (None, "", "???"):
@@ -48,6 +51,7 @@ def export_synthroad(
     if not datasets:
         raise ValueError("nothing to export: train_size and val_size are both 0")
     options = {"seed": int(pose_seed), "jpeg_quality": int(jpeg_quality), "overwrite": bool(overwrite)}
+    options["split_scheme"] = check_split_scheme(str(split_scheme))
     if fmt == "av2":
         from safemap_geo.data.real.export_av2 import export_av2
 

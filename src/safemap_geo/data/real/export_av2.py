@@ -1,6 +1,8 @@
 """SynthRoad written as Argoverse 2 sensor logs (``safemap-export format=av2``; pyarrow, the ``[av2]`` extra).
 
-Each SynthRoad sample becomes one log ``<out>/<split>/<log id>/`` at its own seeded city pose: the calibration
+Each SynthRoad sample becomes one log ``<out>/<split>/<log id>/`` at its own seeded city pose (the log ids
+are hashes, or with ``split_scheme="disjoint"`` the first ids of the split's disjoint list, so that scheme
+selects them): the calibration
 feathers, ``city_SE3_egovehicle.feather``, a ``map/log_map_archive_*.json`` built from the scene's geometry,
 and one JPEG per ring camera. The front centre camera is portrait as in Argoverse 2 (rendered with the
 landscape cameras' focal length at the transposed size); the other six keep the data set's image size.
@@ -31,6 +33,7 @@ from safemap_geo.data.map_gt import pose_matrix_2d
 from safemap_geo.data.real.argoverse2 import CAMERAS
 from safemap_geo.data.real.base import matrix_quaternion
 from safemap_geo.data.real.export_nuscenes import road_polygons
+from safemap_geo.data.real.splits import check_split_scheme, split_lists
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.geometry import CameraRig
@@ -166,6 +169,19 @@ def _log_id(seed: int, split: str, i: int) -> str:
     return f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}"
 
 
+def _listed_log_ids(split_scheme: str, sizes: dict[str, int]) -> dict[str, tuple[str, ...]]:
+    """The disjoint lists' log ids per split (empty for ``official``, whose ids are hashes); ValueError for a
+    split without a list or with more samples than it has ids."""
+    if check_split_scheme(split_scheme) == "official":
+        return {}
+    lists = split_lists("av2", split_scheme)
+    for split, n in sizes.items():
+        if split not in lists or n > len(lists[split]):
+            have = len(lists.get(split, ()))
+            raise ValueError(f"export: the {split_scheme} list of split {split!r} names {have} logs, not {n}")
+    return lists
+
+
 def _write_sensors(d: Path, images: list[np.ndarray], stamps: list[int], t0: int, quality: int) -> None:
     """The seven JPEGs at their stamps and the two lidar sweeps (the key one and one 100 ms later)."""
     for c, cam in enumerate(CAMERAS):
@@ -248,14 +264,17 @@ def export_av2(
     seed: int = 0,
     jpeg_quality: int = 95,
     overwrite: bool = False,
+    split_scheme: str = "official",
 ) -> dict:
-    """Write SynthRoad splits as Argoverse 2 sensor logs under ``out/<split>/`` (module docstring).
+    """Write SynthRoad splits as Argoverse 2 sensor logs under ``out/<split>/`` (module docstring); with
+    ``split_scheme="disjoint"`` sample ``i`` of a split is the log named by entry ``i`` of its disjoint list.
 
     Returns:
         ``{"root", "logs": {split: [log ids]}, "samples": {split: count}}``.
     """
     if not 1 <= int(jpeg_quality) <= 100:
         raise ValueError(f"export: jpeg_quality must be in [1, 100], got {jpeg_quality}")
+    names = _listed_log_ids(split_scheme, {k: len(v) for k, v in datasets.items()})
     root = Path(out)
     rng = np.random.default_rng(seed)
     summary: dict = {"root": str(root), "logs": {}, "samples": {}}
@@ -265,7 +284,7 @@ def export_av2(
         portrait = SceneRenderer(_portrait(ds.rig), **ds.render_options)
         summary["logs"][split], summary["samples"][split] = [], len(ds)
         for i in range(len(ds)):
-            log_id = _log_id(seed, split, i)
+            log_id = names[split][i] if names else _log_id(seed, split, i)
             yaw = float(rng.uniform(-math.pi, math.pi))
             _export_log(sdir / log_id, ds, i, portrait, _T0_NS + g * 1_000_000_000, yaw, g, jpeg_quality)
             g += 1

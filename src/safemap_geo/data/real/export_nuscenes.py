@@ -4,7 +4,9 @@
 (v1.3, location ``synthroad``) built from the scenes' road geometry, and the six key-frame JPEGs per sample.
 Each SynthRoad sample becomes a key frame placed at its own pose in the map (scenes 400 m apart, seeded
 yaw), in scenes named after the official split lists (``mini_train`` / ``mini_val`` for ``v1.0-mini``,
-``train`` / ``val`` for ``v1.0-trainval``), so the official splits select them. As in nuScenes, every camera
+``train`` / ``val`` for ``v1.0-trainval``), so the official splits select them; with
+``split_scheme="disjoint"`` they are named after the disjoint ``train`` / ``val`` lists instead, so that
+scheme selects them. As in nuScenes, every camera
 has its own ``sample_data`` ego pose (the vehicle moves a little between the key frame and each camera's
 exposure), and its ``calibrated_sensor`` is the camera relative to that pose; composing them
 (:mod:`~safemap_geo.data.real.nuscenes`) gives back SynthRoad's rig.
@@ -27,7 +29,7 @@ from shapely.geometry import LineString, MultiPolygon, Polygon
 
 from safemap_geo.data.map_gt import MapGeometry, pose_matrix_2d
 from safemap_geo.data.real.base import matrix_quaternion
-from safemap_geo.data.real.nuscenes import official_splits
+from safemap_geo.data.real.nuscenes import scheme_splits
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
 
@@ -178,6 +180,13 @@ class _MapWriter:
         self.layers["drivable_area"].append(drivable)
 
 
+def _scene_names(split_scheme: str, version: str, split: str) -> tuple[str, ...]:
+    """The scene names a split is exported under: the version's official list, or the disjoint one."""
+    if split_scheme == "official":
+        return scheme_splits(split_scheme)[_SPLIT_LISTS[version][split]]
+    return scheme_splits(split_scheme)[split]
+
+
 def _check_request(
     version: str, jpeg_quality: int, datasets: Mapping[str, SynthRoad], vdir: Path, overwrite: bool
 ):
@@ -325,6 +334,7 @@ def export_nuscenes(
     seed: int = 0,
     jpeg_quality: int = 95,
     overwrite: bool = False,
+    split_scheme: str = "official",
 ) -> dict:
     """Write SynthRoad splits as a nuScenes root at ``out`` (module docstring).
 
@@ -336,6 +346,8 @@ def export_nuscenes(
         seed: seed of the scene poses in the map.
         jpeg_quality: OpenCV JPEG quality (1..100).
         overwrite: replace an existing ``<out>/<version>``.
+        split_scheme: ``official`` (scene names from the version's official lists) or ``disjoint`` (from
+            the disjoint ``train`` / ``val`` lists).
 
     Returns:
         ``{"root", "version", "scenes": {split: [names]}, "samples": {split: count}}``.
@@ -358,7 +370,7 @@ def export_nuscenes(
             writer.calibs = _rig_rows(rig, writer.tables, writer.token)
         elif ds.rig.fingerprint() != rig.fingerprint():
             raise ValueError("export: every split must use the same rig and image size")
-        names = official_splits()[_SPLIT_LISTS[version][split]]
+        names = _scene_names(split_scheme, version, split)
         n = len(ds)
         per = max(1, math.ceil(n / len(names)))
         summary["scenes"][split], summary["samples"][split] = [], n

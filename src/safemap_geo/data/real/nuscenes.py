@@ -7,7 +7,9 @@ Layout (``root``)::
     <root>/samples/CAM_FRONT/*.jpg ...     the key-frame images
     <root>/maps/expansion/<location>.json  the map expansion, version >= 1.3 (a separate download)
 
-A sample is a key frame of a scene of the split (official scene lists, ``resources/nuscenes_splits.json``):
+A sample is a key frame of a scene of the split: the official scene lists
+(``resources/nuscenes_splits.json``) or, with ``split_scheme="disjoint"``, StreamMapNet's geographically
+disjoint ``train`` / ``val`` lists (``resources/nuscenes_splits_disjoint.json``, :mod:`.splits`);
 the six cameras in MapTR's order (CAM_FRONT, CAM_FRONT_RIGHT, CAM_FRONT_LEFT, CAM_BACK, CAM_BACK_LEFT,
 CAM_BACK_RIGHT), each camera's ``ego_T_cam`` composed through its own ``sample_data`` ego pose into the key
 frame's ego frame: ``inv(E_key) @ E_cam @ C_cam`` (quaternions w, x, y, z). ``E_key`` is the LIDAR_TOP key
@@ -18,11 +20,8 @@ outline of road segments + lanes).
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
-from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,7 @@ from safemap_geo.data.real.base import (
 )
 from safemap_geo.data.real.images import check_jpeg
 from safemap_geo.data.real.nuscenes_map import MAP_VERSION, load_map_expansion, read_json
+from safemap_geo.data.real.splits import check_split_scheme, split_lists
 
 __all__ = [
     "CAMERAS",
@@ -52,6 +52,7 @@ __all__ = [
     "load_map_expansion",
     "official_splits",
     "pose_matrix",
+    "scheme_splits",
 ]
 
 CAMERAS: tuple[str, ...] = (
@@ -66,12 +67,16 @@ TABLES: tuple[str, ...] = ("scene", "sample", "sample_data", "calibrated_sensor"
 VERSIONS: tuple[str, ...] = ("v1.0-trainval", "v1.0-mini", "v1.0-test")
 
 
-@lru_cache(maxsize=1)
 def official_splits() -> dict[str, tuple[str, ...]]:
     """The official scene lists: ``train`` (700), ``val`` (150), ``test`` (150), ``mini_train`` (8),
     ``mini_val`` (2)."""
-    text = resources.files("safemap_geo.data").joinpath("resources/nuscenes_splits.json").read_text()
-    return {k: tuple(v) for k, v in json.loads(text).items() if isinstance(v, list)}
+    return split_lists("nuscenes", "official")
+
+
+def scheme_splits(split_scheme: str = "official") -> dict[str, tuple[str, ...]]:
+    """The scene lists of a split scheme: :func:`official_splits`, or for ``disjoint`` StreamMapNet's
+    ``train`` (698) and ``val`` (148) (:mod:`~safemap_geo.data.real.splits`)."""
+    return split_lists("nuscenes", check_split_scheme(split_scheme))
 
 
 def _version_dir(root: Path, version: str) -> Path:
@@ -91,10 +96,13 @@ def load_tables(root: Path, version: str) -> dict[str, dict[str, dict]]:
     return {name: {r["token"]: r for r in read_json(vdir / f"{name}.json")} for name in TABLES}
 
 
-def _split_scenes(split: str) -> tuple[str, ...]:
-    splits = official_splits()
+def _split_scenes(split: str, split_scheme: str = "official") -> tuple[str, ...]:
+    splits = scheme_splits(split_scheme)
     if split not in splits:
-        raise ValueError(f"nuScenes: unknown split {split!r}; valid splits are {sorted(splits)}")
+        raise ValueError(
+            f"nuScenes: unknown split {split!r} for split_scheme {split_scheme!r}; valid splits are "
+            f"{sorted(splits)}"
+        )
     return splits[split]
 
 
@@ -152,8 +160,9 @@ def build_nuscenes_index(
     cameras: Sequence[str] = CAMERAS,
     window=WINDOW,
     skip_missing: bool = False,
+    split_scheme: str = "official",
 ) -> dict:
-    """Scan a nuScenes root: one record per key frame of the split's scenes (see
+    """Scan a nuScenes root: one record per key frame of the split's scenes (of ``split_scheme``; see
     :mod:`safemap_geo.data.real.base`).
 
     Raises:
@@ -163,14 +172,15 @@ def build_nuscenes_index(
             sample (or scene) and are counted in ``dropped`` instead.
     """
     root = Path(root)
-    names = set(_split_scenes(split))
+    names = set(_split_scenes(split, split_scheme))
     tables = load_tables(root, version)
     _check_cameras(tables, cameras, root / version)
     frames, dangling = _key_frames(tables)
     chosen = sorted((s for s in tables["scene"].values() if s["name"] in names), key=lambda s: s["name"])
     if not chosen:
         raise ValueError(
-            f"nuScenes: {root / version} holds none of the {len(names)} scenes of split {split!r}"
+            f"nuScenes: {root / version} holds none of the {len(names)} scenes of split {split!r} "
+            f"({split_scheme} scheme)"
         )
     drops, samples, maps = Drops(skip_missing), [], {}
     for scene in progress(chosen, f"nuScenes {version} {split}"):
@@ -285,7 +295,8 @@ class NuScenes(RealDataset):
 
     Args:
         root: the nuScenes root.
-        split: ``train``, ``val``, ``test``, ``mini_train`` or ``mini_val`` (official scene lists).
+        split: ``train``, ``val``, ``test``, ``mini_train`` or ``mini_val`` (official scene lists); with
+            ``split_scheme="disjoint"`` ``train`` or ``val`` (StreamMapNet's lists).
         version: ``v1.0-trainval``, ``v1.0-mini`` or ``v1.0-test``.
         image_size: (H, W) of the returned images.
         cameras: camera channels in rig order.
@@ -294,6 +305,7 @@ class NuScenes(RealDataset):
             raising; a view that fails to decode later is marked missing.
         size: first N samples only.
         window: the GT window.
+        split_scheme: ``official`` or ``disjoint`` (:mod:`~safemap_geo.data.real.splits`).
     """
 
     check_split = staticmethod(_split_scenes)
@@ -309,15 +321,16 @@ class NuScenes(RealDataset):
         skip_missing: bool = False,
         size: int | None = None,
         window=WINDOW,
+        split_scheme: str = "official",
     ) -> None:
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
-        _split_scenes(split)
+        _split_scenes(split, split_scheme)
         index = load_or_build_index(
             cache_dir,
-            index_key("nuscenes", root, split, cameras, window, skip_missing, version=version),
+            index_key("nuscenes", root, split, cameras, window, skip_missing, split_scheme, version=version),
             _index_sources(root, version),
-            lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing),
+            lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing, split_scheme),
         )
         super().__init__(root, index, image_size, pad=False, skip_missing=skip_missing, size=size)
 
@@ -328,8 +341,8 @@ class NuScenesDataModule(RealDataModule):
     Args:
         root: the nuScenes root.
         version: ``v1.0-trainval``, ``v1.0-mini`` or ``v1.0-test``.
-        **kwargs: :class:`~safemap_geo.data.real.base.RealDataModule` options; the splits are official split
-            names (``train``, ``val``, ``mini_train``, ...).
+        **kwargs: :class:`~safemap_geo.data.real.base.RealDataModule` options; the splits are split names
+            of the scheme (official: ``train``, ``val``, ``mini_train``, ...; disjoint: ``train``, ``val``).
     """
 
     dataset_class = NuScenes
