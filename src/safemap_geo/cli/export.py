@@ -6,10 +6,13 @@ Examples::
     safemap-export out=/data/synthroad-nuscenes                 # a nuScenes v1.0-mini root
     safemap-export out=DIR train_size=16 val_size=4 image_size=[450,800]
     safemap-export format=av2 rig=argoverse2 out=DIR image_size=[775,1024]   # Argoverse 2 sensor logs
+    safemap-export out=DIR split_scheme=disjoint   # scenes named from the disjoint lists
 
 The result reads back with ``safemap-train data=nuscenes data.root=DIR data.version=v1.0-mini
 data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val`` (an AV2 export with
-``safemap-train data=av2 data.root=DIR``), and with other toolkits that read the formats.
+``safemap-train data=av2 data.root=DIR``; a ``split_scheme=disjoint`` export with
+``data.split_scheme=disjoint`` and the ``train`` / ``val`` splits), and with other toolkits that read the
+formats.
 """
 
 from __future__ import annotations

@@ -129,8 +129,16 @@ def test_nuscenes_disjoint_split_loads_from_an_export_and_keeps_val_away_from_tr
     assert len(list((tmp_path / "index").glob("nuscenes-train-*.json"))) == 1
 
 
-def test_check_data_checks_the_schemes_scenes(nuscenes_disjoint):
+def test_check_data_checks_the_schemes_scenes(nuscenes_disjoint, capsys):
+    from safemap_geo.cli.check_data import main
+
     root, _ = nuscenes_disjoint
+    args = ["data=nuscenes", f"data.root={root}", "data.version=v1.0-mini", "data.split_scheme=disjoint"]
+    assert main(args) == 1
+    out = capsys.readouterr().out
+    assert "split train (disjoint): 695 of 698 scenes" in out and "split val (disjoint): 146 of 148" in out
+    assert main([*args[:-1], "data.split_scheme=geo"]) == 2
+    assert "error: unknown split_scheme 'geo'" in capsys.readouterr().err
     problems = check_nuscenes_root(root, "v1.0-mini", ["train", "val"], "disjoint")
     assert len(problems) == 2 and problems[0].startswith(
         "split train (disjoint): 695 of 698 scenes are not in"

@@ -27,6 +27,11 @@ def _json(path: Path, problems: list[str]):
         return None
 
 
+def _split_name(split: str, split_scheme: str) -> str:
+    """``split``, followed by its scheme when that is not ``official``."""
+    return split if split_scheme == "official" else f"{split} ({split_scheme})"
+
+
 def _nuscenes_maps(root: Path, logs: list, problems: list[str]) -> None:
     from safemap_geo.data.real.nuscenes_map import MAP_VERSION, map_version
 
@@ -86,7 +91,8 @@ def check_nuscenes_root(
         absent = [s for s in known[split] if s not in scenes]
         if scenes and absent:
             problems.append(
-                f"split {split} ({split_scheme}): {len(absent)} of {len(known[split])} scenes are not in "
+                f"split {_split_name(split, split_scheme)}: {len(absent)} of {len(known[split])} scenes are "
+                f"not in "
                 f"{tables / 'scene.json'} (first: {absent[0]}); is {version} the version of this split?"
             )
     return problems
@@ -126,7 +132,8 @@ def _av2_split_logs(root: Path, split: str, split_scheme: str, problems: list[st
     logs, missing = find_logs(root, ids, SPLITS)
     if missing:
         problems.append(
-            f"split {split} ({split_scheme}): {len(missing)} of {len(ids)} listed logs are in none of "
+            f"split {_split_name(split, split_scheme)}: {len(missing)} of {len(ids)} listed logs are in "
+            f"none of "
             f"{root}/{{{','.join(SPLITS)}}}/ (first: {missing[0]})"
         )
     return logs
