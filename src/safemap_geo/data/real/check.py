@@ -92,8 +92,8 @@ def check_nuscenes_root(
         if scenes and absent:
             problems.append(
                 f"split {_split_name(split, split_scheme)}: {len(absent)} of {len(known[split])} scenes are "
-                f"not in "
-                f"{tables / 'scene.json'} (first: {absent[0]}); is {version} the version of this split?"
+                f"not in {tables / 'scene.json'} (first: {absent[0]}); is {version} the version of this "
+                "split?"
             )
     return problems
 
@@ -133,8 +133,7 @@ def _av2_split_logs(root: Path, split: str, split_scheme: str, problems: list[st
     if missing:
         problems.append(
             f"split {_split_name(split, split_scheme)}: {len(missing)} of {len(ids)} listed logs are in "
-            f"none of "
-            f"{root}/{{{','.join(SPLITS)}}}/ (first: {missing[0]})"
+            f"none of {root}/{{{','.join(SPLITS)}}}/ (first: {missing[0]})"
         )
     return logs
 

@@ -2,10 +2,10 @@
 
 Each SynthRoad sample becomes one log ``<out>/<split>/<log id>/`` at its own seeded city pose (the log ids
 are hashes, or with ``split_scheme="disjoint"`` the first ids of the split's disjoint list, so that scheme
-selects them): the calibration
-feathers, ``city_SE3_egovehicle.feather``, a ``map/log_map_archive_*.json`` built from the scene's geometry,
-and one JPEG per ring camera. The front centre camera is portrait as in Argoverse 2 (rendered with the
-landscape cameras' focal length at the transposed size); the other six keep the data set's image size.
+selects them): the calibration feathers, ``city_SE3_egovehicle.feather``, a ``map/log_map_archive_*.json``
+built from the scene's geometry, and one JPEG per ring camera. The front centre camera is portrait as in
+Argoverse 2 (rendered with the landscape cameras' focal length at the transposed size); the other six keep
+the data set's image size.
 The log has two lidar sweeps: the key sweep, whose seven images lie 0-18 ms after it, and one 100 ms later
 without images (the loader drops and counts it). As in a real log, each image has its own ego pose (the
 vehicle drifts a few centimetres between the sweep and the exposure) and the camera extrinsics are relative
