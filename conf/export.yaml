@@ -4,6 +4,8 @@
 #   safemap-export format=av2 rig=argoverse2 out=DIR image_size=[775,1024]
 defaults:
   - _self_
+  # the camera rig group (conf/rig/): rig=argoverse2 selects the Argoverse 2 preset (only its preset is read)
+  - rig: nuscenes
   - paths: default
   - hydra: default
   - optional local: default
@@ -27,6 +29,5 @@ pose_seed: 0
 # rendered (and written) image size (H, W); nuScenes' own is [900, 1600], Argoverse 2's [1550, 2048]
 # (its front centre camera is written portrait, transposed)
 image_size: [900, 1600]
-rig: nuscenes
 jpeg_quality: 95
 overwrite: false

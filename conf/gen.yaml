@@ -4,6 +4,8 @@
 #   safemap-gen image_size=[128,224] rig=argoverse2 corruptions=[fog,snow] severities=[hard]
 defaults:
   - _self_
+  # the camera rig group (conf/rig/): rig=argoverse2 selects the Argoverse 2 preset (only its preset is read)
+  - rig: nuscenes
   - paths: default
   - hydra: default
   - optional local: default
@@ -15,8 +17,6 @@ split: val
 num_samples: 4
 start_index: 0
 image_size: [192, 352]
-# a rig preset: nuscenes or argoverse2
-rig: nuscenes
 # SynthRoad appearance knobs
 occluders: true
 texture_strength: 1.0

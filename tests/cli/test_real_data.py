@@ -55,11 +55,13 @@ def test_export_train_and_evaluate_on_a_nuscenes_root(tmp_path, run_cli, tiny_tr
 
 
 def test_export_user_errors_are_one_line(tmp_path, capsys):
-    from omegaconf import OmegaConf
+    from hydra import compose, initialize_config_dir
 
     from safemap_geo.cli import export as cli
 
-    cfg = OmegaConf.load(cli.config_dir() / "export.yaml")
+    with initialize_config_dir(config_dir=str(cli.config_dir()), version_base="1.3"):
+        cfg = compose("export", overrides=["rig=argoverse2"])
+    assert cfg.rig.preset == "argoverse2"  # the rig group, as on the command line
     cfg.out, cfg.format = str(tmp_path), "waymo"
     with pytest.raises(ValueError, match=r"format must be one of \['nuscenes', 'av2'\]"):
         cli.export(cfg)

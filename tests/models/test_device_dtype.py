@@ -80,13 +80,19 @@ def test_bfloat16_weights_forward_backward(tiny_model, kind):
 
 
 @pytest.mark.parametrize("kind", ["baseline", "safemap"])
-def test_meta_device_forward(tiny_model, kind):
+def test_meta_device_forward(tiny_model, kind, monkeypatch):
     """Model and batch on ``meta``: any tensor made without its inputs' device fails here.
 
     The eager ``forward`` checks its inputs (NaN / inf, a view per sample) and G-PVR picks panorama layouts
     from the mask, which need values on the host; what runs on every device without them is the static
     inference graph (backbone, lifting, G-PVR, decoder) and the eager stages that take no decision on values.
+    The graph's gather of the present views has a data-dependent size (``torch.nonzero``), which ``meta``
+    cannot give: here the CNN runs on every view, as the graph's naive-masking path does (the gather itself
+    is checked against eager on the CPU by the export parity tests).
     """
+    from safemap_geo.deploy import graph as graph_module
+
+    monkeypatch.setattr(graph_module, "available_pv", lambda m, images, mask: m.extract_pv(images, mask))
     model = tiny_model(kind).eval()
     graph = MapExportGraph(model).to("meta")  # the model moves with it
     images, mask = _batch(device="meta")

@@ -35,9 +35,10 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     returns the exporter's summary."""
     from safemap_geo.data.real.export import export_synthroad
 
-    keys = ("train_size", "val_size", "seed", "rig", "image_size", "version", "pose_seed", "jpeg_quality")
+    keys = ("train_size", "val_size", "seed", "image_size", "version", "pose_seed", "jpeg_quality")
     keys += ("split_scheme",)
     options = {k: cfg[k] for k in keys if k in cfg}
+    options["rig"] = str(cfg.rig.preset)
     summary = export_synthroad(cfg.get("out"), cfg.format, overwrite=bool(cfg.get("overwrite")), **options)
     if cfg.format == "av2":
         samples = ", ".join(f"{k} {v} logs" for k, v in summary["samples"].items())

@@ -52,7 +52,7 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
         str(cfg.split),
         size,
         seed=int(cfg.seed),
-        rig=str(cfg.rig),
+        rig=str(cfg.rig.preset),
         image_size=tuple(int(v) for v in cfg.image_size),
         occluders=bool(cfg.occluders),
         texture_strength=float(cfg.texture_strength),
@@ -77,7 +77,7 @@ def generate(cfg: DictConfig) -> dict[str, Any]:
         clean = ds[ci]["images"]
         from safemap_geo.lit.factories import native_image_size
 
-        native = native_image_size(str(cfg.rig))
+        native = native_image_size(str(cfg.rig.preset))
         results = {
             (str(n), str(s)): corrupt(
                 clean,
