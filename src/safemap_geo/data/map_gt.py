@@ -188,7 +188,7 @@ def _ego_mover(city_T_ego: np.ndarray, full_pose: bool):
     if not full_pose:
         # ego = R^T (p - t): [a, b, d, e, xoff, yoff] of shapely's 2D affine transform
         params = [c, s, -s, c, -(c * x + s * y), s * x - c * y]
-        return (lambda g: affinity.affine_transform(g, params)), footprint
+        return (lambda g: shapely.force_2d(affinity.affine_transform(g, params))), footprint
     if T.shape != (4, 4):
         raise ValueError("the full 3-D pose needs a (4, 4) city_T_ego")
     M = np.linalg.inv(T)
