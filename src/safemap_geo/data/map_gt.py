@@ -166,15 +166,19 @@ class GTRules:
             Argoverse 2 keeps each crossing on its own, as StreamMapNet's AV2 extractor.
         clean_dividers: the lane-graph divider clean-up of :mod:`~safemap_geo.data.map_cleanup` (Argoverse
             2: repeated lines, lines on a road boundary, pieces meeting end to start).
+        clip_drivable_first: clip each drivable polygon to the window before their union (Argoverse 2, as
+            StreamMapNet's AV2 extractor) instead of clipping the union: the same outline, but a boundary
+            that closes inside the window starts at the vertex StreamMapNet's starts at.
     """
 
     full_pose: bool = False
     merge_crossings: bool = True
     clean_dividers: bool = False
+    clip_drivable_first: bool = False
 
 
 NUSCENES_RULES = GTRules()
-AV2_RULES = GTRules(full_pose=True, merge_crossings=False, clean_dividers=True)
+AV2_RULES = GTRules(full_pose=True, merge_crossings=False, clean_dividers=True, clip_drivable_first=True)
 _QUERY_MARGIN_M = 5.0  # the window's map-frame footprint is widened by this for a tilted pose
 
 
@@ -263,13 +267,18 @@ def _crossings(geometry, to_ego, footprint, win, merge: bool) -> list[Polygon]:
     return merge_parallel_crossings(crossings) if merge else crossings
 
 
-def _boundaries(geometry, to_ego, footprint, window, shrink: float) -> list[np.ndarray]:
-    """Every boundary piece (no length limit): the outline of the drivable union cut by the shrunk window."""
+def _boundaries(geometry, to_ego, footprint, window, shrink: float, clip_first: bool) -> list[np.ndarray]:
+    """Every boundary piece (no length limit): the outline of the drivable union cut by the shrunk window
+    (the polygons clipped to the window before the union with ``clip_first``, else the union clipped)."""
     drivable = [shapely.make_valid(to_ego(p)) for p in geometry.near("drivable", footprint)]
     if not drivable:
         return []
     (x0, x1), (y0, y1) = window
-    area = shapely.union_all(drivable).intersection(window_box(window))
+    win = window_box(window)
+    if clip_first:
+        area = shapely.union_all([p.intersection(win) for p in drivable])
+    else:
+        area = shapely.union_all(drivable).intersection(win)
     inner = ((x0 + shrink, x1 - shrink), (y0 + shrink, y1 - shrink))
     return [line for poly in _polygons(area) for line in polygon_rings(poly, inner, 0.0)]
 
@@ -308,7 +317,7 @@ def map_instances(
     if rules.full_pose:
         footprint = footprint.buffer(_QUERY_MARGIN_M)
     dividers = _dividers(geometry, to_ego, footprint, win)
-    boundaries = _boundaries(geometry, to_ego, footprint, window, shrink)
+    boundaries = _boundaries(geometry, to_ego, footprint, window, shrink, rules.clip_drivable_first)
     if rules.clean_dividers:
         dividers = clean_dividers(dividers, [LineString(b) for b in boundaries])
     polys = _crossings(geometry, to_ego, footprint, win, rules.merge_crossings)

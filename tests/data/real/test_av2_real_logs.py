@@ -1,7 +1,7 @@
 """Argoverse 2 GT on a real log's map (``tests/data/real/av2_logs``: the map archive and four
 ``city_SE3_egovehicle`` rows of log adcf7d18-0510-35b0-a2fa-b4cea13a6d76, from the av2-api test data,
-CC BY-NC-SA 4.0, see the NOTICE there) at the log's four real poses and at two poses placed on its lanes
-(the log drives past no painted line on the road edge; these two see some).
+CC BY-NC-SA 4.0, see the NOTICE there) at the log's four real poses and at three poses placed on its lanes
+(the log drives past no painted line on the road edge and no island; these poses see some).
 
 The checks are computed here from the raw JSON and the raw pose rows (numpy and shapely only): every GT
 point lies on the map geometry it comes from, moved by the full 3-D pose; the window holds every point; no
@@ -38,7 +38,11 @@ EXPECTED = {
     "t=315973173842441186": (8, 4, 4, 2),
     "lane 42806873": (6, 3, 6, 0),
     "lane 42806338": (3, 3, 6, 0),
+    "lane 42812494": (4, 2, 4, 2),
 }
+# the boundary closing inside the window at "lane 42812494" (an island's outline) starts here in
+# StreamMapNet's extractor
+RING_POSE, RING_START = "lane 42812494", (10.81076922, 7.1754509)
 
 
 def _quat_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
@@ -206,6 +210,18 @@ def test_real_map_holds_what_the_clean_up_removes():
         if name.startswith("lane "):
             on_edge.append(max(_near_fraction(a, b) for a in raw for b in _gt(T)[2]))
     assert max(on_edge) > 0.9
+
+
+def test_real_log_closed_boundary_starts_where_streammapnet_starts_it():
+    T = POSES[RING_POSE]
+    closed = [b for b in _gt(T)[2] if np.allclose(b[0], b[-1])]
+    assert len(closed) == 1
+    assert np.hypot(*(closed[0][0] - RING_START)) < ON
+    island = Polygon(closed[0])
+    # a hole of the drivable area: counter-clockwise (drivable area on its right), its inside drivable nowhere
+    assert island.exterior.is_ccw
+    inside = island.representative_point()
+    assert not any(Polygon(a.coords).contains(inside) for a in _map_lines(T)["areas"])
 
 
 @pytest.mark.parametrize("stamp", sorted(EXPECTED))
