@@ -18,13 +18,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="safemap-gpvr-figure", description=__doc__.splitlines()[0])
     parser.add_argument("--missing", default="CAM_FRONT")
     parser.add_argument("--out", default="runs/demo/gpvr_reference_points.png")
-    parser.add_argument("--image-size", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
+    parser.add_argument(
+        "--image-size", type=int, nargs=2, default=None, metavar=("H", "W"), help="default: SynthRoad's"
+    )
     args = parser.parse_args(argv)
     from safemap_geo.cli.errors import user_errors
     from safemap_geo.lit.gpvr_figure import reference_point_figure
 
     with user_errors():
-        fig = reference_point_figure(args.missing, tuple(args.image_size))
+        size = {} if args.image_size is None else {"image_size": tuple(args.image_size)}
+        fig = reference_point_figure(args.missing, **size)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

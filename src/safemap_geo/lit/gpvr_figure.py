@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import matplotlib.pyplot as plt
 
-from safemap_geo.data import SynthRoad
+from safemap_geo.data import DEFAULT_IMAGE_SIZE, SynthRoad
 from safemap_geo.models.panorama import build_panorama, panorama_layout
 from safemap_geo.models.safemap import pv_feature_size
 from safemap_geo.models.samplers import ImageSampler, RaySampler
@@ -32,7 +32,7 @@ def _segments(layout, names: Sequence[str]) -> list[tuple[str, float, float]]:
 
 def reference_point_figure(
     missing: str = "CAM_FRONT",
-    image_size=(128, 352),
+    image_size=DEFAULT_IMAGE_SIZE,
     stride: int = 16,
     num_points: int = 8,
     sigma: float = 3.0,
