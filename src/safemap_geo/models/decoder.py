@@ -25,6 +25,7 @@ from torch import nn
 
 from safemap_geo.geometry import BevGrid
 from safemap_geo.models.attention import DeformableAttention
+from safemap_geo.models.one_to_many import group_mask
 
 __all__ = ["DecoupledSelfAttention", "MapDecoder", "MapDecoderLayer", "inverse_sigmoid"]
 
@@ -44,7 +45,9 @@ class DecoupledSelfAttention(nn.Module):
     tokens), the update added to every point of the instance. Intra-instance attention: over the P points of
     each instance (B * V sequences of P tokens).
 
-    ``forward(x (B, V, P, C), pos (B | 1, V, P, C)) -> (B, V, P, C)``; ``pos`` is added to queries and keys.
+    ``forward(x (B, V, P, C), pos (B | 1, V, P, C), inter_mask=None) -> (B, V, P, C)``; ``pos`` is added to
+    queries and keys; ``inter_mask`` (V, V) bool, True where instance i may not attend to instance j (the
+    query groups of one-to-many training).
     """
 
     def __init__(self, d_model: int, num_heads: int, dropout: float = 0.0, inter: str = "mean") -> None:
@@ -56,16 +59,19 @@ class DecoupledSelfAttention(nn.Module):
         self.intra = nn.MultiheadAttention(d_model, num_heads, dropout=dropout, batch_first=True)
         self.norm_inter, self.norm_intra = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, pos: torch.Tensor, inter_mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         b, v, p, c = x.shape
         pos = pos.expand(b, v, p, c)
         if self.inter_mode == "mean":
             t, tp = x.mean(2), (x + pos).mean(2)  # (B, V, C)
-            x = self.norm_inter(x + self.inter(tp, tp, t, need_weights=False)[0][:, :, None])
+            upd = self.inter(tp, tp, t, need_weights=False, attn_mask=inter_mask)[0]
+            x = self.norm_inter(x + upd[:, :, None])
         else:
             t = x.transpose(1, 2).reshape(b * p, v, c)
             tp = t + pos.transpose(1, 2).reshape(b * p, v, c)
-            t = self.norm_inter(t + self.inter(tp, tp, t, need_weights=False)[0])
+            t = self.norm_inter(t + self.inter(tp, tp, t, need_weights=False, attn_mask=inter_mask)[0])
             x = t.reshape(b, p, v, c).transpose(1, 2)
         t = x.reshape(b * v, p, c)
         tp = (x + pos).reshape(b * v, p, c)
@@ -103,13 +109,18 @@ class MapDecoderLayer(nn.Module):
         self.dropout = nn.Dropout(dropout)
 
     def forward(
-        self, x: torch.Tensor, pos: torch.Tensor, ref_grid: torch.Tensor, value: torch.Tensor
+        self,
+        x: torch.Tensor,
+        pos: torch.Tensor,
+        ref_grid: torch.Tensor,
+        value: torch.Tensor,
+        inter_mask: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """``x`` may have batch 1 (queries shared by every sample, as before the first layer); the result has
-        B."""
+        B. ``inter_mask``: see :class:`DecoupledSelfAttention`."""
         bx, v, p, c = x.shape
         b = value.shape[0]
-        x = self.self_attn(x, pos)
+        x = self.self_attn(x, pos, inter_mask)
         q = x.reshape(bx, v * p, c)
         q = self.norm_cross(q + self.dropout(self.cross_attn(q, ref_grid, value, pos.reshape(-1, v * p, c))))
         q = self.norm_ffn(q + self.dropout(self.ffn(q)))
@@ -140,9 +151,13 @@ class MapDecoder(nn.Module):
         dropout: in attention and FFN.
         inter_attention: ``"mean"`` | ``"points"``, see :class:`DecoupledSelfAttention`.
         prior_prob: initial class probability (class-head bias = -log((1 - p) / p)).
+        num_extra: E extra one-to-many queries (:mod:`~safemap_geo.models.one_to_many`), run in training
+            only, in their own attention group.
 
     ``forward(bev (B, Cb, Hb, Wb)) -> list`` of L dicts ``{"pred_logits": (B, V, C), "pred_points":
-    (B, V, P, 2)}`` (points normalised (x_n, y_n) in (0, 1)), first layer first.
+    (B, V, P, 2)}`` (points normalised (x_n, y_n) in (0, 1)), first layer first. In training with
+    ``num_extra > 0`` every dict also has ``"one2many": {"pred_logits": (B, E, C), "pred_points":
+    (B, E, P, 2)}``.
     """
 
     def __init__(
@@ -160,11 +175,15 @@ class MapDecoder(nn.Module):
         dropout: float = 0.0,
         inter_attention: str = "mean",
         prior_prob: float = 0.01,
+        num_extra: int = 0,
     ) -> None:
         super().__init__()
         self.grid = grid
         self.num_classes, self.num_vec, self.num_pts, self.d_model = num_classes, num_vec, num_pts, d_model
+        self.num_extra = int(num_extra)
         self.instance_embedding = nn.Embedding(num_vec, 2 * d_model)
+        # a table of its own: the one-to-one queries, and the exported graph, are those of a decoder without it
+        self.extra_embedding = nn.Embedding(self.num_extra, 2 * d_model) if self.num_extra > 0 else None
         self.pts_embedding = nn.Embedding(num_pts, 2 * d_model)
         self.reference = nn.Linear(d_model, 2)
         self.value_proj = nn.Conv2d(bev_channels, d_model, 1)
@@ -187,24 +206,37 @@ class MapDecoder(nn.Module):
         nn.init.xavier_uniform_(self.reference.weight)
         nn.init.zeros_(self.reference.bias)
 
-    def queries(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def queries(self, extra: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(query (1, V, P, C), pos (1, V, P, C), ref (1, V, P, 2))`` before the first layer (shared by all
-        samples)."""
-        emb = self.instance_embedding.weight[:, None] + self.pts_embedding.weight[None]  # (V, P, 2C)
+        samples); with ``extra`` the E one-to-many queries follow the V one-to-one ones (V + E rows)."""
+        instances = self.instance_embedding.weight
+        if extra:
+            instances = torch.cat([instances, self.extra_embedding.weight])
+        emb = instances[:, None] + self.pts_embedding.weight[None]  # (V, P, 2C)
         pos, query = emb[None].split(self.d_model, dim=-1)
         return query, pos, self.reference(pos).sigmoid()
 
     def forward(self, bev: torch.Tensor) -> list[dict[str, torch.Tensor]]:
         # Until the first cross-attention the queries are the same for every sample: the first layer's
         # self-attention, sampling offsets and weights run once (batch 1) and broadcast.
-        x, pos, ref = self.queries()
+        extra = self.training and self.extra_embedding is not None
+        x, pos, ref = self.queries(extra)
+        mask = group_mask(self.num_vec, self.num_extra, bev.device) if extra else None
         value = self.value_proj(bev)
         outputs = []
         for layer, cls_head, reg_head in zip(self.layers, self.cls_heads, self.reg_heads):
             ref_grid = self.grid.normalized_to_grid_sample(ref).reshape(ref.shape[0], -1, 2)
-            x = layer(x, pos, ref_grid, value)
+            x = layer(x, pos, ref_grid, value, mask)
             points = (inverse_sigmoid(ref) + reg_head(x)).sigmoid()
             logits = cls_head(x.mean(2))
-            outputs.append({"pred_logits": logits, "pred_points": points})
             ref = points.detach()
+            out = {"pred_logits": logits, "pred_points": points}
+            if extra:  # split in training only: in evaluation the graph is that of a decoder without extras
+                v = self.num_vec
+                out = {
+                    "pred_logits": logits[:, :v],
+                    "pred_points": points[:, :v],
+                    "one2many": {"pred_logits": logits[:, v:], "pred_points": points[:, v:]},
+                }
+            outputs.append(out)
         return outputs

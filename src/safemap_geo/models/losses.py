@@ -16,6 +16,7 @@ from torch import nn
 
 from safemap_geo.geometry import BevGrid
 from safemap_geo.models.matcher import HungarianMatcher
+from safemap_geo.models.one_to_many import repeat_targets
 
 __all__ = ["MapCriterion", "sigmoid_focal_loss"]
 
@@ -38,8 +39,10 @@ class MapCriterion(nn.Module):
 
     ``forward(outputs, targets) -> dict`` of **already weighted** scalar tensors: ``loss_cls``, ``loss_pts``,
     ``loss_dir`` for the last layer, ``d{i}.loss_cls`` ... for ``outputs["aux_outputs"][i]``, ``loss_seg``
-    when ``weight_seg > 0``, every entry of ``outputs["aux_losses"]`` (already weighted by the model), and
-    ``loss`` = the sum of all of them. ``targets`` are the dicts of :func:`build_targets`.
+    when ``weight_seg > 0``, every entry of ``outputs["aux_losses"]`` (already weighted by the model), the
+    one-to-many group's terms ``o2m.loss_cls`` ... (last layer) and ``o2m.d{i}.loss_cls`` ... when the outputs
+    have ``one2many`` (each GT repeated ``k`` times, times ``weight``; normalised by the repeated GT count),
+    and ``loss`` = the sum of all of them. ``targets`` are the dicts of :func:`build_targets`.
 
     Args:
         num_classes: C.
@@ -144,9 +147,26 @@ class MapCriterion(nn.Module):
             losses["loss_seg"] = self.weight_seg * F.binary_cross_entropy_with_logits(
                 seg_logits, seg_target, pos_weight=pos_weight
             )
+        losses.update(self.one_to_many_losses(outputs.get("one2many"), targets, num_gt))
         for key, value in outputs.get("aux_losses", {}).items():
             losses[key] = value
         losses["loss"] = torch.stack(list(losses.values())).sum()
+        return losses
+
+    def one_to_many_losses(
+        self, one2many: dict | None, targets: list[dict[str, torch.Tensor]], num_gt: float
+    ) -> dict[str, torch.Tensor]:
+        """The one-to-many group's weighted terms (``{}`` without it): its layers against the GT repeated
+        ``k`` times."""
+        if one2many is None or one2many["weight"] <= 0:
+            return {}
+        k, weight, layers = int(one2many["k"]), float(one2many["weight"]), one2many["layers"]
+        repeated = repeat_targets(targets, k)
+        losses = {}
+        for i, layer in enumerate(layers):
+            prefix = "o2m." if i == len(layers) - 1 else f"o2m.d{i}."
+            terms = self.layer_losses(layer["pred_logits"], layer["pred_points"], repeated, num_gt * k)
+            losses.update({prefix + key: weight * value for key, value in terms.items()})
         return losses
 
     def extra_repr(self) -> str:

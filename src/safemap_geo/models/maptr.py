@@ -8,8 +8,8 @@ to the map window, for every decoder layer. The three stages are separate method
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 import torch
 from torch import nn
@@ -21,11 +21,14 @@ from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
 from safemap_geo.models.decoder import MapDecoder
+from safemap_geo.models.one_to_many import OneToMany
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs
 
-__all__ = ["MASKING_STYLES", "MapTRLite", "PreviousFrame", "validate_inputs"]
+__all__ = ["MASKING_STYLES", "TRAINING_ONLY_PREFIXES", "MapTRLite", "PreviousFrame", "validate_inputs"]
 
 MASKING_STYLES = ("informed", "naive")
+#: state-dict prefixes of the parameters only training reads (evaluation and export never do)
+TRAINING_ONLY_PREFIXES = ("decoder.extra_embedding.",)
 
 
 class PreviousFrame(NamedTuple):
@@ -96,12 +99,17 @@ class MapTRLite(nn.Module):
             (:class:`~safemap_geo.models.temporal.BEVTemporalFusion`), when ``forward`` gets ``prev``.
         temporal_frame: which previous key frame the temporal modules read (1 = t-1, 4 = t-4 with
             ``data.sequence.frames >= 4``).
+        one_to_many: hybrid one-to-many matching in training, ``{queries, k, weight}``
+            (:class:`~safemap_geo.models.one_to_many.OneToMany`; None or ``queries: 0``: off). Evaluation and
+            export read the one-to-one queries alone.
 
     ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None, intrinsics (B, N, 3, 3) | None,
     ego_T_cam (B, N, 4, 4) | None, prev=None) -> dict`` with ``pred_logits``
     (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
     layers' ``{pred_logits, pred_points}``, first layer first), ``bev`` (B, Cb, Hb, Wb), ``bev_seg``
-    (B, C, Hb, Wb) logits when ``bev_seg``, and ``aux_losses`` ({} here). Views marked False are zeroed before
+    (B, C, Hb, Wb) logits when ``bev_seg``, ``aux_losses`` ({} here), and in training with ``one_to_many``,
+    ``one2many``: ``{"layers": [{pred_logits (B, E, C), pred_points (B, E, P, 2)}] first layer first, "k",
+    "weight"}``. Views marked False are zeroed before
     the backbone and never read by the lifting (``informed``) or lifted as black images (``naive``). With
     ``intrinsics`` and ``ego_T_cam`` (for images of ``rig.image_size``) every sample is lifted with its own
     calibration (see :mod:`~safemap_geo.models.calibration`); without, with the rig's. ``prev``
@@ -137,9 +145,11 @@ class MapTRLite(nn.Module):
         masking_style: str = "informed",
         temporal_fusion: bool = False,
         temporal_frame: int = 1,
+        one_to_many: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         check_rig_grid(rig, grid)
+        self.one_to_many = OneToMany.parse(one_to_many)
         if masking_style not in MASKING_STYLES:
             raise ValueError(f"masking_style must be one of {list(MASKING_STYLES)}, got {masking_style!r}")
         if (
@@ -173,6 +183,7 @@ class MapTRLite(nn.Module):
             bev_channels,
             dropout,
             inter_attention,
+            num_extra=self.one_to_many.queries,
         )
         # a 1x1 head (MapTRv2 uses 3x3 + 1x1): the BEV U-Net already has the context, and a linear read-out
         # asks the BEV features themselves to separate the classes; cheap at 100 x 50
@@ -272,6 +283,7 @@ class MapTRLite(nn.Module):
     def decode(self, bev: torch.Tensor) -> dict:
         """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
         layers = self.decoder(bev)
+        extra = [layer.pop("one2many") for layer in layers if "one2many" in layer]
         out = {
             "pred_logits": layers[-1]["pred_logits"],
             "pred_points": layers[-1]["pred_points"],
@@ -279,6 +291,8 @@ class MapTRLite(nn.Module):
             "bev": bev,
             "aux_losses": {},
         }
+        if extra:
+            out["one2many"] = {"layers": extra, "k": self.one_to_many.k, "weight": self.one_to_many.weight}
         if self.seg_head is not None:
             out["bev_seg"] = self.seg_head(bev)
         return out

@@ -48,7 +48,7 @@ from safemap_geo.models.abilities import Abilities
 from safemap_geo.models.dbevc import DBEVC
 from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.gpvr_variants import TemporalGPVR, build_gpvr
-from safemap_geo.models.maptr import MapTRLite, PreviousFrame
+from safemap_geo.models.maptr import TRAINING_ONLY_PREFIXES, MapTRLite, PreviousFrame
 from safemap_geo.utils.defaults import signature_defaults
 
 __all__ = ["SafeMap", "dbevc_defaults", "gpvr_defaults", "load_baseline_state", "pv_feature_size"]
@@ -339,7 +339,9 @@ def load_baseline_state(
     ``state`` holds the network's tensors, with or without ``prefix`` (``model.`` in a ``MapLitModule``'s
     state dict). Every MapTRLite parameter and buffer must be present with its shape (strict for the base);
     parameters ``state`` does not have are allowed only under ``gpvr.`` and ``temporal.`` (BEV temporal
-    fusion; they stay freshly initialised); a SafeMap's own ``gpvr.*`` entries are loaded too. Reading a
+    fusion; they stay freshly initialised) and :data:`~safemap_geo.models.maptr.TRAINING_ONLY_PREFIXES`;
+    training-only entries of ``state`` the model has no place for are dropped; a SafeMap's own ``gpvr.*``
+    entries are loaded too. Reading a
     checkpoint file: :func:`safemap_geo.lit.checkpoint.load_baseline_weights`.
 
     Args:
@@ -356,13 +358,16 @@ def load_baseline_state(
     if prefix and any(k.startswith(prefix) for k in state):
         state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
     own = model.state_dict()
+    # training-only parameters (the one-to-many queries, the dense auxiliary heads) of either side are not
+    # needed by the other: dropped from the state, or left freshly initialised in the model
+    state = {k: v for k, v in state.items() if k in own or not k.startswith(TRAINING_ONLY_PREFIXES)}
     unexpected = sorted(k for k in state if k not in own)
     if unexpected:
         raise ValueError(
             f"{source}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
         )
     missing = sorted(k for k in own if k not in state)
-    base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal."))]
+    base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal.", *TRAINING_ONLY_PREFIXES))]
     if base_missing:
         raise ValueError(
             f"{source}: baseline keys missing from the checkpoint: {base_missing[:5]}"
