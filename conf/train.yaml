@@ -22,6 +22,8 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
+  # auxiliary supervision (conf/supervision/: none, one_to_many, ...), applied over the experiment
+  - supervision: null
   - hparams_search: null
   - ablation: null
   - optional local: default

@@ -1,6 +1,7 @@
 defaults:
   - _self_
   - /code/bev_picture_logger@bev_pictures
+  - /code/step_cost@step_cost
 
 model_checkpoint:
   _target_: safemap_geo.lit.checkpoint.AtomicModelCheckpoint
@@ -26,3 +27,7 @@ progress_bar:
 # num_samples and score_threshold keep the code's defaults
 bev_pictures:
   _target_: safemap_geo.lit.tracking.BevPictureLogger
+# CPU-seconds and wall seconds per training step (validation and data loading excluded) in
+# <run dir>/step_cost.json, kept across resumes (lit/budget.StepCost)
+step_cost:
+  _target_: safemap_geo.lit.budget.StepCost

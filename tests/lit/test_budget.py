@@ -33,3 +33,31 @@ def test_step_time_estimate_rejects_bad_values():
         StepTimeEstimate(warmup_steps=1)
     with pytest.raises(ValueError, match="budget_s"):
         StepTimeEstimate(budget_s=0)
+
+
+def test_step_cost_counts_steps_after_the_skipped_ones_and_resumes(monkeypatch, tmp_path):
+    from safemap_geo.lit.budget import StepCost
+
+    cpu = iter(float(t) for t in range(0, 1000, 3))  # 3 CPU-s between calls
+    wall = iter(float(t) for t in range(0, 1000, 2))  # 2 s between calls
+    monkeypatch.setattr(budget.time, "process_time", lambda: next(cpu))
+    monkeypatch.setattr(budget.time, "perf_counter", lambda: next(wall))
+    cb = StepCost(skip_steps=2)
+    trainer = types.SimpleNamespace(
+        global_step=0, is_global_zero=True, sanity_checking=False, default_root_dir=str(tmp_path)
+    )
+    for step in range(5):  # steps 0 and 1 are skipped
+        trainer.global_step = step
+        cb.on_train_batch_start(trainer, None, None, step)
+        cb.on_train_batch_end(trainer, None, None, None, step)
+    cb.on_validation_end(trainer, None)
+    import json
+
+    written = json.loads((tmp_path / "step_cost.json").read_text())
+    assert written["steps"] == 3 and written["cpu_s_per_step"] == pytest.approx(3.0)
+    assert written["wall_s_per_step"] == pytest.approx(2.0) and written["global_step"] == 4
+    again = StepCost(skip_steps=2)
+    again.load_state_dict(cb.state_dict())
+    assert again.summary(4) == cb.summary(4)
+    with pytest.raises(ValueError, match="skip_steps"):
+        StepCost(skip_steps=-1)

@@ -10,13 +10,15 @@ With a ``budget_s`` it warns when the estimate exceeds the budget.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
 
+from safemap_geo.utils.io import atomic_write_json
 from safemap_geo.utils.logging import get_logger
 
-__all__ = ["StepTimeEstimate", "estimate_seconds"]
+__all__ = ["StepCost", "StepTimeEstimate", "estimate_seconds"]
 
 log = get_logger(__name__)
 
@@ -98,3 +100,65 @@ class StepTimeEstimate(pl.Callback):
             )
         else:
             log.info("%s", msg)
+
+
+class StepCost(pl.Callback):
+    """The CPU-seconds (all threads of the process) and wall seconds of the training steps, written to
+    ``<run dir>/<filename>`` at every validation and at the end of training.
+
+    A step is timed from ``on_train_batch_start`` to ``on_train_batch_end`` (forward, loss, backward and the
+    optimiser step; data loading in the main process and validation are outside); the first ``skip_steps``
+    are not counted (allocator and kernel warm-up). The totals are part of the callback's checkpoint state,
+    so a resumed run keeps counting. The JSON: ``{steps, cpu_s, wall_s, cpu_s_per_step, wall_s_per_step,
+    global_step}``.
+    """
+
+    def __init__(self, filename: str = "step_cost.json", skip_steps: int = 10) -> None:
+        super().__init__()
+        if int(skip_steps) < 0:
+            raise ValueError(f"skip_steps must be >= 0, got {skip_steps}")
+        self.filename, self.skip_steps = str(filename), int(skip_steps)
+        self.steps, self.cpu_s, self.wall_s = 0, 0.0, 0.0
+        self._t0: tuple[float, float] | None = None
+
+    def on_train_batch_start(self, trainer: pl.Trainer, pl_module: Any, batch: Any, batch_idx: int) -> None:
+        self._t0 = (time.process_time(), time.perf_counter()) if trainer.global_step >= self.skip_steps else None
+
+    def on_train_batch_end(
+        self, trainer: pl.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int
+    ) -> None:
+        if self._t0 is None:
+            return
+        self.cpu_s += time.process_time() - self._t0[0]
+        self.wall_s += time.perf_counter() - self._t0[1]
+        self.steps += 1
+        self._t0 = None
+
+    def summary(self, global_step: int) -> dict[str, float]:
+        per = max(self.steps, 1)
+        return {
+            "steps": self.steps,
+            "cpu_s": self.cpu_s,
+            "wall_s": self.wall_s,
+            "cpu_s_per_step": self.cpu_s / per,
+            "wall_s_per_step": self.wall_s / per,
+            "global_step": int(global_step),
+        }
+
+    def _write(self, trainer: pl.Trainer) -> None:
+        if trainer.is_global_zero and not trainer.sanity_checking:
+            out = Path(trainer.default_root_dir) / self.filename
+            atomic_write_json(out, self.summary(trainer.global_step))
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: Any) -> None:
+        self._write(trainer)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: Any) -> None:
+        self._write(trainer)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"steps": self.steps, "cpu_s": self.cpu_s, "wall_s": self.wall_s}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.steps = int(state_dict["steps"])
+        self.cpu_s, self.wall_s = float(state_dict["cpu_s"]), float(state_dict["wall_s"])

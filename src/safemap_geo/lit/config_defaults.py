@@ -44,6 +44,7 @@ CODE_NODES: dict[str, tuple[str, tuple[str, ...]]] = {
     "warmup_cosine": ("safemap_geo.lit.schedules.warmup_cosine", ()),
     "lit_module": ("safemap_geo.lit.module.MapLitModule", ("class_names", "run_config")),
     "step_time_estimate": ("safemap_geo.lit.budget.StepTimeEstimate", ()),
+    "step_cost": ("safemap_geo.lit.budget.StepCost", ()),
     "bev_picture_logger": ("safemap_geo.lit.tracking.BevPictureLogger", ()),
     "tensorboard_logger": ("safemap_geo.lit.builders.tensorboard_logger", ()),
 }

@@ -1,0 +1,50 @@
+"""Tests of benchmarks/bench_convergence.py's reading and summarising (the training runs are the CLI's)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_convergence.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_convergence", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_recipes_are_the_supervision_group_none_first(bench):
+    names = bench.recipes_available()
+    assert names[0] == "none" and "one_to_many" in names
+    assert sorted(names) == sorted(p.stem for p in (BENCH.parents[1] / "conf" / "supervision").glob("*.yaml"))
+
+
+def test_read_curve_merges_resumed_versions_and_counts_steps_taken(bench, tmp_path):
+    for version, rows in ((0, "9,,0.1\n19,0.5,\n"), (1, "19,,0.2\n29,,0.3\n")):
+        d = tmp_path / "csv" / f"version_{version}"
+        d.mkdir(parents=True)
+        (d / "metrics.csv").write_text("step,train/loss,val/mAP\n" + rows)
+    assert bench.read_curve(tmp_path) == [(10, 0.1), (20, 0.2), (30, 0.3)]
+
+
+def test_steps_to_and_table(bench):
+    curve = [(50, 0.1), (100, 0.26), (150, 0.24)]
+    assert bench.steps_to(curve, 0.25) == 100 and bench.steps_to(curve, 0.3) is None
+    records = {
+        "none": {"curve": curve, "steps_to_target": None, "steps": 150},
+        "x": {"curve": [(150, 0.4)], "steps_to_target": 150, "steps": 150},
+    }
+    text = bench.table(records, {"none": {"cpu_s_per_step": 1.0}, "x": {"cpu_s_per_step": 1.3}}, "none")
+    rows = text.splitlines()
+    assert rows[2] == "| none | not by 150 | 24.0 % at 150 | 1.00 | 1.00x |"
+    assert rows[3] == "| x | 150 | 40.0 % at 150 | 1.30 | 1.30x |"
+
+
+def test_unknown_recipe_is_one_line(bench, capsys):
+    assert bench.main(["--recipes", "nope", "--out", "/nonexistent"]) == 2
+    assert "unknown recipes ['nope']" in capsys.readouterr().err
