@@ -1,16 +1,16 @@
-"""Learning curves of the demo baseline under each training recipe: val mAP at fixed steps, and the CPU cost of
-a step, every recipe in the same run on the same machine.
+"""Learning curves of the demo baseline under each training recipe: val mAP at fixed steps, and the CPU
+cost of a step, every recipe in the same run on the same machine.
 
-A recipe is an option of the ``supervision`` config group (conf/supervision/: which auxiliary supervision the
-demo baseline trains with). Each recipe's curve is the run ``safemap-train experiment=demo supervision=<recipe>
-trainer.max_steps=<steps> trainer.val_check_interval=<eval-every> data.val_size=100`` (seed and data seed 42) in
-``<out>/runs/<recipe>``; its ``val/mAP`` at every validation is read from the run's CSV log. The curves do not
-depend on the machine's speed; a killed benchmark resumes each unfinished run from its last checkpoint and skips
-finished ones (``<run>/curve.json`` is the marker). ``--parallel 2`` trains two recipes at a time (one thread
-each): the curves are the same, the step costs are not, so the cost of a step is measured apart, after the
-curves: ``--cost-steps`` steps of each recipe, one recipe at a time, in rounds (ABC ABC ...), the median of the
-rounds kept. Writes ``<out>/convergence.json`` and ``<out>/convergence.png`` (mAP against step and against
-CPU-seconds of training).
+A recipe is an option of the ``supervision`` config group (conf/supervision/: which auxiliary supervision
+the demo baseline trains with). Each recipe's curve is the run ``safemap-train experiment=demo
+supervision=<recipe> trainer.max_steps=<steps> trainer.val_check_interval=<eval-every> data.val_size=100``
+(seed and data seed 42) in ``<out>/runs/<recipe>``; its ``val/mAP`` at every validation is read from the
+run's CSV log. The curves do not depend on the machine's speed; a killed benchmark resumes each unfinished
+run from its last checkpoint and skips finished ones (``<run>/curve.json`` is the marker). ``--parallel 2``
+trains two recipes at a time (one thread each): the curves are the same, the step costs are not, so the
+cost of a step is measured apart, after the curves: ``--cost-steps`` steps of each recipe, one recipe at a
+time, in rounds (ABC ABC ...), the median of the rounds kept. Writes ``<out>/convergence.json`` and
+``<out>/convergence.png`` (mAP against step and against CPU-seconds of training).
 
     python benchmarks/bench_convergence.py [--steps 1000] [--eval-every 50] [--recipes none one_to_many ...]
         [--out runs/bench_convergence] [--parallel 1] [--cost-steps 40] [--cost-rounds 3] [--quick]
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--eval-every", type=int, default=50)
-    parser.add_argument("--recipes", nargs="*", default=None, help="options of conf/supervision/ (default all)")
+    parser.add_argument("--recipes", nargs="*", default=None, help="conf/supervision/ options (default all)")
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "bench_convergence")
     parser.add_argument("--parallel", type=int, default=1, help="recipes trained at a time (curves only)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads of the cost runs")
@@ -227,7 +227,13 @@ def main(argv: list[str] | None = None) -> int:
 
     atomic_write_json(
         args.out / "convergence.json",
-        {"records": records, "costs": costs, "target": TARGET, "reference": reference, "nproc": os.cpu_count()},
+        {
+            "records": records,
+            "costs": costs,
+            "target": TARGET,
+            "reference": reference,
+            "nproc": os.cpu_count(),
+        },
     )
     plot(records, costs, args.out / "convergence.png")
     print(table(records, costs, reference))

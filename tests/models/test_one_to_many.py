@@ -12,7 +12,9 @@ from safemap_geo.models.one_to_many import OneToMany, group_mask, repeat_targets
 from safemap_geo.models.targets import build_targets
 
 GRID = BevGrid(resolution=3.0)
-DEC = dict(num_vec=4, num_pts=5, d_model=16, num_layers=2, num_heads=2, num_points=2, ffn_dim=32, bev_channels=8)
+DEC = dict(
+    num_vec=4, num_pts=5, d_model=16, num_layers=2, num_heads=2, num_points=2, ffn_dim=32, bev_channels=8
+)
 
 
 def test_parse_defaults_and_errors():
@@ -96,7 +98,10 @@ def test_model_and_criterion_train_with_the_extra_group(tiny_model, rig):
     assert len(out["one2many"]["layers"]) == 2
     assert all("one2many" not in layer for layer in out["aux_outputs"])
     targets = build_targets(
-        [[torch.tensor([[-20.0, 1.0], [20.0, 2.0]]).numpy()], []], [torch.tensor([0]), torch.tensor([])], GRID, 5
+        [[torch.tensor([[-20.0, 1.0], [20.0, 2.0]]).numpy()], []],
+        [torch.tensor([0]), torch.tensor([])],
+        GRID,
+        5,
     )
     crit = MapCriterion(grid=GRID)
     losses = crit(out, targets)
@@ -138,6 +143,8 @@ def test_baseline_weights_cross_the_one_to_many_switch(tiny_model):
     plain = tiny_model(seed=1)
     info = load_baseline_state(plain, hybrid.state_dict(), prefix="")
     assert "decoder.extra_embedding.weight" not in info["loaded"]
-    torch.testing.assert_close(plain.decoder.instance_embedding.weight, hybrid.decoder.instance_embedding.weight)
+    torch.testing.assert_close(
+        plain.decoder.instance_embedding.weight, hybrid.decoder.instance_embedding.weight
+    )
     info = load_baseline_state(tiny_model(seed=2, one_to_many={"queries": 8}), plain.state_dict(), prefix="")
     assert info["missing"] == ["decoder.extra_embedding.weight"]

@@ -122,7 +122,9 @@ class StepCost(pl.Callback):
         self._t0: tuple[float, float] | None = None
 
     def on_train_batch_start(self, trainer: pl.Trainer, pl_module: Any, batch: Any, batch_idx: int) -> None:
-        self._t0 = (time.process_time(), time.perf_counter()) if trainer.global_step >= self.skip_steps else None
+        self._t0 = (
+            (time.process_time(), time.perf_counter()) if trainer.global_step >= self.skip_steps else None
+        )
 
     def on_train_batch_end(
         self, trainer: pl.Trainer, pl_module: Any, outputs: Any, batch: Any, batch_idx: int

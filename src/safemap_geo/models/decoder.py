@@ -182,7 +182,7 @@ class MapDecoder(nn.Module):
         self.num_classes, self.num_vec, self.num_pts, self.d_model = num_classes, num_vec, num_pts, d_model
         self.num_extra = int(num_extra)
         self.instance_embedding = nn.Embedding(num_vec, 2 * d_model)
-        # a table of its own: the one-to-one queries, and the exported graph, are those of a decoder without it
+        # a table of its own: the one-to-one queries (and the exported graph) are a plain decoder's
         self.extra_embedding = nn.Embedding(self.num_extra, 2 * d_model) if self.num_extra > 0 else None
         self.pts_embedding = nn.Embedding(num_pts, 2 * d_model)
         self.reference = nn.Linear(d_model, 2)

@@ -48,7 +48,11 @@ class OneToMany(NamedTuple):
         merged = {**cls()._asdict(), **dict(spec)}
         for key in ("queries", "k"):
             value = merged[key]
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "queries" else 1):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or value < (0 if key == "queries" else 1)
+            ):
                 raise ValueError(
                     f"one_to_many.{key} must be an integer >= {0 if key == 'queries' else 1}, got {value!r}"
                 )
