@@ -22,12 +22,15 @@ import json
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models import MapCriterion, MapTRLite, build_targets
+
+CLIP_NORM = 35.0  # the gradient norm clip of training (conf/trainer/cpu.yaml)
 
 
 def _random_gt(rng: np.random.Generator, batch: int) -> tuple[list[list[np.ndarray]], list[torch.Tensor]]:
@@ -46,6 +49,53 @@ def _random_gt(rng: np.random.Generator, batch: int) -> tuple[list[list[np.ndarr
         gt_pts.append(polys)
         gt_labels.append(torch.tensor(labels))
     return gt_pts, gt_labels
+
+
+@dataclass
+class TrainSetup:
+    """The benchmark's training objects: model (train mode), criterion, AdamW, a random batch and its GT."""
+
+    rig: CameraRig
+    grid: BevGrid
+    model: MapTRLite
+    criterion: MapCriterion
+    optim: torch.optim.Optimizer
+    images: torch.Tensor  # (B, N, 3, H, W) in [0, 1]
+    gt_pts: list[list[np.ndarray]]
+    gt_labels: list[torch.Tensor]
+
+    def targets(self) -> list[dict[str, torch.Tensor]]:
+        """The batch's matching targets (built every step, as training does)."""
+        return build_targets(self.gt_pts, self.gt_labels, self.grid, self.model.num_pts)
+
+
+def build_training(
+    batch: int,
+    image: tuple[int, int],
+    resolution: float,
+    model_args: dict | None = None,
+    fused: bool = False,
+) -> TrainSetup:
+    """The nuScenes rig at ``image`` (H, W), a BEV grid of ``resolution`` m, MapTRLite(**model_args), the
+    criterion, AdamW (lr 6e-4, weight decay 0.01; one fused kernel with ``fused``, as conf/train.yaml), random
+    images (batch, 6, 3, H, W) and random GT (seeded)."""
+    rig = CameraRig.nuscenes(tuple(image)).to(dtype=torch.float32)
+    grid = BevGrid(resolution=resolution)
+    model = MapTRLite(rig, grid, **(model_args or {})).train()
+    optim = torch.optim.AdamW(model.parameters(), lr=6e-4, weight_decay=0.01, fused=fused)
+    images = torch.rand(batch, len(rig), 3, *image)
+    gt_pts, gt_labels = _random_gt(np.random.default_rng(0), batch)
+    return TrainSetup(rig, grid, model, MapCriterion(grid=grid), optim, images, gt_pts, gt_labels)
+
+
+def train_step(setup: TrainSetup) -> float:
+    """One training step (forward, matching and loss, backward, gradient clipping at 35, AdamW); the loss."""
+    losses = setup.criterion(setup.model(setup.images), setup.targets())
+    setup.optim.zero_grad(set_to_none=True)
+    losses["loss"].backward()
+    torch.nn.utils.clip_grad_norm_(setup.model.parameters(), CLIP_NORM)
+    setup.optim.step()
+    return float(losses["loss"].detach())
 
 
 @torch.no_grad()
@@ -81,35 +131,21 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(0)
     steps = args.steps or (3 if args.quick else 10)
 
-    rig = CameraRig.nuscenes(tuple(args.image)).to(dtype=torch.float32)
-    grid = BevGrid(resolution=args.resolution)
-    model = MapTRLite(rig, grid, **json.loads(args.model_args)).train()
-    criterion = MapCriterion(grid=grid)
-    optim = torch.optim.AdamW(model.parameters(), lr=6e-4, weight_decay=0.01)
+    setup = build_training(args.batch, tuple(args.image), args.resolution, json.loads(args.model_args))
+    model, grid, rig, images = setup.model, setup.grid, setup.rig, setup.images
     n_params = sum(p.numel() for p in model.parameters())
-    images = torch.rand(args.batch, len(rig), 3, *args.image)
-    gt_pts, gt_labels = _random_gt(np.random.default_rng(0), args.batch)
-
-    def step() -> float:
-        targets = build_targets(gt_pts, gt_labels, grid, model.num_pts)
-        losses = criterion(model(images), targets)
-        optim.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 35.0)
-        optim.step()
-        return float(losses["loss"].detach())
 
     if args.compile:
         for name in ("backbone", "neck", "bev_encoder", "decoder"):
             setattr(model, name, torch.compile(getattr(model, name)))
     t0 = time.perf_counter()
     for _ in range(2):
-        step()
+        train_step(setup)
     warmup = time.perf_counter() - t0
     times, cpu = [], []
     for _ in range(steps):
         t0, c0 = time.perf_counter(), time.process_time()
-        step()
+        train_step(setup)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     t_step, t_best = statistics.median(times), min(times)
