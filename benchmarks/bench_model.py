@@ -114,16 +114,21 @@ def _forward_breakdown(model: MapTRLite, images: torch.Tensor) -> dict[str, floa
     return stages
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer steps")
+def add_training_arguments(parser: argparse.ArgumentParser) -> None:
+    """The training step's options: --batch, --image H W, --resolution, --steps, --threads, --model-args."""
     parser.add_argument("--batch", type=int, default=4)
     parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
     parser.add_argument("--resolution", type=float, default=1.2)
     parser.add_argument("--steps", type=int, default=None, help="timed steps (default 10, 3 with --quick)")
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
-    parser.add_argument("--target", type=float, default=10.0, help="samples/s below which the exit code is 1")
     parser.add_argument("--model-args", default="{}", help="JSON dict of extra MapTRLite arguments")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps")
+    add_training_arguments(parser)
+    parser.add_argument("--target", type=float, default=10.0, help="samples/s below which the exit code is 1")
     parser.add_argument("--compile", action="store_true", help="torch.compile the network's four parts")
     args = parser.parse_args(argv)
     if args.threads:

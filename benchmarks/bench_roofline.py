@@ -40,7 +40,7 @@ from collections.abc import Callable, Iterator
 import torch
 
 # bench_model lies beside this script (its directory is on sys.path)
-from bench_model import CLIP_NORM, TrainSetup, build_training, train_step
+from bench_model import CLIP_NORM, TrainSetup, add_training_arguments, build_training, train_step
 from torch.utils.flop_counter import FlopCounterMode
 
 from safemap_geo.utils.io import atomic_write_json
@@ -260,12 +260,7 @@ def format_table(rows: list[dict], mark: dict[str, str]) -> str:
 def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps, GEMM sizes and repeats")
-    parser.add_argument("--batch", type=int, default=4)
-    parser.add_argument("--image", type=int, nargs=2, default=(128, 352), metavar=("H", "W"))
-    parser.add_argument("--resolution", type=float, default=1.2)
-    parser.add_argument("--steps", type=int, default=None, help="timed steps (default 10, 3 with --quick)")
-    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
-    parser.add_argument("--model-args", default="{}", help="JSON dict of extra MapTRLite arguments")
+    add_training_arguments(parser)
     parser.add_argument("--out", default=None, help="write the table and the GEMM rates here as JSON")
     args = parser.parse_args(argv)
     if args.batch < 1 or (args.steps is not None and args.steps < 1):
