@@ -168,16 +168,53 @@ class MapLitModule(pl.LightningModule):
             return self.model(images, view_mask=view_mask, **calibration)
         return self.model(images, view_mask=view_mask, prev=prev, **calibration)
 
-    def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
+    def _targets(
+        self, batch: Mapping[str, Any], outputs: Mapping[str, Any] | None = None
+    ) -> list[dict[str, torch.Tensor]]:
+        """The criterion's targets of a batch; with ``pv_seg`` in ``outputs`` and a criterion that weighs the
+        PV segmentation loss, each target also gets its ``pv_seg`` masks (N, C, h, w)."""
         from safemap_geo.models import build_targets
 
-        return build_targets(
+        targets = build_targets(
             batch["gt_pts"],
             batch["gt_labels"],
             self.grid,
             self.num_pts,
             device=self.device,
             num_classes=len(self.class_names),
+        )
+        if outputs is not None and outputs.get("pv_seg") is not None and self._needs_pv_targets():
+            masks = self._pv_targets(batch, tuple(outputs["pv_seg"].shape[-2:]))
+            for target, mask in zip(targets, masks):
+                target["pv_seg"] = mask
+        return targets
+
+    def _needs_pv_targets(self) -> bool:
+        return float(getattr(self.criterion, "weight_pv_seg", 0.0)) > 0
+
+    def _pv_targets(self, batch: Mapping[str, Any], feature_size: tuple[int, int]) -> torch.Tensor:
+        """PV segmentation masks (B, N, C, h, w) of the batch's GT, drawn with its per-sample calibration (the
+        model's rig when the batch carries none)."""
+        from safemap_geo.models.pv_targets import build_pv_targets
+
+        images = batch["images"]
+        calibration = metrics.calibration_inputs(batch)
+        if not calibration:
+            rig = self.model.rig
+            b = images.shape[0]
+            calibration = {
+                "intrinsics": rig.intrinsics[None].expand(b, -1, -1, -1),
+                "ego_T_cam": rig.ego_T_cam[None].expand(b, -1, -1, -1),
+            }
+        return build_pv_targets(
+            batch["gt_pts"],
+            batch["gt_labels"],
+            calibration["intrinsics"],
+            calibration["ego_T_cam"],
+            tuple(images.shape[-2:]),
+            feature_size,
+            num_classes=len(self.class_names),
+            device=self.device,
         )
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor | None:
@@ -186,7 +223,7 @@ class MapLitModule(pl.LightningModule):
         keys = metrics.sample_keys(batch, fallback_offset=(self.global_step, self.global_rank))
         view_mask = self.view_masking(n, self.current_epoch, keys, device=images.device) & _batch_mask(batch)
         outputs = self._run(batch, images, view_mask, self.view_masking.persistent)
-        losses = self.criterion(outputs, self._targets(batch))
+        losses = self.criterion(outputs, self._targets(batch, outputs))
         loss = losses["loss"]
         finite = bool(torch.isfinite(loss))
         if self._trainer is not None:  # every rank skips, or none (DDP)
@@ -224,7 +261,7 @@ class MapLitModule(pl.LightningModule):
         b, n = images.shape[:2]
         view_mask = _batch_mask(batch)
         outputs = self._run(batch, images, view_mask, True)
-        losses = self.criterion(outputs, self._targets(batch))
+        losses = self.criterion(outputs, self._targets(batch, outputs))
         self.log("val/loss", losses["loss"], sync_dist=True, batch_size=b)
         preds = metrics.decode_outputs(outputs, self.grid, self.top_k)
         gts = metrics.ground_truth(batch)

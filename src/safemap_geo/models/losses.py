@@ -5,7 +5,9 @@ Normalisation follows MapTR (mmdet ``avg_factor``): every term is summed over it
 classes, matched points x coordinates, matched edges) and divided by the number of GT instances in the batch
 (at least 1). Point L1 is on coordinates normalised to the window; edge directions are compared in metres.
 Optional MapTRv2-style auxiliary BEV segmentation: BCE (``pos_weight`` 4) of ``bev_seg`` logits against
-``targets[b]["seg"]`` masks.
+``targets[b]["seg"]`` masks; and perspective-view segmentation: BCE (``pos_weight`` 1, MapTRv2's) of the
+``pv_seg`` logits (B, N, C, h, w) against ``targets[b]["pv_seg"]`` (N, C, h, w), averaged over the views that
+``pv_seg_mask`` (B, N) marks available (a missing view has nothing to segment).
 """
 
 from __future__ import annotations
@@ -38,8 +40,10 @@ class MapCriterion(nn.Module):
 
     ``forward(outputs, targets) -> dict`` of **already weighted** scalar tensors: ``loss_cls``, ``loss_pts``,
     ``loss_dir`` for the last layer, ``d{i}.loss_cls`` ... for ``outputs["aux_outputs"][i]``, ``loss_seg``
-    when ``weight_seg > 0``, every entry of ``outputs["aux_losses"]`` (already weighted by the model), and
-    ``loss`` = the sum of all of them. ``targets`` are the dicts of :func:`build_targets`.
+    when ``weight_seg > 0``, ``loss_pv_seg`` when ``weight_pv_seg > 0``, every entry of
+    ``outputs["aux_losses"]`` (already weighted by the model), and ``loss`` = the sum of all of them.
+    ``targets`` are the dicts of :func:`build_targets` (with ``pv_seg`` masks (N, C, h, w) when
+    ``weight_pv_seg > 0``).
 
     Args:
         num_classes: C.
@@ -48,6 +52,8 @@ class MapCriterion(nn.Module):
         matcher: default ``HungarianMatcher(cost_class=2, cost_pts=5, alpha, gamma)``.
         grid: the map window, to compare edge directions in metres (default ``BevGrid()``).
         seg_pos_weight: BCE positive weight of the segmentation loss.
+        weight_pv_seg: weight of the perspective-view segmentation loss (MapTRv2: 2; 0 = off).
+        pv_seg_pos_weight: its BCE positive weight (MapTRv2: 1).
     """
 
     def __init__(
@@ -62,6 +68,8 @@ class MapCriterion(nn.Module):
         matcher: HungarianMatcher | None = None,
         grid: BevGrid | None = None,
         seg_pos_weight: float = 4.0,
+        weight_pv_seg: float = 0.0,
+        pv_seg_pos_weight: float = 1.0,
     ) -> None:
         super().__init__()
         self.num_classes = num_classes
@@ -75,6 +83,7 @@ class MapCriterion(nn.Module):
         self.matcher = matcher or HungarianMatcher(cost_class=2.0, cost_pts=5.0, alpha=alpha, gamma=gamma)
         self.grid = grid or BevGrid()
         self.seg_pos_weight = seg_pos_weight
+        self.weight_pv_seg, self.pv_seg_pos_weight = float(weight_pv_seg), float(pv_seg_pos_weight)
 
     def layer_losses(
         self,
@@ -144,13 +153,44 @@ class MapCriterion(nn.Module):
             losses["loss_seg"] = self.weight_seg * F.binary_cross_entropy_with_logits(
                 seg_logits, seg_target, pos_weight=pos_weight
             )
+        if self.weight_pv_seg > 0:
+            losses["loss_pv_seg"] = self.weight_pv_seg * self.pv_seg_loss(outputs, targets)
         for key, value in outputs.get("aux_losses", {}).items():
             losses[key] = value
         losses["loss"] = torch.stack(list(losses.values())).sum()
         return losses
 
+    def pv_seg_loss(self, outputs: dict, targets: list[dict[str, torch.Tensor]]) -> torch.Tensor:
+        """Unweighted PV segmentation BCE: ``outputs["pv_seg"]`` (B, N, C, h, w) logits against the stacked
+        ``targets[b]["pv_seg"]`` (N, C, h, w), the mean over the elements of the views ``outputs
+        ["pv_seg_mask"]`` (B, N) bool marks available (all views without a mask)."""
+        logits = outputs.get("pv_seg")
+        if logits is None:
+            raise ValueError(
+                "MapCriterion: weight_pv_seg > 0 but the model gives no 'pv_seg' (build it with pv_seg=True)"
+            )
+        if any(t.get("pv_seg") is None for t in targets):
+            raise ValueError("MapCriterion: weight_pv_seg > 0 but the targets have no 'pv_seg' masks")
+        target = torch.stack([t["pv_seg"] for t in targets]).to(logits)
+        if target.shape != logits.shape:
+            raise ValueError(
+                f"MapCriterion: pv_seg targets {tuple(target.shape)} do not match pv_seg "
+                f"{tuple(logits.shape)}"
+            )
+        mask = outputs.get("pv_seg_mask")
+        mask = torch.ones(logits.shape[:2], dtype=torch.bool, device=logits.device) if mask is None else mask
+        if tuple(mask.shape) != tuple(logits.shape[:2]):
+            raise ValueError(
+                f"MapCriterion: pv_seg_mask {tuple(mask.shape)} does not match pv_seg {tuple(logits.shape)}"
+            )
+        per_pixel = F.binary_cross_entropy_with_logits(
+            logits, target, pos_weight=logits.new_tensor(self.pv_seg_pos_weight), reduction="none"
+        )
+        weight = mask.to(logits.dtype)[:, :, None, None, None]
+        return (per_pixel * weight).sum() / (weight.sum() * per_pixel[0, 0].numel()).clamp(min=1.0)
+
     def extra_repr(self) -> str:
         return (
             f"num_classes={self.num_classes}, weights=(cls {self.weight_cls}, pts {self.weight_pts}, "
-            f"dir {self.weight_dir}, seg {self.weight_seg})"
+            f"dir {self.weight_dir}, seg {self.weight_seg}, pv_seg {self.weight_pv_seg})"
         )

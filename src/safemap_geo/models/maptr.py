@@ -23,7 +23,7 @@ from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_cal
 from safemap_geo.models.decoder import MapDecoder
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs
 
-__all__ = ["MASKING_STYLES", "MapTRLite", "PreviousFrame", "validate_inputs"]
+__all__ = ["MASKING_STYLES", "MapTRLite", "PreviousFrame", "make_pv_seg_head", "validate_inputs"]
 
 MASKING_STYLES = ("informed", "naive")
 
@@ -65,6 +65,18 @@ def validate_inputs(
     return check_view_mask(view_mask, images.shape[0], n, images.device)
 
 
+def make_pv_seg_head(channels: int, num_classes: int) -> nn.Sequential:
+    """MapTRv2's PV segmentation head: 3x3 conv + ReLU + 1x1 conv, (M, channels, h, w) -> (M, num_classes, h,
+    w) logits; the output bias starts at -2 (sigmoid 0.12: most pixels hold no map element)."""
+    head = nn.Sequential(
+        nn.Conv2d(channels, channels, 3, padding=1),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(channels, num_classes, 1),
+    )
+    nn.init.constant_(head[-1].bias, -2.0)
+    return head
+
+
 class MapTRLite(nn.Module):
     """MapTR-style vectorized map network (docs/ARCHITECTURE.md, ``models``).
 
@@ -88,6 +100,9 @@ class MapTRLite(nn.Module):
         inter_attention: ``"mean"`` (attention between instance tokens) | ``"points"`` (MapTRv2's, per point
             index), see :class:`safemap_geo.models.decoder.DecoupledSelfAttention`.
         bev_seg: add a BEV segmentation head (output ``bev_seg``, MapTRv2's auxiliary loss).
+        pv_seg: add a perspective-view segmentation head on the PV features (outputs ``pv_seg`` and
+            ``pv_seg_mask``, MapTRv2's auxiliary PV loss: a training signal, which the export graph leaves
+            out).
         norm: ``"bn"`` | ``"gn"`` in the CNNs.
         masking_style: how missing views are lifted: ``"informed"`` (only the available views are lifted and
             the BEV encoder sees their coverage) or ``"naive"`` (the blacked-out image goes through the CNN
@@ -101,7 +116,10 @@ class MapTRLite(nn.Module):
     ego_T_cam (B, N, 4, 4) | None, prev=None) -> dict`` with ``pred_logits``
     (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
     layers' ``{pred_logits, pred_points}``, first layer first), ``bev`` (B, Cb, Hb, Wb), ``bev_seg``
-    (B, C, Hb, Wb) logits when ``bev_seg``, and ``aux_losses`` ({} here). Views marked False are zeroed before
+    (B, C, Hb, Wb) logits when ``bev_seg``, ``pv_seg`` (B, N, C, h, w) logits of every view's PV features and
+    ``pv_seg_mask`` (B, N) bool (the views whose ``pv_seg`` has a meaning: the available ones; a missing
+    view's logits are those of a zero image and its loss must be left out) when ``pv_seg``, and
+    ``aux_losses`` ({} here). Views marked False are zeroed before
     the backbone and never read by the lifting (``informed``) or lifted as black images (``naive``). With
     ``intrinsics`` and ``ego_T_cam`` (for images of ``rig.image_size``) every sample is lifted with its own
     calibration (see :mod:`~safemap_geo.models.calibration`); without, with the rig's. ``prev``
@@ -133,6 +151,7 @@ class MapTRLite(nn.Module):
         dropout: float = 0.0,
         inter_attention: str = "mean",
         bev_seg: bool = False,
+        pv_seg: bool = False,
         norm: str = "bn",
         masking_style: str = "informed",
         temporal_fusion: bool = False,
@@ -181,6 +200,7 @@ class MapTRLite(nn.Module):
         if self.seg_head is not None:
             nn.init.constant_(self.seg_head.bias, -2.0)
         self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
+        self.pv_seg_head = make_pv_seg_head(pv_channels, num_classes) if pv_seg else None
 
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
@@ -269,6 +289,16 @@ class MapTRLite(nn.Module):
             prev_bev = self.frame_bev(previous.pv, previous.view_mask)
         return self.temporal(bev, prev_bev, previous.prev_T_ego)
 
+    def add_pv_seg(self, out: dict, pv: torch.Tensor, view_mask: torch.Tensor) -> dict:
+        """``out`` with ``pv_seg`` (B, N, C, h, w) logits of pv (B, N, C_pv, h, w) and ``pv_seg_mask`` =
+        ``view_mask`` (B, N) when the model has the PV segmentation head (``out`` unchanged otherwise)."""
+        if self.pv_seg_head is not None:
+            b, n = pv.shape[:2]
+            logits = self.pv_seg_head(pv.reshape(b * n, *pv.shape[2:]))
+            out["pv_seg"] = logits.reshape(b, n, *logits.shape[1:])
+            out["pv_seg_mask"] = view_mask
+        return out
+
     def decode(self, bev: torch.Tensor) -> dict:
         """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
         layers = self.decoder(bev)
@@ -311,7 +341,8 @@ class MapTRLite(nn.Module):
         same images under several view masks extracts the features once (a masked view's features are those
         of a zero image).
         """
-        return self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
+        out = self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
+        return self.add_pv_seg(out, pv, view_mask)
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:

@@ -260,7 +260,7 @@ class SafeMap(MapTRLite):
                 "training uses forward (the teacher needs the images)"
             )
         bev, _ = self._student(pv, view_mask, calibration, previous)
-        return self.decode(self.fuse_previous(bev, previous))
+        return self.add_pv_seg(self.decode(self.fuse_previous(bev, previous)), pv, view_mask)
 
     def _train_forward(
         self,
@@ -305,7 +305,7 @@ class SafeMap(MapTRLite):
                     teacher_pv = self.extract_pv(complete)
         previous = self.previous_frame(prev, images)
         bev, rec = self._student(student_pv, view_mask, calibration, previous)
-        out = self.decode(self.fuse_previous(bev, previous))
+        out = self.add_pv_seg(self.decode(self.fuse_previous(bev, previous)), student_pv, view_mask)
         aux = self._zero_aux(bev)
         if teacher_pv is not None:
             if rec is not None and self.gpvr.sampler is not None and self.rec_weight > 0:
@@ -338,9 +338,10 @@ def load_baseline_state(
 
     ``state`` holds the network's tensors, with or without ``prefix`` (``model.`` in a ``MapLitModule``'s
     state dict). Every MapTRLite parameter and buffer must be present with its shape (strict for the base);
-    parameters ``state`` does not have are allowed only under ``gpvr.`` and ``temporal.`` (BEV temporal
-    fusion; they stay freshly initialised); a SafeMap's own ``gpvr.*`` entries are loaded too. Reading a
-    checkpoint file: :func:`safemap_geo.lit.checkpoint.load_baseline_weights`.
+    parameters ``state`` does not have are allowed only under ``gpvr.``, ``temporal.`` (BEV temporal
+    fusion) and ``pv_seg_head.`` (the training-only PV segmentation head); they stay freshly initialised.
+    A SafeMap's own ``gpvr.*`` entries are loaded too. Reading a checkpoint file:
+    :func:`safemap_geo.lit.checkpoint.load_baseline_weights`.
 
     Args:
         source: what ``state`` came from, named in the errors.
@@ -362,7 +363,7 @@ def load_baseline_state(
             f"{source}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
         )
     missing = sorted(k for k in own if k not in state)
-    base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal."))]
+    base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal.", "pv_seg_head."))]
     if base_missing:
         raise ValueError(
             f"{source}: baseline keys missing from the checkpoint: {base_missing[:5]}"
