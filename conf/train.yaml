@@ -66,7 +66,8 @@ module:
   view_masking:
     seed: ${seed}
 
-# MapCriterion (models/losses.py): the loss weights keep the code's defaults
+# MapCriterion (models/losses.py): the loss weights keep the code's defaults (weight_seg: BEV segmentation, needs
+# model.bev_seg; weight_pv_seg: perspective-view segmentation, needs model.pv_seg; both off)
 criterion:
   _target_: safemap_geo.models.MapCriterion
   grid: ${grid}

@@ -5,8 +5,9 @@ import torch
 from safemap_geo.geometry import CameraRig, project_points
 from safemap_geo.models.pv_targets import (
     build_pv_targets,
+    clip_segments_box,
     clip_segments_near,
-    densify_polyline,
+    densify_segments,
     pv_line_masks,
 )
 
@@ -24,15 +25,26 @@ def _masks(polylines, labels, **kw):
     return pv_line_masks(polylines, labels, K, EGO_T_CAM, IMAGE, FEATURE, **kw)
 
 
-def test_densify_keeps_vertices_and_bounds_the_gaps():
-    pts = np.array([[0.0, 0.0], [3.5, 0.0], [3.5, 0.2]])
-    dense = densify_polyline(pts, step=1.0)
-    assert np.linalg.norm(np.diff(dense, axis=0), axis=1).max() <= 1.0 + 1e-12
-    for v in pts:
-        assert np.isclose(np.linalg.norm(dense - v, axis=1), 0).any()
-    assert len(dense) == 4 + 1 + 1
+def test_densify_segments_runs_through_the_vertices_in_short_parts():
+    pts = [np.array([[0.0, 0.0], [3.5, 0.0], [3.5, 0.2]]), np.array([[1.0, 1.0], [1.0, 1.0]])]
+    start, end, owner = densify_segments(pts, step=1.0)
+    assert owner.tolist() == [0, 0, 0, 0, 0, 1]  # 4 parts of 0.875 m, 1 of 0.2 m; a zero-length edge
+    assert np.linalg.norm(end - start, axis=1).max() <= 1.0
+    assert np.allclose(start[1:5], end[:4]) and np.allclose(start[0], pts[0][0])
+    assert np.allclose(end[3], pts[0][1]) and np.allclose(end[4], pts[0][2])
+    assert np.allclose(start[5], end[5])
     with pytest.raises(ValueError, match="step must be > 0"):
-        densify_polyline(pts, step=0.0)
+        densify_segments(pts, step=0.0)
+    assert len(densify_segments(pts)[2]) == 3  # no step: the edges
+    with pytest.raises(ValueError, match="polyline 1 must have shape"):
+        densify_segments([pts[0], np.zeros((1, 2))])
+
+
+def test_clip_segments_box_keeps_the_part_inside():
+    seg = np.array([[[-10.0, 1.0], [10.0, 1.0]], [[0.0, 5.0], [2.0, 7.0]], [[1.0, 1.0], [2.0, 2.0]]])
+    out, keep = clip_segments_box(seg, (0.0, 0.0), (4.0, 3.0))
+    assert keep.tolist() == [True, False, True]
+    assert np.allclose(out[0], [[0.0, 1.0], [4.0, 1.0]]) and np.allclose(out[2], seg[2])
 
 
 def test_clip_segments_near_moves_the_end_behind_onto_the_plane():
@@ -81,7 +93,8 @@ def test_masks_agree_with_the_rig_projection_of_the_densified_points():
     rig = CameraRig.nuscenes((128, 352))
     poly = np.array([[-25.0, 6.0], [25.0, 6.0], [25.0, -6.0]])
     m = pv_line_masks([poly], [0], rig.intrinsics, rig.ego_T_cam, (128, 352), (8, 22))
-    dense = torch.from_numpy(densify_polyline(poly, 0.5))
+    start, _, _ = densify_segments([poly], 0.25)
+    dense = torch.from_numpy(np.concatenate([start, poly[-1:]]))
     proj = project_points(torch.cat([dense, torch.zeros(len(dense), 1, dtype=dense.dtype)], 1), rig)
     uv = (proj.uv + 0.5) * torch.tensor([22 / 352, 8 / 128], dtype=proj.uv.dtype) - 0.5  # pixel centres kept
     padded = np.pad(m[:, 0], ((0, 0), (1, 1), (1, 1)))  # padded[i, v + 1, u + 1] = m[i, 0, v, u]
@@ -110,7 +123,7 @@ def test_bad_inputs_are_named():
         _masks(line, [3])
     with pytest.raises(ValueError, match="feature_size must be positive"):
         pv_line_masks(line, [0], K, EGO_T_CAM, IMAGE, (0, 4))
-    with pytest.raises(ValueError, match="polyline contains NaN"):
+    with pytest.raises(ValueError, match="polyline contains NaN or inf"):
         _masks([np.array([[5.0, np.nan], [50.0, 0.0]])], [0])
 
 

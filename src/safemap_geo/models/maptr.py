@@ -37,6 +37,9 @@ class PreviousFrame(NamedTuple):
 
 
 _MEAN, _STD = 0.45, 0.25  # image normalisation constants (images in [0, 1])
+#: the initial output bias of the segmentation heads (BEV and PV): sigmoid(-2) = 0.12, as most pixels hold no
+#: map element
+SEG_BIAS_INIT = -2.0
 
 
 def validate_inputs(
@@ -67,13 +70,13 @@ def validate_inputs(
 
 def make_pv_seg_head(channels: int, num_classes: int) -> nn.Sequential:
     """MapTRv2's PV segmentation head: 3x3 conv + ReLU + 1x1 conv, (M, channels, h, w) -> (M, num_classes, h,
-    w) logits; the output bias starts at -2 (sigmoid 0.12: most pixels hold no map element)."""
+    w) logits; the output bias starts at :data:`SEG_BIAS_INIT`."""
     head = nn.Sequential(
         nn.Conv2d(channels, channels, 3, padding=1),
         nn.ReLU(inplace=True),
         nn.Conv2d(channels, num_classes, 1),
     )
-    nn.init.constant_(head[-1].bias, -2.0)
+    nn.init.constant_(head[-1].bias, SEG_BIAS_INIT)
     return head
 
 
@@ -198,7 +201,7 @@ class MapTRLite(nn.Module):
         self._calibrations = LRUCache(64)  # fingerprint -> CameraRig of the batches' calibrations
         self.seg_head = nn.Conv2d(bev_channels, num_classes, 1) if bev_seg else None
         if self.seg_head is not None:
-            nn.init.constant_(self.seg_head.bias, -2.0)
+            nn.init.constant_(self.seg_head.bias, SEG_BIAS_INIT)
         self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
         self.pv_seg_head = make_pv_seg_head(pv_channels, num_classes) if pv_seg else None
 

@@ -1,20 +1,22 @@
 """Perspective-view segmentation targets: the GT map polylines drawn into every camera's feature map.
 
 MapTRv2's auxiliary PV segmentation supervises the image features with the map elements as the cameras see
-them. Each GT polyline (ego metres on the ground, z = 0) is densified, cut into segments, moved into every
-camera (OpenCV frame), clipped at a near plane (a segment crossing behind the camera keeps its part in front;
-one wholly behind draws nothing, never a line projected through the camera centre), projected with the
-camera matrix scaled to the feature map (:func:`~safemap_geo.geometry.scale_intrinsics`, pixel centres kept)
-and drawn per class with ``cv2.polylines`` at a fixed width in feature pixels.
+them. Each GT polyline (ego metres on the ground, z = 0) is cut into short segments (densified), moved into
+every camera (OpenCV frame), clipped at a near plane (a segment crossing behind the camera keeps its part in
+front; one wholly behind draws nothing, never a line projected through the camera centre), projected with
+the camera matrix scaled to the feature map (:func:`~safemap_geo.geometry.scale_intrinsics`, pixel centres
+kept), clipped to the feature map (:func:`clip_segments_box`) and drawn per class with ``cv2.polylines`` at a
+fixed width in feature pixels.
 
 The projection is kornia's (:func:`~safemap_geo.geometry.project_camera_points`); a straight segment in
-front of a pinhole camera projects to a straight segment, so the clipping is exact per segment and the
-densification step bounds how far a drawn segment reaches across the image.
+front of a pinhole camera projects to a straight segment, so the clipping is exact per segment; the
+densification keeps the raster near the projected line (cv2 rounds each segment's ends to whole pixels).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -23,28 +25,45 @@ from kornia.geometry.linalg import transform_points
 
 from safemap_geo.geometry import check_image_size, project_camera_points, scale_intrinsics
 
-__all__ = ["build_pv_targets", "clip_segments_near", "densify_polyline", "pv_line_masks"]
+__all__ = ["build_pv_targets", "clip_segments_box", "clip_segments_near", "densify_segments", "pv_line_masks"]
 
 _SHIFT = 4  # fractional bits of the cv2 drawing coordinates
 
 
-def densify_polyline(pts: np.ndarray, step: float = 1.0) -> np.ndarray:
-    """Points (M, 2) along a polyline (P, 2) with no two consecutive ones more than ``step`` apart.
+def densify_segments(
+    polylines: Sequence[np.ndarray], step: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The edges of polylines (P_k, 2) cut into segments no longer than ``step`` (None: the edges).
 
-    Every original vertex is kept; each edge is split into ``ceil(length / step)`` equal parts.
+    Each edge is split into ``ceil(length / step)`` equal parts (a zero-length edge stays one segment), so the
+    segments of a polyline run through all its vertices, end to end.
+
+    Returns:
+        ``(start (S, 2), end (S, 2), owner (S,) int64)``: the segments' end points in float64 and the index of
+        the polyline each belongs to.
     """
-    arr = np.asarray(pts, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
-        raise ValueError(f"densify_polyline: a polyline must have shape (P, 2) with P >= 2, got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError("densify_polyline: polyline contains NaN or inf")
-    if not step > 0:
-        raise ValueError(f"densify_polyline: step must be > 0, got {step}")
-    seg = np.linalg.norm(np.diff(arr, axis=0), axis=1)
-    parts = np.maximum(np.ceil(seg / step).astype(np.int64), 1)
-    frac = [np.arange(k) / k for k in parts]
-    out = [a + f[:, None] * (b - a) for a, b, f in zip(arr[:-1], arr[1:], frac)]
-    return np.concatenate([*out, arr[-1:]], axis=0)
+    if step is not None and not step > 0:
+        raise ValueError(f"densify_segments: step must be > 0 or None, got {step}")
+    arrs = [np.asarray(p, dtype=np.float64) for p in polylines]
+    for k, arr in enumerate(arrs):
+        if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
+            raise ValueError(
+                f"densify_segments: polyline {k} must have shape (P, 2) with P >= 2, got {arr.shape}"
+            )
+    if not arrs:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    a = np.concatenate([arr[:-1] for arr in arrs])
+    d = np.concatenate([arr[1:] for arr in arrs]) - a
+    if not (np.isfinite(a).all() and np.isfinite(d).all()):
+        raise ValueError("densify_segments: a polyline contains NaN or inf")
+    owner = np.repeat(np.arange(len(arrs)), [len(arr) - 1 for arr in arrs])
+    length = np.linalg.norm(d, axis=1)
+    parts = np.ones(len(a), dtype=np.int64) if step is None else np.maximum(np.ceil(length / step), 1)
+    parts = parts.astype(np.int64)
+    edge = np.repeat(np.arange(len(a)), parts)
+    j = np.arange(len(edge)) - np.repeat(np.cumsum(parts) - parts, parts)  # the part's index in its edge
+    f0, f1 = (j / parts[edge])[:, None], ((j + 1) / parts[edge])[:, None]
+    return a[edge] + f0 * d[edge], a[edge] + f1 * d[edge], owner[edge]
 
 
 def clip_segments_near(
@@ -101,25 +120,43 @@ def _feature_size(feature_size: Sequence[int]) -> tuple[int, int]:
     return h, w
 
 
-def _segments(polylines: Sequence[np.ndarray], labels: Sequence[int], num_classes: int, step: float):
-    """Ground segments ``(start (S, 3), end (S, 3), class (S,))`` of every densified polyline (z = 0)."""
-    starts, ends, classes = [], [], []
-    for k, (pts, label) in enumerate(zip(polylines, labels)):
-        label = int(label)
-        if not 0 <= label < num_classes:
-            raise ValueError(f"pv_line_masks: label {label} of polyline {k} outside [0, {num_classes})")
-        dense = densify_polyline(pts, step)
-        starts.append(dense[:-1])
-        ends.append(dense[1:])
-        classes.append(np.full(len(dense) - 1, label))
-    if not starts:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
-    return _ground(np.concatenate(starts)), _ground(np.concatenate(ends)), np.concatenate(classes)
-
-
 def _ground(xy: np.ndarray) -> np.ndarray:
     """Ground points (M, 3) (z = 0) of ego (x, y) points (M, 2)."""
     return np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
+
+
+def _labels(labels: Sequence[int], count: int, num_classes: int) -> np.ndarray:
+    out = np.asarray(labels, dtype=np.int64).reshape(-1)
+    if len(out) != count:
+        raise ValueError(f"pv_line_masks: {count} polylines but {len(out)} labels")
+    bad = out[(out < 0) | (out >= num_classes)]
+    if len(bad):
+        raise ValueError(f"pv_line_masks: label {int(bad[0])} outside [0, {num_classes})")
+    return out
+
+
+def clip_segments_box(
+    seg: np.ndarray, low: tuple[float, float], high: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clip 2D segments (..., 2 ends, 2) to the box ``low <= (x, y) <= high`` (Liang-Barsky, in float).
+
+    A segment's end behind the near plane projects far off the image; clipping keeps cv2's fixed-point
+    coordinates small and skips the segments that miss the feature map.
+
+    Returns:
+        ``(clipped (..., 2, 2), keep (...,) bool)``: False for a segment that misses the box.
+    """
+    start, d = seg[..., 0, :], seg[..., 1, :] - seg[..., 0, :]
+    lo, hi = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    p = np.concatenate([-d, d], axis=-1)  # (..., 4): x >= lo, y >= lo, x <= hi, y <= hi
+    q = np.concatenate([start - lo, hi - start], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = q / p
+    t0 = np.where(p < 0, r, 0.0).max(axis=-1, initial=0.0)
+    t1 = np.where(p > 0, r, 1.0).min(axis=-1, initial=1.0)
+    keep = (t0 <= t1) & ~((p == 0) & (q < 0)).any(axis=-1)
+    clipped = np.stack([start + t0[..., None] * d, start + t1[..., None] * d], axis=-2)
+    return clipped, keep
 
 
 def pv_line_masks(
@@ -132,7 +169,7 @@ def pv_line_masks(
     num_classes: int = 3,
     thickness: int = 1,
     near: float = 0.1,
-    step: float = 1.0,
+    step: float | None = 1.0,
 ) -> np.ndarray:
     """Per-camera, per-class masks (N, C, h, w) float32 of one sample's GT polylines (1 on the lines).
 
@@ -146,19 +183,39 @@ def pv_line_masks(
         num_classes: C.
         thickness: line width in feature pixels (>= 1).
         near: near-plane depth in metres: the parts of segments closer than it are cut off.
-        step: densification step in metres.
+        step: densification step in metres (None: the polylines' own edges). cv2 draws a segment between
+            its ends rounded to whole pixels, so a long shallow segment moves by up to half a pixel over its
+            slope; short segments keep that error local (at the price of a 4-connected staircase where they
+            are shorter than a pixel).
     """
     _check_cameras(intrinsics, ego_T_cam)
     (big_h, big_w), (h, w) = check_image_size(image_size), _feature_size(feature_size)
-    if len(polylines) != len(labels):
-        raise ValueError(f"pv_line_masks: {len(polylines)} polylines but {len(labels)} labels")
     if isinstance(thickness, bool) or int(thickness) != thickness or int(thickness) < 1:
         raise ValueError(f"pv_line_masks: thickness must be an integer >= 1, got {thickness!r}")
+    labels = _labels(labels, len(polylines), num_classes)
     n = intrinsics.shape[0]
     out = np.zeros((n, num_classes, h, w), dtype=np.uint8)
-    start, end, cls = _segments(polylines, labels, num_classes, step)
-    if not len(cls):
+    start, end, owner = densify_segments(polylines, step)
+    cls, s = labels[owner], len(owner)
+    if not s:
         return out.astype(np.float32)
+    K = scale_intrinsics(intrinsics.double(), w / big_w, h / big_h)
+    pts = torch.from_numpy(_ground(np.concatenate([start, end])))[None].expand(n, -1, -1)
+    cam = transform_points(torch.linalg.inv(ego_T_cam.double()), pts)  # (N, 2S, 3)
+    a, b, keep = clip_segments_near(cam[:, :s], cam[:, s:], near)
+    uv = project_camera_points(torch.cat([a, b], dim=1), K, (h, w), min_depth=near / 2).uv.numpy()
+    margin = float(thickness)  # a thick line whose centre runs just off the image still touches it
+    box, inside = clip_segments_box(
+        np.stack([uv[:, :s], uv[:, s:]], axis=2), (-0.5 - margin,) * 2, (w - 0.5 + margin, h - 0.5 + margin)
+    )  # (N, S, 2 ends, 2) pixels
+    keep = keep.numpy() & inside
+    xy = np.round(np.where(keep[..., None, None], box, 0.0) * (1 << _SHIFT)).astype(np.int32)
+    for i, c in sorted(set(zip(*np.nonzero(keep)[:1], cls[np.nonzero(keep)[1]]))):
+        layer = np.ascontiguousarray(out[i, c])
+        sel = keep[i] & (cls == c)
+        cv2.polylines(layer, list(xy[i, sel]), False, 1, int(thickness), cv2.LINE_8, _SHIFT)
+        out[i, c] = layer
+    return out.astype(np.float32)
     K = scale_intrinsics(intrinsics.double(), w / big_w, h / big_h)
     cam_T_ego = torch.linalg.inv(ego_T_cam.double())
     pts = torch.from_numpy(np.concatenate([start, end]))[None].expand(n, -1, -1)
@@ -187,9 +244,8 @@ def build_pv_targets(
     ego_T_cam: torch.Tensor,
     image_size: Sequence[int],
     feature_size: Sequence[int],
-    num_classes: int = 3,
-    thickness: int = 1,
     device: torch.device | str | None = None,
+    **options: Any,
 ) -> torch.Tensor:
     """The batch's PV segmentation targets (B, N, C, h, w) float32 (:func:`pv_line_masks` per sample).
 
@@ -198,6 +254,7 @@ def build_pv_targets(
         gt_labels: B label tensors (K_b,).
         intrinsics: (B, N, 3, 3). ego_T_cam: (B, N, 4, 4). image_size: ``(H, W)``. feature_size: ``(h, w)``.
         device: device of the result (default CPU).
+        options: ``num_classes``, ``thickness``, ``near``, ``step`` of :func:`pv_line_masks`.
     """
     if not isinstance(intrinsics, torch.Tensor) or intrinsics.ndim != 4:
         raise ValueError("build_pv_targets: intrinsics must be a (B, N, 3, 3) tensor")
@@ -217,8 +274,7 @@ def build_pv_targets(
             ego_T_cam[b],
             image_size,
             feature_size,
-            num_classes,
-            thickness,
+            **options,
         )
         for b, (polys, labels) in enumerate(zip(gt_pts, gt_labels))
     ]
