@@ -24,11 +24,18 @@ from safemap_geo.models.decoder import MapDecoder
 from safemap_geo.models.one_to_many import OneToMany
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs
 
-__all__ = ["MASKING_STYLES", "TRAINING_ONLY_PREFIXES", "MapTRLite", "PreviousFrame", "validate_inputs"]
+__all__ = [
+    "MASKING_STYLES",
+    "TRAINING_ONLY_PREFIXES",
+    "MapTRLite",
+    "PreviousFrame",
+    "make_pv_seg_head",
+    "validate_inputs",
+]
 
 MASKING_STYLES = ("informed", "naive")
 #: state-dict prefixes of the parameters only training reads (evaluation and export never do)
-TRAINING_ONLY_PREFIXES = ("decoder.extra_embedding.",)
+TRAINING_ONLY_PREFIXES = ("decoder.extra_embedding.", "pv_seg_head.")
 
 
 class PreviousFrame(NamedTuple):
@@ -40,6 +47,9 @@ class PreviousFrame(NamedTuple):
 
 
 _MEAN, _STD = 0.45, 0.25  # image normalisation constants (images in [0, 1])
+#: the initial output bias of the segmentation heads (BEV and PV): sigmoid(-2) = 0.12, as most pixels hold no
+#: map element
+SEG_BIAS_INIT = -2.0
 
 
 def validate_inputs(
@@ -68,6 +78,18 @@ def validate_inputs(
     return check_view_mask(view_mask, images.shape[0], n, images.device)
 
 
+def make_pv_seg_head(channels: int, num_classes: int) -> nn.Sequential:
+    """MapTRv2's PV segmentation head: 3x3 conv + ReLU + 1x1 conv, (M, channels, h, w) -> (M, num_classes, h,
+    w) logits; the output bias starts at :data:`SEG_BIAS_INIT`."""
+    head = nn.Sequential(
+        nn.Conv2d(channels, channels, 3, padding=1),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(channels, num_classes, 1),
+    )
+    nn.init.constant_(head[-1].bias, SEG_BIAS_INIT)
+    return head
+
+
 class MapTRLite(nn.Module):
     """MapTR-style vectorized map network (docs/ARCHITECTURE.md, ``models``).
 
@@ -91,6 +113,9 @@ class MapTRLite(nn.Module):
         inter_attention: ``"mean"`` (attention between instance tokens) | ``"points"`` (MapTRv2's, per point
             index), see :class:`safemap_geo.models.decoder.DecoupledSelfAttention`.
         bev_seg: add a BEV segmentation head (output ``bev_seg``, MapTRv2's auxiliary loss).
+        pv_seg: add a perspective-view segmentation head on the PV features (outputs ``pv_seg`` and
+            ``pv_seg_mask``, MapTRv2's auxiliary PV loss: a training signal, which the export graph leaves
+            out).
         norm: ``"bn"`` | ``"gn"`` in the CNNs.
         masking_style: how missing views are lifted: ``"informed"`` (only the available views are lifted and
             the BEV encoder sees their coverage) or ``"naive"`` (the blacked-out image goes through the CNN
@@ -107,9 +132,11 @@ class MapTRLite(nn.Module):
     ego_T_cam (B, N, 4, 4) | None, prev=None) -> dict`` with ``pred_logits``
     (B, V, C), ``pred_points`` (B, V, P, 2) normalised in [0, 1] (last layer), ``aux_outputs`` (the earlier
     layers' ``{pred_logits, pred_points}``, first layer first), ``bev`` (B, Cb, Hb, Wb), ``bev_seg``
-    (B, C, Hb, Wb) logits when ``bev_seg``, ``aux_losses`` ({} here), and in training with ``one_to_many``,
-    ``one2many``: ``{"layers": [{pred_logits (B, E, C), pred_points (B, E, P, 2)}] first layer first, "k",
-    "weight"}``. Views marked False are zeroed before
+    (B, C, Hb, Wb) logits when ``bev_seg``, ``pv_seg`` (B, N, C, h, w) logits of every view's PV features and
+    ``pv_seg_mask`` (B, N) bool (the views whose ``pv_seg`` has a meaning: the available ones; a missing
+    view's logits are those of a zero image and its loss must be left out) when ``pv_seg``, ``aux_losses``
+    ({} here), and in training with ``one_to_many``, ``one2many``: ``{"layers": [{pred_logits (B, E, C),
+    pred_points (B, E, P, 2)}] first layer first, "k", "weight"}``. Views marked False are zeroed before
     the backbone and never read by the lifting (``informed``) or lifted as black images (``naive``). With
     ``intrinsics`` and ``ego_T_cam`` (for images of ``rig.image_size``) every sample is lifted with its own
     calibration (see :mod:`~safemap_geo.models.calibration`); without, with the rig's. ``prev``
@@ -141,6 +168,7 @@ class MapTRLite(nn.Module):
         dropout: float = 0.0,
         inter_attention: str = "mean",
         bev_seg: bool = False,
+        pv_seg: bool = False,
         norm: str = "bn",
         masking_style: str = "informed",
         temporal_fusion: bool = False,
@@ -190,8 +218,9 @@ class MapTRLite(nn.Module):
         self._calibrations = LRUCache(64)  # fingerprint -> CameraRig of the batches' calibrations
         self.seg_head = nn.Conv2d(bev_channels, num_classes, 1) if bev_seg else None
         if self.seg_head is not None:
-            nn.init.constant_(self.seg_head.bias, -2.0)
+            nn.init.constant_(self.seg_head.bias, SEG_BIAS_INIT)
         self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
+        self.pv_seg_head = make_pv_seg_head(pv_channels, num_classes) if pv_seg else None
 
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
@@ -280,6 +309,16 @@ class MapTRLite(nn.Module):
             prev_bev = self.frame_bev(previous.pv, previous.view_mask)
         return self.temporal(bev, prev_bev, previous.prev_T_ego)
 
+    def add_pv_seg(self, out: dict, pv: torch.Tensor, view_mask: torch.Tensor) -> dict:
+        """``out`` with ``pv_seg`` (B, N, C, h, w) logits of pv (B, N, C_pv, h, w) and ``pv_seg_mask`` =
+        ``view_mask`` (B, N) when the model has the PV segmentation head (``out`` unchanged otherwise)."""
+        if self.pv_seg_head is not None:
+            b, n = pv.shape[:2]
+            logits = self.pv_seg_head(pv.reshape(b * n, *pv.shape[2:]))
+            out["pv_seg"] = logits.reshape(b, n, *logits.shape[1:])
+            out["pv_seg_mask"] = view_mask
+        return out
+
     def decode(self, bev: torch.Tensor) -> dict:
         """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
         layers = self.decoder(bev)
@@ -325,7 +364,8 @@ class MapTRLite(nn.Module):
         same images under several view masks extracts the features once (a masked view's features are those
         of a zero image).
         """
-        return self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
+        out = self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
+        return self.add_pv_seg(out, pv, view_mask)
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:
