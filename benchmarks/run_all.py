@@ -4,7 +4,8 @@ Each ``benchmarks/bench_*.py`` exposes ``main(argv=None) -> int`` and runs as a 
 each in its own process (so one's threads and caches never skew another's timings), prints its output and
 returns non-zero when any benchmark fails or misses its target. Last, ``compare.py`` times this tree side by
 side with another revision (``--against``, default the revision the speed work is measured against) and prints
-the ratios; ``--against none`` skips it.
+the ratios; ``--against none`` skips it. ``bench_convergence.py`` (learning curves: hours of training) runs
+only when named, ``--only convergence``.
 
     python benchmarks/run_all.py [--quick] [--only NAME ...] [--against REV]
 """
@@ -18,6 +19,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+STUDIES = {"convergence"}  # benchmarks that train for hours; `--only convergence` runs them
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     scripts = sorted(HERE.glob("bench_*.py"))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in set(args.only)]
+    else:  # the learning curves are a study of hours: run when named
+        scripts = [s for s in scripts if s.stem.removeprefix("bench_") not in STUDIES]
     runs = [(s, ["--quick"] if args.quick else []) for s in scripts]
     if (args.against or "").lower() != "none" and (not args.only or "compare" in args.only):
         runs.append(
