@@ -20,6 +20,7 @@ __all__ = [
     "ResumableDataLoader",
     "ResumableSampler",
     "SplitLoaders",
+    "collate_depth",
     "collate_samples",
     "collate_sequence",
     "worker_init",
@@ -36,7 +37,8 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
         ``images`` (B, N, 3, H, W), ``intrinsics`` (B, N, 3, 3), ``ego_T_cam`` (B, N, 4, 4), ``view_mask``
         (B, N) bool (the items' own ``view_mask`` when present, else all True), ``camera_names`` (N names),
         ``gt_pts`` list (B) of lists of (P_k, 2) float32 arrays, ``gt_labels`` list (B) of (K,) int64
-        tensors, ``meta`` list (B) of dicts; with sequence items also ``prev_images``, ``prev_T_ego`` and
+        tensors, ``meta`` list (B) of dicts; ``depth`` (B, N, h_d, w_d) when the items carry depth targets;
+        with sequence items also ``prev_images``, ``prev_T_ego`` and
         ``prev_view_mask`` (:func:`collate_sequence`).
     """
     if len(items) == 0:
@@ -68,8 +70,28 @@ def collate_samples(items: Sequence[Mapping]) -> dict:
         "gt_pts": [[np.asarray(p, dtype=np.float32) for p in it["gt_pts"]] for it in items],
         "gt_labels": [torch.as_tensor(np.asarray(it["gt_labels"]), dtype=torch.int64) for it in items],
         "meta": [dict(it.get("meta", {})) for it in items],
+        **collate_depth(items),
         **collate_sequence(items),  # previous key frames, when the items carry them
     }
+
+
+def collate_depth(items: Sequence[Mapping]) -> dict:
+    """``{"depth": (B, N, h_d, w_d)}`` when the items carry depth targets, else ``{}``.
+
+    Raises:
+        ValueError: some items have depth and others not, or their shapes differ.
+    """
+    has = ["depth" in it for it in items]
+    if not any(has):
+        return {}
+    if not all(has):
+        raise ValueError("collate_samples: some items carry depth targets and others do not")
+    depths = [torch.as_tensor(it["depth"]) for it in items]
+    shape = tuple(depths[0].shape)
+    for k, d in enumerate(depths):
+        if d.ndim != 3 or tuple(d.shape) != shape:
+            raise ValueError(f"collate_samples: item {k} has depth {tuple(d.shape)}, item 0 has {shape}")
+    return {"depth": torch.stack(depths)}
 
 
 def collate_sequence(items: Sequence[Mapping]) -> dict:

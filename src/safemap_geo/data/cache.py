@@ -1,7 +1,8 @@
 """On-disk sample cache: one ``.npz`` per sample, atomic writes, sha256 checksums, self-healing reads.
 
 Each entry holds the rendered images as uint8 (N, H, W, 3), the GT points concatenated with their offsets,
-the labels and a sha256 over all of them plus the entry's key. Writes go through
+the labels, optionally the per-camera depth targets (N, h_d, w_d) float16, and a sha256 over all of them plus
+the entry's key. Writes go through
 :func:`safemap_geo.utils.io.atomic_open` (a temporary file in the same folder, then ``os.replace``), so a
 reader never sees a half-written entry. A read that fails (bad zip, truncated file, missing array, checksum
 mismatch) returns ``None`` after a warning and removes the entry, and the caller renders the sample again.
@@ -21,6 +22,7 @@ import os
 import warnings
 import zipfile
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,12 +33,20 @@ __all__ = ["LOW_WATER", "SampleCache", "CachedSample"]
 # share of max_bytes an eviction brings the folder down to
 LOW_WATER = 0.9
 
-CachedSample = tuple[np.ndarray, list[np.ndarray], np.ndarray]
+
+class CachedSample(NamedTuple):
+    """One entry: images (N, H, W, 3) uint8, gt_pts list of (P_k, 2) float32, gt_labels (K,) int64, depth
+    (N, h_d, w_d) float16 or None (an entry written without depth)."""
+
+    images: np.ndarray
+    gt_pts: list[np.ndarray]
+    gt_labels: np.ndarray
+    depth: np.ndarray | None
 
 
-def _digest(key: str, images: np.ndarray, pts: np.ndarray, offsets: np.ndarray, labels: np.ndarray) -> str:
+def _digest(key: str, *arrays: np.ndarray) -> str:
     h = hashlib.sha256(key.encode())
-    for a in (images, pts, offsets, labels):
+    for a in arrays:
         h.update(repr((a.dtype.str, a.shape)).encode())
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
@@ -75,7 +85,7 @@ class SampleCache:
         return self.root / self.tag / f"{split}-{int(index):07d}.npz"
 
     def load(self, split: str, index: int) -> CachedSample | None:
-        """The cached ``(images, gt_pts, gt_labels)`` or ``None`` (missing or corrupt; corrupt entries are
+        """The cached sample (:class:`CachedSample`) or ``None`` (missing or corrupt; corrupt entries are
         removed)."""
         path = self.path(split, index)
         if not path.exists():
@@ -83,8 +93,10 @@ class SampleCache:
         try:
             with np.load(path, allow_pickle=False) as z:
                 images, pts, offsets, labels = z["images"], z["pts"], z["offsets"], z["labels"]
+                depth = z["depth"] if "depth" in z.files else None
                 stored = str(z["sha256"])
-            ok = stored == _digest(self.key(split, index), images, pts, offsets, labels)
+            extra = () if depth is None else (depth,)
+            ok = stored == _digest(self.key(split, index), images, pts, offsets, labels, *extra)
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
             ok, stored = False, f"unreadable ({type(e).__name__}: {e})"
         if not ok:
@@ -102,21 +114,36 @@ class SampleCache:
             except OSError:
                 pass
         gt = [pts[a:b].copy() for a, b in zip(offsets[:-1], offsets[1:])]
-        return images, gt, labels
+        return CachedSample(images, gt, labels, depth)
 
     def save(
-        self, split: str, index: int, images: np.ndarray, gt_pts: list[np.ndarray], gt_labels: np.ndarray
+        self,
+        split: str,
+        index: int,
+        images: np.ndarray,
+        gt_pts: list[np.ndarray],
+        gt_labels: np.ndarray,
+        depth: np.ndarray | None = None,
     ) -> Path:
-        """Write one entry atomically; returns its path."""
+        """Write one entry atomically (with the depth targets (N, h_d, w_d), stored as float16, when given);
+        returns its path."""
         path = self.path(split, index)
         path.parent.mkdir(parents=True, exist_ok=True)
         images = np.ascontiguousarray(images, dtype=np.uint8)
         pts = np.concatenate(gt_pts, axis=0).astype(np.float32) if gt_pts else np.zeros((0, 2), np.float32)
         offsets = np.concatenate([[0], np.cumsum([len(p) for p in gt_pts])]).astype(np.int64)
         labels = np.asarray(gt_labels, dtype=np.int64)
-        digest = _digest(self.key(split, index), images, pts, offsets, labels)
+        arrays = {"images": images, "pts": pts, "offsets": offsets, "labels": labels}
+        if depth is not None:
+            depth = np.ascontiguousarray(depth, dtype=np.float16)
+            if depth.ndim != 3 or depth.shape[0] != images.shape[0]:
+                raise ValueError(
+                    f"SampleCache: depth must be (N, h_d, w_d) with N = {images.shape[0]}, got {depth.shape}"
+                )
+            arrays["depth"] = depth
+        digest = _digest(self.key(split, index), *arrays.values())
         with atomic_open(path, "wb") as f:
-            np.savez(f, images=images, pts=pts, offsets=offsets, labels=labels, sha256=np.array(digest))
+            np.savez(f, **arrays, sha256=np.array(digest))
         if self.max_bytes is not None:
             self._account(path)
         return path

@@ -15,7 +15,16 @@ def test_item_contract():
     ds = SynthRoad("train", 3, image_size=SMALL)
     it = ds[1]
     n = len(ds.rig)
-    assert set(it) == {"images", "intrinsics", "ego_T_cam", "camera_names", "gt_pts", "gt_labels", "meta"}
+    assert set(it) == {
+        "images",
+        "intrinsics",
+        "ego_T_cam",
+        "camera_names",
+        "gt_pts",
+        "gt_labels",
+        "depth",
+        "meta",
+    }
     assert it["images"].shape == (n, 3, *SMALL) and it["images"].dtype == torch.float32
     assert 0.0 <= float(it["images"].min()) and float(it["images"].max()) <= 1.0
     assert it["intrinsics"].shape == (n, 3, 3) and it["ego_T_cam"].shape == (n, 4, 4)

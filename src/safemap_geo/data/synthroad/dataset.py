@@ -15,19 +15,29 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from safemap_geo.data.cache import SampleCache
+from safemap_geo.data.cache import CachedSample, SampleCache
 from safemap_geo.data.map_gt import CLASSES, WINDOW
 from safemap_geo.data.synthroad.gt import extract_gt
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.data.synthroad.scene import Scene, SceneConfig, generate_scene
 from safemap_geo.geometry import CameraRig, check_image_size
 
-__all__ = ["SynthRoad", "SPLITS", "DEFAULT_IMAGE_SIZE", "RENDERER_VERSION", "scene_seed", "resolve_rig"]
+__all__ = [
+    "SynthRoad",
+    "SPLITS",
+    "DEFAULT_IMAGE_SIZE",
+    "DEPTH_STRIDE",
+    "RENDERER_VERSION",
+    "scene_seed",
+    "resolve_rig",
+]
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 #: the rendered image size (H, W) when none is given: 128 x 352, what the configs train on
 DEFAULT_IMAGE_SIZE: tuple[int, int] = (128, 352)
-RENDERER_VERSION = "synthroad-1"
+#: image pixels per side of a depth-target cell: each item's ``depth`` is the minimum depth per 8 x 8 patch
+DEPTH_STRIDE = 8
+RENDERER_VERSION = "synthroad-2"  # 2: cache entries hold the depth targets
 _SPLIT_KEYS = {"train": 0x5452, "val": 0x5641, "test": 0x5445}
 
 
@@ -83,8 +93,9 @@ class SynthRoad(Dataset):
     Items (``ds[i]``): ``images`` (N, 3, H, W) float32 in [0, 1]; ``intrinsics`` (N, 3, 3) float32 for the
     rendered size; ``ego_T_cam`` (N, 4, 4) float32; ``camera_names`` tuple of N; ``gt_pts`` list of K
     float32 arrays (P_k, 2) (metres, ego frame); ``gt_labels`` (K,) int64 (0 divider, 1 ped_crossing,
-    2 boundary); ``meta`` dict (``scene_seed``, ``seed``, ``split``, ``index``); the layout facts are
-    ``ds.scene(i).info``.
+    2 boundary); ``depth`` (N, ceil(H / 8), ceil(W / 8)) float16, the camera-frame depth (m) of the nearest
+    surface each 8 x 8 patch shows, 0 for sky (:data:`DEPTH_STRIDE`, :mod:`~.depth`); ``meta`` dict
+    (``scene_seed``, ``seed``, ``split``, ``index``); the layout facts are ``ds.scene(i).info``.
     """
 
     classes: tuple[str, ...] = CLASSES
@@ -204,21 +215,31 @@ class SynthRoad(Dataset):
     def render_uint8(self, index: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray, Scene | None]:
         """``(images (N, H, W, 3) uint8, gt_pts, gt_labels, scene)`` of one sample (scene None on a cache
         hit)."""
+        sample, scene = self.render_sample(index)
+        return sample.images, sample.gt_pts, sample.gt_labels, scene
+
+    def render_sample(self, index: int) -> tuple[CachedSample, Scene | None]:
+        """``(sample, scene)``: the images, GT and depth targets of one sample, from the cache or rendered
+        (then stored); the scene is None on a cache hit."""
         i = self._check_index(index)
         if self.cache is not None:
             hit = self.cache.load(self.split, i)
-            if hit is not None and hit[0].shape == (len(self.rig), *self.image_size, 3):
-                return (*hit, None)
+            if (
+                hit is not None
+                and hit.images.shape == (len(self.rig), *self.image_size, 3)
+                and hit.depth is not None
+            ):
+                return hit, None
         sc = self.scene(i)
         gt_pts, gt_labels = extract_gt(sc, self.window)
-        images = self.renderer.render(sc)
+        images, depth = self.renderer.render_views(sc, depth_stride=DEPTH_STRIDE)
         if self.cache is not None:
-            self.cache.save(self.split, i, images, gt_pts, gt_labels)
-        return images, gt_pts, gt_labels, sc
+            self.cache.save(self.split, i, images, gt_pts, gt_labels, depth)
+        return CachedSample(images, gt_pts, gt_labels, depth), sc
 
     def __getitem__(self, index: int) -> dict:
         i = self._check_index(index)
-        images, gt_pts, gt_labels, _ = self.render_uint8(i)
+        (images, gt_pts, gt_labels, depth), _ = self.render_sample(i)
         tensor = torch.empty((images.shape[0], 3, *images.shape[1:3]), dtype=torch.float32)
         tensor.copy_(torch.from_numpy(images).permute(0, 3, 1, 2)).div_(255.0)
         meta = {
@@ -234,6 +255,7 @@ class SynthRoad(Dataset):
             "camera_names": tuple(self.rig.names),
             "gt_pts": [np.asarray(p, dtype=np.float32) for p in gt_pts],
             "gt_labels": torch.as_tensor(np.asarray(gt_labels, dtype=np.int64)),
+            "depth": torch.from_numpy(np.asarray(depth, dtype=np.float16)),
             "meta": meta,
         }
 

@@ -16,7 +16,7 @@ import numpy as np
 from safemap_geo.data.synthroad.props import Prism, Wall
 from safemap_geo.data.synthroad.scene import Scene
 
-__all__ = ["FaceSet", "scene_faces", "draw_faces", "clip_near"]
+__all__ = ["FaceSet", "scene_faces", "draw_faces", "face_polygons", "clip_near"]
 
 _SHIFT = 4
 
@@ -161,6 +161,7 @@ def draw_faces(
     haze_colour: tuple[float, float, float] = (200.0, 200.0, 200.0),
     haze_density: float = 0.0,
     near: float = 0.1,
+    ids: np.ndarray | None = None,
 ) -> np.ndarray:
     """Draw a scene's faces into one camera image in place (and return it).
 
@@ -170,10 +171,36 @@ def draw_faces(
         K: camera matrix (3, 3). cam_T_ego: (4, 4).
         haze_colour, haze_density: distance haze ``a = 1 - exp(-d * density)`` towards ``haze_colour``.
         near: near-plane depth (m).
+        ids: optional (H, W) int32 face-index buffer, filled in the same painter's order (face ``f`` writes
+            ``f + 1``, without anti-aliasing), so each pixel ends with the face the image shows there.
     """
-    if len(faceset) == 0:
-        return image
     h, w = image.shape[:2]
+    if ids is not None and (ids.shape != (h, w) or ids.dtype != np.int32):
+        raise ValueError(f"draw_faces: ids must be an ({h}, {w}) int32 array, got {ids.shape} {ids.dtype}")
+    polys = face_polygons(faceset, K, cam_T_ego, (h, w), near)
+    if not polys:
+        return image
+    R, t = cam_T_ego[:3, :3], cam_T_ego[:3, 3]
+    dist_obj = np.linalg.norm(faceset.centres - (-R.T @ t)[None], axis=1)
+    haze = 1.0 - np.exp(-dist_obj * haze_density)
+    hc = np.asarray(haze_colour, dtype=np.float64)
+    cols = faceset.colours * (1 - haze[faceset.obj])[:, None] + hc[None] * haze[faceset.obj][:, None]
+    col_list = cols.tolist()
+    for f, ipts in polys:
+        cv2.fillConvexPoly(image, ipts, col_list[f], cv2.LINE_AA, _SHIFT)
+        if ids is not None:
+            cv2.fillConvexPoly(ids, ipts, f + 1, cv2.LINE_8, _SHIFT)
+    return image
+
+
+def face_polygons(
+    faceset: FaceSet, K: np.ndarray, cam_T_ego: np.ndarray, image_size: tuple[int, int], near: float = 0.1
+) -> list[tuple[int, np.ndarray]]:
+    """The faces one camera shows, in painter's order: ``[(face index, pixel polygon (V, 2) int32 with
+    _SHIFT fractional bits)]`` after back-face culling, near-plane clipping and off-image culling."""
+    if len(faceset) == 0:
+        return []
+    h, w = image_size
     R, t = cam_T_ego[:3, :3], cam_T_ego[:3, 3]
     centre = -R.T @ t
     faces = faceset.faces
@@ -194,24 +221,20 @@ def draw_faces(
     keep &= ~off
     idx = np.flatnonzero(keep)
     if idx.size == 0:
-        return image
+        return []
     dist_obj = np.linalg.norm(faceset.centres - centre[None], axis=1)
     key = dist_obj + 1e4 * (faceset.layer == 0)
     order = idx[np.argsort(-key[faceset.obj[idx]], kind="stable")]
-    haze = 1.0 - np.exp(-dist_obj * haze_density)
-    hc = np.asarray(haze_colour, dtype=np.float64)
-    cols = faceset.colours * (1 - haze[faceset.obj])[:, None] + hc[None] * haze[faceset.obj][:, None]
     scale = float(1 << _SHIFT)
     ipts_all = np.round(np.clip(uv, -(2**22), 2**22) * scale).astype(np.int32)  # (F, 4, 2) fixed point
-    col_list = cols.tolist()
+    out = []
     for f in order.tolist():
         if allfront[f]:
-            ipts = ipts_all[f]
-        else:
-            poly = clip_near(pc[f], near)
-            if len(poly) < 3:
-                continue
-            pts = (K[:2, :3] @ (poly / poly[:, 2:3]).T).T
-            ipts = np.round(np.clip(pts, -(2**22), 2**22) * scale).astype(np.int32)
-        cv2.fillConvexPoly(image, ipts, col_list[f], cv2.LINE_AA, _SHIFT)
-    return image
+            out.append((f, ipts_all[f]))
+            continue
+        poly = clip_near(pc[f], near)
+        if len(poly) < 3:
+            continue
+        pts = (K[:2, :3] @ (poly / poly[:, 2:3]).T).T
+        out.append((f, np.round(np.clip(pts, -(2**22), 2**22) * scale).astype(np.int32)))
+    return out

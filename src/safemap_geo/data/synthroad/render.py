@@ -12,7 +12,14 @@ Pipeline (all uint8, OpenCV):
 3. 3D occluders (:mod:`~.occluders`), then a per-sample exposure / gamma / white-balance curve
    with a small per-camera gain jitter, and sensor grain.
 
-Per-rig maps (homographies, ray elevations, ground distances, haze weights) are computed once per renderer.
+Per-rig maps (homographies, ray elevations, ground distances and depths, haze weights) are computed once per
+renderer.
+
+Depth (:meth:`SceneRenderer.render_views` with ``depth_stride``): per camera, the camera-frame depth (z along
+the optical axis, metres) of what each pixel shows: the ground plane z = 0 below the horizon, the occluder
+face the image shows (a face-index buffer filled in the same painter's order, the depth from the face's plane
+equation), nothing for the sky; then the minimum valid depth in each ``stride x stride`` patch (BEVDepth's
+rule), 0 where a patch shows only sky.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import cv2
 import numpy as np
 import shapely
 
+from safemap_geo.data.synthroad.depth import face_sample_step, min_pool_depth, pool_face_depth, to_target
 from safemap_geo.data.synthroad.occluders import draw_faces, scene_faces
 from safemap_geo.data.synthroad.scene import Scene
 from safemap_geo.data.synthroad.textures import crop, grain_texture, noise_texture
@@ -110,6 +118,7 @@ class SceneRenderer:
         self.H = ground_homographies(self.K, self.cam_T_ego, self.extent, self.resolution)
         self._pixel_maps()
         self._haze_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._ground_pooled: dict[int, np.ndarray] = {}  # stride -> (N, h_d, w_d) float32, inf: sky
         self._local = threading.local()
 
     def __getstate__(self) -> dict:
@@ -130,6 +139,7 @@ class SceneRenderer:
         n = len(self.rig)
         hr, wr = self.raster_shape
         self._dist = np.empty((n * h, w), dtype=np.float32)
+        self._ground_depth = np.empty((n * h, w), dtype=np.float32)  # camera z of the ground point, inf: sky
         self._sky_t = np.empty((n * h, w, 3), dtype=np.uint8)
         mapx = np.empty((n * h, w), dtype=np.float32)
         mapy = np.empty((n * h, w), dtype=np.float32)
@@ -144,6 +154,8 @@ class SceneRenderer:
             with np.errstate(divide="ignore", invalid="ignore"):
                 dist = np.where(ground, height / -dz * horiz, np.inf)
             self._dist[rows] = np.minimum(dist, 1e6)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self._ground_depth[rows] = np.where(ground, height / -dz, np.inf)  # d has camera z = 1
             self._sky_t[rows] = np.round(np.clip(elev / 30.0, 0.0, 1.0) * 255.0).astype(np.uint8)[..., None]
             # raster coordinates of every pixel's ground point (the inverse homography); sky -> off the raster
             q = pix @ np.linalg.inv(self.H[i]).T
@@ -310,6 +322,17 @@ class SceneRenderer:
 
     def render(self, scene: Scene, raster: np.ndarray | None = None) -> np.ndarray:
         """Images (N, H, W, 3) uint8 RGB of every camera of the rig, in ``rig.names`` order."""
+        return self.render_views(scene, raster)[0]
+
+    def render_views(
+        self, scene: Scene, raster: np.ndarray | None = None, depth_stride: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(images (N, H, W, 3) uint8, depth)``; with ``depth_stride`` s, depth is (N, ceil(H / s),
+        ceil(W / s)) float16 metres (module docstring), else None."""
+        if depth_stride is not None and (
+            isinstance(depth_stride, bool) or int(depth_stride) != depth_stride or depth_stride < 1
+        ):
+            raise ValueError(f"render: depth_stride must be an integer >= 1 or None, got {depth_stride!r}")
         if scene.appearance is None:
             raise ValueError("render: the scene has no appearance (use generate_scene)")
         app = scene.appearance
@@ -350,13 +373,29 @@ class SceneRenderer:
                 cv2.multiply(sky_img, w_sky[b:c], dst=sky_img, scale=1.0 / 255.0)
                 cv2.add(ground, sky_img, dst=stack[b:c])
         dens = app.haze_density if self.haze else 0.0
+        depth = None if depth_stride is None else self.ground_depth(int(depth_stride)).copy()
         for i in range(n):
             view = stack[i * h : (i + 1) * h]  # contiguous rows: OpenCV draws into it in place
+            ids = None if depth is None or faces is None else np.zeros((h, w), dtype=np.int32)
             if faces is not None:
-                draw_faces(view, faces, self.K[i], self.cam_T_ego[i], app.sky_horizon, dens)
+                draw_faces(view, faces, self.K[i], self.cam_T_ego[i], app.sky_horizon, dens, ids=ids)
+            if ids is not None:
+                s = int(depth_stride)
+                pool_face_depth(depth[i], ids, faces, self.K[i], self.cam_T_ego[i], s, face_sample_step(s))
             cv2.LUT(view, luts[i], dst=view)
         if tex is not None:
             noise = crop(tex, (n * h, w), (int(rng.integers(0, 1 << 20)), int(rng.integers(0, 1 << 20))))
             cv2.addWeighted(stack, 1.0, noise, grain, -128.0 * grain, dst=stack)
         out = stack.reshape(n, h, w, 3)
-        return out
+        if depth is None:
+            return out, None
+        return out, to_target(depth)
+
+    def ground_depth(self, stride: int) -> np.ndarray:
+        """The ground plane's depth targets (N, ceil(H / s), ceil(W / s)) float32 of the rig (inf: sky),
+        cached per stride."""
+        if stride not in self._ground_pooled:
+            h, w = self.rig.image_size
+            full = self._ground_depth.reshape(len(self.rig), h, w)
+            self._ground_pooled[stride] = min_pool_depth(full, stride)
+        return self._ground_pooled[stride]
