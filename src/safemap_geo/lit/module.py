@@ -171,7 +171,7 @@ class MapLitModule(pl.LightningModule):
     def _targets(self, batch: Mapping[str, Any]) -> list[dict[str, torch.Tensor]]:
         from safemap_geo.models import build_targets
 
-        return build_targets(
+        targets = build_targets(
             batch["gt_pts"],
             batch["gt_labels"],
             self.grid,
@@ -179,6 +179,10 @@ class MapLitModule(pl.LightningModule):
             device=self.device,
             num_classes=len(self.class_names),
         )
+        if batch.get("depth") is not None:  # (B, N, h_d, w_d) depth targets of the data
+            for t, d in zip(targets, torch.as_tensor(batch["depth"]).to(self.device)):
+                t["depth"] = d
+        return targets
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor | None:
         images = batch["images"]

@@ -276,6 +276,13 @@ class SparseLifter(nn.Module):
             with torch.autocast(x.device.type, enabled=False):  # autocast would cast the sparse product
                 part = _SparseMatmul.apply(x, s, st).reshape(hb * wb, b, c)
             parts.append(part if self.mode == "mean" else part / count_t[zi].clamp(min=1.0))
+        return self.combine(parts, count_t, count)
+
+    def combine(self, parts: list, count_t: torch.Tensor, count: torch.Tensor):
+        """``(bev, coverage)`` from the per-height lifts (Z of (Hb * Wb, B, C)), the per-height counts in the
+        products' layout (Z, Hb * Wb, B, 1) and the counts (B, Z, Hb * Wb)."""
+        z, (hb, wb) = self.num_heights, self.shape
+        b, c = parts[0].shape[1:]
         if self.mode == "stack":
             bev = torch.stack(parts).permute(2, 0, 3, 1).reshape(b, z * c, hb, wb)
         else:

@@ -5,17 +5,24 @@ Normalisation follows MapTR (mmdet ``avg_factor``): every term is summed over it
 classes, matched points x coordinates, matched edges) and divided by the number of GT instances in the batch
 (at least 1). Point L1 is on coordinates normalised to the window; edge directions are compared in metres.
 Optional MapTRv2-style auxiliary BEV segmentation: BCE (``pos_weight`` 4) of ``bev_seg`` logits against
-``targets[b]["seg"]`` masks.
+``targets[b]["seg"]`` masks, and depth: cross-entropy of the ``pv_depth`` bin logits against
+``targets[b]["depth"]`` (:func:`~safemap_geo.models.depth.depth_loss`); without depth targets that term is off
+and one log line says so.
 """
 
 from __future__ import annotations
+
+import logging
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from safemap_geo.geometry import BevGrid
+from safemap_geo.models.depth import depth_loss
 from safemap_geo.models.matcher import HungarianMatcher
+
+log = logging.getLogger(__name__)
 
 __all__ = ["MapCriterion", "sigmoid_focal_loss"]
 
@@ -38,8 +45,9 @@ class MapCriterion(nn.Module):
 
     ``forward(outputs, targets) -> dict`` of **already weighted** scalar tensors: ``loss_cls``, ``loss_pts``,
     ``loss_dir`` for the last layer, ``d{i}.loss_cls`` ... for ``outputs["aux_outputs"][i]``, ``loss_seg``
-    when ``weight_seg > 0``, every entry of ``outputs["aux_losses"]`` (already weighted by the model), and
-    ``loss`` = the sum of all of them. ``targets`` are the dicts of :func:`build_targets`.
+    when ``weight_seg > 0``, ``loss_depth`` when ``weight_depth > 0`` and the targets have depth, every
+    entry of ``outputs["aux_losses"]`` (already weighted by the model), and ``loss`` = the sum of all of
+    them. ``targets`` are the dicts of :func:`build_targets`.
 
     Args:
         num_classes: C.
@@ -48,6 +56,7 @@ class MapCriterion(nn.Module):
         matcher: default ``HungarianMatcher(cost_class=2, cost_pts=5, alpha, gamma)``.
         grid: the map window, to compare edge directions in metres (default ``BevGrid()``).
         seg_pos_weight: BCE positive weight of the segmentation loss.
+        weight_depth: weight of the depth loss (MapTRv2: 3; 0: off).
     """
 
     def __init__(
@@ -62,6 +71,7 @@ class MapCriterion(nn.Module):
         matcher: HungarianMatcher | None = None,
         grid: BevGrid | None = None,
         seg_pos_weight: float = 4.0,
+        weight_depth: float = 0.0,
     ) -> None:
         super().__init__()
         self.num_classes = num_classes
@@ -75,6 +85,10 @@ class MapCriterion(nn.Module):
         self.matcher = matcher or HungarianMatcher(cost_class=2.0, cost_pts=5.0, alpha=alpha, gamma=gamma)
         self.grid = grid or BevGrid()
         self.seg_pos_weight = seg_pos_weight
+        if not weight_depth >= 0:
+            raise ValueError(f"MapCriterion: weight_depth must be >= 0, got {weight_depth}")
+        self.weight_depth = float(weight_depth)
+        self._said_no_depth = False
 
     def layer_losses(
         self,
@@ -144,13 +158,38 @@ class MapCriterion(nn.Module):
             losses["loss_seg"] = self.weight_seg * F.binary_cross_entropy_with_logits(
                 seg_logits, seg_target, pos_weight=pos_weight
             )
+        if self.weight_depth > 0:
+            term = self.depth_term(outputs, targets)
+            if term is not None:
+                losses["loss_depth"] = self.weight_depth * term
         for key, value in outputs.get("aux_losses", {}).items():
             losses[key] = value
         losses["loss"] = torch.stack(list(losses.values())).sum()
         return losses
 
+    def depth_term(self, outputs: dict, targets: list[dict[str, torch.Tensor]]) -> torch.Tensor | None:
+        """The unweighted depth loss, or None when a target has no ``depth`` (said once in the log)."""
+        if outputs.get("pv_depth") is None:
+            raise ValueError(
+                "MapCriterion: weight_depth > 0 but the model gives no 'pv_depth' (build it with "
+                "depth_bins > 0)"
+            )
+        if not all("depth" in t for t in targets):
+            if not self._said_no_depth:
+                log.warning(
+                    "MapCriterion: weight_depth > 0 but the batch has no depth targets: depth loss off"
+                )
+                self._said_no_depth = True
+            return None
+        depth = [t["depth"] for t in targets]
+        if len({tuple(d.shape) for d in depth}) != 1:
+            raise ValueError(
+                f"MapCriterion: depth targets differ in shape: {[tuple(d.shape) for d in depth]}"
+            )
+        return depth_loss(outputs["pv_depth"], torch.stack(depth), outputs.get("pv_depth_mask"))
+
     def extra_repr(self) -> str:
         return (
             f"num_classes={self.num_classes}, weights=(cls {self.weight_cls}, pts {self.weight_pts}, "
-            f"dir {self.weight_dir}, seg {self.weight_seg})"
+            f"dir {self.weight_dir}, seg {self.weight_seg}, depth {self.weight_depth})"
         )

@@ -21,6 +21,8 @@ from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
 from safemap_geo.models.decoder import MapDecoder
+from safemap_geo.models.depth import DepthHead
+from safemap_geo.models.depth_lift import DepthWeightedLifter
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs
 
 __all__ = ["MASKING_STYLES", "MapTRLite", "PreviousFrame", "validate_inputs"]
@@ -96,6 +98,11 @@ class MapTRLite(nn.Module):
             (:class:`~safemap_geo.models.temporal.BEVTemporalFusion`), when ``forward`` gets ``prev``.
         temporal_frame: which previous key frame the temporal modules read (1 = t-1, 4 = t-4 with
             ``data.sequence.frames >= 4``).
+        depth_bins: D > 0 adds a depth head on the perspective-view features (output ``pv_depth``, logits over
+            D bins of :data:`~safemap_geo.models.depth.DEPTH_RANGE`, with ``pv_depth_mask``, the (B, N) views
+            to supervise); 0: none.
+        depth_lift: weigh each lifted (camera, height) sample by the predicted probability of its depth
+            (:class:`~safemap_geo.models.depth_lift.DepthWeightedLifter`); needs ``depth_bins > 0``.
 
     ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None, intrinsics (B, N, 3, 3) | None,
     ego_T_cam (B, N, 4, 4) | None, prev=None) -> dict`` with ``pred_logits``
@@ -137,6 +144,8 @@ class MapTRLite(nn.Module):
         masking_style: str = "informed",
         temporal_fusion: bool = False,
         temporal_frame: int = 1,
+        depth_bins: int = 0,
+        depth_lift: bool = False,
     ) -> None:
         super().__init__()
         check_rig_grid(rig, grid)
@@ -148,6 +157,10 @@ class MapTRLite(nn.Module):
             or int(temporal_frame) < 1
         ):
             raise ValueError(f"temporal_frame must be an integer >= 1, got {temporal_frame!r}")
+        if isinstance(depth_bins, bool) or int(depth_bins) != depth_bins or int(depth_bins) < 0:
+            raise ValueError(f"depth_bins must be an integer >= 0 (0: no depth head), got {depth_bins!r}")
+        if depth_lift and not depth_bins:
+            raise ValueError("depth_lift needs a depth head: set depth_bins > 0")
         self.rig, self.grid = rig, grid
         self.masking_style = masking_style
         self.temporal_frame = int(temporal_frame)
@@ -181,6 +194,13 @@ class MapTRLite(nn.Module):
         if self.seg_head is not None:
             nn.init.constant_(self.seg_head.bias, -2.0)
         self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
+        # depth modules exist only when switched on (older checkpoints have no such keys)
+        self.depth_head = DepthHead(pv_channels, int(depth_bins), norm=norm) if depth_bins else None
+        self.depth_lifter = (
+            DepthWeightedLifter(rig, grid, heights, self.bev_encoder.lifter.mode, int(depth_bins))
+            if depth_lift
+            else None
+        )
 
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
@@ -213,8 +233,20 @@ class MapTRLite(nn.Module):
         view_mask: torch.Tensor | None = None,
         calibration: BatchCalibration | None = None,
     ) -> torch.Tensor:
-        """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read."""
-        return self.bev_encoder(pv, view_mask, calibration)
+        """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read.
+        With ``depth_lift`` the samples are weighed by the depth head's distribution of the same pv."""
+        if self.depth_lifter is None:
+            return self.bev_encoder(pv, view_mask, calibration)
+        probs = self.depth_head(pv).softmax(dim=2)
+        enc = self.bev_encoder
+        return enc.encode(*self.depth_lifter(enc.project_pv(pv), probs, view_mask, calibration))
+
+    def depth_outputs(self, pv: torch.Tensor, view_mask: torch.Tensor) -> dict:
+        """``{"pv_depth": logits (B, N, D, h, w), "pv_depth_mask": (B, N) bool}`` of pv (B, N, C, h, w) and
+        the views to supervise; ``{}`` without a depth head."""
+        if self.depth_head is None:
+            return {}
+        return {"pv_depth": self.depth_head(pv), "pv_depth_mask": view_mask}
 
     def frame_bev(
         self, pv: torch.Tensor, view_mask: torch.Tensor, calibration: BatchCalibration | None = None
@@ -311,7 +343,9 @@ class MapTRLite(nn.Module):
         same images under several view masks extracts the features once (a masked view's features are those
         of a zero image).
         """
-        return self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
+        out = self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
+        out.update(self.depth_outputs(pv, view_mask))
+        return out
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:

@@ -260,7 +260,7 @@ class SafeMap(MapTRLite):
                 "training uses forward (the teacher needs the images)"
             )
         bev, _ = self._student(pv, view_mask, calibration, previous)
-        return self.decode(self.fuse_previous(bev, previous))
+        return {**self.decode(self.fuse_previous(bev, previous)), **self.depth_outputs(pv, view_mask)}
 
     def _train_forward(
         self,
@@ -305,7 +305,7 @@ class SafeMap(MapTRLite):
                     teacher_pv = self.extract_pv(complete)
         previous = self.previous_frame(prev, images)
         bev, rec = self._student(student_pv, view_mask, calibration, previous)
-        out = self.decode(self.fuse_previous(bev, previous))
+        out = {**self.decode(self.fuse_previous(bev, previous)), **self.depth_outputs(student_pv, view_mask)}
         aux = self._zero_aux(bev)
         if teacher_pv is not None:
             if rec is not None and self.gpvr.sampler is not None and self.rec_weight > 0:
