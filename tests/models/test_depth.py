@@ -80,7 +80,7 @@ def test_depth_head_shapes():
 def test_weighted_lift_with_uniform_weights_is_the_masked_mean(rig, grid, mode):
     torch.manual_seed(0)
     plain = SparseLifter(rig, grid, HEIGHTS, mode)
-    weighted = DepthWeightedLifter(rig, grid, HEIGHTS, mode, bins=10)
+    weighted = DepthWeightedLifter(rig, grid, 10, HEIGHTS, mode=mode)
     shape = (3, 6, 5, 2, 6) if mode == "mean" else (3, 6, len(HEIGHTS), 5, 2, 6)
     f = torch.randn(shape)
     mask = torch.ones(3, 6, dtype=torch.bool)
@@ -101,7 +101,7 @@ def test_weighted_lift_with_uniform_weights_is_the_masked_mean(rig, grid, mode):
 def test_weighted_lift_matches_a_per_pair_reference(rig, grid):
     torch.manual_seed(1)
     d = 6
-    lifter = DepthWeightedLifter(rig, grid, HEIGHTS, "mean", bins=d)
+    lifter = DepthWeightedLifter(rig, grid, d, HEIGHTS, mode="mean")
     f = torch.randn(2, 6, 4, 2, 6)
     probs = torch.randn(2, 6, d, 2, 6, requires_grad=True)
     mask = torch.ones(2, 6, dtype=torch.bool)
@@ -182,7 +182,7 @@ def test_criterion_depth_term_and_the_one_line_without_targets(tiny_model, grid,
     losses = crit(out, _targets(grid, 2, depth))
     expected = 3.0 * depth_loss(out["pv_depth"], depth, out["pv_depth_mask"])
     torch.testing.assert_close(losses["loss_depth"], expected)
-    assert 0.5 * math.log(8) * 3 < float(losses["loss_depth"]) < 3 * math.log(8) * 3
+    assert 0.5 * math.log(8) * 3 < float(losses["loss_depth"].detach()) < 3 * math.log(8) * 3
     with caplog.at_level(logging.WARNING, logger="safemap_geo.models.losses"):
         for _ in range(3):
             off = crit(out, _targets(grid, 2))

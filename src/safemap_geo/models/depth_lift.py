@@ -71,8 +71,9 @@ class DepthWeightedLifter(SparseLifter):
     """:class:`SparseLifter` whose samples are weighed by a predicted depth distribution (module docstring).
 
     Args:
-        rig, grid, heights, mode, min_depth, calibration_cache: as :class:`SparseLifter`.
+        rig, grid: as :class:`SparseLifter`.
         bins: D, the depth bins of the distributions.
+        heights, **kwargs: as :class:`SparseLifter` (``mode``, ``min_depth``, ``calibration_cache``).
 
     ``forward(features, probs (B, N, D, h, w), view_mask=None, calibration=None) -> (bev, coverage)`` with
     ``features`` as :class:`SparseLifter` takes them and ``probs`` summing to 1 over D (not checked).
@@ -81,16 +82,9 @@ class DepthWeightedLifter(SparseLifter):
     pair_bin: torch.Tensor
 
     def __init__(
-        self,
-        rig: CameraRig,
-        grid: BevGrid,
-        heights: Sequence[float] = (0.0,),
-        mode: str = "mean",
-        bins: int = 60,
-        min_depth: float = 0.1,
-        calibration_cache: int = 16,
+        self, rig: CameraRig, grid: BevGrid, bins: int, heights: Sequence[float] = (0.0,), **kwargs
     ) -> None:
-        super().__init__(rig, grid, heights, mode, min_depth, calibration_cache)
+        super().__init__(rig, grid, heights, **kwargs)
         self.bins = int(bins)
         pair_bin = pair_depth_bins(rig, grid, self.heights, self.cam, self.target, self.bins, self.min_depth)
         self.register_buffer("pair_bin", pair_bin, persistent=False)

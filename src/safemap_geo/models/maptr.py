@@ -194,12 +194,15 @@ class MapTRLite(nn.Module):
         if self.seg_head is not None:
             nn.init.constant_(self.seg_head.bias, -2.0)
         self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
-        # depth modules exist only when switched on (older checkpoints have no such keys)
-        self.depth_head = DepthHead(pv_channels, int(depth_bins), norm=norm) if depth_bins else None
+        self._build_depth(pv_channels, int(depth_bins), bool(depth_lift), norm)
+
+    def _build_depth(self, pv_channels: int, bins: int, lift: bool, norm: str) -> None:
+        """The depth head and the depth-weighted lifter, each only when switched on (so checkpoints of a
+        model without them load unchanged)."""
+        self.depth_head = DepthHead(pv_channels, bins, norm=norm) if bins else None
+        lifter = self.bev_encoder.lifter
         self.depth_lifter = (
-            DepthWeightedLifter(rig, grid, heights, self.bev_encoder.lifter.mode, int(depth_bins))
-            if depth_lift
-            else None
+            DepthWeightedLifter(self.rig, self.grid, bins, lifter.heights, mode=lifter.mode) if lift else None
         )
 
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -15,11 +15,9 @@ Pipeline (all uint8, OpenCV):
 Per-rig maps (homographies, ray elevations, ground distances and depths, haze weights) are computed once per
 renderer.
 
-Depth (:meth:`SceneRenderer.render_views` with ``depth_stride``): per camera, the camera-frame depth (z along
-the optical axis, metres) of what each pixel shows: the ground plane z = 0 below the horizon, the occluder
-face the image shows (a face-index buffer filled in the same painter's order, the depth from the face's plane
-equation), nothing for the sky; then the minimum valid depth in each ``stride x stride`` patch (BEVDepth's
-rule), 0 where a patch shows only sky.
+Depth (:meth:`SceneRenderer.render_views` with ``depth_stride``; :mod:`~.depth`): per camera, the camera z
+(metres) of what each pixel shows (the ground, the occluder face the image shows, none for the sky), as the
+minimum valid depth per ``stride x stride`` patch, 0 where a patch shows only sky.
 """
 
 from __future__ import annotations
