@@ -196,3 +196,15 @@ def test_criterion_depth_term_and_the_one_line_without_targets(tiny_model, grid,
         crit(out, _targets(grid, 2, torch.ones(2, 6, 3, 12)))
     with pytest.raises(ValueError, match="weight_depth"):
         MapCriterion(weight_depth=-1.0)
+
+
+def test_export_graph_takes_the_depth_head_and_refuses_the_depth_lift(tiny_model):
+    from safemap_geo.deploy.graph import MapExportGraph
+
+    images = torch.rand(1, 6, 3, 32, 96)
+    mask = torch.ones(1, 6, dtype=torch.bool)
+    model = tiny_model(depth_bins=8).eval()
+    logits, points = MapExportGraph(model)(images, mask)
+    torch.testing.assert_close(logits, model(images, mask)["pred_logits"], rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="depth-weighted lift"):
+        MapExportGraph(tiny_model(depth_bins=8, depth_lift=True))

@@ -293,6 +293,11 @@ class MapExportGraph(nn.Module):
             raise ValueError(
                 f"MapExportGraph: model must be a MapTRLite or SafeMap, got {type(model).__name__}"
             )
+        if model.depth_lifter is not None:
+            raise ValueError(
+                "MapExportGraph: the depth-weighted lift (model.depth_lift) has no export graph; export a "
+                "model with the masked-mean lift"
+            )
         model.eval()
         self.model = model
         n = len(model.rig)
