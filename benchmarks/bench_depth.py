@@ -8,10 +8,11 @@ Three variants of the demo network (MapTRLite defaults with the BEV segmentation
 - ``depth_lift``: plus ``model.depth_lift=true``.
 
 Each round runs ``--steps`` steps of every variant in turn (so drift on a shared machine hits all alike); the
-first round is a warm-up. Prints the median and best seconds per step of each variant and the ratios to the
-baseline, and writes them as JSON with ``--out``.
+first round is a warm-up. Steps are timed in process CPU time (steadier than wall time on a shared machine)
+with ``--threads`` torch threads (default 1). Prints the median and best CPU seconds per step of each variant
+and the ratios to the baseline, and writes them as JSON with ``--out``.
 
-    python benchmarks/bench_depth.py [--rounds 4] [--steps 5] [--bins 60] [--out FILE]
+    python benchmarks/bench_depth.py [--rounds 3] [--steps 4] [--bins 60] [--threads 1] [--out FILE]
 """
 
 from __future__ import annotations
@@ -38,13 +39,15 @@ def _variants(bins: int) -> dict[str, tuple[dict, dict]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=4)
-    parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=4)
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--bins", type=int, default=60)
     parser.add_argument("--batch", type=int, default=4)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
 
+    torch.set_num_threads(args.threads)
     from safemap_geo.data import SynthRoad
     from safemap_geo.data.batching import collate_samples
     from safemap_geo.geometry import BevGrid
@@ -71,18 +74,18 @@ def main(argv: list[str] | None = None) -> int:
         for name, (model, crit, opt) in runs.items():
             for s in range(args.steps):
                 k = s % len(batches)
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 loss = crit(model(batches[k]["images"], batches[k]["view_mask"]), targets[k])["loss"]
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
                 if r > 0:
-                    times[name].append(time.perf_counter() - t0)
+                    times[name].append(time.process_time() - t0)
     base = statistics.median(times["baseline"])
     result = {}
     print(
         f"bench_depth: batch {args.batch}, {args.rounds - 1} timed rounds x {args.steps} steps, "
-        f"{args.bins} bins"
+        f"{args.bins} bins, {args.threads} thread(s), CPU seconds"
     )
     for name, ts in times.items():
         med, best = statistics.median(ts), min(ts)

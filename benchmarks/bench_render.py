@@ -3,7 +3,8 @@
 Default: the nuScenes rig at 192 x 352, 6 cameras, ``SynthRoad("train", N)[i]`` for N samples after a warm-up
 (the process-wide textures and the per-rig maps are built once). One OpenCV and one torch thread, as in a
 DataLoader worker. Prints samples/s from wall time and from process CPU time (steadier on a shared machine),
-and a per-stage breakdown (scene generation, GT extraction, ground raster, cameras). The samples are timed
+and a per-stage breakdown (scene generation, GT extraction, ground raster, cameras; and the cameras again with
+the depth targets, which items carry). The samples are timed
 in 4 blocks (the same samples each time); the target is checked on the fastest block's CPU-time rate, which
 is the least disturbed by other processes on a shared machine.
 
@@ -23,9 +24,10 @@ TARGET = 50.0
 
 def _stages(ds, indices) -> dict[str, float]:
     """Process CPU seconds per stage over ``indices``."""
+    from safemap_geo.data.synthroad.dataset import DEPTH_STRIDE
     from safemap_geo.data.synthroad.gt import extract_gt
 
-    out = {"scene": 0.0, "gt": 0.0, "raster": 0.0, "cameras": 0.0}
+    out = {"scene": 0.0, "gt": 0.0, "raster": 0.0, "cameras": 0.0, "cameras+depth": 0.0}
     r = ds.renderer
     for i in indices:
         t0 = time.process_time()
@@ -37,6 +39,8 @@ def _stages(ds, indices) -> dict[str, float]:
         t3 = time.process_time()
         r.render(sc, raster)
         t4 = time.process_time()
+        r.render_views(sc, raster, DEPTH_STRIDE)
+        out["cameras+depth"] += time.process_time() - t4
         out["scene"] += t1 - t0
         out["gt"] += t2 - t1
         out["raster"] += t3 - t2
