@@ -100,11 +100,13 @@ class DepthWeightedLifter(SparseLifter):
     def _build_taps(self, pairs, pair_bin: torch.Tensor, h: int, w: int, device, dtype) -> _Taps:
         cam, target, coords = pairs[:3]
         hw, n, m = self.shape[0] * self.shape[1], self.num_cameras, int(cam.numel())
-        rows = torch.arange(m)
+        rows = torch.arange(m, device=cam.device)
         heights = []
         for z in range(self.num_heights):
             sel = ((target // hw) == z).nonzero().flatten()
-            coo = bilinear_lift_matrix(cam[sel], torch.arange(sel.numel()), coords[sel], sel.numel(), n, h, w)
+            coo = bilinear_lift_matrix(
+                cam[sel], torch.arange(sel.numel(), device=cam.device), coords[sel], sel.numel(), n, h, w
+            )
             heights.append((sel.to(device), *_csr(coo, device, dtype)))
         prob = bilinear_lift_matrix(
             cam * self.bins + pair_bin.to(cam.device), rows, coords, m, n * self.bins, h, w
