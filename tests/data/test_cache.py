@@ -135,3 +135,24 @@ def test_synthroad_passes_the_cache_bound(tmp_path):
     assert ds.cache.max_bytes == 2**29
     with pytest.raises(ValueError, match="cache_max_gb"):
         SynthRoad("val", 1, image_size=(32, 64), cache_dir=tmp_path, cache_max_gb=-1)
+
+
+def test_roundtrip_with_depth_and_its_checksum(tmp_path):
+    cache = SampleCache(tmp_path, {"a": 1})
+    images, pts, labels = _sample(np.random.default_rng(3))
+    depth = np.random.default_rng(4).uniform(0, 60, size=(2, 2, 3)).astype(np.float32)
+    path = cache.save("train", 0, images, pts, labels, depth)
+    got = cache.load("train", 0)
+    assert got.depth.dtype == np.float16 and np.array_equal(got.depth, depth.astype(np.float16))
+    assert cache.load("train", 0) is not None and cache.save("train", 1, images, pts, labels) is not None
+    assert cache.load("train", 1).depth is None  # an entry written without depth
+    with np.load(path) as z:  # the same entry with other depths under the old checksum
+        arrays = {k: z[k] for k in z.files}
+    arrays["depth"] = arrays["depth"] + np.float16(1.0)
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert cache.load("train", 0) is None
+    with pytest.raises(ValueError, match="depth"):
+        cache.save("train", 2, images, pts, labels, np.zeros((3, 2, 3)))
