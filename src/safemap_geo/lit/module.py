@@ -183,6 +183,9 @@ class MapLitModule(pl.LightningModule):
             device=self.device,
             num_classes=len(self.class_names),
         )
+        if batch.get("depth") is not None:  # (B, N, h_d, w_d) depth targets of the data
+            for t, d in zip(targets, torch.as_tensor(batch["depth"]).to(self.device)):
+                t["depth"] = d
         if outputs is not None and outputs.get("pv_seg") is not None and self._needs_pv_targets():
             masks = self._pv_targets(batch, tuple(outputs["pv_seg"].shape[-2:]))
             for target, mask in zip(targets, masks):

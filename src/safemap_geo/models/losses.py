@@ -5,20 +5,28 @@ Normalisation follows MapTR (mmdet ``avg_factor``): every term is summed over it
 classes, matched points x coordinates, matched edges) and divided by the number of GT instances in the batch
 (at least 1). Point L1 is on coordinates normalised to the window; edge directions are compared in metres.
 Optional MapTRv2-style auxiliary BEV segmentation: BCE (``pos_weight`` 4) of ``bev_seg`` logits against
-``targets[b]["seg"]`` masks; and perspective-view segmentation: BCE (``pos_weight`` 1, MapTRv2's) of the
-``pv_seg`` logits (B, N, C, h, w) against ``targets[b]["pv_seg"]`` (N, C, h, w), averaged over the views that
-``pv_seg_mask`` (B, N) marks available (a missing view has nothing to segment).
+``targets[b]["seg"]`` masks; perspective-view segmentation: BCE (``pos_weight`` 1, MapTRv2's) of the
+``pv_seg`` logits (B, N, C, h, w) against ``targets[b]["pv_seg"]`` (N, C, h, w), averaged over the views
+that ``pv_seg_mask`` (B, N) marks available (a missing view has nothing to segment); and depth:
+cross-entropy of the ``pv_depth`` bin logits against ``targets[b]["depth"]``
+(:func:`~safemap_geo.models.depth.depth_loss`); without depth targets that term is off and one log line
+says so.
 """
 
 from __future__ import annotations
+
+import logging
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from safemap_geo.geometry import BevGrid
+from safemap_geo.models.depth import depth_loss
 from safemap_geo.models.matcher import HungarianMatcher
 from safemap_geo.models.one_to_many import repeat_targets
+
+log = logging.getLogger(__name__)
 
 __all__ = ["MapCriterion", "sigmoid_focal_loss"]
 
@@ -41,12 +49,12 @@ class MapCriterion(nn.Module):
 
     ``forward(outputs, targets) -> dict`` of **already weighted** scalar tensors: ``loss_cls``, ``loss_pts``,
     ``loss_dir`` for the last layer, ``d{i}.loss_cls`` ... for ``outputs["aux_outputs"][i]``, ``loss_seg``
-    when ``weight_seg > 0``, ``loss_pv_seg`` when ``weight_pv_seg > 0``, every entry of
-    ``outputs["aux_losses"]`` (already weighted by the model), the one-to-many group's terms ``o2m.loss_cls``
-    ... (last layer) and ``o2m.d{i}.loss_cls`` ... when the outputs have ``one2many`` (each GT repeated ``k``
-    times, times ``weight``; normalised by the repeated GT count), and ``loss`` = the sum of all of them.
-    ``targets`` are the dicts of :func:`build_targets` (with ``pv_seg`` masks (N, C, h, w) when
-    ``weight_pv_seg > 0``).
+    when ``weight_seg > 0``, ``loss_pv_seg`` when ``weight_pv_seg > 0``, ``loss_depth`` when
+    ``weight_depth > 0`` and the targets have depth, every entry of ``outputs["aux_losses"]`` (already
+    weighted by the model), the one-to-many group's terms ``o2m.loss_cls`` ... (last layer) and
+    ``o2m.d{i}.loss_cls`` ... when the outputs have ``one2many`` (each GT repeated ``k`` times, times
+    ``weight``; normalised by the repeated GT count), and ``loss`` = the sum of all of them. ``targets`` are
+    the dicts of :func:`build_targets` (with ``pv_seg`` masks (N, C, h, w) when ``weight_pv_seg > 0``).
 
     Args:
         num_classes: C.
@@ -57,6 +65,7 @@ class MapCriterion(nn.Module):
         seg_pos_weight: BCE positive weight of the segmentation loss.
         weight_pv_seg: weight of the perspective-view segmentation loss (MapTRv2: 2; 0 = off).
         pv_seg_pos_weight: its BCE positive weight (MapTRv2: 1).
+        weight_depth: weight of the depth loss (MapTRv2: 3; 0: off).
     """
 
     def __init__(
@@ -73,6 +82,7 @@ class MapCriterion(nn.Module):
         seg_pos_weight: float = 4.0,
         weight_pv_seg: float = 0.0,
         pv_seg_pos_weight: float = 1.0,
+        weight_depth: float = 0.0,
     ) -> None:
         super().__init__()
         self.num_classes = num_classes
@@ -87,6 +97,10 @@ class MapCriterion(nn.Module):
         self.grid = grid or BevGrid()
         self.seg_pos_weight = seg_pos_weight
         self.weight_pv_seg, self.pv_seg_pos_weight = float(weight_pv_seg), float(pv_seg_pos_weight)
+        if not weight_depth >= 0:
+            raise ValueError(f"MapCriterion: weight_depth must be >= 0, got {weight_depth}")
+        self.weight_depth = float(weight_depth)
+        self._said_no_depth = False
 
     def layer_losses(
         self,
@@ -159,6 +173,10 @@ class MapCriterion(nn.Module):
         if self.weight_pv_seg > 0:
             losses["loss_pv_seg"] = self.weight_pv_seg * self.pv_seg_loss(outputs, targets)
         losses.update(self.one_to_many_losses(outputs.get("one2many"), targets, num_gt))
+        if self.weight_depth > 0:
+            term = self.depth_term(outputs, targets)
+            if term is not None:
+                losses["loss_depth"] = self.weight_depth * term
         for key, value in outputs.get("aux_losses", {}).items():
             losses[key] = value
         losses["loss"] = torch.stack(list(losses.values())).sum()
@@ -209,8 +227,30 @@ class MapCriterion(nn.Module):
         weight = mask.to(logits.dtype)[:, :, None, None, None]
         return (per_pixel * weight).sum() / (weight.sum() * per_pixel[0, 0].numel()).clamp(min=1.0)
 
+    def depth_term(self, outputs: dict, targets: list[dict[str, torch.Tensor]]) -> torch.Tensor | None:
+        """The unweighted depth loss, or None when a target has no ``depth`` (said once in the log)."""
+        if outputs.get("pv_depth") is None:
+            raise ValueError(
+                "MapCriterion: weight_depth > 0 but the model gives no 'pv_depth' (build it with "
+                "depth_bins > 0)"
+            )
+        if not all("depth" in t for t in targets):
+            if not self._said_no_depth:
+                log.warning(
+                    "MapCriterion: weight_depth > 0 but the batch has no depth targets: depth loss off"
+                )
+                self._said_no_depth = True
+            return None
+        depth = [t["depth"] for t in targets]
+        if len({tuple(d.shape) for d in depth}) != 1:
+            raise ValueError(
+                f"MapCriterion: depth targets differ in shape: {[tuple(d.shape) for d in depth]}"
+            )
+        return depth_loss(outputs["pv_depth"], torch.stack(depth), outputs.get("pv_depth_mask"))
+
     def extra_repr(self) -> str:
         return (
             f"num_classes={self.num_classes}, weights=(cls {self.weight_cls}, pts {self.weight_pts}, "
-            f"dir {self.weight_dir}, seg {self.weight_seg}, pv_seg {self.weight_pv_seg})"
+            f"dir {self.weight_dir}, seg {self.weight_seg}, pv_seg {self.weight_pv_seg}, "
+            f"depth {self.weight_depth})"
         )

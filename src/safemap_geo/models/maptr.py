@@ -21,6 +21,7 @@ from safemap_geo.models.backbone import PVNeck, ResNetLite
 from safemap_geo.models.bev_encoder import BEVEncoder
 from safemap_geo.models.calibration import BatchCalibration, LRUCache, batch_calibration
 from safemap_geo.models.decoder import MapDecoder
+from safemap_geo.models.dense_heads import SEG_BIAS_INIT, DenseHeads
 from safemap_geo.models.one_to_many import OneToMany
 from safemap_geo.models.temporal import BEVTemporalFusion, TemporalInputs, check_temporal_inputs
 
@@ -29,13 +30,13 @@ __all__ = [
     "TRAINING_ONLY_PREFIXES",
     "MapTRLite",
     "PreviousFrame",
-    "make_pv_seg_head",
     "validate_inputs",
 ]
 
 MASKING_STYLES = ("informed", "naive")
-#: state-dict prefixes of the parameters only training reads (evaluation and export never do)
-TRAINING_ONLY_PREFIXES = ("decoder.extra_embedding.", "pv_seg_head.")
+#: state-dict prefixes of the parameters only training reads (evaluation and export never do; the depth head
+#: also feeds the lift with ``depth_lift``, and then starts fresh when a baseline has none)
+TRAINING_ONLY_PREFIXES = ("decoder.extra_embedding.", "pv_seg_head.", "depth_head.")
 
 
 class PreviousFrame(NamedTuple):
@@ -47,9 +48,6 @@ class PreviousFrame(NamedTuple):
 
 
 _MEAN, _STD = 0.45, 0.25  # image normalisation constants (images in [0, 1])
-#: the initial output bias of the segmentation heads (BEV and PV): sigmoid(-2) = 0.12, as most pixels hold no
-#: map element
-SEG_BIAS_INIT = -2.0
 
 
 def validate_inputs(
@@ -78,19 +76,7 @@ def validate_inputs(
     return check_view_mask(view_mask, images.shape[0], n, images.device)
 
 
-def make_pv_seg_head(channels: int, num_classes: int) -> nn.Sequential:
-    """MapTRv2's PV segmentation head: 3x3 conv + ReLU + 1x1 conv, (M, channels, h, w) -> (M, num_classes, h,
-    w) logits; the output bias starts at :data:`SEG_BIAS_INIT`."""
-    head = nn.Sequential(
-        nn.Conv2d(channels, channels, 3, padding=1),
-        nn.ReLU(inplace=True),
-        nn.Conv2d(channels, num_classes, 1),
-    )
-    nn.init.constant_(head[-1].bias, SEG_BIAS_INIT)
-    return head
-
-
-class MapTRLite(nn.Module):
+class MapTRLite(DenseHeads, nn.Module):
     """MapTR-style vectorized map network (docs/ARCHITECTURE.md, ``models``).
 
     Args:
@@ -127,6 +113,11 @@ class MapTRLite(nn.Module):
         one_to_many: hybrid one-to-many matching in training, ``{queries, k, weight}``
             (:class:`~safemap_geo.models.one_to_many.OneToMany`; None or ``queries: 0``: off). Evaluation and
             export read the one-to-one queries alone.
+        depth_bins: D > 0 adds a depth head on the perspective-view features (output ``pv_depth``, logits over
+            D bins of :data:`~safemap_geo.models.depth.DEPTH_RANGE`, with ``pv_depth_mask``, the (B, N) views
+            to supervise); 0: none.
+        depth_lift: weigh each lifted (camera, height) sample by the predicted probability of its depth
+            (:class:`~safemap_geo.models.depth_lift.DepthWeightedLifter`); needs ``depth_bins > 0``.
 
     ``forward(images (B, N, 3, H, W) in [0, 1], view_mask (B, N) bool | None, intrinsics (B, N, 3, 3) | None,
     ego_T_cam (B, N, 4, 4) | None, prev=None) -> dict`` with ``pred_logits``
@@ -174,6 +165,8 @@ class MapTRLite(nn.Module):
         temporal_fusion: bool = False,
         temporal_frame: int = 1,
         one_to_many: Mapping[str, Any] | None = None,
+        depth_bins: int = 0,
+        depth_lift: bool = False,
     ) -> None:
         super().__init__()
         check_rig_grid(rig, grid)
@@ -220,7 +213,7 @@ class MapTRLite(nn.Module):
         if self.seg_head is not None:
             nn.init.constant_(self.seg_head.bias, SEG_BIAS_INIT)
         self.temporal = BEVTemporalFusion(grid, bev_channels) if temporal_fusion else None
-        self.pv_seg_head = make_pv_seg_head(pv_channels, num_classes) if pv_seg else None
+        self.build_dense_heads(pv_channels, num_classes, pv_seg, depth_bins, depth_lift, norm)
 
     def validate(self, images: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`validate_inputs` against this model's rig; returns the (B, N) bool view mask."""
@@ -253,8 +246,13 @@ class MapTRLite(nn.Module):
         view_mask: torch.Tensor | None = None,
         calibration: BatchCalibration | None = None,
     ) -> torch.Tensor:
-        """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read."""
-        return self.bev_encoder(pv, view_mask, calibration)
+        """BEV features (B, bev_channels, Hb, Wb) from pv (B, N, C, h, w); views marked False are not read.
+        With ``depth_lift`` the samples are weighed by the depth head's distribution of the same pv."""
+        if self.depth_lifter is None:
+            return self.bev_encoder(pv, view_mask, calibration)
+        probs = self.depth_head(pv).softmax(dim=2)
+        enc = self.bev_encoder
+        return enc.encode(*self.depth_lifter(enc.project_pv(pv), probs, view_mask, calibration))
 
     def frame_bev(
         self, pv: torch.Tensor, view_mask: torch.Tensor, calibration: BatchCalibration | None = None
@@ -309,16 +307,6 @@ class MapTRLite(nn.Module):
             prev_bev = self.frame_bev(previous.pv, previous.view_mask)
         return self.temporal(bev, prev_bev, previous.prev_T_ego)
 
-    def add_pv_seg(self, out: dict, pv: torch.Tensor, view_mask: torch.Tensor) -> dict:
-        """``out`` with ``pv_seg`` (B, N, C, h, w) logits of pv (B, N, C_pv, h, w) and ``pv_seg_mask`` =
-        ``view_mask`` (B, N) when the model has the PV segmentation head (``out`` unchanged otherwise)."""
-        if self.pv_seg_head is not None:
-            b, n = pv.shape[:2]
-            logits = self.pv_seg_head(pv.reshape(b * n, *pv.shape[2:]))
-            out["pv_seg"] = logits.reshape(b, n, *logits.shape[1:])
-            out["pv_seg_mask"] = view_mask
-        return out
-
     def decode(self, bev: torch.Tensor) -> dict:
         """The output dict (see the class docstring) from BEV features (B, Cb, Hb, Wb)."""
         layers = self.decoder(bev)
@@ -365,7 +353,7 @@ class MapTRLite(nn.Module):
         of a zero image).
         """
         out = self.decode(self.fuse_previous(self.frame_bev(pv, view_mask, calibration), previous))
-        return self.add_pv_seg(out, pv, view_mask)
+        return {**out, **self.dense_outputs(pv, view_mask)}
 
     @torch.no_grad()
     def predict_metric(self, outputs: dict) -> tuple[torch.Tensor, torch.Tensor]:
