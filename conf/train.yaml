@@ -21,9 +21,10 @@ defaults:
   - logger: default
   - paths: default
   - hydra: default
+  # auxiliary supervision (conf/supervision/: none, one_to_many, pv_seg, depth, dense, ...); an experiment's
+  # recipe may choose one (`override /supervision: ...`), `supervision=...` swaps it
+  - supervision: none
   - experiment: null
-  # auxiliary supervision (conf/supervision/: none, one_to_many, ...), applied over the experiment
-  - supervision: null
   - hparams_search: null
   - ablation: null
   - optional local: default
