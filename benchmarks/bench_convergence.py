@@ -123,6 +123,25 @@ def run_curve(recipe: str, args: argparse.Namespace, threads: int | None) -> dic
     return record
 
 
+def partial_record(recipe: str, args: argparse.Namespace) -> dict | None:
+    """The record of a run that has not finished (stopped or still training): its curve so far, marked
+    ``partial``; None when the recipe has no run yet."""
+    run_dir = args.out / "runs" / recipe
+    curve = read_curve(run_dir)
+    if not curve:
+        return None
+    return {
+        "recipe": recipe,
+        "steps": args.steps,
+        "eval_every": args.eval_every,
+        "curve": curve,
+        "steps_to_target": steps_to(curve, TARGET),
+        "final_mAP": curve[-1][1],
+        "partial": True,
+        "command": " ".join(train_command(recipe, run_dir, args.steps, args.eval_every, args.extra)[1:]),
+    }
+
+
 def measure_costs(recipes: list[str], args: argparse.Namespace) -> dict[str, dict]:
     """Per recipe: the median over rounds of the CPU-seconds and wall seconds per step of ``cost_steps``
     training steps (no validation), one recipe at a time in every round."""
@@ -182,7 +201,10 @@ def table(records: dict[str, dict], costs: dict[str, dict], reference: str | Non
         per = costs.get(recipe, {}).get("cpu_s_per_step")
         last = rec["curve"][-1] if rec["curve"] else (None, None)
         reached = rec["steps_to_target"]
-        reached = reached if reached is not None else f"not by {rec['steps']}"
+        last_step = rec["curve"][-1][0] if rec["curve"] else 0
+        reached = reached if reached is not None else f"not by {last_step}"
+        if rec.get("partial"):
+            recipe = f"{recipe} (partial, to step {last_step})"
         lines.append(
             f"| {recipe} | {reached} | "
             f"{100 * last[1]:.1f} % at {last[0]} | {f'{per:.2f}' if per else '-'} | "
@@ -203,6 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cost-rounds", type=int, default=3)
     parser.add_argument("--quick", action="store_true", help="a smoke run: 20 steps, 2 small data sets")
     parser.add_argument(
+        "--report",
+        action="store_true",
+        help="train no curve: tabulate the runs as they are (unfinished ones marked partial); the cost pass "
+        "still runs unless --cost-steps 0",
+    )
+    parser.add_argument(
         "--set", dest="extra", action="append", default=[], help="an override for every run (key=value)"
     )
     args = parser.parse_args(argv)
@@ -218,13 +246,26 @@ def main(argv: list[str] | None = None) -> int:
         args.out = args.out.with_name(args.out.name + "_quick")
     args.out.mkdir(parents=True, exist_ok=True)
     threads = 1 if args.parallel > 1 else args.threads
-    with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
-        done = list(pool.map(lambda r: run_curve(r, args, threads), recipes))
-    records = {rec["recipe"]: rec for rec in done}
-    costs = measure_costs(recipes, args) if args.cost_steps > 0 else {}
-    reference = "none" if "none" in records else recipes[0]
     from safemap_geo.utils.io import atomic_write_json
 
+    if args.report:
+        found = [partial_record(r, args) for r in recipes]
+        done = [rec for rec in found if rec is not None]
+        for rec in done:
+            marker = args.out / "runs" / rec["recipe"] / "curve.json"
+            if marker.exists():
+                done[done.index(rec)] = json.loads(marker.read_text())
+    else:
+        with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
+            done = list(pool.map(lambda r: run_curve(r, args, threads), recipes))
+    records = {rec["recipe"]: rec for rec in done}
+    costs_path = args.out / "costs.json"
+    if args.cost_steps > 0:
+        costs = measure_costs(recipes, args)
+        atomic_write_json(costs_path, costs)
+    else:
+        costs = json.loads(costs_path.read_text()) if costs_path.exists() else {}
+    reference = "none" if "none" in records else recipes[0]
     atomic_write_json(
         args.out / "convergence.json",
         {

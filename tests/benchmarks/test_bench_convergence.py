@@ -48,3 +48,17 @@ def test_steps_to_and_table(bench):
 def test_unknown_recipe_is_one_line(bench, capsys):
     assert bench.main(["--recipes", "nope", "--out", "/nonexistent"]) == 2
     assert "unknown recipes ['nope']" in capsys.readouterr().err
+
+
+def test_partial_runs_are_marked(bench, tmp_path):
+    import argparse
+
+    d = tmp_path / "runs" / "pv_seg" / "csv" / "version_0"
+    d.mkdir(parents=True)
+    (d / "metrics.csv").write_text("step,val/mAP\n49,0.01\n99,0.03\n")
+    args = argparse.Namespace(out=tmp_path, steps=1000, eval_every=50, extra=[])
+    rec = bench.partial_record("pv_seg", args)
+    assert rec["partial"] and rec["curve"] == [(50, 0.01), (100, 0.03)]
+    assert bench.partial_record("depth", args) is None
+    row = bench.table({"pv_seg": rec}, {}, "none").splitlines()[2]
+    assert row == "| pv_seg (partial, to step 100) | not by 100 | 3.0 % at 100 | - | - |"
