@@ -30,6 +30,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from safemap_geo.utils.io import atomic_write_json
+
 REPO = Path(__file__).resolve().parents[1]
 GROUP = REPO / "conf" / "supervision"
 TARGET = 0.25  # the val mAP whose first step the table reports
@@ -117,10 +119,14 @@ def run_curve(recipe: str, args: argparse.Namespace, threads: int | None) -> dic
         "wall_s": time.perf_counter() - t0,
         "command": " ".join(cmd[1:]),
     }
-    from safemap_geo.utils.io import atomic_write_json
-
     atomic_write_json(marker, record)
     return record
+
+
+def finished_record(recipe: str, args: argparse.Namespace) -> dict | None:
+    """The record a finished run wrote (its ``curve.json`` marker), or None."""
+    marker = args.out / "runs" / recipe / "curve.json"
+    return json.loads(marker.read_text()) if marker.exists() else None
 
 
 def partial_record(recipe: str, args: argparse.Namespace) -> dict | None:
@@ -246,15 +252,9 @@ def main(argv: list[str] | None = None) -> int:
         args.out = args.out.with_name(args.out.name + "_quick")
     args.out.mkdir(parents=True, exist_ok=True)
     threads = 1 if args.parallel > 1 else args.threads
-    from safemap_geo.utils.io import atomic_write_json
-
     if args.report:
-        found = [partial_record(r, args) for r in recipes]
+        found = [finished_record(r, args) or partial_record(r, args) for r in recipes]
         done = [rec for rec in found if rec is not None]
-        for rec in done:
-            marker = args.out / "runs" / rec["recipe"] / "curve.json"
-            if marker.exists():
-                done[done.index(rec)] = json.loads(marker.read_text())
     else:
         with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
             done = list(pool.map(lambda r: run_curve(r, args, threads), recipes))
