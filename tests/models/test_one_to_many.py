@@ -137,7 +137,7 @@ def test_repeated_gt_count_normalises():
 def test_baseline_weights_cross_the_one_to_many_switch(tiny_model):
     """A baseline trained with extra queries initialises a model without them (and the reverse): the extra
     queries are training-only."""
-    from safemap_geo.models.safemap import load_baseline_state
+    from safemap_geo.models.baseline_state import load_baseline_state
 
     hybrid = tiny_model(one_to_many={"queries": 8})
     plain = tiny_model(seed=1)

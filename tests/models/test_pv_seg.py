@@ -7,7 +7,7 @@ import torch.nn.functional as F
 
 from safemap_geo.deploy.graph import MapExportGraph
 from safemap_geo.models import MapCriterion, build_targets
-from safemap_geo.models.safemap import load_baseline_state
+from safemap_geo.models.baseline_state import load_baseline_state
 
 
 def _batch(rig, b=2, seed=0):

@@ -264,12 +264,12 @@ def load_baseline_weights(model: torch.nn.Module, ckpt_path: str | os.PathLike) 
 
     The file is read as data (``weights_only=True``): a Lightning checkpoint (``{"state_dict": ...}``, the
     network under ``model.``) or a plain state dict; the rules of what must match are
-    :func:`~safemap_geo.models.safemap.load_baseline_state`'s.
+    :func:`~safemap_geo.models.baseline_state.load_baseline_state`'s.
 
     Raises:
         ValueError: unreadable or unsafe file, or weights that do not fit (see ``load_baseline_state``).
     """
-    from safemap_geo.models.safemap import load_baseline_state
+    from safemap_geo.models.baseline_state import load_baseline_state
 
     path = os.fspath(ckpt_path)
     ckpt = load_torch_file(path, label="init_from")

@@ -7,13 +7,25 @@ which is what :mod:`safemap_geo.geometry.lift` assumes (``stride = W / w``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["BasicBlock", "ConvNormAct", "PVNeck", "ResNetLite", "make_norm"]
+__all__ = [
+    "BATCH_NORMS",
+    "BasicBlock",
+    "ConvNormAct",
+    "PVNeck",
+    "ResNetLite",
+    "frozen_norm_statistics",
+    "make_norm",
+]
+
+#: the normalisation layers that take statistics over the batch in training mode
+BATCH_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d, nn.BatchNorm3d, nn.SyncBatchNorm)
 
 
 def make_norm(kind: str, channels: int) -> nn.Module:
@@ -24,6 +36,21 @@ def make_norm(kind: str, channels: int) -> nn.Module:
         groups = next(g for g in (8, 4, 2, 1) if channels % g == 0)
         return nn.GroupNorm(groups, channels)
     raise ValueError(f"norm must be 'bn' or 'gn', got {kind!r}")
+
+
+@contextmanager
+def frozen_norm_statistics(*modules: nn.Module) -> Iterator[None]:
+    """Inside the block, every batch-normalisation layer of ``modules`` in training mode runs in evaluation
+    mode: it normalises with its running statistics and updates no buffer. The layers are back in training
+    mode afterwards (also on an exception); the other modules' modes are untouched."""
+    layers = [m for part in modules for m in part.modules() if isinstance(m, BATCH_NORMS) and m.training]
+    for m in layers:
+        m.train(False)
+    try:
+        yield
+    finally:
+        for m in layers:
+            m.train(True)
 
 
 class ConvNormAct(nn.Sequential):

@@ -10,12 +10,17 @@ a baseline checkpoint loads into it and the backbone learning-rate groups keep t
 - no view missing (``view_mask`` None or all True): exactly the MapTRLite path (no G-PVR cost); in training
   ``aux_losses`` then holds zero ``loss_rec`` / ``loss_cor``;
 - views missing, G-PVR on: the student's PV features of the available views, the missing slots filled by
-  G-PVR, are lifted as if every view were present (``pv_to_bev`` with an all-True mask) and decoded;
-  G-PVR off: the MapTRLite path with the mask (masked mean over the available views);
+  G-PVR, are lifted and decoded. ``gpvr.lift`` says how the reconstruction enters the BEV
+  (:mod:`~safemap_geo.models.evidence`): ``mean`` lifts every view as if observed (``pv_to_bev`` with an
+  all-True mask); ``observed`` and ``gate`` keep observed and reconstructed evidence apart (the coverage input
+  tells observed, reconstructed and empty cells apart, and observed views count for more where both reach a
+  cell). G-PVR off: the MapTRLite path with the mask (masked mean over the available views);
 - in training with views missing, the same network on the complete views is the teacher, run without
   gradient: its PV features of the missing cameras are the ``L_rec`` targets and its BEV the ``L_cor``
   target; ``aux_losses = {"loss_rec": rec_weight * L_rec, "loss_cor": dbevc.weight * L_cor}`` (already
   weighted; L_rec averaged over the reconstructed views, L_cor over the samples with a missing view).
+  The teacher's passes normalise with the running statistics (batch-normalisation layers in evaluation mode
+  for their duration): they change no buffer of the student and never share its batch statistics.
 
 Complete images: the view mask says which views are missing; ``images`` are expected complete (the model
 zeroes the missing views itself, as MapTRLite does), or the complete images come as ``teacher_images``.
@@ -41,26 +46,28 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from torch import nn
 
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.models.abilities import Abilities
+from safemap_geo.models.backbone import BATCH_NORMS, frozen_norm_statistics
 from safemap_geo.models.dbevc import DBEVC
+from safemap_geo.models.evidence import LIFT_MODES, EvidenceLift
 from safemap_geo.models.gpvr import GPVR
 from safemap_geo.models.gpvr_variants import TemporalGPVR, build_gpvr
-from safemap_geo.models.maptr import TRAINING_ONLY_PREFIXES, MapTRLite, PreviousFrame
+from safemap_geo.models.maptr import MapTRLite, PreviousFrame
 from safemap_geo.utils.defaults import signature_defaults
 
-__all__ = ["SafeMap", "dbevc_defaults", "gpvr_defaults", "load_baseline_state", "pv_feature_size"]
+__all__ = ["SafeMap", "dbevc_defaults", "gpvr_defaults", "pv_feature_size"]
 
 #: SafeMap's own ``gpvr`` / ``dbevc`` options; the others are the arguments of build_gpvr / GPVR and DBEVC
-_GPVR_OWN: dict[str, Any] = {"enabled": True, "rec_weight": 0.05}
+_GPVR_OWN: dict[str, Any] = {"enabled": True, "rec_weight": 0.05, "lift": "mean"}
 _DBEVC_OWN: dict[str, Any] = {"enabled": True}
 
 
 def gpvr_defaults() -> dict[str, Any]:
     """Every ``gpvr`` option of :class:`SafeMap` with its default: ``enabled``, ``rec_weight`` (the weight of
-    L_rec) and the keyword arguments of :func:`~safemap_geo.models.gpvr_variants.build_gpvr` and
+    L_rec), ``lift`` (how the reconstruction enters the BEV, :data:`~safemap_geo.models.evidence.LIFT_MODES`)
+    and the keyword arguments of :func:`~safemap_geo.models.gpvr_variants.build_gpvr` and
     :class:`~safemap_geo.models.gpvr.GPVR`, read from their signatures."""
     return {**_GPVR_OWN, **signature_defaults(build_gpvr), **signature_defaults(GPVR)}
 
@@ -103,7 +110,8 @@ class SafeMap(MapTRLite):
     Args:
         rig, grid: as :class:`MapTRLite`.
         gpvr: G-PVR options, each defaulting as in :func:`gpvr_defaults`: ``enabled``, ``rec_weight`` (weight
-            of L_rec) and the arguments of :func:`~safemap_geo.models.gpvr_variants.build_gpvr` and
+            of L_rec), ``lift`` (``mean`` | ``observed`` | ``gate``, :mod:`~safemap_geo.models.evidence`) and
+            the arguments of :func:`~safemap_geo.models.gpvr_variants.build_gpvr` and
             :class:`~safemap_geo.models.gpvr.GPVR` (``sampler``: ``image`` | ``ray`` | ``uniform`` | ``mean``;
             ``sigma`` in feature columns; ``sigma_deg`` None = half the missing hfov; ``temporal``, ...).
         dbevc: D-BEVC options, each defaulting as in :func:`dbevc_defaults`: ``enabled`` and the arguments of
@@ -132,9 +140,16 @@ class SafeMap(MapTRLite):
         self.rec_weight = float(g.pop("rec_weight"))
         if not self.rec_weight >= 0:
             raise ValueError(f"SafeMap: gpvr.rec_weight must be >= 0, got {self.rec_weight}")
+        lift = str(g.pop("lift"))
+        if lift not in LIFT_MODES:
+            raise ValueError(f"SafeMap: gpvr.lift must be one of {list(LIFT_MODES)}, got {lift!r}")
+        if lift != "mean" and self.depth_lifter is not None:
+            raise ValueError(f"SafeMap: gpvr.lift={lift} is not available with depth_lift (use lift=mean)")
         self.pv_size = pv_feature_size(rig.image_size, self.pv_stride)
         pv_channels = self.neck.out[0].out_channels
         self.gpvr = build_gpvr(rig, pv_channels, self.pv_size, **g) if self.gpvr_enabled else None
+        use_evidence = self.gpvr is not None and lift != "mean"
+        self.evidence = EvidenceLift(lift, self.bev_encoder.mid_channels) if use_evidence else None
         self.dbevc_enabled = bool(d.pop("enabled"))
         self.dbevc = DBEVC(**d)
         self._warned_black = False
@@ -143,9 +158,10 @@ class SafeMap(MapTRLite):
     def _share_pv(self) -> bool:
         if self.shared_pv != "auto":
             return bool(self.shared_pv)
-        bn = nn.modules.batchnorm._BatchNorm
         return not any(
-            isinstance(m, bn) and m.training for part in (self.backbone, self.neck) for m in part.modules()
+            isinstance(m, BATCH_NORMS) and m.training
+            for part in (self.backbone, self.neck)
+            for m in part.modules()
         )
 
     def reconstruct(self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None):
@@ -194,8 +210,33 @@ class SafeMap(MapTRLite):
             rec = self.gpvr(pv, view_mask, calibration, prev=tuple(previous))
         else:
             rec = self.gpvr(pv, view_mask, calibration)
-        full = torch.ones_like(view_mask)
-        return self.pv_to_bev(rec.pv, full, calibration), rec
+        return self.lift_reconstruction(rec.pv, view_mask, calibration), rec
+
+    def lift_reconstruction(
+        self, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None
+    ) -> torch.Tensor:
+        """BEV (B, Cb, Hb, Wb) of ``pv`` (B, N, C, h, w), whose slots marked False in ``view_mask`` (B, N)
+        hold reconstructions, under ``gpvr.lift`` (:mod:`~safemap_geo.models.evidence`)."""
+        if self.evidence is None:
+            return self.pv_to_bev(pv, torch.ones_like(view_mask), calibration)
+        enc = self.bev_encoder
+        projected = enc.project_pv(pv)
+        observed, observed_count = enc.lifter(projected, view_mask, calibration)
+        rebuilt, rebuilt_count = enc.lifter(projected, ~view_mask, calibration)
+        raster = self.evidence(observed, observed_count, rebuilt, rebuilt_count, enc.inv_heights)
+        return enc.encode(raster, observed_count)
+
+    def teacher_pv(self, images: torch.Tensor) -> torch.Tensor:
+        """The complete-view teacher's PV features (B, N, C, h, w) of ``images`` (B, N, 3, H, W), without
+        gradient, normalised with the running statistics: no buffer of the student changes."""
+        with torch.no_grad(), frozen_norm_statistics(self):
+            return self.extract_pv(images)
+
+    def teacher_bev(self, pv: torch.Tensor, calibration=None) -> torch.Tensor:
+        """The complete-view teacher's BEV (B, Cb, Hb, Wb) of every view of ``pv`` (B, N, C, h, w), as
+        :meth:`teacher_pv` runs (no gradient, running statistics)."""
+        with torch.no_grad(), frozen_norm_statistics(self):
+            return self.pv_to_bev(pv, pv.new_ones(pv.shape[:2], dtype=torch.bool), calibration)
 
     def _zero_aux(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
         zero = like.new_zeros(())
@@ -301,8 +342,7 @@ class SafeMap(MapTRLite):
             student_pv = self.extract_pv(images, view_mask)
             teacher_pv = None
             if need_teacher:
-                with torch.no_grad():
-                    teacher_pv = self.extract_pv(complete)
+                teacher_pv = self.teacher_pv(complete)
         previous = self.previous_frame(prev, images)
         bev, rec = self._student(student_pv, view_mask, calibration, previous)
         out = {**self.decode(self.fuse_previous(bev, previous)), **self.dense_outputs(student_pv, view_mask)}
@@ -313,13 +353,8 @@ class SafeMap(MapTRLite):
                 aux["loss_rec"] = self.rec_weight * F.mse_loss(rec.features, target)
             if self.dbevc_enabled:
                 sel = missing.any(dim=1).nonzero().flatten()
-                with torch.no_grad():
-                    teacher_bev = self.pv_to_bev(
-                        teacher_pv[sel],
-                        torch.ones_like(view_mask[sel]),
-                        None if calibration is None else calibration.subset(sel),
-                    )
-                aux["loss_cor"] = self.dbevc(bev[sel], teacher_bev)
+                subset = None if calibration is None else calibration.subset(sel)
+                aux["loss_cor"] = self.dbevc(bev[sel], self.teacher_bev(teacher_pv[sel], subset))
         out["aux_losses"] = aux
         return out
 
@@ -329,56 +364,3 @@ class SafeMap(MapTRLite):
             f"dbevc_enabled={self.dbevc_enabled}, "
             f"shared_pv={self.shared_pv!r}"
         )
-
-
-def load_baseline_state(
-    model: MapTRLite, state: Mapping[str, torch.Tensor], source: str = "init_from", prefix: str = "model."
-) -> dict[str, list[str]]:
-    """Initialise ``model`` (a SafeMap or MapTRLite) from a baseline's state dict.
-
-    ``state`` holds the network's tensors, with or without ``prefix`` (``model.`` in a ``MapLitModule``'s
-    state dict). Every MapTRLite parameter and buffer must be present with its shape (strict for the base);
-    parameters ``state`` does not have are allowed only under ``gpvr.`` and ``temporal.`` (BEV temporal
-    fusion; they stay freshly initialised) and :data:`~safemap_geo.models.maptr.TRAINING_ONLY_PREFIXES`
-    (the one-to-many queries, the dense auxiliary heads); training-only entries of ``state`` the model has
-    no place for are dropped. A SafeMap's own ``gpvr.*`` entries are loaded too. Reading a checkpoint file:
-    :func:`safemap_geo.lit.checkpoint.load_baseline_weights`.
-
-    Args:
-        source: what ``state`` came from, named in the errors.
-
-    Returns:
-        ``{"missing": [...], "loaded": [...]}`` key lists.
-
-    Raises:
-        ValueError: not a mapping of tensors, a base key missing, unexpected keys, or a shape mismatch.
-    """
-    if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise ValueError(f"{source}: neither a Lightning checkpoint nor a state dict of tensors")
-    if prefix and any(k.startswith(prefix) for k in state):
-        state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
-    own = model.state_dict()
-    # training-only parameters (the one-to-many queries, the dense auxiliary heads) of either side are not
-    # needed by the other: dropped from the state, or left freshly initialised in the model
-    state = {k: v for k, v in state.items() if k in own or not k.startswith(TRAINING_ONLY_PREFIXES)}
-    unexpected = sorted(k for k in state if k not in own)
-    if unexpected:
-        raise ValueError(
-            f"{source}: keys not in the model: {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}"
-        )
-    missing = sorted(k for k in own if k not in state)
-    base_missing = [k for k in missing if not k.startswith(("gpvr.", "temporal.", *TRAINING_ONLY_PREFIXES))]
-    if base_missing:
-        raise ValueError(
-            f"{source}: baseline keys missing from the checkpoint: {base_missing[:5]}"
-            f"{' ...' if len(base_missing) > 5 else ''}"
-        )
-    bad = [k for k, v in state.items() if tuple(v.shape) != tuple(own[k].shape)]
-    if bad:
-        k = bad[0]
-        raise ValueError(
-            f"{source}: shape mismatch for {k}: checkpoint {tuple(state[k].shape)}, "
-            f"model {tuple(own[k].shape)} (was the baseline built with other sizes?)"
-        )
-    model.load_state_dict(state, strict=False)
-    return {"missing": missing, "loaded": sorted(state)}
