@@ -162,6 +162,8 @@ def test_progress_bar_keeps_epoch_total_and_position_after_a_mid_epoch_resume(tm
         accelerator="cpu",
         logger=False,
         enable_model_summary=False,
+        enable_checkpointing=False,  # no checkpoint folder in the working directory
+        default_root_dir=tmp_path / "resumed",
         callbacks=[bar],
         num_sanity_val_steps=0,
     )
