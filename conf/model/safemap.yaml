@@ -11,6 +11,9 @@
 #     standard deviation in feature columns; gpvr.sigma_deg: the ray sampler's, null = half the missing
 #     camera's hfov; gpvr.num_blocks: MAE-style refinement blocks; gpvr.refine_sampling: later blocks re-sample
 #     with offsets from the updated queries; gpvr.temporal: also read frame t-1 (sampler=ray, data.sequence)
+#   gpvr.lift: how the reconstruction enters the BEV: mean (lifted as if observed) | observed (kept apart in
+#     the coverage input; observed views only where they reach) | gate (kept apart; a learned per-cell gate
+#     where both reach) (models/evidence.py)
 #   dbevc.distance: mse (paper's best) | l1 | kl (channel-softmax per BEV cell)
 #   shared_pv: auto (one backbone pass for teacher and student unless BatchNorm in training mode mixes views)
 defaults:
