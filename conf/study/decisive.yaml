@@ -39,6 +39,18 @@ arms:
   - {name: informed-maskaug-screen, experiment: robust_maskaug, overrides: [], decides: false}
   - {name: safemap-image, experiment: robust_safemap_tuned, overrides: [], decides: true}
   - {name: safemap-ray, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: true}
+  # the reconstruction lifted as its own kind of evidence (gpvr.lift, models/evidence.py): the coverage input
+  # tells observed, reconstructed and empty cells apart; where both reach a cell a learned gate weighs them
+  # (gate) or the observed views alone count (observed, screened beside the gate). `swaps` scores the same
+  # checkpoints with G-PVR's output replaced (eval.gpvr_swap): by the training mean (what reconstruction
+  # adds: <arm> - <arm>@mean), by the true features where another camera sees the ground (the single-frame
+  # ceiling, @oracle_covered) and everywhere (@oracle)
+  - {name: safemap-image-gate, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=gate], decides: true,
+     swaps: [mean, oracle_covered, oracle]}
+  - {name: safemap-image-gate-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=gate],
+     decides: false}
+  - {name: safemap-image-observed-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=observed],
+     decides: false}
   - {name: safemap-ray-4blocks, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.num_blocks=4, model.gpvr.refine_sampling=true], decides: false}
   - {name: safemap-ray-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: false}
@@ -62,6 +74,22 @@ compare:
   - {a: safemap-image, b: informed-maskaug, conditions: missing}
   - {a: informed-maskaug, b: naive-maskaug, conditions: missing}
   - {a: safemap-ray, b: safemap-image, conditions: missing}
+  # the lift: against the informed control (target +2), with many cameras missing, against the mean lift
+  - {a: safemap-image-gate, b: informed-maskaug, conditions: missing, target: 2.0}
+  - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:3"]}
+  - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:4"]}
+  - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:5"]}
+  - {a: safemap-image-gate, b: safemap-image, conditions: missing}
+  - {a: safemap-image-gate-screen, b: safemap-image-observed-screen, conditions: missing}
+  # what reconstruction adds per missing camera, and the ceiling of perfect covered reconstruction
+  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT"]}
+  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT_RIGHT"]}
+  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT_LEFT"]}
+  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_BACK"]}
+  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_BACK_LEFT"]}
+  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_BACK_RIGHT"]}
+  - {a: safemap-image-gate@oracle_covered, b: informed-maskaug, conditions: missing}
+  - {a: safemap-image-gate@oracle, b: informed-maskaug, conditions: missing}
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_FRONT"], target: 3.0}
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_BACK"], target: 3.0}
   - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: persistent}

@@ -338,12 +338,32 @@ def test_load_study_rejects_bad_files(tmp_path):
         ("{a: x, b: y, colour: red}", "needs a and b"),
         ("{a: x, b: nobody}", "unknown arms"),
         ("{a: x, b: y, target: lots}", "number of mAP points"),
+        ("{a: x@mean, b: y}", "unknown arms"),  # x is not scored with swaps
     ],
 )
 def test_load_study_rejects_bad_comparisons(tmp_path, entry, match):
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"arms: [{{name: x, experiment: e}}, {{name: y, experiment: e}}]\ncompare: [{entry}]\n")
     with pytest.raises(ValueError, match=match):
+        plan.load_study(str(bad))
+
+
+def test_swapped_scores_are_evaluations_of_the_arms_checkpoints(tmp_path):
+    spec = plan.load_study("decisive")
+    stages = {s.name: s for s in plan.build_config_study(spec)}
+    arm = next(a for a in spec["arms"] if a.get("swaps"))
+    for seed in spec["seeds"]:
+        for mode in arm["swaps"]:
+            stage = stages[f"evaluate {arm['name']}@{mode} s{seed}"]
+            assert stage.after == (f"train {arm['name']} s{seed}",)
+            overrides = stage.stage.overrides
+            assert f"eval.gpvr_swap={mode}" in overrides and "eval.conditions=[missing]" in overrides
+            assert f"model_name={arm['name']}@{mode}" in overrides
+            assert f"ckpt_path=runs/decisive/{arm['name']}-s{seed}/checkpoints/last.ckpt" in overrides
+    assert not any("gpvr_swap" in " ".join(s.stage.overrides) for n, s in stages.items() if "@" not in n)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("arms: [{name: a, experiment: e, swaps: [median]}]\n")
+    with pytest.raises(ValueError, match="unknown swaps"):
         plan.load_study(str(bad))
 
 

@@ -61,7 +61,9 @@ _STUDY_KEYS = {
     "reference_threads",
 }
 DEFAULT_STUDY = "robust"
-_ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence"}
+_ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence", "swaps"}
+#: the feature swaps an arm may be scored under besides its own G-PVR output (``eval.gpvr_swap``)
+SWAP_MODES = ("mean", "oracle_covered", "oracle")
 _COMPARE_KEYS = {"a", "b", "conditions", "target"}
 
 
@@ -98,6 +100,11 @@ def load_study(name: str) -> dict:
                 f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: "
                 f"{sorted(_ARM_KEYS)}"
             )
+        bad_swaps = sorted(set(arm.get("swaps") or ()) - set(SWAP_MODES))
+        if bad_swaps:
+            raise ValueError(
+                f"study {path}: arm {arm['name']!r} has unknown swaps {bad_swaps}; known: {list(SWAP_MODES)}"
+            )
         names.append(arm["name"])
     if len(set(names)) != len(names):
         raise ValueError(f"study {path}: duplicate arm names in {names}")
@@ -106,7 +113,9 @@ def load_study(name: str) -> dict:
             raise ValueError(
                 f"study {path}: a comparison needs a and b (keys {sorted(_COMPARE_KEYS)}), got {c!r}"
             )
-        unknown_arms = sorted({c["a"], c["b"]} - set(names))  # arms only: they share the seeds
+        # arms (they share the seeds) or an arm's swapped scores (<arm>@<mode>, one of its swaps)
+        swapped = {f"{a['name']}@{m}" for a in arms for m in a.get("swaps") or ()}
+        unknown_arms = sorted({c["a"], c["b"]} - set(names) - swapped)
         if unknown_arms:
             raise ValueError(f"study {path}: comparison {c!r} names unknown arms {unknown_arms}")
         if c.get("target") is not None and not isinstance(c["target"], (int, float)):
@@ -165,8 +174,16 @@ def _resolve(spec: dict, out, seeds, smoke, arms, reference, eval_size) -> dict:
     }
 
 
-def _evaluation(name: str, ckpt: str, label: str, conditions, s: dict, after: str) -> StudyStage:
-    overrides = (f"ckpt_path={ckpt}", f"model_name={label}", _conditions(conditions), *s["common_eval"])
+def _evaluation(
+    name: str, ckpt: str, label: str, conditions, s: dict, after: str, extra: Sequence[str] = ()
+) -> StudyStage:
+    overrides = (
+        f"ckpt_path={ckpt}",
+        f"model_name={label}",
+        _conditions(conditions),
+        *extra,
+        *s["common_eval"],
+    )
     return StudyStage(
         Stage(name, "safemap_geo.cli.evaluate", (*overrides, *s["tiny_eval"])),
         after=(after,),
@@ -213,13 +230,27 @@ def _arm_stages(spec: dict, s: dict, arm: dict, seed: int) -> list[StudyStage]:
     conditions = list(s["conds"].get("sequence" if seq else "single", ["full", "missing"]))
     if arm.get("decides") and seed == s["seeds"][0]:
         conditions += s["first"]
+    last = f"{run}/checkpoints/last.ckpt"
+    swapped = list(s["conds"].get("swap", ["missing"]))
     return [
         StudyStage(
             Stage(train, "safemap_geo.cli.train", overrides, takes_extra=True),
             after=("train baseline",),
             threads=s["threads"],
         ),
-        _evaluation(f"evaluate {name} s{seed}", f"{run}/checkpoints/last.ckpt", name, conditions, s, train),
+        _evaluation(f"evaluate {name} s{seed}", last, name, conditions, s, train),
+        *(
+            _evaluation(
+                f"evaluate {name}@{mode} s{seed}",
+                last,
+                f"{name}@{mode}",
+                swapped,
+                s,
+                train,
+                (f"eval.gpvr_swap={mode}",),
+            )
+            for mode in arm.get("swaps") or ()
+        ),
     ]
 
 
@@ -238,10 +269,13 @@ def build_config_study(
     Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first
     seed at ``screen_steps`` (null: their experiment's steps). Sequence arms (``sequence: true``) train and
     evaluate with the spec's ``sequence`` override and its sequence conditions. The first seed of a deciding
-    arm and the reference also get the ``first_seed`` conditions (corruptions; dropped with ``smoke``). Every
-    evaluation scores the run's last checkpoint on ``split``, with the AP split by wedge group unless
-    ``wedge_split: false``, into ``<out>/report.json``, and saves its match records for the summary's scene
-    bootstrap. ``reference`` / ``eval_size`` replace the spec's reference run and evaluation size.
+    arm and the reference also get the ``first_seed`` conditions (corruptions; dropped with ``smoke``). An
+    arm's ``swaps`` (``mean`` | ``oracle_covered`` | ``oracle``) score its checkpoints again with G-PVR's
+    output replaced (``eval.gpvr_swap``), under the ``swap`` conditions (default ``[missing]``), as
+    ``<arm>@<mode>``. Every evaluation scores the run's last checkpoint on ``split``, with the AP split by
+    wedge group unless ``wedge_split: false``, into ``<out>/report.json``, and saves its match records for
+    the summary's scene bootstrap. ``reference`` / ``eval_size`` replace the spec's reference run and
+    evaluation size.
 
     Every stage runs with a fixed torch thread count, ``threads`` (default 1), the reference's training with
     ``reference_threads`` (default ``threads``): a CPU kernel split over another number of threads sums in
