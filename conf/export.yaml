@@ -30,4 +30,7 @@ pose_seed: 0
 # (its front centre camera is written portrait, transposed)
 image_size: [900, 1600]
 jpeg_quality: 95
+# > 0: each sample is written as this many previous key frames (0.5 s apart, back along its lane) and itself,
+# consecutive frames of one map (read back with data.sequence={frames:T} for C-mAP)
+sequence_frames: 0
 overwrite: false

@@ -36,7 +36,7 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     from safemap_geo.data.real.export import export_synthroad
 
     keys = ("train_size", "val_size", "seed", "image_size", "version", "pose_seed", "jpeg_quality")
-    keys += ("split_scheme",)
+    keys += ("split_scheme", "sequence_frames")
     options = {k: cfg[k] for k in keys if k in cfg}
     options["rig"] = str(cfg.rig.preset)
     summary = export_synthroad(cfg.get("out"), cfg.format, overwrite=bool(cfg.get("overwrite")), **options)

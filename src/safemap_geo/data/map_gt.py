@@ -42,6 +42,7 @@ __all__ = [
     "NUSCENES_RULES",
     "GTRules",
     "clip_polyline",
+    "ego_layer",
     "line_parts",
     "map_instances",
     "merge_parallel_crossings",
@@ -114,21 +115,36 @@ class MapGeometry:
         dividers: divider lines.
         crossings: pedestrian-crossing polygons.
         drivable: polygons whose union is the drivable area.
+        divider_keys, crossing_keys: the map's own id of each divider / crossing (nuScenes tokens,
+            Argoverse 2 lane-segment and crossing ids), one per geometry; empty when the map has none.
     """
 
     dividers: Sequence[LineString]
     crossings: Sequence[Polygon]
     drivable: Sequence[Polygon]
+    divider_keys: Sequence[str] = ()
+    crossing_keys: Sequence[str] = ()
     _trees: dict = field(default_factory=dict, repr=False)
 
-    def near(self, layer: str, footprint: Polygon) -> list:
-        """The geometries of ``layer`` whose bounding boxes meet ``footprint`` (an STR-tree query)."""
+    def __post_init__(self) -> None:
+        for layer in ("dividers", "crossings"):
+            keys = getattr(self, layer[:-1] + "_keys")
+            if keys and len(keys) != len(getattr(self, layer)):
+                raise ValueError(f"MapGeometry: {len(keys)} keys for {len(getattr(self, layer))} {layer}")
+
+    def near_index(self, layer: str, footprint: Polygon) -> list[int]:
+        """Indices (ascending) of the geometries of ``layer`` whose bounding boxes meet ``footprint``."""
         items = list(getattr(self, layer))
         if not items:
             return []
         if layer not in self._trees:
             self._trees[layer] = STRtree(items)
-        return [items[i] for i in sorted(self._trees[layer].query(footprint))]
+        return sorted(int(i) for i in self._trees[layer].query(footprint))
+
+    def near(self, layer: str, footprint: Polygon) -> list:
+        """The geometries of ``layer`` whose bounding boxes meet ``footprint`` (an STR-tree query)."""
+        items = list(getattr(self, layer))
+        return [items[i] for i in self.near_index(layer, footprint)]
 
 
 def pose_2d(city_T_ego: np.ndarray) -> tuple[float, float, float]:
@@ -198,6 +214,28 @@ def _ego_mover(city_T_ego: np.ndarray, full_pose: bool):
     M = np.linalg.inv(T)
     params = [*M[:3, :3].ravel().tolist(), *M[:3, 3].tolist()]
     return (lambda g: shapely.force_2d(affinity.affine_transform(g, params))), footprint
+
+
+def _window_mover(city_T_ego: np.ndarray, window, rules: GTRules):
+    """``(to_ego, footprint)``: the map -> 2-D ego mover and the window's (widened) map-frame footprint."""
+    to_ego, params = _ego_mover(city_T_ego, rules.full_pose)
+    footprint = affinity.affine_transform(window_box(window), params)  # the window in the map frame
+    if rules.full_pose:
+        footprint = footprint.buffer(_QUERY_MARGIN_M)
+    return to_ego, footprint
+
+
+def ego_layer(
+    geometry: MapGeometry, city_T_ego: np.ndarray, layer: str, window=WINDOW, rules: GTRules = NUSCENES_RULES
+) -> list[tuple[int, object]]:
+    """``(index in the layer, the geometry in the 2-D ego frame)`` of the elements of ``layer``
+    (``dividers``, ``crossings`` or ``drivable``) near the window, moved as :func:`map_instances` moves
+    them."""
+    if layer not in ("dividers", "crossings", "drivable"):
+        raise ValueError(f"unknown map layer {layer!r}; valid layers are dividers, crossings, drivable")
+    to_ego, footprint = _window_mover(city_T_ego, window, rules)
+    items = list(getattr(geometry, layer))
+    return [(i, to_ego(items[i])) for i in geometry.near_index(layer, footprint)]
 
 
 def _long_axis(poly: Polygon) -> np.ndarray:
@@ -312,10 +350,7 @@ def map_instances(
     (x0, x1), (y0, y1) = window
     if not 0 <= shrink < min(x1 - x0, y1 - y0) / 2:
         raise ValueError(f"shrink must be >= 0 and less than half the window, got {shrink}")
-    to_ego, params = _ego_mover(city_T_ego, rules.full_pose)
-    footprint = affinity.affine_transform(win, params)  # the window in the map frame
-    if rules.full_pose:
-        footprint = footprint.buffer(_QUERY_MARGIN_M)
+    to_ego, footprint = _window_mover(city_T_ego, window, rules)
     dividers = _dividers(geometry, to_ego, footprint, win)
     boundaries = _boundaries(geometry, to_ego, footprint, window, shrink, rules.clip_drivable_first)
     if rules.clean_dividers:

@@ -28,14 +28,17 @@ GT (:mod:`~safemap_geo.data.map_gt` with :data:`~safemap_geo.data.map_gt.AV2_RUL
 ``AV2MapExtractor``): the map (points with z) is moved into the sweep's ego frame with the full 3-D pose;
 dividers = lane-segment boundaries painted as markings (mark type other than NONE / UNKNOWN, right then left
 boundary of each segment in map order), cleaned (:mod:`~safemap_geo.data.map_cleanup`); crossings = the
-polygon between each crossing's two edges; boundaries = the outline of the union of drivable areas.
+polygon between each crossing's two edges; boundaries = the outline of the union of drivable areas. Each
+instance has an id stable through the log (:mod:`~safemap_geo.data.real.instance_ids`: lane-segment and
+crossing ids, linked frame to frame).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -43,6 +46,7 @@ from safemap_geo.data.map_gt import AV2_RULES, WINDOW, map_instances
 from safemap_geo.data.real import base
 from safemap_geo.data.real.av2_map import load_av2_map
 from safemap_geo.data.real.images import check_jpeg
+from safemap_geo.data.real.instance_ids import source_keys, with_ids
 from safemap_geo.data.real.splits import check_split_scheme, find_logs, split_lists
 
 __all__ = [
@@ -255,18 +259,21 @@ def _log_samples(root: Path, log_dir: Path, cameras: Sequence[str], window, drop
         except base.BadSample as e:
             drops.add(e, always=e.reason == "outside_camera_time")  # a log's ends: discarded as StreamMapNet
             continue
-        gt_pts, gt_labels = map_instances(geometry, poses.at(t), window, rules=AV2_RULES)
+        city_T_ego = poses.at(t)
+        gt_pts, gt_labels = map_instances(geometry, city_T_ego, window, rules=AV2_RULES)
         samples.append(
             {
                 "token": f"{log_dir.name}/{t}",
                 "scene": log_dir.name,
                 "timestamp": t,
                 "cameras": cams,
+                "city_T_ego": city_T_ego.tolist(),
                 "gt_pts": [p.tolist() for p in gt_pts],
                 "gt_labels": gt_labels.tolist(),
+                "gt_keys": source_keys(geometry, city_T_ego, gt_pts, gt_labels, window, AV2_RULES),
             }
         )
-    return samples
+    return with_ids(samples)
 
 
 def build_av2_index(
@@ -321,7 +328,7 @@ class Argoverse2(base.RealDataset):
         root: the root holding ``train/``, ``val/``, ``test/`` log folders.
         split: ``train``, ``val`` or ``test`` (``train`` or ``val`` for ``split_scheme="disjoint"``).
         image_size: (H, W); every image is scaled to fit and padded.
-        cameras, cache_dir, skip_missing, size, window, split_scheme: as
+        cameras, cache_dir, skip_missing, size, window, split_scheme, sequence: as
             :class:`~safemap_geo.data.real.nuscenes.NuScenes`.
     """
 
@@ -339,6 +346,7 @@ class Argoverse2(base.RealDataset):
         skip_missing: bool = False,
         size: int | None = None,
         split_scheme: str = "official",
+        sequence: Mapping[str, Any] | None = None,
     ) -> None:
         check_split(split, split_scheme)
         root = Path(root).expanduser()
@@ -349,7 +357,9 @@ class Argoverse2(base.RealDataset):
             _sources(root, split, split_scheme),
             lambda: build_av2_index(root, split, cameras, window, skip_missing, split_scheme),
         )
-        super().__init__(root, index, image_size, pad=True, skip_missing=skip_missing, size=size)
+        super().__init__(
+            root, index, image_size, pad=True, skip_missing=skip_missing, size=size, sequence=sequence
+        )
 
 
 class Argoverse2DataModule(base.RealDataModule):

@@ -5,7 +5,8 @@ What is read: each lane segment's right and left boundary (in that order, segmen
 mark type is painted (not NONE / UNKNOWN): a boundary shared by two lanes comes twice, a long line in as many
 pieces as segments, as StreamMapNet's ``AV2MapExtractor`` reads them (the clean-up is
 :mod:`~safemap_geo.data.map_cleanup`, applied in the ego frame); each pedestrian crossing as the polygon
-``edge1 + reversed(edge2)``; each drivable area's ``area_boundary``.
+``edge1 + reversed(edge2)``; each drivable area's ``area_boundary``. Each divider is keyed by its lane
+segment's id and side, each crossing by its id (:func:`element_key`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from shapely.geometry import LineString, Polygon
 
 from safemap_geo.data.map_gt import MapGeometry
 
-__all__ = ["MAP_LAYERS", "NOT_PAINTED", "load_av2_map"]
+__all__ = ["MAP_LAYERS", "NOT_PAINTED", "element_key", "load_av2_map"]
 
 NOT_PAINTED = ("NONE", "UNKNOWN")
 MAP_LAYERS = ("lane_segments", "pedestrian_crossings", "drivable_areas")
@@ -54,23 +55,36 @@ def _read_map_json(log_dir: Path) -> tuple[Path, dict]:
     return path, data
 
 
-def _painted_boundaries(segments: dict, path: Path) -> list[LineString]:
-    """The painted boundaries of the lane segments, right then left of each, in map order."""
-    out = []
-    for seg in segments.values():
+def element_key(element_id, side: str = "") -> str:
+    """A map element's key: its id, zero-padded when it is a number so that keys sort as the ids do, and
+    the boundary side (``right`` / ``left``) of a lane segment."""
+    text = str(element_id)
+    text = f"{int(text):012d}" if text.isdigit() else text
+    return f"{text}:{side}" if side else text
+
+
+def _painted_boundaries(segments: dict, path: Path) -> tuple[list[LineString], list[str]]:
+    """The painted boundaries of the lane segments, right then left of each, in map order, and their keys
+    (:func:`element_key` of the segment id and side)."""
+    out, keys = [], []
+    for key, seg in segments.items():
         for side in ("right", "left"):
             if str(seg.get(f"{side}_lane_mark_type", "NONE")).upper() in NOT_PAINTED:
                 continue
             pts = _xyz(seg.get(f"{side}_lane_boundary", []), f"lane segment {seg.get('id')}", path)
             if len(pts) >= 2:
                 out.append(LineString(pts))
-    return out
+                keys.append(element_key(seg.get("id", key), side))
+    return out, keys
 
 
-def _areas(rings: list[list[tuple[float, float, float]]]) -> list[Polygon]:
-    """The rings (3-D points) as polygons of non-zero area (repaired after the move to the ego frame)."""
-    polys = [Polygon(r) for r in rings if len(r) >= 3]
-    return [p for p in polys if shapely.make_valid(p).area > 0]
+def _areas(rings: list[list[tuple[float, float, float]]], keys: list[str] | None = None):
+    """The rings (3-D points) as polygons of non-zero area (repaired after the move to the ego frame); with
+    ``keys`` (one per ring) also the keys of the polygons kept."""
+    keys = [""] * len(rings) if keys is None else keys
+    kept = [(Polygon(r), k) for r, k in zip(rings, keys) if len(r) >= 3]
+    kept = [(p, k) for p, k in kept if shapely.make_valid(p).area > 0]
+    return [p for p, _ in kept], [k for _, k in kept]
 
 
 def load_av2_map(log_dir: Path) -> MapGeometry:
@@ -81,14 +95,23 @@ def load_av2_map(log_dir: Path) -> MapGeometry:
             points without x / y, naming the file.
     """
     path, data = _read_map_json(log_dir)
-    crossings = []
-    for pc in data["pedestrian_crossings"].values():
+    crossings, crossing_keys = [], []
+    for key, pc in data["pedestrian_crossings"].items():
         e1 = _xyz(pc.get("edge1", []), f"pedestrian crossing {pc.get('id')}", path)
         e2 = _xyz(pc.get("edge2", []), f"pedestrian crossing {pc.get('id')}", path)
         if len(e1) >= 2 and len(e2) >= 2:
             crossings.append(e1 + e2[::-1])
+            crossing_keys.append(element_key(pc.get("id", key)))
     drivable = [
         _xyz(da.get("area_boundary", []), f"drivable area {da.get('id')}", path)
         for da in data["drivable_areas"].values()
     ]
-    return MapGeometry(_painted_boundaries(data["lane_segments"], path), _areas(crossings), _areas(drivable))
+    dividers, divider_keys = _painted_boundaries(data["lane_segments"], path)
+    crossing_polys, crossing_keys = _areas(crossings, crossing_keys)
+    return MapGeometry(
+        dividers,
+        crossing_polys,
+        _areas(drivable)[0],
+        divider_keys=divider_keys,
+        crossing_keys=crossing_keys,
+    )

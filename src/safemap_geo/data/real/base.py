@@ -31,6 +31,7 @@ from torch.utils.data import Dataset
 
 from safemap_geo.data.batching import SplitLoaders
 from safemap_geo.data.real.images import decode_image, image_scales
+from safemap_geo.data.real.sequence import check_sequence, frame_gt, sequence_chains, sequence_poses
 from safemap_geo.data.real.splits import check_split_scheme
 from safemap_geo.geometry import check_image_size, scale_intrinsics
 from safemap_geo.utils.io import atomic_write_json
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-INDEX_SCHEMA = 2  # bumped when the records or their GT rules change
+INDEX_SCHEMA = 3  # bumped when the records or their GT rules change
 
 
 def pose_matrix(rotation: Sequence[float], translation: Sequence[float]) -> np.ndarray:
@@ -205,11 +206,14 @@ class RealDataset(Dataset):
         pad: keep each image's aspect and zero-pad (True) or stretch to ``image_size``.
         skip_missing: a view whose image cannot be decoded is black and marked missing in ``view_mask``
             (counted in :attr:`load_failures`) instead of raising.
-        size: use only the first ``size`` samples (None: all).
+        size: use only the first ``size`` items (None: all).
+        sequence: ``{frames: T}``: items with the ``T`` previous frames of their scene
+            (:mod:`~safemap_geo.data.real.sequence`); None: single frames.
 
     Items: ``images`` (N, 3, H, W) float32 in [0, 1]; ``intrinsics`` (N, 3, 3) and ``ego_T_cam`` (N, 4, 4)
     float32; ``camera_names``; ``gt_pts`` (list of (P, 2) float32, metres, ego frame); ``gt_labels`` (K,)
-    int64; ``view_mask`` (N,) bool; ``meta`` (``index``, ``token``, ``scene``).
+    int64; ``view_mask`` (N,) bool; ``meta`` (``index``, ``token``, ``scene``, ``gt_ids`` (K,) int64); with
+    ``sequence`` also ``prev_images``, ``prev_T_ego`` and ``meta["prev_gt"]``.
     """
 
     def __init__(
@@ -220,10 +224,13 @@ class RealDataset(Dataset):
         pad: bool = False,
         skip_missing: bool = False,
         size: int | None = None,
+        sequence: Mapping[str, Any] | None = None,
     ) -> None:
         self.root = Path(root)
         self.cameras = tuple(index["cameras"])
-        self.samples = list(index["samples"])[: None if size is None else int(size)]
+        self.frames = check_sequence(sequence)
+        self.samples = list(index["samples"])
+        self.chains = sequence_chains(self.samples, self.frames)[: None if size is None else int(size)]
         self.dropped = dict(index.get("dropped", {}))
         self.image_size = check_image_size(image_size)
         self.pad, self.skip_missing = bool(pad), bool(skip_missing)
@@ -231,10 +238,10 @@ class RealDataset(Dataset):
         log_drops(index, f"{index.get('format', 'data')} {index.get('split', '')}".strip())
 
     def __len__(self) -> int:
-        return len(self.samples)
+        return len(self.chains)
 
-    def __getitem__(self, index: int) -> dict:
-        rec = self.samples[index]
+    def _views(self, rec: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+        """A record's ``(images (N, 3, H, W), intrinsics (N, 3, 3) float64, view mask (N,) bool)``."""
         n = len(self.cameras)
         h, w = self.image_size
         images = np.zeros((n, h, w, 3), dtype=np.uint8)
@@ -253,19 +260,41 @@ class RealDataset(Dataset):
                 scales[:, i] = image_scales(cam["width"], cam["height"], self.image_size, self.pad)[2:]
         sx, sy = torch.from_numpy(scales)
         Ks = scale_intrinsics(torch.tensor([c["K"] for c in rec["cameras"]], dtype=torch.float64), sx, sy)
-        tensor = torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)
+        return torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0), Ks, mask
+
+    def __getitem__(self, index: int) -> dict:
+        chain = self.chains[index]
+        rec = self.samples[chain[0]]
+        tensor, Ks, mask = self._views(rec)
+        gt = frame_gt(rec)
         item = {
             "images": tensor,
             "intrinsics": Ks.float(),
             "ego_T_cam": torch.tensor([c["ego_T_cam"] for c in rec["cameras"]], dtype=torch.float32),
             "camera_names": self.cameras,
-            "gt_pts": [np.asarray(p, dtype=np.float32).reshape(-1, 2) for p in rec["gt_pts"]],
-            "gt_labels": torch.as_tensor(np.asarray(rec["gt_labels"], dtype=np.int64)),
-            "meta": {"index": int(index), "token": rec["token"], "scene": rec["scene"]},
+            "gt_pts": gt["pts"],
+            "gt_labels": torch.as_tensor(gt["labels"]),
+            "meta": {"index": int(index), "token": rec["token"], "scene": rec["scene"], "gt_ids": gt["ids"]},
         }
         if not mask.all():
             item["view_mask"] = torch.from_numpy(mask)
+        if self.frames:
+            item.update(self._previous(rec, [self.samples[j] for j in chain[1:]], item["meta"]))
         return item
+
+    def _previous(self, rec: Mapping[str, Any], previous: list, meta: dict) -> dict:
+        """The sequence fields of an item (:mod:`~safemap_geo.data.real.sequence`); ``meta`` gains
+        ``prev_gt``."""
+        views = [self._views(p) for p in previous]
+        meta["prev_gt"] = [frame_gt(p) for p in previous]
+        out = {
+            "prev_images": torch.stack([v[0] for v in views]),
+            "prev_T_ego": torch.from_numpy(sequence_poses(rec, previous)),
+        }
+        masks = np.stack([v[2] for v in views])
+        if not masks.all():
+            out["prev_view_mask"] = torch.from_numpy(masks)
+        return out
 
 
 class RealDataModule(SplitLoaders, LightningDataModule):
@@ -284,7 +313,9 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         skip_missing: drop (and count) samples with missing / corrupt files instead of raising.
         batch_size, num_workers, seed, shuffle, pin_memory, persistent_workers: as
             :class:`~safemap_geo.data.SynthRoadDataModule`.
-        train_size, val_size, test_size: use only the first N samples of a split (None: all).
+        train_size, val_size, test_size: use only the first N items of a split (None: all).
+        sequence: ``{frames: T}``: items with the previous ``T`` frames of their scene / log
+            (:mod:`~safemap_geo.data.real.sequence`; C-mAP, temporal models); None: single frames.
         **source: the source's own data-set arguments.
     """
 
@@ -314,6 +345,7 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         test_size: int | None = None,
         pin_memory: bool = False,
         persistent_workers: bool = False,
+        sequence: Mapping[str, Any] | None = None,
         **source: Any,
     ) -> None:
         super().__init__()
@@ -332,6 +364,9 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         self.dataset_kwargs = {k: tuple(v) for k, v in options.items() if v is not None}
         self.dataset_kwargs.update(source, cache_dir=None if cache_dir in (None, "") else str(cache_dir))
         self.dataset_kwargs.update(skip_missing=bool(skip_missing), split_scheme=scheme)
+        if sequence is not None:
+            check_sequence(sequence)
+            self.dataset_kwargs["sequence"] = {str(k): v for k, v in dict(sequence).items()}
         self.batch_size, self.num_workers, self.seed = int(batch_size), int(num_workers), int(seed)
         self.shuffle, self.pin_memory = bool(shuffle), bool(pin_memory)
         self.persistent_workers = bool(persistent_workers) and self.num_workers > 0

@@ -7,9 +7,11 @@ built from the scene's geometry, and one JPEG per ring camera. The front centre 
 Argoverse 2 (rendered with the landscape cameras' focal length at the transposed size); the other six keep
 the data set's image size.
 The log has two lidar sweeps: the key sweep, whose seven images lie 0-18 ms after it, and one 100 ms later
-without images (the loader drops and counts it). As in a real log, each image has its own ego pose (the
-vehicle drifts a few centimetres between the sweep and the exposure) and the camera extrinsics are relative
-to that pose.
+without images (the loader drops and counts it); a
+:class:`~safemap_geo.data.synthroad.sequence.SynthRoadSequence` sample's log has one key sweep per key frame,
+0.5 s apart, its previous frames first (:mod:`~safemap_geo.data.real.export_frames`), then that sweep. As in
+a real log, each image has its own ego pose (the vehicle drifts a few centimetres between the sweep and the
+exposure) and the camera extrinsics are relative to that pose.
 
 Map: each divider is cut into up to three consecutive pieces, each stored as the painted boundary of two lane
 segments (once as a left and once as a right boundary, the segments' other boundaries unpainted, ``NONE``),
@@ -32,6 +34,7 @@ from shapely.geometry import LineString, Polygon
 from safemap_geo.data.map_gt import pose_matrix_2d
 from safemap_geo.data.real.argoverse2 import CAMERAS
 from safemap_geo.data.real.base import matrix_quaternion
+from safemap_geo.data.real.export_frames import sample_frames
 from safemap_geo.data.real.export_nuscenes import road_polygons
 from safemap_geo.data.real.splits import check_split_scheme, split_lists
 from safemap_geo.data.synthroad.dataset import SynthRoad
@@ -45,6 +48,7 @@ __all__ = ["export_av2"]
 _T0_NS = 315_969_000_000_000_000
 _CAMERA_DELAY_NS = 3_000_000
 _SWEEP_NS = 100_000_000  # lidar at 10 Hz
+_FRAME_NS = 500_000_000  # key frames of a sequence sample, as nuScenes key frames
 _K_COLUMNS = {"fx_px": (0, 0), "fy_px": (1, 1), "cx_px": (0, 2), "cy_px": (1, 2)}
 _SEGMENTS_PER_LINE = 3
 _CUT_MARGIN_M = 5.0
@@ -182,8 +186,15 @@ def _listed_log_ids(split_scheme: str, sizes: dict[str, int]) -> dict[str, tuple
     return lists
 
 
-def _write_sensors(d: Path, images: list[np.ndarray], stamps: list[int], t0: int, quality: int) -> None:
-    """The seven JPEGs at their stamps and the two lidar sweeps (the key one and one 100 ms later)."""
+def _write_sweeps(d: Path, stamps: list[int]) -> None:
+    """Empty lidar sweeps at ``stamps`` (their names are the sample clock)."""
+    empty = {k: np.zeros(0, np.float32) for k in ("x", "y", "z")}
+    for t in stamps:
+        _write_feather(d / "sensors" / "lidar" / f"{t}.feather", empty)
+
+
+def _write_images(d: Path, images: list[np.ndarray], stamps: list[int], quality: int) -> None:
+    """The seven JPEGs of one key frame at their stamps."""
     for c, cam in enumerate(CAMERAS):
         ok, buf = cv2.imencode(
             ".jpg", cv2.cvtColor(images[c], cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
@@ -191,9 +202,6 @@ def _write_sensors(d: Path, images: list[np.ndarray], stamps: list[int], t0: int
         if not ok:  # pragma: no cover
             raise ValueError(f"export: JPEG encoding failed for {d.name} {cam}")
         atomic_write_bytes(d / "sensors" / "cameras" / cam / f"{stamps[c]}.jpg", buf.tobytes())
-    empty = {k: np.zeros(0, np.float32) for k in ("x", "y", "z")}
-    for t in (t0, t0 + _SWEEP_NS):
-        _write_feather(d / "sensors" / "lidar" / f"{t}.feather", empty)
 
 
 def _write_calibration(
@@ -226,16 +234,23 @@ def _export_log(
     """One SynthRoad sample as the log ``d`` at its city pose (module docstring)."""
     log_id = d.name
     city_T_ego = pose_matrix_2d(1000.0 + 400.0 * place, -3000.0, yaw)
-    images, _, _, scene = ds.render_uint8(i)
-    scene = scene if scene is not None else ds.scene(i)
-    images = list(images)
-    images[ds.rig.index("ring_front_center")] = portrait.render(scene)[0]
+    scene, frames = sample_frames(ds, i)
     drifts = [pose_matrix_2d(0.03 * c, 0.0, math.radians(0.05 * c)) for c in range(len(CAMERAS))]
-    stamps = [t0 + c * _CAMERA_DELAY_NS for c in range(len(CAMERAS))]
-    _write_sensors(d, images, stamps, t0, quality)
-    _write_calibration(d, ds.rig, [(img.shape[1], img.shape[0]) for img in images], drifts)
-    times = [t0, *stamps[1:], t0 + _SWEEP_NS]
-    poses = [city_T_ego, *(city_T_ego @ drifts[c] for c in range(1, len(CAMERAS))), city_T_ego]
+    times, poses, sweeps = [], [], []
+    for f, (images, sample_T_frame, seen) in enumerate(frames):
+        tf, city_T_frame = t0 + f * _FRAME_NS, city_T_ego @ sample_T_frame
+        images = list(images)
+        images[ds.rig.index("ring_front_center")] = portrait.render(seen)[0]
+        stamps = [tf + c * _CAMERA_DELAY_NS for c in range(len(CAMERAS))]
+        _write_images(d, images, stamps, quality)
+        if f == 0:
+            _write_calibration(d, ds.rig, [(img.shape[1], img.shape[0]) for img in images], drifts)
+        times += [tf, *stamps[1:]]
+        poses += [city_T_frame, *(city_T_frame @ drifts[c] for c in range(1, len(CAMERAS)))]
+        sweeps.append(tf)
+    times.append(sweeps[-1] + _SWEEP_NS)
+    poses.append(poses[-len(CAMERAS)])
+    _write_sweeps(d, [*sweeps, sweeps[-1] + _SWEEP_NS])
     _write_feather(d / "city_SE3_egovehicle.feather", {"timestamp_ns": times, **_pose_columns(poses)})
     atomic_write_json(
         d / "map" / f"log_map_archive_{log_id}____SYNTHROAD_city_00000.json",

@@ -13,7 +13,9 @@ exposure), and its ``calibrated_sensor`` is the camera relative to that pose; co
 
 Map layers: ``double`` dividers are ``road_divider`` lines, the others ``lane_divider`` lines; crossings are
 ``ped_crossing`` polygons; the road area's polygons (holes kept) are ``road_segment`` polygons (and one
-``drivable_area``). The images are SynthRoad's renders at the data set's image size.
+``drivable_area``). The images are SynthRoad's renders at the data set's image size. A
+:class:`~safemap_geo.data.synthroad.sequence.SynthRoadSequence` sample is written as consecutive key frames
+of its scene, its previous frames first (:mod:`~safemap_geo.data.real.export_frames`).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from shapely.geometry import LineString, MultiPolygon, Polygon
 
 from safemap_geo.data.map_gt import MapGeometry, pose_matrix_2d
 from safemap_geo.data.real.base import matrix_quaternion
+from safemap_geo.data.real.export_frames import frames_per_sample, sample_frames
 from safemap_geo.data.real.nuscenes import scheme_splits
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
@@ -268,7 +271,8 @@ class _Writer:
         self.tables: dict[str, list] = {k: [] for k in (*_WRITTEN_TABLES, *_EMPTY_TABLES)}
         self.maps = _MapWriter(self.token)
         self.calibs: dict[str, tuple[str, np.ndarray]] = {}
-        self.placed = 0  # samples written so far (their place in the map and on the clock)
+        self.placed = 0  # samples written so far (their place in the map)
+        self.ticks = 0  # key frames written so far (their place on the clock, 0.5 s apart)
 
     def scene(self, ds: SynthRoad, split: str, name: str, idx: list[int]) -> None:
         """One scene (and its log) of the samples ``idx`` of ``ds``."""
@@ -282,25 +286,28 @@ class _Writer:
                 "location": LOCATION,
             }
         )
-        tokens = [self.token() for _ in idx]
-        for j, (i, stok) in enumerate(zip(idx, tokens)):
-            t_us = _T0_US + self.placed * 500_000
+        tokens = [self.token() for _ in range(len(idx) * frames_per_sample(ds))]
+        j = 0
+        for i in idx:
             yaw = float(self.rng.uniform(-math.pi, math.pi))
             pose = pose_matrix_2d(1000.0 + _SCENE_SPACING_M * self.placed, 2000.0, yaw)
             self.placed += 1
-            images, _, _, scene = ds.render_uint8(i)
-            self.maps.add_scene(scene if scene is not None else ds.scene(i), pose)
-            prev, nxt = tokens[j - 1] if j > 0 else "", tokens[j + 1] if j + 1 < len(idx) else ""
-            self.tables["sample"].append(
-                {"token": stok, "timestamp": t_us, "scene_token": scene_tok, "prev": prev, "next": nxt}
-            )
-            frame = {"sample": stok, "t_us": t_us, "pose": pose, "scene_name": name}
-            _camera_rows(self.root, self.tables, self.token, frame, images, self.calibs, self.quality)
+            scene, frames = sample_frames(ds, i)
+            self.maps.add_scene(scene, pose)
+            for images, sample_T_frame, _ in frames:
+                stok, t_us = tokens[j], _T0_US + self.ticks * 500_000
+                prev, nxt = tokens[j - 1] if j > 0 else "", tokens[j + 1] if j + 1 < len(tokens) else ""
+                self.tables["sample"].append(
+                    {"token": stok, "timestamp": t_us, "scene_token": scene_tok, "prev": prev, "next": nxt}
+                )
+                frame = {"sample": stok, "t_us": t_us, "pose": pose @ sample_T_frame, "scene_name": name}
+                _camera_rows(self.root, self.tables, self.token, frame, images, self.calibs, self.quality)
+                j, self.ticks = j + 1, self.ticks + 1
         self.tables["scene"].append(
             {
                 "token": scene_tok,
                 "log_token": log_tok,
-                "nbr_samples": len(idx),
+                "nbr_samples": len(tokens),
                 "first_sample_token": tokens[0],
                 "last_sample_token": tokens[-1],
                 "name": name,

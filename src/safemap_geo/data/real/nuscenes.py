@@ -21,13 +21,13 @@ outline of road segments + lanes).
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from safemap_geo.data.map_gt import WINDOW, MapGeometry, map_instances
+from safemap_geo.data.map_gt import WINDOW, MapGeometry, map_instances, pose_2d, pose_matrix_2d
 from safemap_geo.data.real.base import (
     BadSample,
     Drops,
@@ -40,6 +40,7 @@ from safemap_geo.data.real.base import (
     require_samples,
 )
 from safemap_geo.data.real.images import check_jpeg
+from safemap_geo.data.real.instance_ids import source_keys, with_ids
 from safemap_geo.data.real.nuscenes_map import MAP_VERSION, load_map_expansion, read_json
 from safemap_geo.data.real.splits import check_split_scheme, split_lists
 
@@ -192,15 +193,17 @@ def build_nuscenes_index(
         location = logrec["location"]
         if location not in maps:
             maps[location] = load_map_expansion(root, location)
+        records = []
         for sample in _scene_samples(tables, scene, drops):
             token = sample["token"]
             try:
                 rec = _record(
                     root, sample, scene, frames.get(token, {}), dangling.get(token), cameras, tables
                 )
-                samples.append(_with_gt(rec, maps[location], window))
+                records.append(_with_gt(rec, maps[location], window))
             except BadSample as e:
                 drops.add(e)
+        samples += with_ids(records)
     require_samples(samples, drops, f"nuScenes {version} {split}")
     return {
         "format": "nuscenes",
@@ -275,9 +278,19 @@ def _record(
 
 
 def _with_gt(rec: dict, geometry: MapGeometry, window) -> dict:
-    """The record with its GT (nuScenes' rules: yaw-only pose, merged crossings)."""
-    gt_pts, gt_labels = map_instances(geometry, rec.pop("city_T_key"), window)
-    return {**rec, "gt_pts": [p.tolist() for p in gt_pts], "gt_labels": gt_labels.tolist()}
+    """The record with its GT (nuScenes' rules: yaw-only pose, merged crossings), the GT's map keys and
+    ``city_T_ego``, the yaw-only pose the GT is extracted at (the ego motion between frames)."""
+    city_T_key = rec.pop("city_T_key")
+    gt_pts, gt_labels = map_instances(geometry, city_T_key, window)
+    keys = source_keys(geometry, city_T_key, gt_pts, gt_labels, window)
+    planar = pose_matrix_2d(*pose_2d(city_T_key))
+    return {
+        **rec,
+        "city_T_ego": planar.tolist(),
+        "gt_pts": [p.tolist() for p in gt_pts],
+        "gt_labels": gt_labels.tolist(),
+        "gt_keys": keys,
+    }
 
 
 def _index_sources(root: Path, version: str) -> list[Path]:
@@ -306,6 +319,8 @@ class NuScenes(RealDataset):
         size: first N samples only.
         window: the GT window.
         split_scheme: ``official`` or ``disjoint`` (:mod:`~safemap_geo.data.real.splits`).
+        sequence: ``{frames: T}``: items with their scene's previous ``T`` key frames
+            (:mod:`~safemap_geo.data.real.sequence`); None: single frames.
     """
 
     check_split = staticmethod(_split_scenes)
@@ -322,6 +337,7 @@ class NuScenes(RealDataset):
         size: int | None = None,
         window=WINDOW,
         split_scheme: str = "official",
+        sequence: Mapping[str, Any] | None = None,
     ) -> None:
         root = Path(root).expanduser()
         cameras = tuple(str(c) for c in cameras)
@@ -332,7 +348,9 @@ class NuScenes(RealDataset):
             _index_sources(root, version),
             lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing, split_scheme),
         )
-        super().__init__(root, index, image_size, pad=False, skip_missing=skip_missing, size=size)
+        super().__init__(
+            root, index, image_size, pad=False, skip_missing=skip_missing, size=size, sequence=sequence
+        )
 
 
 class NuScenesDataModule(RealDataModule):

@@ -1,6 +1,7 @@
 """The nuScenes map expansion (``maps/expansion/<location>.json``, v1.3 or newer) read with ``json`` only:
 lane and road dividers, pedestrian crossings, and the road segments and lanes whose union is the drivable
-area, as map-frame :class:`~safemap_geo.data.map_gt.MapGeometry`."""
+area, as map-frame :class:`~safemap_geo.data.map_gt.MapGeometry`; each divider keyed by its
+``lane_divider`` / ``road_divider`` record token, each crossing by its ``ped_crossing`` token."""
 
 from __future__ import annotations
 
@@ -82,19 +83,25 @@ def load_map_expansion(root: Path, location: str) -> MapGeometry:
         return Polygon(pts(rec["exterior_node_tokens"], f"polygon {token}"), holes)
 
     dividers = [
-        line(r["line_token"], layer)
+        (line(r["line_token"], layer), str(r["token"]))
         for layer in ("lane_divider", "road_divider")
         for r in data.get(layer, [])
     ]
-    crossings = [polygon(r["polygon_token"], "ped_crossing") for r in data.get("ped_crossing", [])]
+    crossings = [
+        (polygon(r["polygon_token"], "ped_crossing"), str(r["token"])) for r in data.get("ped_crossing", [])
+    ]
     drivable = [
         polygon(r["polygon_token"], layer)
         for layer in ("road_segment", "lane")
         for r in data.get(layer, [])
         if r.get("polygon_token")
     ]
+    dividers = [(g, k) for g, k in dividers if g.length > 0]
+    crossings = [(g, k) for g, k in crossings if g.area > 0]
     return MapGeometry(
-        [g for g in dividers if g.length > 0],
-        [g for g in crossings if g.area > 0],
+        [g for g, _ in dividers],
+        [g for g, _ in crossings],
         [g for g in drivable if g.area > 0],
+        divider_keys=[k for _, k in dividers],
+        crossing_keys=[k for _, k in crossings],
     )
