@@ -44,8 +44,8 @@ def check_cmap(also: Sequence[str], batch: Mapping[str, Any], conditions: Sequen
         return False
     if not has_sequence_gt(batch):
         raise ValueError(
-            "eval.also=[cmap] needs sequence data whose items carry GT instance ids (SynthRoad with "
-            "data.sequence.frames >= 1)"
+            "eval.also=[cmap] needs sequence data whose items carry GT instance ids (SynthRoad, nuScenes "
+            "or Argoverse 2 with data.sequence.frames >= 1)"
         )
     if "full" not in {str(c) for c in conditions}:
         raise ValueError("eval.also=[cmap] scores the full condition: add full to eval.conditions")
