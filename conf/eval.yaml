@@ -78,6 +78,14 @@ eval:
   # SafeMap checkpoints only: switch G-PVR off at inference (missing views are left out of the lift, as the
   # baseline does) to measure what the reconstruction itself contributes; label the rows with model_name
   disable_gpvr: false
+  # SafeMap checkpoints with G-PVR only: replace G-PVR's output for the missing views at inference with
+  # none (nothing replaced), mean (the training mean feature per camera, position and channel: R^2 = 0),
+  # oracle_covered (the complete images' features where an available camera sees the ground, G-PVR's output
+  # elsewhere) or oracle (the complete images' features everywhere); rows labelled <model_name>@<mode>.
+  # The oracles score view-dropping conditions of single-frame models only. docs/eval.md
+  gpvr_swap: none
+  # training batches of the mean of gpvr_swap=mean; null: all
+  gpvr_swap_mean_batches: 25
   # sequence data only: what the model gets as its previous frames, to measure what it takes from them: keep,
   # blank (every previous view missing) or shuffle (another scene's previous frame of the same batch, under
   # this sample's ego motion); label the rows with model_name

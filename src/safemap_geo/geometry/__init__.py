@@ -5,6 +5,7 @@ This package imports nothing else of safemap_geo.
 
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.geometry.checks import check_image_size, check_rig_grid, check_view_mask
+from safemap_geo.geometry.covisibility import ground_covisibility, ground_points
 from safemap_geo.geometry.ipm import ground_homography, ground_validity, ipm_warp
 from safemap_geo.geometry.lift import (
     BevLifter,
@@ -40,7 +41,9 @@ __all__ = [
     "bev_sampling_grid",
     "clear_lift_cache",
     "directions_to_pixels",
+    "ground_covisibility",
     "ground_homography",
+    "ground_points",
     "ground_validity",
     "inside_image",
     "ipm_warp",

@@ -119,11 +119,13 @@ def _stacked(
     max_samples: int,
     features: tuple[torch.Tensor, torch.Tensor],
     before: PreviousFrame | None = None,
+    truth: bool = False,
 ) -> Iterable[tuple[list[str], torch.Tensor, torch.Tensor, PreviousFrame | None]]:
     """Conditions' inputs stacked into batches of at most ``max_samples`` samples, those with every view
     available apart from those with views missing (SafeMap takes another path for them): ``(names, pv, mask,
     previous frame)``. The features come from ``features`` (complete, blank) and ``before`` (the complete
-    previous frame), one stack at a time."""
+    previous frame), one stack at a time; with ``truth`` (a model that reads the missing slots) every slot
+    holds the complete features."""
     for complete in (True, False):
         group = [it for it in items if bool(it[1].all()) == complete]
         per = max(1, max_samples // max(1, group[0][1].shape[0])) if group else 1
@@ -133,7 +135,8 @@ def _stacked(
             previous = None
             if part[0][2] is not None:
                 previous = _masked_previous(before, features[1], torch.cat([it[2] for it in part]))
-            yield [it[0] for it in part], masked_features(*features, mask), mask, previous
+            pv = masked_features(*features, torch.ones_like(mask) if truth else mask)
+            yield [it[0] for it in part], pv, mask, previous
 
 
 def masked_features(complete: torch.Tensor, blank: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -182,9 +185,16 @@ class _Setting:
     condition_batch: int
 
 
-def _check_arguments(conditions: Sequence[Condition], max_batches: int | None, condition_batch: int) -> None:
+def _check_arguments(
+    conditions: Sequence[Condition], max_batches: int | None, condition_batch: int, abilities: Abilities
+) -> None:
     if not conditions:
         raise ValueError("run_benchmark: no conditions")
+    if abilities.reads_missing_views and any(c.kind not in _VIEW_KINDS for c in conditions):
+        raise ValueError(
+            "run_benchmark: a model that reads the missing views' true features (a G-PVR swap oracle) is "
+            f"scored on view-dropping conditions only ({', '.join(_VIEW_KINDS)}), not corruptions"
+        )
     if max_batches is not None and max_batches < 1:
         raise ValueError(f"eval.max_batches must be >= 1 or null, got {max_batches}")
     if int(condition_batch) < 1:
@@ -273,7 +283,8 @@ def _run_pending(run: _Setting, shared: _SharedBatch, result: BenchmarkResult) -
     if not shared.pending:
         return
     b = shared.images.shape[0]
-    stacks = _stacked(shared.pending, max(run.condition_batch, b), shared.features, shared.before)
+    truth = run.abilities.reads_missing_views
+    stacks = _stacked(shared.pending, max(run.condition_batch, b), shared.features, shared.before, truth)
     for names, pv, mask, previous in stacks:
         preds = _predict(run.model, None, mask, run.grid, run.top_k, shared.batch, pv=pv, previous=previous)
         for j, name in enumerate(names):
@@ -354,12 +365,12 @@ def run_benchmark(
         scoring: the metric, threshold set, map range and further metrics
             (:class:`~safemap_geo.lit.scoring.Scoring`; default: Chamfer AP, MapTR's thresholds).
     """
-    _check_arguments(conditions, max_batches, condition_batch)
+    abilities = abilities_of(model)
+    _check_arguments(conditions, max_batches, condition_batch, abilities)
     model.eval()
     if device is None:
         p = next(model.parameters(), None)
         device = p.device if p is not None else torch.device("cpu")
-    abilities = abilities_of(model)
     run = _Setting(model, abilities, camera_names, grid, top_k, seed, split, corruption, int(condition_batch))
     result = BenchmarkResult(predictions={str(c): [] for c in conditions})
     scoring = scoring or Scoring(window_label=range_label((grid.x_range, grid.y_range)))

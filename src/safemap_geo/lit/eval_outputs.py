@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig
-from torch.utils.data import DataLoader
 
-from safemap_geo.data.batching import collate_samples
+from safemap_geo.lit.feature_swap import training_loader
 from safemap_geo.utils.io import atomic_write_json
 from safemap_geo.utils.logging import get_logger
 
@@ -98,13 +97,9 @@ def write_reconstruction(
     0 is the training split's mean feature per camera, position and channel."""
     from safemap_geo.lit.reconstruction import feature_mean, reconstruction_quality
 
-    train = DataLoader(
-        datamodule.dataset("train"),
-        batch_size=datamodule.batch_size,
-        shuffle=False,
-        collate_fn=collate_samples,
+    reference = feature_mean(
+        model, training_loader(datamodule), max_batches=ev.get("reconstruction_reference_batches")
     )
-    reference = feature_mean(model, train, max_batches=ev.get("reconstruction_reference_batches"))
     quality = reconstruction_quality(
         model, loader, names, max_batches=ev.get("max_batches"), reference=reference
     )

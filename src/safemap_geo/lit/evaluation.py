@@ -14,8 +14,9 @@ seed a model was trained with: ``data.seed`` (42 in ``eval.yaml``) replaces it, 
 same benchmark. ``eval.metric``, ``eval.thresholds``, ``eval.range`` and ``eval.also`` choose what is scored
 (:mod:`~safemap_geo.lit.scoring`). Rows of ``report.json`` are ``{"model", "condition", "mAP", "AP",
 "metric", "thresholds", "range", "split", "checkpoint", "step", "data_seed"}`` (and ``metrics``, the further
-metrics asked for) (``checkpoint``: the file's stem, ``last`` or ``best``); rows of other models already
-in the run directory's report are kept (``eval.append``).
+metrics asked for; ``gpvr_swap`` with the model labelled ``<model>@<mode>`` under ``eval.gpvr_swap``,
+:mod:`~safemap_geo.lit.feature_swap`) (``checkpoint``: the file's stem, ``last`` or ``best``); rows of
+other models already in the run directory's report are kept (``eval.append``).
 """
 
 from __future__ import annotations
@@ -221,6 +222,7 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
     from safemap_geo.lit.benchmark import run_benchmark
     from safemap_geo.lit.conditions import expand_conditions
     from safemap_geo.lit.eval_outputs import write_extras
+    from safemap_geo.lit.feature_swap import apply_gpvr_swap, swap_label, swap_mode
     from safemap_geo.lit.reporting import write_eval_outputs
     from safemap_geo.lit.scoring import scoring_from_config
     from safemap_geo.utils.seeding import seed_all
@@ -231,6 +233,7 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
     seed_all(int(cfg.seed))
     trained = trained or load_trained(cfg.ckpt_path, trusted_models=cfg.get("trusted_models") or ())
     model_name = str(cfg.get("model_name") or trained.saved.get("model_name") or "baseline")
+    swap_mode(cfg)  # a bad eval.gpvr_swap fails before the data are built
     if cfg.eval.get("disable_gpvr"):
         _without_reconstruction(trained, cfg)
     conditions = expand_conditions(list(cfg.eval.conditions), trained.rig.names)
@@ -241,6 +244,8 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
     datamodule = instantiate(data_cfg)
     datamodule.setup("validate" if split == "val" else "test")
     loader = datamodule.val_dataloader() if split == "val" else datamodule.test_dataloader()
+    swap = apply_gpvr_swap(trained.model, cfg, datamodule)
+    model_name = swap_label(model_name, swap)
     result = run_benchmark(
         trained.model,
         loader,
@@ -256,7 +261,7 @@ def evaluate_checkpoint(cfg: DictConfig, trained: Trained | None = None) -> Eval
         previous_frame=str(cfg.eval.get("previous_frame", "keep")),
         scoring=scoring,
     )
-    extra = _row_extra(trained, data_cfg, split)
+    extra = {**_row_extra(trained, data_cfg, split), **({"gpvr_swap": swap} if swap != "none" else {})}
     write_extras(result, trained, datamodule, loader, cfg, model_name, extra)
     out = Path(cfg.paths.output_dir)
     report = write_eval_outputs(result, model_name, out, trained.grid, cfg.eval, extra=extra)

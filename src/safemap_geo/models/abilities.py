@@ -25,11 +25,15 @@ class Abilities:
             ``previous_view_mask``; 0: a single-frame model.
         reconstructs_views: G-PVR rebuilds the missing views' features (``reconstruct``); such a model can be
             run without it (``disable_reconstruction``).
+        reads_missing_views: ``forward_pv`` reads the slots of the views marked missing (a feature-swap
+            oracle, :mod:`~safemap_geo.models.gpvr_swap`): a caller from shared features passes the
+            complete images' features there, not those of blank images.
     """
 
     shared_features: bool = False
     previous_frame: int = 0
     reconstructs_views: bool = False
+    reads_missing_views: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.previous_frame, bool) or int(self.previous_frame) < 0:

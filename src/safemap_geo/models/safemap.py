@@ -53,6 +53,7 @@ from safemap_geo.models.backbone import BATCH_NORMS, frozen_norm_statistics
 from safemap_geo.models.dbevc import DBEVC
 from safemap_geo.models.evidence import LIFT_MODES, EvidenceLift
 from safemap_geo.models.gpvr import GPVR
+from safemap_geo.models.gpvr_swap import FeatureSwap, feature_swap_for
 from safemap_geo.models.gpvr_variants import TemporalGPVR, build_gpvr
 from safemap_geo.models.maptr import MapTRLite, PreviousFrame
 from safemap_geo.utils.defaults import signature_defaults
@@ -152,6 +153,7 @@ class SafeMap(MapTRLite):
         self.evidence = EvidenceLift(lift, self.bev_encoder.mid_channels) if use_evidence else None
         self.dbevc_enabled = bool(d.pop("enabled"))
         self.dbevc = DBEVC(**d)
+        self.feature_swap: FeatureSwap | None = None  # set_feature_swap: evaluation only
         self._warned_black = False
 
     # ------------------------------------------------------------------ helpers
@@ -174,7 +176,8 @@ class SafeMap(MapTRLite):
     @property
     def abilities(self) -> Abilities:
         """MapTRLite's, and whether G-PVR reconstructs missing views."""
-        return replace(super().abilities, reconstructs_views=self.gpvr is not None)
+        reads = self.gpvr is not None and self.feature_swap is not None and self.feature_swap.reads_truth
+        return replace(super().abilities, reconstructs_views=self.gpvr is not None, reads_missing_views=reads)
 
     def disable_reconstruction(self) -> None:
         """Run without G-PVR from now on: missing views are not rebuilt, the available views alone are lifted
@@ -182,6 +185,16 @@ class SafeMap(MapTRLite):
         if self.gpvr is None:
             raise ValueError("SafeMap.disable_reconstruction: this model has no G-PVR (gpvr.enabled=false)")
         self.gpvr = None
+
+    def set_feature_swap(self, mode: str, mean: torch.Tensor | None = None) -> None:
+        """Replace G-PVR's output for the missing views at inference (``none`` | ``mean`` |
+        ``oracle_covered`` | ``oracle``): :func:`~safemap_geo.models.gpvr_swap.feature_swap_for`."""
+        self.feature_swap = feature_swap_for(self, mode, mean)
+
+    def _swap(self, rec, pv: torch.Tensor, view_mask: torch.Tensor, calibration=None):
+        """``rec`` with its ``pv`` swapped by :attr:`feature_swap` (unchanged without one)."""
+        swap = self.feature_swap
+        return rec if swap is None else rec._replace(pv=swap(rec.pv, pv, view_mask, calibration))
 
     @property
     def uses_previous(self) -> bool:
@@ -210,6 +223,7 @@ class SafeMap(MapTRLite):
             rec = self.gpvr(pv, view_mask, calibration, prev=tuple(previous))
         else:
             rec = self.gpvr(pv, view_mask, calibration)
+        rec = self._swap(rec, pv, view_mask, calibration)
         return self.lift_reconstruction(rec.pv, view_mask, calibration), rec
 
     def lift_reconstruction(
@@ -276,8 +290,9 @@ class SafeMap(MapTRLite):
         view_mask = self.validate(images, view_mask)
         if not self.training:
             calibration = self.calibration(intrinsics, ego_T_cam, images.shape[0])
+            given = None if self.abilities.reads_missing_views else view_mask  # the oracles read the truth
             return self.forward_pv(
-                self.extract_pv(images, view_mask), view_mask, calibration, self.previous_frame(prev, images)
+                self.extract_pv(images, given), view_mask, calibration, self.previous_frame(prev, images)
             )
         return self._train_forward(
             images, view_mask, teacher_images, self.calibration(intrinsics, ego_T_cam, images.shape[0]), prev
