@@ -169,3 +169,22 @@ def test_set_feature_swap_refuses_what_it_cannot_do(tiny_model):
         temporal.set_feature_swap("oracle")
     temporal.set_feature_swap("mean", torch.zeros(6, 16, *model.pv_size))  # the mean needs no truth
     assert temporal.feature_swap.mode == "mean"
+
+
+def test_coverage_follows_each_samples_calibration(safemap):
+    from safemap_geo.geometry import CameraRig
+    from safemap_geo.models.calibration import batch_calibration
+    from safemap_geo.models.gpvr_swap import FeatureSwap
+
+    rig = safemap.rig
+    other = CameraRig.from_yaws(rig.names, [0, -70, 70, 180, 110, -110], rig.image_size, hfov_deg=80.0)
+    K = torch.stack([rig.intrinsics, other.intrinsics.float()])
+    T = torch.stack([rig.ego_T_cam, other.ego_T_cam.float()])
+    calibration = batch_calibration(rig, K, T, 2)
+    swap = FeatureSwap("oracle_covered", rig, safemap.pv_size, safemap.pv_stride)
+    mask = _mask()
+    got = swap.covered(mask, calibration)
+    own = covered_by_available(ground_covisibility(rig, safemap.pv_size, safemap.pv_stride), mask[:1])
+    wider = ground_covisibility(calibration.rigs[calibration.keys[1]], safemap.pv_size, safemap.pv_stride)
+    assert torch.equal(got[:1], own) and torch.equal(got[1:], covered_by_available(wider, mask[1:]))
+    assert not torch.equal(got[1:], covered_by_available(swap.covisibility, mask[1:]))  # not the model's rig
