@@ -95,6 +95,8 @@ def _cfg(**ev):
 def test_labels_and_config_errors(safemap):
     assert swap_label("safemap-image", "none") == "safemap-image"
     assert swap_label("safemap-image", "oracle_covered") == "safemap-image@oracle_covered"
+    assert swap_label("safemap-image@oracle", "oracle") == "safemap-image@oracle"  # already named
+    assert swap_label("safemap-image@oracle", "mean") == "safemap-image@oracle@mean"
     assert swap_mode(_cfg()) == "none" and swap_mode(_cfg(gpvr_swap="oracle")) == "oracle"
     with pytest.raises(ValueError, match="eval.gpvr_swap: unknown G-PVR swap mode 'perfect'"):
         swap_mode(_cfg(gpvr_swap="perfect"))

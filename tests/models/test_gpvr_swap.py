@@ -129,6 +129,18 @@ def test_oracle_lifts_the_complete_view_bev(safemap):
         safemap.set_feature_swap("none")
 
 
+@pytest.mark.parametrize("lift", ["gate", "observed"])
+def test_the_oracle_is_lifted_as_the_model_lifts_its_reconstruction(tiny_model, lift):
+    model = tiny_model("safemap", gpvr={"lift": lift}).eval()
+    images, mask = _images(), _mask()
+    with torch.no_grad():
+        true = model.extract_pv(images)
+        want = model.lift_reconstruction(true, mask)  # the truth in the rebuilt slots, lifted as rebuilt
+        model.set_feature_swap("oracle")
+        bev, rec = _student(model, true, mask)
+    assert torch.equal(rec.pv, true) and torch.allclose(bev, want, atol=1e-6)
+
+
 def test_oracle_covered_and_mean_in_the_lift(safemap):
     images, mask = _images(), _mask()
     with torch.no_grad():

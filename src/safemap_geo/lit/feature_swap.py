@@ -49,9 +49,11 @@ def swap_mode(cfg: DictConfig) -> str:
 
 
 def swap_label(model_name: str, mode: str) -> str:
-    """The row label of ``model_name``'s rows under swap ``mode``: the name itself for ``none``, else
-    ``<model_name>@<mode>``."""
-    return model_name if check_swap_mode(mode) == "none" else f"{model_name}@{mode}"
+    """The row label of ``model_name``'s rows under swap ``mode``: the name itself for ``none`` or when it
+    already ends in ``@<mode>`` (a study names its swapped runs so), else ``<model_name>@<mode>``."""
+    if check_swap_mode(mode) == "none" or model_name.endswith(f"@{mode}"):
+        return model_name
+    return f"{model_name}@{mode}"
 
 
 def apply_gpvr_swap(model: Any, cfg: DictConfig, datamodule: Any) -> str:
