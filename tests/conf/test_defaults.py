@@ -218,8 +218,9 @@ def test_code_nodes_are_the_signatures():
 
 def test_gpvr_and_dbevc_options_derive_from_the_signatures():
     assert set(gpvr_defaults()) == {
-        "enabled", "rec_weight", "lift", "temporal", "refine_sampling", "depth_range", "sampler", "num_points",
-        "num_heads", "num_blocks", "mlp_ratio", "sigma", "sigma_deg", "resample", "dropout", "seed",
+        "enabled", "rec_weight", "lift", "temporal", "refine_sampling", "depth_range", "sampler",
+        "num_points", "num_heads", "num_blocks", "mlp_ratio", "sigma", "sigma_deg", "resample", "dropout",
+        "seed",
     }  # fmt: skip
     assert gpvr_defaults()["enabled"] is True and gpvr_defaults()["rec_weight"] == 0.05
     assert gpvr_defaults()["lift"] == "mean"

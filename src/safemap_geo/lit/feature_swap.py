@@ -17,10 +17,10 @@ from torch.utils.data import DataLoader
 
 from safemap_geo.data.batching import collate_samples
 from safemap_geo.models.abilities import abilities_of
-from safemap_geo.models.gpvr_swap import check_swap_mode
+from safemap_geo.models.gpvr_swap import SWAP_MODES, check_swap_mode
 from safemap_geo.utils.logging import get_logger
 
-__all__ = ["apply_gpvr_swap", "swap_label", "swap_mode", "training_loader"]
+__all__ = ["SWAP_MODES", "apply_gpvr_swap", "swap_label", "swap_mode", "training_loader"]
 
 log = get_logger(__name__)
 

@@ -36,6 +36,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
+from safemap_geo.lit.feature_swap import SWAP_MODES
 from safemap_geo.study.runner import Stage, StudyStage
 
 __all__ = ["DEFAULT_STUDY", "REFERENCE_RUN", "build_config_study", "load_study"]
@@ -63,7 +64,7 @@ _STUDY_KEYS = {
 DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence", "swaps"}
 #: the feature swaps an arm may be scored under besides its own G-PVR output (``eval.gpvr_swap``)
-SWAP_MODES = ("mean", "oracle_covered", "oracle")
+ARM_SWAPS = tuple(m for m in SWAP_MODES if m != "none")
 _COMPARE_KEYS = {"a", "b", "conditions", "target"}
 
 
@@ -100,10 +101,10 @@ def load_study(name: str) -> dict:
                 f"study {path}: arm {arm['name']!r} has unknown keys {sorted(bad)}; known: "
                 f"{sorted(_ARM_KEYS)}"
             )
-        bad_swaps = sorted(set(arm.get("swaps") or ()) - set(SWAP_MODES))
+        bad_swaps = sorted(set(arm.get("swaps") or ()) - set(ARM_SWAPS))
         if bad_swaps:
             raise ValueError(
-                f"study {path}: arm {arm['name']!r} has unknown swaps {bad_swaps}; known: {list(SWAP_MODES)}"
+                f"study {path}: arm {arm['name']!r} has unknown swaps {bad_swaps}; known: {list(ARM_SWAPS)}"
             )
         names.append(arm["name"])
     if len(set(names)) != len(names):
