@@ -3,7 +3,7 @@
 For SynthRoad sequence scenes of one split, every GT instance is assigned to a wedge group
 (:func:`safemap_geo.lit.wedge.wedge_groups`) for every camera taken as persistently missing, once with the
 current frame only and once with the key frame ``--lookback`` frames back (``dt`` apart): the count of
-``inside-covered`` instances is the most any temporal reconstruction can draw on. Prints a table per camera.
+``mostly-covered`` instances is the most any temporal reconstruction can draw on. Prints a table per camera.
 
     python benchmarks/wedge_coverage.py [--scenes 20] [--split test] [--lookback 1] [--dt 0.5]
 """
@@ -62,8 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     for cam, now in result["now"].items():
         prev = result["with previous"][cam]
         print(
-            f"| {cam} | {now['inside-covered']} | {now['inside-unseen']} | {prev['inside-covered']} | "
-            f"{prev['inside-unseen']} | {now['outside']} |"
+            f"| {cam} | {now['mostly-covered']} | {now['mostly-unseen']} | {prev['mostly-covered']} | "
+            f"{prev['mostly-unseen']} | {now['outside']} |"
         )
     return 0
 

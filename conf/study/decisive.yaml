@@ -66,9 +66,10 @@ arms:
                  model.gpvr.temporal=true], decides: false, sequence: true}
   - {name: temporal-ray-gpvr-screen, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.temporal=true], decides: false, sequence: true}
-# the seed-paired comparisons of <out>/comparisons.md (a - b in mAP points; conditions: a kind or a list of
-# names; target: the difference the claim needs). `safemap-study --study decisive --summary` writes it from the
-# results so far.
+# the draw-paired comparisons of <out>/comparisons.md (a - b in mAP points, paired by reference and seed, with
+# the joint interval over seeds and shared test scenes; conditions: a kind or a list of names; target: the
+# difference the claim needs; label: what the line reads). `safemap-study --study decisive --summary` writes it
+# from the results so far.
 compare:
   - {a: safemap-image, b: naive-maskaug, conditions: missing}
   - {a: safemap-image, b: informed-maskaug, conditions: missing}
@@ -92,7 +93,12 @@ compare:
   - {a: safemap-image-gate@oracle, b: informed-maskaug, conditions: missing}
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_FRONT"], target: 3.0}
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_BACK"], target: 3.0}
-  - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: persistent}
+  # the temporal module's own read: the same ray G-PVR and BEV fusion, with and without the temporal read
+  - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: ["persistent:CAM_FRONT"],
+     label: temporal module's own read}
+  - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: ["persistent:CAM_BACK"],
+     label: temporal module's own read}
+  - {a: temporal-ray-gpvr, b: safemap-ray+bevfusion, conditions: persistent, label: temporal module's own read}
   - {a: safemap-ray+bevfusion, b: informed-maskaug+bevfusion, conditions: persistent}
   # what the previous frame adds while it still has the missing camera (the current frames are the same scenes)
   - {a: informed-maskaug+bevfusion, b: informed-maskaug, conditions: missing}

@@ -499,7 +499,7 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
     assert ("temporal-ray-gpvr", "persistent:CAM_FRONT") in rows and ("baseline", "missing:CAM_BACK") in rows
     assert {r["split"] for r in report["results"]} == {"test"}
     wedge = json.loads((out / "wedge_temporal-ray-gpvr-s0.json").read_text())
-    assert {r["group"] for r in wedge["rows"]} == {"inside-covered", "inside-unseen", "outside"}
+    assert {r["group"] for r in wedge["rows"]} == {"mostly-covered", "mostly-unseen", "outside"}
     from safemap_geo.eval.bootstrap import read_match_file
 
     matches = read_match_file(out / "matches_temporal-ray-gpvr-s0.npz")  # the summary's scene bootstrap

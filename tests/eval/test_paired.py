@@ -8,6 +8,7 @@ import pytest
 
 from safemap_geo.eval.paired import (
     comparisons_to_markdown,
+    draw_means,
     paired_difference,
     seed_means,
     wedge_summary,
@@ -50,7 +51,7 @@ def test_seed_means_average_the_conditions_and_drop_incomplete_seeds(rows):
 def test_paired_difference_pairs_by_seed(rows):
     c = paired_difference(rows, "a", "b", "missing")
     assert c["seeds"] == [0, 1]  # seeds both have
-    assert c["unpaired"] == [2, 3]
+    assert c["unpaired"] == ["s2", "s3"]
     assert c["diffs"] == pytest.approx([2.0, 3.0])  # (35 - 33), (38 - 35) points
     assert c["mean"] == pytest.approx(2.5)
     assert c["std"] == pytest.approx(statistics.stdev([2.0, 3.0]))
@@ -103,7 +104,7 @@ def test_wedge_summary_weights_cameras_by_their_gt_then_means_over_seeds():
             {
                 ("missing:CAM_FRONT", "outside"): (0.6, 10),
                 ("missing:CAM_BACK", "outside"): (0.4, 20),
-                ("missing:CAM_FRONT", "inside-unseen"): (None, 0),
+                ("missing:CAM_FRONT", "mostly-unseen"): (None, 0),
                 ("persistent:CAM_FRONT", "outside"): (0.9, 5),
             },
         ),
@@ -113,7 +114,7 @@ def test_wedge_summary_weights_cameras_by_their_gt_then_means_over_seeds():
             {
                 ("missing:CAM_FRONT", "outside"): (0.7, 10),
                 ("missing:CAM_BACK", "outside"): (0.5, 20),
-                ("missing:CAM_BACK", "inside-unseen"): (0.2, 4),
+                ("missing:CAM_BACK", "inside-unseen"): (0.2, 4),  # a file of the group's earlier name
             },
         ),
     ]
@@ -122,8 +123,51 @@ def test_wedge_summary_weights_cameras_by_their_gt_then_means_over_seeds():
     assert got[("a", "outside")]["mean"] == pytest.approx(statistics.fmean(seeds))
     assert got[("a", "outside")]["std"] == pytest.approx(statistics.stdev(seeds))
     assert got[("a", "outside")]["num_gt"] == pytest.approx(15.0)
-    assert got[("a", "inside-unseen")]["seeds"] == 1  # seed 0 had no GT in that group
+    assert got[("a", "mostly-unseen")]["seeds"] == 1  # seed 0 had no GT in that group
     persistent = wedge_summary(docs, "persistent")
     assert [(w["group"], w["mean"]) for w in persistent] == [("outside", pytest.approx(90.0))]
     table = wedge_to_markdown(wedge_summary(docs))
     assert "| a | 20.0 (n 4) | 51.7 ± 7.1 (n 15) | 2 |" in table
+
+
+def _draw(model, seed, reference, front, back):
+    return [
+        {"model": model, "condition": f"missing:{c}", "mAP": m, "seed": seed, "reference": reference}
+        for c, m in zip(CAMS, (front, back))
+    ]
+
+
+def test_two_runs_of_one_draw_are_refused_by_model_seed_and_condition():
+    rows = _draw("a", 0, "ref1", 0.4, 0.3) + _draw("b", 0, "ref1", 0.3, 0.3)
+    rows.append({"model": "a", "condition": "missing:CAM_BACK", "mAP": 0.9, "seed": 0, "reference": "ref1"})
+    with pytest.raises(ValueError, match="'a' has two rows for seed 0 .*'missing:CAM_BACK'"):
+        paired_difference(rows, "a", "b", "missing")
+    old = [{k: v for k, v in r.items() if k != "reference"} for r in rows]  # rows without a reference
+    with pytest.raises(ValueError, match="two rows for seed 0"):
+        seed_means(old, "a", ["missing:CAM_FRONT", "missing:CAM_BACK"])
+
+
+def test_draws_of_one_seed_from_different_references_pair_only_with_their_own():
+    rows = _draw("a", 0, "ref1", 0.40, 0.30) + _draw("b", 0, "ref1", 0.38, 0.28)  # draw 1: +2
+    rows += _draw("a", 0, "ref2", 0.50, 0.50) + _draw("b", 0, "ref2", 0.40, 0.40)  # draw 2: +10
+    rows += _draw("a", 1, "ref1", 0.60, 0.60)  # no b: unpaired
+    c = paired_difference(rows, "a", "b", "missing")
+    assert c["draws"] == [("ref1", 0), ("ref2", 0)] and c["seeds"] == [0, 0]
+    assert c["diffs"] == pytest.approx([2.0, 10.0])  # not (40+50)/2 - (38+40)/2 mixed across references
+    assert c["unpaired"] == ["s1@ref1"]
+    assert set(draw_means(rows, "b", ["missing:CAM_FRONT"])) == {("ref1", 0), ("ref2", 0)}
+    with pytest.raises(ValueError, match="seed 0 from two references"):
+        seed_means(rows, "a", ["missing:CAM_FRONT"])
+    assert "s0@ref1: +2.0, s0@ref2: +10.0" in comparisons_to_markdown([c])
+
+
+def test_comparisons_markdown_labels_a_line_and_says_where_the_interval_lies(rows):
+    c = paired_difference(rows, "a", "b", "missing")
+    lines = [
+        {**c, "label": "own read", "scene": {"lo": 0.5, "hi": 4.0}},
+        {**c, "scene": {"lo": -0.5, "hi": 4.0}},
+        {**c, "scene": None},
+    ]
+    text = comparisons_to_markdown(lines)
+    assert "| own read: a − b |" in text and "[+0.5, +4.0] (above 0)" in text
+    assert "[-0.5, +4.0] (holds 0)" in text and text.count("| - |") == 1

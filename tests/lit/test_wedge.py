@@ -25,20 +25,20 @@ def test_wedge_groups_now_and_with_the_previous_frame(rig_float64):
     front = rig_float64.index("CAM_FRONT")
     ahead = _line(15.0, 25.0, 0.0)  # straight ahead: only the front camera sees it
     behind = _line(-25.0, -15.0, 0.0)
-    assert wedge_groups([ahead, behind], rig_float64, front) == ["inside-unseen", "outside"]
+    assert wedge_groups([ahead, behind], rig_float64, front) == ["mostly-unseen", "outside"]
     # a line ahead and to the left, in the front camera and its left neighbour's overlap
     overlap = np.array([[15.0, 7.0], [15.0, 8.0]])
     assert point_visibility(overlap, rig_float64)[:, rig_float64.index("CAM_FRONT_LEFT")].all()
-    assert wedge_groups([overlap], rig_float64, front) == ["inside-covered"]
+    assert wedge_groups([overlap], rig_float64, front) == ["mostly-covered"]
     # the ego drove 20 m forward: 0.5 s earlier the line 9 m ahead was 29 m ahead, again only in the front
     # camera
     pose = np.linalg.inv(pose_matrix(-20.0, 0.0, 0.0))
     near = _line(8.0, 10.0, 0.0)
     assert wedge_groups([near], rig_float64, front, pose, prev_available=[i != front for i in range(6)]) == [
-        "inside-unseen"
+        "mostly-unseen"
     ]
     # but when the front camera worked then (a per-frame failure) it saw it
-    assert wedge_groups([near], rig_float64, front, pose, prev_available=[True] * 6) == ["inside-covered"]
+    assert wedge_groups([near], rig_float64, front, pose, prev_available=[True] * 6) == ["mostly-covered"]
     assert wedge_groups([], rig_float64, front) == []
     with pytest.raises(ValueError, match="outside a rig"):
         wedge_groups([near], rig_float64, 7)
@@ -54,15 +54,15 @@ def test_split_and_scores(rig_float64):
     }
     split = split_by_wedge([pred], [gt], rig_float64, front)
     assert set(split) == set(GROUPS)
-    assert len(split["inside-unseen"][1][0]["pts"]) == 1 and len(split["outside"][0][0]["pts"]) == 1
+    assert len(split["mostly-unseen"][1][0]["pts"]) == 1 and len(split["outside"][0][0]["pts"]) == 1
     result = BenchmarkResult(
         predictions={"missing:CAM_FRONT": [pred], "full": [pred]}, ground_truths=[gt], keys=[0]
     )
     rows = wedge_scores(result, rig_float64)
     by = {r["group"]: r for r in rows}
     assert [r["condition"] for r in rows] == ["missing:CAM_FRONT"] * 3
-    assert by["inside-unseen"]["mAP"] > 0.3  # the close prediction matches (divider AP; other classes empty)
+    assert by["mostly-unseen"]["mAP"] > 0.3  # the close prediction matches (divider AP; other classes empty)
     assert by["outside"]["AP"]["divider"] == 0.0  # the prediction 5 m off misses
-    assert by["inside-covered"]["num_gt"] == 0 and by["inside-covered"]["mAP"] is None
+    assert by["mostly-covered"]["num_gt"] == 0 and by["mostly-covered"]["mAP"] is None
     result.prev_T_ego = [torch.eye(4).numpy()]
     assert len(wedge_scores(result, rig_float64)) == 3

@@ -39,6 +39,8 @@ __all__ = [
     "MATCH_KEYS",
     "check_matches",
     "match_file_name",
+    "num_scenes",
+    "paired_replicates",
     "paired_scene_bootstrap",
     "read_match_file",
     "scene_weights",
@@ -205,6 +207,57 @@ def _scenes(records: Sequence[Mapping[str, Any]], what: str) -> np.ndarray:
     return ref
 
 
+def paired_replicates(
+    a: Sequence[Sequence[Mapping[str, Any]]],
+    b: Sequence[Sequence[Mapping[str, Any]]],
+    replicates: int = 1000,
+    seed: int = 0,
+    groups: Sequence[Any] | np.ndarray | None = None,
+    memo: dict | None = None,
+) -> np.ndarray:
+    """Per pair, ``mean_conditions(mAP_a) - mean_conditions(mAP_b)`` in points on the scenes scored and on
+    every replicate: one draw of the scenes per replicate, applied to every pair.
+
+    Args: as :func:`paired_scene_bootstrap`.
+
+    Returns:
+        (P, 1 + B) float64: column 0 every weight 1 (the scenes scored), then the B replicates.
+
+    Raises:
+        ValueError: no pairs, unequal condition lists, records of different scenes.
+    """
+    if not a or len(a) != len(b):
+        raise ValueError(
+            f"paired_scene_bootstrap: need as many entries for a as for b (>= 1), got {len(a)}, {len(b)}"
+        )
+    pairs = []
+    for i, (ra, rb) in enumerate(zip(a, b)):
+        if not ra or len(ra) != len(rb):
+            raise ValueError(f"paired_scene_bootstrap: pair {i} has {len(ra)} and {len(rb)} conditions")
+        pairs.append(([check_matches(r, f"a[{i}]") for r in ra], [check_matches(r, f"b[{i}]") for r in rb]))
+    counts = _scenes([r for pa, pb in pairs for r in (*pa, *pb)], "paired_scene_bootstrap")
+    s = counts.shape[0]
+    w = np.vstack([np.ones((1, s), dtype=np.int64), scene_weights(s, int(replicates), seed, groups)])
+    memo = {} if memo is None else memo
+    draws = (int(replicates), int(seed), None if groups is None else tuple(np.asarray(groups).tolist()))
+
+    def mean_scores(checked: Sequence[Mapping[str, Any]], given: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        out = []
+        for r, g in zip(checked, given):
+            hit = memo.get((id(g), draws))
+            if hit is None or hit[0] is not g:  # an id is reused once its object is gone: the object decides
+                hit = memo[(id(g), draws)] = (g, weighted_map(r, w))
+            out.append(hit[1])
+        return np.mean(out, axis=0)
+
+    return 100.0 * np.stack([mean_scores(pa, ga) - mean_scores(pb, gb) for (pa, pb), ga, gb in zip(pairs, a, b)])
+
+
+def num_scenes(num_samples: int, groups: Sequence[Any] | np.ndarray | None) -> int:
+    """How many scenes the bootstrap draws: ``num_samples``, or the distinct labels of ``groups``."""
+    return int(num_samples if groups is None else np.unique(np.asarray(groups)).size)
+
+
 def paired_scene_bootstrap(
     a: Sequence[Sequence[Mapping[str, Any]]],
     b: Sequence[Sequence[Mapping[str, Any]]],
@@ -236,39 +289,14 @@ def paired_scene_bootstrap(
     Raises:
         ValueError: no pairs, unequal condition lists, records of different scenes, bad ``level``.
     """
-    if not a or len(a) != len(b):
-        raise ValueError(
-            f"paired_scene_bootstrap: need as many entries for a as for b (>= 1), got {len(a)}, {len(b)}"
-        )
     if not 0.0 < level < 1.0:
         raise ValueError(f"paired_scene_bootstrap: level must be in (0, 1), got {level}")
-    pairs = []
-    for i, (ra, rb) in enumerate(zip(a, b)):
-        if not ra or len(ra) != len(rb):
-            raise ValueError(f"paired_scene_bootstrap: pair {i} has {len(ra)} and {len(rb)} conditions")
-        pairs.append(([check_matches(r, f"a[{i}]") for r in ra], [check_matches(r, f"b[{i}]") for r in rb]))
-    counts = _scenes([r for pa, pb in pairs for r in (*pa, *pb)], "paired_scene_bootstrap")
-    s = counts.shape[0]
-    w = np.vstack([np.ones((1, s), dtype=np.int64), scene_weights(s, int(replicates), seed, groups)])
-    memo = {} if memo is None else memo
-    draws = (int(replicates), int(seed), None if groups is None else tuple(np.asarray(groups).tolist()))
-
-    def mean_scores(checked: Sequence[Mapping[str, Any]], given: Sequence[Mapping[str, Any]]) -> np.ndarray:
-        out = []
-        for r, g in zip(checked, given):
-            hit = memo.get((id(g), draws))
-            if hit is None or hit[0] is not g:  # an id is reused once its object is gone: the object decides
-                hit = memo[(id(g), draws)] = (g, weighted_map(r, w))
-            out.append(hit[1])
-        return np.mean(out, axis=0)
-
-    stat = np.zeros(w.shape[0])
-    for (pa, pb), ga, gb in zip(pairs, a, b):
-        stat += mean_scores(pa, ga) - mean_scores(pb, gb)
-    stat *= 100.0 / len(pairs)
+    per_pair = paired_replicates(a, b, replicates, seed, groups, memo)
+    stat = per_pair.mean(axis=0)
     reps = stat[1:]
     tail = 100 * (1 - level) / 2
     lo, hi = np.percentile(reps, [tail, 100 - tail])
+    s = int(np.asarray(a[0][0]["gt_counts"]).shape[0])
     return {
         "diff": float(stat[0]),
         "std": float(np.std(reps, ddof=1)) if reps.size > 1 else 0.0,
@@ -276,8 +304,8 @@ def paired_scene_bootstrap(
         "hi": float(hi),
         "level": float(level),
         "replicates": int(reps.size),
-        "num_samples": int(s),
-        "num_scenes": int(s if groups is None else np.unique(np.asarray(groups)).size),
+        "num_samples": s,
+        "num_scenes": num_scenes(s, groups),
     }
 
 

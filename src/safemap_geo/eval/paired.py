@@ -1,9 +1,16 @@
-"""Seed-paired comparisons of two models' report rows, and the AP by wedge group over seeds.
+"""Draw-paired comparisons of two models' report rows, and the AP by wedge group over seeds.
 
 A study trains every arm with the same seeds from the same reference checkpoint, so two arms are compared
-seed by seed: for each seed both arms have, the mean mAP over a set of conditions (e.g. every
-``missing:<CAM>``, the mean one-missing mAP), and their difference; the comparison is the mean ± sample
-standard deviation of those differences. Only seeds both arms have count; the others are listed.
+draw by draw: a draw is a (reference, training seed) pair, and for each draw both arms have, the mean mAP
+over a set of conditions (e.g. every ``missing:<CAM>``, the mean one-missing mAP), and their difference; the
+comparison is the mean ± sample standard deviation of those differences. Only draws both arms have count;
+the others are listed.
+
+A row names its draw by ``seed`` (the training seed) and ``reference`` (a digest of the ``model.init_from``
+the fine-tune started from, written by ``safemap-eval``); rows without ``reference`` (older reports) belong to
+the draw ``(None, seed)``. Two runs of one seed from different references are different draws and are never
+paired with each other's arms. One model with two rows for one draw and condition (two runs of one draw, or
+one run scored twice) is refused with a ValueError: which one counts is not for the comparison to guess.
 
 Conditions are given as a kind of :mod:`~safemap_geo.eval.conditions` (``"missing"``, ``"persistent"``,
 ``"random"``, ...: every condition of that kind the first arm has) or as a list of condition names
@@ -23,7 +30,11 @@ from safemap_geo.eval.conditions import KINDS, parse_condition
 from safemap_geo.eval.tables import md_table
 
 __all__ = [
+    "GROUP_RENAMES",
     "comparisons_to_markdown",
+    "draw_key",
+    "draw_label",
+    "draw_means",
     "paired_difference",
     "seed_means",
     "wedge_summary",
@@ -46,14 +57,68 @@ def _conditions(rows: Sequence[Mapping[str, Any]], model: str, conditions: str |
     return [str(c) for c in conditions]
 
 
-def seed_means(rows: Sequence[Mapping[str, Any]], model: str, conditions: Sequence[str]) -> dict[int, float]:
-    """Seed -> mean mAP (fraction) of ``model`` over ``conditions``, for the seeds that have every one of
-    them (a seed with a condition missing, e.g. an evaluation still to run, is left out)."""
-    by_seed: dict[int, dict[str, float]] = {}
+#: wedge group names of saved ``wedge_*.json`` files written before the groups were named for their rule
+GROUP_RENAMES = {"inside-covered": "mostly-covered", "inside-unseen": "mostly-unseen"}
+
+Draw = tuple[str | None, int]
+
+
+def draw_key(row: Mapping[str, Any]) -> Draw | None:
+    """``(reference, seed)`` of a report row: the draw it belongs to; None for a row without a seed."""
+    if row.get("seed") is None:
+        return None
+    ref = row.get("reference")
+    return (None if ref is None else str(ref), int(row["seed"]))
+
+
+def draw_label(key: Draw) -> str:
+    """``s<seed>`` or ``s<seed>@<reference>`` (the reference digest's first 6 characters)."""
+    ref, seed = key
+    return f"s{seed}" + ("" if ref is None else f"@{ref[:6]}")
+
+
+def draw_means(rows: Sequence[Mapping[str, Any]], model: str, conditions: Sequence[str]) -> dict[Draw, float]:
+    """Draw ``(reference, seed)`` -> mean mAP (fraction) of ``model`` over ``conditions``, for the draws that
+    have every one of them (a draw with a condition missing, e.g. an evaluation still to run, is left out).
+
+    Raises:
+        ValueError: ``model`` has two rows for one draw and condition (the message names model, seed,
+            reference and condition).
+    """
+    by_draw: dict[Draw, dict[str, float]] = {}
     for r in rows:
-        if r["model"] == model and r["condition"] in conditions and r.get("seed") is not None:
-            by_seed.setdefault(int(r["seed"]), {})[r["condition"]] = float(r["mAP"])
-    return {s: sum(v.values()) / len(v) for s, v in sorted(by_seed.items()) if len(v) == len(set(conditions))}
+        key = draw_key(r)
+        if r["model"] != model or r["condition"] not in conditions or key is None:
+            continue
+        seen = by_draw.setdefault(key, {})
+        if r["condition"] in seen:
+            raise ValueError(
+                f"model {model!r} has two rows for seed {key[1]} (reference {key[0]}) under condition "
+                f"{r['condition']!r}: two runs of one draw, or one run scored twice; keep one"
+            )
+        seen[r["condition"]] = float(r["mAP"])
+    want = len(set(conditions))
+    keys = sorted(by_draw, key=_order)
+    return {k: sum(by_draw[k].values()) / want for k in keys if len(by_draw[k]) == want}
+
+
+def _order(key: Draw) -> tuple[int, str]:
+    return key[1], "" if key[0] is None else key[0]
+
+
+def seed_means(rows: Sequence[Mapping[str, Any]], model: str, conditions: Sequence[str]) -> dict[int, float]:
+    """Seed -> mean mAP (fraction) of ``model`` over ``conditions`` (:func:`draw_means` of a model whose rows
+    come from one reference).
+
+    Raises:
+        ValueError: duplicates (see :func:`draw_means`), or two references with one seed.
+    """
+    out: dict[int, float] = {}
+    for (ref, seed), value in draw_means(rows, model, conditions).items():
+        if seed in out:
+            raise ValueError(f"model {model!r} has seed {seed} from two references; pair by draw_means")
+        out[seed] = value
+    return out
 
 
 def _spread(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -69,26 +134,31 @@ def paired_difference(
     conditions: str | Sequence[str] = "missing",
     target: float | None = None,
 ) -> dict[str, Any]:
-    """Model ``a`` minus model ``b``, paired by seed, in mAP points (percent).
+    """Model ``a`` minus model ``b``, paired by draw (reference and seed), in mAP points (percent).
 
-    Returns ``{a, b, conditions, seeds, a_values, b_values, diffs, mean, std, a_mean, b_mean, unpaired,
-    target, met}``: the per-seed values (points) for the seeds both have, the mean and sample standard
-    deviation of the differences (``std`` None for one seed; ``mean`` None for none), the seeds only one
-    model has, and, with a ``target`` (points), whether the mean difference reaches it.
+    Returns ``{a, b, conditions, draws, seeds, a_values, b_values, diffs, mean, std, a_mean, b_mean,
+    unpaired, target, met}``: the per-draw values (points) for the draws both have (``draws``: their
+    ``(reference, seed)``, ``seeds`` their seeds), the mean and sample standard deviation of the differences
+    (``std`` None for one draw; ``mean`` None for none), the draws only one model has, and, with a ``target``
+    (points), whether the mean difference reaches it.
+
+    Raises:
+        ValueError: no such condition for ``a``, or an arm with two rows for one draw and condition.
     """
     names = _conditions(rows, a, conditions)
     if not names:
         raise ValueError(f"paired_difference: model {a!r} has no {conditions!r} condition in the rows")
-    ma, mb = seed_means(rows, a, names), seed_means(rows, b, names)
-    seeds = sorted(set(ma) & set(mb))
-    av, bv = [100 * ma[s] for s in seeds], [100 * mb[s] for s in seeds]
+    ma, mb = draw_means(rows, a, names), draw_means(rows, b, names)
+    draws = [k for k in ma if k in mb]
+    av, bv = [100 * ma[k] for k in draws], [100 * mb[k] for k in draws]
     diffs = [x - y for x, y in zip(av, bv)]
     mean, std = _spread(diffs)
     return {
         "a": a,
         "b": b,
         "conditions": conditions if isinstance(conditions, str) else list(names),
-        "seeds": seeds,
+        "draws": draws,
+        "seeds": [seed for _, seed in draws],
         "a_values": av,
         "b_values": bv,
         "diffs": diffs,
@@ -96,7 +166,7 @@ def paired_difference(
         "std": std,
         "a_mean": _spread(av)[0],
         "b_mean": _spread(bv)[0],
-        "unpaired": sorted(set(ma) ^ set(mb)),
+        "unpaired": [draw_label(k) for k in sorted(set(ma) ^ set(mb), key=_order)],
         "target": target,
         "met": None if target is None or mean is None else mean >= target,
     }
@@ -113,7 +183,8 @@ def wedge_summary(docs: Sequence[Mapping[str, Any]], kind: str = "missing") -> l
         groups: dict[str, list[tuple[float, int]]] = {}
         for r in doc.get("rows", []):
             if _kind(r["condition"]) == kind and r.get("mAP") is not None:
-                groups.setdefault(r["group"], []).append((float(r["mAP"]), int(r["num_gt"])))
+                group = GROUP_RENAMES.get(r["group"], r["group"])
+                groups.setdefault(group, []).append((float(r["mAP"]), int(r["num_gt"])))
         for group, vals in groups.items():
             m = 100 * sum(v * n for v, n in vals) / sum(n for _, n in vals)
             per.setdefault((str(doc["model"]), group), []).append((m, statistics.fmean(n for _, n in vals)))
@@ -139,30 +210,39 @@ def _pm(mean: float | None, std: float | None) -> str:
     return f"{mean:+.1f}" + (f" ± {std:.1f}" if std is not None else "")
 
 
+def _interval(sc: Mapping[str, Any] | None) -> str:
+    if not sc:
+        return "-"
+    side = "above 0" if sc["lo"] > 0 else "below 0" if sc["hi"] < 0 else "holds 0"
+    return f"[{sc['lo']:+.1f}, {sc['hi']:+.1f}] ({side})"
+
+
 def comparisons_to_markdown(comparisons: Sequence[Mapping[str, Any]]) -> str:
     """Markdown table, one row per :func:`paired_difference` (points).
 
-    A comparison with a ``scene`` entry (:func:`~safemap_geo.eval.bootstrap.paired_scene_bootstrap`) also
-    shows the scene-bootstrap interval of its difference; the column appears once any comparison has one."""
+    A comparison with a ``label`` names what it reads before the arms. A comparison with a ``scene`` entry
+    (:func:`~safemap_geo.eval.joint_bootstrap.joint_scene_bootstrap`) also shows its joint interval over
+    seeds and scenes, and whether it lies above or below 0; the column appears once any comparison has one."""
     scenes = any(c.get("scene") for c in comparisons)
     body = []
     for c in comparisons:
         cond = c["conditions"] if isinstance(c["conditions"], str) else ", ".join(c["conditions"])
-        per_seed = ", ".join(f"s{s}: {d:+.1f}" for s, d in zip(c["seeds"], c["diffs"])) or "-"
+        keys = c.get("draws") or [(None, s) for s in c["seeds"]]
+        per_seed = ", ".join(f"{draw_label(k)}: {d:+.1f}" for k, d in zip(keys, c["diffs"])) or "-"
         met = "" if c["met"] is None else f" (target {c['target']:+.1f}: {'met' if c['met'] else 'missed'})"
+        name = f"{c['a']} − {c['b']}"
         line = [
-            f"{c['a']} − {c['b']}",
+            f"{c['label']}: {name}" if c.get("label") else name,
             cond,
             "-" if c["a_mean"] is None else f"{c['a_mean']:.1f}",
             "-" if c["b_mean"] is None else f"{c['b_mean']:.1f}",
             _pm(c["mean"], c["std"]) + met,
         ]
         if scenes:
-            sc = c.get("scene")
-            line.append("-" if not sc else f"[{sc['lo']:+.1f}, {sc['hi']:+.1f}]")
+            line.append(_interval(c.get("scene")))
         body.append([*line, per_seed, str(len(c["seeds"]))])
     head = ["comparison", "conditions", "a", "b", "a − b"]
-    head += ["scenes, 95 %"] if scenes else []
+    head += ["seeds and scenes, 95 %"] if scenes else []
     return md_table([*head, "per seed", "seeds"], body, left=2) + "\n"
 
 

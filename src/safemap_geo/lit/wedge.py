@@ -6,12 +6,12 @@ and every prediction goes to one group by its points (ground plane, z = 0; occlu
 - ``outside``: less than ``min_inside`` (default 0.3) of its points (20, by arc length) lie in ``m``'s ground
   wedge (the ground ``m`` would see); a long divider that runs through several wedges counts as inside each of
   them once a third of it lies there;
-- ``inside-covered``: inside the wedge, and most of its in-wedge points seen by another camera now or, for
+- ``mostly-covered``: inside the wedge, and more than half of its in-wedge points seen by another camera now or, for
   sequences, by a camera available in the previous key frame the model reads (``prev_T_ego``: t-1, or the
   model's ``temporal_frame``; under ``persistent:`` ``m`` is not
   available then, under ``missing:`` it is);
-- ``inside-unseen``: inside the wedge, and at most half of its in-wedge points seen by an available camera
-  now or then (so it may be partly seen).
+- ``mostly-unseen``: inside the wedge, and at most half of its in-wedge points seen by an available camera
+  now or then (so up to half of them may be seen).
 
 Each group is scored as its own data set (its GT against the predictions assigned to the same group), like a
 distance-range AP in detection: so a prediction in the wrong region is a false positive of its own group.
@@ -32,7 +32,7 @@ from safemap_geo.lit import metrics
 
 __all__ = ["GROUPS", "point_visibility", "split_by_wedge", "wedge_groups", "wedge_scores"]
 
-GROUPS = ("inside-covered", "inside-unseen", "outside")
+GROUPS = ("mostly-covered", "mostly-unseen", "outside")
 
 
 def point_visibility(xy: np.ndarray, rig: CameraRig, prev_T_ego: np.ndarray | None = None) -> np.ndarray:
@@ -101,7 +101,7 @@ def wedge_groups(
         if inside.mean() < min_inside:
             out.append("outside")
         else:
-            out.append("inside-covered" if seen[k0:k1][inside].mean() > 0.5 else "inside-unseen")
+            out.append("mostly-covered" if seen[k0:k1][inside].mean() > 0.5 else "mostly-unseen")
     return out
 
 

@@ -64,7 +64,7 @@ DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence", "swaps"}
 #: the feature swaps an arm may be scored under besides its own G-PVR output (``eval.gpvr_swap``)
 SWAP_MODES = ("mean", "oracle_covered", "oracle")
-_COMPARE_KEYS = {"a", "b", "conditions", "target"}
+_COMPARE_KEYS = {"a", "b", "conditions", "target", "label"}
 
 
 def load_study(name: str) -> dict:

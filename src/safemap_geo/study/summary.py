@@ -26,21 +26,24 @@ SCENE_REPLICATES = 1000
 def scene_interval(
     out: str, comparison: dict, replicates: int = SCENE_REPLICATES, cache: dict | None = None
 ) -> dict | None:
-    """The paired scene bootstrap of a :func:`~safemap_geo.eval.paired.paired_difference` from the arms'
-    ``<out>/matches_<arm>-s<seed>.npz`` records, or None while a seed's record (or a condition) is missing.
-    ``cache`` (one dict for several calls) keeps the files read and each record's rescoring.
+    """The joint scene bootstrap over seeds (:func:`~safemap_geo.eval.joint_bootstrap.joint_scene_bootstrap`)
+    of a :func:`~safemap_geo.eval.paired.paired_difference` from the arms' ``<out>/matches_<arm>-s<seed>.npz``
+    records, or None while a seed's record (or a condition) is missing. ``cache`` (one dict for several
+    calls) keeps the files read and each record's rescoring.
 
     Raises:
-        ValueError: the records were scored on other scenes (keys, scenes, split or data seed differ), or they
-            do not reproduce the comparison's difference from ``report.json`` (stale records).
+        ValueError: the records were scored on other scenes (keys, scenes, split or data seed differ), come
+            from another reference than the comparison's draw, or do not reproduce the comparison's
+            difference from ``report.json`` (stale records).
     """
-    from safemap_geo.eval.bootstrap import match_file_name, paired_scene_bootstrap, read_match_file
+    from safemap_geo.eval.bootstrap import match_file_name, read_match_file
     from safemap_geo.eval.conditions import parse_condition
+    from safemap_geo.eval.joint_bootstrap import joint_scene_bootstrap
 
     cache = {} if cache is None else cache
     files_read, memo = cache.setdefault("files", {}), cache.setdefault("memo", {})
     a, b, first = [], [], None
-    for seed in comparison["seeds"]:
+    for ref, seed in comparison.get("draws") or [(None, s) for s in comparison["seeds"]]:
         files = [os.path.join(out, match_file_name(comparison[x], seed)) for x in ("a", "b")]
         if not all(os.path.isfile(f) for f in files):
             return None
@@ -48,6 +51,11 @@ def scene_interval(
             if f not in files_read:
                 files_read[f] = read_match_file(f)
             doc = files_read[f]
+            if doc["meta"].get("reference") != ref:
+                raise ValueError(
+                    f"study: {f} comes from reference {doc['meta'].get('reference')}, the report's rows of "
+                    f"seed {seed} from {ref}: evaluate again with eval.save_matches=true"
+                )
             where = (
                 doc["keys"].tolist(),
                 doc["scenes"].tolist(),
@@ -69,7 +77,7 @@ def scene_interval(
         b.append([rb[n] for n in names])
     if not a:
         return None
-    result = paired_scene_bootstrap(a, b, replicates=replicates, groups=first[1][1], memo=memo)
+    result = joint_scene_bootstrap(a, b, replicates=replicates, groups=first[1][1], memo=memo)
     if comparison.get("mean") is not None and abs(result["diff"] - comparison["mean"]) > 1e-6:
         raise ValueError(
             f"study: the match records of {comparison['a']} and {comparison['b']} give {result['diff']:+.4f} "
@@ -104,21 +112,24 @@ def summarize_study(spec: dict, out: str) -> str:
     lines, text = [], f"# Study summary ({out})\n\n"
     for c in spec.get("compare") or []:
         if {c["a"], c["b"]} <= models:
-            lines.append(
-                paired_difference(rows, c["a"], c["b"], c.get("conditions", "missing"), c.get("target"))
-            )
+            line = paired_difference(rows, c["a"], c["b"], c.get("conditions", "missing"), c.get("target"))
+            lines.append({**line, "label": c.get("label")})
     cache: dict = {}
     for c in lines:
         c["scene"] = scene_interval(out, c, cache=cache)
     if lines:
-        text += "Paired by seed (mAP points; mean ± sample std of the per-seed differences):\n\n"
+        text += (
+            "Paired by draw (reference and training seed; mAP points; mean ± sample std of the per-seed "
+            "differences):\n\n"
+        )
         text += comparisons_to_markdown(lines)
         if any(c["scene"] for c in lines):
             text += (
-                f"\nscenes, 95 %: the paired scene bootstrap of the seed-mean difference ({SCENE_REPLICATES} "
-                "draws of the test scenes with replacement, the same draws for both arms and every seed; "
-                "eval/bootstrap.py): how far the difference could move on other scenes. '-': an arm's match "
-                "records are missing.\n"
+                "\nseeds and scenes, 95 %: mean ± t(n-1) x sqrt(seed std^2 / n + scene variance), the scene "
+                f"variance from a joint bootstrap ({SCENE_REPLICATES} draws of the test scenes with "
+                "replacement, each draw applied to both arms and every seed; eval/joint_bootstrap.py, "
+                "docs/eval.md); one seed: the percentile interval of its paired scene bootstrap. '-': an "
+                "arm's match records are missing.\n"
             )
     docs = []
     for f in sorted(glob.glob(os.path.join(out, "wedge_*.json"))):
