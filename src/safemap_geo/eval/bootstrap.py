@@ -250,7 +250,9 @@ def paired_replicates(
             out.append(hit[1])
         return np.mean(out, axis=0)
 
-    return 100.0 * np.stack([mean_scores(pa, ga) - mean_scores(pb, gb) for (pa, pb), ga, gb in zip(pairs, a, b)])
+    return 100.0 * np.stack(
+        [mean_scores(pa, ga) - mean_scores(pb, gb) for (pa, pb), ga, gb in zip(pairs, a, b)]
+    )
 
 
 def num_scenes(num_samples: int, groups: Sequence[Any] | np.ndarray | None) -> int:

@@ -68,13 +68,27 @@ def joint_interval(per_seed: Sequence[float], replicates: np.ndarray, level: flo
         tail = 100 * (1 - level) / 2
         lo, hi = np.percentile(reps, [tail, 100 - tail])
         std = math.sqrt(scene_var)
-        return {**out, "seed_std": None, "std": std, "t": None, "lo": float(lo), "hi": float(hi),
-                "method": "percentile"}
+        return {
+            **out,
+            "seed_std": None,
+            "std": std,
+            "t": None,
+            "lo": float(lo),
+            "hi": float(hi),
+            "method": "percentile",
+        }
     seed_std = float(np.std(d, ddof=1))
     std = math.sqrt(seed_std**2 / n + scene_var)
     t = float(stats.t.ppf(0.5 + level / 2, n - 1))
-    return {**out, "seed_std": seed_std, "std": std, "t": t, "lo": diff - t * std, "hi": diff + t * std,
-            "method": "t"}
+    return {
+        **out,
+        "seed_std": seed_std,
+        "std": std,
+        "t": t,
+        "lo": diff - t * std,
+        "hi": diff + t * std,
+        "method": "t",
+    }
 
 
 def joint_scene_bootstrap(

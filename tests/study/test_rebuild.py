@@ -1,0 +1,107 @@
+"""Tables rebuilt from committed per-scene CSV results (study/rebuild.py, cli/rebuild_tables.py)."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import statistics
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safemap_geo.cli import rebuild_tables
+
+DATA = Path(__file__).parent / "data"
+
+
+def _voc_ap(tp: list[bool], num_gt: int) -> float:
+    """VOC 'area' AP of TP flags in rank order (the precision envelope over recall), written out plainly."""
+    hits, recall, precision = 0, [0.0], [0.0]
+    for k, t in enumerate(tp, start=1):
+        hits += t
+        recall.append(hits / num_gt)
+        precision.append(hits / k)
+    recall.append(1.0)
+    precision.append(0.0)
+    for i in range(len(precision) - 2, -1, -1):
+        precision[i] = max(precision[i], precision[i + 1])
+    return sum((recall[i + 1] - recall[i]) * precision[i + 1] for i in range(len(recall) - 1))
+
+
+def _map(folder: Path, file: str, condition: str) -> float:
+    """mAP (%) of one run and condition, straight from the CSV text: per class the mean AP over thresholds
+    of the rows in file order, then the mean over classes with GT."""
+    with open(folder / "gt.csv", newline="") as fh:
+        gt = list(csv.DictReader(fh))
+    classes = [k for k in gt[0] if k.startswith("gt")]
+    with open(folder / file, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["condition"] == condition]
+    aps = []
+    for c, key in enumerate(classes):
+        num_gt = sum(int(g[key]) for g in gt)
+        if num_gt == 0:
+            continue
+        mine = [r["tp"] for r in rows if int(r["label"]) == c]
+        thresholds = len(mine[0]) if mine else 1
+        aps.append(statistics.fmean(_voc_ap([t[i] == "1" for t in mine], num_gt) for i in range(thresholds)))
+    return 100 * statistics.fmean(aps)
+
+
+def _cell(text: str, first: str, column: str) -> str:
+    lines = [line for line in text.splitlines() if line.startswith("|")]
+    head = [h.strip() for h in lines[0].strip("|").split("|")]
+    row = next(line for line in lines if line.strip("| ").startswith(first))
+    return [c.strip() for c in row.strip("|").split("|")][head.index(column)]
+
+
+@pytest.fixture
+def report(tmp_path):
+    shutil.copytree(DATA / "scenes", tmp_path / "scenes")
+    shutil.copy(DATA / "report.md", tmp_path / "report.md")
+    return tmp_path / "report.md"
+
+
+def test_rebuilt_cells_match_the_map_computed_from_the_csv_text(report, capsys):
+    assert rebuild_tables.main([str(report)]) == 0
+    assert "rebuilt:" in capsys.readouterr().out
+    text = report.read_text()
+    folder = report.parent / "scenes"
+    missing = ("missing:CAM_BACK", "missing:CAM_FRONT")
+    per_seed = {
+        m: [statistics.fmean(_map(folder, f"{m}-s{s}.csv", c) for c in missing) for s in (0, 1, 2)]
+        for m in ("safemap-image", "informed-maskaug")
+    }
+    arms = text.split("<!-- rebuilt: arms")[1]
+    full = statistics.fmean(_map(folder, f"safemap-image-s{s}.csv", "full") for s in (0, 1, 2))
+    assert float(_cell(arms, "safemap-image", "full")) == pytest.approx(full, abs=0.006)
+    assert float(_cell(arms, "informed-maskaug", "missing")) == pytest.approx(
+        statistics.fmean(per_seed["informed-maskaug"]), abs=0.006
+    )
+    diffs = np.subtract(per_seed["safemap-image"], per_seed["informed-maskaug"])
+    cell = _cell(text, "safemap-image − informed-maskaug", "a − b")
+    assert cell == f"{diffs.mean():+.1f} ± {np.std(diffs, ddof=1):.1f}"
+    interval = _cell(text, "safemap-image − informed-maskaug", "seeds and scenes, 95 %")
+    lo, hi = (float(x) for x in interval.split("]")[0].strip("[").split(","))
+    assert lo < diffs.mean() < hi and hi - lo > 2 * 4.30 * np.std(diffs, ddof=1) / np.sqrt(3) - 0.2
+
+
+def test_check_reports_a_stale_table_and_a_rebuilt_one_as_current(report):
+    assert rebuild_tables.main(["--check", str(report)]) == 1  # the fixture's blocks are empty
+    assert rebuild_tables.main([str(report)]) == 0
+    assert rebuild_tables.main(["--check", str(report)]) == 0
+    first = report.read_text()
+    assert rebuild_tables.main([str(report)]) == 0 and report.read_text() == first  # deterministic
+    report.write_text(first.replace("| safemap-image |", "| safemap-image | 99.99 |", 1))
+    assert rebuild_tables.main(["--check", str(report)]) == 1
+
+
+def test_user_errors_are_one_line(report, tmp_path, capsys):
+    bad = tmp_path / "bad.md"
+    bad.write_text("<!-- rebuilt: nosuch data=scenes -->\n<!-- /rebuilt -->\n")
+    with pytest.raises(SystemExit) as exc:
+        rebuild_tables.main([str(bad)])
+    assert exc.value.code == 2 and "unknown kind 'nosuch'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rebuild_tables.main(["--export", str(tmp_path), "--to", str(tmp_path / "out")])
+    assert "no matches_*.npz" in capsys.readouterr().err
