@@ -1,4 +1,4 @@
-"""Joint scene bootstrap over seeds: one draw of the scenes for every seed and both arms (eval/joint_bootstrap.py)."""
+"""Joint scene bootstrap over seeds: one draw of the scenes for every seed and both arms."""
 
 from __future__ import annotations
 

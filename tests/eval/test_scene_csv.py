@@ -1,4 +1,4 @@
-"""Per-scene CSV results: the AP recomputed from them equals the match records' exactly (eval/scene_csv.py)."""
+"""Per-scene CSV results (eval/scene_csv.py): the AP recomputed from them equals the records' exactly."""
 
 from __future__ import annotations
 

@@ -91,23 +91,21 @@ def joint_interval(per_seed: Sequence[float], replicates: np.ndarray, level: flo
     }
 
 
+Runs = Sequence[Sequence[Mapping[str, Any]]]  # per seed, a match record per condition
+
+
 def joint_scene_bootstrap(
-    a: Sequence[Sequence[Mapping[str, Any]]],
-    b: Sequence[Sequence[Mapping[str, Any]]],
-    replicates: int = 1000,
-    seed: int = 0,
-    level: float = 0.95,
-    groups: Sequence[Any] | np.ndarray | None = None,
+    a: Runs, b: Runs, replicates: int = 1000, level: float = 0.95, *, seed: int = 0, groups: Any = None,
     memo: dict | None = None,
-) -> dict[str, Any]:
+) -> dict[str, Any]:  # fmt: skip
     """Arm a minus arm b over seeds, with the interval of :func:`joint_interval`, in points.
 
     Args:
         a, b: one entry per seed (the same draws, in the same order), each a list of match records, one per
             condition; every record scored on the same scenes.
         replicates: joint scene draws (B >= 2).
-        seed: seed of the draws.
         level: central coverage.
+        seed: seed of the draws.
         groups: (S,) the scene of each sample, drawn together; None: every sample is its own scene.
         memo: see :func:`~safemap_geo.eval.bootstrap.paired_scene_bootstrap`.
 

@@ -114,7 +114,7 @@ def seed_means(rows: Sequence[Mapping[str, Any]], model: str, conditions: Sequen
         ValueError: duplicates (see :func:`draw_means`), or two references with one seed.
     """
     out: dict[int, float] = {}
-    for (ref, seed), value in draw_means(rows, model, conditions).items():
+    for (_, seed), value in draw_means(rows, model, conditions).items():
         if seed in out:
             raise ValueError(f"model {model!r} has seed {seed} from two references; pair by draw_means")
         out[seed] = value

@@ -212,7 +212,7 @@ def _row_extra(trained: Trained, data_cfg: DictConfig, split: str) -> dict[str, 
         extra["data_seed"] = int(data_cfg.seed)
     if trained.saved.get("seed") is not None:
         extra["seed"] = int(trained.saved.seed)
-    import hashlib  # the draw: the reference (a digest of init_from as saved; the file is not read) + the seed
+    import hashlib  # the draw: the reference (a digest of init_from as saved; not read) and the seed
 
     init_from = ((trained.ckpt.get("run_config") or {}).get("model") or {}).get("init_from")
     if init_from not in (None, "", "null", "None"):

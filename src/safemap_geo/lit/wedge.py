@@ -6,10 +6,10 @@ and every prediction goes to one group by its points (ground plane, z = 0; occlu
 - ``outside``: less than ``min_inside`` (default 0.3) of its points (20, by arc length) lie in ``m``'s ground
   wedge (the ground ``m`` would see); a long divider that runs through several wedges counts as inside each of
   them once a third of it lies there;
-- ``mostly-covered``: inside the wedge, and more than half of its in-wedge points seen by another camera now or, for
-  sequences, by a camera available in the previous key frame the model reads (``prev_T_ego``: t-1, or the
-  model's ``temporal_frame``; under ``persistent:`` ``m`` is not
-  available then, under ``missing:`` it is);
+- ``mostly-covered``: inside the wedge, and more than half of its in-wedge points seen by another camera now
+  or, for sequences, by a camera available in the previous key frame the model reads (``prev_T_ego``: t-1,
+  or the model's ``temporal_frame``; under ``persistent:`` ``m`` is not available then, under ``missing:``
+  it is);
 - ``mostly-unseen``: inside the wedge, and at most half of its in-wedge points seen by an available camera
   now or then (so up to half of them may be seen).
 
