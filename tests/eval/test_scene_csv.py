@@ -17,11 +17,11 @@ from safemap_geo.eval.scene_csv import (
 
 
 def _tied(preds, rng):
-    """The predictions with scores that differ below the CSV's rounding (1e-4): rounding ties them."""
+    """The predictions with scores that differ below the CSV's rounding (1e-3): rounding ties them."""
     out = []
     for p in preds:
         base = np.round(rng.uniform(0, 1, len(p["scores"])), 2)
-        out.append({**p, "scores": list(base + rng.uniform(0, 4e-5, len(base)))})
+        out.append({**p, "scores": list(base + rng.uniform(0, 4e-4, len(base)))})
     return out
 
 
@@ -35,7 +35,7 @@ def test_rounded_and_pruned_rows_give_the_same_ap_under_any_scene_weights(seed):
     w = scene_weights(30, 40, seed=seed)
     assert np.abs(weighted_map(back, w) - weighted_map(rec["matches"], w)).max() <= 1e-9
     assert len(back["scores"]) <= len(rec["matches"]["scores"])  # the tails after the last TP are dropped
-    assert all(len(s.split(".")[1]) == 4 for s in (line.split(",")[3] for line in text.splitlines()[1:]))
+    assert all(len(s.split(".")[1]) == 3 for s in (line.split(",")[3] for line in text.splitlines()[1:]))
 
 
 def test_pruning_drops_what_follows_the_last_true_positive_only():
@@ -48,7 +48,7 @@ def test_pruning_drops_what_follows_the_last_true_positive_only():
     }
     lines = records_to_csv({"c": rec}).splitlines()
     # class 0 in rank order up to its last TP (0.5, a TP at the second threshold); 0.2 and class 1 dropped
-    assert lines == ["condition,sample,label,score,tp", "c,0,0,0.9000,11", "c,1,0,0.5000,01"]
+    assert lines == ["c,sample,label,score,tp", "0,0,0,0.900,11", "0,1,0,0.500,01"]
     back = read_predictions_csv("\n".join(lines), rec["gt_counts"], ["c", "none"])
     assert weighted_map(back["c"], np.ones(2))[0] == pytest.approx(weighted_map(rec, np.ones(2))[0])
     assert weighted_map(back["none"], np.ones(2))[0] == 0.0  # a listed condition without lines: no TP
@@ -70,7 +70,7 @@ def test_folder_round_trip_and_refusals(tmp_path):
         write_scene_folder(
             tmp_path / "y", [{**run, "meta": metas[0]}, {**run, "keys": np.arange(12), "meta": metas[1]}]
         )
-    (tmp_path / "a-s0.csv").write_text("condition,sample,label,score,tp\nfull,0,0,0.5,1x\n")
+    (tmp_path / "a-s0.csv").write_text("c,sample,label,score,tp\n0,0,0,0.5,1x\n")
     with pytest.raises(ValueError, match="a-s0.csv, line 2: malformed"):
         read_scene_folder(tmp_path)
     with pytest.raises(ValueError, match="no gt.csv"):

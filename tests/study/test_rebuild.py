@@ -35,8 +35,11 @@ def _map(folder: Path, file: str, condition: str) -> float:
     with open(folder / "gt.csv", newline="") as fh:
         gt = list(csv.DictReader(fh))
     classes = [k for k in gt[0] if k.startswith("gt")]
+    with open(folder / "runs.csv", newline="") as fh:
+        run = next(r for r in csv.DictReader(fh) if r["file"] == file)
+    c = str(run["conditions"].split(";").index(condition))
     with open(folder / file, newline="") as fh:
-        rows = [r for r in csv.DictReader(fh) if r["condition"] == condition]
+        rows = [r for r in csv.DictReader(fh) if r["c"] == c]
     aps = []
     for c, key in enumerate(classes):
         num_gt = sum(int(g[key]) for g in gt)

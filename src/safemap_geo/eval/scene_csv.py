@@ -6,9 +6,10 @@ A folder holds one scene set (one split and data seed) and every run scored on i
   bootstrap draws) and its GT instances per class.
 - ``runs.csv``: ``model,seed,reference,file,split,data_seed,step,conditions``: one line per run (a model's
   training draw), naming its predictions file and its conditions (``;``-separated, in order).
-- ``<model>-s<seed>.csv``: ``condition,sample,label,score,tp``: the run's ranked predictions. The rows of a
-  condition and class are in ``evaluate``'s ranking order (descending score, ties by input order). ``tp``
-  holds one ``0``/``1`` per Chamfer threshold.
+- ``<model>-s<seed>.csv``: ``c,sample,label,score,tp``: the run's ranked predictions; ``c`` is the
+  condition's place in the run's ``conditions`` (from 0). The rows of a condition and class are in
+  ``evaluate``'s ranking order (descending score, ties by input order). ``tp`` holds one ``0``/``1`` per
+  Chamfer threshold.
 
 Two steps keep the files small, and both leave every AP unchanged, under any scene weights:
 
@@ -50,7 +51,8 @@ __all__ = [
 GT_FILE = "gt.csv"
 RUNS_FILE = "runs.csv"
 RUN_FIELDS = ("model", "seed", "reference", "file", "split", "data_seed", "step", "conditions")
-SCORE_DIGITS = 4
+SCORE_DIGITS = 3
+HEADER = ["c", "sample", "label", "score", "tp"]
 
 
 def predictions_file_name(model: str, seed: int | None) -> str:
@@ -70,24 +72,23 @@ def _ranked_kept(m: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def records_to_csv(records: Mapping[str, Mapping[str, Any]]) -> str:
-    """The ``condition,sample,label,score,tp`` text of one run's match records (condition -> record).
+    """The ``c,sample,label,score,tp`` text of one run's match records (condition -> record; ``c`` counts
+    the conditions in the order given).
 
     Raises:
-        ValueError: no records, a record that is not a match record, condition names with a comma.
+        ValueError: no records, a record that is not a match record.
     """
     if not records:
         raise ValueError("records_to_csv: no match records")
     buf = io.StringIO()
     out = csv.writer(buf, lineterminator="\n")
-    out.writerow(["condition", "sample", "label", "score", "tp"])
-    for name, rec in records.items():
-        if "," in name or "\n" in name:
-            raise ValueError(f"records_to_csv: condition {name!r} holds a comma or a line break")
+    out.writerow(HEADER)
+    for c, (name, rec) in enumerate(records.items()):
         m = check_matches(rec, name)
         for i in _ranked_kept(m):
             bits = "".join("1" if b else "0" for b in m["tp"][:, i])
             score = f"{float(m['scores'][i]):.{SCORE_DIGITS}f}"
-            out.writerow([name, int(m["sample"][i]), int(m["labels"][i]), score, bits])
+            out.writerow([c, int(m["sample"][i]), int(m["labels"][i]), score, bits])
     return buf.getvalue()
 
 
@@ -102,24 +103,21 @@ def read_predictions_csv(
             and the line).
     """
     lines = csv.reader(io.StringIO(text))
-    if next(lines, None) != ["condition", "sample", "label", "score", "tp"]:
-        raise ValueError(f"{what}: not a predictions file (header condition,sample,label,score,tp)")
-    cols: dict[str, list[list[Any]]] = {}
+    if next(lines, None) != HEADER:
+        raise ValueError(f"{what}: not a predictions file (header {','.join(HEADER)})")
+    cols: dict[int, list[list[Any]]] = {}
     for n, line in enumerate(lines, start=2):
         try:
-            name, sample, label, score, bits = line
-            entry = [int(sample), int(label), float(score), [c == "1" for c in bits]]
-            if not bits or set(bits) - {"0", "1"}:
-                raise ValueError(f"tp {bits!r}")
+            c, sample, label, score, bits = line
+            entry = [int(sample), int(label), float(score), [b == "1" for b in bits]]
+            if not bits or set(bits) - {"0", "1"} or not 0 <= int(c) < len(conditions):
+                raise ValueError(f"condition {c}, tp {bits!r}")
         except ValueError as exc:
             raise ValueError(f"{what}, line {n}: malformed ({exc})") from None
-        cols.setdefault(name, []).append(entry)
-    unknown = sorted(set(cols) - set(conditions))
-    if unknown:
-        raise ValueError(f"{what}: lines of conditions {unknown} the run does not list")
+        cols.setdefault(int(c), []).append(entry)
     out = {}
-    for name in conditions:
-        entries = cols.get(name, [])
+    for c, name in enumerate(conditions):
+        entries = cols.get(c, [])
         if len({len(e[3]) for e in entries}) > 1:
             raise ValueError(f"{what}: condition {name!r} has tp of unequal lengths")
         rec = {
