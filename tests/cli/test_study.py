@@ -504,6 +504,25 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
 
     matches = read_match_file(out / "matches_temporal-ray-gpvr-s0.npz")  # the summary's scene bootstrap
     assert {c for m, c in rows if m == "temporal-ray-gpvr"} == set(matches["records"])
+    import hashlib
+
+    # every row names its draw: the digest of the init_from it was fine-tuned from, and its run folder
+    init_from = f"{out}/reference/checkpoints/last.ckpt"
+    arm = [r for r in report["results"] if r["model"] == "temporal-ray-gpvr"]
+    assert {r["reference"] for r in arm} == {hashlib.sha256(init_from.encode()).hexdigest()[:12]}
+    assert {r["train_run"] for r in arm} == {"temporal-ray-gpvr-s0"}
+    assert matches["meta"]["reference"] == arm[0]["reference"]
+    assert all("reference" not in r for r in report["results"] if r["model"] == "baseline")
+    from safemap_geo.eval.scene_csv import read_scene_folder
+    from safemap_geo.study.rebuild import export_study, scene_rows
+
+    export_study(out, tmp_path / "scenes")  # checks each record against report.json to 1e-9
+    again = {
+        (r["model"], r["condition"]): r["mAP"] for r in scene_rows(read_scene_folder(tmp_path / "scenes"))
+    }
+    assert again == pytest.approx(
+        {(r["model"], r["condition"]): r["mAP"] for r in report["results"]}, abs=1e-9
+    )
     assert sorted(p.name for p in (out / ".done").iterdir()) == [
         "evaluate_baseline",
         "evaluate_temporal-ray-gpvr_s0",
