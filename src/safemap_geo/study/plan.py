@@ -65,7 +65,7 @@ DEFAULT_STUDY = "robust"
 _ARM_KEYS = {"name", "experiment", "overrides", "decides", "sequence", "swaps"}
 #: the feature swaps an arm may be scored under besides its own G-PVR output (``eval.gpvr_swap``)
 ARM_SWAPS = tuple(m for m in SWAP_MODES if m != "none")
-_COMPARE_KEYS = {"a", "b", "conditions", "target"}
+_COMPARE_KEYS = {"a", "b", "conditions", "target", "label"}
 
 
 def load_study(name: str) -> dict:
