@@ -108,6 +108,21 @@ def test_merge_replaces_seedless_rows_of_a_model():
     assert sorted((r["model"], r.get("seed"), r["mAP"]) for r in merged) == [("a", None, 0.9), ("b", 3, 0.5)]
 
 
+def test_merge_keeps_the_rows_of_another_draw():
+    """One model and seed fine-tuned from two references are two runs: neither replaces the other, and
+    re-evaluating one replaces only its own rows."""
+    old = [{**_row("a", "full", 0.4), "seed": 0, "reference": "r1"}]
+    merged = merge_rows(old, [{**_row("a", "full", 0.5), "seed": 0, "reference": "r2"}])
+    assert sorted((r["reference"], r["mAP"]) for r in merged) == [("r1", 0.4), ("r2", 0.5)]
+    merged = merge_rows(merged, [{**_row("a", "full", 0.6), "seed": 0, "reference": "r1"}])
+    assert sorted((r["reference"], r["mAP"]) for r in merged) == [("r1", 0.6), ("r2", 0.5)]
+    # a row without a reference (an older report) is replaced by the new run of its model and seed
+    merged = merge_rows(
+        [{**_row("a", "full", 0.1), "seed": 0}], [{**_row("a", "full", 0.2), "seed": 0, "reference": "r1"}]
+    )
+    assert [(r.get("reference"), r["mAP"]) for r in merged] == [("r1", 0.2)]
+
+
 def test_report_names_split_and_checkpoint_and_refuses_mixing_splits(tmp_path):
     from types import SimpleNamespace
 

@@ -27,20 +27,23 @@ log = get_logger(__name__)
 def merge_rows(
     existing: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]
 ) -> list[dict[str, Any]]:
-    """``existing`` rows minus those of the (model, seed) pairs in ``new``, then ``new``.
+    """``existing`` rows minus those of the runs in ``new``, then ``new``; a run is (model, seed, reference).
 
-    Re-evaluating a model replaces its rows; rows of the same model trained with another ``seed`` are kept, so
-    one report pools the seeds of a model (averaged, with their spread, by the summaries). A row without a
-    seed (older reports) is replaced by any new row of its model, and a new row without a seed replaces them
-    all.
+    Re-evaluating a model replaces its rows; rows of the same model trained with another ``seed``, or
+    fine-tuned from another ``reference`` (another draw), are kept, so one report pools the seeds and draws
+    of a model (the summaries average and pair them). A missing seed or reference (older reports) matches
+    any: such a row is replaced by any new row of its model, and a new row without them replaces them all.
     """
-    new_seeds: dict[str, set] = {}
+    new_runs: dict[str, set] = {}
     for r in new:
-        new_seeds.setdefault(r["model"], set()).add(r.get("seed"))
+        new_runs.setdefault(r["model"], set()).add((r.get("seed"), r.get("reference")))
+
+    def same(a: Any, b: Any) -> bool:
+        return a is None or b is None or a == b
 
     def replaced(r: Mapping[str, Any]) -> bool:
-        seeds = new_seeds.get(r["model"])
-        return seeds is not None and (r.get("seed") is None or None in seeds or r.get("seed") in seeds)
+        runs = new_runs.get(r["model"], ())
+        return any(same(r.get("seed"), s) and same(r.get("reference"), ref) for s, ref in runs)
 
     return [dict(r) for r in existing if not replaced(r)] + [dict(r) for r in new]
 
