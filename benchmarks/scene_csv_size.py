@@ -62,12 +62,13 @@ def main() -> None:
     rows = len(text.splitlines()) - 1
     total = args.scenes * args.top_k * args.conditions
     print(f"predictions {total}, CSV rows kept {rows} ({100 * rows / total:.1f} %)")
-    print(f"CSV {len(text.encode()) / 1e6:.2f} MB, npz {npz / 1e6:.2f} MB, max |mAP CSV - npz| {err:.1e}")
-    bare = "\n".join(",".join(f[:3] + f[4:]) for f in (line.split(",") for line in text.splitlines()))
+    stored = len(gzip.compress(text.encode(), mtime=0))  # what write_scene_folder commits
     print(
-        f"for comparison (not used): without the score column {len(bare) / 1e6:.2f} MB, "
-        f"gzip of the CSV {len(gzip.compress(text.encode())) / 1e6:.2f} MB"
+        f"CSV {len(text.encode()) / 1e6:.2f} MB, stored (gzip) {stored / 1e6:.2f} MB, npz {npz / 1e6:.2f} MB"
     )
+    print(f"max |mAP CSV - npz| {err:.1e}")
+    bare = "\n".join(",".join(f[:3] + f[4:]) for f in (line.split(",") for line in text.splitlines()))
+    print(f"for comparison (not used): without the score column {len(bare) / 1e6:.2f} MB")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gzip
+
 import numpy as np
 import pytest
 from vector_scenes import random_scene
@@ -64,14 +66,39 @@ def test_folder_round_trip_and_refusals(tmp_path):
     assert [r["meta"]["model"] for r in data["runs"]] == ["a", "b"] and data["keys"][0] == 100
     assert data["runs"][0]["meta"]["seed"] == 0 and data["runs"][1]["meta"]["seed"] is None
     assert list(data["runs"][0]["records"]) == ["full", "missing:CAM_BACK"]
-    with pytest.raises(ValueError, match="two runs write a-s0.csv"):
+    with pytest.raises(ValueError, match="two runs write a-s0.csv.gz"):
         write_scene_folder(tmp_path / "x", [{**run, "meta": metas[0]}] * 2)
     with pytest.raises(ValueError, match="other scenes"):
         write_scene_folder(
             tmp_path / "y", [{**run, "meta": metas[0]}, {**run, "keys": np.arange(12), "meta": metas[1]}]
         )
+    # compressed without a time stamp: the same records give the same bytes; a plain CSV reads the same
+    first = (tmp_path / "a-s0.csv.gz").read_bytes()
+    write_scene_folder(tmp_path / "again", [{**run, "meta": m} for m in metas])
+    assert (tmp_path / "again" / "a-s0.csv.gz").read_bytes() == first
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "plain" / "gt.csv").write_bytes((tmp_path / "gt.csv").read_bytes())
+    (tmp_path / "plain" / "runs.csv").write_text(
+        (tmp_path / "runs.csv").read_text().replace(".csv.gz", ".csv")
+    )
+    for name in ("a-s0", "b"):
+        text = gzip.decompress((tmp_path / f"{name}.csv.gz").read_bytes())
+        (tmp_path / "plain" / f"{name}.csv").write_bytes(text)
+    plain = read_scene_folder(tmp_path / "plain")
+    for got, want in zip(plain["runs"], data["runs"], strict=True):
+        for c in want["records"]:
+            assert all(
+                np.array_equal(got["records"][c][k], want["records"][c][k]) for k in want["records"][c]
+            )
+    runs_csv = (tmp_path / "runs.csv").read_text().replace("a-s0.csv.gz", "a-s0.csv")
+    (tmp_path / "runs.csv").write_text(runs_csv)
     (tmp_path / "a-s0.csv").write_text("c,sample,label,score,tp\n0,0,0,0.5,1x\n")
     with pytest.raises(ValueError, match="a-s0.csv, line 2: malformed"):
+        read_scene_folder(tmp_path)
+    (tmp_path / "b.csv.gz").write_bytes(b"not gzip")
+    runs_csv = runs_csv.replace("a-s0.csv", "a-s0.csv.gz")
+    (tmp_path / "runs.csv").write_text(runs_csv)
+    with pytest.raises(ValueError, match="b.csv.gz: not a readable gzip file"):
         read_scene_folder(tmp_path)
     with pytest.raises(ValueError, match="no gt.csv"):
         read_scene_folder(tmp_path / "nowhere")

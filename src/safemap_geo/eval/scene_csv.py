@@ -6,7 +6,8 @@ A folder holds one scene set (one split and data seed) and every run scored on i
   bootstrap draws) and its GT instances per class.
 - ``runs.csv``: ``model,seed,reference,file,split,data_seed,step,conditions``: one line per run (a model's
   training draw), naming its predictions file and its conditions (``;``-separated, in order).
-- ``<model>-s<seed>.csv``: ``c,sample,label,score,tp``: the run's ranked predictions; ``c`` is the
+- ``<model>-s<seed>.csv.gz``: ``c,sample,label,score,tp``: the run's ranked predictions, gzip-compressed
+  without a time stamp (the same records give the same bytes; a plain ``.csv`` reads too); ``c`` is the
   condition's place in the run's ``conditions`` (from 0). The rows of a condition and class are in
   ``evaluate``'s ranking order (descending score, ties by input order). ``tp`` holds one ``0``/``1`` per
   Chamfer threshold.
@@ -26,6 +27,7 @@ The records read back are :mod:`~safemap_geo.eval.bootstrap` match records (``sa
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from safemap_geo.eval.bootstrap import check_matches
-from safemap_geo.utils.io import atomic_write_text
+from safemap_geo.utils.io import atomic_write_bytes, atomic_write_text
 
 __all__ = [
     "GT_FILE",
@@ -56,8 +58,19 @@ HEADER = ["c", "sample", "label", "score", "tp"]
 
 
 def predictions_file_name(model: str, seed: int | None) -> str:
-    """``<model>-s<seed>.csv`` (``/`` in the model name -> ``_``; no ``-s`` part without a seed)."""
-    return model.replace("/", "_") + ("" if seed is None else f"-s{int(seed)}") + ".csv"
+    """``<model>-s<seed>.csv.gz`` (``/`` in the model name -> ``_``; no ``-s`` part without a seed)."""
+    return model.replace("/", "_") + ("" if seed is None else f"-s{int(seed)}") + ".csv.gz"
+
+
+def _predictions_text(path: Path) -> str:
+    """The text of a predictions file, gzip-compressed (``.gz``) or plain."""
+    data = path.read_bytes()
+    if path.suffix == ".gz":
+        try:
+            data = gzip.decompress(data)
+        except (OSError, EOFError) as exc:
+            raise ValueError(f"{path}: not a readable gzip file ({exc})") from None
+    return data.decode("utf-8")
 
 
 def _ranked_kept(m: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -171,7 +184,8 @@ def write_scene_folder(folder: str | Path, runs: Sequence[Mapping[str, Any]]) ->
             raise ValueError(f"write_scene_folder: a condition name of {name} holds ';'")
         meta = {k: run["meta"].get(k) for k in RUN_FIELDS}
         table.append({**meta, "file": name, "conditions": ";".join(run["records"])})
-        written.append(atomic_write_text(Path(folder) / name, records_to_csv(run["records"])))
+        text = records_to_csv(run["records"]).encode("utf-8")
+        written.append(atomic_write_bytes(Path(folder) / name, gzip.compress(text, mtime=0)))
     written.append(atomic_write_text(Path(folder) / GT_FILE, _gt_text(first["keys"], first["scenes"], gt)))
     buf = io.StringIO()
     out = csv.DictWriter(buf, RUN_FIELDS, lineterminator="\n")
@@ -216,6 +230,6 @@ def read_scene_folder(folder: str | Path) -> dict[str, Any]:
         meta = {k: t.get(k) or None for k in RUN_FIELDS if k != "conditions"}
         meta.update({k: _int_or_none(t.get(k, "")) for k in ("seed", "data_seed", "step")})
         names = [c for c in (t.get("conditions") or "").split(";") if c]
-        records = read_predictions_csv(path.read_text(encoding="utf-8"), gt_counts, names, str(path))
+        records = read_predictions_csv(_predictions_text(path), gt_counts, names, str(path))
         runs.append({"meta": meta, "records": records})
     return {"runs": runs, "keys": keys, "scenes": scenes, "gt_counts": gt_counts}
