@@ -2,6 +2,7 @@ import json
 
 import pytest
 import torch
+from tiny_models import TINY_SAFEMAP_TRAIN
 
 from safemap_geo.lit.evaluation import load_trained, resolve_eval_checkpoint
 
@@ -145,11 +146,7 @@ def test_disable_gpvr_needs_a_safemap_checkpoint_and_switches_the_reconstruction
     run_cli(
         "safemap_geo.cli.train",
         *tiny_train_overrides,
-        "model=safemap",
-        "module.view_masking.prob=1.0",
-        "trainer.max_steps=2",
-        "trainer.val_check_interval=2",
-        "model_name=tiny-safemap",
+        *TINY_SAFEMAP_TRAIN,
         f"hydra.run.dir={run}",
     )
     out = tmp_path / "eval"

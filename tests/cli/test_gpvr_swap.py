@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from tiny_models import TINY_SAFEMAP_TRAIN
 
 MODES = ("mean", "oracle_covered", "oracle")
 
@@ -15,11 +16,7 @@ def safemap_run(tmp_path_factory, run_cli, tiny_train_overrides):
     run_cli(
         "safemap_geo.cli.train",
         *tiny_train_overrides,
-        "model=safemap",
-        "module.view_masking.prob=1.0",
-        "trainer.max_steps=2",
-        "trainer.val_check_interval=2",
-        "model_name=tiny-safemap",
+        *TINY_SAFEMAP_TRAIN,
         f"hydra.run.dir={run}",
     )
     return run

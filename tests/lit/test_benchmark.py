@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import torch
-from tiny_models import TINY
+from tiny_models import TINY, images_only
 
 from safemap_geo.geometry.bev_grid import BevGrid
 from safemap_geo.lit.benchmark import run_benchmark
@@ -88,17 +88,6 @@ def test_bad_arguments():
         run_benchmark(_Oracle(), [], expand_conditions(["full"], CAMS), CAMS, GRID)
 
 
-class _ImagesOnly(torch.nn.Module):
-    """The wrapped model without ``forward_pv``: run_benchmark then feeds it the masked images."""
-
-    def __init__(self, model):
-        super().__init__()
-        self.model = model
-
-    def forward(self, images, view_mask=None):
-        return self.model(images, view_mask=view_mask)
-
-
 @pytest.mark.parametrize("kind,condition_batch", [("maptr", 32), ("safemap", 32), ("safemap", 2)])
 def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images(kind, condition_batch):
     from safemap_geo.geometry import CameraRig
@@ -113,7 +102,7 @@ def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images
         if kind == "maptr"
         else SafeMap(rig, grid, gpvr=dict(num_points=4, num_heads=2, num_blocks=1), **TINY)
     )
-    assert abilities_of(model).shared_features and not abilities_of(_ImagesOnly(model)).shared_features
+    assert abilities_of(model).shared_features and not abilities_of(images_only(model)).shared_features
     g = torch.Generator().manual_seed(1)
     loader = [
         {
@@ -125,7 +114,7 @@ def test_view_conditions_sharing_one_feature_extraction_score_as_from_the_images
     ]
     conds = expand_conditions(["full", "missing", "random:2"], rig.names)
     shared = run_benchmark(model, loader, conds, rig.names, grid, top_k=5, condition_batch=condition_batch)
-    direct = run_benchmark(_ImagesOnly(model), loader, conds, rig.names, grid, top_k=5)
+    direct = run_benchmark(images_only(model), loader, conds, rig.names, grid, top_k=5)
     for name in map(str, conds):
         for a, b in zip(shared.predictions[name], direct.predictions[name]):
             np.testing.assert_allclose(np.asarray(a["scores"]), np.asarray(b["scores"]), atol=1e-5)

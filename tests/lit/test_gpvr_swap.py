@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
-from tiny_models import GPVR_TINY, TINY
+from tiny_models import GPVR_TINY, TINY, images_only
 
 from safemap_geo.geometry import BevGrid, CameraRig
 from safemap_geo.lit.benchmark import run_benchmark
@@ -17,17 +17,6 @@ from safemap_geo.models.safemap import SafeMap
 
 LINE = np.stack([np.linspace(-20, 20, 10), np.full(10, 2.0)], 1).astype(np.float32)
 RIG, GRID = CameraRig.nuscenes((32, 96)).to(dtype=torch.float32), BevGrid(resolution=3.0)
-
-
-class _ImagesOnly(torch.nn.Module):
-    """The wrapped model without ``forward_pv``: run_benchmark then feeds it the masked images."""
-
-    def __init__(self, model):
-        super().__init__()
-        self.model = model
-
-    def forward(self, images, view_mask=None):
-        return self.model(images, view_mask=view_mask)
 
 
 @pytest.fixture()
@@ -75,7 +64,7 @@ def test_the_mean_swap_scores_the_same_from_shared_features_and_from_images(safe
     plain = run_benchmark(safemap, _loader(), conds, RIG.names, GRID, top_k=5)
     safemap.set_feature_swap("mean", torch.randn(6, 16, *safemap.pv_size, generator=torch.Generator()))
     shared = run_benchmark(safemap, _loader(), conds, RIG.names, GRID, top_k=5)
-    direct = run_benchmark(_ImagesOnly(safemap), _loader(), conds, RIG.names, GRID, top_k=5)
+    direct = run_benchmark(images_only(safemap), _loader(), conds, RIG.names, GRID, top_k=5)
     for name in map(str, conds):
         np.testing.assert_allclose(_scores(shared, name), _scores(direct, name), atol=1e-5)
     assert not np.allclose(_scores(shared, "missing:CAM_FRONT"), _scores(plain, "missing:CAM_FRONT"))

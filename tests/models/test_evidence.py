@@ -4,23 +4,12 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tiny_models import images, view_mask
 from torch import nn
 
 from safemap_geo.models.backbone import frozen_norm_statistics
 from safemap_geo.models.baseline_state import load_baseline_state
 from safemap_geo.models.evidence import EvidenceLift, combine_evidence
-
-
-def _images(b=2, seed=0):
-    return torch.rand(b, 6, 3, 32, 96, generator=torch.Generator().manual_seed(seed))
-
-
-def _mask(b, missing):
-    m = torch.ones(b, 6, dtype=torch.bool)
-    for i, cams in missing.items():
-        m[i, cams] = False
-    return m
-
 
 # ------------------------------------------------------------------------------ hand-built rasters
 # one sample, one channel, four cells: observed only, reconstructed only, both, neither
@@ -95,7 +84,7 @@ def test_safemap_lift_keeps_observed_cells_and_counts_observed_only(tiny_model, 
     model = tiny_model("safemap", gpvr={"lift": lift}).eval()
     seen = _encoder_inputs(model, monkeypatch)
     pv = torch.randn(1, 6, 16, 2, 6, generator=torch.Generator().manual_seed(3))
-    mask = _mask(1, {0: [0]})
+    mask = view_mask(1, {0: [0]})
     other = pv.clone()
     other[:, 0] = torch.randn_like(other[:, 0])  # another reconstruction of the missing camera
     with torch.no_grad():
@@ -126,7 +115,7 @@ def test_safemap_mean_lift_is_the_all_views_lift_and_adds_nothing(tiny_model):
     model = tiny_model("safemap").eval()
     assert model.evidence is None and not any(k.startswith("evidence.") for k in model.state_dict())
     pv = torch.randn(2, 6, 16, 2, 6, generator=torch.Generator().manual_seed(4))
-    mask = _mask(2, {0: [1], 1: [2, 3]})
+    mask = view_mask(2, {0: [1], 1: [2, 3]})
     with torch.no_grad():
         assert torch.equal(model.lift_reconstruction(pv, mask), model.pv_to_bev(pv, torch.ones_like(mask)))
 
@@ -141,7 +130,7 @@ def test_a_baseline_initialises_a_safemap_with_the_evidence_lift(tiny_model):
         "evidence.gate.bias",
     }
     assert torch.equal(model.bev_encoder.project.weight, base.bev_encoder.project.weight)
-    out = model.train()(_images(), _mask(2, {0: [0], 1: [5]}))
+    out = model.train()(images(), view_mask(2, {0: [0], 1: [5]}))
     assert torch.isfinite(out["pred_points"]).all()
 
 
@@ -164,14 +153,14 @@ def _same_buffers(a: dict, b: dict) -> bool:
 def test_a_teacher_pass_leaves_every_buffer_unchanged(tiny_model):
     model = tiny_model("safemap", norm="bn").train()
     before = _buffers(model)
-    pv = model.teacher_pv(_images(seed=2))
+    pv = model.teacher_pv(images(seed=2))
     bev = model.teacher_bev(pv)
     assert _same_buffers(before, _buffers(model))
     assert not pv.requires_grad and not bev.requires_grad
     assert all(m.training for m in model.modules())  # back in training mode
     # the teacher normalises with the running statistics: what evaluation mode computes
     with torch.no_grad():
-        assert torch.equal(pv, model.eval().extract_pv(_images(seed=2)))
+        assert torch.equal(pv, model.eval().extract_pv(images(seed=2)))
 
 
 @pytest.mark.parametrize("lift", ["mean", "gate"])
@@ -182,7 +171,7 @@ def test_training_buffers_follow_the_student_alone(tiny_model, lift):
     student_only = tiny_model("safemap", norm="bn", gpvr={"lift": lift, "rec_weight": 0.0}).train()
     student_only.dbevc_enabled = False
     student_only.load_state_dict(with_teacher.state_dict())
-    x, mask = _images(seed=5), _mask(2, {0: [0], 1: [2, 4]})
+    x, mask = images(seed=5), view_mask(2, {0: [0], 1: [2, 4]})
     torch.manual_seed(0)
     out = with_teacher(x, mask)
     assert float(out["aux_losses"]["loss_cor"]) > 0 and float(out["aux_losses"]["loss_rec"]) > 0

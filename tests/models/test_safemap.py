@@ -11,7 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
-from tiny_models import GPVR_TINY, TINY
+from tiny_models import GPVR_TINY, TINY, images, view_mask
 
 from safemap_geo.lit.builders import build_model
 from safemap_geo.lit.checkpoint import load_baseline_weights
@@ -19,17 +19,6 @@ from safemap_geo.models.maptr import MapTRLite
 from safemap_geo.models.safemap import SafeMap, pv_feature_size
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
-
-
-def _images(b=2, seed=0):
-    return torch.rand(b, 6, 3, 32, 96, generator=torch.Generator().manual_seed(seed))
-
-
-def _mask(b, missing):
-    m = torch.ones(b, 6, dtype=torch.bool)
-    for i, cams in missing.items():
-        m[i, cams] = False
-    return m
 
 
 def _baseline_from(model: SafeMap, tiny_model) -> MapTRLite:
@@ -45,7 +34,7 @@ def test_full_views_is_exactly_the_baseline_path(tiny_model, monkeypatch):
     monkeypatch.setattr(
         model.gpvr, "forward", lambda *a, **k: pytest.fail("G-PVR ran with every view present")
     )
-    x = _images()
+    x = images()
     with torch.no_grad():
         for mask in (None, torch.ones(2, 6, dtype=torch.bool)):
             out, ref = model(x, mask), base(x, mask)
@@ -60,8 +49,8 @@ def test_eval_with_missing_views_runs_gpvr(tiny_model):
     model = tiny_model("safemap").eval()
     calls = []
     model.gpvr.register_forward_hook(lambda mod, inp, out: calls.append(out.camera.tolist()))
-    x = _images()
-    mask = _mask(2, {0: [0], 1: [3, 5]})
+    x = images()
+    mask = view_mask(2, {0: [0], 1: [3, 5]})
     with torch.no_grad():
         out = model(x, mask)
     assert calls == [[0, 3, 5]]
@@ -81,8 +70,8 @@ def test_eval_with_missing_views_runs_gpvr(tiny_model):
 def test_training_losses_and_the_student_never_sees_missing_views(tiny_model, norm):
     model = tiny_model("safemap", norm=norm).train()
     assert model._share_pv() == (norm == "gn")  # BatchNorm in training mode mixes views: two passes
-    x = _images(seed=1).requires_grad_(True)
-    mask = _mask(2, {0: [0], 1: [4]})
+    x = images(seed=1).requires_grad_(True)
+    mask = view_mask(2, {0: [0], 1: [4]})
     out = model(x, mask)
     aux = out["aux_losses"]
     assert set(aux) == {"loss_rec", "loss_cor"}
@@ -115,19 +104,19 @@ def test_teacher_runs_without_gradient(tiny_model):
             calls.append((inp[0].requires_grad, out.requires_grad))
 
         model.bev_encoder.register_forward_hook(hook)
-        model(_images(), _mask(2, {0: [2]}))
+        model(images(), view_mask(2, {0: [2]}))
         # student first (with gradient), then the teacher (inputs and output without)
         assert bev_calls == [(True, True), (False, False)]
 
 
 def test_training_without_missing_views_has_zero_aux_losses(tiny_model):
     model = tiny_model("safemap").train()
-    out = model(_images(), None)
+    out = model(images(), None)
     assert float(out["aux_losses"]["loss_rec"]) == 0.0 and float(out["aux_losses"]["loss_cor"]) == 0.0
 
 
 def test_module_flags_and_samplers(tiny_model):
-    x, mask = _images(), _mask(2, {1: [1]})
+    x, mask = images(), view_mask(2, {1: [1]})
     off = tiny_model("safemap", gpvr={"enabled": False}).train()
     aux = off(x, mask)["aux_losses"]
     assert off.gpvr is None and float(aux["loss_rec"]) == 0.0 and float(aux["loss_cor"].detach()) > 0
@@ -152,7 +141,7 @@ def test_module_flags_and_samplers(tiny_model):
 
 def test_teacher_images_and_black_teacher(tiny_model):
     model = tiny_model("safemap", norm="gn").train()
-    x, mask = _images(), _mask(2, {0: [3]})
+    x, mask = images(), view_mask(2, {0: [3]})
     dropped = x * mask[:, :, None, None, None]
     with pytest.warns(UserWarning, match="black"):
         aux = model(dropped, mask)["aux_losses"]
@@ -168,9 +157,9 @@ def test_teacher_images_and_black_teacher(tiny_model):
 def test_bad_inputs_and_options(tiny_model):
     model = tiny_model("safemap")
     with pytest.raises(ValueError, match="view_mask"):
-        model(_images(), torch.ones(2, 5, dtype=torch.bool))
+        model(images(), torch.ones(2, 5, dtype=torch.bool))
     with pytest.raises(ValueError, match="all views missing"):
-        model(_images(), torch.zeros(2, 6, dtype=torch.bool))
+        model(images(), torch.zeros(2, 6, dtype=torch.bool))
     with pytest.raises(ValueError, match="unknown gpvr keys"):
         tiny_model("safemap", gpvr={"simga": 3})
     with pytest.raises(ValueError, match="unknown dbevc keys"):
