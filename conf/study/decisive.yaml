@@ -25,6 +25,10 @@ conditions:
   sequence: [full, missing, persistent, random, "persistent-random:1"]
   # added for the first seed of every deciding arm and for the reference baseline (the mCE reference)
   first_seed: [corruption]
+# further metrics of each kind of arm's evaluation (eval.also): sequence arms also score MapTracker's C-mAP on
+# their full-view frames, every model's predictions tracked post hoc (the summary's C-mAP table)
+also:
+  sequence: [cmap]
 # name: run label; experiment: the fine-tuning preset; overrides: what differs; decides: every seed and the full
 # steps (else screened); sequence: trained and evaluated on sequences
 arms:

@@ -367,6 +367,21 @@ def test_swapped_scores_are_evaluations_of_the_arms_checkpoints(tmp_path):
         plan.load_study(str(bad))
 
 
+def test_also_adds_the_metrics_of_each_kind_of_arm(tmp_path):
+    spec = plan.load_study("decisive")
+    stages = {s.name: s for s in plan.build_config_study(spec)}
+    for arm in spec["arms"]:
+        overrides = stages[f"evaluate {arm['name']} s0"].stage.overrides
+        assert ("eval.also=[cmap]" in overrides) == bool(arm.get("sequence")), arm["name"]
+    assert "eval.also=[cmap]" not in stages["evaluate baseline"].stage.overrides
+    bad_kind = ("{frames: [cmap]}", "kinds single and sequence")
+    for body, match in (bad_kind, ("{single: [fid]}", "unknown metrics")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(f"also: {body}\narms: [{{name: a, experiment: e}}]\n")
+        with pytest.raises(ValueError, match=match):
+            plan.build_config_study(plan.load_study(str(bad)))
+
+
 def test_decisive_comparisons_name_its_arms():
     spec = plan.load_study("decisive")
     pairs = {(c["a"], c["b"]) for c in spec["compare"]}
@@ -392,6 +407,9 @@ def test_summary_pairs_finished_seeds_and_writes_comparisons(tmp_path, capsys):
     rows.append(
         {"model": "safemap-image", "condition": "missing:CAM_FRONT", "mAP": 0.9, "seed": 2}
     )  # unfinished
+    cmap = {"mAP": 0.25, "mAP_same_predictions": 0.27}
+    rows.append({"model": "temporal-ray-gpvr", "condition": "full", "mAP": 0.3, "seed": 0})
+    rows[-1]["metrics"] = {"cmap": cmap}
     write_json_atomic(tmp_path / "report.json", {"results": rows, "summary": {}})
     write_json_atomic(
         tmp_path / "wedge_safemap-image-s0.json",
@@ -410,6 +428,7 @@ def test_summary_pairs_finished_seeds_and_writes_comparisons(tmp_path, capsys):
     line = next(x for x in text.splitlines() if x.startswith("| safemap-image − informed-maskaug"))
     assert "+2.0 ± 0.0" in line and line.endswith("| 2 |")  # seeds 0 and 1 only
     assert "| safemap-image | 50.0 (n 3) | 1 |" in text  # the wedge table
+    assert "| temporal-ray-gpvr | 25.0 | 27.0 | 1 |" in text  # the C-mAP table
     (tmp_path / "wedge_broken.json").write_text("{")
     assert study.main(args) == 2
     assert "wedge_broken.json is not valid JSON" in capsys.readouterr().err
@@ -498,6 +517,10 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
     rows = {(r["model"], r["condition"]) for r in report["results"]}
     assert ("temporal-ray-gpvr", "persistent:CAM_FRONT") in rows and ("baseline", "missing:CAM_BACK") in rows
     assert {r["split"] for r in report["results"]} == {"test"}
+    # the sequence arm's full-view row carries C-mAP (`also: {sequence: [cmap]}`), the single-frame ones none
+    full = {r["model"]: r for r in report["results"] if r["condition"] == "full"}
+    assert 0.0 <= full["temporal-ray-gpvr"]["metrics"]["cmap"]["mAP"] <= 1.0
+    assert "cmap" not in full["baseline"].get("metrics", {})
     wedge = json.loads((out / "wedge_temporal-ray-gpvr-s0.json").read_text())
     assert {r["group"] for r in wedge["rows"]} == {"mostly-covered", "mostly-unseen", "outside"}
     from safemap_geo.eval.bootstrap import read_match_file

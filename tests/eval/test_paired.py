@@ -7,6 +7,8 @@ import statistics
 import pytest
 
 from safemap_geo.eval.paired import (
+    cmap_summary,
+    cmap_to_markdown,
     comparisons_to_markdown,
     draw_means,
     paired_difference,
@@ -171,3 +173,24 @@ def test_comparisons_markdown_labels_a_line_and_says_where_the_interval_lies(row
     text = comparisons_to_markdown(lines)
     assert "| own read: a − b |" in text and "[+0.5, +4.0] (above 0)" in text
     assert "[-0.5, +4.0] (holds 0)" in text and text.count("| - |") == 1
+
+
+def test_cmap_summary_pools_the_full_rows_over_draws_and_refuses_duplicates():
+    def row(model, seed, cmap, same, condition="full"):
+        return {
+            "model": model,
+            "condition": condition,
+            "mAP": 0.5,
+            "seed": seed,
+            "metrics": {"cmap": {"mAP": cmap, "mAP_same_predictions": same}},
+        }
+
+    rows = [row("t", 0, 0.30, 0.32), row("t", 1, 0.34, 0.36), row("t", 2, 0.9, 0.9, "missing:CAM_BACK")]
+    rows.append({"model": "s", "condition": "full", "mAP": 0.4, "seed": 0})  # no C-mAP scored
+    (only,) = cmap_summary(rows)
+    assert only["model"] == "t" and only["draws"] == 2
+    assert only["mean"] == pytest.approx(32.0) and only["same_predictions"] == pytest.approx(34.0)
+    assert only["std"] == pytest.approx(statistics.stdev([30.0, 34.0]))
+    assert "| t | 32.0 ± 2.8 | 34.0 | 2 |" in cmap_to_markdown([only])
+    with pytest.raises(ValueError, match="two full rows with C-mAP"):
+        cmap_summary([*rows, row("t", 1, 0.1, 0.1)])

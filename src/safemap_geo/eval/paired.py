@@ -31,6 +31,8 @@ from safemap_geo.eval.tables import md_table
 
 __all__ = [
     "GROUP_RENAMES",
+    "cmap_summary",
+    "cmap_to_markdown",
     "comparisons_to_markdown",
     "draw_key",
     "draw_label",
@@ -244,6 +246,45 @@ def comparisons_to_markdown(comparisons: Sequence[Mapping[str, Any]]) -> str:
     head = ["comparison", "conditions", "a", "b", "a − b"]
     head += ["seeds and scenes, 95 %"] if scenes else []
     return md_table([*head, "per seed", "seeds"], body, left=2) + "\n"
+
+
+def cmap_summary(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per model, MapTracker's C-mAP of its full-view rows (``metrics.cmap``, scored with
+    ``eval.also=[cmap]``) over draws: mean and sample std (points), the mean mAP of the same predictions
+    (those above C-mAP's score cut), and the number of draws.
+
+    Raises:
+        ValueError: a model with two full rows for one draw (see :func:`draw_means`).
+    """
+    by_model: dict[str, dict[Draw, tuple[float, float]]] = {}
+    for r in rows:
+        cm, key = (r.get("metrics") or {}).get("cmap"), draw_key(r)
+        if cm is None or r["condition"] != "full" or key is None:
+            continue
+        seen = by_model.setdefault(r["model"], {})
+        if key in seen:
+            raise ValueError(f"model {r['model']!r} has two full rows with C-mAP for draw {draw_label(key)}")
+        seen[key] = (100.0 * float(cm["mAP"]), 100.0 * float(cm["mAP_same_predictions"]))
+    out = []
+    for model, draws in by_model.items():
+        mean, std = _spread([c for c, _ in draws.values()])
+        same = statistics.fmean(m for _, m in draws.values())
+        out.append({"model": model, "mean": mean, "std": std, "same_predictions": same, "draws": len(draws)})
+    return out
+
+
+def cmap_to_markdown(summary: Sequence[Mapping[str, Any]]) -> str:
+    """Markdown table of :func:`cmap_summary`."""
+    rows = [
+        [
+            c["model"],
+            f"{c['mean']:.1f}" + ("" if c["std"] is None else f" ± {c['std']:.1f}"),
+            f"{c['same_predictions']:.1f}",
+            str(c["draws"]),
+        ]
+        for c in summary
+    ]
+    return md_table(["model", "C-mAP, full", "mAP of the same predictions", "seeds"], rows) + "\n"
 
 
 def wedge_to_markdown(wedge: Sequence[Mapping[str, Any]]) -> str:

@@ -37,6 +37,7 @@ import os
 from collections.abc import Sequence
 
 from safemap_geo.lit.feature_swap import SWAP_MODES
+from safemap_geo.lit.scoring import ALSO
 from safemap_geo.study.runner import Stage, StudyStage
 
 __all__ = ["DEFAULT_STUDY", "REFERENCE_RUN", "build_config_study", "load_study"]
@@ -56,6 +57,7 @@ _STUDY_KEYS = {
     "wedge_split",
     "sequence",
     "conditions",
+    "also",
     "arms",
     "smoke",
     "threads",
@@ -161,6 +163,7 @@ def _resolve(spec: dict, out, seeds, smoke, arms, reference, eval_size) -> dict:
         "threads": threads,
         "ref_threads": int(spec.get("reference_threads") or threads),
         "conds": spec.get("conditions", {}),
+        "also": _also(spec.get("also") or {}),
         "first": [] if smoke else list(spec.get("conditions", {}).get("first_seed", [])),
         "tiny_train": tuple(tiny.get("train", [])),
         "tiny_eval": tuple(tiny.get("eval", [])),
@@ -173,6 +176,18 @@ def _resolve(spec: dict, out, seeds, smoke, arms, reference, eval_size) -> dict:
             f"hydra.run.dir={out}",
         ),
     }
+
+
+def _also(spec: dict) -> dict[str, tuple[str, ...]]:
+    """``also: {single: [...], sequence: [...]}`` as the evaluation override of each kind of arm."""
+    unknown = sorted(set(spec) - {"single", "sequence"})
+    if unknown:
+        raise ValueError(f"study: also takes the kinds single and sequence, got {unknown}")
+    for kind, names in spec.items():
+        bad = sorted(set(map(str, names or ())) - set(ALSO))
+        if bad:
+            raise ValueError(f"study: also.{kind} names unknown metrics {bad}; known: {list(ALSO)}")
+    return {kind: (f"eval.also=[{','.join(map(str, names))}]",) for kind, names in spec.items() if names}
 
 
 def _evaluation(
@@ -231,6 +246,7 @@ def _arm_stages(spec: dict, s: dict, arm: dict, seed: int) -> list[StudyStage]:
     conditions = list(s["conds"].get("sequence" if seq else "single", ["full", "missing"]))
     if arm.get("decides") and seed == s["seeds"][0]:
         conditions += s["first"]
+    also = s["also"].get("sequence" if seq else "single", ())
     last = f"{run}/checkpoints/last.ckpt"
     swapped = list(s["conds"].get("swap", ["missing"]))
     return [
@@ -239,7 +255,7 @@ def _arm_stages(spec: dict, s: dict, arm: dict, seed: int) -> list[StudyStage]:
             after=("train baseline",),
             threads=s["threads"],
         ),
-        _evaluation(f"evaluate {name} s{seed}", last, name, conditions, s, train),
+        _evaluation(f"evaluate {name} s{seed}", last, name, conditions, s, train, also),
         *(
             _evaluation(
                 f"evaluate {name}@{mode} s{seed}",

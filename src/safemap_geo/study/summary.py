@@ -97,6 +97,8 @@ def summarize_study(spec: dict, out: str) -> str:
 
     from safemap_geo.eval.aggregate import load_report
     from safemap_geo.eval.paired import (
+        cmap_summary,
+        cmap_to_markdown,
         comparisons_to_markdown,
         paired_difference,
         wedge_summary,
@@ -146,6 +148,12 @@ def summarize_study(spec: dict, out: str) -> str:
                 "± std over seeds; n: mean GT instances per condition):\n\n"
             )
             text += wedge_to_markdown(wedge)
+    cmap = cmap_summary(rows)
+    if cmap:
+        text += (
+            "\nTemporal consistency, full views (MapTracker's C-mAP, every model's predictions tracked "
+            "post hoc; mean ± std over seeds, %):\n\n" + cmap_to_markdown(cmap)
+        )
     cost = cost_summary(out)
     if cost:
         text += (
