@@ -51,10 +51,11 @@ arms:
   # ceiling, @oracle_covered) and everywhere (@oracle)
   - {name: safemap-image-gate, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=gate], decides: true,
      swaps: [mean, oracle_covered, oracle]}
+  # the screens also read what the reconstruction adds under each lift (@mean) and their covered ceiling
   - {name: safemap-image-gate-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=gate],
-     decides: false}
+     decides: false, swaps: [mean, oracle_covered]}
   - {name: safemap-image-observed-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=observed],
-     decides: false}
+     decides: false, swaps: [mean, oracle_covered]}
   - {name: safemap-ray-4blocks, experiment: robust_safemap_tuned,
      overrides: [model.gpvr.sampler=ray, model.gpvr.num_blocks=4, model.gpvr.refine_sampling=true], decides: false}
   - {name: safemap-ray-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: false}
@@ -86,6 +87,10 @@ compare:
   - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:5"]}
   - {a: safemap-image-gate, b: safemap-image, conditions: missing}
   - {a: safemap-image-gate-screen, b: safemap-image-observed-screen, conditions: missing}
+  - {a: safemap-image-gate-screen, b: safemap-image-gate-screen@mean, conditions: missing}
+  - {a: safemap-image-observed-screen, b: safemap-image-observed-screen@mean, conditions: missing}
+  - {a: safemap-image-gate-screen@oracle_covered, b: safemap-image-gate-screen, conditions: missing}
+  - {a: safemap-image-observed-screen@oracle_covered, b: safemap-image-observed-screen, conditions: missing}
   # what reconstruction adds per missing camera, and the ceiling of perfect covered reconstruction
   - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT"]}
   - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT_RIGHT"]}

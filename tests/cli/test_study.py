@@ -39,9 +39,13 @@ def test_default_study_covers_every_arm_and_seed():
     # the ablations run at their experiment's steps (screen_steps: null), without the wedge split
     assert not any(o.startswith("trainer.max_steps") for o in by_name["train gpvr-only s0"].stage.overrides)
     assert "eval.wedge_split=true" not in ev.stage.overrides
+    # the reference's evaluation waits for no comparison: after every arm's first seed, before the others
+    first = [i for i, n in enumerate(names) if n.endswith(" s0")]
+    assert max(first) < names.index("evaluate baseline") < names.index("train safemap-ray s1")
     moved = plan.build_config_study(plan.load_study("robust"), reference="r/b", eval_size=7)
-    assert "model.init_from=r/b/checkpoints/last.ckpt" in moved[2].stage.overrides
-    assert "data.test_size=7" in moved[1].stage.overrides
+    moved = {s.name: s for s in moved}
+    assert "model.init_from=r/b/checkpoints/last.ckpt" in moved["train safemap-image s0"].stage.overrides
+    assert "data.test_size=7" in moved["evaluate baseline"].stage.overrides
 
 
 @pytest.mark.parametrize("seeds", [(), (0, 0), (-1,)])
@@ -389,8 +393,8 @@ def test_decisive_comparisons_name_its_arms():
     assert ("temporal-ray-gpvr", "informed-maskaug+bevfusion") in pairs
     # a screened arm (fewer steps) is compared only with another arm at the same steps
     screened = {a["name"] for a in spec["arms"] if not a.get("decides")}
-    for a, b in pairs:
-        assert (a in screened) == (b in screened), (a, b)
+    for a, b in pairs:  # (an arm scored with a feature swap, <arm>@<mode>, has its arm's steps)
+        assert (a.split("@")[0] in screened) == (b.split("@")[0] in screened), (a, b)
     assert screened <= {x for p in pairs for x in p}  # and every screen is read against something
 
 

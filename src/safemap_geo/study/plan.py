@@ -280,8 +280,9 @@ def build_config_study(
     reference: str | None = None,
     eval_size: int | None = None,
 ) -> list[StudyStage]:
-    """The stages of a study spec (:func:`load_study`): train + evaluate the reference, then the first seed
-    of every arm (deciding arms first), then the further seeds of the deciding arms.
+    """The stages of a study spec (:func:`load_study`): train the reference, then the first seed of every
+    arm (deciding arms first), the reference's evaluation (it only scores the baseline and the mCE
+    reference, which no comparison waits for), then the further seeds of the deciding arms.
 
     Deciding arms (``decides: true``) run every seed at their experiment's steps; the others run the first
     seed at ``screen_steps`` (null: their experiment's steps). Sequence arms (``sequence: true``) train and
@@ -305,8 +306,11 @@ def build_config_study(
     first, chosen = s["seeds"][0], s["arms"]
     runs = [(a, first) for a in chosen if a.get("decides")]
     runs += [(a, first) for a in chosen if not a.get("decides")]
-    runs += [(a, x) for x in s["seeds"][1:] for a in chosen if a.get("decides")]
-    stages = _reference_stages(s)
+    train_ref, evaluate_ref = _reference_stages(s)
+    stages = [train_ref]
     for arm, seed in runs:
+        stages += _arm_stages(spec, s, arm, seed)
+    stages.append(evaluate_ref)
+    for arm, seed in [(a, x) for x in s["seeds"][1:] for a in chosen if a.get("decides")]:
         stages += _arm_stages(spec, s, arm, seed)
     return stages
