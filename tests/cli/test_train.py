@@ -225,7 +225,30 @@ def test_resume_refuses_a_differently_configured_network(
         check=False,
     )
     assert proc.returncode != 0
-    assert "different model config" in proc.stderr
+    assert "different model config (model.num_vec)" in proc.stderr
+
+
+@pytest.mark.slow
+def test_resume_accepts_a_checkpoint_saved_before_an_option_existed(
+    trained_run, tmp_path, run_cli, tiny_train_overrides
+):
+    """A run saved by code without an option (here ``depth_bins``, removed from its saved config) resumes when
+    the option is at its default, and is refused at another value."""
+    import shutil
+
+    import torch
+
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    last = run / "checkpoints" / "last.ckpt"
+    ckpt = torch.load(last, map_location="cpu", weights_only=False)
+    del ckpt["run_config"]["model"]["depth_bins"]
+    torch.save(ckpt, last)
+    common = (*tiny_train_overrides, "trainer.max_steps=3", "ckpt_path=last", f"hydra.run.dir={run}")
+    proc = run_cli("safemap_geo.cli.train", *common, "model.depth_bins=8", check=False)
+    assert proc.returncode != 0 and "different model config (model.depth_bins)" in proc.stderr
+    run_cli("safemap_geo.cli.train", *common)
+    assert torch.load(last, map_location="cpu", weights_only=False)["global_step"] == 3
 
 
 def test_robust_arms_differ_only_in_the_safemap_modules():

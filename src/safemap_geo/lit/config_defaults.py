@@ -26,7 +26,7 @@ from typing import Any
 
 from safemap_geo.utils.defaults import signature_defaults
 
-__all__ = ["CODE_GROUP", "CODE_NODES", "code_node", "register_code_nodes"]
+__all__ = ["CODE_GROUP", "CODE_NODES", "code_node", "config_differences", "register_code_nodes"]
 
 #: the config group of the nodes (``/code/<name>`` in a defaults list)
 CODE_GROUP = "code"
@@ -110,3 +110,45 @@ def register_code_nodes(store: Any = None) -> None:
         store = ConfigStore.instance()
     for name in CODE_NODES:
         store.store(group=CODE_GROUP, name=name, node=code_node(name))
+
+
+def _node_defaults(node: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The code defaults of a config node's ``_target_`` (None without one, or when it does not import)."""
+    target = node.get("_target_")
+    if not isinstance(target, str):
+        return None
+    try:
+        return callable_defaults(locate(target))
+    except (ImportError, AttributeError, ValueError):
+        return None
+
+
+def config_differences(
+    saved: Mapping[str, Any],
+    current: Mapping[str, Any],
+    defaults: Mapping[str, Any] | None = None,
+    path: str = "",
+) -> list[str]:
+    """The dotted keys where ``current`` differs from ``saved`` (plain config containers), counting a key that
+    ``saved`` lacks as the same when ``current`` holds the code default of its node: an option added to the
+    code after a run was saved, at the default that computes what the old code did.
+
+    A node's defaults come from its ``_target_`` (:func:`callable_defaults`), and nested option blocks
+    (SafeMap's ``gpvr``) take theirs from the node above. A key that ``current`` lacks is a difference.
+    """
+    own = _node_defaults(current)
+    defaults = own if own is not None else (defaults or {})
+    out = []
+    for key in sorted(set(saved) | set(current), key=str):
+        name = f"{path}{key}"
+        if key not in current:
+            out.append(name)
+        elif key not in saved:
+            if key not in defaults or config_value(defaults[key]) != current[key]:
+                out.append(name)
+        elif isinstance(saved[key], Mapping) and isinstance(current[key], Mapping):
+            sub = defaults.get(key) if isinstance(defaults.get(key), Mapping) else None
+            out += config_differences(saved[key], current[key], sub, f"{name}.")
+        elif saved[key] != current[key]:
+            out.append(name)
+    return out

@@ -27,6 +27,7 @@ from safemap_geo.lit.builders import (
     run_config,
 )
 from safemap_geo.lit.checkpoint import load_checkpoint, resolve_ckpt_path
+from safemap_geo.lit.config_defaults import config_differences
 from safemap_geo.lit.trusted import vet_resume_state
 from safemap_geo.utils.io import DirectoryLock, check_writable_dir
 from safemap_geo.utils.logging import get_logger
@@ -178,12 +179,13 @@ def _record_environment(output_dir: str, start_step: int) -> None:
 
 
 def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> int:
-    """Refuse to resume a checkpoint whose network (``model``, ``rig``, ``grid``) was configured differently,
-    or whose saved checkpoint-callback paths leave its checkpoint folder (``lit.trusted.vet_resume_state``).
-    Returns the checkpoint's global step.
+    """Refuse to resume a checkpoint whose network (``model``, ``rig``, ``grid``) was configured differently
+    (an option the code gained after the checkpoint was saved counts as the same at its default:
+    :func:`~safemap_geo.lit.config_defaults.config_differences`), or whose saved checkpoint-callback paths
+    leave its checkpoint folder (``lit.trusted.vet_resume_state``). Returns the checkpoint's global step.
 
     Raises:
-        ValueError: naming the differing sections and how to start over (or the path that leaves the folder).
+        ValueError: naming the differing keys and how to start over (or the path that leaves the folder).
     """
     ckpt = load_checkpoint(ckpt_path)
     vet_resume_state(ckpt, str(ckpt_path))
@@ -192,11 +194,13 @@ def check_resume_compatible(cfg: DictConfig, ckpt_path: str) -> int:
     if not isinstance(saved, dict):
         return step
     current = run_config(cfg)
-    differ = [k for k in ("model", "rig", "grid") if k in saved and saved.get(k) != current.get(k)]
+    keys = [k for k in ("model", "rig", "grid") if k in saved]
+    differ = config_differences({k: saved[k] for k in keys}, {k: current.get(k) or {} for k in keys})
     if differ:
+        shown = ", ".join(differ[:6]) + (f" and {len(differ) - 6} more" if len(differ) > 6 else "")
         raise ValueError(
             f"ckpt_path={cfg.get('ckpt_path')}: {ckpt_path} was trained with a different "
-            f"{'/'.join(differ)} config; "
+            f"{'/'.join(dict.fromkeys(d.split('.')[0] for d in differ))} config ({shown}); "
             "resume only the same run (delete that run directory or pick another hydra.run.dir to start over)"
         )
     return step
