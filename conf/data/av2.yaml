@@ -6,6 +6,8 @@
 # batch brings its own). Other options keep the code's defaults (the `code/argoverse2` node), as data=nuscenes.
 # split_scheme: official (the train/ val/ test/ folders) or disjoint (StreamMapNet's geographically disjoint
 # train / val log lists, data/resources/av2_splits_disjoint.json, each log found in any of the three folders).
+# lidar_depth: each sample's depth targets from its sweep (sensors/lidar/<timestamp_ns>.feather, one file read
+# per sample; off by default), for depth supervision: data.lidar_depth=true supervision=depth.
 defaults:
   - /code/argoverse2@_here_
   - override /rig@_global_.rig: argoverse2

@@ -7,6 +7,8 @@
 # of stopping), train_size / val_size / test_size (the first N samples of a split; null: all), split_scheme:
 # official (the devkit's scene lists) or disjoint (StreamMapNet's geographically disjoint train / val scenes,
 # data/resources/nuscenes_splits_disjoint.json): data.split_scheme=disjoint.
+# lidar_depth: each sample's depth targets from its key-frame LIDAR_TOP sweep (samples/LIDAR_TOP/*.pcd.bin, one
+# file read per sample; off by default), for depth supervision: data.lidar_depth=true supervision=depth.
 defaults:
   - /code/nuscenes@_here_
   - _self_

@@ -7,6 +7,7 @@ Takes the training overrides that choose the data::
         data.train_split=mini_train data.val_split=mini_val data.test_split=mini_val
     safemap-check-data data=av2 data.root=/data/av2/sensor
     safemap-check-data data=av2 data.root=/data/av2/sensor data.split_scheme=disjoint
+    safemap-check-data data=nuscenes data.root=/data/nuscenes data.lidar_depth=true   (LiDAR files too)
 
 Exit status 0 when the root has everything the run's splits need, 1 when something is missing (each
 problem printed), 2 for a usage error. The layout: docs/datasets.md.
@@ -28,11 +29,12 @@ def _problems(data) -> list[str] | None:
     target = str(data.get("_target_", ""))
     splits = [str(data[k]) for k in ("train_split", "val_split", "test_split") if data.get(k) is not None]
     splits = list(dict.fromkeys(splits))
+    lidar = bool(data.get("lidar_depth", False))
     if target.endswith("NuScenesDataModule"):
         scheme = check_split_scheme(str(data.split_scheme))
-        return check_nuscenes_root(data.root, str(data.version), splits, scheme)
+        return check_nuscenes_root(data.root, str(data.version), splits, scheme, lidar)
     if target.endswith("Argoverse2DataModule"):
-        return check_av2_root(data.root, splits, check_split_scheme(str(data.split_scheme)))
+        return check_av2_root(data.root, splits, check_split_scheme(str(data.split_scheme)), lidar)
     return None
 
 

@@ -63,7 +63,9 @@ def test_export_layout(exported):
     expansion = json.loads((root / "maps" / "expansion" / "synthroad.json").read_text())
     assert expansion["version"] == "1.3" and expansion["road_segment"] and expansion["lane_divider"]
     sd = json.loads((root / "v1.0-mini" / "sample_data.json").read_text())
-    assert len(sd) == 5 * 6 and all((root / r["filename"]).is_file() for r in sd)
+    assert len(sd) == 5 * 7 and all((root / r["filename"]).is_file() for r in sd)  # 6 cameras + LIDAR_TOP
+    lidar = [r for r in sd if r["fileformat"] == "pcd"]
+    assert len(lidar) == 5 and all(r["filename"].startswith("samples/LIDAR_TOP/") for r in lidar)
 
 
 def _chamfer(a: np.ndarray, b: np.ndarray) -> float:

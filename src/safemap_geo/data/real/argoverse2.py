@@ -7,7 +7,7 @@ Layout (``root``; pyarrow is the ``[av2]`` extra)::
     <root>/<split>/<log id>/city_SE3_egovehicle.feather               timestamp_ns + pose
     <root>/<split>/<log id>/map/log_map_archive_*.json                lane segments, crossings, drivable areas
     <root>/<split>/<log id>/sensors/cameras/ring_*/<timestamp_ns>.jpg
-    <root>/<split>/<log id>/sensors/lidar/<timestamp_ns>.feather      (names only: the sample clock)
+    <root>/<split>/<log id>/sensors/lidar/<timestamp_ns>.feather      the sample clock; x y z in the ego frame
 
 Splits: ``split_scheme="official"`` reads the logs of the split's folder; ``"disjoint"`` the logs of
 StreamMapNet's geographically disjoint ``train`` / ``val`` lists (``resources/av2_splits_disjoint.json``),
@@ -31,6 +31,10 @@ boundary of each segment in map order), cleaned (:mod:`~safemap_geo.data.map_cle
 polygon between each crossing's two edges; boundaries = the outline of the union of drivable areas. Each
 instance has an id stable through the log (:mod:`~safemap_geo.data.real.instance_ids`: lane-segment and
 crossing ids, linked frame to frame).
+
+Each record names its sweep's file (``lidar``; the points are in the sweep's ego frame, so ``ego_T_lidar``
+is the identity); with ``lidar_depth`` every sample's sweep must be a whole feather file, read for the depth
+targets (:mod:`~safemap_geo.data.real.lidar`).
 """
 
 from __future__ import annotations
@@ -45,8 +49,10 @@ import numpy as np
 from safemap_geo.data.map_gt import AV2_RULES, WINDOW, map_instances
 from safemap_geo.data.real import base
 from safemap_geo.data.real.av2_map import load_av2_map
+from safemap_geo.data.real.feather import read_feather
 from safemap_geo.data.real.images import check_jpeg
 from safemap_geo.data.real.instance_ids import source_keys, with_ids
+from safemap_geo.data.real.lidar import check_lidar_file
 from safemap_geo.data.real.splits import check_split_scheme, find_logs, split_lists
 
 __all__ = [
@@ -71,21 +77,6 @@ CAMERAS: tuple[str, ...] = (
 MATCH_TOLERANCE_NS = 25_000_000
 SPLITS = ("train", "val", "test")
 POSE_COLUMNS = ("qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
-
-
-def read_feather(path: Path) -> dict[str, np.ndarray]:
-    """The columns of a feather file as numpy arrays (pyarrow, the ``[av2]`` extra)."""
-    try:
-        import pyarrow.feather as feather
-    except ImportError:  # pragma: no cover - the extra is installed by `make install`
-        raise ValueError("Argoverse 2 needs pyarrow: pip install 'safemap-geo[av2]'") from None
-    if not path.is_file():
-        raise ValueError(f"Argoverse 2: missing file {path}")
-    try:
-        table = feather.read_table(str(path))
-    except Exception as e:  # noqa: BLE001 - any arrow error is a bad file
-        raise ValueError(f"Argoverse 2: {path} is not a readable feather file ({type(e).__name__})") from None
-    return {name: table.column(name).to_numpy() for name in table.column_names}
 
 
 def _columns(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
@@ -241,7 +232,19 @@ def _sweep_cameras(
     return out
 
 
-def _log_samples(root: Path, log_dir: Path, cameras: Sequence[str], window, drops: base.Drops) -> list:
+def _sweep_lidar(root: Path, rel_log: str, t: int, required: bool) -> dict:
+    """The record's ``lidar`` entry of the sweep at ``t``; BadSample when ``required`` and its file is
+    missing or no feather file."""
+    rel = f"{rel_log}/sensors/lidar/{t}.feather"
+    problem = check_lidar_file(root / rel, "av2") if required else None
+    if problem is not None:
+        raise base.BadSample(f"{problem}_lidar", f"Argoverse 2: {rel_log} sweep {t}: {root / rel} {problem}")
+    return {"file": rel, "ego_T_lidar": np.eye(4).tolist()}
+
+
+def _log_samples(
+    root: Path, log_dir: Path, cameras: Sequence[str], window, drops: base.Drops, lidar_depth: bool = False
+) -> list:
     """The sample records of one log (its bad sweeps, or the whole log, counted in ``drops``)."""
     calib = _calibration(log_dir, cameras)
     poses = _LogPoses(log_dir)
@@ -256,6 +259,7 @@ def _log_samples(root: Path, log_dir: Path, cameras: Sequence[str], window, drop
     for t in sweeps.tolist():
         try:
             cams = _sweep_cameras(root, rel_log, t, calib, images, poses)
+            lidar = _sweep_lidar(root, rel_log, t, lidar_depth)
         except base.BadSample as e:
             drops.add(e, always=e.reason == "outside_camera_time")  # a log's ends: discarded as StreamMapNet
             continue
@@ -267,6 +271,7 @@ def _log_samples(root: Path, log_dir: Path, cameras: Sequence[str], window, drop
                 "scene": log_dir.name,
                 "timestamp": t,
                 "cameras": cams,
+                "lidar": lidar,
                 "city_T_ego": city_T_ego.tolist(),
                 "gt_pts": [p.tolist() for p in gt_pts],
                 "gt_labels": gt_labels.tolist(),
@@ -283,14 +288,16 @@ def build_av2_index(
     window=WINDOW,
     skip_missing: bool = False,
     split_scheme: str = "official",
+    lidar_depth: bool = False,
 ) -> dict:
     """Scan the logs of a split (of ``split_scheme``): one record per lidar sweep with every camera within
-    25 ms (module docstring).
+    25 ms (module docstring); with ``lidar_depth`` each sweep's file must be a whole feather file.
 
     Raises:
         ValueError: an unknown split or camera; a missing or unreadable feather or map; a log without
-            sensors, sweeps or images of a camera, a missing image within 25 ms or a corrupt image (each
-            named; with ``skip_missing`` these drop the log or sweep and are counted); no samples at all.
+            sensors, sweeps or images of a camera, a missing image within 25 ms, a corrupt image or (with
+            ``lidar_depth``) sweep file (each named; with ``skip_missing`` these drop the log or sweep and
+            are counted); no samples at all.
     """
     root = Path(root)
     logs, missing = _log_dirs(root, split, split_scheme)
@@ -304,7 +311,7 @@ def build_av2_index(
         )
     samples: list[dict] = []
     for log_dir in base.progress(logs, f"Argoverse 2 {split}"):
-        samples += _log_samples(root, log_dir, cameras, window, drops)
+        samples += _log_samples(root, log_dir, cameras, window, drops, lidar_depth)
     base.require_samples(samples, drops, f"Argoverse 2 {split} ({root / split}, {split_scheme} scheme)")
     return {"format": "av2", "split": split, "cameras": list(cameras), "samples": samples, **drops.record()}
 
@@ -328,8 +335,8 @@ class Argoverse2(base.RealDataset):
         root: the root holding ``train/``, ``val/``, ``test/`` log folders.
         split: ``train``, ``val`` or ``test`` (``train`` or ``val`` for ``split_scheme="disjoint"``).
         image_size: (H, W); every image is scaled to fit and padded.
-        cameras, cache_dir, skip_missing, size, window, split_scheme, sequence: as
-            :class:`~safemap_geo.data.real.nuscenes.NuScenes`.
+        cameras, cache_dir, skip_missing, size, window, split_scheme, sequence, lidar_depth: as
+            :class:`~safemap_geo.data.real.nuscenes.NuScenes` (``depth`` from the sweep's points).
     """
 
     check_split = staticmethod(check_split)
@@ -347,19 +354,20 @@ class Argoverse2(base.RealDataset):
         size: int | None = None,
         split_scheme: str = "official",
         sequence: Mapping[str, Any] | None = None,
+        lidar_depth: bool = False,
     ) -> None:
         check_split(split, split_scheme)
         root = Path(root).expanduser()
-        cameras = tuple(str(c) for c in cameras)
+        cameras, lidar = tuple(str(c) for c in cameras), bool(lidar_depth)
+        args = (root, split, cameras, window, skip_missing, split_scheme, lidar)
+        extra = {"lidar_depth": lidar}
         index = base.load_or_build_index(
             cache_dir,
-            base.index_key("av2", root, split, cameras, window, skip_missing, split_scheme),
+            base.index_key("av2", root, split, cameras, window, skip_missing, split_scheme, **extra),
             _sources(root, split, split_scheme),
-            lambda: build_av2_index(root, split, cameras, window, skip_missing, split_scheme),
+            lambda: build_av2_index(*args),
         )
-        super().__init__(
-            root, index, image_size, pad=True, skip_missing=skip_missing, size=size, sequence=sequence
-        )
+        super().__init__(root, index, image_size, True, skip_missing, size, sequence, lidar)
 
 
 class Argoverse2DataModule(base.RealDataModule):

@@ -5,12 +5,14 @@ An *index* is built once per (root, split, cameras, window) by scanning the data
 computing each sample's ego-frame map GT; it is a JSON file written atomically into ``cache_dir`` and reused
 while the scanned files keep their sizes and modification times. A record holds, per camera in rig order,
 the image file (relative to the root), its size, the camera matrix for that size and ``ego_T_cam`` in the
-key frame's ego frame, plus the GT instances.
+key frame's ego frame, the GT instances and, where the root has one, the key frame's ``lidar`` file with its
+``ego_T_lidar`` (the depth targets, :mod:`~safemap_geo.data.real.lidar`).
 
 Bad data is never silent: a sample with a missing or corrupt file or a dangling token raises a
 ValueError naming the file or token, unless ``skip_missing``; then it is dropped, counted per reason in the
-index's ``dropped`` and logged once per reason when a data set opens the index (:class:`Drops`). An index
-with no samples is an error (:func:`require_samples`). Images: :mod:`~safemap_geo.data.real.images`.
+index's ``dropped`` and logged once per reason when a data set opens the index (:class:`Drops`,
+:mod:`~safemap_geo.data.real.drops`). An index with no samples is an error (:func:`require_samples`).
+Images: :mod:`~safemap_geo.data.real.images`.
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ from lightning.pytorch import LightningDataModule
 from torch.utils.data import Dataset
 
 from safemap_geo.data.batching import SplitLoaders
+from safemap_geo.data.real.drops import BadSample, Drops, log_drops, require_samples
 from safemap_geo.data.real.images import decode_image, image_scales
+from safemap_geo.data.real.lidar import depth_shape, record_depth
 from safemap_geo.data.real.sequence import check_sequence, frame_gt, sequence_chains, sequence_poses
 from safemap_geo.data.real.splits import check_split_scheme
 from safemap_geo.geometry import check_image_size, scale_intrinsics
@@ -49,7 +53,7 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-INDEX_SCHEMA = 3  # bumped when the records or their GT rules change
+INDEX_SCHEMA = 4  # bumped when the records or their GT rules change (4: the records name the LiDAR file)
 
 
 def pose_matrix(rotation: Sequence[float], translation: Sequence[float]) -> np.ndarray:
@@ -68,55 +72,6 @@ def matrix_quaternion(T: np.ndarray) -> list[float]:
     q = rotation_matrix_to_quaternion(torch.as_tensor(np.asarray(T)[:3, :3], dtype=torch.float64)[None])[0]
     q = q if float(q[0]) >= 0 else -q
     return [float(v) for v in q]
-
-
-class BadSample(Exception):
-    """A sample that cannot be read: ``reason`` (a short key, e.g. ``corrupt_image``) and the message."""
-
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
-
-
-class Drops:
-    """The samples dropped while an index is built: counted per reason, with each reason's first message.
-
-    Args:
-        skip_missing: drop (and count) bad samples; else :meth:`add` raises.
-    """
-
-    def __init__(self, skip_missing: bool) -> None:
-        self.skip_missing = bool(skip_missing)
-        self.counts: dict[str, int] = {}
-        self.first: dict[str, str] = {}
-
-    def add(self, error: BadSample, always: bool = False) -> None:
-        """Count ``error``; without ``skip_missing`` (and unless ``always``) raise it as one ValueError line
-        instead, with the hint to set ``data.skip_missing=true``."""
-        if not (self.skip_missing or always):
-            raise ValueError(f"{error} (data.skip_missing=true drops such samples)") from None
-        self.counts[error.reason] = self.counts.get(error.reason, 0) + 1
-        self.first.setdefault(error.reason, str(error))
-
-    def record(self) -> dict[str, Any]:
-        """The index entries: ``dropped`` (reason -> count) and ``dropped_first`` (reason -> message)."""
-        return {"dropped": dict(self.counts), "dropped_first": dict(self.first)}
-
-
-def require_samples(samples: Sequence, drops: Drops, what: str) -> None:
-    """Raise a ValueError naming ``what`` (the source and split) when ``samples`` is empty."""
-    if samples:
-        return
-    if drops.counts:
-        raise ValueError(f"{what}: no samples; every one was dropped ({drops.counts}; first: {drops.first})")
-    raise ValueError(f"{what}: no samples")
-
-
-def log_drops(index: Mapping[str, Any], what: str) -> None:
-    """One warning per reason for the samples an index dropped."""
-    first = index.get("dropped_first", {})
-    for reason, count in sorted(index.get("dropped", {}).items()):
-        log.warning("%s: %d dropped (%s), e.g. %s", what, count, reason, first.get(reason, "-"))
 
 
 def _stamp(paths: Sequence[Path]) -> list:
@@ -209,11 +164,15 @@ class RealDataset(Dataset):
         size: use only the first ``size`` items (None: all).
         sequence: ``{frames: T}``: items with the ``T`` previous frames of their scene
             (:mod:`~safemap_geo.data.real.sequence`); None: single frames.
+        lidar_depth: items carry ``depth`` from the record's LiDAR file (:mod:`~safemap_geo.data.real.lidar`);
+            a file that fails to read raises, or with ``skip_missing`` gives all-zero depth (no targets),
+            counted in :attr:`load_failures`.
 
     Items: ``images`` (N, 3, H, W) float32 in [0, 1]; ``intrinsics`` (N, 3, 3) and ``ego_T_cam`` (N, 4, 4)
     float32; ``camera_names``; ``gt_pts`` (list of (P, 2) float32, metres, ego frame); ``gt_labels`` (K,)
     int64; ``view_mask`` (N,) bool; ``meta`` (``index``, ``token``, ``scene``, ``gt_ids`` (K,) int64); with
-    ``sequence`` also ``prev_images``, ``prev_T_ego`` and ``meta["prev_gt"]``.
+    ``sequence`` also ``prev_images``, ``prev_T_ego`` and ``meta["prev_gt"]``; with ``lidar_depth`` also
+    ``depth`` (N, ceil(H / 8), ceil(W / 8)) float16, SynthRoad's depth targets (0: no point).
     """
 
     def __init__(
@@ -225,8 +184,10 @@ class RealDataset(Dataset):
         skip_missing: bool = False,
         size: int | None = None,
         sequence: Mapping[str, Any] | None = None,
+        lidar_depth: bool = False,
     ) -> None:
-        self.root = Path(root)
+        self.root, self.format = Path(root), str(index.get("format", ""))
+        self.lidar_depth = bool(lidar_depth)
         self.cameras = tuple(index["cameras"])
         self.frames = check_sequence(sequence)
         self.samples = list(index["samples"])
@@ -278,9 +239,22 @@ class RealDataset(Dataset):
         }
         if not mask.all():
             item["view_mask"] = torch.from_numpy(mask)
+        if self.lidar_depth:
+            item["depth"] = torch.from_numpy(self._depth(rec, Ks.numpy()))
         if self.frames:
             item.update(self._previous(rec, [self.samples[j] for j in chain[1:]], item["meta"]))
         return item
+
+    def _depth(self, rec: Mapping[str, Any], Ks: np.ndarray) -> np.ndarray:
+        """A record's depth targets (N, h_d, w_d) float16; all zero for an unreadable file with
+        ``skip_missing`` (counted in :attr:`load_failures`)."""
+        try:
+            return record_depth(self.root, self.format, rec, Ks, self.image_size, self.pad)
+        except ValueError:
+            if not self.skip_missing:
+                raise
+            self.load_failures += 1
+            return np.zeros((len(self.cameras), *depth_shape(self.image_size)), dtype=np.float16)
 
     def _previous(self, rec: Mapping[str, Any], previous: list, meta: dict) -> dict:
         """The sequence fields of an item (:mod:`~safemap_geo.data.real.sequence`); ``meta`` gains
@@ -316,6 +290,9 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         train_size, val_size, test_size: use only the first N items of a split (None: all).
         sequence: ``{frames: T}``: items with the previous ``T`` frames of their scene / log
             (:mod:`~safemap_geo.data.real.sequence`; C-mAP, temporal models); None: single frames.
+        lidar_depth: items carry ``depth`` targets from the key frame's LiDAR points (a file read per
+            sample; off by default, as only depth supervision uses them); a sample without a whole LiDAR
+            file is bad data (an error, or dropped and counted with ``skip_missing``).
         **source: the source's own data-set arguments.
     """
 
@@ -346,6 +323,7 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         pin_memory: bool = False,
         persistent_workers: bool = False,
         sequence: Mapping[str, Any] | None = None,
+        lidar_depth: bool = False,
         **source: Any,
     ) -> None:
         super().__init__()
@@ -364,6 +342,7 @@ class RealDataModule(SplitLoaders, LightningDataModule):
         self.dataset_kwargs = {k: tuple(v) for k, v in options.items() if v is not None}
         self.dataset_kwargs.update(source, cache_dir=None if cache_dir in (None, "") else str(cache_dir))
         self.dataset_kwargs.update(skip_missing=bool(skip_missing), split_scheme=scheme)
+        self.dataset_kwargs["lidar_depth"] = bool(lidar_depth)
         if sequence is not None:
             check_sequence(sequence)
             self.dataset_kwargs["sequence"] = {str(k): v for k, v in dict(sequence).items()}

@@ -13,6 +13,9 @@ from pathlib import Path
 
 __all__ = ["check_av2_root", "check_nuscenes_root"]
 
+#: what to do about a root without LiDAR files when depth targets are asked for
+_NO_LIDAR = "the depth targets read them; data.lidar_depth=false reads none"
+
 
 def _json(path: Path, problems: list[str]):
     """The JSON of ``path``, or None with a line in ``problems``."""
@@ -51,14 +54,19 @@ def _nuscenes_maps(root: Path, logs: list, problems: list[str]) -> None:
 
 
 def check_nuscenes_root(
-    root: str | Path, version: str, splits: Sequence[str] = (), split_scheme: str = "official"
+    root: str | Path,
+    version: str,
+    splits: Sequence[str] = (),
+    split_scheme: str = "official",
+    lidar_depth: bool = False,
 ) -> list[str]:
     """The problems of a nuScenes root for ``version`` and the scene lists ``splits`` of ``split_scheme``
     (empty: all fine).
 
     Checked: ``<root>/<version>/`` with every table the reader uses, ``samples/<camera>/`` for the six
-    cameras, ``maps/expansion/<location>.json`` (v1.3+) for every location of the ``log`` table, and that
-    the scenes of each split are in the ``scene`` table.
+    cameras, with ``lidar_depth`` ``samples/LIDAR_TOP/`` holding ``.pcd.bin`` sweeps,
+    ``maps/expansion/<location>.json`` (v1.3+) for every location of the ``log`` table, and that the scenes
+    of each split are in the ``scene`` table.
     """
     from safemap_geo.data.real.nuscenes import CAMERAS, TABLES, VERSIONS, scheme_splits
 
@@ -78,6 +86,8 @@ def check_nuscenes_root(
     for camera in CAMERAS:
         if not (root / "samples" / camera).is_dir():
             problems.append(f"missing image folder {root / 'samples' / camera}/ (the key-frame images)")
+    if lidar_depth and not any((root / "samples" / "LIDAR_TOP").glob("*.pcd.bin")):
+        problems.append(f"no LiDAR sweeps in {root / 'samples' / 'LIDAR_TOP'}/ ({_NO_LIDAR})")
     logs = _json(tables / "log.json", []) or []
     _nuscenes_maps(root, logs, problems)
     scenes = {r.get("name") for r in (_json(tables / "scene.json", []) or []) if isinstance(r, dict)}
@@ -98,8 +108,9 @@ def check_nuscenes_root(
     return problems
 
 
-def _av2_log_problems(log: Path) -> list[str]:
+def _av2_log_problems(log: Path, lidar_depth: bool = False) -> list[str]:
     from safemap_geo.data.real.argoverse2 import CAMERAS
+    from safemap_geo.data.real.feather import check_feather
 
     needed = [
         log / "calibration" / "intrinsics.feather",
@@ -109,8 +120,11 @@ def _av2_log_problems(log: Path) -> list[str]:
     problems = [f"missing file {p}" for p in needed if not p.is_file()]
     if not any((log / "map").glob("log_map_archive_*.json")):
         problems.append(f"no {log / 'map'}/log_map_archive_*.json (the log's vector map)")
-    if not any((log / "sensors" / "lidar").glob("*.feather")):
+    sweeps = sorted((log / "sensors" / "lidar").glob("*.feather"))
+    if not sweeps:
         problems.append(f"no sweeps in {log / 'sensors' / 'lidar'}/ (samples follow the lidar sweeps)")
+    elif lidar_depth and check_feather(sweeps[0]) is not None:
+        problems.append(f"lidar sweep {sweeps[0]} is no feather file ({_NO_LIDAR})")
     for camera in CAMERAS:
         if not any((log / "sensors" / "cameras" / camera).glob("*.jpg")):
             problems.append(f"no images in {log / 'sensors' / 'cameras' / camera}/")
@@ -139,13 +153,16 @@ def _av2_split_logs(root: Path, split: str, split_scheme: str, problems: list[st
 
 
 def check_av2_root(
-    root: str | Path, splits: Sequence[str] = ("train", "val"), split_scheme: str = "official"
+    root: str | Path,
+    splits: Sequence[str] = ("train", "val"),
+    split_scheme: str = "official",
+    lidar_depth: bool = False,
 ) -> list[str]:
     """The problems of an Argoverse 2 sensor root for ``splits`` of ``split_scheme`` (empty: all fine).
 
     Checked: the split's logs (``<root>/<split>/<log id>/``, or for ``disjoint`` each listed log id in any
     of ``train/``, ``val/``, ``test/``), each with the calibration, the poses, the map archive, lidar sweeps
-    and every ring camera's images.
+    (with ``lidar_depth`` the first one a whole feather file) and every ring camera's images.
     """
     from safemap_geo.data.real.argoverse2 import check_split
 
@@ -160,5 +177,5 @@ def check_av2_root(
             problems.append(str(e))
             continue
         for log in _av2_split_logs(root, split, split_scheme, problems):
-            problems += _av2_log_problems(log)
+            problems += _av2_log_problems(log, lidar_depth)
     return problems

@@ -7,7 +7,8 @@ built from the scene's geometry, and one JPEG per ring camera. The front centre 
 Argoverse 2 (rendered with the landscape cameras' focal length at the transposed size); the other six keep
 the data set's image size.
 The log has two lidar sweeps: the key sweep, whose seven images lie 0-18 ms after it, and one 100 ms later
-without images (the loader drops and counts it); a
+without images (the loader drops and counts it), each cast against the scene in the ego frame
+(:mod:`~safemap_geo.data.real.export_lidar`); a
 :class:`~safemap_geo.data.synthroad.sequence.SynthRoadSequence` sample's log has one key sweep per key frame,
 0.5 s apart, its previous frames first (:mod:`~safemap_geo.data.real.export_frames`), then that sweep. As in
 a real log, each image has its own ego pose (the vehicle drifts a few centimetres between the sweep and the
@@ -35,13 +36,15 @@ from safemap_geo.data.map_gt import pose_matrix_2d
 from safemap_geo.data.real.argoverse2 import CAMERAS
 from safemap_geo.data.real.base import matrix_quaternion
 from safemap_geo.data.real.export_frames import sample_frames
+from safemap_geo.data.real.export_lidar import av2_sweep_columns
 from safemap_geo.data.real.export_nuscenes import road_polygons
+from safemap_geo.data.real.feather import write_feather
 from safemap_geo.data.real.splits import check_split_scheme, split_lists
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.geometry import CameraRig
 from safemap_geo.geometry.bev_grid import WINDOW
-from safemap_geo.utils.io import atomic_open, atomic_write_bytes, atomic_write_json
+from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
 
 __all__ = ["export_av2"]
 
@@ -54,14 +57,6 @@ _SEGMENTS_PER_LINE = 3
 _CUT_MARGIN_M = 5.0
 _CUT_GAP_M = 3.0
 _MARKS = {"double": "DOUBLE_SOLID_YELLOW", "solid": "SOLID_WHITE", "dashed": "DASHED_WHITE"}
-
-
-def _write_feather(path: Path, columns: dict) -> None:
-    import pyarrow as pa
-    import pyarrow.feather as feather
-
-    with atomic_open(path, "wb") as f:
-        feather.write_feather(pa.table(columns), f)
 
 
 def _pose_columns(Ts: list[np.ndarray]) -> dict[str, list[float]]:
@@ -186,11 +181,9 @@ def _listed_log_ids(split_scheme: str, sizes: dict[str, int]) -> dict[str, tuple
     return lists
 
 
-def _write_sweeps(d: Path, stamps: list[int]) -> None:
-    """Empty lidar sweeps at ``stamps`` (their names are the sample clock)."""
-    empty = {k: np.zeros(0, np.float32) for k in ("x", "y", "z")}
-    for t in stamps:
-        _write_feather(d / "sensors" / "lidar" / f"{t}.feather", empty)
+def _write_sweep(d: Path, t: int, scene) -> None:
+    """The lidar sweep at ``t`` (its name is the sample clock) cast against ``scene`` in its ego frame."""
+    write_feather(d / "sensors" / "lidar" / f"{t}.feather", av2_sweep_columns(scene))
 
 
 def _write_images(d: Path, images: list[np.ndarray], stamps: list[int], quality: int) -> None:
@@ -220,9 +213,9 @@ def _write_calibration(
         "width_px": [s[0] for s in sizes],
         "height_px": [s[1] for s in sizes],
     }
-    _write_feather(d / "calibration" / "intrinsics.feather", intrinsics)
+    write_feather(d / "calibration" / "intrinsics.feather", intrinsics)
     extr = [np.linalg.inv(drifts[c]) @ rig.ego_T_cam[c].double().numpy() for c in range(len(CAMERAS))]
-    _write_feather(
+    write_feather(
         d / "calibration" / "egovehicle_SE3_sensor.feather",
         {"sensor_name": list(CAMERAS), **_pose_columns(extr)},
     )
@@ -248,10 +241,11 @@ def _export_log(
         times += [tf, *stamps[1:]]
         poses += [city_T_frame, *(city_T_frame @ drifts[c] for c in range(1, len(CAMERAS)))]
         sweeps.append(tf)
+        _write_sweep(d, tf, seen)
     times.append(sweeps[-1] + _SWEEP_NS)
     poses.append(poses[-len(CAMERAS)])
-    _write_sweeps(d, [*sweeps, sweeps[-1] + _SWEEP_NS])
-    _write_feather(d / "city_SE3_egovehicle.feather", {"timestamp_ns": times, **_pose_columns(poses)})
+    _write_sweep(d, sweeps[-1] + _SWEEP_NS, seen)  # the vehicle stands: the last frame's scene
+    write_feather(d / "city_SE3_egovehicle.feather", {"timestamp_ns": times, **_pose_columns(poses)})
     atomic_write_json(
         d / "map" / f"log_map_archive_{log_id}____SYNTHROAD_city_00000.json",
         _map_json(scene, city_T_ego),

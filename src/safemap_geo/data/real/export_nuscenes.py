@@ -13,7 +13,8 @@ exposure), and its ``calibrated_sensor`` is the camera relative to that pose; co
 
 Map layers: ``double`` dividers are ``road_divider`` lines, the others ``lane_divider`` lines; crossings are
 ``ped_crossing`` polygons; the road area's polygons (holes kept) are ``road_segment`` polygons (and one
-``drivable_area``). The images are SynthRoad's renders at the data set's image size. A
+``drivable_area``). The images are SynthRoad's renders at the data set's image size; each key frame has a
+LIDAR_TOP sweep cast against the scene (:mod:`~safemap_geo.data.real.export_lidar`) at the key frame's pose. A
 :class:`~safemap_geo.data.synthroad.sequence.SynthRoadSequence` sample is written as consecutive key frames
 of its scene, its previous frames first (:mod:`~safemap_geo.data.real.export_frames`).
 """
@@ -32,6 +33,7 @@ from shapely.geometry import LineString, MultiPolygon, Polygon
 from safemap_geo.data.map_gt import MapGeometry, pose_matrix_2d
 from safemap_geo.data.real.base import matrix_quaternion
 from safemap_geo.data.real.export_frames import frames_per_sample, sample_frames
+from safemap_geo.data.real.export_lidar import NUSCENES_EGO_T_LIDAR, nuscenes_sweep_bytes
 from safemap_geo.data.real.nuscenes import scheme_splits
 from safemap_geo.data.synthroad.dataset import SynthRoad
 from safemap_geo.utils.io import atomic_write_bytes, atomic_write_json
@@ -57,6 +59,9 @@ _SPLIT_LISTS = {
 }
 _WRITTEN_TABLES = ("scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor", "log", "map")
 _EMPTY_TABLES = ("category", "attribute", "visibility", "instance", "sample_annotation")
+_MAP_LAYERS = """node line polygon lane_divider road_divider ped_crossing road_segment lane drivable_area
+walkway stop_line carpark_area road_block lane_connector traffic_light"""
+LIDAR = "LIDAR_TOP"
 
 
 def road_polygons(scene) -> list[Polygon]:
@@ -100,26 +105,7 @@ class _MapWriter:
 
     def __init__(self, token: _Tokens) -> None:
         self.token = token
-        self.layers: dict[str, list] = {
-            k: []
-            for k in (
-                "node",
-                "line",
-                "polygon",
-                "lane_divider",
-                "road_divider",
-                "ped_crossing",
-                "road_segment",
-                "lane",
-                "drivable_area",
-                "walkway",
-                "stop_line",
-                "carpark_area",
-                "road_block",
-                "lane_connector",
-                "traffic_light",
-            )
-        }
+        self.layers: dict[str, list] = {k: [] for k in _MAP_LAYERS.split()}
 
     def _nodes(self, pts: np.ndarray) -> list[str]:
         tokens = []
@@ -216,16 +202,53 @@ def _rig_rows(rig, tables: dict[str, list], token: _Tokens) -> dict[str, tuple[s
         drift = pose_matrix_2d(c * CAMERA_DRIFT_M, 0.0, math.radians(c * _CAMERA_TURN_DEG))
         C = np.linalg.inv(drift) @ rig.ego_T_cam[c].double().numpy()
         calibs[name] = (token(), drift)
-        tables["calibrated_sensor"].append(
-            {
-                "token": calibs[name][0],
-                "sensor_token": sensor,
-                "translation": C[:3, 3].tolist(),
-                "rotation": matrix_quaternion(C),
-                "camera_intrinsic": rig.intrinsics[c].double().numpy().tolist(),
-            }
-        )
+        K = rig.intrinsics[c].double().numpy().tolist()
+        tables["calibrated_sensor"].append(_calibration_row(calibs[name][0], sensor, C, K))
     return calibs
+
+
+def _calibration_row(calib: str, sensor: str, C: np.ndarray, K: list) -> dict:
+    """A ``calibrated_sensor`` row: the sensor's pose ``C`` (4, 4) on the vehicle, its camera matrix ``K``
+    (3 x 3 lists; empty for a LiDAR)."""
+    row = {"token": calib, "sensor_token": sensor, "camera_intrinsic": K}
+    return {**row, "translation": C[:3, 3].tolist(), "rotation": matrix_quaternion(C)}
+
+
+def _lidar_calibration(tables: dict[str, list], token: _Tokens) -> str:
+    """The LIDAR_TOP ``sensor`` and ``calibrated_sensor`` rows (the mount :data:`NUSCENES_EGO_T_LIDAR`); the
+    calibration token."""
+    sensor, calib = token(), token()
+    tables["sensor"].append({"token": sensor, "channel": LIDAR, "modality": "lidar"})
+    tables["calibrated_sensor"].append(_calibration_row(calib, sensor, NUSCENES_EGO_T_LIDAR, []))
+    return calib
+
+
+def _key_frame(token: _Tokens, frame: dict, pose_tok: str, calib: str, ts: int, filename: str, hw=(0, 0)):
+    """A key-frame ``sample_data`` row of ``frame``'s sample (``fileformat`` from the file's suffix)."""
+    return {
+        "token": token(),
+        "sample_token": frame["sample"],
+        "ego_pose_token": pose_tok,
+        "calibrated_sensor_token": calib,
+        "timestamp": ts,
+        "fileformat": "pcd" if filename.endswith(".pcd.bin") else "jpg",
+        "is_key_frame": True,
+        "height": int(hw[0]),
+        "width": int(hw[1]),
+        "filename": filename,
+        "prev": "",
+        "next": "",
+    }
+
+
+def _lidar_rows(root: Path, tables: dict, token: _Tokens, frame: dict, scene, calib: str) -> None:
+    """The LIDAR_TOP sweep of ``scene`` (``.pcd.bin``), its ``ego_pose`` and key-frame ``sample_data`` at the
+    key frame's own time and pose."""
+    pose_tok, ts = token(), frame["t_us"]
+    tables["ego_pose"].append(_pose_record(pose_tok, frame["pose"], ts))
+    filename = f"samples/{LIDAR}/n000-{LOCATION}-{frame['scene_name']}__{LIDAR}__{ts}.pcd.bin"
+    atomic_write_bytes(root / filename, nuscenes_sweep_bytes(scene))
+    tables["sample_data"].append(_key_frame(token, frame, pose_tok, calib, ts, filename))
 
 
 def _camera_rows(root: Path, tables: dict, token: _Tokens, frame: dict, images, calibs: dict, quality: int):
@@ -242,23 +265,7 @@ def _camera_rows(root: Path, tables: dict, token: _Tokens, frame: dict, images, 
         if not ok:  # pragma: no cover - OpenCV failure
             raise ValueError(f"export: JPEG encoding failed for {filename}")
         atomic_write_bytes(root / filename, buf.tobytes())
-        h, w = images[c].shape[:2]
-        tables["sample_data"].append(
-            {
-                "token": token(),
-                "sample_token": frame["sample"],
-                "ego_pose_token": pose_tok,
-                "calibrated_sensor_token": calib,
-                "timestamp": ts,
-                "fileformat": "jpg",
-                "is_key_frame": True,
-                "height": int(h),
-                "width": int(w),
-                "filename": filename,
-                "prev": "",
-                "next": "",
-            }
-        )
+        tables["sample_data"].append(_key_frame(token, frame, pose_tok, calib, ts, filename, images[c].shape))
 
 
 class _Writer:
@@ -271,6 +278,7 @@ class _Writer:
         self.tables: dict[str, list] = {k: [] for k in (*_WRITTEN_TABLES, *_EMPTY_TABLES)}
         self.maps = _MapWriter(self.token)
         self.calibs: dict[str, tuple[str, np.ndarray]] = {}
+        self.lidar_calib = ""
         self.placed = 0  # samples written so far (their place in the map)
         self.ticks = 0  # key frames written so far (their place on the clock, 0.5 s apart)
 
@@ -294,7 +302,7 @@ class _Writer:
             self.placed += 1
             scene, frames = sample_frames(ds, i)
             self.maps.add_scene(scene, pose)
-            for images, sample_T_frame, _ in frames:
+            for images, sample_T_frame, seen in frames:
                 stok, t_us = tokens[j], _T0_US + self.ticks * 500_000
                 prev, nxt = tokens[j - 1] if j > 0 else "", tokens[j + 1] if j + 1 < len(tokens) else ""
                 self.tables["sample"].append(
@@ -302,6 +310,7 @@ class _Writer:
                 )
                 frame = {"sample": stok, "t_us": t_us, "pose": pose @ sample_T_frame, "scene_name": name}
                 _camera_rows(self.root, self.tables, self.token, frame, images, self.calibs, self.quality)
+                _lidar_rows(self.root, self.tables, self.token, frame, seen, self.lidar_calib)
                 j, self.ticks = j + 1, self.ticks + 1
         self.tables["scene"].append(
             {
@@ -375,6 +384,7 @@ def export_nuscenes(
         if rig is None:
             rig = ds.rig
             writer.calibs = _rig_rows(rig, writer.tables, writer.token)
+            writer.lidar_calib = _lidar_calibration(writer.tables, writer.token)
         elif ds.rig.fingerprint() != rig.fingerprint():
             raise ValueError("export: every split must use the same rig and image size")
         names = _scene_names(split_scheme, version, split)

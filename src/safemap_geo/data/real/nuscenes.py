@@ -5,6 +5,7 @@ Layout (``root``)::
     <root>/v1.0-trainval/ (or v1.0-mini/)  scene.json sample.json sample_data.json calibrated_sensor.json
                                            ego_pose.json sensor.json log.json (+ the other tables, unused)
     <root>/samples/CAM_FRONT/*.jpg ...     the key-frame images
+    <root>/samples/LIDAR_TOP/*.pcd.bin     the key-frame LiDAR sweeps (read with ``lidar_depth``)
     <root>/maps/expansion/<location>.json  the map expansion, version >= 1.3 (a separate download)
 
 A sample is a key frame of a scene of the split: the official scene lists
@@ -15,7 +16,9 @@ CAM_BACK_RIGHT), each camera's ``ego_T_cam`` composed through its own ``sample_d
 frame's ego frame: ``inv(E_key) @ E_cam @ C_cam`` (quaternions w, x, y, z). ``E_key`` is the LIDAR_TOP key
 frame's ego pose when the root has one (as MapTR and StreamMapNet use), else CAM_FRONT's. The GT comes from
 the map expansion at ``E_key`` (:mod:`~safemap_geo.data.map_gt`: lane + road dividers, ped crossings, the
-outline of road segments + lanes).
+outline of road segments + lanes). A record names the key frame's LIDAR_TOP file and its ``ego_T_lidar``
+(``inv(E_key) @ E_lidar @ C_lidar``) where the root has one; with ``lidar_depth`` every sample must have a
+whole one (the depth targets, :mod:`~safemap_geo.data.real.lidar`).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from safemap_geo.data.real.base import (
 )
 from safemap_geo.data.real.images import check_jpeg
 from safemap_geo.data.real.instance_ids import source_keys, with_ids
+from safemap_geo.data.real.lidar import check_lidar_file
 from safemap_geo.data.real.nuscenes_map import MAP_VERSION, load_map_expansion, read_json
 from safemap_geo.data.real.splits import check_split_scheme, split_lists
 
@@ -85,9 +89,7 @@ def _version_dir(root: Path, version: str) -> Path:
         raise ValueError(f"nuScenes: unknown version {version!r}; valid versions are {list(VERSIONS)}")
     path = root / version
     if not path.is_dir():
-        raise ValueError(
-            f"nuScenes: {path} is not a directory (data.root must hold {version}/ with the tables)"
-        )
+        raise ValueError(f"nuScenes: {path} is not a directory (data.root must hold {version}/, the tables)")
     return path
 
 
@@ -100,10 +102,8 @@ def load_tables(root: Path, version: str) -> dict[str, dict[str, dict]]:
 def _split_scenes(split: str, split_scheme: str = "official") -> tuple[str, ...]:
     splits = scheme_splits(split_scheme)
     if split not in splits:
-        raise ValueError(
-            f"nuScenes: unknown split {split!r} for split_scheme {split_scheme!r}; valid splits are "
-            f"{sorted(splits)}"
-        )
+        valid = f"valid splits are {sorted(splits)}"
+        raise ValueError(f"nuScenes: unknown split {split!r} for split_scheme {split_scheme!r}; {valid}")
     return splits[split]
 
 
@@ -162,15 +162,16 @@ def build_nuscenes_index(
     window=WINDOW,
     skip_missing: bool = False,
     split_scheme: str = "official",
+    lidar_depth: bool = False,
 ) -> dict:
     """Scan a nuScenes root: one record per key frame of the split's scenes (of ``split_scheme``; see
-    :mod:`safemap_geo.data.real.base`).
+    :mod:`safemap_geo.data.real.base`); with ``lidar_depth`` each must have a whole LIDAR_TOP file.
 
     Raises:
         ValueError: an unknown split or camera, a missing table or map expansion, a dangling token, a
-            missing or corrupt image, a scene without samples (each named), a root with none of the split's
-            scenes; with ``skip_missing`` images, ego-pose / calibration tokens and empty scenes drop the
-            sample (or scene) and are counted in ``dropped`` instead.
+            missing or corrupt image or LiDAR file, a scene without samples (each named), a root with none of
+            the split's scenes; with ``skip_missing`` images, LiDAR files, ego-pose / calibration tokens and
+            empty scenes drop the sample (or scene) and are counted in ``dropped`` instead.
     """
     root = Path(root)
     names = set(_split_scenes(split, split_scheme))
@@ -197,9 +198,9 @@ def build_nuscenes_index(
         for sample in _scene_samples(tables, scene, drops):
             token = sample["token"]
             try:
-                rec = _record(
-                    root, sample, scene, frames.get(token, {}), dangling.get(token), cameras, tables
-                )
+                own = frames.get(token, {})
+                rec = _record(root, sample, scene, own, dangling.get(token), cameras, tables)
+                rec["lidar"] = _lidar(root, sample, own, tables, rec, lidar_depth)
                 records.append(_with_gt(rec, maps[location], window))
             except BadSample as e:
                 drops.add(e)
@@ -277,6 +278,23 @@ def _record(
     }
 
 
+def _lidar(root: Path, sample: dict, frames: dict[str, dict], tables: dict, rec: dict, required: bool):
+    """The record's ``lidar`` entry (``file``, ``ego_T_lidar`` into the key frame's ego frame), None without
+    a LIDAR_TOP key frame; BadSample when ``required`` and the sweep or its file is missing or corrupt."""
+    sd = frames.get("LIDAR_TOP")
+    path = None if sd is None else root / sd["filename"]
+    problem = None if not required else "missing" if path is None else check_lidar_file(path, "nuscenes")
+    if problem is not None:
+        what = "no key-frame LIDAR_TOP sweep" if path is None else f"LiDAR file {path} {problem}"
+        raise BadSample(f"{problem}_lidar", f"nuScenes: sample {sample['token']}: {what}")
+    if sd is None:
+        return None
+    cs = tables["calibrated_sensor"][sd["calibrated_sensor_token"]]
+    E = np.linalg.inv(rec["city_T_key"]) @ _ego_pose(tables["ego_pose"], sd)
+    E = E @ pose_matrix(cs["rotation"], cs["translation"])
+    return {"file": sd["filename"], "ego_T_lidar": E.tolist()}
+
+
 def _with_gt(rec: dict, geometry: MapGeometry, window) -> dict:
     """The record with its GT (nuScenes' rules: yaw-only pose, merged crossings), the GT's map keys and
     ``city_T_ego``, the yaw-only pose the GT is extracted at (the ego motion between frames)."""
@@ -321,6 +339,7 @@ class NuScenes(RealDataset):
         split_scheme: ``official`` or ``disjoint`` (:mod:`~safemap_geo.data.real.splits`).
         sequence: ``{frames: T}``: items with their scene's previous ``T`` key frames
             (:mod:`~safemap_geo.data.real.sequence`); None: single frames.
+        lidar_depth: items carry ``depth`` targets from the key frame's LIDAR_TOP points.
     """
 
     check_split = staticmethod(_split_scenes)
@@ -338,19 +357,20 @@ class NuScenes(RealDataset):
         window=WINDOW,
         split_scheme: str = "official",
         sequence: Mapping[str, Any] | None = None,
+        lidar_depth: bool = False,
     ) -> None:
         root = Path(root).expanduser()
-        cameras = tuple(str(c) for c in cameras)
+        cameras, lidar = tuple(str(c) for c in cameras), bool(lidar_depth)
         _split_scenes(split, split_scheme)
+        args = (root, version, split, cameras, window, skip_missing, split_scheme, lidar)
+        extra = {"version": version, "lidar_depth": lidar}
         index = load_or_build_index(
             cache_dir,
-            index_key("nuscenes", root, split, cameras, window, skip_missing, split_scheme, version=version),
+            index_key("nuscenes", root, split, cameras, window, skip_missing, split_scheme, **extra),
             _index_sources(root, version),
-            lambda: build_nuscenes_index(root, version, split, cameras, window, skip_missing, split_scheme),
+            lambda: build_nuscenes_index(*args),
         )
-        super().__init__(
-            root, index, image_size, pad=False, skip_missing=skip_missing, size=size, sequence=sequence
-        )
+        super().__init__(root, index, image_size, False, skip_missing, size, sequence, lidar)
 
 
 class NuScenesDataModule(RealDataModule):

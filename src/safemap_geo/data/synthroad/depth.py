@@ -20,6 +20,7 @@ __all__ = [
     "face_sample_step",
     "min_pool_depth",
     "pool_face_depth",
+    "scatter_min_depth",
     "to_target",
 ]
 
@@ -73,8 +74,25 @@ def pool_face_depth(
     u, v = (hit % sub.shape[1]) * step, (hit // sub.shape[1]) * step
     inv = coef[:, 0] * u + coef[:, 1] * v + coef[:, 2]
     ok = inv > 1e-6
-    cell = (v[ok] // stride) * wd + u[ok] // stride
-    np.minimum.at(pooled.reshape(-1), cell, (1.0 / inv[ok]).astype(np.float32))
+    return scatter_min_depth(pooled, u[ok], v[ok], 1.0 / inv[ok], stride)
+
+
+def scatter_min_depth(
+    pooled: np.ndarray, u: np.ndarray, v: np.ndarray, depth: np.ndarray, stride: int
+) -> np.ndarray:
+    """Lower each cell of ``pooled`` (h_d, w_d) float32 in place (and return it) to the smallest ``depth``
+    (P,) landing in it: sample ``k`` at pixel column ``u[k]`` and row ``v[k]`` (P,) int, inside the image
+    (``0 <= u < w_d * stride``, ``0 <= v < h_d * stride``), lies in cell ``(v // stride, u // stride)``."""
+    if pooled.ndim != 2 or pooled.dtype != np.float32 or not pooled.flags.c_contiguous:
+        raise ValueError(f"scatter_min_depth: pooled must be contiguous 2-D float32, got {pooled.shape}")
+    hd, wd = pooled.shape
+    u, v = np.asarray(u, dtype=np.int64), np.asarray(v, dtype=np.int64)
+    if u.shape != v.shape or u.shape != np.shape(depth):
+        raise ValueError(f"scatter_min_depth: u, v, depth must share one shape, got {u.shape}, {v.shape}")
+    if u.size and (u.min() < 0 or v.min() < 0 or u.max() >= wd * stride or v.max() >= hd * stride):
+        raise ValueError(f"scatter_min_depth: pixels outside the {hd} x {wd} cells of stride {stride}")
+    cell = (v // stride) * wd + u // stride
+    np.minimum.at(pooled.reshape(-1), cell, np.asarray(depth, dtype=np.float32))
     return pooled
 
 
