@@ -291,3 +291,31 @@ def test_a_bad_av2_sweep_is_named_or_dropped_and_checked(av2_root, tmp_path):
         f"lidar sweep {sweep} is no feather file (the depth targets read them; data.lidar_depth=false reads "
         "none)"
     ]
+
+
+def test_a_sweep_broken_after_the_scan_raises_or_gives_no_targets(nuscenes_root, tmp_path):
+    src, _ = nuscenes_root
+    root = shutil.copytree(src, tmp_path / "copy")
+    strict = NuScenes(root, "mini_val", "v1.0-mini", image_size=SIZE, lidar_depth=True)
+    lenient = NuScenes(root, "mini_val", "v1.0-mini", image_size=SIZE, lidar_depth=True, skip_missing=True)
+    path = root / strict.samples[strict.chains[0][0]]["lidar"]["file"]
+    path.write_bytes(path.read_bytes()[:-1])
+    with pytest.raises(ValueError, match=rf"LiDAR file {path}: corrupt"):
+        strict[0]
+    item = lenient[0]
+    assert item["depth"].shape == (6, 12, 20) and not item["depth"].any() and lenient.load_failures == 1
+    assert lenient[1]["depth"].any() and lenient.load_failures == 1
+
+
+def test_check_data_asks_for_lidar_only_with_depth(nuscenes_root, tmp_path, capsys):
+    from safemap_geo.cli.check_data import main
+
+    src, _ = nuscenes_root
+    root = shutil.copytree(src, tmp_path / "copy")
+    shutil.rmtree(root / "samples" / "LIDAR_TOP")
+    args = ["data=nuscenes", f"data.root={root}", "data.version=v1.0-mini"]
+    args += ["data.train_split=mini_val", "data.val_split=mini_val", "data.test_split=mini_val"]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main([*args, "data.lidar_depth=true"]) == 1
+    assert f"no LiDAR sweeps in {root / 'samples' / 'LIDAR_TOP'}/" in capsys.readouterr().out
