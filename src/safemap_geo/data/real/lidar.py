@@ -144,16 +144,30 @@ def lidar_depth(
     if wh.shape != (n, 2) or (wh < 0).any() or (wh > [w, h]).any():
         raise ValueError(f"lidar_depth: content must be (N, 2) sizes within {w} x {h}, got {wh.tolist()}")
     pooled = np.full((n, *depth_shape((h, w), stride)), np.inf, dtype=np.float32)
-    if len(pts):
-        cam_T_ego = inverse_transformation(torch.from_numpy(ego_T_cam))
-        cam = transform_points(cam_T_ego, torch.from_numpy(pts)[None].expand(n, -1, -1))  # (N, P, 3)
-        uv, z, valid = project_camera_points(cam, torch.from_numpy(K), (h, w), float(near))
-        ij = torch.floor(uv + 0.5).numpy().astype(np.int64)  # (N, P, 2) pixel column, row
-        ok = valid.numpy() & (ij >= 0).all(-1) & (ij < wh[:, None, :]).all(-1)
-        for i in range(n):
-            u, v = ij[i, ok[i], 0], ij[i, ok[i], 1]
-            scatter_min_depth(pooled[i], u, v, z[i].numpy()[ok[i]], int(stride))
+    cam_T_ego = inverse_transformation(torch.from_numpy(ego_T_cam))
+    points = torch.from_numpy(pts)
+    for i in range(n if len(pts) else 0):
+        u, v, z = _camera_pixels(points, cam_T_ego[i], torch.from_numpy(K[i]), (h, w), wh[i], float(near))
+        scatter_min_depth(pooled[i], u, v, z, int(stride))
     return to_target(pooled)
+
+
+def _camera_pixels(
+    points: torch.Tensor,
+    cam_T_ego: torch.Tensor,
+    K: torch.Tensor,
+    size: tuple[int, int],
+    content: np.ndarray,
+    near: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(column, row, depth)`` (M,) of the ego-frame ``points`` (P, 3) that one camera (``cam_T_ego``
+    (4, 4), ``K`` (3, 3), images of ``size``) sees in front of ``near`` inside its ``content`` (w, h)."""
+    cam = transform_points(cam_T_ego[None], points[None])[0]  # (P, 3)
+    cam = cam[cam[:, 2] > near]  # the rest is behind the camera: not projected
+    uv, z, valid = project_camera_points(cam[None], K[None], size, near)
+    ij = torch.floor(uv[0] + 0.5).numpy().astype(np.int64)  # pixel column, row (the pixel-centre rule)
+    ok = valid[0].numpy() & (ij[:, 0] < content[0]) & (ij[:, 1] < content[1])
+    return ij[ok, 0], ij[ok, 1], z[0].numpy()[ok]
 
 
 def record_depth(
