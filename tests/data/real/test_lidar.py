@@ -201,7 +201,7 @@ def test_a_bad_nuscenes_sweep_is_named_or_dropped(nuscenes_root, tmp_path):
     sweeps = sorted((root / "samples" / "LIDAR_TOP").glob("*.pcd.bin"))
     with open(sweeps[0], "ab") as f:
         f.write(b"\x01\x02\x03")
-    with pytest.raises(ValueError, match=rf"LiDAR file {sweeps[0]} corrupt.*skip_missing=true"):
+    with pytest.raises(ValueError, match=rf"LiDAR file {sweeps[0]} is corrupt.*skip_missing=true"):
         NuScenes(root, "mini_val", "v1.0-mini", image_size=SIZE, lidar_depth=True)
     assert len(NuScenes(root, "mini_val", "v1.0-mini", image_size=SIZE)) == 2  # not asked for: not read
     ds = NuScenes(root, "mini_val", "v1.0-mini", image_size=SIZE, lidar_depth=True, skip_missing=True)
@@ -281,7 +281,7 @@ def test_a_bad_av2_sweep_is_named_or_dropped_and_checked(av2_root, tmp_path):
     log = root / "val" / summary["logs"]["val"][0]
     sweep = sorted((log / "sensors" / "lidar").glob("*.feather"))[0]
     sweep.write_bytes(sweep.read_bytes()[:-10])
-    with pytest.raises(ValueError, match=rf"sweep \d+: {sweep} corrupt \(data.skip_missing=true"):
+    with pytest.raises(ValueError, match=rf"sweep \d+: LiDAR file {sweep} is corrupt \(data.skip_missing"):
         Argoverse2(root, "val", image_size=AV2_SIZE, lidar_depth=True)
     assert len(Argoverse2(root, "val", image_size=AV2_SIZE)) == 2  # not asked for: not read
     ds = Argoverse2(root, "val", image_size=AV2_SIZE, lidar_depth=True, skip_missing=True)

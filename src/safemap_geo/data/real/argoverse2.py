@@ -238,7 +238,8 @@ def _sweep_lidar(root: Path, rel_log: str, t: int, required: bool) -> dict:
     rel = f"{rel_log}/sensors/lidar/{t}.feather"
     problem = check_lidar_file(root / rel, "av2") if required else None
     if problem is not None:
-        raise base.BadSample(f"{problem}_lidar", f"Argoverse 2: {rel_log} sweep {t}: {root / rel} {problem}")
+        what = f"LiDAR file {root / rel} is {problem}"
+        raise base.BadSample(f"{problem}_lidar", f"Argoverse 2: {rel_log} sweep {t}: {what}")
     return {"file": rel, "ego_T_lidar": np.eye(4).tolist()}
 
 

@@ -285,7 +285,7 @@ def _lidar(root: Path, sample: dict, frames: dict[str, dict], tables: dict, rec:
     path = None if sd is None else root / sd["filename"]
     problem = None if not required else "missing" if path is None else check_lidar_file(path, "nuscenes")
     if problem is not None:
-        what = "no key-frame LIDAR_TOP sweep" if path is None else f"LiDAR file {path} {problem}"
+        what = "no key-frame LIDAR_TOP sweep" if path is None else f"LiDAR file {path} is {problem}"
         raise BadSample(f"{problem}_lidar", f"nuScenes: sample {sample['token']}: {what}")
     if sd is None:
         return None
