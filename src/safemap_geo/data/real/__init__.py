@@ -1,8 +1,9 @@
 """Real data sets read from their own on-disk formats, and SynthRoad written in those formats.
 
 ``base`` holds what every real source shares (pose and image decoding, the cached index, the data set and the
-data module); ``nuscenes`` and ``argoverse2`` hold only what differs; ``export_nuscenes`` and ``export_av2``
-write SynthRoad as a nuScenes root or as Argoverse 2 sensor logs.
+data module); ``nuscenes`` and ``argoverse2`` hold only what differs; ``lidar`` turns a key frame's LiDAR
+points into depth targets; ``export_nuscenes`` and ``export_av2`` write SynthRoad as a nuScenes root or as
+Argoverse 2 sensor logs (with LiDAR sweeps cast by ``export_lidar``).
 """
 
 from __future__ import annotations
