@@ -237,7 +237,9 @@ class MapCriterion(nn.Module):
         if not all("depth" in t for t in targets):
             if not self._said_no_depth:
                 log.warning(
-                    "MapCriterion: weight_depth > 0 but the batch has no depth targets: depth loss off"
+                    "MapCriterion: weight_depth > 0 but the batch has no depth targets: depth loss off "
+                    "(SynthRoad renders them; the nuScenes and Argoverse 2 readers give them with "
+                    "data.lidar_depth=true)"
                 )
                 self._said_no_depth = True
             return None
