@@ -301,17 +301,17 @@ def test_config_study_split_is_one_override_and_smoke_is_tiny(tmp_path):
     )
     assert [s.name for s in stages] == [
         "train baseline",
-        "evaluate baseline",
         "train temporal-ray-gpvr s0",
         "evaluate temporal-ray-gpvr s0",
+        "evaluate baseline",
     ]
-    train = stages[2].stage.overrides
+    train = stages[1].stage.overrides
     assert (
         "trainer.max_steps=2" in train
         and f"model.init_from={tmp_path}/reference/checkpoints/last.ckpt" in train
     )
-    assert "split=val" in stages[3].stage.overrides and "data.val_size=200" in stages[3].stage.overrides
-    assert "corruption" not in " ".join(stages[1].stage.overrides)
+    assert "split=val" in stages[2].stage.overrides and "data.val_size=200" in stages[2].stage.overrides
+    assert "corruption" not in " ".join(stages[3].stage.overrides)
     with pytest.raises(ValueError, match="unknown arms"):
         plan.build_config_study(spec, arms=["nope"])
 
