@@ -368,7 +368,8 @@ class Argoverse2(base.RealDataset):
             _sources(root, split, split_scheme),
             lambda: build_av2_index(*args),
         )
-        super().__init__(root, index, image_size, True, skip_missing, size, sequence, lidar)
+        kw = {"skip_missing": skip_missing, "size": size, "sequence": sequence, "lidar_depth": lidar}
+        super().__init__(root, index, image_size, pad=True, **kw)
 
 
 class Argoverse2DataModule(base.RealDataModule):

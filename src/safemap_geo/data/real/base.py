@@ -126,8 +126,9 @@ def index_key(
     **extra,
 ) -> dict:
     """What identifies a source's index besides its files: format, root, split, cameras, GT window,
-    ``skip_missing``, the split scheme and the source's own ``extra`` (nuScenes' version). The scheme is
-    part of the key only when it is not ``official``, so indexes of the official splits keep their keys."""
+    ``skip_missing``, the split scheme and the source's own ``extra`` (nuScenes' version, ``lidar_depth``).
+    The scheme is part of the key only when it is not ``official``, so indexes of the official splits keep
+    their keys."""
     key = {
         "format": fmt,
         "root": str(Path(root).resolve()),

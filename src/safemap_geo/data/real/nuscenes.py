@@ -370,7 +370,8 @@ class NuScenes(RealDataset):
             _index_sources(root, version),
             lambda: build_nuscenes_index(*args),
         )
-        super().__init__(root, index, image_size, False, skip_missing, size, sequence, lidar)
+        kw = {"skip_missing": skip_missing, "size": size, "sequence": sequence, "lidar_depth": lidar}
+        super().__init__(root, index, image_size, pad=False, **kw)
 
 
 class NuScenesDataModule(RealDataModule):
