@@ -24,7 +24,7 @@ TARGET = 50.0
 
 def _stages(ds, indices) -> dict[str, float]:
     """Process CPU seconds per stage over ``indices``."""
-    from safemap_geo.data.synthroad.dataset import DEPTH_STRIDE
+    from safemap_geo.data.depth_targets import DEPTH_STRIDE
     from safemap_geo.data.synthroad.gt import extract_gt
 
     out = {"scene": 0.0, "gt": 0.0, "raster": 0.0, "cameras": 0.0, "cameras+depth": 0.0}

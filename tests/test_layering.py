@@ -81,15 +81,14 @@ def test_one_atomic_writer():
     assert not offenders, offenders
 
 
-#: data/ by source: the shared core imports no source; the readers of real data never import SynthRoad (only
-#: the exporters, which write SynthRoad in a real format, do)
+#: data/ by source: the shared core imports no source; the real-data modules never import SynthRoad, but the
+#: exporters (``export*``), which write SynthRoad in a real format
 DATA_ALLOWED = {
     "core": set(),
     "corrupt": {"core"},
     "synthroad": {"core"},
     "real": {"core", "synthroad", "real"},
 }
-DATA_READERS = ("base", "nuscenes", "argoverse2")
 
 
 def _data_room(module: str) -> str:
@@ -130,7 +129,8 @@ def test_data_rooms_import_downwards():
         for n in deps:
             if n.startswith("safemap_geo.data.") and _data_room(n) not in DATA_ALLOWED[room] | {room}:
                 bad.append(f"{m} -> {n}")
-            if room == "real" and m.rsplit(".", 1)[-1] in DATA_READERS and _data_room(n) == "synthroad":
+            reader = not m.rsplit(".", 1)[-1].startswith("export")
+            if room == "real" and reader and _data_room(n) == "synthroad":
                 bad.append(f"{m} -> {n} (a real-data reader importing SynthRoad)")
     assert not bad, bad
 

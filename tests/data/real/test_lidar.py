@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from safemap_geo.data import SynthRoad
+from safemap_geo.data.depth_targets import DEPTH_STRIDE, scatter_min_depth
 from safemap_geo.data.real.argoverse2 import CAMERAS as AV2_CAMERAS
 from safemap_geo.data.real.argoverse2 import Argoverse2
 from safemap_geo.data.real.check import check_av2_root, check_nuscenes_root
@@ -33,8 +34,6 @@ from safemap_geo.data.real.lidar import (
     record_depth,
 )
 from safemap_geo.data.real.nuscenes import NuScenes, NuScenesDataModule
-from safemap_geo.data.synthroad.dataset import DEPTH_STRIDE
-from safemap_geo.data.synthroad.depth import scatter_min_depth
 
 K = np.array([[10.0, 0.0, 15.5], [0.0, 10.0, 7.5], [0.0, 0.0, 1.0]])  # a 32 x 16 image
 SIZE = (90, 160)  # the nuScenes export (H, W), read back at the same size

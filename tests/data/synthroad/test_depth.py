@@ -4,8 +4,8 @@ import torch
 
 from safemap_geo.data import SynthRoad
 from safemap_geo.data.batching import collate_samples
-from safemap_geo.data.synthroad.dataset import DEPTH_STRIDE
-from safemap_geo.data.synthroad.depth import MAX_DEPTH, min_pool_depth, pool_face_depth, to_target
+from safemap_geo.data.depth_targets import DEPTH_STRIDE, MAX_DEPTH, min_pool_depth, to_target
+from safemap_geo.data.synthroad.depth import pool_face_depth
 from safemap_geo.data.synthroad.occluders import FaceSet, draw_faces
 from safemap_geo.data.synthroad.render import SceneRenderer
 from safemap_geo.data.synthroad.scene import SceneConfig, generate_scene

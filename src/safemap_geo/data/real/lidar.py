@@ -13,7 +13,7 @@ and projected with the camera matrix of the returned image size (:func:`~safemap
 project_camera_points`); a point counts when its camera z exceeds :data:`NEAR_M` and it lands inside the
 image content (the padding of a fitted image excluded). Its pixel ``(round(u), round(v))`` (the pixel-centre
 rule) lies in the ``stride x stride`` cell that takes the minimum depth, BEVDepth's rule as SynthRoad's
-(:func:`~safemap_geo.data.synthroad.depth.scatter_min_depth`); float16, capped, 0 where no point lands.
+(:func:`~safemap_geo.data.depth_targets.scatter_min_depth`); float16, capped, 0 where no point lands.
 """
 
 from __future__ import annotations
@@ -25,10 +25,9 @@ import numpy as np
 import torch
 from kornia.geometry.linalg import inverse_transformation, transform_points
 
+from safemap_geo.data.depth_targets import DEPTH_STRIDE, scatter_min_depth, to_target
 from safemap_geo.data.real.feather import check_feather, read_feather
 from safemap_geo.data.real.images import image_scales
-from safemap_geo.data.synthroad.dataset import DEPTH_STRIDE
-from safemap_geo.data.synthroad.depth import scatter_min_depth, to_target
 from safemap_geo.geometry.projection import project_camera_points
 
 __all__ = [

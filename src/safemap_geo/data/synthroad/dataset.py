@@ -16,6 +16,7 @@ import torch
 from torch.utils.data import Dataset
 
 from safemap_geo.data.cache import CachedSample, SampleCache
+from safemap_geo.data.depth_targets import DEPTH_STRIDE
 from safemap_geo.data.map_gt import CLASSES, WINDOW
 from safemap_geo.data.synthroad.gt import extract_gt
 from safemap_geo.data.synthroad.render import SceneRenderer
@@ -26,7 +27,6 @@ __all__ = [
     "SynthRoad",
     "SPLITS",
     "DEFAULT_IMAGE_SIZE",
-    "DEPTH_STRIDE",
     "RENDERER_VERSION",
     "scene_seed",
     "resolve_rig",
@@ -35,8 +35,6 @@ __all__ = [
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 #: the rendered image size (H, W) when none is given: 128 x 352, what the configs train on
 DEFAULT_IMAGE_SIZE: tuple[int, int] = (128, 352)
-#: image pixels per side of a depth-target cell: each item's ``depth`` is the minimum depth per 8 x 8 patch
-DEPTH_STRIDE = 8
 RENDERER_VERSION = "synthroad-2"  # 2: cache entries hold the depth targets
 _SPLIT_KEYS = {"train": 0x5452, "val": 0x5641, "test": 0x5445}
 

@@ -28,7 +28,8 @@ import cv2
 import numpy as np
 import shapely
 
-from safemap_geo.data.synthroad.depth import face_sample_step, min_pool_depth, pool_face_depth, to_target
+from safemap_geo.data.depth_targets import min_pool_depth, to_target
+from safemap_geo.data.synthroad.depth import face_sample_step, pool_face_depth
 from safemap_geo.data.synthroad.occluders import draw_faces, scene_faces
 from safemap_geo.data.synthroad.scene import Scene
 from safemap_geo.data.synthroad.textures import crop, grain_texture, noise_texture
