@@ -81,11 +81,15 @@ def test_dense_gpvr_equals_eager_gpvr(tiny_model, sampler):
                 assert not torch.allclose(out[0, missing[0]], pv[0, missing[0]])
 
 
-@pytest.mark.parametrize("kind", ["baseline", "safemap", "naive"])
+@pytest.mark.parametrize("kind", ["baseline", "safemap", "naive", "safemap:gate", "safemap:observed"])
 def test_graph_equals_the_eager_model(tiny_model, kind):
     naive = kind == "naive"  # the black images' features lifted like real views
-    model = _perturbed(tiny_model("baseline", masking_style="naive") if naive else tiny_model(kind))
-    kind = "baseline" if naive else kind
+    kind, _, lift = kind.partition(":")  # SafeMap's reconstruction lifted as its own evidence (gpvr.lift)
+    if naive:
+        model, kind = tiny_model("baseline", masking_style="naive"), "baseline"
+    else:
+        model = tiny_model(kind, gpvr={"lift": lift} if lift else None)
+    model = _perturbed(model)
     graph = MapExportGraph(model)
     assert graph.kind == kind
     images = torch.rand(3, 6, 3, 32, 96, generator=torch.Generator().manual_seed(0))

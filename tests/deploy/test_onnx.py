@@ -29,8 +29,8 @@ def samples() -> dict:
     }
 
 
-def _model(tiny_model, kind: str):
-    model = tiny_model(kind, num_vec=6)  # on the shared 32 x 96 rig: SIZE
+def _model(tiny_model, kind: str, **gpvr):
+    model = tiny_model(kind, num_vec=6, gpvr=gpvr or None)  # on the shared 32 x 96 rig: SIZE
     with torch.no_grad():  # non-trivial weights: zero-initialised offsets would hide layout errors
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.2)
@@ -129,6 +129,21 @@ def test_max_missing_graph_refuses_larger_masks(tiny_model, samples, tmp_path):
     assert np.abs(eager["pred_logits"].numpy() - runner(images, mask)[0]).max() <= 1e-4
     with pytest.raises(ValueError, match="at most 1"):
         runner(images, _mask(2, [0, 3]))
+
+
+@pytest.mark.parametrize("lift", ["gate", "observed"])
+def test_reconstruction_lifted_as_its_own_evidence_exports(tiny_model, samples, tmp_path, lift):
+    """SafeMap's ``gpvr.lift=gate|observed`` (observed and reconstructed views lifted apart), exported."""
+    model = _model(tiny_model, "safemap", lift=lift)
+    runner = OnnxMapRunner(
+        export_onnx(MapExportGraph(model, max_missing=2), tmp_path / f"{lift}.onnx", exporter="torchscript")
+    )
+    images, mask = samples["images"], _mask(3, [1, 4])
+    with torch.no_grad():
+        eager = model(images, mask)
+    logits, points = runner(images, mask)
+    assert np.abs(eager["pred_logits"].numpy() - logits).max() <= 1e-4
+    assert np.abs(eager["pred_points"].numpy() - points).max() <= 1e-4
 
 
 def test_not_an_export(tmp_path):

@@ -17,7 +17,10 @@ the view mask is a graph input (any camera may be missing in any sample, without
   the bank, the taps gather the value-projected PV pixels and the learnt blocks run on the result. The
   ``max_missing`` lowest-index missing cameras of each sample are reconstructed (``TopK``), so the graph does
   ``max_missing`` reconstructions per sample whatever the mask; a mask with more missing views than that is
-  refused by the runner (:mod:`safemap_geo.deploy.onnx`), not silently mis-served.
+  refused by the runner (:mod:`safemap_geo.deploy.onnx`), not silently mis-served. The reconstruction enters
+  the BEV as SafeMap's ``gpvr.lift`` says (:meth:`MapExportGraph.lift_reconstruction`): lifted as if observed
+  (``mean``), or lifted apart from the observed views by the same dense lifter and combined by the model's
+  evidence module (``observed``, ``gate``).
 
 Inputs are the graph's named inputs :data:`INPUT_NAMES` (images (B, N, 3, H, W) float in [0, 1], view mask
 (B, N) bool); a per-sample calibration input would be one more named input here (``forward`` takes the
@@ -323,6 +326,20 @@ class MapExportGraph(nn.Module):
             torch.ones(batch, n, dtype=torch.bool, device=device),
         )
 
+    def lift_reconstruction(self, pv: torch.Tensor, view_mask: torch.Tensor) -> torch.Tensor:
+        """The BEV of SafeMap's ``lift_reconstruction`` with the dense lifter: ``gpvr.lift=mean`` lifts every
+        view as if observed; ``observed`` / ``gate`` lift the observed and the reconstructed slots apart and
+        combine them (:mod:`~safemap_geo.models.evidence`)."""
+        model, enc = self.model, self.model.bev_encoder
+        projected = enc.project_pv(pv)
+        mask = view_mask.to(pv.dtype)
+        if model.evidence is None:
+            return enc.encode(*self.lifter(projected, torch.ones_like(mask)))
+        observed, observed_count = self.lifter(projected, mask)
+        rebuilt, rebuilt_count = self.lifter(projected, 1.0 - mask)
+        raster = model.evidence(observed, observed_count, rebuilt, rebuilt_count, enc.inv_heights)
+        return enc.encode(raster, observed_count)
+
     def forward(self, images: torch.Tensor, view_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
         if self.gpvr is None and model.masking_style == "naive":  # black images lifted like real views
@@ -331,10 +348,10 @@ class MapExportGraph(nn.Module):
         else:
             pv = available_pv(model, images, view_mask)
             lift_mask = view_mask
-        if self.gpvr is not None:  # the missing slots reconstructed, lifted as if every view were present
-            pv = self.gpvr(pv, view_mask)
-            lift_mask = torch.ones_like(view_mask)
         enc = model.bev_encoder
-        bev = enc.encode(*self.lifter(enc.project_pv(pv), lift_mask.to(pv.dtype)))
+        if self.gpvr is None:
+            bev = enc.encode(*self.lifter(enc.project_pv(pv), lift_mask.to(pv.dtype)))
+        else:
+            bev = self.lift_reconstruction(self.gpvr(pv, view_mask), view_mask)
         out = model.decode(bev)
         return out["pred_logits"], out["pred_points"]
