@@ -83,6 +83,22 @@ def steps_to(curve: list[tuple[int, float]], target: float) -> int | None:
     return next((step for step, m in curve if m >= target), None)
 
 
+def map_at(curve: list[tuple[int, float]], step: float) -> float | None:
+    """The curve's mAP at ``step``, linear between the evaluated steps (None: outside the evaluated steps)."""
+    for (s0, m0), (s1, m1) in zip(curve, curve[1:]):
+        if s0 <= step <= s1:
+            return m0 + (m1 - m0) * (step - s0) / (s1 - s0)
+    return curve[-1][1] if curve and step == curve[-1][0] else None
+
+
+def default_recipe() -> str:
+    """The ``supervision`` option conf/train.yaml trains with when none is chosen."""
+    for line in (REPO / "conf" / "train.yaml").read_text().splitlines():
+        if line.strip().startswith("- supervision:"):
+            return line.split(":", 1)[1].strip()
+    raise ValueError("conf/train.yaml names no default supervision option")
+
+
 def _run(cmd: list[str], log_path: Path, threads: int | None) -> int:
     env = dict(os.environ)
     if threads:
@@ -195,13 +211,20 @@ def plot(records: dict[str, dict], costs: dict[str, dict], path: Path) -> None:
     plt.close(fig)
 
 
-def table(records: dict[str, dict], costs: dict[str, dict], reference: str | None) -> str:
+def table(
+    records: dict[str, dict], costs: dict[str, dict], reference: str | None, default: str | None = None
+) -> str:
     """One row per recipe: steps to the target, mAP at the last step, CPU-s per step and its ratio to the
-    reference recipe's."""
+    reference recipe's, and the mAP at the CPU-seconds the reference spent to its last step (the recipe's
+    curve read at ``last step * reference cost / its cost``). A recipe pays for its cost when that mAP is
+    above the reference's at its last step; ``default`` marks the option the configs train with."""
     ref = costs.get(reference or "", {}).get("cpu_s_per_step")
+    ref_curve = records.get(reference or "", {}).get("curve") or []
+    budget = ref_curve[-1][0] * ref if ref and ref_curve else None  # the reference's CPU-seconds
     lines = [
-        f"| recipe | steps to {100 * TARGET:.0f} % | mAP at step | CPU-s / step | cost vs {reference} |",
-        "|---|---|---|---|---|",
+        f"| recipe | steps to {100 * TARGET:.0f} % | mAP at step | CPU-s / step | cost vs {reference} "
+        f"| mAP at {reference}'s CPU-s | pays for its cost | default |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for recipe, rec in records.items():
         per = costs.get(recipe, {}).get("cpu_s_per_step")
@@ -209,12 +232,20 @@ def table(records: dict[str, dict], costs: dict[str, dict], reference: str | Non
         reached = rec["steps_to_target"]
         last_step = rec["curve"][-1][0] if rec["curve"] else 0
         reached = reached if reached is not None else f"not by {last_step}"
-        if rec.get("partial"):
-            recipe = f"{recipe} (partial, to step {last_step})"
+        equal = map_at(rec["curve"], budget / per) if budget and per else None
+        if recipe == reference:
+            pays = "(reference)"
+        elif equal is None:
+            pays = "-"
+        else:
+            pays = "yes" if equal > ref_curve[-1][1] else "no"
+        on = "on" if recipe == default else "off"
+        label = f"{recipe} (partial, to step {last_step})" if rec.get("partial") else recipe
         lines.append(
-            f"| {recipe} | {reached} | "
+            f"| {label} | {reached} | "
             f"{100 * last[1]:.1f} % at {last[0]} | {f'{per:.2f}' if per else '-'} | "
-            f"{f'{per / ref:.2f}x' if per and ref else '-'} |"
+            f"{f'{per / ref:.2f}x' if per and ref else '-'} | "
+            f"{f'{100 * equal:.1f} % at {budget / per:.0f}' if equal is not None else '-'} | {pays} | {on} |"
         )
     return "\n".join(lines)
 
@@ -277,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         },
     )
     plot(records, costs, args.out / "convergence.png")
-    print(table(records, costs, reference))
+    print(table(records, costs, reference, default_recipe()))
     print(f"curves and costs: {args.out / 'convergence.json'}, plot: {args.out / 'convergence.png'}")
     return 0
 

@@ -39,10 +39,32 @@ def test_steps_to_and_table(bench):
         "none": {"curve": curve, "steps_to_target": None, "steps": 150},
         "x": {"curve": [(150, 0.4)], "steps_to_target": 150, "steps": 150},
     }
-    text = bench.table(records, {"none": {"cpu_s_per_step": 1.0}, "x": {"cpu_s_per_step": 1.3}}, "none")
+    text = bench.table(
+        records, {"none": {"cpu_s_per_step": 1.0}, "x": {"cpu_s_per_step": 1.3}}, "none", "none"
+    )
     rows = text.splitlines()
-    assert rows[2] == "| none | not by 150 | 24.0 % at 150 | 1.00 | 1.00x |"
-    assert rows[3] == "| x | 150 | 40.0 % at 150 | 1.30 | 1.30x |"
+    assert (
+        rows[2] == "| none | not by 150 | 24.0 % at 150 | 1.00 | 1.00x | 24.0 % at 150 | (reference) | on |"
+    )
+    # x's curve has no point at 150 / 1.3 = 115 steps: no equal-CPU reading
+    assert rows[3] == "| x | 150 | 40.0 % at 150 | 1.30 | 1.30x | - | - | off |"
+    records["y"] = {"curve": [(50, 0.2), (100, 0.3), (150, 0.5)], "steps_to_target": 100, "steps": 150}
+    records["z"] = {"curve": [(50, 0.1), (100, 0.2), (150, 0.22)], "steps_to_target": None, "steps": 150}
+    costs = {"none": {"cpu_s_per_step": 1.0}, "y": {"cpu_s_per_step": 1.5}, "z": {"cpu_s_per_step": 1.2}}
+    rows = bench.table(records, costs, "none", "none").splitlines()
+    assert rows[4].endswith("| 30.0 % at 100 | yes | off |")  # 150 * 1.0 / 1.5 = 100 steps: 30 % > 24 %
+    assert rows[5].endswith("| 21.0 % at 125 | no | off |")  # 125 steps: halfway from 20 % to 22 %
+
+
+def test_map_at_interpolates_inside_the_curve(bench):
+    curve = [(50, 0.1), (100, 0.3)]
+    assert bench.map_at(curve, 75) == pytest.approx(0.2)
+    assert bench.map_at(curve, 100) == pytest.approx(0.3)
+    assert bench.map_at(curve, 40) is None and bench.map_at(curve, 101) is None
+
+
+def test_default_recipe_is_train_yamls(bench):
+    assert bench.default_recipe() in bench.recipes_available()
 
 
 def test_unknown_recipe_is_one_line(bench, capsys):
@@ -61,4 +83,4 @@ def test_partial_runs_are_marked(bench, tmp_path):
     assert rec["partial"] and rec["curve"] == [(50, 0.01), (100, 0.03)]
     assert bench.partial_record("depth", args) is None
     row = bench.table({"pv_seg": rec}, {}, "none").splitlines()[2]
-    assert row == "| pv_seg (partial, to step 100) | not by 100 | 3.0 % at 100 | - | - |"
+    assert row == "| pv_seg (partial, to step 100) | not by 100 | 3.0 % at 100 | - | - | - | - | off |"
