@@ -44,13 +44,14 @@ arms:
   - {name: safemap-image, experiment: robust_safemap_tuned, overrides: [], decides: true}
   - {name: safemap-ray, experiment: robust_safemap_tuned, overrides: [model.gpvr.sampler=ray], decides: true}
   # the reconstruction lifted as its own kind of evidence (gpvr.lift, models/evidence.py): the coverage input
-  # tells observed, reconstructed and empty cells apart; where both reach a cell a learned gate weighs them
-  # (gate) or the observed views alone count (observed, screened beside the gate). `swaps` scores the same
-  # checkpoints with G-PVR's output replaced (eval.gpvr_swap): by the training mean (what reconstruction
-  # adds: <arm> - <arm>@mean), by the true features where another camera sees the ground (the single-frame
-  # ceiling, @oracle_covered) and everywhere (@oracle)
-  - {name: safemap-image-gate, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=gate], decides: true,
-     swaps: [mean, oracle_covered, oracle]}
+  # tells observed, reconstructed and empty cells apart; where both reach a cell the observed views alone
+  # count (observed) or a learned gate weighs them (gate). The two screens below did not separate the lifts
+  # (docs/results/2026-12-24_lift_screens.md), so the deciding arm takes the one without a learned gate.
+  # `swaps` scores the same checkpoints with G-PVR's output replaced (eval.gpvr_swap): by the training mean
+  # (what reconstruction adds: <arm> - <arm>@mean), by the true features where another camera sees the ground
+  # (the single-frame ceiling, @oracle_covered) and everywhere (@oracle)
+  - {name: safemap-image-observed, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=observed],
+     decides: true, swaps: [mean, oracle_covered, oracle]}
   # the screens also read what the reconstruction adds under each lift (@mean) and their covered ceiling
   - {name: safemap-image-gate-screen, experiment: robust_safemap_tuned, overrides: [model.gpvr.lift=gate],
      decides: false, swaps: [mean, oracle_covered]}
@@ -81,25 +82,25 @@ compare:
   - {a: informed-maskaug, b: naive-maskaug, conditions: missing}
   - {a: safemap-ray, b: safemap-image, conditions: missing}
   # the lift: against the informed control (target +2), with many cameras missing, against the mean lift
-  - {a: safemap-image-gate, b: informed-maskaug, conditions: missing, target: 2.0}
-  - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:3"]}
-  - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:4"]}
-  - {a: safemap-image-gate, b: informed-maskaug, conditions: ["random:5"]}
-  - {a: safemap-image-gate, b: safemap-image, conditions: missing}
+  - {a: safemap-image-observed, b: informed-maskaug, conditions: missing, target: 2.0}
+  - {a: safemap-image-observed, b: informed-maskaug, conditions: ["random:3"]}
+  - {a: safemap-image-observed, b: informed-maskaug, conditions: ["random:4"]}
+  - {a: safemap-image-observed, b: informed-maskaug, conditions: ["random:5"]}
+  - {a: safemap-image-observed, b: safemap-image, conditions: missing}
   - {a: safemap-image-gate-screen, b: safemap-image-observed-screen, conditions: missing}
   - {a: safemap-image-gate-screen, b: safemap-image-gate-screen@mean, conditions: missing}
   - {a: safemap-image-observed-screen, b: safemap-image-observed-screen@mean, conditions: missing}
   - {a: safemap-image-gate-screen@oracle_covered, b: safemap-image-gate-screen, conditions: missing}
   - {a: safemap-image-observed-screen@oracle_covered, b: safemap-image-observed-screen, conditions: missing}
   # what reconstruction adds per missing camera, and the ceiling of perfect covered reconstruction
-  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT"]}
-  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT_RIGHT"]}
-  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_FRONT_LEFT"]}
-  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_BACK"]}
-  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_BACK_LEFT"]}
-  - {a: safemap-image-gate, b: safemap-image-gate@mean, conditions: ["missing:CAM_BACK_RIGHT"]}
-  - {a: safemap-image-gate@oracle_covered, b: informed-maskaug, conditions: missing}
-  - {a: safemap-image-gate@oracle, b: informed-maskaug, conditions: missing}
+  - {a: safemap-image-observed, b: safemap-image-observed@mean, conditions: ["missing:CAM_FRONT"]}
+  - {a: safemap-image-observed, b: safemap-image-observed@mean, conditions: ["missing:CAM_FRONT_RIGHT"]}
+  - {a: safemap-image-observed, b: safemap-image-observed@mean, conditions: ["missing:CAM_FRONT_LEFT"]}
+  - {a: safemap-image-observed, b: safemap-image-observed@mean, conditions: ["missing:CAM_BACK"]}
+  - {a: safemap-image-observed, b: safemap-image-observed@mean, conditions: ["missing:CAM_BACK_LEFT"]}
+  - {a: safemap-image-observed, b: safemap-image-observed@mean, conditions: ["missing:CAM_BACK_RIGHT"]}
+  - {a: safemap-image-observed@oracle_covered, b: informed-maskaug, conditions: missing}
+  - {a: safemap-image-observed@oracle, b: informed-maskaug, conditions: missing}
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_FRONT"], target: 3.0}
   - {a: temporal-ray-gpvr, b: informed-maskaug+bevfusion, conditions: ["persistent:CAM_BACK"], target: 3.0}
   # the temporal module's own read: the same ray G-PVR and BEV fusion, with and without the temporal read
