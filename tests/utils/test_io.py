@@ -125,3 +125,25 @@ def test_atomic_writes_get_the_umask_mode_or_keep_the_replaced_files(tmp_path):
         assert private.stat().st_mode & 0o777 == 0o600 and json.loads(private.read_text()) == {"a": 1}
     finally:
         os.umask(old)
+
+
+def _append_many(path: str, tag: int, count: int) -> None:
+    from safemap_geo.utils.io import append_json_record
+
+    for i in range(count):
+        append_json_record(path, {"tag": tag, "i": i})
+
+
+def test_appends_from_several_processes_are_all_kept(tmp_path):
+    import multiprocessing
+
+    path = str(tmp_path / "ledger.json")
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_append_many, args=(path, tag, 40)) for tag in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert all(p.exitcode == 0 for p in procs)
+    records = json.loads(open(path).read())
+    assert sorted((r["tag"], r["i"]) for r in records) == [(t, i) for t in range(3) for i in range(40)]

@@ -128,9 +128,32 @@ def append_json_record(path: str | os.PathLike, entry: dict[str, Any]) -> list[d
 
     A file that is not such a list (cut short, edited, another format) is set aside as
     ``<path>.unreadable`` and a new list begins, so a record is never lost to a bad file and never blocks the
-    run that appends to it. One process appends to a file at a time.
+    run that appends to it. Appends from several processes are serialised by a lock on ``<path>.lock``
+    (``fcntl.flock``, released by the operating system when a holder dies), so none is lost.
     """
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with _held_file_lock(Path(f"{path}.lock")):
+        return _append_json_record(path, entry)
+
+
+@contextlib.contextmanager
+def _held_file_lock(lock: Path) -> Iterator[None]:
+    """An exclusive, blocking ``flock`` on ``lock`` for the body (no lock where ``fcntl`` is missing)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: a single appending process is assumed
+        yield
+        return
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the flock
+
+
+def _append_json_record(path: Path, entry: dict[str, Any]) -> list[dict[str, Any]]:
     before: list[dict[str, Any]] = []
     if path.is_file():
         try:
