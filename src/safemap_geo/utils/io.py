@@ -128,29 +128,12 @@ def append_json_record(path: str | os.PathLike, entry: dict[str, Any]) -> list[d
 
     A file that is not such a list (cut short, edited, another format) is set aside as
     ``<path>.unreadable`` and a new list begins, so a record is never lost to a bad file and never blocks the
-    run that appends to it. Appends from several processes are serialised by a lock on ``<path>.lock``
-    (``fcntl.flock``, released by the operating system when a holder dies), so none is lost.
+    run that appends to it. Appends from several processes are serialised by a waiting :class:`DirectoryLock`
+    on ``<path>.lock`` (released by the operating system when a holder dies), so none is lost.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with _held_file_lock(Path(f"{path}.lock")):
+    with DirectoryLock(path.parent, name=f"{path.name}.lock", what="ledger", wait=True):
         return _append_json_record(path, entry)
-
-
-@contextlib.contextmanager
-def _held_file_lock(lock: Path) -> Iterator[None]:
-    """An exclusive, blocking ``flock`` on ``lock`` for the body (no lock where ``fcntl`` is missing)."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: a single appending process is assumed
-        yield
-        return
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)  # releases the flock
 
 
 def _append_json_record(path: Path, entry: dict[str, Any]) -> list[dict[str, Any]]:
@@ -255,7 +238,8 @@ def check_writable_dir(
 
 
 class DirectoryLock:
-    """An exclusive, non-blocking lock on a directory (``fcntl.flock`` on ``<directory>/<name>``).
+    """An exclusive lock on a directory (``fcntl.flock`` on ``<directory>/<name>``); non-blocking, or with
+    ``wait`` blocking until the holder releases it.
 
     The lock belongs to the open file: the operating system releases it when the process ends, also on
     SIGKILL, so a stale lock file never blocks a later run. The file records the holder's PID for messages.
@@ -265,10 +249,14 @@ class DirectoryLock:
     """
 
     def __init__(
-        self, directory: str | os.PathLike, name: str = ".lock", what: str = "run directory"
+        self,
+        directory: str | os.PathLike,
+        name: str = ".lock",
+        what: str = "run directory",
+        wait: bool = False,
     ) -> None:
         self.path = Path(directory) / name
-        self.what = what
+        self.what, self.wait = what, wait
         self._fd: int | None = None
 
     def acquire(self) -> DirectoryLock:
@@ -277,7 +265,7 @@ class DirectoryLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX if self.wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
             os.close(fd)
