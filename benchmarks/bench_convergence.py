@@ -93,10 +93,13 @@ def map_at(curve: list[tuple[int, float]], step: float) -> float | None:
 
 def default_recipe() -> str:
     """The ``supervision`` option conf/train.yaml trains with when none is chosen."""
-    for line in (REPO / "conf" / "train.yaml").read_text().splitlines():
-        if line.strip().startswith("- supervision:"):
-            return line.split(":", 1)[1].strip()
-    raise ValueError("conf/train.yaml names no default supervision option")
+    from omegaconf import OmegaConf
+
+    defaults = OmegaConf.load(REPO / "conf" / "train.yaml").defaults
+    chosen = [d["supervision"] for d in defaults if not isinstance(d, str) and "supervision" in d]
+    if not chosen:
+        raise ValueError("conf/train.yaml names no default supervision option")
+    return str(chosen[0])
 
 
 def _run(cmd: list[str], log_path: Path, threads: int | None) -> int:
