@@ -5,8 +5,9 @@ A recipe is an option of the ``supervision`` config group (conf/supervision/: wh
 the demo baseline trains with). Each recipe's curve is the run ``safemap-train experiment=demo
 supervision=<recipe> trainer.max_steps=<steps> trainer.val_check_interval=<eval-every> data.val_size=100``
 (seed and data seed 42) in ``<out>/runs/<recipe>``; its ``val/mAP`` at every validation is read from the
-run's CSV log. The curves do not depend on the machine's speed; a killed benchmark resumes each unfinished
-run from its last checkpoint and skips finished ones (``<run>/curve.json`` is the marker). ``--parallel 2``
+run's CSV log. The curves do not depend on the machine's speed; SIGTERM to the benchmark reaches the
+trainings it runs, which write ``last.ckpt`` (exit 143); the same command resumes each unfinished run from
+its last checkpoint and skips finished ones (``<run>/curve.json`` is the marker). ``--parallel 2``
 trains two recipes at a time (one thread each): the curves are the same, the step costs are not, so the
 cost of a step is measured apart, after the curves: ``--cost-steps`` steps of each recipe, one recipe at a
 time, in rounds (ABC ABC ...), the median of the rounds kept. Writes ``<out>/convergence.json`` and
@@ -23,9 +24,11 @@ import argparse
 import csv
 import json
 import os
+import signal
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -35,6 +38,24 @@ from safemap_geo.utils.io import atomic_write_json
 REPO = Path(__file__).resolve().parents[1]
 GROUP = REPO / "conf" / "supervision"
 TARGET = 0.25  # the val mAP whose first step the table reports
+EXIT_SIGTERM = 143  # what a training stopped by SIGTERM exits with, after writing last.ckpt
+
+_children: set[subprocess.Popen] = set()
+_children_lock = threading.RLock()  # re-entered by the handler when it interrupts its own thread
+_stopping = threading.Event()
+
+
+class Stopped(Exception):
+    """The benchmark was sent SIGTERM: its trainings wrote ``last.ckpt`` and the same command resumes them."""
+
+
+def _forward_sigterm(signum, frame) -> None:
+    """SIGTERM to the benchmark reaches the trainings it runs, which write ``last.ckpt`` and exit."""
+    _stopping.set()
+    with _children_lock:
+        for proc in _children:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
 
 
 def recipes_available() -> list[str]:
@@ -108,7 +129,19 @@ def _run(cmd: list[str], log_path: Path, threads: int | None) -> int:
         env["OMP_NUM_THREADS"] = str(threads)
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with open(log_path, "a") as log:
-        return subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+        with _children_lock:
+            if _stopping.is_set():
+                raise Stopped
+            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+            _children.add(proc)
+        try:
+            rc = proc.wait()
+        finally:
+            with _children_lock:
+                _children.discard(proc)
+    if _stopping.is_set():
+        raise Stopped
+    return rc
 
 
 def run_curve(recipe: str, args: argparse.Namespace, threads: int | None) -> dict:
@@ -286,6 +319,16 @@ def main(argv: list[str] | None = None) -> int:
         args.out = args.out.with_name(args.out.name + "_quick")
     args.out.mkdir(parents=True, exist_ok=True)
     threads = 1 if args.parallel > 1 else args.threads
+    signal.signal(signal.SIGTERM, _forward_sigterm)
+    try:
+        return _bench(recipes, args, threads)
+    except Stopped:
+        print("bench_convergence: stopped by SIGTERM; run the same command to resume", file=sys.stderr)
+        return EXIT_SIGTERM
+
+
+def _bench(recipes: list[str], args: argparse.Namespace, threads: int | None) -> int:
+    """Train (or read) every recipe's curve, measure the costs, write the JSON, the plot and the table."""
     if args.report:
         found = [finished_record(r, args) or partial_record(r, args) for r in recipes]
         done = [rec for rec in found if rec is not None]

@@ -84,3 +84,38 @@ def test_partial_runs_are_marked(bench, tmp_path):
     assert bench.partial_record("depth", args) is None
     row = bench.table({"pv_seg": rec}, {}, "none").splitlines()[2]
     assert row == "| pv_seg (partial, to step 100) | not by 100 | 3.0 % at 100 | - | - | - | - | off |"
+
+
+def test_sigterm_reaches_the_training_and_the_benchmark_exits_143(tmp_path):
+    """Stopping the benchmark stops the training it runs (which writes last.ckpt there), not only itself."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    child = (
+        "import pathlib, signal, sys, time\n"
+        f"d = pathlib.Path({str(tmp_path)!r})\n"
+        "def stop(*_):\n"
+        "    (d / 'child_stopped').touch(); sys.exit(143)\n"
+        "signal.signal(signal.SIGTERM, stop)\n"
+        "(d / 'child_started').touch()\n"
+        "time.sleep(60)\n"
+    )
+    driver = (
+        "import importlib.util, sys\n"
+        f"spec = importlib.util.spec_from_file_location('b', {str(BENCH)!r})\n"
+        "b = importlib.util.module_from_spec(spec); spec.loader.exec_module(b)\n"
+        f"b.train_command = lambda *a, **k: [sys.executable, '-c', {child!r}]\n"
+        f"sys.exit(b.main(['--recipes', 'none', '--out', {str(tmp_path / 'out')!r}, '--cost-steps', '0']))\n"
+    )
+    bench_proc = subprocess.Popen([sys.executable, "-c", driver], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "child_started").exists():
+        assert bench_proc.poll() is None and time.monotonic() < deadline, bench_proc.stderr.read()
+        time.sleep(0.05)
+    bench_proc.send_signal(signal.SIGTERM)
+    _, err = bench_proc.communicate(timeout=30)
+    assert bench_proc.returncode == 143, err
+    assert (tmp_path / "child_stopped").exists()
+    assert "stopped by SIGTERM; run the same command to resume" in err and "Traceback" not in err
