@@ -108,3 +108,19 @@ def test_user_errors_are_one_line(report, tmp_path, capsys):
     with pytest.raises(SystemExit):
         rebuild_tables.main(["--export", str(tmp_path), "--to", str(tmp_path / "out")])
     assert "no matches_*.npz" in capsys.readouterr().err
+
+
+def test_arms_models_pick_the_rows_in_their_order_and_name_an_absent_one(report, tmp_path, capsys):
+    """A dated report pins its models: more runs added to the folder later leave its table as it was."""
+    pinned = tmp_path / "pinned.md"
+    pinned.write_text(
+        "<!-- rebuilt: arms data=scenes kinds=full models=informed-maskaug,safemap-image -->\n"
+        "<!-- /rebuilt -->\n"
+    )
+    assert rebuild_tables.main([str(pinned)]) == 0
+    rows = [line for line in pinned.read_text().splitlines() if line.startswith("| ") and "model" not in line]
+    assert [r.split("|")[1].strip() for r in rows] == ["informed-maskaug", "safemap-image"]
+    pinned.write_text("<!-- rebuilt: arms data=scenes models=nosuch -->\n<!-- /rebuilt -->\n")
+    with pytest.raises(SystemExit) as exc:
+        rebuild_tables.main([str(pinned)])
+    assert exc.value.code == 2 and "models not in the per-scene folder: ['nosuch']" in capsys.readouterr().err

@@ -11,7 +11,8 @@ A markdown file marks each rebuilt table with a pair of comments; what lies betw
 - ``comparisons``: the ``compare:`` list of ``conf/study/<study>.yaml`` (or ``pairs=a/b,c/d`` for a subset),
   each paired by draw and with its joint interval over seeds and scenes
   (:func:`~safemap_geo.eval.joint_bootstrap.joint_scene_bootstrap`, ``replicates=``, default 1000);
-- ``arms``: per model, the mean mAP (%) over its draws of each condition kind (``kinds=full,missing``).
+- ``arms``: per model (every model of the folder, or the ``models=a,b`` subset in that order), the mean mAP
+  (%) over its draws of each condition kind (``kinds=full,missing``).
 
 Every number is recomputed from the per-scene files: the per-condition mAP with every scene weight 1, the
 rest from those.
@@ -104,8 +105,13 @@ def _arms(data: Mapping[str, Any], spec: Mapping[str, str]) -> str:
 
     rows = scene_rows(data)
     kinds = spec.get("kinds", "full,missing").split(",")
+    present = list(dict.fromkeys(r["model"] for r in rows))
+    models = spec["models"].split(",") if "models" in spec else present
+    missing = [m for m in models if m not in present]
+    if missing:
+        raise ValueError(f"rebuilt arms: models not in the per-scene folder: {missing}")
     body = []
-    for model in dict.fromkeys(r["model"] for r in rows):
+    for model in models:
         line, draws = [model], 0
         for kind in kinds:
             names = _names(rows, model, kind)
