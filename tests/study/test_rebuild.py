@@ -124,3 +124,24 @@ def test_arms_models_pick_the_rows_in_their_order_and_name_an_absent_one(report,
     with pytest.raises(SystemExit) as exc:
         rebuild_tables.main([str(pinned)])
     assert exc.value.code == 2 and "models not in the per-scene folder: ['nosuch']" in capsys.readouterr().err
+
+
+def test_pairs_keep_every_entry_the_study_lists_for_a_pair(report, tmp_path):
+    study = tmp_path / "two_cameras.yaml"
+    study.write_text(
+        "arms:\n"
+        "  - {name: safemap-image, experiment: robust_safemap}\n"
+        "  - {name: informed-maskaug, experiment: robust_maskaug}\n"
+        "compare:\n"
+        "  - {a: safemap-image, b: informed-maskaug, conditions: ['missing:CAM_FRONT']}\n"
+        "  - {a: safemap-image, b: informed-maskaug, conditions: ['missing:CAM_BACK']}\n"
+    )
+    doc = tmp_path / "pairs.md"
+    doc.write_text(
+        f"<!-- rebuilt: comparisons data=scenes study={study} pairs=safemap-image/informed-maskaug "
+        "replicates=50 -->\n<!-- /rebuilt -->\n"
+    )
+    assert rebuild_tables.main([str(doc)]) == 0
+    lines = [line for line in doc.read_text().splitlines() if line.startswith("| safemap-image")]
+    assert len(lines) == 2
+    assert "missing:CAM_FRONT" in lines[0] and "missing:CAM_BACK" in lines[1]

@@ -8,7 +8,8 @@ A markdown file marks each rebuilt table with a pair of comments; what lies betw
 
 ``data`` is the per-scene folder, relative to the markdown file. The kinds:
 
-- ``comparisons``: the ``compare:`` list of ``conf/study/<study>.yaml`` (or ``pairs=a/b,c/d`` for a subset),
+- ``comparisons``: the ``compare:`` list of ``conf/study/<study>.yaml`` (or ``pairs=a/b,c/d`` for a subset:
+  every entry the study lists for those pairs, with their conditions and labels),
   each paired by draw and with its joint interval over seeds and scenes
   (:func:`~safemap_geo.eval.joint_bootstrap.joint_scene_bootstrap`, ``replicates=``, default 1000);
 - ``arms``: per model (every model of the folder, or the ``models=a,b`` subset in that order), the mean mAP
@@ -67,9 +68,11 @@ def _comparisons(data: Mapping[str, Any], spec: Mapping[str, str]) -> str:
         entries = [{"a": a, "b": b} for a, b in wanted]
     else:
         entries = list(load_study(spec.get("study", "decisive")).get("compare") or [])
-    if "pairs" in spec and "study" in spec:  # the subset keeps the study's conditions and labels
-        listed = {(c["a"], c["b"]): c for c in load_study(spec["study"]).get("compare") or []}
-        entries = [listed.get((e["a"], e["b"]), e) for e in entries]
+    if "pairs" in spec and "study" in spec:  # the subset keeps every entry the study lists for a pair
+        listed: dict[tuple[str, str], list[dict]] = {}
+        for c in load_study(spec["study"]).get("compare") or []:
+            listed.setdefault((c["a"], c["b"]), []).append(c)
+        entries = [c for e in entries for c in listed.get((e["a"], e["b"]), [e])]
     models = {r["model"] for r in rows}
     runs = {(run["meta"]["model"], draw_key(run["meta"])): run["records"] for run in data["runs"]}
     lines = []
