@@ -33,12 +33,12 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from safemap_geo.lit.training import EXIT_SIGTERM  # what a training stopped by SIGTERM exits with
 from safemap_geo.utils.io import atomic_write_json
 
 REPO = Path(__file__).resolve().parents[1]
 GROUP = REPO / "conf" / "supervision"
 TARGET = 0.25  # the val mAP whose first step the table reports
-EXIT_SIGTERM = 143  # what a training stopped by SIGTERM exits with, after writing last.ckpt
 
 _children: set[subprocess.Popen] = set()
 _children_lock = threading.RLock()  # re-entered by the handler when it interrupts its own thread
