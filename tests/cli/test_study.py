@@ -550,6 +550,11 @@ def test_smoke_runs_the_whole_chain(tmp_path, run_cli):
     assert again == pytest.approx(
         {(r["model"], r["condition"]): r["mAP"] for r in report["results"]}, abs=1e-9
     )
+    export_study(out, tmp_path / "scenes", ["baseline"])  # a subset rewrites its runs and keeps the others
+    assert {r["model"] for r in scene_rows(read_scene_folder(tmp_path / "scenes"))} == {
+        "baseline",
+        "temporal-ray-gpvr",
+    }
     assert sorted(p.name for p in (out / ".done").iterdir()) == [
         "evaluate_baseline",
         "evaluate_temporal-ray-gpvr_s0",

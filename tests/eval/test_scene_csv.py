@@ -102,3 +102,27 @@ def test_folder_round_trip_and_refusals(tmp_path):
         read_scene_folder(tmp_path)
     with pytest.raises(ValueError, match="no gt.csv"):
         read_scene_folder(tmp_path / "nowhere")
+
+
+def test_keep_others_adds_runs_beside_the_listed_ones_and_refuses_other_scenes(tmp_path):
+    preds, gts = random_scene(3, num_samples=6)
+    run = {
+        "records": {"full": evaluate(preds, gts, return_matches=True)["matches"]},
+        "keys": np.arange(6),
+        "scenes": [str(i) for i in range(6)],
+    }
+    write_scene_folder(
+        tmp_path, [{**run, "meta": {"model": "a", "seed": 0}}, {**run, "meta": {"model": "b"}}]
+    )
+    write_scene_folder(tmp_path, [{**run, "meta": {"model": "b"}}], keep_others=True)
+    assert [r["meta"]["model"] for r in read_scene_folder(tmp_path)["runs"]] == ["a", "b"]
+    write_scene_folder(tmp_path, [{**run, "meta": {"model": "c", "seed": 1}}], keep_others=True)
+    assert [r["meta"]["model"] for r in read_scene_folder(tmp_path)["runs"]] == ["a", "b", "c"]
+    with pytest.raises(ValueError, match="runs of other scenes"):
+        write_scene_folder(
+            tmp_path, [{**run, "keys": np.arange(6) + 1, "meta": {"model": "d"}}], keep_others=True
+        )
+    write_scene_folder(
+        tmp_path, [{**run, "meta": {"model": "c", "seed": 1}}]
+    )  # without keep_others: only its runs
+    assert [r["meta"]["model"] for r in read_scene_folder(tmp_path)["runs"]] == ["c"]

@@ -32,7 +32,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if a table is stale")
     parser.add_argument("--export", metavar="OUT", help="a study output holding matches_*.npz")
     parser.add_argument("--to", metavar="FOLDER", help="the per-scene folder --export writes")
-    parser.add_argument("--models", nargs="*", help="with --export: only these models")
+    parser.add_argument(
+        "--models", nargs="*", help="with --export: only these models (the folder's other runs stay listed)"
+    )
     args = parser.parse_args(argv)
     with user_errors(PROG):
         if args.export:

@@ -153,13 +153,18 @@ def _gt_text(keys: Sequence[int], scenes: Sequence[Any], gt_counts: np.ndarray) 
     return buf.getvalue()
 
 
-def write_scene_folder(folder: str | Path, runs: Sequence[Mapping[str, Any]]) -> list[Path]:
+def write_scene_folder(
+    folder: str | Path, runs: Sequence[Mapping[str, Any]], keep_others: bool = False
+) -> list[Path]:
     """Write ``gt.csv``, ``runs.csv`` and one predictions file per run into ``folder``, atomically each.
 
     Args:
         runs: per run ``{meta, records, keys, scenes}`` (:func:`~safemap_geo.eval.bootstrap.read_match_file`'s
             dict): ``meta`` holds ``model`` and, where known, ``seed``, ``reference``, ``split``,
             ``data_seed`` and ``step``.
+        keep_others: keep listing the folder's runs that this call does not rewrite (their files stay as
+            they are), so that adding some models to a folder keeps the others; the folder's ``gt.csv``
+            must then hold the same scenes.
 
     Returns:
         The paths written.
@@ -184,15 +189,29 @@ def write_scene_folder(folder: str | Path, runs: Sequence[Mapping[str, Any]]) ->
             raise ValueError(f"write_scene_folder: a condition name of {name} holds ';'")
         meta = {k: run["meta"].get(k) for k in RUN_FIELDS}
         table.append({**meta, "file": name, "conditions": ";".join(run["records"])})
+    gt_text = _gt_text(first["keys"], first["scenes"], gt)
+    kept = _kept_rows(Path(folder), gt_text, {t["file"] for t in table}) if keep_others else []
+    for run, t in zip(runs, table):
         text = records_to_csv(run["records"]).encode("utf-8")
-        written.append(atomic_write_bytes(Path(folder) / name, gzip.compress(text, mtime=0)))
-    written.append(atomic_write_text(Path(folder) / GT_FILE, _gt_text(first["keys"], first["scenes"], gt)))
+        written.append(atomic_write_bytes(Path(folder) / t["file"], gzip.compress(text, mtime=0)))
+    written.append(atomic_write_text(Path(folder) / GT_FILE, gt_text))
     buf = io.StringIO()
     out = csv.DictWriter(buf, RUN_FIELDS, lineterminator="\n")
     out.writeheader()
+    out.writerows(kept)
     out.writerows({k: "" if v is None else v for k, v in t.items()} for t in table)
     written.append(atomic_write_text(Path(folder) / RUNS_FILE, buf.getvalue()))
     return written
+
+
+def _kept_rows(root: Path, gt_text: str, rewritten: set[str]) -> list[dict[str, str]]:
+    """The rows of ``root``'s ``runs.csv`` whose files are not in ``rewritten`` (none without a folder)."""
+    if not (root / RUNS_FILE).is_file():
+        return []
+    if not (root / GT_FILE).is_file() or (root / GT_FILE).read_text(encoding="utf-8") != gt_text:
+        raise ValueError(f"write_scene_folder: {root} holds runs of other scenes; write to another folder")
+    with open(root / RUNS_FILE, encoding="utf-8", newline="") as fh:
+        return [dict(r) for r in csv.DictReader(fh) if r.get("file") not in rewritten]
 
 
 def _int_or_none(value: str) -> int | None:

@@ -173,7 +173,8 @@ def rebuild_file(path: str | Path, check: bool = False) -> bool:
 
 def export_study(out: str | Path, folder: str | Path, models: Iterable[str] | None = None) -> list[Path]:
     """Write the per-scene folder of a study output's ``matches_*.npz`` records (``eval.save_matches``),
-    after checking that each reproduces its ``report.json`` rows' mAP to 1e-9.
+    after checking that each reproduces its ``report.json`` rows' mAP to 1e-9. With ``models``, only those
+    models' runs are written and the folder's other runs stay listed.
 
     Raises:
         ValueError: no match records, records that disagree with ``report.json``, runs of other scenes.
@@ -200,4 +201,4 @@ def export_study(out: str | Path, folder: str | Path, models: Iterable[str] | No
             got = float(weighted_map(rec, np.ones(len(run["keys"])))[0])
             if want is not None and abs(want - got) > 1e-9:
                 raise ValueError(f"{f}: {name} gives mAP {got:.6f}, report.json {want:.6f}: stale records")
-    return write_scene_folder(folder, [r for _, r in found])
+    return write_scene_folder(folder, [r for _, r in found], keep_others=keep is not None)
