@@ -145,3 +145,25 @@ def test_pairs_keep_every_entry_the_study_lists_for_a_pair(report, tmp_path):
     lines = [line for line in doc.read_text().splitlines() if line.startswith("| safemap-image")]
     assert len(lines) == 2
     assert "missing:CAM_FRONT" in lines[0] and "missing:CAM_BACK" in lines[1]
+
+
+def test_seeds_read_those_seeds_only_and_refuse_absent_or_malformed_ones(report, tmp_path, capsys):
+    """A report of the first seed keeps its tables when the folder gains the later seeds."""
+    doc = tmp_path / "first_seed.md"
+    doc.write_text(
+        "<!-- rebuilt: arms data=scenes kinds=full seeds=0 -->\n<!-- /rebuilt -->\n"
+        "<!-- rebuilt: comparisons data=scenes study=decisive pairs=safemap-image/informed-maskaug seeds=0 "
+        "replicates=50 -->\n<!-- /rebuilt -->\n"
+    )
+    assert rebuild_tables.main([str(doc)]) == 0
+    text = doc.read_text()
+    scenes = tmp_path / "scenes"
+    assert _cell(text, "safemap-image", "full") == f"{_map(scenes, 'safemap-image-s0.csv', 'full'):.2f}"
+    assert _cell(text, "safemap-image", "draws") == "1"
+    comparison = next(line for line in text.splitlines() if line.startswith("| safemap-image −"))
+    assert comparison.rstrip(" |").endswith("| 1")  # one seed paired
+    for seeds, message in (("7", "no run of seeds [7]"), ("x", "seeds= takes integers, got 'x'")):
+        doc.write_text(f"<!-- rebuilt: arms data=scenes seeds={seeds} -->\n<!-- /rebuilt -->\n")
+        with pytest.raises(SystemExit) as exc:
+            rebuild_tables.main([str(doc)])
+        assert exc.value.code == 2 and message in capsys.readouterr().err

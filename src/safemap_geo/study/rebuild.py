@@ -15,6 +15,9 @@ A markdown file marks each rebuilt table with a pair of comments; what lies betw
 - ``arms``: per model (every model of the folder, or the ``models=a,b`` subset in that order), the mean mAP
   (%) over its draws of each condition kind (``kinds=full,missing``).
 
+Either kind takes ``seeds=0,1`` to read those training seeds only, so a report of some seeds keeps its
+tables when the folder gains the later ones.
+
 Every number is recomputed from the per-scene files: the per-condition mAP with every scene weight 1, the
 rest from those.
 """
@@ -137,7 +140,17 @@ def render(kind: str, spec: Mapping[str, str], base: Path) -> str:
         raise ValueError(f"rebuilt table: unknown kind {kind!r}; known: {sorted(KINDS)}")
     if "data" not in spec:
         raise ValueError(f"rebuilt table {kind}: needs data=<per-scene folder>")
-    return KINDS[kind](read_scene_folder(base / spec["data"]), spec)
+    data = read_scene_folder(base / spec["data"])
+    if "seeds" in spec:
+        try:
+            seeds = {int(x) for x in spec["seeds"].split(",")}
+        except ValueError:
+            raise ValueError(f"rebuilt table {kind}: seeds= takes integers, got {spec['seeds']!r}") from None
+        runs = [r for r in data["runs"] if r["meta"].get("seed") in seeds]
+        if not runs:
+            raise ValueError(f"rebuilt table {kind}: no run of seeds {sorted(seeds)} in {spec['data']}")
+        data = {**data, "runs": runs}
+    return KINDS[kind](data, spec)
 
 
 def _parse(words: str, where: str) -> tuple[str, dict[str, str]]:
