@@ -210,8 +210,13 @@ def _kept_rows(root: Path, gt_text: str, rewritten: set[str]) -> list[dict[str, 
         return []
     if not (root / GT_FILE).is_file() or (root / GT_FILE).read_text(encoding="utf-8") != gt_text:
         raise ValueError(f"write_scene_folder: {root} holds runs of other scenes; write to another folder")
+    return [r for r in _runs_table(root) if r.get("file") not in rewritten]
+
+
+def _runs_table(root: Path) -> list[dict[str, str]]:
+    """The rows of ``root``'s ``runs.csv``, as read."""
     with open(root / RUNS_FILE, encoding="utf-8", newline="") as fh:
-        return [dict(r) for r in csv.DictReader(fh) if r.get("file") not in rewritten]
+        return list(csv.DictReader(fh))
 
 
 def _int_or_none(value: str) -> int | None:
@@ -239,10 +244,8 @@ def read_scene_folder(folder: str | Path) -> dict[str, Any]:
         gt_counts = np.array([[int(r[c]) for c in classes] for r in gt_rows], dtype=np.int64)
     except (KeyError, ValueError, IndexError, TypeError) as exc:
         raise ValueError(f"{root / GT_FILE}: malformed ({type(exc).__name__}: {exc})") from None
-    with open(root / RUNS_FILE, encoding="utf-8", newline="") as fh:
-        table = list(csv.DictReader(fh))
     runs = []
-    for t in table:
+    for t in _runs_table(root):
         path = root / str(t.get("file"))
         if not path.is_file():
             raise ValueError(f"{root / RUNS_FILE}: names {path.name}, which is not in the folder")
